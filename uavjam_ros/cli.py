@@ -1,0 +1,74 @@
+"""`uavjam`: the command-line tool. Each subcommand lives in its own module under
+`uavjam_ros.commands` and exposes `register(subparsers)`; this file only dispatches.
+
+Exit status: 0 success, 1 a run that failed (solver, upload), 2 bad input (one line, no
+traceback), 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import INPUT_ERRORS
+
+#: (name, module) of every subcommand; modules are imported lazily so `uavjam evaluate` does
+#: not pay for cvxpy or pymavlink.
+SUBCOMMANDS: list[tuple[str, str, str]] = [
+    ("plan", "uavjam_ros.commands.plan", "solve a mission and write a uavjam.plan/1 file"),
+    ("evaluate", "uavjam_ros.commands.evaluate", "print the metrics of any plan file"),
+    ("bench", "uavjam_ros.commands.bench", "benchmark the planner against a naive reference"),
+    ("export", "uavjam_ros.commands.export", "export a plan as mission files"),
+    ("upload", "uavjam_ros.commands.upload", "upload a plan to an autopilot and verify it"),
+    ("sweep", "uavjam_ros.commands.sweep", "run a grid of scenarios and objectives"),
+    ("figures", "uavjam_ros.commands.figures", "draw the paper's figures from sweep results"),
+    ("demo", "uavjam_ros.commands.demo", "plan, fly, monitor and export the Table I mission"),
+]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like every other bad input
+        self.print_usage(sys.stderr)
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    parser = _Parser(prog="uavjam", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    wanted = None
+    if argv:
+        wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, module, help_text in SUBCOMMANDS:
+        if wanted in {n for n, _, _ in SUBCOMMANDS} and name != wanted:
+            sub.add_parser(name, help=help_text)
+            continue
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith("uavjam_ros.commands"):
+                continue  # a subcommand not built yet
+            raise
+        mod.register(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except INPUT_ERRORS as e:
+        sys.stderr.write(f"uavjam {args.command}: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write(f"uavjam {args.command}: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,164 @@
+"""Every channel, rate and secrecy formula of MODEL.md, in one place.
+
+Sections 3 (the `consistent` model, the default) and 5 (the seed paper's model). All
+functions are vectorized with numpy broadcasting; rates are in bits/s/Hz unless a name says
+`_nats`. Nothing here produces NaN or inf for valid (finite, non-negative) inputs.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import special
+
+EULER_GAMMA = 0.5772156649015329
+#: exp(-euler_gamma): Bob's ergodic-rate lower bound E[ln(1+c z)] >= ln(1 + c exp(-gamma)).
+BOB_BOUND_FACTOR = math.exp(-EULER_GAMMA)
+LN2 = math.log(2.0)
+
+
+# ---- units ---------------------------------------------------------------------------------
+def db_to_linear(db: float) -> float:
+    return 10.0 ** (db / 10.0)
+
+
+def dbm_to_w(dbm: float) -> float:
+    """MODEL.md section 2: W = 10**(dBm/10) / 1000."""
+    return 10.0 ** (dbm / 10.0) / 1000.0
+
+
+def w_to_dbm(w: float) -> float:
+    return 10.0 * math.log10(w * 1000.0)
+
+
+# ---- geometry --------------------------------------------------------------------------------
+def uav_sq_dist_m2(q_xy: np.ndarray, w_xy: np.ndarray, altitude_m: float) -> np.ndarray:
+    """D_X[n] = |q[n] - w_X|^2 in 3-D (ground node at z = 0); broadcasts over leading axes."""
+    d = np.asarray(q_xy, float) - np.asarray(w_xy, float)
+    return np.einsum("...i,...i->...", d, d) + altitude_m ** 2
+
+
+def ground_gain(d_m: np.ndarray, gamma0: float, psi: float) -> np.ndarray:
+    """Alice-to-ground mean SNR per watt, gamma0 * d**(-psi) (Rayleigh mean)."""
+    return gamma0 * np.power(np.asarray(d_m, float), -psi)
+
+
+# ---- consistent model (MODEL.md section 3) ---------------------------------------------------
+def bob_sinr(p_a_w, p_u_w, d_b_m2, c_ab, gamma0):
+    """SINR_b: Euler lower bound of Bob's ergodic rate; c_ab = gamma0 * d_ab**(-psi)."""
+    return BOB_BOUND_FACTOR * p_a_w * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0)
+
+
+def eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):
+    """SINR_e(w): Jensen upper bound of Eve's ergodic rate; c_aw = gamma0 * d_aw**(-psi)."""
+    return p_a_w * c_aw / (p_u_w * gamma0 / d_w_m2 + 1.0)
+
+
+def rate_bits(sinr) -> np.ndarray:
+    """log2(1 + SINR), bits/s/Hz."""
+    return np.log1p(sinr) / LN2
+
+
+def secrecy_bits(r_b, r_e) -> np.ndarray:
+    """Per-slot secrecy, max(0, R_b - R_e)."""
+    return np.maximum(0.0, r_b - r_e)
+
+
+def scaled_exp1(z) -> np.ndarray:
+    """exp(z) * E1(z) for z > 0, without overflow (z up to 1e300) or NaN.
+
+    Below 50 the product of scipy's E1 and exp is exact to rounding; above it the
+    asymptotic series (1/z) sum_k (-1)^k k! / z^k, truncated at 12 terms, is accurate to
+    ~1e-14 relative.
+    """
+    z = np.asarray(z, float)
+    out = np.empty_like(z)
+    small = z < 50.0
+    zs = z[small]
+    out[small] = np.exp(zs) * special.exp1(zs)
+    zl = z[~small]
+    if zl.size:
+        inv = 1.0 / zl
+        term = np.ones_like(zl)
+        acc = np.ones_like(zl)
+        for k in range(1, 12):
+            term = term * (-k) * inv
+            acc = acc + term
+        out[~small] = acc * inv
+    return out
+
+
+def ergodic_rate_bits(c) -> np.ndarray:
+    """Exact E[log2(1 + c*zeta)], zeta ~ Exp(1): exp(1/c) E1(1/c) / ln 2 (0 for c = 0)."""
+    c = np.asarray(c, float)
+    out = np.zeros_like(c)
+    pos = c > 0
+    out[pos] = scaled_exp1(1.0 / c[pos]) / LN2
+    return out
+
+
+def exact_bob_rate_bits(p_a_w, p_u_w, d_b_m2, c_ab, gamma0):
+    """Bob's exact ergodic rate (Rayleigh ground link, interference treated as noise)."""
+    return ergodic_rate_bits(np.asarray(p_a_w * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0), float))
+
+
+def exact_eve_rate_bits(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):
+    """Eve's exact ergodic rate; eve_sinr is its Jensen upper bound."""
+    return ergodic_rate_bits(np.asarray(eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0), float))
+
+
+# ---- the seed paper's model (MODEL.md section 5) ---------------------------------------------
+def paper_bob_gain(p_u_w, d_b_m2, c_ab, gamma0):
+    """h_b[n] = gamma0 d_ab**(-psi) / (P_u gamma0 / D_b + 1)."""
+    return c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0)
+
+
+def paper_rate_bits(h_b, p_a_w, y_e) -> np.ndarray:
+    """R_paper per slot: E[(log2(1+h_b P) - log2(1+h_e P))^+], h_e ~ Exp(mean y_e).
+
+    = (1/ln2) [ ln(1+h_b P) - exp(z) (E1(z) - E1(z + h_b/y_e)) ],  z = 1/(y_e P).
+    exp(z) E1(z + c) is computed as exp(-c) * scaled_exp1(z + c), so nothing overflows.
+    """
+    h_b, p = np.broadcast_arrays(np.asarray(h_b, float), np.asarray(p_a_w, float))
+    out = np.zeros(h_b.shape)
+    pos = (p > 0) & (h_b > 0)
+    hb, pp = h_b[pos], p[pos]
+    z = 1.0 / (y_e * pp)
+    c = hb / y_e
+    eve_nats = scaled_exp1(z) - np.exp(-c) * scaled_exp1(z + c)
+    out[pos] = np.maximum(0.0, np.log1p(hb * pp) - eve_nats) / LN2
+    return out
+
+
+def paper_rate_dhb(h_b, p_a_w, y_e) -> np.ndarray:
+    """dR_paper/dh_b = P (1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 (MODEL.md section 5)."""
+    h_b = np.asarray(h_b, float)
+    p = np.asarray(p_a_w, float)
+    return p * (-np.expm1(-h_b / y_e)) / ((1.0 + h_b * p) * LN2)
+
+
+def paper_rate_dp(h_b, p_a_w, y_e) -> np.ndarray:
+    """dR_paper/dP_a (bits), used by the concave P_a step of the `paper` objective.
+
+    d/dP = F h_b/(1+h_b P) - (1/P) [F - z e^z (E1(z) - E1(z + h_b/y_e))],  F = 1 - e^{-h_b/y_e}.
+    For tiny P the bracket cancels; the limit there is h_b F - y_e(...) ~ handled by a series.
+    """
+    h_b, p = np.broadcast_arrays(np.asarray(h_b, float), np.asarray(p_a_w, float))
+    out = np.zeros(h_b.shape)
+    pos = h_b > 0
+    hb, pp = h_b[pos], np.maximum(p[pos], 0.0)
+    F = -np.expm1(-hb / y_e)
+    # Series at P = 0: E[(h_b - h_e)^+] = h_b - y_e F.
+    d0 = hb - y_e * F
+    tiny = pp * np.maximum(hb, y_e) < 1e-6
+    res = np.empty_like(hb)
+    res[tiny] = d0[tiny]
+    big = ~tiny
+    if np.any(big):
+        hbb, pb, Fb = hb[big], pp[big], F[big]
+        z = 1.0 / (y_e * pb)
+        c = hbb / y_e
+        bracket = Fb - z * (scaled_exp1(z) - np.exp(-c) * scaled_exp1(z + c))
+        res[big] = Fb * hbb / (1.0 + hbb * pb) - bracket / pb
+    out[pos] = np.maximum(res, 0.0) / LN2
+    return out

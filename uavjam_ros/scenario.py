@@ -1,0 +1,250 @@
+"""Scenario: every input of a mission, validated, in SI units (MODEL.md sections 1 and 2).
+
+A scenario file is a flat YAML mapping whose keys carry their unit. Loading checks every
+field and raises :class:`ScenarioError` with a one-line message that names the key and the
+rule broken, so the CLI and the nodes can report it without a traceback.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import models
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+#: The Table I scenario as shipped in the source tree (and installed to share/).
+DEFAULT_SCENARIO_PATH = PACKAGE_DIR.parent / "config" / "scenarios" / "table1.yaml"
+
+
+class ScenarioError(ValueError):
+    """A scenario input breaks a rule; the message is one line naming the key."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """All inputs of a mission (defaults are Table I of MODEL.md section 2)."""
+
+    alice_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    bob_m: tuple[float, float, float] = (300.0, 0.0, 0.0)
+    eve_candidates_m: tuple[tuple[float, float, float], ...] = (
+        (150.0, 250.0, 0.0), (350.0, 0.0, 0.0), (300.0, 20.0, 0.0), (300.0, 70.0, 0.0))
+    uav_start_m: tuple[float, float] = (-100.0, 100.0)
+    uav_end_m: tuple[float, float] = (500.0, 100.0)
+    altitude_m: float = 100.0
+    max_speed_mps: float = 3.0
+    slot_s: float = 0.5
+    flight_time_s: float = 300.0
+    beta0_db: float = 90.0
+    path_loss_exponent: float = 3.4
+    eve_mean_gain_db: float = 20.0
+    uav_power_avg_dbm: float = 10.0
+    uav_power_peak_dbm: float = 10.0 + 10.0 * math.log10(4.0)
+    source_power_avg_dbm: float = 30.0
+    source_power_peak_dbm: float = 36.0
+    ellipse_a_m: float = 450.0
+    guard_bob_m: float = 50.0
+    guard_alice_m: float = 50.0
+    rel_tol: float = 1e-5
+    max_iterations: int = 200
+    opt_sample_points: int = 300
+    eval_grid_spacing_m: float = 5.0
+
+    # ---- derived quantities -------------------------------------------------------------
+    @property
+    def n_slots(self) -> int:
+        return int(round(self.flight_time_s / self.slot_s))
+
+    @property
+    def gamma0(self) -> float:
+        return models.db_to_linear(self.beta0_db)
+
+    @property
+    def eve_mean_gain(self) -> float:
+        return models.db_to_linear(self.eve_mean_gain_db)
+
+    @property
+    def uav_power_avg_w(self) -> float:
+        return models.dbm_to_w(self.uav_power_avg_dbm)
+
+    @property
+    def uav_power_peak_w(self) -> float:
+        return models.dbm_to_w(self.uav_power_peak_dbm)
+
+    @property
+    def source_power_avg_w(self) -> float:
+        return models.dbm_to_w(self.source_power_avg_dbm)
+
+    @property
+    def source_power_peak_w(self) -> float:
+        return models.dbm_to_w(self.source_power_peak_dbm)
+
+    @property
+    def step_m(self) -> float:
+        """Largest distance the UAV may cover in one slot, V * delta."""
+        return self.max_speed_mps * self.slot_s
+
+    @property
+    def q0_m(self) -> np.ndarray:
+        return np.array(self.uav_start_m, dtype=float)
+
+    @property
+    def qf_m(self) -> np.ndarray:
+        return np.array(self.uav_end_m, dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every input, resolved, as plain JSON-able values (the plan file's `scenario`)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = _plain(v)
+        return out
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A validated copy with some fields changed."""
+        data = self.to_dict()
+        data.update(changes)
+        return scenario_from_mapping(data)
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return v
+
+
+FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Scenario))
+_INT_FIELDS = {"max_iterations", "opt_sample_points"}
+_POINT_FIELDS = {"alice_m": 3, "bob_m": 3, "uav_start_m": 2, "uav_end_m": 2}
+#: Fields that must be > 0 (the rest of the scalars may be any finite number).
+_POSITIVE = {"altitude_m", "max_speed_mps", "slot_s", "flight_time_s", "path_loss_exponent",
+             "ellipse_a_m", "rel_tol", "max_iterations", "opt_sample_points",
+             "eval_grid_spacing_m"}
+_NON_NEGATIVE = {"guard_bob_m", "guard_alice_m"}
+
+
+def _finite_number(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ScenarioError(f"{key}: must be a number, got {v!r}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise ScenarioError(f"{key}: must be a finite number, got {v!r}")
+    return x
+
+
+def _point(key: str, v: Any, dim: int) -> tuple[float, ...]:
+    if not isinstance(v, (list, tuple)) or len(v) not in (dim, 3):
+        raise ScenarioError(f"{key}: must be a list of {dim} numbers, got {v!r}")
+    pts = tuple(_finite_number(f"{key}[{i}]", x) for i, x in enumerate(v))
+    return pts[:dim]
+
+
+def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
+    """Validate a flat mapping of scenario keys (missing keys take Table I defaults)."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"scenario: must be a mapping of keys to values, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(FIELD_NAMES))
+    if unknown:
+        raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
+    values: dict[str, Any] = {}
+    for key, v in data.items():
+        if key in _POINT_FIELDS:
+            values[key] = _point(key, v, _POINT_FIELDS[key])
+        elif key == "eve_candidates_m":
+            if not isinstance(v, (list, tuple)):
+                raise ScenarioError(f"{key}: must be a list of [x, y, 0] points, got {v!r}")
+            values[key] = tuple(_point(f"{key}[{i}]", p, 3) for i, p in enumerate(v))
+        else:
+            x = _finite_number(key, v)
+            if key in _INT_FIELDS:
+                if x != int(x):
+                    raise ScenarioError(f"{key}: must be a whole number, got {v!r}")
+                x = int(x)
+            if key in _POSITIVE and x <= 0:
+                raise ScenarioError(f"{key}: must be > 0, got {v!r}")
+            if key in _NON_NEGATIVE and x < 0:
+                raise ScenarioError(f"{key}: must be >= 0, got {v!r}")
+            values[key] = x
+    sc = Scenario(**values)
+    validate(sc)
+    return sc
+
+
+def validate(sc: Scenario) -> None:
+    """Check the cross-field rules of MODEL.md section 1."""
+    wa, wb = np.array(sc.alice_m), np.array(sc.bob_m)
+    for key in ("alice_m", "bob_m"):
+        if getattr(sc, key)[2] != 0.0:
+            raise ScenarioError(f"{key}: ground nodes must have z = 0, got {getattr(sc, key)[2]!r}")
+    focal = float(np.linalg.norm(wb - wa))
+    if 2.0 * sc.ellipse_a_m <= focal:
+        raise ScenarioError(
+            f"ellipse_a_m: the coverage ellipse needs 2a > |bob_m - alice_m| = {focal:g} m, "
+            f"got 2a = {2 * sc.ellipse_a_m:g} m")
+    if sc.uav_power_peak_dbm < sc.uav_power_avg_dbm:
+        raise ScenarioError(
+            f"uav_power_peak_dbm: peak power must be >= average power "
+            f"({sc.uav_power_avg_dbm:g} dBm), got {sc.uav_power_peak_dbm:g} dBm")
+    if sc.source_power_peak_dbm < sc.source_power_avg_dbm:
+        raise ScenarioError(
+            f"source_power_peak_dbm: peak power must be >= average power "
+            f"({sc.source_power_avg_dbm:g} dBm), got {sc.source_power_peak_dbm:g} dBm")
+    n = sc.flight_time_s / sc.slot_s
+    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 2:
+        raise ScenarioError(
+            f"flight_time_s: must be a whole number (>= 2) of slots of slot_s = {sc.slot_s:g} s, "
+            f"got {sc.flight_time_s:g} s")
+    for key in ("uav_start_m", "uav_end_m"):
+        p = np.array([*getattr(sc, key), sc.altitude_m])
+        s = float(np.linalg.norm(p - wa) + np.linalg.norm(p - wb))
+        if s > 2.0 * sc.ellipse_a_m + 1e-9:
+            raise ScenarioError(
+                f"{key}: must lie inside the coverage ellipse (|q - w_a| + |q - w_b| <= 2a = "
+                f"{2 * sc.ellipse_a_m:g} m at altitude_m), got {s:.6g} m")
+    dist = float(np.linalg.norm(sc.qf_m - sc.q0_m))
+    reach = sc.n_slots * sc.step_m
+    if reach < dist:
+        raise ScenarioError(
+            f"flight_time_s: too short to fly |uav_end_m - uav_start_m| = {dist:g} m at "
+            f"max_speed_mps = {sc.max_speed_mps:g} (needs >= {dist / sc.max_speed_mps:g} s), "
+            f"got {sc.flight_time_s:g} s")
+    for i, e in enumerate(sc.eve_candidates_m):
+        if e[2] != 0.0:
+            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got {e[2]!r}")
+
+
+def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+                  ) -> Scenario:
+    """Load and validate a scenario file; `None` means the Table I defaults."""
+    import yaml
+
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except FileNotFoundError:
+            raise ScenarioError(f"scenario: file not found: {p}") from None
+        except OSError as e:
+            raise ScenarioError(f"scenario: cannot read {p}: {e.strerror}") from None
+        try:
+            loaded = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+            raise ScenarioError(f"scenario: malformed YAML in {p}{where}: {problem}") from None
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise ScenarioError(f"scenario: {p} must hold a mapping of keys, got {type(loaded).__name__}")
+        data.update(loaded)
+    if overrides:
+        data.update({k: v for k, v in overrides.items() if v is not None})
+    return scenario_from_mapping(data)
