@@ -59,6 +59,11 @@ def rate_bits(sinr) -> np.ndarray:
     return np.log1p(sinr) / LN2
 
 
+def rate_nats(sinr) -> np.ndarray:
+    """ln(1 + SINR); the optimizer works in nats and reports bits."""
+    return np.log1p(sinr)
+
+
 def secrecy_bits(r_b, r_e) -> np.ndarray:
     """Per-slot secrecy, max(0, R_b - R_e)."""
     return np.maximum(0.0, r_b - r_e)

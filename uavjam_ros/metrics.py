@@ -1,0 +1,177 @@
+"""Secrecy figures of a plan over Eve's region, with the consistent model (MODEL.md section 3).
+
+`SecrecyEvaluator` precomputes what does not depend on the UAV (grid points, Alice's gains),
+so the monitor can update at hundreds of hertz and `evaluate_plan` can sweep N x M slots by
+points in chunks that bound memory.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import models
+from .planfile import Plan
+from .region import RegionGeometry
+from .scenario import Scenario
+
+#: Slot chunk so an N x M block stays around 2 M doubles (16 MB).
+_CHUNK_ELEMS = 2_000_000
+
+
+@dataclass
+class SlotFigures:
+    """Live figures of one slot (what the monitor publishes)."""
+
+    bob_rate_bps_hz: float
+    eve_rate_worst_bps_hz: float
+    eve_rate_mean_bps_hz: float
+    secrecy_worst_bps_hz: float
+    secrecy_mean_bps_hz: float
+    positive_share: float
+    secrecy_at_candidates_bps_hz: np.ndarray
+
+
+class SecrecyEvaluator:
+    """Rates and secrecy for UAV states against a fixed set of Eve points."""
+
+    def __init__(self, sc: Scenario, points_xy_m: np.ndarray | None = None,
+                 candidates_xy_m: np.ndarray | None = None) -> None:
+        self.sc = sc
+        geo = RegionGeometry.of(sc)
+        self.points_xy_m = (geo.evaluation_grid(sc.eval_grid_spacing_m)
+                            if points_xy_m is None else np.asarray(points_xy_m, float))
+        cand = (np.array([e[:2] for e in sc.eve_candidates_m], float).reshape(-1, 2)
+                if candidates_xy_m is None else np.asarray(candidates_xy_m, float).reshape(-1, 2))
+        self.candidates_xy_m = cand
+        self.alice_xy = np.array(sc.alice_m[:2])
+        self.bob_xy = np.array(sc.bob_m[:2])
+        g0, psi = sc.gamma0, sc.path_loss_exponent
+        self.c_ab = float(models.ground_gain(np.linalg.norm(self.bob_xy - self.alice_xy), g0, psi))
+        self.c_aw = models.ground_gain(np.linalg.norm(self.points_xy_m - self.alice_xy, axis=1), g0, psi)
+        self.c_ac = models.ground_gain(np.linalg.norm(cand - self.alice_xy, axis=1), g0, psi)
+
+    # -- rates ---------------------------------------------------------------------------
+    def bob_rate(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray) -> np.ndarray:
+        d_b = models.uav_sq_dist_m2(q_xy, self.bob_xy, self.sc.altitude_m)
+        return models.rate_bits(models.bob_sinr(p_a, p_u, d_b, self.c_ab, self.sc.gamma0))
+
+    def eve_rate(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
+                 points_xy: np.ndarray, c_aw: np.ndarray) -> np.ndarray:
+        """R_e[n](w), shape (len(q), len(points))."""
+        q = np.atleast_2d(q_xy)
+        d_w = models.uav_sq_dist_m2(q[:, None, :], points_xy[None, :, :], self.sc.altitude_m)
+        sinr = models.eve_sinr(np.atleast_1d(p_a)[:, None], np.atleast_1d(p_u)[:, None],
+                               d_w, c_aw[None, :], self.sc.gamma0)
+        return models.rate_bits(sinr)
+
+    def slot(self, q_xy: np.ndarray, p_a_w: float, p_u_w: float) -> tuple[SlotFigures, np.ndarray]:
+        """Figures for one UAV state, and the per-point secrecy (for flight averages)."""
+        q = np.asarray(q_xy, float).reshape(1, 2)
+        pa, pu = np.array([p_a_w], float), np.array([p_u_w], float)
+        rb = float(self.bob_rate(q, pa, pu)[0])
+        re = self.eve_rate(q, pa, pu, self.points_xy_m, self.c_aw)[0]
+        s = models.secrecy_bits(rb, re)
+        sc_c = models.secrecy_bits(rb, self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0])
+        fig = SlotFigures(rb, float(re.max()), float(re.mean()), float(s.min()), float(s.mean()),
+                          float(np.mean(s > 0)), sc_c)
+        return fig, s
+
+    def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
+                          points_xy: np.ndarray | None = None, c_aw: np.ndarray | None = None
+                          ) -> np.ndarray:
+        """S(w) = (1/N) sum_n max(0, R_b[n] - R_e[n](w)) for every point w."""
+        pts = self.points_xy_m if points_xy is None else points_xy
+        caw = self.c_aw if c_aw is None else c_aw
+        q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
+        rb = self.bob_rate(q, pa, pu)
+        acc = np.zeros(len(pts))
+        step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
+        for i in range(0, len(q), step):
+            sl = slice(i, i + step)
+            re = self.eve_rate(q[sl], pa[sl], pu[sl], pts, caw)
+            acc += models.secrecy_bits(rb[sl, None], re).sum(axis=0)
+        return acc / len(q)
+
+    def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray
+                                ) -> tuple[np.ndarray, float]:
+        """Same average with exact ergodic rates (not a bound); also Bob's mean exact rate."""
+        q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
+        g0 = self.sc.gamma0
+        d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
+        rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, g0)
+        acc = np.zeros(len(self.points_xy_m))
+        step = max(1, _CHUNK_ELEMS // max(1, len(self.points_xy_m)))
+        for i in range(0, len(q), step):
+            sl = slice(i, i + step)
+            d_w = models.uav_sq_dist_m2(q[sl, None, :], self.points_xy_m[None], self.sc.altitude_m)
+            re = models.exact_eve_rate_bits(pa[sl, None], pu[sl, None], d_w, self.c_aw[None], g0)
+            acc += models.secrecy_bits(rb[sl, None], re).sum(axis=0)
+        return acc / len(q), float(rb.mean())
+
+
+class RunningSecrecy:
+    """Flight averages so far; after the last slot they equal `evaluate_plan`'s numbers."""
+
+    def __init__(self, evaluator: SecrecyEvaluator) -> None:
+        self.ev = evaluator
+        self.reset()
+
+    def reset(self) -> None:
+        m = len(self.ev.points_xy_m)
+        self.n = 0
+        self.sum_point = np.zeros(m)
+        self.sum_cand = np.zeros(len(self.ev.candidates_xy_m))
+        self.sum_fig = np.zeros(6)
+
+    def add(self, q_xy: np.ndarray, p_a_w: float, p_u_w: float) -> tuple[SlotFigures, SlotFigures]:
+        """Add one slot; return (this slot's figures, flight-average figures)."""
+        fig, s = self.ev.slot(q_xy, p_a_w, p_u_w)
+        self.n += 1
+        self.sum_point += s
+        self.sum_cand += fig.secrecy_at_candidates_bps_hz
+        self.sum_fig += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz,
+                         0.0, 0.0, 0.0]
+        avg_point = self.sum_point / self.n
+        f = self.sum_fig / self.n
+        avg = SlotFigures(float(f[0]), float(f[1]), float(f[2]), float(avg_point.min()),
+                          float(avg_point.mean()), float(np.mean(avg_point > 0)),
+                          self.sum_cand / self.n)
+        return fig, avg
+
+
+def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
+    """The plan file's `metrics` (MODEL.md section 7), on the evaluation grid."""
+    sc = plan.scenario
+    ev = SecrecyEvaluator(sc)
+    q, pa, pu = plan.q_xy_m, plan.source_power_w, plan.jam_power_w
+    s = ev.secrecy_per_point(q, pa, pu)
+    s_c = ev.secrecy_per_point(q, pa, pu, ev.candidates_xy_m, ev.c_ac)
+    rb = ev.bob_rate(q, pa, pu)
+    # c_ab = gamma0 d_ab^-psi is also the paper's h_b numerator (it has no Euler factor).
+    h_b = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, ev.bob_xy, sc.altitude_m),
+                                ev.c_ab, sc.gamma0)
+    out: dict[str, Any] = {
+        "objective_bps_hz": plan.metrics.get("objective_bps_hz") if plan.metrics else None,
+        "expected_bps_hz": float(s.mean()),
+        "worst_bps_hz": float(s.min()),
+        "positive_share": float(np.mean(s > 0)),
+        "bob_rate_mean_bps_hz": float(rb.mean()),
+        "paper_model_bps_hz": float(models.paper_rate_bits(h_b, pa, sc.eve_mean_gain).mean()),
+        "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0], "secrecy_bps_hz": float(v)}
+                          for c, v in zip(ev.candidates_xy_m, s_c)],
+        "evaluation_set": {"name": "evaluation grid", "points": int(len(ev.points_xy_m)),
+                           "spacing_m": float(sc.eval_grid_spacing_m)},
+        "model": "consistent (Bob: Euler lower bound, Eve: Jensen upper bound)",
+    }
+    if exact:
+        s_x, rb_x = ev.exact_secrecy_per_point(q, pa, pu)
+        out["exact_ergodic"] = {
+            "note": "exact ergodic rates, not bounds; not comparable with the figures above",
+            "expected_bps_hz": float(s_x.mean()),
+            "worst_bps_hz": float(s_x.min()),
+            "bob_rate_mean_bps_hz": rb_x,
+        }
+    return out
+

@@ -1,0 +1,636 @@
+"""Algorithm 1 (MODEL.md section 6): block coordinate ascent with successive convex
+approximation over Alice's power P_a, the UAV's jamming power P_u and its path Q.
+
+API (stable; others build on it):
+    solve(sc, objective="expected", *, eve_xy_m=None, init=None, progress=None,
+          should_stop=None) -> SolveResult
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from .planfile import Plan
+from .scenario import Scenario
+
+OBJECTIVES = ("expected", "worst", "known", "paper")
+BASELINES = ("straight", "hover")
+
+
+@dataclass
+class IterationInfo:
+    """What `progress` receives after every iteration."""
+
+    iteration: int
+    objective_bps_hz: float
+    rel_change: float
+    step_times_s: dict[str, float]
+
+
+@dataclass
+class SolveResult:
+    """scipy.optimize-style result: `x` is the plan, `fun` the objective it reached."""
+
+    plan: Plan
+    fun: float
+    nit: int
+    success: bool
+    converged: bool
+    message: str
+    history: list[float] = field(default_factory=list)
+    step_times_s: dict[str, list[float]] = field(default_factory=dict)
+    solve_s: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def x(self) -> Plan:
+        return self.plan
+
+
+ProgressFn = Callable[[IterationInfo], None]
+
+
+# ======================================================================================
+# Implementation
+# ======================================================================================
+import math  # noqa: E402
+
+
+from . import baselines, models  # noqa: E402
+from .conic import ConicProblem, solve_with_retries  # noqa: E402
+from .planfile import check_constraints  # noqa: E402
+from .region import RegionGeometry  # noqa: E402
+
+#: Length scale of the conic Q step: 100 m keeps distances and D ~ O(1) (MODEL.md section 6).
+LENGTH_SCALE_M = 100.0
+#: Margins that keep interior-point round-off inside the 1e-6 m tolerance of a plan.
+STEP_MARGIN = 1e-9
+ELLIPSE_MARGIN_M = 1e-5
+#: A block step may not lower the true objective by more than this (solver round-off).
+MONOTONE_TOL = 1e-12
+VERSION = "bca-sca/1"
+
+
+class _Data:
+    """Everything fixed during one solve: the scenario in arrays, and the Eve point set."""
+
+    def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        self.sc = sc
+        self.objective = objective
+        self.n = sc.n_slots
+        self.g0 = sc.gamma0
+        self.h_m = sc.altitude_m
+        self.alice = np.array(sc.alice_m[:2])
+        self.bob = np.array(sc.bob_m[:2])
+        self.q0 = sc.q0_m
+        self.qf = sc.qf_m
+        psi = sc.path_loss_exponent
+        self.c_ab = float(models.ground_gain(np.linalg.norm(self.bob - self.alice), self.g0, psi))
+        if objective == "known":
+            if eve_xy_m is None:
+                raise ValueError("eve: the known objective needs an Eve position (--eve X,Y)")
+            self.points = np.asarray(eve_xy_m, float).reshape(1, 2)[:, :2]
+            self.point_set = "the given Eve position"
+        else:
+            geo = RegionGeometry.of(sc)
+            self.points = np.asarray(geo.optimization_sample(sc.opt_sample_points))
+            self.point_set = f"stratified optimization sample ({len(self.points)} points)"
+        self.weights = np.full(len(self.points), 1.0 / len(self.points))
+        self.c_aw = models.ground_gain(np.linalg.norm(self.points - self.alice, axis=1), self.g0, psi)
+        self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
+        self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
+
+    # -- channel quantities of the current iterate ----------------------------------------
+    def state(self, q, pa, pu) -> dict[str, np.ndarray]:
+        d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
+        d_w = models.uav_sq_dist_m2(q[:, None, :], self.points[None], self.h_m)
+        rb = models.rate_nats(models.bob_sinr(pa, pu, d_b, self.c_ab, self.g0))
+        re = models.rate_nats(models.eve_sinr(pa[:, None], pu[:, None], d_w, self.c_aw[None], self.g0))
+        return {"d_b": d_b, "d_w": d_w, "rb": rb, "re": re, "f": rb[:, None] - re}
+
+    def objective_value(self, q, pa, pu) -> float:
+        """The true objective (with the per-slot max(0, .)), bits/s/Hz."""
+        if self.objective == "paper":
+            d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
+            h_b = models.paper_bob_gain(pu, d_b, self.c_ab, self.g0)
+            return float(models.paper_rate_bits(h_b, pa, self.sc.eve_mean_gain).mean())
+        s_w = np.maximum(0.0, self.state(q, pa, pu)["f"]).mean(axis=0) / models.LN2
+        if self.objective == "worst":
+            return float(s_w.min())
+        return float(self.weights @ s_w)
+
+    def active(self, st, pa, pu) -> np.ndarray:
+        """Per (slot, point): use f (not 0) as the minorant of max(0, f).
+
+        Both are tight where f = 0; at P_a = 0 we pick f for the points where a little
+        power favours Bob (dR_b/dP_a > dR_e/dP_a), so idle slots can come back to life.
+        """
+        f = st["f"]
+        act = f > 0
+        idle = pa <= 0
+        if np.any(idle):
+            alpha = models.BOB_BOUND_FACTOR * self.c_ab / (pu[idle] * self.g0 / st["d_b"][idle] + 1.0)
+            beta = self.c_aw[None] / (pu[idle, None] * self.g0 / st["d_w"][idle] + 1.0)
+            act[idle] = alpha[:, None] > beta
+        return act
+
+
+# ---- separable power steps -----------------------------------------------------------------
+def _budget_split(x_of_lam: Callable[[float], tuple[np.ndarray, np.ndarray]], budget: float,
+                  lam_hi: float) -> np.ndarray:
+    """max sum f_n(x_n) s.t. sum x <= budget, through the multiplier lam of the budget.
+
+    x_of_lam(lam) returns x(lam) (non-increasing) and dx/dlam; the root of
+    sum x(lam) = budget is found by Newton's method kept inside a bisection bracket.
+    """
+    x, _ = x_of_lam(0.0)
+    if x.sum() <= budget:
+        return x
+    lo, hi = 0.0, max(lam_hi, 1e-300)
+    while x_of_lam(hi)[0].sum() > budget:
+        lo, hi = hi, hi * 4.0
+    lam = 0.5 * (lo + hi)
+    for _ in range(200):
+        x, dx = x_of_lam(lam)
+        f = x.sum() - budget
+        if abs(f) <= 1e-12 * budget:
+            break
+        if f > 0:
+            lo = lam
+        else:
+            hi = lam
+        slope = dx.sum()
+        nxt = lam - f / slope if slope < 0 else 0.5 * (lo + hi)
+        if not (lo < nxt < hi):
+            nxt = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * hi:
+            break
+        lam = nxt
+    if x.sum() > budget:  # the last point may sit on the wrong side by round-off
+        x = x * (budget / x.sum())
+    return x
+
+
+def _root_decreasing(grad, hess, hi: np.ndarray, lam: float, iters: int = 100
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot, the x in [0, hi] where the decreasing grad(x, idx) equals lam.
+
+    Safeguarded Newton (bisection when a Newton step leaves the bracket), on the slots not
+    yet converged only, to a tolerance of 1e-12 of the upper bound. The gradients here are
+    convex as well as decreasing, so Newton started at the left end climbs to the root
+    without overshooting.
+    """
+    n = len(hi)
+    x = np.zeros(n)
+    dx = np.zeros(n)
+    all_idx = np.arange(n)
+    g_hi = grad(hi.copy(), all_idx) - lam
+    # Strict: a slot whose gradient is 0 everywhere (no term depends on it) takes 0, so
+    # x(lam) has no jump at lam = 0 and unused budget stays unused.
+    x[g_hi > 0] = hi[g_hi > 0]
+    g_lo = grad(np.zeros(n), all_idx) - lam
+    idx = np.flatnonzero((g_lo > 0) & (g_hi <= 0))
+    lo_b, hi_b = np.zeros(idx.size), hi[idx].copy()
+    xi = lo_b.copy() if hess is not None else 0.5 * (lo_b + hi_b)
+    tol = 1e-12 * hi[idx]
+    for _ in range(iters):
+        if idx.size == 0:
+            break
+        g = grad(xi, idx) - lam
+        up = g > 0
+        lo_b = np.where(up, xi, lo_b)
+        hi_b = np.where(up, hi_b, xi)
+        if hess is not None:
+            h = hess(xi, idx)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xn = xi - g / h
+                dxi = 1.0 / h
+            bad = ~np.isfinite(xn) | (xn < lo_b) | (xn > hi_b)
+            xn[bad] = 0.5 * (lo_b[bad] + hi_b[bad])
+        else:
+            xn = 0.5 * (lo_b + hi_b)
+            dxi = np.zeros_like(xn)
+        done = (np.abs(xn - xi) <= tol) | (hi_b - lo_b <= tol)
+        x[idx[done]] = xn[done]
+        dx[idx[done]] = np.where(np.isfinite(dxi[done]), dxi[done], 0.0)
+        keep = ~done
+        idx, xi, lo_b, hi_b, tol = idx[keep], xn[keep], lo_b[keep], hi_b[keep], tol[keep]
+    if idx.size:
+        x[idx] = xi
+    return x, dx
+
+
+def _pa_step(d: _Data, q, pa, pu) -> np.ndarray:
+    if d.objective == "paper":
+        d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
+        h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
+        y_e = d.sc.eve_mean_gain
+        hi = np.full(d.n, d.pa_max)
+        grad = lambda x, idx: models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
+        lam_hi = float(grad(np.zeros(d.n), np.arange(d.n)).max())
+        return _budget_split(lambda lam: _root_decreasing(grad, None, hi, lam, iters=60),
+                             d.n * d.pa_avg, lam_hi)
+    st = d.state(q, pa, pu)
+    wmat = d.weights[None] * d.active(st, pa, pu)
+    alpha = models.BOB_BOUND_FACTOR * d.c_ab / (pu * d.g0 / st["d_b"] + 1.0)
+    beta = d.c_aw[None] / (pu[:, None] * d.g0 / st["d_w"] + 1.0)
+    k = wmat.sum(axis=1)
+    # Eve's rate ln(1 + beta P) is concave in P: its tangent is an upper bound.
+    s = (wmat * beta / (1.0 + beta * pa[:, None])).sum(axis=1)
+    live = k > 0
+
+    def x_of(lam: float) -> tuple[np.ndarray, np.ndarray]:
+        x = np.zeros(d.n)
+        dx = np.zeros(d.n)
+        with np.errstate(divide="ignore"):
+            x[live] = k[live] / (s[live] + lam) - 1.0 / alpha[live]
+            dx[live] = -k[live] / (s[live] + lam) ** 2
+        inside = (x > 0) & (x < d.pa_max)
+        return np.clip(x, 0.0, d.pa_max), np.where(inside, dx, 0.0)
+
+    lam_hi = float(np.max(k * alpha - s)) if np.any(live) else 1.0
+    return _budget_split(x_of, d.n * d.pa_avg, lam_hi)
+
+
+def _pu_step(d: _Data, q, pa, pu) -> np.ndarray:
+    hi = np.full(d.n, d.pu_max)
+    if d.objective == "paper":
+        # The true per-slot objective; its exact gradient (chain rule through h_b).
+        d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
+        u_b = d.g0 / d_b
+        y_e = d.sc.eve_mean_gain
+
+        def grad(x, idx):
+            h_b = models.paper_bob_gain(x, d_b[idx], d.c_ab, d.g0)
+            dh = -d.c_ab * u_b[idx] / (x * u_b[idx] + 1.0) ** 2
+            return models.paper_rate_dhb(h_b, pa[idx], y_e) * dh
+
+        lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
+        return _budget_split(lambda lam: _root_decreasing(grad, None, hi, lam, iters=60),
+                             d.n * d.pu_avg, lam_hi)
+    st = d.state(q, pa, pu)
+    wmat = d.weights[None] * d.active(st, pa, pu)
+    u_b = d.g0 / st["d_b"]
+    u_w = d.g0 / st["d_w"]
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    k = wmat.sum(axis=1)
+    # ln(1 + u_b P) and ln(a_w + u_w P) enter with a minus sign: tangents bound them above.
+    s = k * u_b / (1.0 + u_b * pu) + (wmat * u_w / (a_w + u_w * pu[:, None])).sum(axis=1)
+
+    def grad(x, idx):
+        uw, w = u_w[idx], wmat[idx]
+        return (k[idx] * u_b[idx] / (a_b[idx] + u_b[idx] * x)
+                + (w * uw / (1.0 + uw * x[:, None])).sum(axis=1) - s[idx])
+
+    def hess(x, idx):
+        uw, w = u_w[idx], wmat[idx]
+        return (-k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2
+                - (w * (uw / (1.0 + uw * x[:, None])) ** 2).sum(axis=1))
+
+    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
+    return _budget_split(lambda lam: _root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)
+
+
+# ---- the trajectory step (conic, Clarabel) -------------------------------------------------
+class _QLayout:
+    """Variables of a Q step: scaled q (2N), ellipse radii r_a, r_b (N each), then extras."""
+
+    def __init__(self, n: int, n_extra: int) -> None:
+        self.n = n
+        self.q = 0
+        self.ra = 2 * n
+        self.rb = 3 * n
+        self.extra = 4 * n
+        self.size = 4 * n + n_extra
+
+
+def _q_constraints(d: _Data, prob: ConicProblem, lay: _QLayout) -> None:
+    """Mobility, end point and ellipse (MODEL.md section 1), in units of LENGTH_SCALE_M."""
+    n, L = d.n, LENGTH_SCALE_M
+    step = d.sc.step_m / L * (1.0 - STEP_MARGIN)
+    q0, qf = d.q0 / L, d.qf / L
+    idx = np.arange(n)
+    # |q[n] - q[n-1]| <= V delta, q[-1] = q0: rows (3n, 3n+1, 3n+2) = (step, dx, dy).
+    rows = np.concatenate([3 * idx + 1, 3 * idx + 2, 3 * idx[1:] + 1, 3 * idx[1:] + 2])
+    cols = np.concatenate([2 * idx, 2 * idx + 1, 2 * idx[1:] - 2, 2 * idx[1:] - 1])
+    vals = np.concatenate([-np.ones(2 * n), np.ones(2 * (n - 1))])
+    b = np.zeros(3 * n)
+    b[3 * idx] = step
+    b[1], b[2] = -q0[0], -q0[1]
+    prob.soc(n, 3, rows, cols, vals, b)
+    # q[N] = qf
+    prob.zero([0, 1], [2 * n - 2, 2 * n - 1], [1.0, 1.0], qf)
+    # |(q, H) - w_a| <= r_a, |(q, H) - w_b| <= r_b, r_a + r_b <= 2a.
+    h = d.h_m / L
+    for focus, off in ((d.alice / L, lay.ra), (d.bob / L, lay.rb)):
+        rows = np.concatenate([4 * idx, 4 * idx + 1, 4 * idx + 2])
+        cols = np.concatenate([off + idx, 2 * idx, 2 * idx + 1])
+        b = np.zeros(4 * n)
+        b[4 * idx + 1], b[4 * idx + 2], b[4 * idx + 3] = -focus[0], -focus[1], h
+        prob.soc(n, 4, rows, cols, -np.ones(3 * n), b)
+    two_a = (2 * d.sc.ellipse_a_m - ELLIPSE_MARGIN_M) / L
+    prob.nonneg(np.concatenate([idx, idx]), np.concatenate([lay.ra + idx, lay.rb + idx]),
+                np.ones(2 * n), np.full(n, two_a))
+
+
+def _bob_q_terms(d: _Data, q, pa, pu, st):
+    """Bob's concave minorant in q per slot: t_n + lin_n . q_n + const_n, with t_n <= ln z_n(q).
+
+    g(D) = ln((1+A)D + v) - ln(D + v) increases with D, and D_b >= its tangent D_lin (D is
+    convex in q); -ln(D + v) is convex, so its tangent bounds it below.
+    """
+    L = LENGTH_SCALE_M
+    qs = q / L
+    a_b = models.BOB_BOUND_FACTOR * d.c_ab * pa
+    v = pu * d.g0 / L ** 2
+    d0 = st["d_b"] / L ** 2
+    gb = 2.0 * (qs - d.bob / L)                       # gradient of D_lin in scaled q
+    z0 = (1.0 + a_b) * d0 + v
+    zg = ((1.0 + a_b) / z0)[:, None] * gb             # z(q) = z_c + zg . q, z(q0) = 1
+    z_c = 1.0 - np.einsum("ij,ij->i", zg, qs)
+    lin = -gb / (d0 + v)[:, None]
+    const = np.log(z0) - np.log(d0 + v) - np.einsum("ij,ij->i", lin, qs)
+    jam = v > 0
+    return {"zg": zg, "z_c": z_c, "lin": lin, "const": const, "jam": jam,
+            "flat": np.log1p(a_b)}                   # the value where v = 0 (no q dependence)
+
+
+def _eve_q_terms(d: _Data, pa, pu, st):
+    """Eve's minorant per (slot, point): h(D0) + kappa D0 - kappa D(q).
+
+    h(D) = ln(D + v) - ln((1+A)D + v) is convex and decreasing in D, so its tangent in D is
+    a lower bound, and -kappa D(q) is concave in q since D is convex.
+    """
+    L = LENGTH_SCALE_M
+    a_w = d.c_aw[None] * pa[:, None]
+    v = (pu * d.g0 / L ** 2)[:, None]
+    d0 = st["d_w"] / L ** 2
+    h0 = np.log(d0 + v) - np.log((1.0 + a_w) * d0 + v)
+    kappa = a_w * v / ((d0 + v) * ((1.0 + a_w) * d0 + v))
+    return {"kappa": kappa, "const": h0 + kappa * (d0 - (d.h_m / L) ** 2)}
+
+
+def _q_surrogate_all(d: _Data, q_new, bob, eve, act) -> np.ndarray:
+    """The per-point minorant sum_n (Bob_n + Eve_nw) over active slots at q_new (nats, /N)."""
+    L = LENGTH_SCALE_M
+    qs = q_new / L
+    z = bob["z_c"] + np.einsum("ij,ij->i", bob["zg"], qs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bob_val = np.where(bob["jam"], np.log(np.maximum(z, 1e-300)) + np.einsum("ij,ij->i", bob["lin"], qs)
+                           + bob["const"], bob["flat"])
+    dq = ((qs[:, None, :] - d.points[None] / L) ** 2).sum(axis=2)
+    eve_val = eve["const"] - eve["kappa"] * dq
+    return ((bob_val[:, None] + eve_val) * act).sum(axis=0) / d.n
+
+
+def _q_step(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
+    """One SCA step on Q; returns the new path or None (keep the current one)."""
+    st = d.state(q, pa, pu)
+    act = d.active(st, pa, pu)
+    L, n = LENGTH_SCALE_M, d.n
+    qs = q / L
+    bob = _bob_q_terms(d, q, pa, pu, st)
+    eve = _eve_q_terms(d, pa, pu, st)
+    if d.objective == "paper":
+        return _q_step_paper(d, q, pa, pu, rho)
+    if d.objective == "worst":
+        return _q_step_worst(d, q, pa, pu, rho, st, act, bob, eve)
+    wmat = d.weights[None] * act
+    k = wmat.sum(axis=1)
+    use = bob["jam"] & (k > 0)
+    slots = np.flatnonzero(use)
+    lay = _QLayout(n, len(slots))
+
+    def build() -> ConicProblem:
+        prob = ConicProblem(lay.size)
+        _q_constraints(d, prob, lay)
+        j = np.arange(len(slots))
+        t = lay.extra + j
+        rows = np.concatenate([3 * j, 3 * j + 2, 3 * j + 2])
+        cols = np.concatenate([t, 2 * slots, 2 * slots + 1])
+        vals = np.concatenate([-np.ones(len(slots)), -bob["zg"][slots, 0], -bob["zg"][slots, 1]])
+        b = np.zeros(3 * len(slots))
+        b[3 * j + 1] = 1.0
+        b[3 * j + 2] = bob["z_c"][slots]
+        prob.exp(len(slots), rows, cols, vals, b)
+        # minimize -(sum_n k_n (t_n + lin_n q_n) - sum_w W kappa |q_n - w|^2) + rho/2 |q - q0|^2
+        prob.c[t] = -k[slots]
+        cq = -(k[:, None] * bob["lin"]) * use[:, None]
+        kk = (wmat * eve["kappa"]).sum(axis=1)
+        beta = (wmat * eve["kappa"]) @ (d.points / L)
+        cq += -2.0 * beta
+        cq += -rho * qs
+        prob.c[: 2 * n] = cq.ravel()
+        prob.p_diag[: 2 * n] = np.repeat(2.0 * kk + rho, 2)
+        return prob
+
+    def accept(x: np.ndarray) -> bool:
+        return _feasible_path(d, x[: 2 * n].reshape(n, 2) * L)
+
+    x, statuses = solve_with_retries(build, accept)
+    _STATUS_LOG.extend(statuses)
+    if x is None:
+        return None
+    q_new = x[: 2 * n].reshape(n, 2) * L
+    q_new[-1] = d.qf
+    return q_new
+
+
+_STATUS_LOG: list[str] = []
+
+
+def _feasible_path(d: _Data, q_new: np.ndarray) -> bool:
+    q = q_new.copy()
+    q[-1] = d.qf
+    rep = check_constraints(d.sc, q, np.zeros(d.n), np.zeros(d.n))
+    return rep.ok
+
+
+def _q_step_paper(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
+    """Paper model: R depends on q only through D_b, increasingly. Ascend the tangent of the
+    true objective in D_lin within the feasible set (a conic step), then backtrack on the
+    segment to the current point (feasible by convexity) until the true objective rises."""
+    L, n = LENGTH_SCALE_M, d.n
+    d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
+    u_b = d.g0 / d_b
+    h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
+    # dR/dD_b = dR/dh_b * dh_b/dD_b, dh_b/dD_b = c_ab P_u u_b / (D_b (P_u u_b + 1)^2)
+    dr_dd = models.paper_rate_dhb(h_b, pa, d.sc.eve_mean_gain) * d.c_ab * pu * u_b / (
+        d_b * (pu * u_b + 1.0) ** 2) * L ** 2
+    if not np.any(dr_dd > 0):
+        return None  # the objective does not depend on the path (P_u = 0): keep it
+    qs = q / L
+    gb = 2.0 * (qs - d.bob / L)
+    lay = _QLayout(n, 0)
+
+    def build() -> ConicProblem:
+        prob = ConicProblem(lay.size)
+        _q_constraints(d, prob, lay)
+        prob.c[: 2 * n] = (-(dr_dd[:, None] * gb) - rho * qs).ravel()
+        prob.p_diag[: 2 * n] = rho
+        return prob
+
+    x, _ = solve_with_retries(build, lambda x: _feasible_path(d, x[: 2 * n].reshape(n, 2) * L))
+    if x is None:
+        return None
+    cand = x[: 2 * n].reshape(n, 2) * L
+    f0 = d.objective_value(q, pa, pu)
+    for frac in 0.5 ** np.arange(0, 20):
+        qt = q + frac * (cand - q)
+        qt[-1] = d.qf
+        if d.objective_value(qt, pa, pu) > f0:
+            return qt
+    return None
+
+
+# ---- Algorithm 1 ------------------------------------------------------------------------------
+def initial_point(d: _Data, init: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Feasible starts: `straight` (MODEL.md section 6) or `hover:X,Y` (fly there, hover,
+    fly on in time); both with average powers."""
+    sc = d.sc
+    pa, pu = baselines.constant_powers(sc)
+    if init == "straight":
+        return baselines.straight_path(sc), pa, pu
+    if init.startswith("hover:"):
+        x, y = (float(v) for v in init.split(":", 1)[1].split(","))
+        q = baselines.hover_path(sc, _inside_ellipse(d, np.array([x, y])))
+        return q, pa, pu
+    raise ValueError(f"init: must be 'straight' or 'hover:X,Y', got {init!r}")
+
+
+def _inside_ellipse(d: _Data, p: np.ndarray) -> np.ndarray:
+    """Pull a hover point toward the ellipse centre until the UAV may hover there."""
+    c = 0.5 * (d.alice + d.bob)
+    h2 = d.h_m ** 2
+    lim = 2 * d.sc.ellipse_a_m - 1e-3
+
+    def inside(x):
+        return np.sqrt(np.sum((x - d.alice) ** 2) + h2) + np.sqrt(np.sum((x - d.bob) ** 2) + h2) <= lim
+
+    if inside(p):
+        return p
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if inside(c + mid * (p - c)) else (lo, mid)
+    return c + lo * (p - c)
+
+
+def default_inits(d: _Data) -> list[str]:
+    """Several feasible starts (the start decides a lot; MODEL.md section 6)."""
+    if d.objective == "known":
+        e = d.points[0]
+        return [f"hover:{e[0]:.6g},{e[1]:.6g}", "straight"]
+    if d.objective == "paper":
+        return ["straight"]
+    a, b = d.alice, d.bob
+    away = a - 60.0 * (b - a) / max(np.linalg.norm(b - a), 1e-9)
+    return ["straight", f"hover:{a[0]:.6g},{a[1]:.6g}", f"hover:{away[0]:.6g},{away[1]:.6g}"]
+
+
+def _ascent(d: _Data, init: str, progress: ProgressFn | None, should_stop, label: str
+            ) -> dict[str, Any]:
+    q, pa, pu = initial_point(d, init)
+    f = d.objective_value(q, pa, pu)
+    history = [f]
+    times: dict[str, list[float]] = {"source_power": [], "jam_power": [], "trajectory": []}
+    converged, message, it = False, "", 0
+    sc = d.sc
+    rho = 1e-5
+    for it in range(1, sc.max_iterations + 1):
+        if should_stop is not None and should_stop():
+            message = "stopped on request"
+            break
+        step_t: dict[str, float] = {}
+        for name, step in (("source_power", "pa"), ("jam_power", "pu"), ("trajectory", "q")):
+            t0 = time.perf_counter()
+            if step == "pa":
+                cand = (q, _pa_step(d, q, pa, pu) if d.objective != "worst" else _pa_step_worst(d, q, pa, pu), pu)
+            elif step == "pu":
+                cand = (q, pa, _pu_step(d, q, pa, pu) if d.objective != "worst" else _pu_step_worst(d, q, pa, pu))
+            else:
+                qn = _q_step(d, q, pa, pu, rho)
+                cand = None if qn is None else (qn, pa, pu)
+            if cand is not None:
+                fc = d.objective_value(*cand)
+                # Each step maximizes a minorant that is tight at the current point, so the
+                # true objective cannot fall; if round-off says otherwise, keep the iterate.
+                if fc >= f - MONOTONE_TOL * max(1.0, abs(f)):
+                    q, pa, pu = cand
+                    f = max(fc, f) if fc >= f else fc
+            dt = time.perf_counter() - t0
+            times[name].append(dt)
+            step_t[name] = dt
+        prev = history[-1]
+        history.append(f)
+        rel = abs(f - prev) / max(abs(f), 1e-300) if f != 0 else (0.0 if prev == 0 else math.inf)
+        if progress is not None:
+            progress(IterationInfo(it, f, rel, step_t))
+        if rel < sc.rel_tol:
+            converged = True
+            message = f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
+            break
+    else:
+        message = f"reached max_iterations = {sc.max_iterations}"
+    return {"q": q, "pa": pa, "pu": pu, "f": f, "history": history, "times": times,
+            "converged": converged, "message": message, "nit": it, "init": init}
+
+
+def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str | list[str] | None = None,
+          progress: ProgressFn | None = None, should_stop: Callable[[], bool] | None = None
+          ) -> SolveResult:
+    """Run Algorithm 1 from one or several feasible starts and keep the best plan.
+
+    The returned plan satisfies every constraint (checked); `history` holds the true
+    objective after each iteration of the best start and never decreases.
+    """
+    t0 = time.perf_counter()
+    d = _Data(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
+    inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
+    runs = []
+    for i, ini in enumerate(inits):
+        if should_stop is not None and should_stop():
+            break
+        runs.append(_ascent(d, ini, progress, should_stop, f"start {i + 1}/{len(inits)}"))
+    if not runs:
+        raise RuntimeError("solve was stopped before it started")
+    best = max(runs, key=lambda r: r["f"])
+    plan = Plan(sc, objective, best["q"], best["pa"], best["pu"],
+                history=[{"iteration": i, "objective_bps_hz": v} for i, v in enumerate(best["history"])],
+                converged=best["converged"], iterations=best["nit"])
+    from .planfile import require_feasible
+    require_feasible(plan)
+    solve_s = time.perf_counter() - t0
+    plan.solve_s = solve_s
+    plan.metrics = {"objective_bps_hz": best["f"]}
+    plan.extra = {
+        "solver": {"version": VERSION, "init": best["init"], "point_set": d.point_set,
+                   "starts": [{"init": r["init"], "objective_bps_hz": r["f"], "iterations": r["nit"],
+                               "converged": r["converged"]} for r in runs],
+                   "step_times_s": {k: float(np.sum(v)) for k, v in best["times"].items()}},
+    }
+    if eve_xy_m is not None:
+        e = np.asarray(eve_xy_m, float)
+        plan.extra["eve_m"] = [float(e[0]), float(e[1]), 0.0]
+    return SolveResult(plan=plan, fun=best["f"], nit=best["nit"], success=True,
+                       converged=best["converged"], message=best["message"],
+                       history=best["history"], step_times_s=best["times"], solve_s=solve_s,
+                       info={"starts": plan.extra["solver"]["starts"]})
+
+
+def _pa_step_worst(d, q, pa, pu):
+    raise NotImplementedError
+
+
+def _pu_step_worst(d, q, pa, pu):
+    raise NotImplementedError
+
+
+def _q_step_worst(*a):
+    raise NotImplementedError
