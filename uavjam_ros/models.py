@@ -167,3 +167,26 @@ def paper_rate_dp(h_b, p_a_w, y_e) -> np.ndarray:
         res[big] = Fb * hbb / (1.0 + hbb * pb) - bracket / pb
     out[pos] = np.maximum(res, 0.0) / LN2
     return out
+
+
+def max_jam_ratio(dist_bob_eve_m, altitude_m) -> np.ndarray:
+    """max over UAV ground positions q of D_b / D_w = (|q-b|^2 + H^2) / (|q-w|^2 + H^2).
+
+    The jamming Eve receives relative to Bob's can grow by at most this factor, wherever the
+    UAV flies (the maximum over the whole plane, so it also bounds the ellipse):
+    (d^2 + 2H^2 + d sqrt(d^2 + 4H^2)) / (2H^2), d = |b - w|.
+    """
+    d = np.asarray(dist_bob_eve_m, float)
+    h2 = float(altitude_m) ** 2
+    return (d * d + 2 * h2 + d * np.sqrt(d * d + 4 * h2)) / (2 * h2)
+
+
+def secrecy_impossible(c_aw, c_ab, dist_bob_eve_m, altitude_m) -> np.ndarray:
+    """True where no plan gives Eve at w a positive secrecy rate in any slot.
+
+    SINR_e / SINR_b = (c_aw / (e^-gamma c_ab)) (1 + J_b) / (1 + J_w) and
+    (1 + J_w) / (1 + J_b) < max_jam_ratio, so an advantage c_aw / (e^-gamma c_ab) at least
+    that large can never be overcome.
+    """
+    adv = np.asarray(c_aw, float) / (BOB_BOUND_FACTOR * c_ab)
+    return adv >= max_jam_ratio(dist_bob_eve_m, altitude_m)

@@ -72,6 +72,8 @@ ELLIPSE_MARGIN_M = 1e-5
 #: A block step may not lower the true objective by more than this (solver round-off).
 MONOTONE_TOL = 1e-12
 VERSION = "bca-sca/1"
+#: The worst objective's phase 1 (see _Data.clip) gives up after this many iterations.
+PHASE1_MAX_ITERATIONS = 40
 
 
 class _Data:
@@ -100,8 +102,27 @@ class _Data:
             geo = RegionGeometry.of(sc)
             self.points = np.asarray(geo.optimization_sample(sc.opt_sample_points))
             self.point_set = f"stratified optimization sample ({len(self.points)} points)"
-        self.weights = np.full(len(self.points), 1.0 / len(self.points))
         self.c_aw = models.ground_gain(np.linalg.norm(self.points - self.alice, axis=1), self.g0, psi)
+        impossible = models.secrecy_impossible(self.c_aw, self.c_ab,
+                                               np.linalg.norm(self.points - self.bob, axis=1), self.h_m)
+        #: Points where no plan can give positive secrecy (models.secrecy_impossible).
+        self.n_impossible = int(impossible.sum())
+        self.n_sample = len(self.points)
+        if objective == "worst" and self.n_impossible:
+            # min over E is then 0 for every plan: every plan is optimal, and we break the
+            # tie by the worst case over the points that can be protected.
+            keep = ~impossible
+            if not np.any(keep):
+                raise ValueError("worst: no point of Eve's region can be given positive secrecy "
+                                 "by any plan in this scenario")
+            self.points, self.c_aw = self.points[keep], self.c_aw[keep]
+            self.point_set += (f", of which {self.n_impossible} can never have positive secrecy "
+                               f"(kept out: the optimized worst case is over the other {keep.sum()})")
+        self.weights = np.full(len(self.points), 1.0 / len(self.points))
+        #: False in the worst objective's first phase, which maximizes the min of the
+        #: unclipped averages (1/N) sum_n (R_b - R_e) -- a lower bound of min S -- because
+        #: max(0, .) is flat wherever a point has no secure slot yet.
+        self.clip = True
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
         self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
 
@@ -119,10 +140,27 @@ class _Data:
             d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
             h_b = models.paper_bob_gain(pu, d_b, self.c_ab, self.g0)
             return float(models.paper_rate_bits(h_b, pa, self.sc.eve_mean_gain).mean())
-        s_w = np.maximum(0.0, self.state(q, pa, pu)["f"]).mean(axis=0) / models.LN2
+        f = self.state(q, pa, pu)["f"]
+        if self.clip:
+            s_w = np.maximum(0.0, f).mean(axis=0) / models.LN2
+        else:
+            s_w = np.where(self._phase1_active(f), f, 0.0).sum(axis=0) / (self.n * models.LN2)
         if self.objective == "worst":
             return float(s_w.min())
         return float(self.weights @ s_w)
+
+    def _phase1_active(self, f: np.ndarray) -> np.ndarray:
+        """Phase 1 of `worst`: a point with no secure slot takes its best N/20 slots, whose
+        sum of R_b - R_e (a lower bound of its S) the step then pushes up."""
+        act = f > 0
+        dead = ~act.any(axis=0)
+        if np.any(dead):
+            k = max(1, self.n // 20)
+            top = np.argpartition(-f[:, dead], k - 1, axis=0)[:k]
+            sub = np.zeros((self.n, int(dead.sum())), bool)
+            np.put_along_axis(sub, top, True, axis=0)
+            act[:, dead] = sub
+        return act
 
     def active(self, st, pa, pu) -> np.ndarray:
         """Per (slot, point): use f (not 0) as the minorant of max(0, f).
@@ -131,6 +169,8 @@ class _Data:
         power favours Bob (dR_b/dP_a > dR_e/dP_a), so idle slots can come back to life.
         """
         f = st["f"]
+        if not self.clip:
+            return self._phase1_active(f)
         act = f > 0
         idle = pa <= 0
         if np.any(idle):
@@ -530,6 +570,8 @@ def default_inits(d: _Data) -> list[str]:
     if d.objective == "paper":
         return ["straight"]
     a, b = d.alice, d.bob
+    if d.objective == "worst":
+        return [f"hover:{a[0]:.6g},{a[1]:.6g}", "straight"]
     away = a - 60.0 * (b - a) / max(np.linalg.norm(b - a), 1e-9)
     return ["straight", f"hover:{a[0]:.6g},{a[1]:.6g}", f"hover:{away[0]:.6g},{away[1]:.6g}"]
 
@@ -537,12 +579,18 @@ def default_inits(d: _Data) -> list[str]:
 def _ascent(d: _Data, init: str, progress: ProgressFn | None, should_stop, label: str
             ) -> dict[str, Any]:
     q, pa, pu = initial_point(d, init)
+    d.clip = True
+    f_true = d.objective_value(q, pa, pu)
+    history = [f_true]
+    phase1 = d.objective == "worst" and f_true <= 0.0
+    if phase1:
+        d.clip = False
     f = d.objective_value(q, pa, pu)
-    history = [f]
     times: dict[str, list[float]] = {"source_power": [], "jam_power": [], "trajectory": []}
     converged, message, it = False, "", 0
     sc = d.sc
     rho = 1e-5
+    f_prev = f
     for it in range(1, sc.max_iterations + 1):
         if should_stop is not None and should_stop():
             message = "stopped on request"
@@ -550,13 +598,17 @@ def _ascent(d: _Data, init: str, progress: ProgressFn | None, should_stop, label
         step_t: dict[str, float] = {}
         for name, step in (("source_power", "pa"), ("jam_power", "pu"), ("trajectory", "q")):
             t0 = time.perf_counter()
-            if step == "pa":
+            if step == "pa" and phase1:
+                cand = None  # phase 1 keeps Alice on: with P_a = 0 every proxy is 0, a dead end
+            elif step == "pa":
                 cand = (q, _pa_step(d, q, pa, pu) if d.objective != "worst" else _pa_step_worst(d, q, pa, pu), pu)
             elif step == "pu":
                 cand = (q, pa, _pu_step(d, q, pa, pu) if d.objective != "worst" else _pu_step_worst(d, q, pa, pu))
             else:
                 qn = _q_step(d, q, pa, pu, rho)
                 cand = None if qn is None else (qn, pa, pu)
+            if cand is not None and cand[2] is None or cand is not None and cand[1] is None:
+                cand = None
             if cand is not None:
                 fc = d.objective_value(*cand)
                 # Each step maximizes a minorant that is tight at the current point, so the
@@ -567,17 +619,31 @@ def _ascent(d: _Data, init: str, progress: ProgressFn | None, should_stop, label
             dt = time.perf_counter() - t0
             times[name].append(dt)
             step_t[name] = dt
+        if phase1:
+            d.clip = True
+            f_true = d.objective_value(q, pa, pu)
+            proxy_rel = abs(f - f_prev) / max(abs(f), 1e-300)
+            if f_true > 0.0 or proxy_rel < sc.rel_tol or it >= PHASE1_MAX_ITERATIONS:
+                phase1 = False  # secure everywhere protectable (or stuck): climb the true min
+                f = f_true
+            else:
+                d.clip = False
+        else:
+            f_true = f
         prev = history[-1]
-        history.append(f)
-        rel = abs(f - prev) / max(abs(f), 1e-300) if f != 0 else (0.0 if prev == 0 else math.inf)
+        history.append(f_true)
+        rel = abs(f_true - prev) / max(abs(f_true), 1e-300) if f_true != 0 else (0.0 if prev == 0 else math.inf)
         if progress is not None:
-            progress(IterationInfo(it, f, rel, step_t))
-        if rel < sc.rel_tol:
+            progress(IterationInfo(it, f_true, rel, step_t))
+        if rel < sc.rel_tol and not phase1:
             converged = True
             message = f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
             break
+        f_prev = f
     else:
         message = f"reached max_iterations = {sc.max_iterations}"
+    d.clip = True
+    f = d.objective_value(q, pa, pu)
     return {"q": q, "pa": pa, "pu": pu, "f": f, "history": history, "times": times,
             "converged": converged, "message": message, "nit": it, "init": init}
 
@@ -624,13 +690,229 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
                        info={"starts": plan.extra["solver"]["starts"]})
 
 
-def _pa_step_worst(d, q, pa, pu):
-    raise NotImplementedError
+# ---- the worst-case objective: an epigraph over Eve points, grown by cutting planes ------
+#: Eve points in the first round and added per round; only a few are ever active.
+CUT_START, CUT_ADD, CUT_ROUNDS = 8, 8, 25
 
 
-def _pu_step_worst(d, q, pa, pu):
-    raise NotImplementedError
+def _cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[np.ndarray], Any],
+                   start_scores: np.ndarray) -> Any:
+    """max_x min_w surr_w(x) with constraints for a growing set of points W.
+
+    `solve_for(W)` returns (x, tau) maximizing min over W, or None; `surr_all(x)` gives every
+    point's minorant. Stops when no point outside W lies below tau (1e-9 relative).
+    """
+    m = len(start_scores)
+    work = list(np.argsort(start_scores, kind="stable")[: min(CUT_START, m)])
+    best = None
+    for _ in range(CUT_ROUNDS):
+        out = solve_for(np.array(work))
+        if out is None:
+            break
+        x, tau = out
+        vals = surr_all(x)
+        best = x
+        viol = np.flatnonzero(vals < tau - 1e-9 * max(1.0, abs(tau)))
+        viol = viol[~np.isin(viol, work)]
+        if viol.size == 0:
+            break
+        work.extend(viol[np.argsort(vals[viol], kind="stable")][:CUT_ADD].tolist())
+    return best
 
 
-def _q_step_worst(*a):
-    raise NotImplementedError
+def _worst_scores(d: _Data, st) -> np.ndarray:
+    return np.maximum(0.0, st["f"]).mean(axis=0)
+
+
+def _pa_step_worst(d: _Data, q, pa, pu) -> np.ndarray:
+    st = d.state(q, pa, pu)
+    act = d.active(st, pa, pu)
+    n = d.n
+    alpha = models.BOB_BOUND_FACTOR * d.c_ab / (pu * d.g0 / st["d_b"] + 1.0)
+    beta = d.c_aw[None] / (pu[:, None] * d.g0 / st["d_w"] + 1.0)
+    bhat = beta / (1.0 + beta * pa[:, None])
+    eve0 = np.log1p(beta * pa[:, None]) - bhat * pa[:, None]   # tangent: eve0 + bhat P
+
+    def surr_all(p):
+        return ((np.log1p(alpha * p)[:, None] - eve0 - bhat * p[:, None]) * act).sum(axis=0) / n
+
+    def solve_for(work):
+        a_w = act[:, work]
+        slots = np.flatnonzero(a_w.any(axis=1))
+        ns, nw = len(slots), len(work)
+        iy, itau = n, n + ns           # variables: P (n), y (ns), tau
+        prob = ConicProblem(n + ns + 1)
+        j = np.arange(ns)
+        prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, slots]),
+                 np.concatenate([-np.ones(ns), -alpha[slots]]),
+                 np.tile([0.0, 1.0, 1.0], ns))
+        idx = np.arange(n)
+        prob.nonneg(np.concatenate([idx, n + idx, np.full(n, 2 * n)]),
+                    np.concatenate([idx, idx, idx]),
+                    np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
+                    np.concatenate([np.zeros(n), np.full(n, d.pa_max), [n * d.pa_avg]]))
+        pos = {s_: k for k, s_ in enumerate(slots)}
+        rows, cols, vals, rhs = [], [], [], []
+        for r, w in enumerate(work):
+            sl = np.flatnonzero(act[:, w])
+            rows += [r] * (1 + 2 * len(sl))
+            cols += [itau] + [iy + pos[s_] for s_ in sl] + sl.tolist()
+            vals += [float(n)] + [-1.0] * len(sl) + bhat[sl, w].tolist()
+            rhs.append(float(-eve0[sl, w].sum()))
+        prob.nonneg(rows, cols, vals, rhs)
+        prob.c[itau] = -1.0
+        rho = 1e-9
+        prob.p_diag[:n] = rho
+        prob.c[:n] = -rho * pa
+        try:
+            sol = prob.solve()
+        except Exception:
+            return None
+        p = np.clip(sol.x[:n], 0.0, d.pa_max)
+        if p.sum() > n * d.pa_avg:
+            p *= n * d.pa_avg / p.sum()
+        return p, float(sol.x[itau])
+
+    return _cutting_plane(surr_all, solve_for, _worst_scores(d, st))
+
+
+def _pu_step_worst(d: _Data, q, pa, pu) -> np.ndarray:
+    st = d.state(q, pa, pu)
+    act = d.active(st, pa, pu)
+    n = d.n
+    scale = d.pu_max
+    ub = d.g0 / st["d_b"] * scale                     # per unit of scaled power
+    uw = d.g0 / st["d_w"] * scale
+    x0 = pu / scale
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    zb0 = a_b + ub * x0
+    ze0 = 1.0 + uw * x0[:, None]
+    # affine part per (n, w): const + slope * x
+    slope = -ub[:, None] / (1.0 + ub * x0)[:, None] - uw / (a_w + uw * x0[:, None])
+    const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(ub * x0)[:, None]
+             - np.log(a_w + uw * x0[:, None]) - slope * x0[:, None])
+
+    def surr_all(x):
+        val = (np.log((a_b + ub * x) / zb0)[:, None] + np.log((1.0 + uw * x[:, None]) / ze0)
+               + const + slope * x[:, None])
+        return (val * act).sum(axis=0) / n
+
+    def solve_for(work):
+        a_w_ = act[:, work]
+        slots = np.flatnonzero(a_w_.any(axis=1))
+        ns = len(slots)
+        pairs = [(s_, r) for r, w in enumerate(work) for s_ in np.flatnonzero(act[:, w])]
+        npairs = len(pairs)
+        iy, ie, itau = n, n + ns, n + ns + npairs
+        prob = ConicProblem(itau + 1)
+        j = np.arange(ns)
+        prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, slots]),
+                 np.concatenate([-np.ones(ns), -ub[slots] / zb0[slots]]),
+                 np.column_stack([np.zeros(ns), np.ones(ns), a_b[slots] / zb0[slots]]).ravel())
+        if npairs:
+            ps = np.array([p_[0] for p_ in pairs])
+            pw = np.array([work[p_[1]] for p_ in pairs])
+            k = np.arange(npairs)
+            prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, ps]),
+                     np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
+                     np.column_stack([np.zeros(npairs), np.ones(npairs), 1.0 / ze0[ps, pw]]).ravel())
+        idx = np.arange(n)
+        prob.nonneg(np.concatenate([idx, n + idx, np.full(n, 2 * n)]),
+                    np.concatenate([idx, idx, idx]),
+                    np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
+                    np.concatenate([np.zeros(n), np.ones(n), [n * d.pu_avg / scale]]))
+        pos = {s_: k for k, s_ in enumerate(slots)}
+        rows, cols, vals, rhs = [], [], [], []
+        kpair = 0
+        for r, w in enumerate(work):
+            sl = np.flatnonzero(act[:, w])
+            m = len(sl)
+            rows += [r] * (1 + 3 * m)
+            cols += ([itau] + [iy + pos[s_] for s_ in sl] + list(range(ie + kpair, ie + kpair + m))
+                     + sl.tolist())
+            vals += [float(n)] + [-1.0] * m + [-1.0] * m + (-slope[sl, w]).tolist()
+            rhs.append(float(const[sl, w].sum()))
+            kpair += m
+        prob.nonneg(rows, cols, vals, rhs)
+        prob.c[itau] = -1.0
+        rho = 1e-9
+        prob.p_diag[:n] = rho
+        prob.c[:n] = -rho * x0
+        try:
+            sol = prob.solve()
+        except Exception:
+            return None
+        x = np.clip(sol.x[:n], 0.0, 1.0)
+        if x.sum() > n * d.pu_avg / scale:
+            x *= (n * d.pu_avg / scale) / x.sum()
+        return x, float(sol.x[itau])
+
+    x = _cutting_plane(surr_all, solve_for, _worst_scores(d, st))
+    return None if x is None else x * scale
+
+
+def _q_step_worst(d: _Data, q, pa, pu, rho, st, act, bob, eve) -> np.ndarray | None:
+    L, n = LENGTH_SCALE_M, d.n
+    qs0 = q / L
+    jam = bob["jam"]
+    kappa = eve["kappa"]
+    pts = d.points / L
+
+    def surr_all(qn):
+        return _q_surrogate_all(d, qn, bob, eve, act)
+
+    def solve_for(work):
+        slots = np.flatnonzero(act[:, work].any(axis=1) & jam)
+        ns, nw = len(slots), len(work)
+        lay = _QLayout(n, ns + 1 + nw)
+        it, itau, isw = lay.extra, lay.extra + ns, lay.extra + ns + 1
+        prob = ConicProblem(lay.size)
+        _q_constraints(d, prob, lay)
+        j = np.arange(ns)
+        rows = np.concatenate([3 * j, 3 * j + 2, 3 * j + 2])
+        cols = np.concatenate([it + j, 2 * slots, 2 * slots + 1])
+        vals = np.concatenate([-np.ones(ns), -bob["zg"][slots, 0], -bob["zg"][slots, 1]])
+        b = np.zeros(3 * ns)
+        b[3 * j + 1] = 1.0
+        b[3 * j + 2] = bob["z_c"][slots]
+        prob.exp(ns, rows, cols, vals, b)
+        pos = {s_: k for k, s_ in enumerate(slots)}
+        rows, cols, vals, rhs = [], [], [], []
+        for r, w in enumerate(work):
+            sl = np.flatnonzero(act[:, w])
+            sj = sl[jam[sl]]
+            rows += [r] * (2 + 3 * len(sj))
+            cols += [itau, isw + r] + [it + pos[s_] for s_ in sj] + (2 * sj).tolist() + (2 * sj + 1).tolist()
+            vals += ([float(n), 1.0] + [-1.0] * len(sj) + (-bob["lin"][sj, 0]).tolist()
+                     + (-bob["lin"][sj, 1]).tolist())
+            bob_c = np.where(jam[sl], bob["const"][sl], bob["flat"][sl]).sum()
+            rhs.append(float(bob_c + eve["const"][sl, w].sum()))
+        prob.nonneg(rows, cols, vals, rhs)
+        # s_w >= sum_n kappa |q_n - w|^2  as  ||(2 sqrt(kappa)(q - w), s - 1)|| <= s + 1
+        for r, w in enumerate(work):
+            sl = np.flatnonzero(act[:, w] & (kappa[:, w] > 0))
+            m = len(sl)
+            sq = 2.0 * np.sqrt(kappa[sl, w])
+            rws = np.concatenate([[0, 1], 2 + 2 * np.arange(m), 3 + 2 * np.arange(m)])
+            cls = np.concatenate([[isw + r, isw + r], 2 * sl, 2 * sl + 1])
+            vls = np.concatenate([[-1.0, -1.0], -sq, -sq])
+            bb = np.zeros(2 + 2 * m)
+            bb[0], bb[1] = 1.0, -1.0
+            bb[2::2] = -sq * pts[w, 0]
+            bb[3::2] = -sq * pts[w, 1]
+            prob.soc(1, 2 + 2 * m, rws, cls, vls, bb)
+        prob.c[itau] = -1.0
+        prob.c[: 2 * n] = -rho * qs0.ravel()
+        prob.p_diag[: 2 * n] = rho
+        try:
+            sol = prob.solve()
+        except Exception:
+            return None
+        qn = sol.x[: 2 * n].reshape(n, 2) * L
+        qn[-1] = d.qf
+        if not _feasible_path(d, qn):
+            return None
+        return qn, float(sol.x[itau])
+
+    return _cutting_plane(surr_all, solve_for, _worst_scores(d, st))
