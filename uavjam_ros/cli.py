@@ -1,5 +1,7 @@
-"""`uavjam`: the command-line tool. Each subcommand lives in its own module under
-`uavjam_ros.commands` and exposes `register(subparsers)`; this file only dispatches.
+"""uavjam: plan, evaluate, export, upload and sweep UAV jamming missions, without ROS.
+
+Each subcommand lives in its own module under `uavjam_ros.commands` and exposes
+`register(parser)`; this file only dispatches.
 
 Exit status: 0 success, 1 a run that failed (solver, upload), 2 bad input (one line, no
 traceback), 130 interrupted.

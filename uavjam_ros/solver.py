@@ -28,6 +28,7 @@ class IterationInfo:
     objective_bps_hz: float
     rel_change: float
     step_times_s: dict[str, float]
+    start: str = ""
 
 
 @dataclass
@@ -576,9 +577,13 @@ def default_inits(d: _Data) -> list[str]:
     return ["straight", f"hover:{a[0]:.6g},{a[1]:.6g}", f"hover:{away[0]:.6g},{away[1]:.6g}"]
 
 
-def _ascent(d: _Data, init: str, progress: ProgressFn | None, should_stop, label: str
+def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_stop, label: str
             ) -> dict[str, Any]:
-    q, pa, pu = initial_point(d, init)
+    if isinstance(init, tuple):
+        init_name, (q, pa, pu) = init[0], init[1]
+        init = init_name
+    else:
+        q, pa, pu = initial_point(d, init)
     d.clip = True
     f_true = d.objective_value(q, pa, pu)
     history = [f_true]
@@ -634,7 +639,7 @@ def _ascent(d: _Data, init: str, progress: ProgressFn | None, should_stop, label
         history.append(f_true)
         rel = abs(f_true - prev) / max(abs(f_true), 1e-300) if f_true != 0 else (0.0 if prev == 0 else math.inf)
         if progress is not None:
-            progress(IterationInfo(it, f_true, rel, step_t))
+            progress(IterationInfo(it, f_true, rel, step_t, label))
         if rel < sc.rel_tol and not phase1:
             converged = True
             message = f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
@@ -658,15 +663,18 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
     """
     t0 = time.perf_counter()
     d = _Data(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
-    inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
-    runs = []
-    for i, ini in enumerate(inits):
-        if should_stop is not None and should_stop():
-            break
-        runs.append(_ascent(d, ini, progress, should_stop, f"start {i + 1}/{len(inits)}"))
+    if objective == "worst":
+        runs = _solve_worst(sc, d, init, progress, should_stop)
+    else:
+        inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
+        runs = []
+        for i, ini in enumerate(inits):
+            if should_stop is not None and should_stop():
+                break
+            runs.append(_ascent(d, ini, progress, should_stop, f"start {i + 1}/{len(inits)} ({ini})"))
     if not runs:
         raise RuntimeError("solve was stopped before it started")
-    best = max(runs, key=lambda r: r["f"])
+    best = max(runs, key=lambda r: (r["f"], r.get("tiebreak", 0.0)))
     plan = Plan(sc, objective, best["q"], best["pa"], best["pu"],
                 history=[{"iteration": i, "objective_bps_hz": v} for i, v in enumerate(best["history"])],
                 converged=best["converged"], iterations=best["nit"])
@@ -722,6 +730,25 @@ def _cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[n
 
 def _worst_scores(d: _Data, st) -> np.ndarray:
     return np.maximum(0.0, st["f"]).mean(axis=0)
+
+
+def _solve_worst(sc: Scenario, d: _Data, init, progress, should_stop) -> list[dict[str, Any]]:
+    """Lexicographic: maximize the worst case; among plans with the same worst case (often
+    all 0), prefer the larger expected secrecy. So start from the `expected` optimum and
+    climb the worst case from there; if it stays at 0, the expected optimum is the answer."""
+    exp = solve(sc, "expected", init=init, progress=progress, should_stop=should_stop)
+    p = exp.plan
+    de = _Data(sc, "expected", None)
+    start = (f"expected optimum ({exp.plan.extra['solver']['init']})",
+             (p.q_xy_m.copy(), p.source_power_w.copy(), p.jam_power_w.copy()))
+    f_exp = d.objective_value(*start[1])
+    run = _ascent(d, start, progress, should_stop, "worst case from the expected optimum")
+    run["tiebreak"] = de.objective_value(run["q"], run["pa"], run["pu"])
+    keep = {"q": start[1][0], "pa": start[1][1], "pu": start[1][2], "f": f_exp,
+            "history": [f_exp], "times": run["times"], "converged": True, "nit": 0,
+            "init": start[0], "tiebreak": exp.fun,
+            "message": "the worst case did not rise above the expected optimum's; kept that plan"}
+    return [run, keep]
 
 
 def _pa_step_worst(d: _Data, q, pa, pu) -> np.ndarray:

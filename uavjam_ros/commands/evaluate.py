@@ -1,0 +1,59 @@
+"""`uavjam evaluate PLAN.json`: the metrics of any uavjam.plan/1 file, as a table or JSON."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("plan", help="a uavjam.plan/1 file (ours or anyone's)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--no-exact", action="store_true", help="skip the exact ergodic rates (faster)")
+    p.set_defaults(func=run)
+
+
+def format_table(plan, m: dict) -> str:
+    from ..planfile import check_constraints
+
+    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    ev = m["evaluation_set"]
+    rows = [
+        ("objective (as optimized)", plan.objective),
+        ("slots", f"{plan.n_slots} x {plan.slot_s:g} s = {plan.n_slots * plan.slot_s:g} s"),
+        ("constraints", str(rep)),
+        ("", ""),
+        (f"secrecy over Eve's region ({ev['points']} grid points, {ev['spacing_m']:g} m)", ""),
+        ("  expected (mean over region)", f"{m['expected_bps_hz']:.6f} bps/Hz"),
+        ("  worst (min over region)", f"{m['worst_bps_hz']:.6f} bps/Hz"),
+        ("  share of region with secrecy > 0", f"{100 * m['positive_share']:.1f} %"),
+        ("  Bob's mean rate", f"{m['bob_rate_mean_bps_hz']:.6f} bps/Hz"),
+    ]
+    if m.get("objective_bps_hz") is not None:
+        rows.insert(1, ("objective value (optimizer's point set)", f"{m['objective_bps_hz']:.6f} bps/Hz"))
+    for c in m["at_candidates"]:
+        e = c["eve_m"]
+        rows.append((f"  Eve at ({e[0]:g}, {e[1]:g})", f"{c['secrecy_bps_hz']:.6f} bps/Hz"))
+    rows.append(("paper model (section 5), mean R_paper", f"{m['paper_model_bps_hz']:.6f} bps/Hz"))
+    if "exact_ergodic" in m:
+        x = m["exact_ergodic"]
+        rows += [("", ""), ("exact ergodic rates (not bounds)", ""),
+                 ("  expected", f"{x['expected_bps_hz']:.6f} bps/Hz"),
+                 ("  worst", f"{x['worst_bps_hz']:.6f} bps/Hz"),
+                 ("  Bob's mean rate", f"{x['bob_rate_mean_bps_hz']:.6f} bps/Hz")]
+    w = max(len(r[0]) for r in rows)
+    return "\n".join(f"{a:<{w}}  {b}" if a else "" for a, b in rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..metrics import evaluate_plan
+    from ..planfile import read_plan
+
+    plan = read_plan(args.plan)
+    m = evaluate_plan(plan, exact=not args.no_exact)
+    if args.json:
+        json.dump(m, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(format_table(plan, m) + "\n")
+    return 0

@@ -1,0 +1,61 @@
+"""`uavjam plan`: solve a mission and write its uavjam.plan/1 file."""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+from ..errors import UsageError
+from ..scenario import DEFAULT_SCENARIO_PATH
+
+
+def parse_xy(text: str, what: str = "--eve") -> tuple[float, float]:
+    """'X,Y' (or 'X,Y,0') in local metres."""
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise UsageError(f"{what}: expected X,Y in metres, got {text!r}") from None
+    if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals):
+        raise UsageError(f"{what}: expected two finite numbers X,Y, got {text!r}")
+    return vals[0], vals[1]
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    from ..solver import BASELINES, OBJECTIVES
+
+    p.add_argument("--scenario", help=f"scenario YAML (default: Table I, {DEFAULT_SCENARIO_PATH.name})")
+    p.add_argument("--objective", default="expected", choices=OBJECTIVES + BASELINES,
+                   help="what to maximize (baselines are not optimized)")
+    p.add_argument("--eve", help="Eve position X,Y in metres (known objective, hover baseline)")
+    p.add_argument("--flight-time", type=float, help="flight time T in seconds (overrides the scenario)")
+    p.add_argument("--init", action="append",
+                   help="start(s): straight or hover:X,Y (repeatable; default: several)")
+    p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..planfile import write_plan
+    from ..planning import make_plan
+
+    eve = parse_xy(args.eve) if args.eve else None
+    if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
+        raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
+    t0 = time.perf_counter()
+
+    def progress(info) -> None:
+        if not args.quiet:
+            sys.stderr.write(f"{info.start}  iter {info.iteration:4d}  objective {info.objective_bps_hz:.6f} bps/Hz"
+                             f"  change {info.rel_change:.2e}  ({time.perf_counter() - t0:6.1f} s)\n")
+            sys.stderr.flush()
+
+    plan = make_plan(args.scenario, args.objective, eve, args.flight_time, args.init, progress)
+    write_plan(args.out, plan)
+    m = plan.metrics
+    sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
+                     f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f} bps/Hz "
+                     f"(evaluation grid), {plan.iterations} iterations, {plan.solve_s:.1f} s\n")
+    return 0
