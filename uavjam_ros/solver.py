@@ -62,7 +62,7 @@ import math  # noqa: E402
 
 from . import baselines, models  # noqa: E402
 from .conic import ConicProblem, solve_with_retries  # noqa: E402
-from .planfile import check_constraints  # noqa: E402
+from .planfile import POS_TOL_M, check_constraints  # noqa: E402
 from .region import RegionGeometry  # noqa: E402
 
 #: Length scale of the conic Q step: 100 m keeps distances and D ~ O(1) (MODEL.md section 6).
@@ -124,11 +124,22 @@ class _Data:
         #: unclipped averages (1/N) sum_n (R_b - R_e) -- a lower bound of min S -- because
         #: max(0, .) is flat wherever a point has no secure slot yet.
         self.clip = True
+        self._memo: list = []
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
         self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
 
     # -- channel quantities of the current iterate ----------------------------------------
     def state(self, q, pa, pu) -> dict[str, np.ndarray]:
+        """Distances and rates (nats) of an iterate; the last few are memoized because each
+        block step and each objective check asks for the same ones."""
+        for key, val in self._memo:
+            if all(np.array_equal(a, b) for a, b in zip(key, (q, pa, pu))):
+                return val
+        val = self._state(q, pa, pu)
+        self._memo = [((q.copy(), pa.copy(), pu.copy()), val)] + self._memo[:2]
+        return val
+
+    def _state(self, q, pa, pu) -> dict[str, np.ndarray]:
         d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
         d_w = models.uav_sq_dist_m2(q[:, None, :], self.points[None], self.h_m)
         rb = models.rate_nats(models.bob_sinr(pa, pu, d_b, self.c_ab, self.g0))
@@ -340,15 +351,29 @@ def _pu_step(d: _Data, q, pa, pu) -> np.ndarray:
 
 # ---- the trajectory step (conic, Clarabel) -------------------------------------------------
 class _QLayout:
-    """Variables of a Q step: scaled q (2N), ellipse radii r_a, r_b (N each), then extras."""
+    """Variables of a Q step: scaled q (2N), ellipse radii r_a, r_b for the watched slots,
+    then the step's own extras."""
 
-    def __init__(self, n: int, n_extra: int) -> None:
+    def __init__(self, n: int, n_extra: int, ell: np.ndarray) -> None:
         self.n = n
-        self.q = 0
+        self.ell = np.asarray(ell, np.int64)
+        m = len(self.ell)
         self.ra = 2 * n
-        self.rb = 3 * n
-        self.extra = 4 * n
-        self.size = 4 * n + n_extra
+        self.rb = 2 * n + m
+        self.extra = 2 * n + 2 * m
+        self.size = self.extra + n_extra
+
+
+#: Slots closer than this to the ellipse get its constraint; the others are checked after
+#: the solve and added if they cross it (the constraint is rarely active, and it is 60% of
+#: the rows of a Q step).
+ELLIPSE_WATCH_M = 30.0
+
+
+def _ellipse_slack_m(d: _Data, q: np.ndarray) -> np.ndarray:
+    h2 = d.h_m ** 2
+    return 2 * d.sc.ellipse_a_m - (np.sqrt(np.sum((q - d.alice) ** 2, axis=1) + h2)
+                                   + np.sqrt(np.sum((q - d.bob) ** 2, axis=1) + h2))
 
 
 def _q_constraints(d: _Data, prob: ConicProblem, lay: _QLayout) -> None:
@@ -367,17 +392,62 @@ def _q_constraints(d: _Data, prob: ConicProblem, lay: _QLayout) -> None:
     prob.soc(n, 3, rows, cols, vals, b)
     # q[N] = qf
     prob.zero([0, 1], [2 * n - 2, 2 * n - 1], [1.0, 1.0], qf)
-    # |(q, H) - w_a| <= r_a, |(q, H) - w_b| <= r_b, r_a + r_b <= 2a.
+    # |(q, H) - w_a| <= r_a, |(q, H) - w_b| <= r_b, r_a + r_b <= 2a, for the watched slots.
+    e = lay.ell
+    m = len(e)
+    if m == 0:
+        return
+    j = np.arange(m)
     h = d.h_m / L
     for focus, off in ((d.alice / L, lay.ra), (d.bob / L, lay.rb)):
-        rows = np.concatenate([4 * idx, 4 * idx + 1, 4 * idx + 2])
-        cols = np.concatenate([off + idx, 2 * idx, 2 * idx + 1])
-        b = np.zeros(4 * n)
-        b[4 * idx + 1], b[4 * idx + 2], b[4 * idx + 3] = -focus[0], -focus[1], h
-        prob.soc(n, 4, rows, cols, -np.ones(3 * n), b)
+        rows = np.concatenate([4 * j, 4 * j + 1, 4 * j + 2])
+        cols = np.concatenate([off + j, 2 * e, 2 * e + 1])
+        b = np.zeros(4 * m)
+        b[4 * j + 1], b[4 * j + 2], b[4 * j + 3] = -focus[0], -focus[1], h
+        prob.soc(m, 4, rows, cols, -np.ones(3 * m), b)
     two_a = (2 * d.sc.ellipse_a_m - ELLIPSE_MARGIN_M) / L
-    prob.nonneg(np.concatenate([idx, idx]), np.concatenate([lay.ra + idx, lay.rb + idx]),
-                np.ones(2 * n), np.full(n, two_a))
+    prob.nonneg(np.concatenate([j, j]), np.concatenate([lay.ra + j, lay.rb + j]),
+                np.ones(2 * m), np.full(m, two_a))
+
+
+def _mobility_ok(d: _Data, q: np.ndarray) -> bool:
+    steps = np.linalg.norm(np.diff(np.vstack([d.q0, q]), axis=0), axis=1)
+    return bool(np.all(np.isfinite(q)) and steps.max() <= d.sc.step_m + 0.5 * POS_TOL_M)
+
+
+def _solve_q(d: _Data, q_cur: np.ndarray, n_extra: int, fill, solve_once=None):
+    """Solve a Q-step conic problem, watching the ellipse only where it may bind.
+
+    `fill(prob, lay)` adds the step's objective and extra blocks. Returns (x, layout) of a
+    solution whose path meets every constraint, or (None, layout)."""
+    ell = np.flatnonzero(_ellipse_slack_m(d, q_cur) < ELLIPSE_WATCH_M)
+    lay = _QLayout(d.n, n_extra, ell)
+    for _ in range(8):
+        lay = _QLayout(d.n, n_extra, ell)
+
+        def build(lay=lay) -> ConicProblem:
+            prob = ConicProblem(lay.size)
+            _q_constraints(d, prob, lay)
+            fill(prob, lay)
+            return prob
+
+        def path(x):
+            qn = x[: 2 * d.n].reshape(d.n, 2) * LENGTH_SCALE_M
+            qn[-1] = d.qf
+            return qn
+
+        if solve_once is None:
+            x, statuses = solve_with_retries(build, lambda x: _mobility_ok(d, path(x)))
+            _STATUS_LOG.extend(statuses)
+        else:
+            x = solve_once(build)
+        if x is None:
+            return None, lay
+        slack = _ellipse_slack_m(d, path(x))
+        if np.all(slack >= -0.5 * POS_TOL_M):
+            return x, lay
+        ell = np.union1d(ell, np.flatnonzero(slack < ELLIPSE_WATCH_M))
+    return None, lay
 
 
 def _bob_q_terms(d: _Data, q, pa, pu, st):
@@ -446,11 +516,8 @@ def _q_step(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
     k = wmat.sum(axis=1)
     use = bob["jam"] & (k > 0)
     slots = np.flatnonzero(use)
-    lay = _QLayout(n, len(slots))
 
-    def build() -> ConicProblem:
-        prob = ConicProblem(lay.size)
-        _q_constraints(d, prob, lay)
+    def fill(prob: ConicProblem, lay: _QLayout) -> None:
         j = np.arange(len(slots))
         t = lay.extra + j
         rows = np.concatenate([3 * j, 3 * j + 2, 3 * j + 2])
@@ -469,13 +536,8 @@ def _q_step(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
         cq += -rho * qs
         prob.c[: 2 * n] = cq.ravel()
         prob.p_diag[: 2 * n] = np.repeat(2.0 * kk + rho, 2)
-        return prob
 
-    def accept(x: np.ndarray) -> bool:
-        return _feasible_path(d, x[: 2 * n].reshape(n, 2) * L)
-
-    x, statuses = solve_with_retries(build, accept)
-    _STATUS_LOG.extend(statuses)
+    x, _ = _solve_q(d, q, len(slots), fill)
     if x is None:
         return None
     q_new = x[: 2 * n].reshape(n, 2) * L
@@ -486,11 +548,8 @@ def _q_step(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
 _STATUS_LOG: list[str] = []
 
 
-def _feasible_path(d: _Data, q_new: np.ndarray) -> bool:
-    q = q_new.copy()
-    q[-1] = d.qf
-    rep = check_constraints(d.sc, q, np.zeros(d.n), np.zeros(d.n))
-    return rep.ok
+def _feasible(d: _Data, q, pa, pu) -> bool:
+    return check_constraints(d.sc, q, pa, pu).ok
 
 
 def _q_step_paper(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
@@ -508,16 +567,12 @@ def _q_step_paper(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
         return None  # the objective does not depend on the path (P_u = 0): keep it
     qs = q / L
     gb = 2.0 * (qs - d.bob / L)
-    lay = _QLayout(n, 0)
 
-    def build() -> ConicProblem:
-        prob = ConicProblem(lay.size)
-        _q_constraints(d, prob, lay)
+    def fill(prob: ConicProblem, lay: _QLayout) -> None:
         prob.c[: 2 * n] = (-(dr_dd[:, None] * gb) - rho * qs).ravel()
         prob.p_diag[: 2 * n] = rho
-        return prob
 
-    x, _ = solve_with_retries(build, lambda x: _feasible_path(d, x[: 2 * n].reshape(n, 2) * L))
+    x, _ = _solve_q(d, q, 0, fill)
     if x is None:
         return None
     cand = x[: 2 * n].reshape(n, 2) * L
@@ -577,8 +632,8 @@ def default_inits(d: _Data) -> list[str]:
     return ["straight", f"hover:{a[0]:.6g},{a[1]:.6g}", f"hover:{away[0]:.6g},{away[1]:.6g}"]
 
 
-def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_stop, label: str
-            ) -> dict[str, Any]:
+def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_stop, label: str,
+            max_iterations: int | None = None) -> dict[str, Any]:
     if isinstance(init, tuple):
         init_name, (q, pa, pu) = init[0], init[1]
         init = init_name
@@ -596,7 +651,8 @@ def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_sto
     sc = d.sc
     rho = 1e-5
     f_prev = f
-    for it in range(1, sc.max_iterations + 1):
+    max_it = sc.max_iterations if max_iterations is None else max_iterations
+    for it in range(1, max_it + 1):
         if should_stop is not None and should_stop():
             message = "stopped on request"
             break
@@ -614,6 +670,8 @@ def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_sto
                 cand = None if qn is None else (qn, pa, pu)
             if cand is not None and cand[2] is None or cand is not None and cand[1] is None:
                 cand = None
+            if cand is not None and not _feasible(d, *cand):
+                cand = None  # never step to a point that breaks a constraint
             if cand is not None:
                 fc = d.objective_value(*cand)
                 # Each step maximizes a minorant that is tight at the current point, so the
@@ -646,7 +704,7 @@ def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_sto
             break
         f_prev = f
     else:
-        message = f"reached max_iterations = {sc.max_iterations}"
+        message = f"reached max_iterations = {max_it}"
     d.clip = True
     f = d.objective_value(q, pa, pu)
     return {"q": q, "pa": pa, "pu": pu, "f": f, "history": history, "times": times,
@@ -667,11 +725,7 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
         runs = _solve_worst(sc, d, init, progress, should_stop)
     else:
         inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
-        runs = []
-        for i, ini in enumerate(inits):
-            if should_stop is not None and should_stop():
-                break
-            runs.append(_ascent(d, ini, progress, should_stop, f"start {i + 1}/{len(inits)} ({ini})"))
+        runs = _multistart(d, inits, progress, should_stop)
     if not runs:
         raise RuntimeError("solve was stopped before it started")
     best = max(runs, key=lambda r: (r["f"], r.get("tiebreak", 0.0)))
@@ -686,7 +740,8 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
     plan.extra = {
         "solver": {"version": VERSION, "init": best["init"], "point_set": d.point_set,
                    "starts": [{"init": r["init"], "objective_bps_hz": r["f"], "iterations": r["nit"],
-                               "converged": r["converged"]} for r in runs],
+                               "converged": r["converged"],
+                               "screened_only": bool(r.get("screened_only", False))} for r in runs],
                    "step_times_s": {k: float(np.sum(v)) for k, v in best["times"].items()}},
     }
     if eve_xy_m is not None:
@@ -730,6 +785,36 @@ def _cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[n
 
 def _worst_scores(d: _Data, st) -> np.ndarray:
     return np.maximum(0.0, st["f"]).mean(axis=0)
+
+
+#: Iterations each start gets before only the best one goes on (the ranking after this many
+#: iterations matched the final ranking in every Table I run we made; see docs/SOLVER.md).
+SCREEN_ITERATIONS = 12
+
+
+def _multistart(d: _Data, inits: list[str], progress, should_stop) -> list[dict[str, Any]]:
+    """Screen every start for SCREEN_ITERATIONS, then continue the best to convergence."""
+    if len(inits) == 1:
+        return [_ascent(d, inits[0], progress, should_stop, f"start 1/1 ({inits[0]})")]
+    screened = []
+    for i, ini in enumerate(inits):
+        if should_stop is not None and should_stop():
+            break
+        screened.append(_ascent(d, ini, progress, should_stop,
+                                f"screen {i + 1}/{len(inits)} ({ini})", SCREEN_ITERATIONS))
+    if not screened:
+        return []
+    lead = max(screened, key=lambda r: r["f"])
+    if lead["converged"] or lead["message"].startswith("stopped"):
+        return screened
+    more = _ascent(d, (lead["init"], (lead["q"], lead["pa"], lead["pu"])), progress, should_stop,
+                   f"best start ({lead['init']})", d.sc.max_iterations - lead["nit"])
+    more["history"] = lead["history"] + more["history"][1:]
+    more["times"] = {k: lead["times"][k] + v for k, v in more["times"].items()}
+    more["nit"] += lead["nit"]
+    for r in screened:
+        r["screened_only"] = r is not lead
+    return [more] + [r for r in screened if r is not lead]
 
 
 def _solve_worst(sc: Scenario, d: _Data, init, progress, should_stop) -> list[dict[str, Any]]:
@@ -892,10 +977,23 @@ def _q_step_worst(d: _Data, q, pa, pu, rho, st, act, bob, eve) -> np.ndarray | N
     def solve_for(work):
         slots = np.flatnonzero(act[:, work].any(axis=1) & jam)
         ns, nw = len(slots), len(work)
-        lay = _QLayout(n, ns + 1 + nw)
+        x, lay = _solve_q(d, q, ns + 1 + nw, lambda prob, lay: fill(prob, lay, work, slots),
+                          solve_once=_solve_once)
+        if x is None:
+            return None
+        qn = x[: 2 * n].reshape(n, 2) * L
+        qn[-1] = d.qf
+        return qn, float(x[lay.extra + ns])
+
+    def _solve_once(build):
+        try:
+            return build().solve().x
+        except Exception:
+            return None
+
+    def fill(prob, lay, work, slots):
+        ns = len(slots)
         it, itau, isw = lay.extra, lay.extra + ns, lay.extra + ns + 1
-        prob = ConicProblem(lay.size)
-        _q_constraints(d, prob, lay)
         j = np.arange(ns)
         rows = np.concatenate([3 * j, 3 * j + 2, 3 * j + 2])
         cols = np.concatenate([it + j, 2 * slots, 2 * slots + 1])
@@ -932,14 +1030,5 @@ def _q_step_worst(d: _Data, q, pa, pu, rho, st, act, bob, eve) -> np.ndarray | N
         prob.c[itau] = -1.0
         prob.c[: 2 * n] = -rho * qs0.ravel()
         prob.p_diag[: 2 * n] = rho
-        try:
-            sol = prob.solve()
-        except Exception:
-            return None
-        qn = sol.x[: 2 * n].reshape(n, 2) * L
-        qn[-1] = d.qf
-        if not _feasible_path(d, qn):
-            return None
-        return qn, float(sol.x[itau])
 
     return _cutting_plane(surr_all, solve_for, _worst_scores(d, st))
