@@ -1,0 +1,34 @@
+# Parameters of the mavlink_bridge node (ros2 run uavjam_ros mavlink_bridge --ros-args
+# --params-file config/mavlink.yaml). `uavjam export/upload --config` read the mission keys
+# from the same place, so the node and the CLI build the same mission.
+mavlink_bridge:
+  ros__parameters:
+    # Home: the WGS84 point where Alice stands (local origin). Default: ArduPilot SITL's CMAC.
+    home_lat_deg: -35.363261
+    home_lon_deg: 149.165230
+    home_alt_m: 584.0            # metres above mean sea level
+    autopilot: ardupilot         # ardupilot (item 0 is home) | px4
+    end_action: rtl              # land | rtl | loiter
+    tolerance_m: 1.0             # merge slots whose positions stay within this of the segment
+    max_items: 700               # refuse longer missions (raise tolerance_m instead)
+    # Jammer power -> DO_SET_SERVO: 0 W -> pwm_min_us, full scale -> pwm_max_us.
+    servo_channel: 9
+    pwm_min_us: 1000
+    pwm_max_us: 2000
+    power_full_scale_w: 0.0      # <= 0: the scenario's peak UAV power
+    power_step_w: -1.0           # new servo item when power changes by more; < 0: 5 % of full scale
+    # Files written on each new plan.
+    export_dir: ""               # "" : ~/.uavjam/missions
+    formats: all                 # waypoints | plan | all
+    # Upload: "" disables it. udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT.
+    url: ""
+    signing_key_file: ""         # 32 raw bytes or 64 hex digits; "" : no signing
+    clear_on_failure: true
+    response_timeout_s: 1.5      # mission protocol default timeout
+    retries: 5                   # mission protocol retries
+    # Position relay: GLOBAL_POSITION_INT from the autopilot -> /uav/pose in local metres.
+    # Topics (/uavjam/plan in; /uavjam/upload_status, /uav/pose, /uav/state, /diagnostics out)
+    # are fixed names: remap them with --ros-args -r if needed.
+    relay_position: false
+    heartbeat_timeout_s: 5.0
+    diagnostics_period_s: 1.0

@@ -1,0 +1,32 @@
+# ROS 2 parameters of the uavjam nodes (ros2 run ... --ros-args --params-file config/nodes.yaml,
+# or launch/uavjam.launch.py). Every key is declared by the node it belongs to, with a
+# description and a range: `ros2 param describe /planner flight_time_s`.
+# Floating-point values keep their decimal point: ROS reads 300 as an integer.
+planner:
+  ros__parameters:
+    scenario_file: ""            # empty: Table I (config/scenarios/table1.yaml)
+    objective: expected          # expected | worst | known | paper | straight | hover
+    eve_x_m: 150.0               # Eve for `known` / `hover`
+    eve_y_m: 250.0
+    # Scenario overrides (every scalar key of the scenario file, plus uav_start_m and
+    # uav_end_m) default to the scenario file's values; set them here only to override, e.g.
+    # flight_time_s: 300.0
+    plan_store_path: ~/.ros/uavjam/plan.json
+    restore_plan: true
+    plan_on_start: true
+    replan_on_change: true
+    replan_lead_slots: 0         # 0: from the solve time and the UAV's time scale
+    diagnostics_period_s: 1.0
+sim_uav:
+  ros__parameters:
+    time_scale: 1.0              # 1.0 is real time
+    pose_rate_hz: 50.0
+    hold_rate_hz: 2.0
+    initial_xy_m: [-100.0, 100.0]
+    altitude_m: 100.0
+monitor:
+  ros__parameters:
+    heatmap_resolution_m: 10.0
+    heatmap_rate_hz: 2.0
+    heatmap_max_bps_hz: 0.0      # 0: Bob's rate in the slot is 100 in the heat map
+    markers_rate_hz: 2.0

@@ -1,0 +1,41 @@
+# The sweep behind docs/figures and docs/RESULTS.md:
+#   uavjam figures --config paper --out docs/figures --report docs/RESULTS.md --workers 2
+# Group names are what `uavjam figures` looks for (headline, flight_time, eve_gain, altitude,
+# speed, beta0). The headline point is Table I itself (slot 0.5 s, T = 300 s); the parameter
+# groups use 3 s slots so the whole run fits in minutes on 2 cores: their absolute values
+# are not Table I's, their trends are what they test. Every CSV and rows.csv carry slot_s.
+name: paper
+description: Section V of the paper (Figures 2-9) and a secrecy map, at Table I and coarser slots
+scenario: ../scenarios/table1.yaml
+groups:
+  - name: headline
+    about: Table I (slot 0.5 s, T = 300 s), every method; Figs. 2, 4, 9, 10 and the claims
+    methods: [expected, known, paper, straight, hover]
+    eve: all
+    exact: true
+  - name: flight_time
+    about: Fig. 3, secrecy versus flight time, every method (slot 3 s)
+    set: {slot_s: 3.0}
+    vary: {flight_time_s: [210.0, 300.0, 450.0, 600.0]}
+    methods: [expected, worst, known, paper, straight, hover]
+    eve: all
+  - name: eve_gain
+    about: Fig. 5, secrecy versus y_e; only the paper's model uses y_e (slot 3 s)
+    set: {slot_s: 3.0}
+    vary: {eve_mean_gain_db: [0.0, 10.0, 20.0, 30.0, 40.0]}
+    methods: [paper, straight]
+  - name: altitude
+    about: Fig. 6, secrecy versus altitude; from 250 m the end point leaves the ellipse (slot 3 s)
+    set: {slot_s: 3.0}
+    vary: {altitude_m: [50.0, 100.0, 150.0, 200.0, 250.0, 300.0]}
+    methods: [expected, straight]
+  - name: speed
+    about: Fig. 7, secrecy versus maximum speed (slot 3 s)
+    set: {slot_s: 3.0}
+    vary: {max_speed_mps: [2.5, 3.0, 4.0, 5.0, 6.0]}
+    methods: [expected, straight]
+  - name: beta0
+    about: Fig. 8, secrecy versus the reference SNR beta0 (slot 3 s)
+    set: {slot_s: 3.0}
+    vary: {beta0_db: [80.0, 85.0, 90.0, 95.0, 100.0]}
+    methods: [expected, straight]

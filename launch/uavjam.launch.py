@@ -1,0 +1,45 @@
+"""Planner, simulated UAV and monitor with config/nodes.yaml (needs a full ROS 2 install).
+
+    ros2 launch uavjam_ros uavjam.launch.py time_scale:=20.0 objective:=expected
+
+Launch arguments override the params file. test/test_launch_file.py checks the executables
+and parameter names here against setup.py, config/nodes.yaml and the nodes' declarations
+(`launch` itself is not installed in the pip-based development environment).
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = "uavjam_ros"
+
+
+def generate_launch_description():
+    params_file = os.path.join(get_package_share_directory(PACKAGE), "config", "nodes.yaml")
+    # typed explicitly: an empty string or "20" must not be re-typed by YAML
+    objective = ParameterValue(LaunchConfiguration("objective"), value_type=str)
+    time_scale = ParameterValue(LaunchConfiguration("time_scale"), value_type=float)
+    scenario_file = ParameterValue(LaunchConfiguration("scenario_file"), value_type=str)
+    plan_store_path = ParameterValue(LaunchConfiguration("plan_store_path"), value_type=str)
+    return LaunchDescription([
+        DeclareLaunchArgument("objective", default_value="expected",
+                              description="expected | worst | known | paper | straight | hover"),
+        DeclareLaunchArgument("time_scale", default_value="1.0",
+                              description="simulated seconds per wall-clock second"),
+        DeclareLaunchArgument("scenario_file", default_value="",
+                              description="scenario YAML; empty = Table I"),
+        DeclareLaunchArgument("plan_store_path", default_value="~/.ros/uavjam/plan.json",
+                              description="where accepted plans are persisted"),
+        Node(package="uavjam_ros", executable="planner", name="planner", output="screen",
+             parameters=[params_file, {"objective": objective,
+                                       "scenario_file": scenario_file,
+                                       "plan_store_path": plan_store_path}]),
+        Node(package="uavjam_ros", executable="sim_uav", name="sim_uav", output="screen",
+             parameters=[params_file, {"time_scale": time_scale}]),
+        Node(package="uavjam_ros", executable="monitor", name="monitor", output="screen",
+             parameters=[params_file]),
+    ])

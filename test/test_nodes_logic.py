@@ -1,0 +1,354 @@
+"""Node logic without a ROS graph: PlannerCore, SimCore, MonitorCore, parameter checks,
+heat map and markers. The integration tests over DDS are in test_nodes_graph.py."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from uavjam_ros import baselines, metrics
+from uavjam_ros.nodes import convert
+from uavjam_ros.nodes.convert import FlightPlan
+from uavjam_ros.nodes.monitor_node import HeatGrid, MonitorCore, StateSample, build_markers
+from uavjam_ros.nodes.params import ParamSpec, check_value
+from uavjam_ros.nodes.planner_node import (PlannerCore, SolveFailed, SolveRequest,
+                                           UavObservation, planner_specs)
+from uavjam_ros.nodes.sim_uav_node import SimCore
+from uavjam_ros.planfile import check_constraints, read_plan
+from uavjam_ros.scenario import Scenario
+
+SHORT = dict(uav_start_m=[0.0, 100.0], uav_end_m=[300.0, 100.0], slot_s=1.0,
+             flight_time_s=120.0, eval_grid_spacing_m=5.0)
+
+
+def short_scenario(**kw) -> Scenario:
+    return Scenario().replace(**{**SHORT, **kw})
+
+
+def values_for(sc: Scenario, **kw) -> dict:
+    v = {s.name: s.default for s in planner_specs(sc)}
+    v.update(kw)
+    return v
+
+
+@pytest.fixture
+def core(tmp_path) -> PlannerCore:
+    return PlannerCore(short_scenario(), tmp_path / "store" / "plan.json", log=lambda s: None,
+                       warn=lambda s: None)
+
+
+def accepted(core: PlannerCore, objective: str = "straight", **kw) -> "object":
+    sc = core.scenario_for(values_for(core.base, **kw))
+    plan = core.solve(SolveRequest(sc, objective, np.array([150.0, 250.0])))
+    core.accept(plan)
+    return plan
+
+
+# ---- parameters --------------------------------------------------------------------------------
+def test_check_value_gives_reasons():
+    s = ParamSpec("time_scale", 1.0, "x", 0.001, 10.0)
+    assert check_value(s, 2.0) is None
+    assert "must be <= 10" in check_value(s, 11.0)
+    assert "must be a number" in check_value(s, "fast")
+    arr = ParamSpec("uav_start_m", [0.0, 0.0], "x", -5.0, 5.0, length=2)
+    assert "2 numbers" in check_value(arr, [1.0])
+    ch = ParamSpec("objective", "expected", "x", choices=("expected", "worst"))
+    assert "one of expected, worst" in check_value(ch, "best")
+
+
+def test_planner_check_rejects_cross_field_rule_with_reason(core):
+    specs = {s.name: s for s in planner_specs(core.base)}
+    good = values_for(core.base)
+    assert core.check(good, specs) is None
+    # 300 m at 3 m/s needs 100 s: a 50 s flight breaks the mobility rule of MODEL.md 1
+    why = core.check({**good, "flight_time_s": 50.0}, specs)
+    assert why.startswith("flight_time_s: too short")
+    assert "slot_s" in core.check({**good, "flight_time_s": 120.5}, specs)
+    assert "objective" in core.check({**good, "objective": "fastest"}, specs)
+    assert "max_speed_mps" in core.check({**good, "max_speed_mps": -1.0}, specs)
+
+
+# ---- planner core ------------------------------------------------------------------------------
+def test_planner_solve_accept_persist_restore(core, tmp_path):
+    plan = accepted(core)
+    pid = convert.plan_id_of(plan)
+    assert len(pid) == 16
+    assert core.store_path.exists()
+    on_disk = read_plan(core.store_path)
+    assert convert.plan_id_of(on_disk) == pid
+    assert np.array_equal(on_disk.q_xy_m, plan.q_xy_m)
+    m = metrics.evaluate_plan(plan, exact=False)
+    assert on_disk.metrics["expected_bps_hz"] == pytest.approx(m["expected_bps_hz"], abs=1e-12)
+    fresh = PlannerCore(core.base, core.store_path, log=lambda s: None, warn=lambda s: None)
+    back = fresh.restore()
+    assert back is not None and convert.plan_id_of(back) == pid
+    assert np.array_equal(back.jam_power_w, plan.jam_power_w)
+
+
+def test_planner_never_accepts_an_infeasible_plan(core):
+    accepted(core)
+    before = core.store_path.read_text()
+    sc = core.scenario_for(values_for(core.base, flight_time_s=1000.0))
+    # hover above a point far outside the coverage ellipse: the path leaves it
+    with pytest.raises(SolveFailed, match="rejected: plan violates constraints: .*ellipse"):
+        core.solve(SolveRequest(sc, "hover", np.array([150.0, 1500.0])))
+    assert core.store_path.read_text() == before
+
+
+def test_planner_restore_ignores_a_corrupt_store(core):
+    core.store_path.parent.mkdir(parents=True)
+    core.store_path.write_text('{"schema": "uavjam.plan/1", "slots": ')
+    assert core.restore() is None
+    assert "stored plan not used" in core.last_error
+
+
+def test_continuation_request_starts_where_the_uav_will_be(core):
+    plan = accepted(core)
+    pid = convert.plan_id_of(plan)
+    core.observe(UavObservation(30, 31.0, plan.q_xy_m[30], pid, False, False, 0.0))
+    req = core.continuation(values_for(core.base), lead_slots=5)
+    assert req.switch_flight_slot == 35
+    assert np.allclose(req.scenario.uav_start_m, plan.q_xy_m[35])
+    assert req.scenario.n_slots == plan.n_slots - 36
+    assert req.flight_offset_s == pytest.approx(36.0)
+    assert req.scenario.uav_end_m == plan.scenario.uav_end_m
+    cont = core.solve(req)
+    assert convert.flight_offset_of(cont) == pytest.approx(36.0)
+    assert convert.parent_of(cont) == pid
+    rep = check_constraints(cont.scenario, cont.q_xy_m, cont.source_power_w, cont.jam_power_w,
+                            start_xy_m=plan.q_xy_m[35], end_xy_m=plan.scenario.qf_m)
+    assert rep.ok, rep
+    # too close to the end
+    core.observe(UavObservation(plan.n_slots - 3, 0.0, plan.q_xy_m[-3], pid, False, False, 0.0))
+    with pytest.raises(SolveFailed, match="too close to the end"):
+        core.continuation(values_for(core.base), lead_slots=1)
+    core.observe(UavObservation(5, 0.0, plan.q_xy_m[5], pid, True, True, 0.0))
+    with pytest.raises(SolveFailed, match="not flying"):
+        core.continuation(values_for(core.base), lead_slots=1)
+
+
+# ---- simulated UAV -----------------------------------------------------------------------------
+def fp_of(plan, pid, offset=0.0, parent="") -> FlightPlan:
+    plan.extra.update({convert.PLAN_ID_KEY: pid, convert.OFFSET_KEY: offset,
+                       convert.PARENT_KEY: parent})
+    return FlightPlan.of(plan)
+
+
+def fly(sim: SimCore, until_wall: float, dt: float, start: float = 0.0):
+    slots, poses = [], []
+    rng = np.random.default_rng(0)
+    w = start
+    while w < until_wall:
+        w += dt * rng.uniform(0.2, 1.8)  # uneven ticks, like a loaded machine
+        ev, pose = sim.step(w)
+        slots += ev
+        poses += [(e.wall_s, e.xyz_m) for e in ev] + [(pose.wall_s, pose.xyz_m)]
+    return slots, poses, w
+
+
+def max_speed(poses, scale):
+    worst = 0.0
+    for (w0, p0), (w1, p1) in zip(poses, poses[1:]):
+        assert w1 >= w0 - 1e-12, "pose times go backwards"
+        d = float(np.linalg.norm(p1 - p0))
+        if w1 > w0:
+            worst = max(worst, d / ((w1 - w0) * scale))
+        else:
+            assert d < 1e-9
+    return worst
+
+
+def test_sim_flies_the_plan_in_order_within_speed_limit():
+    sc = short_scenario()
+    plan = baselines.hover(sc, np.array([150.0, 160.0]))  # moves at V, hovers, moves at V
+    sim = SimCore(np.array([-100.0, 100.0, 100.0]), time_scale=10.0)
+    ev, pose = sim.step(0.0)
+    assert ev == [] and np.allclose(pose.xyz_m, [-100, 100, 100])  # holds without a plan
+    ok, _ = sim.offer(fp_of(plan, "A"), 0.0)
+    assert ok
+    slots, poses, _ = fly(sim, 13.0, 0.02)
+    assert [e.slot for e in slots] == list(range(plan.n_slots))
+    assert np.allclose([e.xyz_m[:2] for e in slots], plan.q_xy_m, atol=1e-9)
+    assert np.allclose([e.jam_power_w for e in slots], plan.jam_power_w)
+    assert slots[-1].finished and not sim.flying and sim.finished
+    assert max_speed(poses, 10.0) <= sc.max_speed_mps * (1 + 1e-6)
+    assert sim.speed_clamps == 0
+    # stopped at qf
+    assert np.allclose(sim.step(100.0)[1].xyz_m[:2], sc.qf_m)
+    # the same plan again (e.g. a restarted planner republishing) is not flown twice
+    assert sim.offer(fp_of(plan, "A"), 100.0)[0] is False
+
+
+def test_sim_switches_to_a_continuation_at_its_slot():
+    sc = short_scenario()
+    plan = baselines.straight(sc)
+    sim = SimCore(np.array([0.0, 100.0, 100.0]), time_scale=10.0)
+    sim.offer(fp_of(plan, "A"), 0.0)
+    slots, poses, w = fly(sim, 3.0, 0.02)            # ~30 s of flight
+    k_now = sim.current_slot(w)
+    K = k_now + 10
+    rest = sc.replace(uav_start_m=list(plan.q_xy_m[K]), flight_time_s=(plan.n_slots - 1 - K) * 1.0)
+    cont = baselines.hover(rest, np.array([200.0, 130.0]))
+    assert check_constraints(rest, cont.q_xy_m, cont.source_power_w, cont.jam_power_w).ok
+    # a fresh plan (offset 0) mid-flight is refused
+    assert sim.offer(fp_of(baselines.straight(sc), "X"), w)[0] is False
+    # a continuation that starts elsewhere is refused
+    bad = fp_of(baselines.straight(rest), "Y", offset=(K + 2) * 1.0, parent="A")
+    ok, why = sim.offer(bad, w)
+    assert not ok and "will be at" in why
+    ok, why = sim.offer(fp_of(cont, "B", offset=(K + 1) * 1.0, parent="A"), w)
+    assert ok, why
+    s2, p2, _ = fly(sim, 20.0, 0.02, start=w)
+    slots += s2
+    poses += p2
+    assert [e.slot for e in slots] == list(range(plan.n_slots))
+    xy = np.array([e.xyz_m[:2] for e in slots])
+    assert np.allclose(xy[:K + 1], plan.q_xy_m[:K + 1])
+    assert np.allclose(xy[K + 1:], cont.q_xy_m)
+    assert {e.plan_id for e in slots[K + 1:]} == {"B"}
+    assert slots[-1].t_s == pytest.approx(sc.flight_time_s) and np.allclose(xy[-1], sc.qf_m)
+    assert max_speed(poses, 10.0) <= sc.max_speed_mps * (1 + 1e-6)
+    assert sim.speed_clamps == 0
+    # a continuation whose switch slot has passed is refused
+    sim2 = SimCore(np.zeros(3), 10.0)
+    sim2.offer(fp_of(baselines.straight(sc), "C"), 0.0)
+    fly(sim2, 5.0, 0.05)
+    ok, why = sim2.offer(fp_of(cont, "D", offset=(K + 1) * 1.0, parent="C"), 5.0)
+    assert not ok and "already in slot" in why
+
+
+def test_sim_time_scale_change_keeps_position_continuous():
+    sc = short_scenario()
+    sim = SimCore(np.zeros(3), 5.0)
+    sim.offer(fp_of(baselines.straight(sc), "A"), 0.0)
+    before = sim.step(2.0)[1].xyz_m
+    sim.set_time_scale(50.0, 2.0)
+    after = sim.step(2.0)[1].xyz_m
+    assert np.allclose(before, after)
+    assert sim.flight_time(3.0) == pytest.approx(10.0 + 50.0)
+
+
+# ---- monitor ------------------------------------------------------------------------------------
+def states_of(plan, pid, first=0):
+    return [StateSample(first + n, (first + n + 1) * plan.slot_s, plan.q_xyz_m[n],
+                        float(plan.source_power_w[n]), float(plan.jam_power_w[n]), pid,
+                        finished=n == plan.n_slots - 1) for n in range(plan.n_slots)]
+
+
+def test_monitor_flight_average_equals_evaluate_plan():
+    sc = short_scenario()
+    plan = baselines.hover(sc, np.array([300.0, 70.0]))
+    fp = fp_of(plan, "A")
+    mon = MonitorCore()
+    states = states_of(plan, "A")
+    assert mon.on_state(states[0]) == []          # before the plan: buffered
+    recs = mon.on_plan(fp)
+    assert len(recs) == 1
+    for s in states[1:]:
+        recs += mon.on_state(s)
+    assert mon.on_state(states[-1]) == []         # a repeat is not counted twice
+    assert mon.on_state(StateSample(0, 0, states[0].xyz_m, 0, 0, "", holding=True)) == []
+    last = recs[-1]
+    ref = metrics.evaluate_plan(plan, exact=False)
+    assert last.slots_averaged == plan.n_slots and last.finished
+    assert last.avg_secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
+    assert last.avg_secrecy_worst_bps_hz == pytest.approx(ref["worst_bps_hz"], abs=1e-9)
+    cand = [c["secrecy_bps_hz"] for c in ref["at_candidates"]]
+    assert np.allclose(last.avg_secrecy_at_candidates_bps_hz, cand, atol=1e-9)
+    # a per-slot figure against an independent computation
+    n = 7
+    ev = metrics.SecrecyEvaluator(sc)
+    rb = ev.bob_rate(plan.q_xy_m[n:n + 1], plan.source_power_w[n:n + 1], plan.jam_power_w[n:n + 1])[0]
+    assert recs[n].bob_rate_bps_hz == pytest.approx(rb, rel=1e-12)
+    # a new flight starts the averages again
+    again = mon.on_state(states_of(plan, "A2")[0]) if "A2" in mon.plans else None
+    assert again is None
+    mon.on_plan(fp_of(baselines.straight(sc), "S"))
+    r0 = mon.on_state(states_of(baselines.straight(sc), "S")[0])
+    assert r0[0].slots_averaged == 1
+
+
+def test_monitor_fills_a_missed_slot_from_the_plan():
+    sc = short_scenario()
+    plan = baselines.straight(sc)
+    mon = MonitorCore()
+    mon.on_plan(fp_of(plan, "A"))
+    recs = []
+    for s in states_of(plan, "A"):
+        if s.slot != 40:
+            recs += mon.on_state(s)
+    ref = metrics.evaluate_plan(plan, exact=False)
+    assert recs[-1].filled_from_plan == 1 and recs[-1].slots_averaged == plan.n_slots
+    assert recs[-1].avg_secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
+
+
+def test_monitor_averages_a_flight_across_a_replan():
+    sc = short_scenario()
+    a = baselines.straight(sc)
+    K = 50
+    rest = sc.replace(uav_start_m=list(a.q_xy_m[K]), flight_time_s=(a.n_slots - 1 - K) * 1.0)
+    b = baselines.hover(rest, np.array([250.0, 150.0]))
+    mon = MonitorCore()
+    mon.on_plan(fp_of(a, "A"))
+    recs = []
+    for s in states_of(a, "A")[:K + 1]:
+        recs += mon.on_state(s)
+    mon.on_plan(fp_of(b, "B", offset=(K + 1) * 1.0, parent="A"))
+    for s in states_of(b, "B", first=K + 1):
+        recs += mon.on_state(s)
+    flown_q = np.vstack([a.q_xy_m[:K + 1], b.q_xy_m])
+    flown_pa = np.concatenate([a.source_power_w[:K + 1], b.source_power_w])
+    flown_pu = np.concatenate([a.jam_power_w[:K + 1], b.jam_power_w])
+    s = metrics.SecrecyEvaluator(sc).secrecy_per_point(flown_q, flown_pa, flown_pu)
+    assert recs[-1].slots_averaged == a.n_slots
+    assert recs[-1].avg_secrecy_mean_bps_hz == pytest.approx(s.mean(), abs=1e-9)
+
+
+def test_heat_grid_cells():
+    sc = short_scenario()
+    hg = HeatGrid.of(sc, 10.0)
+    s = StateSample(0, 1.0, np.array([150.0, 50.0, 100.0]), 1.0, 0.01, "A")
+    data, scale = hg.values(s)
+    assert data.shape == (hg.width * hg.height,)
+    assert np.all(data[~hg.inside] == -1) and np.all((data[hg.inside] >= 0) & (data[hg.inside] <= 100))
+    # the cell nearest the guard around Bob is beaten more often than far away: data varies
+    assert data[hg.inside].max() > data[hg.inside].min()
+    assert scale > 0
+    # the grid covers the ellipse: origin below its lowest x and y
+    assert hg.origin_xy_m[0] <= 150 - 450 and hg.width * 10.0 >= 900
+
+
+def test_markers_have_every_item():
+    sc = short_scenario()
+    plan = baselines.straight(sc)
+    arr = build_markers(sc, FlightPlan.of(plan), np.array([10.0, 100.0, 100.0]), jam_power_w=0.01)
+    ns = {m.ns for m in arr.markers}
+    assert {"ellipse", "guard_discs", "alice", "bob", "eve_candidates", "path", "uav"} <= ns
+    assert all(m.header.frame_id == "map" for m in arr.markers)
+    path = next(m for m in arr.markers if m.ns == "path")
+    assert len(path.points) == plan.n_slots + 1
+    ids = [(m.ns, m.id) for m in arr.markers]
+    assert len(ids) == len(set(ids))
+
+
+@pytest.mark.ros
+def test_plan_message_round_trip():
+    sc = short_scenario()
+    plan = baselines.hover(sc, np.array([150.0, 160.0]))
+    plan.metrics = metrics.evaluate_plan(plan, exact=False)
+    plan.extra.update({convert.PLAN_ID_KEY: "abc", convert.OFFSET_KEY: 12.0,
+                       convert.PARENT_KEY: "zzz"})
+    msg = convert.plan_to_msg(plan)
+    assert len(msg.waypoints) == plan.n_slots and msg.plan_id == "abc"
+    assert msg.start.x == sc.uav_start_m[0] and msg.waypoints[0].z == sc.altitude_m
+    back = convert.plan_from_msg(msg)
+    assert np.array_equal(back.q_xy_m, plan.q_xy_m)
+    assert np.array_equal(back.jam_power_w, plan.jam_power_w)
+    assert back.scenario == plan.scenario
+    assert convert.flight_offset_of(back) == 12.0 and convert.parent_of(back) == "zzz"
+    fp = convert.flight_plan_from_msg(msg)
+    assert fp.first_flight_slot == 12 and fp.max_speed_mps == sc.max_speed_mps
+    assert json.loads(msg.scenario_json)["slot_s"] == 1.0
+    path = convert.path_msg(plan)
+    assert len(path.poses) == plan.n_slots + 1 and path.header.frame_id == "map"

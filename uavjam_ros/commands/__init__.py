@@ -1,0 +1,1 @@
+"""`uavjam` subcommands: each module has `register(parser)`, which sets `func(args) -> exit code`."""

@@ -1,0 +1,328 @@
+"""`uavjam demo [--time-scale X] [--out DIR]`: plan, fly and monitor the Table I mission.
+
+Starts the planner, the simulated UAV and the monitor as separate processes on a ROS domain
+of its own with loopback-only discovery, prints a live table while the UAV flies, then a
+summary; writes the plan, a per-slot status log and the node logs to the output folder.
+Ctrl-C (or SIGTERM) stops every process it started.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
+OBJECTIVES = ("expected", "worst", "known", "paper", "straight", "hover")
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE, metavar="X",
+                        help=f"simulated seconds per second (default {DEFAULT_TIME_SCALE:g}: the "
+                             "300 s Table I flight takes 15 s)")
+    parser.add_argument("--out", default="demo_out", metavar="DIR",
+                        help="folder for plan.json, status.csv, summary.json and logs/ "
+                             "(default ./demo_out)")
+    parser.add_argument("--objective", default="expected", choices=OBJECTIVES,
+                        help="what the planner maximizes (default expected; straight and hover "
+                             "are baselines without optimization)")
+    parser.add_argument("--scenario", default="", metavar="FILE",
+                        help="scenario YAML (default: Table I)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="planner parameter override, e.g. --set flight_time_s=240.0")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS domain (default: a free one derived from the process id)")
+    parser.add_argument("--print-period", type=float, default=0.5, metavar="S",
+                        help="seconds between table rows (default 0.5)")
+    parser.add_argument("--solve-timeout", type=float, default=900.0, metavar="S",
+                        help="give up when no plan arrives in this many seconds (default 900)")
+    parser.add_argument("--no-export", action="store_true",
+                        help="do not write mission files (uavjam export) to DIR/mission")
+    parser.set_defaults(func=run)
+
+
+# ---- formatting (tested without ROS) ----------------------------------------------------------
+COLUMNS = (("t [s]", 7), ("x [m]", 8), ("y [m]", 8), ("Alice [W]", 9), ("jam [mW]", 8),
+           ("worst S", 8), ("mean S", 8), ("avg mean S", 10), ("avg worst S", 11))
+
+
+def table_header() -> str:
+    head = "  ".join(f"{name:>{w}}" for name, w in COLUMNS)
+    return head + "\n" + "  ".join("-" * w for _, w in COLUMNS)
+
+
+def table_row(st: Any) -> str:
+    """One row of the live table from a SecrecyStatus (or anything with its fields)."""
+    vals = (f"{st.t_s:7.1f}", f"{st.uav_position.x:8.1f}", f"{st.uav_position.y:8.1f}",
+            f"{st.source_power_w:9.3f}", f"{1000.0 * st.jam_power_w:8.2f}", f"{st.secrecy_worst_bps_hz:8.4f}",
+            f"{st.secrecy_mean_bps_hz:8.4f}", f"{st.avg_secrecy_mean_bps_hz:10.6f}",
+            f"{st.avg_secrecy_worst_bps_hz:11.6f}")
+    return "  ".join(vals)
+
+
+STATUS_FIELDS = ("slot", "t_s", "x_m", "y_m", "z_m", "source_power_w", "jam_power_w",
+                 "bob_rate_bps_hz", "eve_rate_worst_bps_hz", "eve_rate_mean_bps_hz",
+                 "secrecy_worst_bps_hz", "secrecy_mean_bps_hz", "positive_share",
+                 "avg_secrecy_worst_bps_hz", "avg_secrecy_mean_bps_hz", "plan_id")
+
+
+def status_row(st: Any) -> dict[str, Any]:
+    d = {k: getattr(st, k) for k in STATUS_FIELDS if hasattr(st, k)}
+    d.update(x_m=st.uav_position.x, y_m=st.uav_position.y, z_m=st.uav_position.z)
+    return d
+
+
+def summary_lines(s: dict[str, Any]) -> list[str]:
+    return [
+        "",
+        f"plan {s['plan_id']}: objective {s['objective']}, {s['slots']} slots of {s['slot_s']:g} s, "
+        f"solved in {s['solve_s']:.1f} s ({s['iterations']} iterations)",
+        f"flown: {s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in {s['flight_wall_s']:.1f} s "
+        f"wall (time scale {s['time_scale']:g}); ended at ({s['end_xy_m'][0]:.1f}, {s['end_xy_m'][1]:.1f})",
+        f"average secrecy over Eve's region, plan file:  expected {s['plan_expected_bps_hz']:.6f}, "
+        f"worst {s['plan_worst_bps_hz']:.6f} bit/s/Hz",
+        f"average secrecy over Eve's region, monitored:  expected {s['monitor_expected_bps_hz']:.6f}, "
+        f"worst {s['monitor_worst_bps_hz']:.6f} bit/s/Hz",
+        f"difference: {s['max_abs_diff_bps_hz']:.2e} ({'match' if s['match'] else 'MISMATCH'})",
+        f"wrote {s['out']}/plan.json, status.csv, summary.json, logs/"
+        + (", mission/" if s.get("mission_files") else ""),
+    ]
+
+
+def _literal(text: str) -> Any:
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    from ..errors import UsageError
+
+    out: dict[str, Any] = {}
+    for it in items:
+        if "=" not in it:
+            raise UsageError(f"--set: expected KEY=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        out[k.strip()] = _literal(v)
+    return out
+
+
+# ---- running ----------------------------------------------------------------------------------
+class _Stop(Exception):
+    pass
+
+
+def _ensure_ros_importable(args: argparse.Namespace) -> None:
+    """Re-exec under the ROS environment (rosenv) when the messages are not importable."""
+    try:
+        import rclpy  # noqa: F401
+        import uavjam_msgs.msg  # noqa: F401
+        return
+    except ImportError:
+        if os.environ.get("UAVJAM_DEMO_REEXEC"):
+            raise
+    from ..rosenv import ros_environment
+
+    env = ros_environment(None)
+    env["UAVJAM_DEMO_REEXEC"] = "1"
+    sys.stdout.flush()
+    os.execve(sys.executable, [sys.executable, "-m", "uavjam_ros.cli", *sys.argv[1:]], env)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import UsageError
+    from ..planfile import read_plan
+    from ..scenario import DEFAULT_SCENARIO_PATH, load_scenario
+
+    if not (0.001 <= args.time_scale <= 10000.0):
+        raise UsageError(f"--time-scale: must be in 0.001..10000, got {args.time_scale:g}")
+    if args.print_period <= 0:
+        raise UsageError(f"--print-period: must be > 0, got {args.print_period:g}")
+    sets = parse_sets(args.set)
+    scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
+    overrides = {k: v for k, v in sets.items() if k in _scenario_keys()}
+    sc = load_scenario(scenario_path, overrides)  # bad input: one line, exit 2
+    _ensure_ros_importable(args)
+
+    from ..nodes import procs
+    from ..nodes.probe import Probe
+
+    out = Path(args.out).resolve()
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    for stale in ("plan.json", "status.csv", "summary.json"):
+        (out / stale).unlink(missing_ok=True)
+    domain = args.domain_id if args.domain_id is not None else procs.pick_domain_id()
+    env = procs.node_environment(domain)
+    env["UAVJAM_DEMO_OUT"] = str(out)  # marks the processes this demo started
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
+              "RMW_IMPLEMENTATION"):
+        os.environ[k] = env[k]
+
+    planner_params: dict[str, Any] = {
+        "objective": args.objective, "scenario_file": str(scenario_path),
+        "plan_store_path": str(out / "plan.json"), "restore_plan": False,
+        "replan_on_change": False}
+    for k, v in sets.items():
+        planner_params[k] = float(v) if isinstance(v, int) and k in _float_keys() else v
+    started: list[procs.NodeProcess] = []
+    probe = None
+
+    def on_term(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
+    t_start = time.monotonic()
+    try:
+        print(f"uavjam demo: ROS domain {domain} (localhost only); logs in {out}/logs", flush=True)
+        probe = Probe(domain, "uavjam_demo")
+        probe.listen_defaults()
+        started.append(procs.start_node("planner", env, params=planner_params,
+                                        log_path=out / "logs" / "planner.log"))
+        started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
+        started.append(procs.start_node(
+            "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
+            params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
+                    "altitude_m": float(sc.altitude_m)}))
+        print(f"planning: objective {args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s "
+              f"(T = {sc.flight_time_s:g} s) ...", flush=True)
+        plan_msg = _wait_plan(probe, started, args.solve_timeout)
+        n = len(plan_msg.waypoints)
+        print(f"plan {plan_msg.plan_id}: expected {plan_msg.expected_bps_hz:.6f}, worst "
+              f"{plan_msg.worst_bps_hz:.6f} bit/s/Hz (solved in {plan_msg.solve_s:.1f} s); flying "
+              f"at time scale {args.time_scale:g}\n", flush=True)
+        print(table_header(), flush=True)
+        t_fly = time.monotonic()
+        last = _fly(probe, started, n, plan_msg.slot_s, args)
+        flight_wall = time.monotonic() - t_fly
+        statuses = sorted({s.slot: s for s in probe.got("/uavjam/secrecy")}.values(),
+                          key=lambda s: s.slot)
+        plan = read_plan(out / "plan.json")
+        with open(out / "status.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=STATUS_FIELDS)
+            w.writeheader()
+            for s in statuses:
+                w.writerow(status_row(s))
+        m = plan.metrics
+        diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
+                   abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]))
+        summary = {
+            "plan_id": plan.extra.get("plan_id", ""), "objective": plan.objective,
+            "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
+            "iterations": plan.iterations, "slots_flown": len(statuses),
+            "flight_time_s": last.t_s, "flight_wall_s": flight_wall,
+            "time_scale": args.time_scale, "end_xy_m": [last.uav_position.x, last.uav_position.y],
+            "plan_expected_bps_hz": m["expected_bps_hz"], "plan_worst_bps_hz": m["worst_bps_hz"],
+            "monitor_expected_bps_hz": last.avg_secrecy_mean_bps_hz,
+            "monitor_worst_bps_hz": last.avg_secrecy_worst_bps_hz,
+            "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),
+            "domain_id": domain, "wall_s": time.monotonic() - t_start, "out": str(out),
+        }
+        if not args.no_export:
+            summary["mission_files"] = _export(out)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+        print("\n".join(summary_lines(summary)), flush=True)
+        return 0 if summary["match"] else 1
+    except KeyboardInterrupt:
+        print("\nuavjam demo: interrupted; stopping the nodes", file=sys.stderr, flush=True)
+        return 130
+    except _Stop as e:
+        print(f"uavjam demo: {e}", file=sys.stderr, flush=True)
+        return 1
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # finish the clean-up first
+        procs.stop_all(started)
+        if probe is not None:
+            probe.close()
+        signal.signal(signal.SIGTERM, old_term)
+
+
+def _export(out: Path) -> list[str]:
+    """Mission files of the flown plan (`uavjam export`, default settings); [] on failure."""
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "export", str(out / "plan.json"),
+                        "--out", str(out / "mission"), "--json"], capture_output=True, text=True,
+                       timeout=300)
+    if r.returncode != 0:
+        print(f"uavjam demo: mission export failed: {r.stderr.strip()[-500:]}", flush=True)
+        return []
+    try:
+        return [str(f) for f in json.loads(r.stdout.strip().splitlines()[-1]).get("files", [])]
+    except (ValueError, IndexError, AttributeError):
+        return []
+
+
+def _scenario_keys() -> set[str]:
+    from ..scenario import FIELD_NAMES
+
+    return set(FIELD_NAMES)
+
+
+def _float_keys() -> set[str]:
+    from ..nodes.planner_node import planner_specs
+
+    return {s.name for s in planner_specs() if s.kind is float}
+
+
+def _check_alive(started: list) -> None:
+    for p in started:
+        if not p.alive():
+            tail = "\n".join(p.log_text().splitlines()[-15:])
+            raise _Stop(f"{p.name} exited with status {p.popen.returncode}:\n{tail}")
+
+
+def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
+    deadline = time.monotonic() + timeout_s
+    last_note = ""
+    next_print = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        plans = probe.got("/uavjam/plan")
+        if plans:
+            return plans[-1]
+        _check_alive(started)
+        for arr in reversed(probe.got("/diagnostics")):
+            st = next((s for s in arr.status if s.name == "uavjam: planner"), None)
+            if st is None:
+                continue
+            kv = {k.key: k.value for k in st.values}
+            lvl = st.level[0] if isinstance(st.level, bytes) else st.level
+            if kv.get("last_solve") == "failed":
+                raise _Stop(f"the planner failed: {kv.get('last_solve_message', st.message)}")
+            note = (f"  solving: iteration {kv['progress_iteration']}, objective "
+                    f"{kv.get('progress_objective_bps_hz', '?')} bit/s/Hz"
+                    if "progress_iteration" in kv else f"  {st.message}")
+            if note != last_note and time.monotonic() >= next_print and lvl < 2:
+                print(note, flush=True)
+                last_note, next_print = note, time.monotonic() + 2.0
+            break
+        time.sleep(0.1)
+    raise _Stop(f"no plan after {timeout_s:g} s")
+
+
+def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namespace) -> Any:
+    next_print = time.monotonic()
+    printed_slot = -1
+    wall_budget = max(60.0, 3.0 * n * slot_s / args.time_scale + 60.0)
+    deadline = time.monotonic() + wall_budget
+    while time.monotonic() < deadline:
+        _check_alive(started)
+        sts = probe.got("/uavjam/secrecy")
+        if sts:
+            last = sts[-1]
+            done = last.slot >= n - 1
+            if (time.monotonic() >= next_print or done) and last.slot != printed_slot:
+                print(table_row(last), flush=True)
+                printed_slot = last.slot
+                next_print = time.monotonic() + args.print_period
+            if done:
+                return last
+        time.sleep(0.02)
+    raise _Stop(f"the flight did not end within {wall_budget:.0f} s")

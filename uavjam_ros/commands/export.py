@@ -1,0 +1,42 @@
+"""`uavjam export PLAN.json --format waypoints|plan|all --home LAT,LON,ALT --out DIR`:
+mission files for Mission Planner / QGroundControl, plus the exact power schedule."""
+from __future__ import annotations
+
+import argparse
+import json
+
+from ..errors import UsageError
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    from ..mavlink.cliargs import add_mission_args
+
+    add_mission_args(parser)
+    parser.add_argument("--format", default="all", choices=("waypoints", "plan", "all"),
+                        help="QGC WPL 110 .waypoints, QGroundControl .plan, or both (default); "
+                             "the .power.json sidecar is always written")
+    parser.add_argument("--out", default=".", metavar="DIR", help="folder for the files (default .)")
+    parser.add_argument("--stem", help="file name without extension (default: the plan's)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..mavlink import files
+    from ..mavlink.cliargs import describe, load_mission, stem_of
+
+    plan, mission = load_mission(args)
+    formats = files.FORMATS if args.format == "all" else (args.format,)
+    stem = args.stem or stem_of(args.plan)
+    if "/" in stem or stem.startswith("."):
+        raise UsageError(f"stem: must be a plain file name, got {stem!r}")
+    try:
+        paths = files.export(plan, mission, args.out, formats, stem)
+    except files.ExportError as e:
+        raise UsageError(str(e)) from None
+    if args.json:
+        print(json.dumps({"files": [str(p) for p in paths], **mission.report()}))
+    else:
+        for p in paths:
+            print(f"wrote {p}")
+        print(describe(mission))
+    return 0

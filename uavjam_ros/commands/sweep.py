@@ -1,0 +1,84 @@
+"""`uavjam sweep CONFIG`: run (or resume) a grid of scenarios and objectives.
+
+    uavjam sweep config/sweeps/paper.yaml                  # process pool, all cores
+    uavjam sweep small --workers 1 --out out/sweeps/small  # serially
+    uavjam sweep paper --scheduler tcp://127.0.0.1:8786    # on a Dask cluster
+
+Each point writes `OUT/plans/<key>.plan.json` and a row of `OUT/rows.csv`; results are
+cached per point, so a rerun computes only what is missing or whose inputs changed.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from ..errors import UsageError
+
+DEFAULT_OUT_ROOT = Path("out") / "sweeps"
+_SCHED = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s/:]+(:\d{1,5})?/?$")
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options shared by `uavjam sweep` and `uavjam figures` (which runs the sweep first)."""
+    parser.add_argument("--sweep-out", "--results", dest="sweep_out", metavar="DIR", default=None,
+                        help=f"sweep results directory (default {DEFAULT_OUT_ROOT}/<name>)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="processes of the local pool (1 = serial in this process; "
+                             "default: every core)")
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="run on this Dask distributed scheduler instead of a local pool")
+    parser.add_argument("--recompute", action="store_true",
+                        help="ignore the cache and compute every point again")
+    parser.add_argument("--no-progress", dest="progress", action="store_false",
+                        help="no progress bar on stderr")
+
+
+def check_run_arguments(args: argparse.Namespace) -> None:
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, got {args.workers}")
+    if args.scheduler is not None:
+        if not _SCHED.match(args.scheduler):
+            raise UsageError(f"--scheduler: must look like tcp://HOST:PORT, got {args.scheduler!r}")
+        if args.workers is not None:
+            raise UsageError("--workers and --scheduler exclude each other (the cluster has its workers)")
+
+
+def run_from_args(args: argparse.Namespace):
+    from .. import sweep
+
+    check_run_arguments(args)
+    spec = sweep.load_sweep(args.config)
+    out = Path(args.sweep_out) if args.sweep_out else DEFAULT_OUT_ROOT / spec.name
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--sweep-out: {out} exists and is not a directory")
+
+    def log(msg: str) -> None:
+        sys.stderr.write(msg + "\n")
+
+    try:
+        res = sweep.run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                              progress=args.progress, recompute=args.recompute, log=log)
+    except OSError as e:
+        if args.scheduler is not None:
+            raise UsageError(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
+        raise
+    n_inf = sum(1 for r in res.rows if r["status"] == "infeasible")
+    log(f"sweep {spec.name}: {len(res.computed)} computed, {len(res.cached)} from cache, "
+        f"{len(res.failed)} failed, {n_inf} infeasible by their inputs; "
+        f"{res.wall_s:.1f} s wall ({res.backend}); rows in {out / 'rows.csv'}")
+    return res
+
+
+def _main(args: argparse.Namespace) -> int:
+    res = run_from_args(args)
+    return 1 if res.failed else 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", help="sweep YAML file, or a name in config/sweeps/ (paper, small)")
+    add_run_arguments(parser)
+    parser.add_argument("--out", dest="sweep_out", metavar="DIR", default=argparse.SUPPRESS,
+                        help="same as --sweep-out")
+    parser.set_defaults(func=_main)

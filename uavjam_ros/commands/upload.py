@@ -1,0 +1,72 @@
+"""`uavjam upload PLAN.json --url udpout:127.0.0.1:14550`: upload the mission with the MAVLink 2
+mission protocol, read it back and compare item by item. Exit status 0 only when the
+read-back matches, 1 when the transfer failed (the partial mission is cleared unless
+--keep-partial), 2 for bad input (including a URL that reaches no autopilot)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..errors import UsageError
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    from ..mavlink.cliargs import add_mission_args
+
+    add_mission_args(parser)
+    parser.add_argument("--url", required=True,
+                        help="udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT")
+    sig = parser.add_mutually_exclusive_group()
+    sig.add_argument("--signing-key-file", metavar="FILE",
+                     help="MAVLink 2 signing: 32-byte key (raw or 64 hex digits); unsigned packets are refused")
+    sig.add_argument("--signing-passphrase", metavar="TEXT",
+                     help="MAVLink 2 signing with key = sha256(passphrase)")
+    parser.add_argument("--keep-partial", action="store_true",
+                        help="do not clear the vehicle's mission after a failed upload")
+    parser.add_argument("--timeout-s", type=float, default=1.5,
+                        help="mission protocol response timeout (default 1.5 s, the specification's)")
+    parser.add_argument("--retries", type=int, default=5, help="retries per step (default 5)")
+    parser.add_argument("--heartbeat-timeout-s", type=float, default=5.0,
+                        help="how long to wait for the autopilot's first heartbeat (default 5 s)")
+    parser.add_argument("--target-system", type=int, help="autopilot system id (default: first heard)")
+    parser.add_argument("--target-component", type=int, help="autopilot component id")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..mavlink import protocol
+    from ..mavlink.cliargs import describe, load_mission
+
+    try:
+        timeouts = protocol.Timeouts(response_s=args.timeout_s, retries=args.retries,
+                                     heartbeat_s=args.heartbeat_timeout_s)
+        protocol.parse_url(args.url)  # bad URL: fail before reading anything else
+        signing = None
+        if args.signing_key_file:
+            signing = protocol.Signing.from_key_file(args.signing_key_file)
+        elif args.signing_passphrase is not None:
+            signing = protocol.Signing.from_passphrase(args.signing_passphrase)
+    except (protocol.LinkError, protocol.SigningError) as e:
+        raise UsageError(str(e)) from None
+    plan, mission = load_mission(args)
+    try:
+        rep = protocol.upload_and_verify(
+            args.url, mission.items, autopilot=mission.options.autopilot, signing=signing,
+            timeouts=timeouts, clear_on_failure=not args.keep_partial,
+            target_system=args.target_system, target_component=args.target_component)
+    except protocol.LinkError as e:
+        raise UsageError(str(e)) from None
+    except protocol.TransferError as e:  # before any upload began (e.g. signing refused)
+        rep = protocol.UploadReport(args.url, False, str(e),
+                                    len(mission.items), 0.0, error_kind=e.kind)
+    if args.json:
+        print(json.dumps({**rep.to_dict(), "mission": mission.report()}))
+    elif rep.success:
+        print(describe(mission))
+        print(f"{rep.message} at {rep.url} in {rep.duration_s:.3f} s "
+              f"(upload {rep.upload_s:.3f} s, read-back {rep.verify_s:.3f} s)")
+    if not rep.success:
+        sys.stderr.write(f"uavjam upload: {rep.message}\n")
+        return 1
+    return 0

@@ -1,0 +1,604 @@
+"""The paper's Figures 2 to 9 (and a secrecy map it lacks), redrawn from sweep results.
+
+Every figure is a PNG with a CSV beside it that holds exactly the plotted series, in long
+format (one row per plotted point, a `series` column, units in the column names). Plotting
+goes through :class:`Recorder`, which draws a series and writes its CSV rows from the same
+arrays, so the picture and the data cannot drift apart.
+
+Figures read the groups of a sweep by name (see `config/sweeps/paper.yaml`):
+`headline` (Table I, one flight time, every method), `flight_time`, `eve_gain`, `altitude`,
+`speed`, `beta0`. A figure whose group is missing from the sweep is not drawn, and
+`draw_all` says so.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .planfile import atomic_write_text
+from .sweep import csv_text
+
+SECRECY_LABEL = "average secrecy rate (bits/s/Hz)"
+AXIS_OF_GROUP = {"flight_time": ("flight_time_s", "flight time T (s)"),
+                 "eve_gain": ("eve_mean_gain_db", "Eve's mean channel gain y_e (dB)"),
+                 "altitude": ("altitude_m", "UAV altitude H (m)"),
+                 "speed": ("max_speed_mps", "UAV maximum speed V (m/s)"),
+                 "beta0": ("beta0_db", "reference SNR beta0 (dB)")}
+METHOD_STYLE = {"expected": dict(color="tab:blue", marker="o"),
+                "worst": dict(color="tab:orange", marker="s"),
+                "paper": dict(color="tab:purple", marker="v"),
+                "straight": dict(color="tab:gray", marker="x", linestyle="--"),
+                "known": dict(color="tab:green", marker="^"),
+                "hover": dict(color="tab:brown", marker="d", linestyle=":")}
+EVE_COLORS = ["tab:green", "tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
+METHOD_LABEL = {"expected": "optimized, expected over E (ours)",
+                "worst": "optimized, worst case over E (ours)",
+                "paper": "optimized, paper's objective (P1)",
+                "straight": "straight line, constant power",
+                "known": "optimized for a known Eve (JT&P)",
+                "hover": "hover above a known Eve"}
+GRID_NOTE = "consistent model, evaluation grid"
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+@dataclass
+class FigureOut:
+    """A drawn figure: its files, what it shows and the CSV's shape."""
+
+    name: str
+    title: str
+    png: Path
+    csv: Path
+    columns: tuple[str, ...]
+    rows: int
+    series: dict[str, int]             # series name -> number of plotted points
+    caption: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+class Recorder:
+    """Plots series and keeps their data rows for the CSV (one row per plotted point)."""
+
+    def __init__(self, columns: Sequence[str]) -> None:
+        self.columns = tuple(["series", *columns])
+        self.rows: list[dict[str, Any]] = []
+        self.series: dict[str, int] = {}
+
+    def _add(self, series: str, cols: Mapping[str, Sequence[Any]], const: Mapping[str, Any]):
+        n = len(next(iter(cols.values()))) if cols else 0
+        for k in list(cols) + list(const):
+            if k not in self.columns:
+                raise KeyError(f"column {k!r} not declared for this figure")
+        for i in range(n):
+            r = {"series": series, **const}
+            for k, v in cols.items():
+                x = v[i]
+                r[k] = None if x is None or (isinstance(x, float) and math.isnan(x)) else (
+                    float(x) if isinstance(x, (float, np.floating, int, np.integer))
+                    and not isinstance(x, bool) else x)
+            self.rows.append(r)
+        self.series[series] = self.series.get(series, 0) + n
+
+    def line(self, ax, series: str, x_col: str, x, y_col: str, y, *, const=None, extra=None,
+             label: str | None = None, **style):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        ax.plot(x, y, label=series if label is None else label, **style)
+        cols = {x_col: list(x), y_col: list(y), **(extra or {})}
+        self._add(series, cols, const or {})
+
+    def line3d(self, ax, series, xs, ys, zs, *, const=None, extra=None, label=None, **style):
+        ax.plot(xs, ys, zs, label=series if label is None else label, **style)
+        self._add(series, {"x_m": list(map(float, xs)), "y_m": list(map(float, ys)),
+                           "z_m": list(map(float, zs)), **(extra or {})}, const or {})
+
+    def scatter(self, ax, series, x_col, x, y_col, y, *, c=None, c_col=None, const=None,
+                label=None, **style):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        art = ax.scatter(x, y, c=c, label=series if label is None else label, **style)
+        cols = {x_col: list(x), y_col: list(y)}
+        if c_col is not None:
+            cols[c_col] = list(np.asarray(c, float))
+        self._add(series, cols, const or {})
+        return art
+
+    def record(self, series: str, cols: Mapping[str, Sequence[Any]], const=None) -> None:
+        """Rows for something drawn by other means (e.g. markers off the data axis)."""
+        self._add(series, cols, const or {})
+
+    def save(self, fig, out_dir: Path, name: str, title: str, caption: str = "",
+             notes: Sequence[str] = ()) -> FigureOut:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        png, csvp = out_dir / f"{name}.png", out_dir / f"{name}.csv"
+        tmp = out_dir / f".{name}.tmp.png"
+        fig.savefig(tmp, dpi=110, metadata={"Software": None})
+        tmp.replace(png)
+        _mpl().close(fig)
+        atomic_write_text(csvp, csv_text(self.columns, self.rows))
+        return FigureOut(name, title, png, csvp, self.columns, len(self.rows),
+                         dict(self.series), caption, list(notes))
+
+
+# ---- data access ---------------------------------------------------------------------------------
+class SweepData:
+    """Rows and plans of a finished sweep directory."""
+
+    def __init__(self, sweep_dir: str | Path) -> None:
+        import json
+
+        from .sweep import read_rows
+
+        self.dir = Path(sweep_dir)
+        self.rows = read_rows(self.dir)
+        meta = self.dir / "sweep.json"
+        self.meta = json.loads(meta.read_text()) if meta.exists() else {}
+        self._plans: dict[str, Any] = {}
+
+    def group(self, name: str, method: str | None = None, eve_index: int | None = None,
+              status: str | None = "ok") -> list[dict[str, Any]]:
+        out = [r for r in self.rows if r["group"] == name
+               and (method is None or r["method"] == method)
+               and (eve_index is None or r["eve_index"] == eve_index)
+               and (status is None or r["status"] == status)]
+        return out
+
+    def has(self, name: str) -> bool:
+        return any(r["group"] == name for r in self.rows)
+
+    def methods(self, name: str) -> list[str]:
+        return list(dict.fromkeys(r["method"] for r in self.rows if r["group"] == name))
+
+    def eve_indices(self, name: str) -> list[int]:
+        return sorted({r["eve_index"] for r in self.rows
+                       if r["group"] == name and r["eve_index"] is not None})
+
+    def plan(self, row: Mapping[str, Any]):
+        """The Plan object of a row (read and validated from its plan file)."""
+        from .planfile import read_plan
+
+        rel = row.get("plan_file")
+        if not rel:
+            return None
+        if rel not in self._plans:
+            self._plans[rel] = read_plan(self.dir / rel)
+        return self._plans[rel]
+
+    def plan_dict(self, row: Mapping[str, Any]) -> dict[str, Any] | None:
+        import json
+
+        rel = row.get("plan_file")
+        return json.loads((self.dir / rel).read_text()) if rel else None
+
+    def one(self, name: str, method: str, eve_index: int | None = None):
+        rs = self.group(name, method, eve_index)
+        return rs[0] if rs else None
+
+
+def _sorted_by(rows: Iterable[Mapping[str, Any]], key: str) -> list[Mapping[str, Any]]:
+    return sorted(rows, key=lambda r: (r[key] is None, r[key]))
+
+
+def _eve_label(sc: Mapping[str, Any] | None, i: int, rows: Sequence[Mapping[str, Any]] = ()) -> str:
+    for r in rows:
+        if r.get("eve_index") == i and r.get("eve_x_m") is not None:
+            return f"Eve {i} ({r['eve_x_m']:g}, {r['eve_y_m']:g})"
+    return f"Eve {i}"
+
+
+def _slot_note(rows: Sequence[Mapping[str, Any]]) -> str:
+    slots = sorted({r["slot_s"] for r in rows if r.get("slot_s") is not None})
+    return "slot " + "/".join(f"{s:g}" for s in slots) + " s" if slots else ""
+
+
+# ---- Figure 2: convergence -------------------------------------------------------------------------
+def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
+    plt = _mpl()
+    rec = Recorder(["method", "flight_time_s", "slot_s", "iteration", "objective_bps_hz",
+                    "objective_over_final"])
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    drew = False
+    ft = _sorted_by(d.group("flight_time", "expected"), "flight_time_s") if d.has("flight_time") else []
+    cmap = plt.get_cmap("viridis")
+    for k, r in enumerate(ft):
+        pd = d.plan_dict(r)
+        h = [float(x["objective_bps_hz"]) for x in pd.get("history", [])]
+        if not h:
+            continue
+        it = np.arange(len(h))
+        rec.line(axes[0], f"expected T={r['flight_time_s']:g} s", "iteration", it,
+                 "objective_bps_hz", h,
+                 const={"method": "expected", "flight_time_s": r["flight_time_s"],
+                        "slot_s": r["slot_s"]},
+                 extra={"objective_over_final": list(np.array(h) / h[-1] if h[-1] else np.zeros_like(h))},
+                 color=cmap(k / max(1, len(ft) - 1)), marker=".", ms=3)
+        drew = True
+    axes[0].set(title=f"(a) `expected` objective, flight times ({_slot_note(ft)})",
+                xlabel="iteration", ylabel="objective: mean secrecy over the sample (bits/s/Hz)")
+    hl = [r for r in d.group("headline") if r["method"] in ("expected", "worst", "known", "paper")]
+    for r in hl:
+        pd = d.plan_dict(r)
+        h = np.array([float(x["objective_bps_hz"]) for x in pd.get("history", [])])
+        if h.size == 0:
+            continue
+        name = r["method"] if r["eve_index"] is None else f"known Eve {r['eve_index']}"
+        rel = h / h[-1] if h[-1] else np.zeros_like(h)
+        style = dict(METHOD_STYLE.get(r["method"], {}))
+        style.pop("marker", None)
+        if r["eve_index"] is not None:
+            style["color"] = EVE_COLORS[r["eve_index"] % len(EVE_COLORS)]
+        rec.line(axes[1], f"{name} T={r['flight_time_s']:g} s", "iteration", np.arange(h.size),
+                 "objective_over_final", rel,
+                 const={"method": r["method"], "flight_time_s": r["flight_time_s"],
+                        "slot_s": r["slot_s"]},
+                 extra={"objective_bps_hz": list(h)}, **style)
+        drew = True
+    axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its final value",
+                xlabel="iteration", ylabel="objective / final objective")
+    if any(r["method"] == "known" for r in hl):
+        axes[1].set_xscale("symlog", linthresh=10)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    if not drew:
+        plt.close(fig)
+        return None
+    fig.suptitle("Fig. 2: convergence of Algorithm 1 (true objective after each iteration)")
+    fig.tight_layout()
+    return rec.save(fig, out, "fig02_convergence", "Convergence of Algorithm 1",
+                    "True objective (on the optimization sample) after each block-ascent "
+                    "iteration; (b) divides by the final value so objectives of different size "
+                    "share one axis.")
+
+
+# ---- Figure 3: secrecy versus flight time -----------------------------------------------------------
+def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
+    if not d.has("flight_time"):
+        return None
+    plt = _mpl()
+    g = "flight_time"
+    rec = Recorder(["method", "eve_index", "flight_time_s", "slot_s", "metric", "secrecy_bps_hz"])
+    eves = d.eve_indices(g)
+    n_panels = 2 + len(eves)
+    ncol = 3
+    nrow = math.ceil(n_panels / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(15, 4.2 * nrow), squeeze=False)
+    axes = axes.ravel()
+    rows_all = d.group(g)
+
+    def series_for(method, eve_index=None):
+        return _sorted_by(d.group(g, method, eve_index), "flight_time_s")
+
+    def plot_metric(ax, metric, panel, only_eve=None):
+        for m in d.methods(g):
+            idxs = eves if m in ("known", "hover") else [None]
+            for i in idxs:
+                if only_eve is not None and m in ("known", "hover") and i != only_eve:
+                    continue
+                rs = [r for r in series_for(m, i) if r[metric] is not None]
+                if not rs:
+                    continue
+                style = dict(METHOD_STYLE[m])
+                name = m if i is None else f"{m} Eve {i}"
+                if i is not None:
+                    style["color"] = EVE_COLORS[i % len(EVE_COLORS)]
+                rec.line(ax, f"{panel}: {name}", "flight_time_s", [r["flight_time_s"] for r in rs],
+                         "secrecy_bps_hz", [r[metric] for r in rs],
+                         const={"method": m, "eve_index": i, "metric": metric},
+                         extra={"slot_s": [r["slot_s"] for r in rs]}, label=name, **style)
+        ax.set_xlabel("flight time T (s)")
+        ax.set_ylabel(SECRECY_LABEL)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+
+    plot_metric(axes[0], "expected_bps_hz", "a")
+    axes[0].set_title("(a) expected over Eve's region E")
+    plot_metric(axes[1], "worst_bps_hz", "b")
+    axes[1].set_title("(b) worst case over E")
+    for k, i in enumerate(eves):
+        ax = axes[2 + k]
+        plot_metric(ax, f"secrecy_at_eve{i}_bps_hz", chr(ord("c") + k), only_eve=i)
+        ax.set_title(f"({chr(ord('c') + k)}) Eve at candidate {_eve_label(None, i, rows_all)}")
+    for ax in axes[n_panels:]:
+        ax.axis("off")
+    fig.suptitle(f"Fig. 3: average secrecy versus flight time ({GRID_NOTE}, {_slot_note(rows_all)})")
+    fig.tight_layout()
+    return rec.save(fig, out, "fig03_secrecy_vs_flight_time", "Secrecy versus flight time",
+                    "Average secrecy rate of every method against Eve anywhere in E (mean and "
+                    "minimum over the evaluation grid) and at each Eve candidate; `known`/`hover` "
+                    "are planned for the candidate of their panel.")
+
+
+# ---- Figure 4: trajectory ---------------------------------------------------------------------------
+def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
+    """Ellipse, guard discs and nodes; series names end in (2-D) or (3-D)."""
+    from .region import RegionGeometry
+    from .scenario import scenario_from_mapping
+
+    s = scenario_from_mapping(sc) if isinstance(sc, dict) else sc
+    geo = RegionGeometry.of(s)
+    ell = geo.ellipse_outline(181)
+    t = np.linspace(0, 2 * np.pi, 91)
+    if three_d:
+        z0 = np.zeros(len(ell))
+        rec.line3d(ax, "ellipse (ground) (3-D)", ell[:, 0], ell[:, 1], z0, const={"kind": "ellipse"},
+                   label="coverage ellipse (ground)", color="k", lw=1)
+    else:
+        rec.line(ax, "ellipse (ground) (2-D)", "x_m", ell[:, 0], "y_m", ell[:, 1],
+                 const={"kind": "ellipse"}, label="coverage ellipse (ground)", color="k", lw=1)
+    for name, c, r in (("guard disc Alice", s.alice_m, s.guard_alice_m),
+                       ("guard disc Bob", s.bob_m, s.guard_bob_m)):
+        if r <= 0:
+            continue
+        xs, ys = c[0] + r * np.cos(t), c[1] + r * np.sin(t)
+        if three_d:
+            rec.line3d(ax, f"{name} (3-D)", xs, ys, np.zeros_like(xs), const={"kind": "guard"},
+                       label=name, color="0.5", lw=0.8, ls="--")
+        else:
+            rec.line(ax, f"{name} (2-D)", "x_m", xs, "y_m", ys, const={"kind": "guard"},
+                     label=name, color="0.5", lw=0.8, ls="--")
+    nodes = [("Alice", s.alice_m, dict(marker="^", color="tab:blue", s=90)),
+             ("Bob", s.bob_m, dict(marker="s", color="tab:green", s=80))]
+    for i, e in enumerate(s.eve_candidates_m):
+        nodes.append((f"Eve candidate {i}", e, dict(marker="X", color=EVE_COLORS[i % len(EVE_COLORS)], s=70)))
+    h = s.altitude_m
+    nodes += [("UAV start q0", (*s.uav_start_m, h), dict(marker="o", color="k", s=40)),
+              ("UAV end qf", (*s.uav_end_m, h), dict(marker="*", color="k", s=90))]
+    for name, p, st in nodes:
+        z = p[2] if len(p) > 2 else 0.0
+        if three_d:
+            ax.scatter([p[0]], [p[1]], [z], label=name, depthshade=False, **st)
+            rec.record(f"{name} (3-D)", {"x_m": [float(p[0])], "y_m": [float(p[1])],
+                                         "z_m": [float(z)]}, {"kind": "node"})
+        else:
+            rec.scatter(ax, f"{name} (2-D)", "x_m", [p[0]], "y_m", [p[1]],
+                        const={"kind": "node", "z_m": float(z)}, label=name, zorder=5, **st)
+
+
+def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
+    hl = [r for r in d.group("headline") if r["method"] in ("expected", "worst", "straight")]
+    if not hl:
+        return None
+    plt = _mpl()
+    rec = Recorder(["kind", "group", "method", "flight_time_s", "slot_s", "t_s", "x_m", "y_m", "z_m"])
+    fig = plt.figure(figsize=(16, 6.4))
+    ax2 = fig.add_axes([0.05, 0.1, 0.36, 0.8])
+    ax3 = fig.add_axes([0.62, 0.06, 0.37, 0.86], projection="3d")
+    sc = hl[0]
+    plan0 = d.plan(sc)
+    _scene_rows(rec, ax2, plan0.scenario)
+    _scene_rows(rec, ax3, plan0.scenario, three_d=True)
+    paths = list(hl)
+    ft = _sorted_by(d.group("flight_time", "expected"), "flight_time_s") if d.has("flight_time") else []
+    paths += ft
+    for r in paths:
+        p = d.plan(r)
+        q = p.q_xyz_m
+        q = np.vstack([[*p.scenario.uav_start_m, p.scenario.altitude_m], q])
+        t = np.concatenate([[0.0], p.t_s])
+        base = "headline" if r["group"] == "headline" else "flight_time"
+        name = f"{r['method']} T={r['flight_time_s']:g} s, slot {r['slot_s']:g} s"
+        if base == "headline":
+            name += " (headline)"
+        style = dict(METHOD_STYLE[r["method"]])
+        style.pop("marker")
+        if base == "flight_time":
+            style.update(lw=0.8, alpha=0.6, color=plt.get_cmap("viridis")(
+                ft.index(r) / max(1, len(ft) - 1)))
+        else:
+            style.update(lw=1.8)
+        const = {"kind": "path", "group": base, "method": r["method"],
+                 "flight_time_s": r["flight_time_s"], "slot_s": r["slot_s"]}
+        rec.line(ax2, f"{name} (2-D)", "x_m", q[:, 0], "y_m", q[:, 1], const=const,
+                 extra={"t_s": list(t), "z_m": list(q[:, 2])}, label=name, **style)
+        rec.line3d(ax3, f"{name} (3-D)", q[:, 0], q[:, 1], q[:, 2], const=const,
+                   extra={"t_s": list(t)}, label=name, **style)
+    ax2.set(xlabel="x east (m)", ylabel="y north (m)", title="(a) 2-D, top view")
+    ax2.set_aspect("equal")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    ax3.set(xlabel="x east (m)", ylabel="y north (m)", zlabel="z (m)", title="(b) 3-D")
+    ax3.view_init(elev=25, azim=-60)
+    ax3.set_zlim(0, max(1.0, plan0.scenario.altitude_m) * 1.1)
+    fig.suptitle("Fig. 4: UAV trajectory (Eve's region E: ellipse minus guard discs)")
+    return rec.save(fig, out, "fig04_trajectory", "UAV trajectory in 2-D and 3-D",
+                    "Optimized paths of the headline point (Table I) and of `expected` at each "
+                    "flight time of the flight-time group, with the coverage ellipse, guard "
+                    "discs, Alice, Bob, the Eve candidates and the UAV's start and end.")
+
+
+# ---- Figures 5 to 8: secrecy versus a parameter -----------------------------------------------------
+def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name: str,
+                         title: str) -> FigureOut | None:
+    if not d.has(group):
+        return None
+    plt = _mpl()
+    col, xlabel = AXIS_OF_GROUP[group]
+    rec = Recorder(["method", "eve_index", col, "slot_s", "flight_time_s", "metric", "model",
+                    "status", "secrecy_bps_hz"])
+    panels = [("expected_bps_hz", "(a) expected over E", "consistent"),
+              ("worst_bps_hz", "(b) worst case over E", "consistent")]
+    if group == "eve_gain":
+        panels = [("paper_model_bps_hz", "(a) paper's model (P1), Eve gain ~ Exp(y_e)", "paper"),
+                  ("expected_bps_hz", "(b) consistent model, expected over E (y_e not used)",
+                   "consistent")]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    all_rows = d.group(group, status=None)
+    for ax, (metric, ptitle, model) in zip(axes, panels):
+        for m in d.methods(group):
+            for i in (d.eve_indices(group) if m in ("known", "hover") else [None]):
+                rs = [r for r in _sorted_by(d.group(group, m, i), col) if r[metric] is not None]
+                if not rs:
+                    continue
+                style = dict(METHOD_STYLE[m])
+                if i is not None:
+                    style["color"] = EVE_COLORS[i % len(EVE_COLORS)]
+                lab = m if i is None else f"{m} Eve {i}"
+                rec.line(ax, f"{ptitle[:3]} {lab}", col, [r[col] for r in rs], "secrecy_bps_hz",
+                         [r[metric] for r in rs],
+                         const={"method": m, "eve_index": i, "metric": metric, "model": model,
+                                "status": "ok"},
+                         extra={"slot_s": [r["slot_s"] for r in rs],
+                                "flight_time_s": [r["flight_time_s"] for r in rs]},
+                         label=lab, **style)
+        bad = [r for r in all_rows if r["status"] != "ok"]
+        if bad:
+            xs = sorted({r[col] for r in bad if r[col] is not None})
+            ax.scatter(xs, [0.0] * len(xs), marker="x", color="red", s=80, zorder=6,
+                       transform=ax.get_xaxis_transform(), clip_on=False,
+                       label="no plan: " + "/".join(sorted({r["status"] for r in bad})))
+            for x in xs:
+                st = sorted({r["status"] for r in bad if r[col] == x})
+                rec.record(f"{ptitle[:3]} no plan", {col: [x]},
+                           {"metric": metric, "model": model, "status": "/".join(st)})
+        ax.set(xlabel=xlabel, ylabel=SECRECY_LABEL, title=ptitle)
+        xs_all = [r[col] for r in all_rows if r[col] is not None]
+        if xs_all:
+            lo, hi = min(xs_all), max(xs_all)
+            pad = 0.05 * (hi - lo) if hi > lo else 1.0
+            ax.set_xlim(lo - pad, hi + pad)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Fig. {number}: {title} ({_slot_note(all_rows)}, evaluation grid)")
+    fig.tight_layout()
+    return rec.save(fig, out, name, title,
+                    f"Average secrecy rate versus {xlabel}; red crosses on the axis mark values "
+                    "whose inputs are infeasible or whose solve failed (no plan).")
+
+
+# ---- Figure 9: powers over time ----------------------------------------------------------------------
+def fig_power(d: SweepData, out: Path) -> FigureOut | None:
+    rs = [r for r in d.group("headline") if r["method"] in ("expected", "worst")]
+    if not rs:
+        return None
+    plt = _mpl()
+    rec = Recorder(["method", "flight_time_s", "slot_s", "t_s", "source_power_w", "jam_power_w",
+                    "uav_bob_distance_m"])
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
+    for r in rs:
+        p = d.plan(r)
+        sc = p.scenario
+        dist = np.sqrt(np.sum((p.q_xy_m - np.array(sc.bob_m[:2])) ** 2, axis=1) + sc.altitude_m ** 2)
+        const = {"method": r["method"], "flight_time_s": r["flight_time_s"], "slot_s": r["slot_s"]}
+        # Values hold over a slot, (t_s - slot_s, t_s]: draw them as steps.
+        style = dict(color=METHOD_STYLE[r["method"]]["color"], lw=1, drawstyle="steps-pre")
+        rec.line(axes[0], f"{r['method']}: P_a", "t_s", p.t_s, "source_power_w", p.source_power_w,
+                 const=const, label=f"{r['method']}: Alice P_a", **style)
+        rec.line(axes[1], f"{r['method']}: P_u", "t_s", p.t_s, "jam_power_w", p.jam_power_w,
+                 const=const, label=f"{r['method']}: UAV P_u", **style)
+        style.pop("drawstyle")
+        rec.line(axes[2], f"{r['method']}: distance UAV-Bob", "t_s", p.t_s, "uav_bob_distance_m",
+                 dist, const=const, label=f"{r['method']}: |q[n] - w_b| (3-D, end of slot)", **style)
+    sc = d.plan(rs[0]).scenario
+    axes[0].axhline(sc.source_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
+    axes[0].axhline(sc.source_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
+    axes[1].axhline(sc.uav_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
+    axes[1].axhline(sc.uav_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
+    axes[0].set_ylabel("Alice's power P_a (W)")
+    axes[1].set_ylabel("UAV jamming power P_u (W)")
+    axes[2].set_ylabel("UAV-Bob distance (m)")
+    axes[2].set_xlabel("time t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"Fig. 9: Alice's and the UAV's power over time (Table I, T = "
+                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); dotted: peak, dashed: average limit")
+    fig.tight_layout()
+    return rec.save(fig, out, "fig09_power", "Alice's and the UAV's power over time",
+                    "Per-slot powers of the optimized plans, and the UAV's distance to Bob.")
+
+
+# ---- Figure 10 (new): secrecy map over Eve's region ---------------------------------------------------
+def _map_cells(ax, pts: np.ndarray, values: np.ndarray, vmax: float):
+    """Colour each grid cell: a triangulation of the cell centres without the long triangles
+    that would bridge the guard discs or the outside of the ellipse."""
+    import matplotlib.tri as mtri
+
+    tri = mtri.Triangulation(pts[:, 0], pts[:, 1])
+    xy = pts[tri.triangles]
+    edges = np.linalg.norm(xy - np.roll(xy, 1, axis=1), axis=2).max(axis=1)
+    spacing = float(np.median(edges))
+    tri.set_mask(edges > 1.6 * spacing)
+    return ax.tripcolor(tri, values, shading="gouraud", cmap="magma", vmin=0.0, vmax=vmax,
+                        rasterized=True)
+
+
+def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
+    opt = d.one("headline", "expected")
+    base = d.one("headline", "straight")
+    if opt is None or base is None:
+        return None
+    from .metrics import SecrecyEvaluator
+
+    plt = _mpl()
+    rec = Recorder(["kind", "method", "x_m", "y_m", "secrecy_bps_hz"])
+    plans = [(opt, d.plan(opt)), (base, d.plan(base))]
+    maps = []
+    for r, p in plans:
+        ev = SecrecyEvaluator(p.scenario)
+        maps.append((r, p, ev.points_xy_m, ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)))
+    vmax = max(float(np.max(s)) for *_, s in maps) or 1.0
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5.6), sharey=True)
+    art = None
+    for ax, (r, p, pts, s) in zip(axes, maps):
+        art = _map_cells(ax, pts, s, vmax)
+        rec.record(f"{r['method']}: secrecy map", {"x_m": list(pts[:, 0]), "y_m": list(pts[:, 1]),
+                                                   "secrecy_bps_hz": list(s)},
+                   {"kind": "map", "method": r["method"]})
+        q = np.vstack([p.scenario.uav_start_m, p.q_xy_m])
+        rec.line(ax, f"{r['method']}: path", "x_m", q[:, 0], "y_m", q[:, 1],
+                 const={"kind": "path", "method": r["method"]}, color="cyan", lw=1.2,
+                 label="UAV path")
+        for nm, pt, mk in (("Alice", p.scenario.alice_m, "^"), ("Bob", p.scenario.bob_m, "s")):
+            rec.scatter(ax, f"{r['method']}: {nm}", "x_m", [pt[0]], "y_m", [pt[1]],
+                        const={"kind": "node", "method": r["method"]}, marker=mk, color="lime",
+                        s=60, edgecolors="k", zorder=5, label=nm)
+        ax.set_aspect("equal")
+        ax.set(xlabel="x east (m)", title=f"{METHOD_LABEL[r['method']]}\nmean {float(np.mean(s)):.4g}, "
+               f"min {float(np.min(s)):.3g}, max {float(np.max(s)):.3g} bits/s/Hz")
+        ax.legend(fontsize=7, loc="lower left")
+    axes[0].set_ylabel("y north (m)")
+    fig.colorbar(art, ax=list(axes), shrink=0.85, label="secrecy rate S(w) against Eve at w (bits/s/Hz)")
+    fig.suptitle(f"Secrecy map over Eve's region E (new; {GRID_NOTE}, Table I, T = "
+                 f"{opt['flight_time_s']:g} s, {len(maps[0][2])} points)")
+    return rec.save(fig, out, "fig10_secrecy_map", "Secrecy over Eve's region (new)",
+                    "S(w) for every point w of the evaluation grid: the optimized `expected` plan "
+                    "beside the straight baseline, on one colour scale.")
+
+
+FIGURES = (
+    ("fig02_convergence", fig_convergence),
+    ("fig03_secrecy_vs_flight_time", fig_secrecy_vs_flight_time),
+    ("fig04_trajectory", fig_trajectory),
+    ("fig05_secrecy_vs_eve_gain", lambda d, o: fig_secrecy_vs_param(
+        d, o, "eve_gain", 5, "fig05_secrecy_vs_eve_gain", "Secrecy versus Eve's mean gain y_e")),
+    ("fig06_secrecy_vs_altitude", lambda d, o: fig_secrecy_vs_param(
+        d, o, "altitude", 6, "fig06_secrecy_vs_altitude", "Secrecy versus UAV altitude")),
+    ("fig07_secrecy_vs_speed", lambda d, o: fig_secrecy_vs_param(
+        d, o, "speed", 7, "fig07_secrecy_vs_speed", "Secrecy versus UAV speed")),
+    ("fig08_secrecy_vs_beta0", lambda d, o: fig_secrecy_vs_param(
+        d, o, "beta0", 8, "fig08_secrecy_vs_beta0", "Secrecy versus reference SNR beta0")),
+    ("fig09_power", fig_power),
+    ("fig10_secrecy_map", fig_secrecy_map),
+)
+
+
+def draw_all(sweep_dir: str | Path, out_dir: str | Path) -> tuple[list[FigureOut], list[str]]:
+    """Draw every figure whose data the sweep has; return them and the names skipped."""
+    d = SweepData(sweep_dir)
+    out = Path(out_dir)
+    done, skipped = [], []
+    for name, fn in FIGURES:
+        f = fn(d, out)
+        (done.append(f) if f is not None else skipped.append(name))
+    return done, skipped

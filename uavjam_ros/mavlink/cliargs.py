@@ -1,0 +1,89 @@
+"""Command-line options shared by `uavjam export` and `uavjam upload`."""
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+from typing import Any
+
+from ..errors import UsageError
+from ..planfile import Plan, check_constraints, read_plan
+from . import settings
+from .geo import HomeError, parse_home
+from .mission import AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError, build_mission
+
+
+#: argparse takes "-35.36,149.16,584" for an option; let a negative number list be a value,
+#: so that `--home -35.363261,149.165230,584` works as the issue writes it.
+_NEGATIVE_VALUES = re.compile(r"^-\d*\.?\d+([eE][-+]?\d+)?(,\s*[-+]?\d*\.?\d+([eE][-+]?\d+)?)*$")
+
+
+def add_mission_args(p: argparse.ArgumentParser) -> None:
+    p._negative_number_matcher = _NEGATIVE_VALUES  # type: ignore[attr-defined]
+    p.add_argument("plan", help="a uavjam.plan/1 file")
+    p.add_argument("--home", metavar="LAT,LON,ALT",
+                   help="WGS84 home (Alice's position), degrees, degrees, metres AMSL "
+                        "(default: the config's, else ArduPilot SITL's CMAC -35.363261,149.165230,584)")
+    p.add_argument("--config", metavar="YAML",
+                   help=f"mission settings from a ROS parameter file (default keys: {settings.DEFAULT_CONFIG_PATH.name})")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, help="item 0 is home for ardupilot; px4 has none")
+    p.add_argument("--end", dest="end_action", choices=END_ACTIONS, help="end action (default rtl)")
+    p.add_argument("--tolerance-m", type=float, help="merge tolerance, metres (default 1)")
+    p.add_argument("--servo-channel", type=int, help="DO_SET_SERVO channel for the jammer (default 9)")
+    p.add_argument("--pwm-min-us", type=int, help="PWM for 0 W (default 1000)")
+    p.add_argument("--pwm-max-us", type=int, help="PWM for full scale (default 2000)")
+    p.add_argument("--power-full-scale-w", type=float, help="power at pwm-max (default: peak UAV power)")
+    p.add_argument("--power-step-w", type=float, help="emit a servo item when the power changes by "
+                                                      "more than this (default 5%% of full scale)")
+    p.add_argument("--max-items", type=int, help="refuse missions longer than this (default 700)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+_KEYS = ("autopilot", "end_action", "tolerance_m", "servo_channel", "pwm_min_us", "pwm_max_us",
+         "power_full_scale_w", "power_step_w", "max_items")
+
+
+def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Config file values overridden by the command line, as flat settings keys."""
+    values: dict[str, Any] = {}
+    try:
+        if args.config:
+            conf = settings.load_config(args.config)
+            values.update({k: v for k, v in conf.items() if k in settings.DEFAULTS})
+        for k in _KEYS:
+            v = getattr(args, k, None)
+            if v is not None:
+                values[k] = v
+        if args.home is not None:
+            h = parse_home(args.home)
+            values.update(home_lat_deg=h.lat_deg, home_lon_deg=h.lon_deg, home_alt_m=h.alt_m)
+    except (HomeError, MissionBuildError) as e:
+        raise UsageError(str(e)) from None
+    return values
+
+
+def load_mission(args: argparse.Namespace) -> tuple[Plan, Mission]:
+    """Read the plan, check it, and build the mission; every problem is a UsageError or a
+    PlanFileError (one line, exit status 2)."""
+    values = settings_from_args(args)
+    plan = read_plan(args.plan)
+    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    if not rep.ok:
+        raise UsageError(f"{args.plan}: plan violates constraints, refusing to fly it: {rep}")
+    try:
+        opts = settings.mission_options(values)
+        mission = build_mission(plan, opts)
+    except (HomeError, MissionBuildError) as e:
+        raise UsageError(str(e)) from None
+    return plan, mission
+
+
+def describe(mission: Mission) -> str:
+    r = mission.report()
+    return (f"mission: {r['items']} items ({r['autopilot']}), {r['waypoints']} waypoints for "
+            f"{r['slots']} slots, {r['servo_events']} power changes; tolerance {r['tolerance_m']:g} m, "
+            f"worst deviation {r['worst_deviation_m']:.3g} m at slot {r['worst_deviation_slot']}")
+
+
+def stem_of(path: str) -> str:
+    return Path(path).name.removesuffix(".json") or "mission"

@@ -1,0 +1,457 @@
+"""Mission items from a plan: takeoff, speed, jammer power (servo PWM), waypoints, end action.
+
+Layout (ArduPilot; PX4 drops the home item and starts at seq 0 with the takeoff)::
+
+    0  NAV_WAYPOINT  home (frame GLOBAL, AMSL)      ArduPilot keeps home at index 0
+    1  NAV_TAKEOFF   to the plan altitude, at home
+    2  DO_SET_SERVO  jammer off for the transit
+    3  DO_CHANGE_SPEED  transit speed (the scenario's V)
+    4  NAV_WAYPOINT  q0, the plan's position at t = 0
+       then per merged segment: [DO_SET_SERVO] [DO_CHANGE_SPEED] NAV_WAYPOINT q[j]
+       DO_SET_SERVO  jammer off
+       end action: NAV_LAND at qf | NAV_RETURN_TO_LAUNCH | NAV_LOITER_UNLIM at qf
+
+DO commands run when the preceding NAV item completes, so the servo and speed items placed
+after the waypoint that ends slot n-1 apply to the flight towards q[n], which is slot n.
+Consecutive slots on one straight constant-speed segment at one power level merge into one
+waypoint when every merged q[k] lies within `tolerance_m` of where the vehicle is at t_k;
+the worst deviation over all slots is measured by flying the mission in an ideal kinematic
+model (instant speed changes, no overshoot) and reported.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from . import geo
+from .geo import Home
+from ..planfile import Plan
+
+# MAVLink enum values (common.xml). Spelled out so that this module does not need pymavlink.
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_UNLIM = 17
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_SERVO = 183
+MAV_MISSION_TYPE_MISSION = 0
+#: Speed type for DO_CHANGE_SPEED param1 (ArduPilot and PX4 agree: 1 = ground speed).
+SPEED_TYPE_GROUND = 1.0
+
+AUTOPILOTS = ("ardupilot", "px4")
+END_ACTIONS = ("land", "rtl", "loiter")
+NAV_COMMANDS = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF}
+
+
+class MissionBuildError(ValueError):
+    """Mission options are invalid or the plan does not fit; the message is one line."""
+
+
+def f32(v: float) -> float:
+    """The value a float takes once sent as a MAVLink float (IEEE single)."""
+    return float(np.float32(v))
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT, field for field. Floats hold float32-representable values."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int            # latitude, degE7 (global frames)
+    y: int            # longitude, degE7
+    z: float          # altitude, m (relative to home in GLOBAL_RELATIVE_ALT_INT)
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @classmethod
+    def make(cls, seq: int, frame: int, command: int, params: tuple[float, float, float, float]
+             = (0.0, 0.0, 0.0, 0.0), x: int = 0, y: int = 0, z: float = 0.0, current: int = 0,
+             autocontinue: int = 1) -> "MissionItem":
+        p = [f32(v) for v in params]
+        return cls(int(seq), int(frame), int(command), int(current), int(autocontinue),
+                   p[0], p[1], p[2], p[3], int(x), int(y), f32(z))
+
+    @classmethod
+    def from_msg(cls, m: Any) -> "MissionItem":
+        """From a pymavlink MISSION_ITEM_INT (or MISSION_ITEM, whose lat/lon are float degrees)."""
+        x, y = m.x, m.y
+        if m.get_type() == "MISSION_ITEM":
+            x, y = int(round(x * 1e7)), int(round(y * 1e7))
+        return cls(int(m.seq), int(m.frame), int(m.command), int(m.current), int(m.autocontinue),
+                   f32(m.param1), f32(m.param2), f32(m.param3), f32(m.param4), int(x), int(y),
+                   f32(m.z), int(getattr(m, "mission_type", 0)))
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y / 1e7
+
+    def with_seq(self, seq: int) -> "MissionItem":
+        return replace(self, seq=int(seq))
+
+    def differences(self, other: "MissionItem", ignore: tuple[str, ...] = ()) -> list[str]:
+        """Fields that differ (NaN equals NaN: PX4 uses NaN for 'unchanged')."""
+        out = []
+        for f in fields(self):
+            if f.name in ignore:
+                continue
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+                continue
+            if a != b:
+                out.append(f"{f.name} {a!r} != {b!r}")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: (None if isinstance(v := getattr(self, f.name), float) and math.isnan(v) else v)
+                for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    """How a plan becomes a mission. Power maps linearly to PWM: 0 W -> pwm_min_us,
+    `power_full_scale_w` (default: the scenario's peak UAV power) -> pwm_max_us."""
+
+    autopilot: str = "ardupilot"
+    home: Home = geo.CMAC
+    tolerance_m: float = 1.0
+    end_action: str = "rtl"
+    servo_channel: int = 9
+    pwm_min_us: int = 1000
+    pwm_max_us: int = 2000
+    power_full_scale_w: float | None = None
+    #: A new DO_SET_SERVO is emitted when P_u differs from the level in force by more than this.
+    #: None: 5 % of full scale.
+    power_step_w: float | None = None
+    #: A new DO_CHANGE_SPEED is emitted when the segment speed differs by more than this.
+    speed_step_mps: float = 0.01
+    #: Segments slower than this are flown as a hold at the end point.
+    min_speed_mps: float = 0.1
+    #: Missions longer than this are refused (ArduPilot boards with 15 KiB of mission storage
+    #: hold ~700 items); raise the tolerance to merge more.
+    max_items: int = 700
+
+    def __post_init__(self) -> None:
+        if self.autopilot not in AUTOPILOTS:
+            raise MissionBuildError(f"autopilot: must be one of {', '.join(AUTOPILOTS)}, got {self.autopilot!r}")
+        if self.end_action not in END_ACTIONS:
+            raise MissionBuildError(f"end_action: must be one of {', '.join(END_ACTIONS)}, got {self.end_action!r}")
+        if not isinstance(self.home, Home):
+            raise MissionBuildError(f"home: must be a Home, got {self.home!r}")
+        _positive("tolerance_m", self.tolerance_m)
+        _positive("speed_step_mps", self.speed_step_mps, allow_zero=True)
+        _positive("min_speed_mps", self.min_speed_mps)
+        if self.power_full_scale_w is not None:
+            _positive("power_full_scale_w", self.power_full_scale_w)
+        if self.power_step_w is not None:
+            _positive("power_step_w", self.power_step_w, allow_zero=True)
+        for name in ("servo_channel", "pwm_min_us", "pwm_max_us", "max_items"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise MissionBuildError(f"{name}: must be a whole number, got {v!r}")
+        if not 1 <= self.servo_channel <= 32:
+            raise MissionBuildError(f"servo_channel: must lie in 1..32, got {self.servo_channel}")
+        if not 500 <= self.pwm_min_us < self.pwm_max_us <= 2500:
+            raise MissionBuildError("pwm_min_us, pwm_max_us: need 500 <= pwm_min_us < pwm_max_us <= 2500 us, "
+                                    f"got {self.pwm_min_us}, {self.pwm_max_us}")
+        if self.max_items < 8:
+            raise MissionBuildError(f"max_items: must be >= 8, got {self.max_items}")
+
+    def replace(self, **changes: Any) -> "MissionOptions":
+        return replace(self, **changes)
+
+
+def _positive(name: str, v: Any, allow_zero: bool = False) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+            or v < 0 or (v == 0 and not allow_zero):
+        raise MissionBuildError(f"{name}: must be a {'non-negative' if allow_zero else 'positive'} "
+                                f"finite number, got {v!r}")
+
+
+@dataclass
+class Mission:
+    """The items to upload plus what the merge did to the plan."""
+
+    items: list[MissionItem]
+    options: MissionOptions
+    plan_id: str
+    n_slots: int
+    slot_s: float
+    #: (item seq, plan slot) for every plan waypoint; slot -1 is q0 (t = 0).
+    waypoint_slots: list[tuple[int, int]]
+    #: Every power change: slot it starts, item seq, level in W, PWM in us.
+    servo_events: list[dict[str, Any]]
+    worst_deviation_m: float
+    worst_deviation_slot: int
+    #: |power the PWM stands for - P_u[n]|, worst over slots.
+    max_power_error_w: float
+    power_full_scale_w: float
+    #: Per slot: the PWM in force and the power it stands for.
+    pwm_per_slot_us: list[int] = field(default_factory=list)
+    power_per_slot_w: list[float] = field(default_factory=list)
+
+    @property
+    def home(self) -> Home:
+        return self.options.home
+
+    def items_with_home(self) -> list[MissionItem]:
+        """Items as QGC WPL files want them: home at index 0 for every autopilot."""
+        if self.options.autopilot == "ardupilot":
+            return list(self.items)
+        return [home_item(self.home)] + [it.with_seq(it.seq + 1) for it in self.items]
+
+    def report(self) -> dict[str, Any]:
+        """What the merge did, in units: the tolerance and the worst deviation it caused."""
+        return {
+            "autopilot": self.options.autopilot,
+            "home": self.home.as_list(),
+            "items": len(self.items),
+            "waypoints": len(self.waypoint_slots),
+            "slots": self.n_slots,
+            "servo_events": len(self.servo_events),
+            "tolerance_m": self.options.tolerance_m,
+            "worst_deviation_m": self.worst_deviation_m,
+            "worst_deviation_slot": self.worst_deviation_slot,
+            "max_power_error_w": self.max_power_error_w,
+            "end_action": self.options.end_action,
+        }
+
+
+def home_item(home: Home) -> MissionItem:
+    e7 = geo.deg_to_e7([home.lat_deg, home.lon_deg])
+    return MissionItem.make(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=int(e7[0]), y=int(e7[1]),
+                            z=home.alt_m, current=0)
+
+
+def plan_id_of(plan: Plan) -> str:
+    """A stable id for a plan: `plan_id` if the plan carries one, else a content hash."""
+    pid = plan.extra.get("plan_id") if isinstance(plan.extra, dict) else None
+    if isinstance(pid, str) and pid:
+        return pid
+    import hashlib
+    h = hashlib.sha256()
+    for a in (plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
+        h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
+    h.update(repr(plan.scenario.to_dict()).encode())
+    return h.hexdigest()[:12]
+
+
+def power_to_pwm(power_w: np.ndarray | float, opts: MissionOptions, full_scale_w: float) -> np.ndarray:
+    """Linear map, clipped to [pwm_min_us, pwm_max_us], rounded to whole microseconds."""
+    frac = np.clip(np.asarray(power_w, float) / full_scale_w, 0.0, 1.0)
+    return np.rint(opts.pwm_min_us + frac * (opts.pwm_max_us - opts.pwm_min_us)).astype(int)
+
+
+def pwm_to_power(pwm_us: np.ndarray | int, opts: MissionOptions, full_scale_w: float) -> np.ndarray:
+    return (np.asarray(pwm_us, float) - opts.pwm_min_us) / (opts.pwm_max_us - opts.pwm_min_us) * full_scale_w
+
+
+def power_levels(jam_power_w: np.ndarray, step_w: float) -> tuple[np.ndarray, list[int]]:
+    """Hold the power until P_u moves more than `step_w` away: level per slot, change slots."""
+    p = np.asarray(jam_power_w, float)
+    level = np.empty_like(p)
+    changes = [0]
+    cur = p[0]
+    for n, v in enumerate(p):
+        if n > 0 and abs(v - cur) > step_w:
+            cur = v
+            changes.append(n)
+        level[n] = cur
+    return level, changes
+
+
+def _track(start_xy: np.ndarray, end_xy: np.ndarray, t_start_s: float, v_mps: float,
+           t_s: np.ndarray) -> np.ndarray:
+    """Where a vehicle leaving start_xy at t_start_s at v_mps towards end_xy is at t_s (it
+    stops at end_xy)."""
+    length = float(np.linalg.norm(end_xy - start_xy))
+    if length == 0.0:
+        return np.repeat(start_xy[None, :], len(t_s), axis=0)
+    frac = np.clip(v_mps * (t_s - t_start_s) / length, 0.0, 1.0)
+    return start_xy + frac[:, None] * (end_xy - start_xy)
+
+
+def _merge_end(q: np.ndarray, start_xy: np.ndarray, t_start_s: float, slot_s: float, i: int,
+               last: int, tol_m: float) -> int:
+    """Largest j in [i, last] such that flying start -> q[j] at the constant speed that
+    arrives at t_j passes within tol_m of every q[k] at its t_k (greedy: stops at the first
+    failure)."""
+    j = i
+    for cand in range(i + 1, last + 1):
+        t = slot_s * np.arange(i + 1, cand + 2)
+        frac = (t - t_start_s) / max(t[-1] - t_start_s, 1e-9)
+        ideal = start_xy + np.clip(frac, 0.0, 1.0)[:, None] * (q[cand] - start_xy)
+        if np.max(np.linalg.norm(q[i:cand + 1] - ideal, axis=1)) > tol_m:
+            break
+        j = cand
+    return j
+
+
+def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Mission:
+    """Turn a plan into mission items (see the module docstring for the layout)."""
+    sc = plan.scenario
+    q = np.asarray(plan.q_xy_m, float)
+    pu = np.asarray(plan.jam_power_w, float)
+    if q.ndim != 2 or q.shape[1] != 2 or len(q) != len(pu) or len(q) < 1:
+        raise MissionBuildError("plan: q_xy_m must be (N, 2) and jam_power_w (N,), N >= 1")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(pu))):
+        raise MissionBuildError("plan: positions and powers must be finite numbers")
+    n_slots, slot_s, alt_m = len(q), float(plan.slot_s), float(sc.altitude_m)
+    full_w = float(opts.power_full_scale_w or sc.uav_power_peak_w)
+    step_w = 0.05 * full_w if opts.power_step_w is None else float(opts.power_step_w)
+    px4 = opts.autopilot == "px4"
+    yaw = math.nan if px4 else 0.0  # PX4: NaN keeps the current yaw mode; ArduPilot: 0 = default
+    home = opts.home
+    q0 = np.asarray(sc.q0_m, float)
+
+    level_w, changes = power_levels(pu, step_w)
+    pwm_slot = power_to_pwm(level_w, opts, full_w)
+    power_slot = pwm_to_power(pwm_slot, opts, full_w)
+    change_set = set(changes)
+
+    items: list[MissionItem] = []
+
+    def add(frame: int, command: int, params: tuple[float, float, float, float] = (0, 0, 0, 0),
+            xy: tuple[int, int] = (0, 0), z: float = 0.0) -> int:
+        items.append(MissionItem.make(len(items), frame, command, params, xy[0], xy[1], z))
+        return len(items) - 1
+
+    def latlon_e7(xy: np.ndarray) -> tuple[int, int]:
+        lat, lon, _ = geo.enu_to_geodetic(xy[0], xy[1], alt_m, home)
+        e7 = geo.deg_to_e7([float(lat), float(lon)])
+        return int(e7[0]), int(e7[1])
+
+    def servo(pwm: int) -> int:
+        return add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (opts.servo_channel, int(pwm), 0, 0))
+
+    def speed(v_mps: float) -> int:
+        return add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE_GROUND, v_mps, -1, 0))
+
+    def waypoint(xy: np.ndarray, hold_s: float = 0.0) -> int:
+        return add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT, (hold_s, 0, 0, yaw),
+                   latlon_e7(xy), alt_m)
+
+    if not px4:
+        items.append(home_item(home))
+    home_e7 = tuple(int(v) for v in geo.deg_to_e7([home.lat_deg, home.lon_deg]))
+    add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, yaw), home_e7, alt_m)
+    pwm_off = int(power_to_pwm(0.0, opts, full_w))
+    servo(pwm_off)
+    v_cur = f32(sc.max_speed_mps)
+    speed(v_cur)
+    waypoint_slots = [(waypoint(q0), -1)]
+    servo_events: list[dict[str, Any]] = []
+
+    # Fly the segments on a simulated clock, so that a rounded hold or an unchanged speed is
+    # caught up at the next waypoint instead of accumulating.
+    knots_t, knots_xy = [0.0], [q0]
+    t_sim, pos = 0.0, q0
+    i = 0
+    while i < n_slots:
+        nxt = next((c for c in changes if c > i), n_slots)
+        j = _merge_end(q, pos, t_sim, slot_s, i, nxt - 1, opts.tolerance_m)
+        if i in change_set:
+            seq = servo(int(pwm_slot[i]))
+            servo_events.append({"slot": i, "seq": seq, "power_w": float(level_w[i]),
+                                 "pwm_us": int(pwm_slot[i])})
+        end_t = (j + 1) * slot_s
+        length = float(np.linalg.norm(q[j] - pos))
+        avail = max(end_t - t_sim, 1e-9)
+        v_want = length / avail
+        hold = 0.0
+        if v_want < opts.min_speed_mps:
+            travel = length / v_cur if length > 0 else 0.0
+            hold = max(avail - travel, 0.0)
+            hold = float(round(hold)) if not px4 else f32(hold)  # ArduPilot stores whole seconds
+        else:
+            v_new = f32(v_want)
+            if abs(v_new - v_cur) > opts.speed_step_mps:
+                speed(v_new)
+                v_cur = v_new
+            else:
+                # Keep the speed in force only if the segment still stays within tolerance.
+                t_k = slot_s * np.arange(i + 1, j + 2)
+                kept = _track(pos, q[j], t_sim, v_cur, t_k)
+                if np.max(np.linalg.norm(kept - q[i:j + 1], axis=1)) > opts.tolerance_m:
+                    if v_new != v_cur:
+                        speed(v_new)
+                    v_cur = v_new
+            travel = length / v_cur
+        waypoint_slots.append((waypoint(q[j], hold), j))
+        t_sim += travel
+        knots_t.append(t_sim)
+        knots_xy.append(q[j])
+        if hold > 0:
+            t_sim += hold
+            knots_t.append(t_sim)
+            knots_xy.append(q[j])
+        pos = q[j]
+        i = j + 1
+
+    servo(pwm_off)
+    qf_e7 = latlon_e7(q[-1])
+    if opts.end_action == "land":
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_LAND, (0, 0, 0, yaw), qf_e7, 0.0)
+    elif opts.end_action == "rtl":
+        add(MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    else:
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_LOITER_UNLIM, (0, 0, 0, yaw), qf_e7, alt_m)
+
+    if len(items) > opts.max_items:
+        raise MissionBuildError(
+            f"mission: {len(items)} items exceed max_items = {opts.max_items}; "
+            f"raise tolerance_m (now {opts.tolerance_m:g} m) or power_step_w (now {step_w:g} W)")
+
+    dev = deviation_per_slot(np.array(knots_t), np.array(knots_xy), q, slot_s)
+    worst = int(np.argmax(dev))
+    return Mission(
+        items=items, options=opts, plan_id=plan_id_of(plan), n_slots=n_slots, slot_s=slot_s,
+        waypoint_slots=waypoint_slots, servo_events=servo_events,
+        worst_deviation_m=float(dev[worst]), worst_deviation_slot=worst,
+        max_power_error_w=float(np.max(np.abs(power_slot - pu))),
+        power_full_scale_w=full_w, pwm_per_slot_us=[int(v) for v in pwm_slot],
+        power_per_slot_w=[float(v) for v in power_slot])
+
+
+def deviation_per_slot(knots_t_s: np.ndarray, knots_xy_m: np.ndarray, q_xy_m: np.ndarray,
+                       slot_s: float) -> np.ndarray:
+    """|trajectory(t_k) - q[k]| for t_k = (k+1) slot_s, trajectory piecewise linear in time
+    through the knots (and at rest after the last one)."""
+    t = slot_s * np.arange(1, len(q_xy_m) + 1)
+    x = np.interp(t, knots_t_s, knots_xy_m[:, 0])
+    y = np.interp(t, knots_t_s, knots_xy_m[:, 1])
+    return np.hypot(x - q_xy_m[:, 0], y - q_xy_m[:, 1])
+
+
+def local_waypoints(items: list[MissionItem], home: Home) -> np.ndarray:
+    """(x, y) local metres of every NAV_WAYPOINT in GLOBAL_RELATIVE_ALT_INT frame, back through
+    pymap3d: the inverse of what build_mission did, for checks."""
+    pts = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT
+           and it.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT]
+    if not pts:
+        return np.zeros((0, 2))
+    lat = np.array([p.lat_deg for p in pts])
+    lon = np.array([p.lon_deg for p in pts])
+    h = home.alt_m + np.array([p.z for p in pts])
+    e, n, _ = geo.geodetic_to_enu(lat, lon, h, home)
+    return np.column_stack([e, n])

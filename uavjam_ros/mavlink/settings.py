@@ -1,0 +1,77 @@
+"""Bridge settings: one flat set of keys shared by `config/mavlink.yaml` (the node's
+parameters), the CLI options and the library's MissionOptions, so the three cannot drift."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+from .geo import CMAC, Home, HomeError
+from .mission import MissionBuildError, MissionOptions
+
+#: Key -> default. Sentinels: power_full_scale_w <= 0 means the scenario's peak UAV power;
+#: power_step_w < 0 means 5 % of full scale.
+DEFAULTS: dict[str, Any] = {
+    "home_lat_deg": CMAC.lat_deg,
+    "home_lon_deg": CMAC.lon_deg,
+    "home_alt_m": CMAC.alt_m,
+    "autopilot": "ardupilot",
+    "end_action": "rtl",
+    "tolerance_m": 1.0,
+    "servo_channel": 9,
+    "pwm_min_us": 1000,
+    "pwm_max_us": 2000,
+    "power_full_scale_w": 0.0,
+    "power_step_w": -1.0,
+    "max_items": 700,
+}
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "config" / "mavlink.yaml"
+
+
+def mission_options(values: Mapping[str, Any]) -> MissionOptions:
+    """MissionOptions from flat keys (missing keys take DEFAULTS). Raises HomeError or
+    MissionBuildError with a one-line message."""
+    unknown = sorted(set(values) - set(DEFAULTS))
+    if unknown:
+        raise MissionBuildError(f"{unknown[0]}: unknown mission setting (known: {', '.join(DEFAULTS)})")
+    v = {**DEFAULTS, **{k: x for k, x in values.items() if x is not None}}
+    for k in ("home_lat_deg", "home_lon_deg", "home_alt_m", "tolerance_m", "power_full_scale_w",
+              "power_step_w"):
+        x = v[k]
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            err = HomeError if k.startswith("home_") else MissionBuildError
+            raise err(f"{k}: must be a finite number, got {x!r}")
+    home = Home(float(v["home_lat_deg"]), float(v["home_lon_deg"]), float(v["home_alt_m"]))
+    full = float(v["power_full_scale_w"])
+    step = float(v["power_step_w"])
+    return MissionOptions(
+        autopilot=str(v["autopilot"]), home=home, tolerance_m=float(v["tolerance_m"]),
+        end_action=str(v["end_action"]), servo_channel=_whole("servo_channel", v["servo_channel"]),
+        pwm_min_us=_whole("pwm_min_us", v["pwm_min_us"]), pwm_max_us=_whole("pwm_max_us", v["pwm_max_us"]),
+        power_full_scale_w=full if full > 0 else None, power_step_w=step if step >= 0 else None,
+        max_items=_whole("max_items", v["max_items"]))
+
+
+def _whole(name: str, x: Any) -> int:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x != int(x):
+        raise MissionBuildError(f"{name}: must be a whole number, got {x!r}")
+    return int(x)
+
+
+def load_config(path: str | Path, node_name: str = "mavlink_bridge") -> dict[str, Any]:
+    """The `ros__parameters` of `node_name` in a ROS parameter file, as a flat dict."""
+    import yaml
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except FileNotFoundError:
+        raise MissionBuildError(f"config: file not found: {p}") from None
+    except (OSError, yaml.YAMLError) as e:
+        raise MissionBuildError(f"config: cannot read {p}: {str(e).splitlines()[0]}") from None
+    node = data.get(node_name, data.get("/" + node_name)) if isinstance(data, dict) else None
+    params = node.get("ros__parameters") if isinstance(node, dict) else None
+    if not isinstance(params, dict):
+        raise MissionBuildError(f"config: {p} has no {node_name}.ros__parameters mapping")
+    return dict(params)

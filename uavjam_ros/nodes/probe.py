@@ -1,0 +1,157 @@
+"""A listening node in a context of its own, spun on a background thread.
+
+The demo uses it to print the live table, and the integration tests to watch topics, call
+services and set parameters of node processes. Create it with the domain id the nodes use;
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` must already be in ``os.environ``.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable
+
+from . import convert
+
+
+class Probe:
+    def __init__(self, domain_id: int, name: str = "uavjam_probe") -> None:
+        import os
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
+            raise RuntimeError("set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before creating a Probe")
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(domain_id),
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self.messages: dict[str, list[Any]] = {}
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutting down
+                if self._stop:
+                    break
+                raise
+
+    # ---- topics ---------------------------------------------------------------------------
+    def listen(self, topic: str, msg_type: Any, qos: Any = None, key: str | None = None,
+               callback: Callable[[Any], None] | None = None) -> str:
+        key = key or topic
+        with self.lock:
+            self.messages.setdefault(key, [])
+
+        def cb(msg: Any) -> None:
+            with self.lock:
+                self.messages[key].append(msg)
+            if callback is not None:
+                callback(msg)
+
+        self.node.create_subscription(msg_type, topic, cb, qos if qos is not None else 100)
+        return key
+
+    def listen_defaults(self) -> None:
+        """Every topic of the suite, with the QoS its publisher uses."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import OccupancyGrid, Path
+        from uavjam_msgs.msg import Plan, SecrecyStatus, UavState
+        from visualization_msgs.msg import MarkerArray
+
+        latched = convert.latched_qos()
+        self.listen(convert.PLAN_TOPIC, Plan, latched)
+        self.listen(convert.PATH_TOPIC, Path, latched)
+        self.listen(convert.POSE_TOPIC, PoseStamped, 1000)
+        self.listen(convert.STATE_TOPIC, UavState, convert.state_qos())
+        self.listen(convert.SECRECY_TOPIC, SecrecyStatus, convert.state_qos())
+        self.listen(convert.MARKERS_TOPIC, MarkerArray, latched)
+        self.listen(convert.HEATMAP_TOPIC, OccupancyGrid, latched)
+        self.listen(convert.DIAGNOSTICS_TOPIC, DiagnosticArray, 100)
+
+    def got(self, key: str) -> list[Any]:
+        with self.lock:
+            return list(self.messages.get(key, []))
+
+    def wait_for(self, pred: Callable[[], Any], timeout_s: float, what: str = "condition") -> Any:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            v = pred()
+            if v:
+                return v
+            time.sleep(0.05)
+        raise TimeoutError(f"timed out after {timeout_s:g} s waiting for {what}")
+
+    # ---- services and parameters ----------------------------------------------------------
+    def call(self, srv_type: Any, name: str, request: Any, timeout_s: float = 60.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                raise TimeoutError(f"service {name} not available after {timeout_s:g} s")
+            fut = client.call_async(request)
+            deadline = time.monotonic() + timeout_s
+            while not fut.done():
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"service {name} gave no answer in {timeout_s:g} s")
+                time.sleep(0.02)
+            return fut.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def trigger(self, name: str, timeout_s: float = 120.0) -> Any:
+        from std_srvs.srv import Trigger
+
+        return self.call(Trigger, name, Trigger.Request(), timeout_s)
+
+    def set_parameters(self, node_name: str, values: dict[str, Any], timeout_s: float = 30.0
+                       ) -> list[Any]:
+        """SetParametersResult per parameter (set one by one, as `ros2 param set` does)."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return list(self.call(SetParameters, f"/{node_name}/set_parameters", req, timeout_s).results)
+
+    def set_parameters_atomically(self, node_name: str, values: dict[str, Any],
+                                  timeout_s: float = 30.0) -> Any:
+        from rcl_interfaces.srv import SetParametersAtomically
+        from rclpy.parameter import Parameter
+
+        req = SetParametersAtomically.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return self.call(SetParametersAtomically, f"/{node_name}/set_parameters_atomically", req,
+                         timeout_s).result
+
+    def get_parameters(self, node_name: str, names: list[str], timeout_s: float = 30.0) -> dict:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        req = GetParameters.Request(names=names)
+        res = self.call(GetParameters, f"/{node_name}/get_parameters", req, timeout_s)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop = True
+        self._thread.join(timeout=5.0)
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> "Probe":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

@@ -1,0 +1,44 @@
+"""`main()` of every node: init, spin, clean shutdown on Ctrl-C, one-line start-up errors.
+
+Uses ``rclpy.init(args=...)`` / ``rclpy.try_shutdown()`` in try/finally (Jazzy has no
+``with rclpy.init():``). A bad parameter or scenario at start-up is one line on stderr and
+exit status 2, like the CLI.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any, Callable
+
+
+def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | None = None,
+             threads: int = 1) -> int:
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                                 SingleThreadedExecutor)
+
+    from ..planfile import PlanFileError
+    from ..scenario import ScenarioError
+
+    rclpy.init(args=args)
+    node: Any = None
+    code = 0
+    try:
+        node = make_node_class()()
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ScenarioError, PlanFileError, ParameterException, ValueError) as e:
+        msg = " ".join(str(e).split())
+        sys.stderr.write(f"{name}: {msg}\n")
+        code = 2
+    finally:
+        if node is not None:
+            stop = getattr(node, "shutdown", None)
+            if callable(stop):
+                stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,674 @@
+"""docs/RESULTS.md: each claim of the paper's abstract and Section V against our measurements.
+
+Every claim gets a verdict (`confirmed`, `contradicted`, `not testable`), the numbers behind
+it, which model and point set they come from, and how they were measured. The numbers are
+computed here from the same sweep directory the figures were drawn from.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .figures import FigureOut, SweepData
+
+CONFIRMED, CONTRADICTED, UNTESTABLE = "confirmed", "contradicted", "not testable"
+GRID = "consistent model, evaluation grid"
+
+
+@dataclass
+class Claim:
+    ident: str
+    where: str               # abstract / Section V / MODEL.md
+    text: str                # the paper's claim, paraphrased
+    verdict: str
+    evidence: str            # the numbers
+    how: str                 # how they were measured
+    figure: str = ""
+
+
+def g(x: Any, digits: int = 4) -> str:
+    """A number for the text (None -> 'n/a')."""
+    if x is None:
+        return "n/a"
+    x = float(x)
+    if x == 0:
+        return "0"
+    if not math.isfinite(x):
+        return str(x)
+    return f"{x:.{digits}g}"
+
+
+def _spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if len(x) < 3 or np.all(y == y[0]) or np.all(x == x[0]):
+        return None
+    rx = np.argsort(np.argsort(x)).astype(float)
+    ry = np.argsort(np.argsort(y)).astype(float)
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def _r2(x: np.ndarray, y: np.ndarray) -> float | None:
+    if len(x) < 3 or np.allclose(y, y[0]):
+        return None
+    A = np.column_stack([np.ones_like(x), x])
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    res = y - A @ coef
+    return float(1 - np.sum(res ** 2) / np.sum((y - y.mean()) ** 2))
+
+
+def _series(d: SweepData, group: str, method: str, col: str, metric: str = "expected_bps_hz"):
+    rs = [r for r in d.group(group, method) if r[metric] is not None and r[col] is not None]
+    rs.sort(key=lambda r: r[col])
+    return np.array([r[col] for r in rs], float), np.array([r[metric] for r in rs], float)
+
+
+def _pairs(xs, ys, unit: str, digits: int = 4) -> str:
+    return ", ".join(f"{g(x)} {unit}: {g(y, digits)}" for x, y in zip(xs, ys))
+
+
+# ---- the claims ------------------------------------------------------------------------------------
+def _own_metric(r: Mapping[str, Any]) -> tuple[str, str]:
+    """The measure a plan was optimized for: (row column, what it is)."""
+    m = r["method"]
+    if m in ("known", "hover"):
+        return f"secrecy_at_eve{r['eve_index']}_bps_hz", f"at Eve {r['eve_index']}"
+    if m == "worst":
+        return "worst_bps_hz", "worst case over E"
+    if m == "paper":
+        return "paper_model_bps_hz", "paper model"
+    return "expected_bps_hz", "expected over E"
+
+
+def claim_beats_straight(d: SweepData) -> Claim:
+    text = ("The optimized flight path gives a better secrecy rate than the direct (straight) "
+            "flight path; Straight performs the worst (Fig. 3).")
+    how = ("Every optimized plan against the baselines at the same inputs, each on the measure "
+           "it was optimized for: `expected` on the mean over E, `worst` on the minimum over E "
+           "(" + GRID + "), `known` for candidate i on the secrecy at i, `paper` on the paper "
+           "model. Baselines: `straight` (q0 to qf, constant powers) and `hover` for candidate i "
+           "(straight to above Eve, hover, on to qf: what the paper calls Straight). Headline "
+           "point and every flight time of the `flight_time` group.")
+    parts, wins, total, ties = [], 0, 0, 0
+    for grp, axis in (("headline", None), ("flight_time", "flight_time_s")):
+        st_rows = {r[axis] if axis else None: r for r in d.group(grp, "straight")}
+        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r for r in d.group(grp, "hover")}
+        for r in d.group(grp):
+            if r["method"] not in ("expected", "worst", "known", "paper"):
+                continue
+            col, what = _own_metric(r)
+            x = r[axis] if axis else None
+            bases = []
+            if x in st_rows:
+                bases.append(("straight", st_rows[x]))
+            if r["method"] == "known" and (x, r["eve_index"]) in hv_rows:
+                bases.append((f"hover Eve {r['eve_index']}", hv_rows[(x, r["eve_index"])]))
+            for bname, b in bases:
+                if r[col] is None or b[col] is None:
+                    continue
+                if r[col] == 0 and b[col] == 0:
+                    ties += 1  # both zero: nothing to compare (not counted)
+                    continue
+                total += 1
+                wins += r[col] > b[col]
+                if r[col] <= b[col]:
+                    where = "headline" if axis is None else f"T = {g(x)} s"
+                    parts.append(f"{where}: {r['method']}{'' if r['eve_index'] is None else ' Eve ' + str(r['eve_index'])} "
+                                 f"{g(r[col])} <= {bname} {g(b[col])} ({what})")
+    if total == 0:
+        return Claim("beats-straight", "abstract, Fig. 3", text, UNTESTABLE,
+                     "the sweep has no optimized and baseline plans at the same inputs", how, "fig03")
+    ex = d.one("headline", "expected")
+    st = d.one("headline", "straight")
+    head = ""
+    if ex and st:
+        head = (f"Headline: `expected` {g(ex['expected_bps_hz'])} vs straight "
+                f"{g(st['expected_bps_hz'])} bits/s/Hz expected over E "
+                f"({g(ex['expected_bps_hz'] / st['expected_bps_hz'], 3) if st['expected_bps_hz'] else 'inf'}x). ")
+    verdict = CONFIRMED if wins == total else CONTRADICTED
+    ev = (head + f"Optimized above the baseline in {wins} of {total} comparisons"
+          + (f"; {ties} more where both are exactly 0 are not counted" if ties else "") + (": exceptions: " + "; ".join(parts) if parts else "")
+          + ".")
+    return Claim("beats-straight", "abstract, Fig. 3", text, verdict, ev, how, "fig03")
+
+
+def claim_comparable_known(d: SweepData) -> Claim:
+    text = ("Even with Eve's location unknown, the secrecy rate is comparable to that when "
+            "Eve's location is known (ProW versus JT&P).")
+    how = ("At each Eve candidate i of the headline point: secrecy against Eve at i of the "
+           "unknown-Eve plan (`expected`, and `worst` if present) versus the plan optimized "
+           "for a known Eve at i (`known`), both with the " + GRID.split(",")[0] + " at that "
+           "single point. 'Comparable' is read as a ratio of at least 0.5.")
+    exp = d.one("headline", "expected")
+    ks = [r for r in d.group("headline", "known")]
+    if not exp or not ks:
+        return Claim("comparable-known", "abstract, Fig. 3", text, UNTESTABLE,
+                     "no headline `expected` and `known` plans", how, "fig03")
+    parts, ratios = [], []
+    for k in sorted(ks, key=lambda r: r["eve_index"]):
+        i = k["eve_index"]
+        col = f"secrecy_at_eve{i}_bps_hz"
+        a, b = exp[col], k[col]
+        ratio = (a / b) if b else (math.inf if a else 1.0)
+        ratios.append(ratio)
+        w = d.one("headline", "worst")
+        wtxt = f", worst-case plan {g(w[col])}" if w and w[col] is not None else ""
+        conv = "" if k["converged"] else f" (known solve not converged: {k['message']})"
+        parts.append(f"Eve {i} ({g(k['eve_x_m'])}, {g(k['eve_y_m'])}): expected plan {g(a)}"
+                     f"{wtxt}, known-Eve plan {g(b)} bits/s/Hz, ratio {g(ratio, 3)}{conv}")
+    ok = all(r >= 0.5 for r in ratios)
+    return Claim("comparable-known", "abstract, Fig. 3", text, CONFIRMED if ok else CONTRADICTED,
+                 "; ".join(parts) + ".", how, "fig03")
+
+
+def claim_proximity_alice(d: SweepData) -> Claim:
+    text = ("The average secrecy rate with the unknown Eve location varies with Eve's "
+            "proximity to the transmitter (Alice).")
+    how = ("S(w) of the headline `expected` plan at every point w of the evaluation grid "
+           "(" + GRID + "), against |w - w_a|: Spearman rank correlation and the mean of S "
+           "in distance bands.")
+    r = d.one("headline", "expected")
+    if not r:
+        return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` plan",
+                     how, "fig10")
+    from .metrics import SecrecyEvaluator
+
+    p = d.plan(r)
+    ev = SecrecyEvaluator(p.scenario)
+    s = ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)
+    dist = np.linalg.norm(ev.points_xy_m - np.array(p.scenario.alice_m[:2]), axis=1)
+    rho = _spearman(dist, s)
+    edges = [0, 100, 200, 300, 400, 500, 1e9]
+    bands = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (dist >= lo) & (dist < hi)
+        if m.any():
+            bands.append(f"{lo:g}-{'' if hi > 1e8 else f'{hi:g}'} m: {g(s[m].mean())}")
+    verdict = CONFIRMED if rho is not None and abs(rho) >= 0.3 else CONTRADICTED
+    ev_txt = (f"Spearman rho(S, distance to Alice) = {g(rho, 3)} over {len(s)} grid points; "
+              f"mean S by distance from Alice: {'; '.join(bands)} bits/s/Hz. Secrecy "
+              f"{'grows' if (rho or 0) > 0 else 'falls'} as Eve is farther from Alice.")
+    return Claim("proximity-alice", "abstract, Fig. 10", text, verdict, ev_txt, how, "fig10")
+
+
+def claim_ye_stabilizes(d: SweepData) -> Claim:
+    text = ("Due to the UAV's jamming, the average secrecy rate stabilizes even as Eve's average "
+            "received envelope power y_e increases (Fig. 5: it decreases, then the decrease "
+            "becomes negligible).")
+    how = ("`eve_gain` group: the paper's model (P1) value `paper_model_bps_hz` of the plan "
+           "optimized with the `paper` objective, versus y_e. 'Stabilizes' is read as the last "
+           "step changing the rate by less than a tenth of the first step. The consistent "
+           "model has no y_e (Eve's gain follows from her position), so there it cannot be "
+           "tested.")
+    xs, ys = _series(d, "eve_gain", "paper", "eve_mean_gain_db", "paper_model_bps_hz")
+    if len(xs) < 3:
+        return Claim("ye-stabilizes", "abstract, Fig. 5", text, UNTESTABLE,
+                     "fewer than three y_e values with a `paper` plan", how, "fig05")
+    steps = np.diff(ys)
+    decreasing = bool(np.all(steps <= 1e-12))
+    stable = abs(steps[-1]) < 0.1 * abs(steps[0]) if steps[0] != 0 else False
+    pu = [r["jam_power_max_w"] for r in d.group("eve_gain", "paper")]
+    verdict = CONFIRMED if decreasing and stable else CONTRADICTED
+    ev = (f"paper model, `paper` plans: {_pairs(xs, ys, 'dB')} bits/s/Hz; first step "
+          f"{g(steps[0])}, last step {g(steps[-1])}. The rate falls towards 0 as y_e grows. "
+          f"These plans jam with at most {g(max(pu) if pu else None)} W, so the flattening "
+          f"is not due to jamming: in this model it comes from the rate tending to zero "
+          f"(see the MODEL.md section 5 finding below).")
+    return Claim("ye-stabilizes", "abstract, Fig. 5", text, verdict, ev, how, "fig05")
+
+
+def claim_flight_time(d: SweepData) -> Claim:
+    text = ("The secrecy rate improves with a longer UAV flight time (Figs. 3 and 5; the "
+            "conclusion names flight duration among the main parameters).")
+    how = "`flight_time` group: `expected_bps_hz` (" + GRID + ") of the `expected` plans versus T."
+    xs, ys = _series(d, "flight_time", "expected", "flight_time_s")
+    if len(xs) < 2:
+        return Claim("flight-time", "Section V", text, UNTESTABLE, "fewer than two flight times",
+                     how, "fig03")
+    rho = _spearman(xs, ys)
+    inc = bool(np.all(np.diff(ys) > 0))
+    rel = (ys[-1] - ys[0]) / ys[0] if ys[0] else None
+    verdict = CONFIRMED if inc else CONTRADICTED
+    ev = (f"expected plans: {_pairs(xs, ys, 's')} bits/s/Hz; change over the range "
+          f"{g(None if rel is None else 100 * rel, 3)} %; Spearman {g(rho, 3)}.")
+    return Claim("flight-time", "Section V, Fig. 3", text, verdict, ev, how, "fig03")
+
+
+def _rel_spread(ys: np.ndarray) -> float | None:
+    return float((ys.max() - ys.min()) / ys.mean()) if len(ys) and ys.mean() else None
+
+
+def claim_altitude_vs_time(d: SweepData) -> Claim:
+    text = ("Flying higher has a minimal impact on the average secrecy rate compared with "
+            "flying longer.")
+    how = ("Relative spread (max - min) / mean of `expected_bps_hz` (" + GRID + ") of the "
+           "`expected` plans over the feasible altitudes of the `altitude` group and over the "
+           "flight times of the `flight_time` group (each group at its own slot length).")
+    xa, ya = _series(d, "altitude", "expected", "altitude_m")
+    xt, yt = _series(d, "flight_time", "expected", "flight_time_s")
+    if len(ya) < 2 or len(yt) < 2:
+        return Claim("altitude-vs-time", "Section V, Fig. 6", text, UNTESTABLE,
+                     "altitude or flight-time group missing", how, "fig06")
+    sa, st = _rel_spread(ya), _rel_spread(yt)
+    verdict = CONFIRMED if sa is not None and st is not None and sa < st else CONTRADICTED
+    ev = (f"altitude {g(xa.min())}-{g(xa.max())} m: spread {g(100 * sa, 3)} %; flight time "
+          f"{g(xt.min())}-{g(xt.max())} s: spread {g(100 * st, 3)} %.")
+    return Claim("altitude-vs-time", "Section V, Fig. 6", text, verdict, ev, how, "fig06")
+
+
+def claim_altitude_increases(d: SweepData) -> Claim:
+    text = "The average secrecy rate increases with the UAV altitude (Fig. 6)."
+    how = "`altitude` group: `expected_bps_hz` (" + GRID + ") of the `expected` plans versus H."
+    xs, ys = _series(d, "altitude", "expected", "altitude_m")
+    if len(xs) < 2:
+        return Claim("altitude-increases", "Section V, Fig. 6", text, UNTESTABLE,
+                     "fewer than two feasible altitudes", how, "fig06")
+    inc = bool(np.all(np.diff(ys) > 0))
+    dec = bool(np.all(np.diff(ys) < 0))
+    verdict = CONFIRMED if inc else CONTRADICTED
+    shape = "increases" if inc else ("decreases" if dec else "is not monotone")
+    ev = (f"expected plans: {_pairs(xs, ys, 'm')} bits/s/Hz: secrecy {shape} with altitude; "
+          f"Spearman {g(_spearman(xs, ys), 3)}.")
+    return Claim("altitude-increases", "Section V, Fig. 6", text, verdict, ev, how, "fig06")
+
+
+def claim_altitude_infeasible(d: SweepData) -> Claim:
+    text = "For large altitudes the trajectory problem (P4) becomes infeasible."
+    how = ("`altitude` group: points whose inputs fail the scenario checks (MODEL.md "
+           "section 1) or whose solve failed.")
+    rows = d.group("altitude", status=None)
+    if not rows:
+        return Claim("altitude-infeasible", "Section V, Fig. 6", text, UNTESTABLE,
+                     "no altitude group", how, "fig06")
+    ok = sorted({r["altitude_m"] for r in rows if r["status"] == "ok"})
+    bad = sorted({r["altitude_m"] for r in rows if r["status"] != "ok"})
+    if not bad:
+        return Claim("altitude-infeasible", "Section V, Fig. 6", text, CONTRADICTED,
+                     f"every altitude swept ({', '.join(g(a) for a in ok)} m) gave a feasible plan",
+                     how, "fig06")
+    msgs = sorted({r["message"] for r in rows if r["status"] != "ok"})
+    ev = (f"feasible: {', '.join(g(a) for a in ok)} m; infeasible: {', '.join(g(a) for a in bad)} m"
+          f" ({'; '.join(m[:160] for m in msgs[:2])}). The reason is geometric: with 3-D "
+          f"distances in the ellipse constraint, the fixed start/end points at altitude H leave "
+          f"the ellipse |q - w_a| + |q - w_b| <= 2a once H is large enough, so no trajectory "
+          f"exists (not a failure of the solver).")
+    return Claim("altitude-infeasible", "Section V, Fig. 6", text, CONFIRMED, ev, how, "fig06")
+
+
+def _log_fit(xs, ys) -> tuple[float | None, float | None]:
+    xs = np.asarray(xs, float)
+    if len(xs) < 3 or np.any(xs <= 0):
+        return None, None
+    return _r2(np.log(xs), ys), _r2(xs, ys)
+
+
+def claim_speed_snr(d: SweepData) -> list[Claim]:
+    how_s = ("`speed` group and `beta0` group: `expected_bps_hz` (" + GRID + ") of the "
+             "`expected` plans. 'Logarithmic' is tested by comparing R^2 of a fit "
+             "a + b ln(x) with R^2 of a straight line a + b x (x = V in m/s; x = beta0 in dB, "
+             "the unit the paper plots); the rate of increase by the relative gain over each "
+             "swept range and per doubling of V (or per 3 dB of beta0).")
+    xv, yv = _series(d, "speed", "expected", "max_speed_mps")
+    xb, yb = _series(d, "beta0", "expected", "beta0_db")
+    out = []
+    text1 = "Increasing the UAV speed increases the average secrecy rate, along a logarithmic path (Fig. 7)."
+    text2 = "Increasing the ground nodes' SNR increases the average secrecy rate, along a logarithmic path (Fig. 8)."
+    for ident, text, xs, ys, unit, fig in (("speed", text1, xv, yv, "m/s", "fig07"),
+                                           ("snr", text2, xb, yb, "dB", "fig08")):
+        if len(xs) < 3:
+            out.append(Claim(ident, "Section V", text, UNTESTABLE, "fewer than three values", how_s, fig))
+            continue
+        inc = bool(np.all(np.diff(ys) > 0))
+        r2log, r2lin = _log_fit(xs, ys)
+        shape = (f"R^2 log fit {g(r2log, 3)} vs linear fit {g(r2lin, 3)}"
+                 if r2log is not None else "no fit")
+        logish = r2log is not None and r2lin is not None and r2log >= r2lin
+        verdict = CONFIRMED if inc and logish else CONTRADICTED
+        ev = (f"expected plans: {_pairs(xs, ys, unit)} bits/s/Hz; "
+              f"{'increasing' if inc else 'not increasing'} at every step; {shape}"
+              f"{' (concave, log-like)' if logish else ''}.")
+        out.append(Claim(ident, "Section V, " + ("Fig. 7" if ident == "speed" else "Fig. 8"), text,
+                         verdict, ev, how_s, fig))
+    text3 = "The rate of increase is higher with the UAV speed than with the SNR."
+    if len(xv) >= 2 and len(yb) >= 2 and yv[0] and yb[0]:
+        gv = (yv[-1] - yv[0]) / yv[0]
+        gb = (yb[-1] - yb[0]) / yb[0]
+        per_dbl = gv / math.log2(xv[-1] / xv[0]) if xv[-1] > xv[0] > 0 else None
+        per_3db = gb / ((xb[-1] - xb[0]) / 3.0) if xb[-1] > xb[0] else None
+        verdict = CONFIRMED if per_dbl is not None and per_3db is not None and per_dbl > per_3db else CONTRADICTED
+        ev = (f"speed {g(xv[0])}-{g(xv[-1])} m/s: {g(100 * gv, 3)} % in all, "
+              f"{g(None if per_dbl is None else 100 * per_dbl, 3)} % per doubling of V; beta0 "
+              f"{g(xb[0])}-{g(xb[-1])} dB: {g(100 * gb, 3)} % in all, "
+              f"{g(None if per_3db is None else 100 * per_3db, 3)} % per 3 dB (a doubling of "
+              f"gamma0). Compared per doubling of the physical quantity.")
+        out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, verdict, ev, how_s, "fig07"))
+    else:
+        out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, UNTESTABLE,
+                         "speed or beta0 group missing", how_s, "fig07"))
+    return out
+
+
+def claim_power(d: SweepData) -> Claim:
+    text = ("Alice transmits at her maximum power when the UAV is close to Bob, while the UAV "
+            "transmits minimum jamming power (Fig. 9).")
+    how = ("Headline `expected` plan: slots split by the UAV's 3-D distance to Bob into the "
+           "nearest quarter and the rest; mean P_a (as a share of the peak) and mean P_u in "
+           "each, the share of near slots with P_a within 1 % of the peak, and rank "
+           "correlations over all slots.")
+    r = d.one("headline", "expected")
+    if not r:
+        return Claim("power", "Section V, Fig. 9", text, UNTESTABLE, "no headline `expected` plan",
+                     how, "fig09")
+    p = d.plan(r)
+    sc = p.scenario
+    dist = np.sqrt(np.sum((p.q_xy_m - np.array(sc.bob_m[:2])) ** 2, axis=1) + sc.altitude_m ** 2)
+    near = dist <= np.quantile(dist, 0.25)
+    pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
+    pa_near, pa_far = pa[near].mean() / sc.source_power_peak_w, pa[~near].mean() / sc.source_power_peak_w
+    pu_near, pu_far = pu[near].mean(), pu[~near].mean()
+    at_peak = float(np.mean(pa[near] >= 0.99 * sc.source_power_peak_w))
+    ok = pa_near > pa_far and pu_near < pu_far
+    rho_a, rho_u = _spearman(dist, pa), _spearman(dist, pu)
+    ev = (f"near Bob (distance <= {g(np.quantile(dist, 0.25))} m, {int(near.sum())} slots): mean "
+          f"P_a {g(100 * pa_near, 3)} % of peak, {g(100 * at_peak, 3)} % of these slots at peak, "
+          f"mean P_u {g(pu_near)} W; other slots: P_a {g(100 * pa_far, 3)} % of peak, P_u "
+          f"{g(pu_far)} W. Over the flight: P_u = 0 in {g(100 * float(np.mean(pu <= 1e-9)), 3)} % "
+          f"of slots, max P_u {g(pu.max())} W (peak {g(sc.uav_power_peak_w)} W); max P_a "
+          f"{g(pa.max())} W (peak {g(sc.source_power_peak_w)} W). Spearman over slots with the "
+          f"UAV-Bob distance: P_a {g(rho_a, 3)}, P_u {g(rho_u, 3)}. Read as: more P_a and less P_u "
+          f"near Bob than elsewhere; 'maximum' as the peak limit is reported, not required.")
+    return Claim("power", "Section V, Fig. 9", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig09")
+
+
+def claim_convergence(d: SweepData) -> Claim:
+    text = "Algorithm 1 converges fast for different flight times (Fig. 2)."
+    how = ("Iterations until the stopping rule (relative change < rel_tol) held, and until the "
+           "true objective first came within 1 % of its final value, for the `expected` "
+           "solves of the `flight_time` group and every solve of the headline point; the "
+           "history is the true objective after each iteration (non-decreasing).")
+    rows = [r for r in d.group("flight_time", "expected")] + [
+        r for r in d.group("headline") if r["method"] in ("expected", "worst", "known", "paper")]
+    if not rows:
+        return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how, "fig02")
+    parts, exp_ok, mono = [], True, True
+    for r in rows:
+        h = np.array([x["objective_bps_hz"] for x in (d.plan_dict(r).get("history") or [])], float)
+        if h.size == 0:
+            continue
+        within = int(np.argmax(h >= h[-1] - 0.01 * abs(h[-1]))) if h[-1] else 0
+        drops = float(np.min(np.diff(h))) if h.size > 1 else 0.0
+        mono &= drops >= -1e-9 * max(1.0, abs(h[-1]))
+        name = r["point_id"].split("/")[1] + (f" T={g(r['flight_time_s'])} s" if r["group"] == "flight_time" else " (headline)")
+        parts.append(f"{name}: {r['iterations']} iterations"
+                     f"{'' if r['converged'] else ' (not converged: ' + str(r['message']) + ')'}, "
+                     f"within 1 % after {within}")
+        if r["method"] == "expected" and not r["converged"]:
+            exp_ok = False
+    verdict = CONFIRMED if exp_ok else CONTRADICTED
+    ev = "; ".join(parts) + f". Histories non-decreasing: {'yes' if mono else 'NO'}."
+    return Claim("convergence", "Section V, Fig. 2", text, verdict, ev, how, "fig02")
+
+
+def claim_known_bob(d: SweepData) -> Claim:
+    text = ("With a known Eve (JT&P), the secrecy rate is near zero when Eve is at Bob's "
+            "location and increases as Eve moves away from Bob (Fig. 3).")
+    how = ("Headline `known` plans: secrecy at their own candidate (" + GRID.split(",")[0] +
+           ") against the candidate's distance to Bob.")
+    ks = d.group("headline", "known")
+    if len(ks) < 2:
+        return Claim("known-bob", "Section V, Fig. 3", text, UNTESTABLE,
+                     "fewer than two known-Eve plans", how, "fig03")
+    bob = d.plan(ks[0]).scenario.bob_m
+    pts = []
+    for k in ks:
+        i = k["eve_index"]
+        dist = math.hypot(k["eve_x_m"] - bob[0], k["eve_y_m"] - bob[1])
+        pts.append((dist, k[f"secrecy_at_eve{i}_bps_hz"], i))
+    pts.sort()
+    rho = _spearman([p[0] for p in pts], [p[1] for p in pts])
+    inc = all(b[1] >= a[1] for a, b in zip(pts, pts[1:]))
+    ev = "; ".join(f"Eve {i} at {g(dd)} m from Bob: {g(s)} bits/s/Hz" for dd, s, i in pts)
+    ev += f"; Spearman {g(rho, 3)}."
+    return Claim("known-bob", "Section V, Fig. 3", text, CONFIRMED if inc else CONTRADICTED, ev,
+                 how, "fig03")
+
+
+def claim_trajectory(d: SweepData) -> Claim:
+    text = ("The UAV trajectory stays within Eve's uncertainty region (the ellipse) and, in 3-D, "
+            "moves away from Bob while still delivering jamming to all of the region (Fig. 4).")
+    how = ("Constraint check of the headline plans (every plan file is checked before it is "
+           "written) and the mean 3-D UAV-Bob distance of the `expected` plan versus the "
+           "straight line. 'Delivering jamming to all of the region' is not a measurable "
+           "statement.")
+    r, st = d.one("headline", "expected"), d.one("headline", "straight")
+    if not r or not st:
+        return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans", how, "fig04")
+    from .planfile import check_constraints
+
+    p, q = d.plan(r), d.plan(st)
+    rep = check_constraints(p.scenario, p.q_xy_m, p.source_power_w, p.jam_power_w)
+
+    def mean_db(pl):
+        b = np.array(pl.scenario.bob_m[:2])
+        return float(np.mean(np.sqrt(np.sum((pl.q_xy_m - b) ** 2, axis=1) + pl.scenario.altitude_m ** 2)))
+
+    ev = (f"constraints of the expected plan: {rep}; largest ellipse excess "
+          f"{g(rep.max_ellipse_excess_m)} m (negative = inside). Mean UAV-Bob distance: "
+          f"expected {g(mean_db(p))} m vs straight {g(mean_db(q))} m.")
+    verdict = UNTESTABLE if rep.ok else CONTRADICTED
+    return Claim("trajectory", "Section V, Fig. 4", text, verdict,
+                 ev + " The inside-the-ellipse part holds by construction (a constraint); the "
+                 "rest is a description, not a testable claim.", how, "fig04")
+
+
+def finding_paper_model(d: SweepData) -> Claim:
+    text = ("MODEL.md section 5: in the seed's own model (`paper`) any jamming lowers the "
+            "secrecy rate, so the optimum is P_u = 0 in every slot and the trajectory has no "
+            "effect.")
+    how = ("Headline `paper` plan: its largest P_u; its paper-model rate; the same powers on "
+           "the straight path (trajectory changed); the same P_a with P_u at the average limit "
+           "in every slot (jamming added); and its rate in the consistent model.")
+    r = d.one("headline", "paper")
+    if not r:
+        return Claim("model-5", "MODEL.md section 5", text, UNTESTABLE, "no headline `paper` plan",
+                     how, "fig05")
+    from . import models
+    from .baselines import straight_path
+
+    p = d.plan(r)
+    sc = p.scenario
+    bob = np.array(sc.bob_m[:2])
+    c_ab = float(models.ground_gain(np.linalg.norm(bob - np.array(sc.alice_m[:2])), sc.gamma0,
+                                    sc.path_loss_exponent))
+
+    def rate(q, pa, pu):
+        hb = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, bob, sc.altitude_m), c_ab, sc.gamma0)
+        return float(models.paper_rate_bits(hb, pa, sc.eve_mean_gain).mean())
+
+    pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
+    r0 = rate(p.q_xy_m, pa, pu)
+    r_path = rate(straight_path(sc), pa, pu)
+    r_jam = rate(p.q_xy_m, pa, np.full_like(pu, sc.uav_power_avg_w))
+    st = d.one("headline", "straight")
+    ok = pu.max() <= 1e-9 and abs(r_path - r0) <= 1e-12 * max(1.0, abs(r0)) and r_jam < r0
+    ev = (f"max P_u of the `paper` plan {g(pu.max())} W; paper-model rate {g(r0, 6)} bits/s/Hz; "
+          f"same powers on the straight path {g(r_path, 6)} (difference {g(r_path - r0)}); with "
+          f"P_u = {g(sc.uav_power_avg_w)} W in every slot {g(r_jam, 6)}"
+          + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}" if st else "")
+          + f". In the consistent model the same `paper` plan gives {g(r['expected_bps_hz'])} "
+          f"bits/s/Hz expected over E (worst {g(r['worst_bps_hz'])}), against "
+          f"{g((d.one('headline', 'expected') or {}).get('expected_bps_hz'))} for the `expected` plan.")
+    return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig05")
+
+
+def all_claims(d: SweepData) -> list[Claim]:
+    out = [claim_beats_straight(d), claim_comparable_known(d), claim_proximity_alice(d),
+           claim_ye_stabilizes(d), claim_flight_time(d), claim_known_bob(d), claim_trajectory(d),
+           claim_altitude_vs_time(d), claim_altitude_increases(d), claim_altitude_infeasible(d)]
+    out += claim_speed_snr(d)
+    out += [claim_power(d), claim_convergence(d), finding_paper_model(d)]
+    return out
+
+
+# ---- the document ----------------------------------------------------------------------------------
+def _md_escape(s: str) -> str:
+    return s.replace("|", "\\|").replace("\n", " ")
+
+
+def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
+    lines = ["| finished (UTC) | backend | workers | points computed | from cache | failed | wall (s) | compute summed over points (s) | load avg at end | rows.csv sha256 |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        t = time.strftime("%Y-%m-%d %H:%M", time.gmtime(r.get("finished_unix", 0)))
+        lines.append(f"| {t} | {r.get('backend')} | {r.get('workers') or 'cluster'} | "
+                     f"{r.get('computed')} | {r.get('cached')} | {r.get('failed')} | "
+                     f"{r.get('wall_s')} | {r.get('compute_s_this_run')} | "
+                     f"{r.get('load_avg_1min', 'n/a')} | `{r.get('rows_sha256', 'n/a')}` |")
+    return "\n".join(lines)
+
+
+def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: str | Path, *,
+                 command: str, figures_wall_s: float, total_wall_s: float,
+                 skipped: Sequence[str] = ()) -> list[Claim]:
+    """Write the report; return its claims."""
+    from .planfile import atomic_write_text
+    from .sweep import read_runs
+
+    d = SweepData(sweep_dir)
+    out_md = Path(out_md)
+    claims = all_claims(d)
+    runs = read_runs(sweep_dir)
+    meta = d.meta
+    rows = d.rows
+    n_ok = sum(r["status"] == "ok" for r in rows)
+    counts = {v: sum(c.verdict == v for c in claims) for v in (CONFIRMED, CONTRADICTED, UNTESTABLE)}
+    L: list[str] = []
+    L.append("# Results: the paper's Section V, remeasured")
+    L.append("")
+    L.append(f"Generated by `uavjam_ros/report.py` from the sweep `{meta.get('name')}` "
+             f"(`{os.path.relpath(meta.get('source', ''), Path.cwd()) if meta.get('source') else ''}`), "
+             f"{len(rows)} points ({n_ok} with a plan). **Do not edit by hand**: regenerate with")
+    L.append("")
+    L.append("```")
+    L.append(command)
+    L.append("```")
+    L.append("")
+    last = runs[-1] if runs else {}
+    L.append(f"This report's run: {total_wall_s:.1f} s wall in all (sweep {last.get('wall_s', 'n/a')} s "
+             f"on backend `{last.get('backend')}` with {last.get('workers') or 'cluster'} workers: "
+             f"{last.get('computed')} points computed, {last.get('cached')} from the cache; "
+             f"figures and report {figures_wall_s:.1f} s) on a {os.cpu_count()}-core machine. "
+             "Every run recorded in the sweep directory:")
+    L.append("")
+    L.append(_run_table(runs))
+    L.append("")
+    L.append("A run with every point computed (none from the cache) is the cost of the full "
+             "figure run; the rows it produces are identical whatever the backend or the "
+             "number of workers (tested: serial, process pool, Dask LocalCluster).")
+    L.append("")
+    L.append("## How the numbers are measured")
+    L.append("")
+    L.append("- **Model.** Unless a line says otherwise, secrecy is the *consistent* model of "
+             "MODEL.md section 3 (Bob: Euler lower bound, Eve: Jensen upper bound, so a "
+             "guaranteed average secrecy rate), in bits/s/Hz, averaged over the flight. "
+             "'Paper model' is the seed's model (P1) of MODEL.md section 5, which is the only "
+             "one that uses y_e.")
+    L.append("- **Point set.** 'Expected over E' and 'worst case over E' are the mean and the "
+             "minimum of S(w) over the *evaluation grid* (at least 10,000 points of Eve's "
+             "region E, the ellipse minus 50 m guard discs). The optimizer used a smaller "
+             "stratified sample (`opt_sample_points`); its objective values (Fig. 2) are on "
+             "that sample and are not comparable with grid numbers. 'At candidate i' is S at "
+             "that single point (candidate 2 at (300, 20) lies inside Bob's guard disc, so it "
+             "is outside E).")
+    L.append("- **Grid.** Each group of the sweep file sets its own inputs; the slot length "
+             "of every number is in the CSV next to each figure and in `rows.csv`:")
+    L.append("")
+    L.append("| group | what it varies | inputs set | methods |")
+    L.append("|---|---|---|---|")
+    for gr in meta.get("groups", []):
+        vary = ", ".join(f"{k} = {', '.join(map(str, v))}" for k, v in gr["vary"].items()) or "-"
+        sets = ", ".join(f"{k} = {v}" for k, v in {**meta.get("base", {}), **gr["set"]}.items()) or "Table I"
+        L.append(f"| `{gr['name']}` | {_md_escape(vary)} | {_md_escape(sets)} | "
+                 f"{', '.join(gr['methods'])} |")
+    L.append("")
+    bad = [r for r in rows if r["status"] not in ("ok",)]
+    if bad:
+        L.append("Points without a plan (they appear as red crosses where a figure's axis has them):")
+        L.append("")
+        for r in bad:
+            L.append(f"- `{r['point_id']}`: {r['status']}: {_md_escape(str(r['message']))[:300]}")
+        L.append("")
+    nc = [r for r in rows if r["status"] == "ok" and r["converged"] is False]
+    if nc:
+        L.append("Solves that stopped at `max_iterations` before the stopping rule held "
+                 "(their plans are feasible and are used as they are): " +
+                 ", ".join(f"`{r['point_id']}` ({r['iterations']})" for r in nc) + ".")
+        L.append("")
+    L.append(f"## Verdicts: {counts[CONFIRMED]} confirmed, {counts[CONTRADICTED]} contradicted, "
+             f"{counts[UNTESTABLE]} not testable")
+    L.append("")
+    L.append("| # | claim (where) | verdict | key numbers |")
+    L.append("|---|---|---|---|")
+    for k, c in enumerate(claims, 1):
+        L.append(f"| {k} | {_md_escape(c.text)} ({c.where}) | **{c.verdict}** | "
+                 f"{_md_escape(c.evidence[:220])}{'...' if len(c.evidence) > 220 else ''} |")
+    L.append("")
+    L.append("## Each claim")
+    L.append("")
+    for k, c in enumerate(claims, 1):
+        L.append(f"### {k}. {c.text}")
+        L.append("")
+        L.append(f"*{c.where}* -- **{c.verdict}**")
+        L.append("")
+        L.append(f"- Measured: {c.evidence}")
+        L.append(f"- How: {c.how}")
+        if c.figure:
+            L.append(f"- Figure: [{c.figure}](#{c.figure})")
+        L.append("")
+    L.append("## The finding of MODEL.md section 5")
+    L.append("")
+    f5 = claims[-1]
+    L.append("In the seed's model, dR_paper/dh_b = P(1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 "
+             "and jamming only lowers Bob's gain h_b, so any jamming lowers the secrecy rate: the "
+             "optimum is P_u = 0 in every slot and the UAV's path has no effect. The paper's Figs. "
+             "5 to 9 therefore cannot come from that model with a jamming UAV that matters; the "
+             f"consistent model is where the UAV matters. Measured ({f5.verdict}): {f5.evidence}")
+    L.append("")
+    L.append("## Figures")
+    L.append("")
+    L.append("Each PNG has a CSV of exactly its plotted series beside it (long format: one row "
+             "per plotted point; `series` names the line; units are in the column names).")
+    L.append("")
+    rel_base = out_md.resolve().parent
+    for f in figures:
+        png = os.path.relpath(f.png.resolve(), rel_base)
+        csvp = os.path.relpath(f.csv.resolve(), rel_base)
+        L.append(f"<a id=\"{f.name.split('_')[0]}\"></a>")
+        L.append(f"### {f.title}")
+        L.append("")
+        L.append(f"![{f.title}]({png})")
+        L.append("")
+        L.append(f"{f.caption} Data: [{os.path.basename(csvp)}]({csvp}) ({f.rows} rows, "
+                 f"{len(f.series)} series).")
+        L.append("")
+    if skipped:
+        L.append("Not drawn (their sweep group is missing): " + ", ".join(skipped) + ".")
+        L.append("")
+    L.append("## What this does not show")
+    L.append("")
+    L.append("- The optimum is local: Algorithm 1 is a block ascent from a fixed start "
+             "(MODEL.md section 6), and the start decides a lot; other starts can give other "
+             "numbers.")
+    L.append("- The parameter sweeps use longer slots than Table I (see the grid table) to fit "
+             "the run into minutes; their absolute values are not the Table I ones, the trends "
+             "are what they test.")
+    L.append("- Exact ergodic rates (not bounds) are in the plan files' `metrics.exact_ergodic` "
+             "where a group asks for them; the verdicts use the bounds.")
+    L.append("")
+    atomic_write_text(out_md, "\n".join(L) + "\n")
+    return claims
