@@ -120,9 +120,8 @@ class _Data:
             self.point_set += (f", of which {self.n_impossible} can never have positive secrecy "
                                f"(kept out: the optimized worst case is over the other {keep.sum()})")
         self.weights = np.full(len(self.points), 1.0 / len(self.points))
-        #: False in the worst objective's first phase, which maximizes the min of the
-        #: unclipped averages (1/N) sum_n (R_b - R_e) -- a lower bound of min S -- because
-        #: max(0, .) is flat wherever a point has no secure slot yet.
+        #: False in a first phase, from a start whose objective is 0: there max(0, .) is
+        #: flat, so points with no secure slot yet use a lower bound (_phase1_active).
         self.clip = True
         self._memo: list = []
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
@@ -162,8 +161,8 @@ class _Data:
         return float(self.weights @ s_w)
 
     def _phase1_active(self, f: np.ndarray) -> np.ndarray:
-        """Phase 1 of `worst`: a point with no secure slot takes its best N/20 slots, whose
-        sum of R_b - R_e (a lower bound of its S) the step then pushes up."""
+        """Phase 1: a point with no secure slot takes its best N/20 slots, whose sum of
+        R_b - R_e (a lower bound of its S) the steps then push up."""
         act = f > 0
         dead = ~act.any(axis=0)
         if np.any(dead):
@@ -642,7 +641,8 @@ def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_sto
     d.clip = True
     f_true = d.objective_value(q, pa, pu)
     history = [f_true]
-    phase1 = d.objective == "worst" and f_true <= 0.0
+    # A start with zero secrecy is flat for max(0, .): climb a lower bound first (see clip).
+    phase1 = d.objective != "paper" and f_true <= 0.0
     if phase1:
         d.clip = False
     f = d.objective_value(q, pa, pu)
