@@ -334,15 +334,29 @@ def _pu_step(d: _Data, q, pa, pu) -> np.ndarray:
     # ln(1 + u_b P) and ln(a_w + u_w P) enter with a minus sign: tangents bound them above.
     s = k * u_b / (1.0 + u_b * pu) + (wmat * u_w / (a_w + u_w * pu[:, None])).sum(axis=1)
 
+    # The kept Eve terms as a list of active (slot, point) pairs: work per Newton step is
+    # proportional to the pairs, not to N x M dense temporaries.
+    ps, pw = np.nonzero(wmat)
+    pu_w, pweight = u_w[ps, pw], wmat[ps, pw]
+    x_full = np.zeros(d.n)
+
+    def _pairs(x, idx, power):
+        x_full[idx] = x
+        if len(idx) < d.n:
+            member = np.zeros(d.n, bool)
+            member[idx] = True
+            sel = member[ps]
+        else:
+            sel = slice(None)
+        sl, uu, ww = ps[sel], pu_w[sel], pweight[sel]
+        val = ww * (uu / (1.0 + uu * x_full[sl])) ** power
+        return np.bincount(sl, val, minlength=d.n)[idx]
+
     def grad(x, idx):
-        uw, w = u_w[idx], wmat[idx]
-        return (k[idx] * u_b[idx] / (a_b[idx] + u_b[idx] * x)
-                + (w * uw / (1.0 + uw * x[:, None])).sum(axis=1) - s[idx])
+        return k[idx] * u_b[idx] / (a_b[idx] + u_b[idx] * x) + _pairs(x, idx, 1) - s[idx]
 
     def hess(x, idx):
-        uw, w = u_w[idx], wmat[idx]
-        return (-k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2
-                - (w * (uw / (1.0 + uw * x[:, None])) ** 2).sum(axis=1))
+        return -k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2 - _pairs(x, idx, 2)
 
     lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
     return _budget_split(lambda lam: _root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)
