@@ -13,7 +13,8 @@ source scripts/env.sh
 export ROS_DOMAIN_ID="${UAVJAM_TEST_DOMAIN_ID:-$((1 + $$ % 101))}"
 
 rc=0
-python -m pytest test -p no:cacheprovider --timeout="${UAVJAM_TEST_TIMEOUT:-300}" "$@" || rc=$?
+# No path given: pytest.ini's `testpaths = test`; paths given (e.g. test/test_x.py): those.
+python -m pytest -p no:cacheprovider --timeout="${UAVJAM_TEST_TIMEOUT:-300}" "$@" || rc=$?
 if [[ $rc == 5 ]]; then
     echo "run_tests.sh: ERROR: pytest collected no tests (exit 5); treating as failure" >&2
     exit 1

@@ -294,16 +294,17 @@ def test_replan_from_current_mid_flight_is_flown(graph):
 
 
 def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
-    """The real solver (objective `expected`, ~tens of seconds here) on the worker thread."""
+    """The real solver (Table I, objective `expected`, tens of seconds) on the worker thread."""
     p = graph.probe
     p.listen_defaults()
-    planner = graph.start("planner", **planner_params(graph.dir, objective="expected"))
+    planner = graph.start("planner", objective="expected", max_iterations=20,
+                          plan_store_path=str(graph.dir / "store" / "plan.json"))
     wait_log(planner, "solving expected")
     # services and parameters answer while the solve runs ...
     got = p.get_parameters("planner", ["objective", "flight_time_s"])
     res = p.set_parameters("planner", {"slot_s": -1.0})
     assert "accepted plan" not in planner.log_text(), "the solve ended too soon to tell"
-    assert got == {"objective": "expected", "flight_time_s": 120.0}
+    assert got == {"objective": "expected", "flight_time_s": 300.0}
     assert not res[0].successful
     # ... diagnostics say it is solving, with the solver's progress
     p.wait_for(lambda: any("progress_iteration" in kv and kv["solving"].startswith("solving")
@@ -324,14 +325,14 @@ def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
 
 
 def test_replan_from_current_with_the_solver(graph):
-    """~/replan_from_current solving `known` (seconds) while the UAV flies at time scale 2."""
+    """~/replan_from_current solving `known` (seconds) while the UAV flies at time scale 4."""
     from uavjam_ros.nodes import convert
 
     p = graph.probe
     p.listen_defaults()
     # max_iterations keeps the solve to seconds; the lead is chosen by the planner
     graph.start("planner", **planner_params(graph.dir, replan_on_change=False, max_iterations=30))
-    graph.start("sim_uav", time_scale=2.0, initial_xy_m=SHORT["uav_start_m"])
+    graph.start("sim_uav", time_scale=4.0, initial_xy_m=SHORT["uav_start_m"])
     first = p.wait_for(lambda: p.got(convert.PLAN_TOPIC), WAIT, "the plan")[-1]
     n = len(first.waypoints)
     p.wait_for(lambda: any(s.slot >= 5 and not s.holding for s in p.got(convert.STATE_TOPIC)),

@@ -1,0 +1,98 @@
+"""`uavjam plan` and `uavjam evaluate` end to end, as a user runs them."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from uavjam_ros import baselines, metrics
+from uavjam_ros.planfile import read_plan
+from uavjam_ros.scenario import DEFAULT_SCENARIO_PATH, Scenario
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "uavjam_ros.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def small_scenario(tmp_path_factory):
+    data = yaml.safe_load(DEFAULT_SCENARIO_PATH.read_text())
+    data.update(slot_s=5.0, opt_sample_points=60, eval_grid_spacing_m=10.0)
+    f = tmp_path_factory.mktemp("sc") / "small.yaml"
+    f.write_text(yaml.safe_dump(data))
+    return f
+
+
+def test_plan_then_evaluate(tmp_path, small_scenario):
+    out = tmp_path / "p.json"
+    r = cli("plan", "--scenario", str(small_scenario), "--objective", "known", "--eve", "150,250",
+            "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "iter" in r.stderr and "objective" in r.stderr       # progress on stderr
+    d = json.loads(out.read_text())
+    assert d["schema"] == "uavjam.plan/1"
+    for k in ("t_s", "x_m", "y_m", "z_m", "source_power_w", "jam_power_w"):
+        assert len(d["slots"][k]) == 60
+    assert d["slots"]["t_s"][0] == pytest.approx(5.0) and d["slots"]["t_s"][-1] == pytest.approx(300.0)
+    assert set(d["metrics"]) >= {"objective_bps_hz", "expected_bps_hz", "worst_bps_hz", "at_candidates"}
+    assert [h["iteration"] for h in d["history"]] == list(range(len(d["history"])))
+    assert d["iterations"] == len(d["history"]) - 1 and isinstance(d["converged"], bool)
+    # the known objective is the secrecy at the given Eve, on the evaluation grid's candidate list
+    at = {tuple(c["eve_m"][:2]): c["secrecy_bps_hz"] for c in d["metrics"]["at_candidates"]}
+    assert at[(150.0, 250.0)] == pytest.approx(d["metrics"]["objective_bps_hz"], rel=1e-9)
+
+    r = cli("evaluate", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    m = json.loads(r.stdout)
+    for k in ("expected_bps_hz", "worst_bps_hz"):
+        assert m[k] == pytest.approx(d["metrics"][k], rel=1e-12, abs=1e-15)
+    r = cli("evaluate", str(out))
+    assert r.returncode == 0 and "expected (mean over region)" in r.stdout and "all constraints hold" in r.stdout
+
+
+def test_evaluate_foreign_plan(tmp_path):
+    """A plan file written by someone else: only the required fields, Table I implied."""
+    sc = Scenario()
+    b = baselines.straight(sc)
+    d = {"schema": "uavjam.plan/1",
+         "slots": {"x_m": b.q_xy_m[:, 0].tolist(), "y_m": b.q_xy_m[:, 1].tolist(),
+                   "source_power_w": [1.0] * 600, "jam_power_w": [0.01] * 600}}
+    f = tmp_path / "foreign.json"
+    f.write_text(json.dumps(d))
+    r = cli("evaluate", str(f), "--json", "--no-exact")
+    assert r.returncode == 0, r.stderr
+    m = json.loads(r.stdout)
+    ref = metrics.evaluate_plan(b, exact=False)
+    assert m["expected_bps_hz"] == pytest.approx(ref["expected_bps_hz"], rel=1e-12)
+    # a foreign plan with other timing: 120 slots of 2.5 s
+    d2 = {"schema": "uavjam.plan/1", "slot_s": 2.5,
+          "slots": {"x_m": np.linspace(-95, 500, 120).tolist(), "y_m": [100.0] * 120,
+                    "source_power_w": [1.0] * 120, "jam_power_w": [0.0] * 120}}
+    f.write_text(json.dumps(d2))
+    r = cli("evaluate", str(f), "--no-exact")
+    assert r.returncode == 0 and "120 x 2.5 s" in r.stdout, r.stderr + r.stdout
+
+
+@pytest.mark.parametrize("content,needle", [
+    ("{not json", "not valid JSON"),
+    ('{"schema": "uavjam.plan/2"}', "schema"),
+    ('{"schema": "uavjam.plan/1", "slots": {"x_m": [NaN], "y_m": [1], "source_power_w": [1], "jam_power_w": [0]}}', "NaN"),
+    ('{"schema": "uavjam.plan/1", "slots": {"x_m": [1, 2], "y_m": [1], "source_power_w": [1], "jam_power_w": [0]}}', "entries"),
+])
+def test_evaluate_bad_plan_files(tmp_path, content, needle):
+    f = tmp_path / "bad.json"
+    f.write_text(content)
+    r = cli("evaluate", str(f))
+    assert r.returncode == 2 and needle in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_written_plan_roundtrips(tmp_path, small_scenario):
+    out = tmp_path / "s.json"
+    assert cli("plan", "--scenario", str(small_scenario), "--objective", "straight", "--out", str(out)).returncode == 0
+    p = read_plan(out)
+    b = baselines.straight(p.scenario)
+    assert np.array_equal(p.q_xy_m, b.q_xy_m) and np.array_equal(p.jam_power_w, b.jam_power_w)
