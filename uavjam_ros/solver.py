@@ -61,7 +61,7 @@ import math  # noqa: E402
 
 
 from . import baselines, models  # noqa: E402
-from .conic import ConicProblem, solve_with_retries  # noqa: E402
+from .conic import ConicError, ConicProblem, solve_with_retries  # noqa: E402
 from .planfile import POS_TOL_M, check_constraints  # noqa: E402
 from .region import RegionGeometry  # noqa: E402
 
@@ -797,6 +797,32 @@ def _cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[n
     return best
 
 
+def _power_limits(prob: ConicProblem, n: int, peak: float, budget: float) -> None:
+    """0 <= x_n <= peak and sum x <= budget on the first n variables."""
+    idx = np.arange(n)
+    prob.nonneg(np.concatenate([idx, n + idx, np.full(n, 2 * n)]), np.concatenate([idx, idx, idx]),
+                np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
+                np.concatenate([np.zeros(n), np.full(n, peak), [budget]]))
+
+
+def _solve_power_epigraph(prob: ConicProblem, n: int, itau: int, x0: np.ndarray, peak: float,
+                          budget: float):
+    """Maximize tau (a tiny proximal term keeps slots no constraint sees where they are);
+    return (x, tau) pulled exactly inside the limits, or None."""
+    prob.c[itau] = -1.0
+    rho = 1e-9
+    prob.p_diag[:n] = rho
+    prob.c[:n] = -rho * x0
+    try:
+        sol = prob.solve()
+    except ConicError:
+        return None
+    x = np.clip(sol.x[:n], 0.0, peak)
+    if x.sum() > budget:
+        x *= budget / x.sum()
+    return x, float(sol.x[itau])
+
+
 def _worst_scores(d: _Data, st) -> np.ndarray:
     return np.maximum(0.0, st["f"]).mean(axis=0)
 
@@ -872,11 +898,7 @@ def _pa_step_worst(d: _Data, q, pa, pu) -> np.ndarray:
         prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, slots]),
                  np.concatenate([-np.ones(ns), -alpha[slots]]),
                  np.tile([0.0, 1.0, 1.0], ns))
-        idx = np.arange(n)
-        prob.nonneg(np.concatenate([idx, n + idx, np.full(n, 2 * n)]),
-                    np.concatenate([idx, idx, idx]),
-                    np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
-                    np.concatenate([np.zeros(n), np.full(n, d.pa_max), [n * d.pa_avg]]))
+        _power_limits(prob, n, d.pa_max, n * d.pa_avg)
         pos = {s_: k for k, s_ in enumerate(slots)}
         rows, cols, vals, rhs = [], [], [], []
         for r, w in enumerate(work):
@@ -886,18 +908,7 @@ def _pa_step_worst(d: _Data, q, pa, pu) -> np.ndarray:
             vals += [float(n)] + [-1.0] * len(sl) + bhat[sl, w].tolist()
             rhs.append(float(-eve0[sl, w].sum()))
         prob.nonneg(rows, cols, vals, rhs)
-        prob.c[itau] = -1.0
-        rho = 1e-9
-        prob.p_diag[:n] = rho
-        prob.c[:n] = -rho * pa
-        try:
-            sol = prob.solve()
-        except Exception:
-            return None
-        p = np.clip(sol.x[:n], 0.0, d.pa_max)
-        if p.sum() > n * d.pa_avg:
-            p *= n * d.pa_avg / p.sum()
-        return p, float(sol.x[itau])
+        return _solve_power_epigraph(prob, n, itau, pa, d.pa_max, n * d.pa_avg)
 
     return _cutting_plane(surr_all, solve_for, _worst_scores(d, st))
 
@@ -943,11 +954,7 @@ def _pu_step_worst(d: _Data, q, pa, pu) -> np.ndarray:
             prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, ps]),
                      np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
                      np.column_stack([np.zeros(npairs), np.ones(npairs), 1.0 / ze0[ps, pw]]).ravel())
-        idx = np.arange(n)
-        prob.nonneg(np.concatenate([idx, n + idx, np.full(n, 2 * n)]),
-                    np.concatenate([idx, idx, idx]),
-                    np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
-                    np.concatenate([np.zeros(n), np.ones(n), [n * d.pu_avg / scale]]))
+        _power_limits(prob, n, 1.0, n * d.pu_avg / scale)
         pos = {s_: k for k, s_ in enumerate(slots)}
         rows, cols, vals, rhs = [], [], [], []
         kpair = 0
@@ -961,18 +968,7 @@ def _pu_step_worst(d: _Data, q, pa, pu) -> np.ndarray:
             rhs.append(float(const[sl, w].sum()))
             kpair += m
         prob.nonneg(rows, cols, vals, rhs)
-        prob.c[itau] = -1.0
-        rho = 1e-9
-        prob.p_diag[:n] = rho
-        prob.c[:n] = -rho * x0
-        try:
-            sol = prob.solve()
-        except Exception:
-            return None
-        x = np.clip(sol.x[:n], 0.0, 1.0)
-        if x.sum() > n * d.pu_avg / scale:
-            x *= (n * d.pu_avg / scale) / x.sum()
-        return x, float(sol.x[itau])
+        return _solve_power_epigraph(prob, n, itau, x0, 1.0, n * d.pu_avg / scale)
 
     x = _cutting_plane(surr_all, solve_for, _worst_scores(d, st))
     return None if x is None else x * scale
@@ -1002,7 +998,7 @@ def _q_step_worst(d: _Data, q, pa, pu, rho, st, act, bob, eve) -> np.ndarray | N
     def _solve_once(build):
         try:
             return build().solve().x
-        except Exception:
+        except ConicError:
             return None
 
     def fill(prob, lay, work, slots):
