@@ -352,3 +352,22 @@ def test_plan_message_round_trip():
     assert json.loads(msg.scenario_json)["slot_s"] == 1.0
     path = convert.path_msg(plan)
     assert len(path.poses) == plan.n_slots + 1 and path.header.frame_id == "map"
+
+
+def test_planner_estimates_the_time_scale_from_state_stamps(core):
+    import time as _time
+
+    plan = accepted(core)
+    pid = convert.plan_id_of(plan)
+    now = _time.monotonic()
+    # a burst of history received at once, stamped 0.1 s apart for 1 s slots: time scale 10
+    for k in range(10):
+        core.observe(UavObservation(k, k + 1.0, plan.q_xy_m[k], pid, False, False, now,
+                                    stamp_s=1000.0 + 0.1 * k))
+    assert core.flight_rate() == pytest.approx(10.0)
+    assert core.uav_flying()
+    # lead = rate * (2 * solve time + 1 s) flight seconds, in slots
+    core.solve_wall_s["straight"] = 0.5
+    assert core.auto_lead_slots("straight", 1.0) in (20, 21)  # ceil of 20 +- rounding
+    core.observe(UavObservation(9, 10.0, plan.q_xy_m[9], pid, True, True, now, stamp_s=1001.0))
+    assert not core.uav_flying() and core.flight_rate() == 1.0

@@ -29,7 +29,7 @@ AXIS_OF_GROUP = {"flight_time": ("flight_time_s", "flight time T (s)"),
                  "speed": ("max_speed_mps", "UAV maximum speed V (m/s)"),
                  "beta0": ("beta0_db", "reference SNR beta0 (dB)")}
 METHOD_STYLE = {"expected": dict(color="tab:blue", marker="o"),
-                "worst": dict(color="tab:orange", marker="s"),
+                "worst": dict(color="tab:orange", marker="s", linestyle="--", markerfacecolor="none"),
                 "paper": dict(color="tab:purple", marker="v"),
                 "straight": dict(color="tab:gray", marker="x", linestyle="--"),
                 "known": dict(color="tab:green", marker="^"),
@@ -462,6 +462,12 @@ def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name:
                 rec.record(f"{ptitle[:3]} no plan", {col: [x]},
                            {"metric": metric, "model": model, "status": "/".join(st)})
         ax.set(xlabel=xlabel, ylabel=SECRECY_LABEL, title=ptitle)
+        if group == "eve_gain" and metric == "paper_model_bps_hz":
+            ys = [v for r in all_rows if (v := r.get(metric)) is not None]
+            if ys and min(ys) > 0:
+                ax.set_yscale("log")
+            elif ys and max(ys) > 0:
+                ax.set_yscale("symlog", linthresh=max(1e-9, 1e-3 * max(ys)))
         xs_all = [r[col] for r in all_rows if r[col] is not None]
         if xs_all:
             lo, hi = min(xs_all), max(xs_all)

@@ -149,21 +149,31 @@ def claim_comparable_known(d: SweepData) -> Claim:
     if not exp or not ks:
         return Claim("comparable-known", "abstract, Fig. 3", text, UNTESTABLE,
                      "no headline `expected` and `known` plans", how, "fig03")
-    parts, ratios = [], []
+    parts, ratios, loose = [], [], []
     for k in sorted(ks, key=lambda r: r["eve_index"]):
         i = k["eve_index"]
         col = f"secrecy_at_eve{i}_bps_hz"
         a, b = exp[col], k[col]
-        ratio = (a / b) if b else (math.inf if a else 1.0)
+        if a == 0 and b == 0:
+            parts.append(f"Eve {i} ({g(k['eve_x_m'])}, {g(k['eve_y_m'])}): 0 for both plans")
+            loose.append(f"Eve {i}: known {g(b)}")
+            continue
+        ratio = (a / b) if b else math.inf
         ratios.append(ratio)
+        loose.append(f"Eve {i}: known {g(b)}")
         w = d.one("headline", "worst")
         wtxt = f", worst-case plan {g(w[col])}" if w and w[col] is not None else ""
         conv = "" if k["converged"] else f" (known solve not converged: {k['message']})"
         parts.append(f"Eve {i} ({g(k['eve_x_m'])}, {g(k['eve_y_m'])}): expected plan {g(a)}"
                      f"{wtxt}, known-Eve plan {g(b)} bits/s/Hz, ratio {g(ratio, 3)}{conv}")
     ok = all(r >= 0.5 for r in ratios)
+    ev = ("Same Eve position: " + "; ".join(parts) + ". The paper's own plot instead sets the "
+          f"unknown-Eve plan's average over the whole region ({g(exp['expected_bps_hz'])} "
+          "bits/s/Hz, expected over E) beside the known-Eve values at their points ("
+          + ", ".join(loose) + "); that compares different quantities, so the verdict uses the "
+          "same-position comparison.")
     return Claim("comparable-known", "abstract, Fig. 3", text, CONFIRMED if ok else CONTRADICTED,
-                 "; ".join(parts) + ".", how, "fig03")
+                 ev, how, "fig03")
 
 
 def claim_proximity_alice(d: SweepData) -> Claim:
@@ -330,8 +340,9 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
         logish = r2log is not None and r2lin is not None and r2log >= r2lin
         verdict = CONFIRMED if inc and logish else CONTRADICTED
         ev = (f"expected plans: {_pairs(xs, ys, unit)} bits/s/Hz; "
-              f"{'increasing' if inc else 'not increasing'} at every step; {shape}"
-              f"{' (concave, log-like)' if logish else ''}.")
+              f"{'increasing' if inc else 'not increasing'} at every step; {shape}. "
+              f"The increase is {'confirmed' if inc else 'not confirmed'}; the logarithmic "
+              f"shape is {'confirmed (the log fit is at least as good)' if logish else 'not (a straight line fits better over this range)'}.")
         out.append(Claim(ident, "Section V, " + ("Fig. 7" if ident == "speed" else "Fig. 8"), text,
                          verdict, ev, how_s, fig))
     text3 = "The rate of increase is higher with the UAV speed than with the SNR."
@@ -434,6 +445,13 @@ def claim_known_bob(d: SweepData) -> Claim:
     inc = all(b[1] >= a[1] for a, b in zip(pts, pts[1:]))
     ev = "; ".join(f"Eve {i} at {g(dd)} m from Bob: {g(s)} bits/s/Hz" for dd, s, i in pts)
     ev += f"; Spearman {g(rho, 3)}."
+    breaks = [f"Eve {a[2]} ({g(a[0])} m) > Eve {b[2]} ({g(b[0])} m)"
+              for a, b in zip(pts, pts[1:]) if b[1] < a[1]]
+    if breaks:
+        ev += " Not monotone: " + "; ".join(breaks) + "."
+    nc = [f"Eve {k['eve_index']}" for k in ks if not k["converged"]]
+    if nc:
+        ev += f" Known-Eve solves that hit max_iterations: {', '.join(nc)}."
     return Claim("known-bob", "Section V, Fig. 3", text, CONFIRMED if inc else CONTRADICTED, ev,
                  how, "fig03")
 
@@ -506,12 +524,48 @@ def finding_paper_model(d: SweepData) -> Claim:
     return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig05")
 
 
+def claim_jamming_helps(d: SweepData) -> Claim:
+    text = ("UAV-aided jamming raises the secrecy rate (the premise of the scheme: 'this "
+            "essentially demonstrates the effectiveness of the proposed scheme').")
+    how = ("Headline scenario, " + GRID + ": the `expected` plan as optimized, the same plan "
+           "with its jamming switched off (P_u = 0, same path and P_a), and a no-jamming "
+           "reference (straight path, P_a at its average, P_u = 0).")
+    r = d.one("headline", "expected")
+    if not r:
+        return Claim("jamming-helps", "abstract, Section V", text, UNTESTABLE,
+                     "no headline `expected` plan", how, "fig10")
+    from .baselines import straight_path
+    from .metrics import SecrecyEvaluator
+
+    p = d.plan(r)
+    sc = p.scenario
+    ev = SecrecyEvaluator(sc)
+    pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
+    s_opt = ev.secrecy_per_point(p.q_xy_m, pa, pu)
+    s_off = ev.secrecy_per_point(p.q_xy_m, pa, np.zeros_like(pu))
+    s_ref = ev.secrecy_per_point(straight_path(sc), np.full_like(pa, sc.source_power_avg_w),
+                                 np.zeros_like(pu))
+    gain = s_opt.mean() - s_off.mean()
+    helped = float(np.mean(s_opt > s_off + 1e-12))
+    verdict = CONFIRMED if gain > 0 and s_opt.mean() >= s_ref.mean() else CONTRADICTED
+    ev_txt = (f"expected over E: optimized plan {g(s_opt.mean())}, same plan without jamming "
+              f"{g(s_off.mean())} (jamming adds {g(gain)}; it raises S(w) at "
+              f"{g(100 * helped, 3)} % of the grid points), no-jamming reference "
+              f"{g(s_ref.mean())} bits/s/Hz.")
+    if s_ref.mean() > s_opt.mean():
+        ev_txt += (" The no-jamming reference beats the optimized plan on the optimized "
+                   "measure itself, so the `expected` solve stopped at a poor local optimum "
+                   "(MODEL.md section 6 warns the start decides a lot); this run cannot show "
+                   "that jamming is worth its cost to Bob.")
+    return Claim("jamming-helps", "abstract, Section V", text, verdict, ev_txt, how, "fig10")
+
+
 def all_claims(d: SweepData) -> list[Claim]:
     out = [claim_beats_straight(d), claim_comparable_known(d), claim_proximity_alice(d),
            claim_ye_stabilizes(d), claim_flight_time(d), claim_known_bob(d), claim_trajectory(d),
            claim_altitude_vs_time(d), claim_altitude_increases(d), claim_altitude_infeasible(d)]
     out += claim_speed_snr(d)
-    out += [claim_power(d), claim_convergence(d), finding_paper_model(d)]
+    out += [claim_power(d), claim_convergence(d), claim_jamming_helps(d), finding_paper_model(d)]
     return out
 
 

@@ -611,6 +611,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     else:
         nw = int(workers or spec.workers_hint or os.cpu_count() or 1)
         backend = "serial" if nw <= 1 or len(todo) <= 1 else "pool"
+        if backend == "serial":
+            nw = 1
     # Longest first (a better finish on a pool); the rows keep grid order whatever the order.
     todo.sort(key=lambda p: -_cost_estimate(p))
     tasks = [p.task() for p in todo]
@@ -627,8 +629,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
         log(f"sweep {spec.name}: {len(points)} points, {len(by_key)} distinct runs, "
             f"{len(cached)} cached, {len(todo)} to compute ({backend}"
             f"{'' if backend != 'pool' else f', {nw} workers'})")
-    if backend == "serial":
-        it: Iterable[dict[str, Any]] = (compute_point(t) for t in tasks)
+    if not tasks:  # everything cached: do not even contact a cluster
+        it: Iterable[dict[str, Any]] = iter(())
+    elif backend == "serial":
+        it = (compute_point(t) for t in tasks)
     elif backend == "pool":
         it = _iter_pool(tasks, min(nw, len(tasks)))
     else:

@@ -1,21 +1,22 @@
 # The sweep behind docs/figures and docs/RESULTS.md:
 #   uavjam figures --config paper --out docs/figures --report docs/RESULTS.md --workers 2
 # Group names are what `uavjam figures` looks for (headline, flight_time, eve_gain, altitude,
-# speed, beta0). The headline point is Table I itself (slot 0.5 s, T = 300 s); the parameter
-# groups use 3 s slots so the whole run fits in minutes on 2 cores: their absolute values
-# are not Table I's, their trends are what they test. Every CSV and rows.csv carry slot_s.
+# speed, beta0). The headline point is Table I itself (slot 0.5 s, T = 300 s); the flight-time
+# group uses 1.5 s slots and the other parameter groups 3 s slots, so the whole run takes
+# minutes, not hours, on 2 cores: their absolute values are not Table I's, their trends are
+# what they test. Every CSV and rows.csv carry slot_s.
 name: paper
 description: Section V of the paper (Figures 2-9) and a secrecy map, at Table I and coarser slots
 scenario: ../scenarios/table1.yaml
 groups:
   - name: headline
     about: Table I (slot 0.5 s, T = 300 s), every method; Figs. 2, 4, 9, 10 and the claims
-    methods: [expected, known, paper, straight, hover]
+    methods: [expected, worst, known, paper, straight, hover]
     eve: all
     exact: true
   - name: flight_time
-    about: Fig. 3, secrecy versus flight time, every method (slot 3 s)
-    set: {slot_s: 3.0}
+    about: Figs. 2 and 3, secrecy versus flight time, every method (slot 1.5 s)
+    set: {slot_s: 1.5}
     vary: {flight_time_s: [210.0, 300.0, 450.0, 600.0]}
     methods: [expected, worst, known, paper, straight, hover]
     eve: all
