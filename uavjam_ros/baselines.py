@@ -17,9 +17,8 @@ def straight_path(sc: Scenario) -> np.ndarray:
 def hover_path(sc: Scenario, target_xy_m: np.ndarray) -> np.ndarray:
     """Fly straight at V to above `target`, hover, then fly straight to qf, arriving at T.
 
-    The target is pulled back along the q0 -> target -> qf detour when the time does not
-    allow reaching it (the point is then the farthest reachable one on the way), and onto the
-    ellipse-feasible side is the caller's concern: the target is taken as given.
+    When the time does not allow the detour, the target is pulled toward the q0-qf segment
+    until it does. Whether the UAV may hover there (the ellipse) is the caller's concern.
     """
     n, step = sc.n_slots, sc.step_m
     q0, qf = sc.q0_m, sc.qf_m
@@ -39,20 +38,21 @@ def hover_path(sc: Scenario, target_xy_m: np.ndarray) -> np.ndarray:
                 hi = mid
         p = base + lo * (p - base)
         d1, d2 = np.linalg.norm(p - q0), np.linalg.norm(qf - p)
-    # Arc length s(t) along the polyline q0 -> p -> qf; hover at p for the spare time.
-    n1 = int(np.ceil(d1 / step - 1e-12))
-    n2 = int(np.ceil(d2 / step - 1e-12))
-    n_hover = n - n1 - n2
-    if n_hover < 0:  # only when d1 + d2 is within a slot of the budget: split evenly
-        n1 = int(np.floor(n * d1 / (d1 + d2)))
-        n2 = n - n1
-        n_hover = 0
+    # Arc length along q0 -> p -> qf: full speed to p, hover for the spare time, full speed
+    # on. Sampling s(t) at slot ends keeps every step within V*delta (a chord is never
+    # longer than its arc), and s(T) lands exactly on qf.
+    v = sc.max_speed_mps
+    t = sc.slot_s * np.arange(1, n + 1)
+    t_hover = max(0.0, sc.flight_time_s - (d1 + d2) / v)
+    s_arc = np.where(t * v <= d1, t * v, d1 + np.clip((t - d1 / v - t_hover) * v, 0.0, d2))
+    s_arc[-1] = d1 + d2
     out = np.empty((n, 2))
-    for k in range(n1):
-        out[k] = q0 + (p - q0) * min(1.0, (k + 1) / n1)
-    out[n1:n1 + n_hover] = p
-    for k in range(n2):
-        out[n1 + n_hover + k] = p + (qf - p) * (k + 1) / n2
+    first = s_arc <= d1
+    rest = ~first
+    f1 = s_arc[first] / d1 if d1 > 0 else np.zeros(first.sum())
+    f2 = (s_arc[rest] - d1) / d2 if d2 > 0 else np.ones(rest.sum())
+    out[first] = q0 + (p - q0) * f1[:, None]
+    out[rest] = p + (qf - p) * f2[:, None]
     return out
 
 
