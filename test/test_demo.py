@@ -155,3 +155,33 @@ def test_ctrl_c_stops_every_process_the_demo_started(ros_env, tmp_path):
     assert p.returncode == 130, seen + rest
     assert "interrupted" in rest
     assert _demo_processes(out) == []
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_demo_with_bridge_uploads_to_an_autopilot(ros_env, tmp_path):
+    """`--bridge URL`: the mavlink_bridge node exports and uploads the flown plan to mavsdk's
+    autopilot-side mission server on 127.0.0.1, and the read-back is verified."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from test_mavlink_protocol import MavsdkPeer
+
+    peer = MavsdkPeer()
+    try:
+        out = tmp_path / "demo"
+        r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--objective", "straight",
+                            "--time-scale", "200", "--print-period", "1", "--no-export",
+                            "--bridge", peer.url, "--out", str(out)],
+                           env=ros_env, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        summary = json.loads((out / "summary.json").read_text())
+        b = summary["bridge"]
+        assert b["success"] and b["url"] == peer.url and b["item_count"] > 3, b
+        assert "mavlink_bridge: OK" in r.stdout
+        assert b["exported_files"] and all(Path(f).exists() and str(out / "bridge") in f
+                                           for f in b["exported_files"])
+        # the autopilot side really got the mission
+        res, plan = peer.incoming.get(timeout=30)
+        assert len(plan.mission_items) == b["item_count"]
+        assert _demo_processes(out) == []
+    finally:
+        peer.close()

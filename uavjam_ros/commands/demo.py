@@ -43,6 +43,12 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="give up when no plan arrives in this many seconds (default 900)")
     parser.add_argument("--no-export", action="store_true",
                         help="do not write mission files (uavjam export) to DIR/mission")
+    parser.add_argument("--bridge", nargs="?", const="", default=None, metavar="URL",
+                        help="also run the mavlink_bridge node: it exports the plan's mission "
+                             "files to DIR/bridge and, given URL (udpout:HOST:PORT, udpin:..., "
+                             "tcp:...), uploads and verifies the mission on that autopilot")
+    parser.add_argument("--bridge-timeout", type=float, default=120.0, metavar="S",
+                        help="seconds to wait for the bridge's upload status (default 120)")
     parser.set_defaults(func=run)
 
 
@@ -91,7 +97,15 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
         f"difference: {s['max_abs_diff_bps_hz']:.2e} ({'match' if s['match'] else 'MISMATCH'})",
         f"wrote {s['out']}/plan.json, status.csv, summary.json, logs/"
         + (", mission/" if s.get("mission_files") else ""),
-    ]
+    ] + _bridge_lines(s.get("bridge"))
+
+
+def _bridge_lines(b: dict[str, Any] | None) -> list[str]:
+    if b is None:
+        return []
+    files = ", ".join(Path(f).name for f in b.get("exported_files", []))
+    return [f"mavlink_bridge: {'OK' if b['success'] else 'FAILED'}: {b['message']}"
+            + (f" ({b.get('item_count', 0)} items; files {files})" if b["success"] else "")]
 
 
 def _literal(text: str) -> Any:
@@ -187,6 +201,16 @@ def run(args: argparse.Namespace) -> int:
         started.append(procs.start_node("planner", env, params=planner_params,
                                         log_path=out / "logs" / "planner.log"))
         started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
+        if args.bridge is not None:
+            from uavjam_msgs.msg import UploadStatus
+
+            from ..nodes import convert
+            from ..nodes.mavlink_bridge_node import STATUS_TOPIC
+
+            probe.listen(STATUS_TOPIC, UploadStatus, convert.latched_qos())
+            started.append(procs.start_node(
+                "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
+                params={"export_dir": str(out / "bridge"), "url": args.bridge}))
         started.append(procs.start_node(
             "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
             params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
@@ -227,9 +251,12 @@ def run(args: argparse.Namespace) -> int:
         }
         if not args.no_export:
             summary["mission_files"] = _export(out)
+        if args.bridge is not None:
+            summary["bridge"] = _bridge_result(probe, started, plan_msg.plan_id, args.bridge_timeout)
         (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
         print("\n".join(summary_lines(summary)), flush=True)
-        return 0 if summary["match"] else 1
+        bridge_ok = args.bridge is None or summary["bridge"]["success"]
+        return 0 if summary["match"] and bridge_ok else 1
     except KeyboardInterrupt:
         print("\nuavjam demo: interrupted; stopping the nodes", file=sys.stderr, flush=True)
         return 130
@@ -242,6 +269,23 @@ def run(args: argparse.Namespace) -> int:
         if probe is not None:
             probe.close()
         signal.signal(signal.SIGTERM, old_term)
+
+
+def _bridge_result(probe: Any, started: list, plan_id: str, timeout_s: float) -> dict[str, Any]:
+    """The mavlink_bridge's UploadStatus for the flown plan (export, and upload if a URL)."""
+    from ..nodes.mavlink_bridge_node import STATUS_TOPIC
+
+    def mine() -> Any:
+        got = [m for m in probe.got(STATUS_TOPIC) if m.plan_id == plan_id]
+        return got[-1] if got else None
+
+    try:
+        msg = probe.wait_for(mine, timeout_s, "the mavlink_bridge's upload status")
+    except TimeoutError as e:  # reported, not raised: the flight itself went fine
+        return {"success": False, "message": f"no upload status: {e}"}
+    return {"success": bool(msg.success), "message": msg.message, "url": msg.url,
+            "item_count": int(msg.item_count), "duration_s": float(msg.duration_s),
+            "exported_files": list(msg.exported_files)}
 
 
 def _export(out: Path) -> list[str]:

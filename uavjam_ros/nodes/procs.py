@@ -23,6 +23,7 @@ NODE_MODULES = {
     "planner": "uavjam_ros.nodes.planner_node",
     "sim_uav": "uavjam_ros.nodes.sim_uav_node",
     "monitor": "uavjam_ros.nodes.monitor_node",
+    "mavlink_bridge": "uavjam_ros.nodes.mavlink_bridge_node",
 }
 
 
