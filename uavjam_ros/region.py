@@ -74,14 +74,9 @@ class RegionGeometry:
         """Stratified sample: one jittered point per lattice cell, about n_points in all."""
         return _opt_sample_cached(self, int(n_points))
 
-    def area_m2(self) -> float:
-        """Area of E (ellipse minus the parts of the guard discs inside it)."""
-        g = self.evaluation_grid(2.5)
-        # Each grid point stands for one cell; the refinement rule keeps spacing <= 2.5 m.
-        return float(len(g)) * _spacing_used(self, 2.5) ** 2
-
 
 def _spacing_used(geo: RegionGeometry, spacing_m: float) -> float:
+    """The requested spacing, refined until the grid has MIN_EVAL_POINTS."""
     s = spacing_m
     while len(geo._lattice(s, None)) < MIN_EVAL_POINTS:
         s /= 1.25
