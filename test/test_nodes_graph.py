@@ -149,12 +149,15 @@ def test_flight_follows_plan_and_monitor_matches_evaluate(graph):
     assert states[-1].finished and states[-1].t_s == pytest.approx(SHORT["flight_time_s"])
     # ... and its poses never go faster than V (from consecutive poses and their stamps)
     poses = p.got(convert.POSE_TOPIC)
-    t = np.array([convert.stamp_to_s(m.header.stamp) for m in poses])
+    # Stamp differences in integer nanoseconds: epoch seconds (~1.8e9) as float64 are only
+    # good to 2.4e-7 s, which at 15 x V is 1.1e-5 m, more than the tolerance below.
+    t_ns = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in poses],
+                    dtype=np.int64)
     q = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in poses])
-    assert len(t) > n
-    assert np.all(np.diff(t) >= -1e-9)
+    assert len(t_ns) > n
+    assert np.all(np.diff(t_ns) >= 0)
     dist = np.linalg.norm(np.diff(q, axis=0), axis=1)
-    flight_dt = np.diff(t) * 15.0
+    flight_dt = np.diff(t_ns) * 1e-9 * 15.0
     assert np.all(dist <= plan.scenario.max_speed_mps * flight_dt + 1e-5)
     assert np.allclose(q[-1, :2], plan.scenario.qf_m)
 

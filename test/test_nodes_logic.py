@@ -229,6 +229,72 @@ def test_sim_time_scale_change_keeps_position_continuous():
     assert sim.flight_time(3.0) == pytest.approx(10.0 + 50.0)
 
 
+def test_sim_pose_stream_as_published_never_exceeds_v_in_integer_stamps():
+    """What sim_uav publishes on /uav/pose, replayed without ROS: wall seconds from an integer
+    nanosecond clock on an epoch origin (``_now``), stamps rounded back to nanoseconds
+    (``_stamp``), hold poses before the plan and after the flight, the plan taken as
+    ``_on_plan`` does (tick, offer, tick) and uneven 50 Hz ticks. Every consecutive pair, in
+    integer-nanosecond stamp differences, moves at most V: positions match their stamps.
+    (The graph test checks the same; epoch seconds as float64 are only good to 2.4e-7 s, i.e.
+    1.1e-5 m at 15 x 3 m/s, so stamp differences must be taken in integer nanoseconds.)"""
+    sc = short_scenario()
+    plan = baselines.hover(sc, np.array([150.0, 160.0]))  # most of the flight at exactly V
+    scale = 15.0
+    t0_ns = 1_797_210_000_123_456_789
+    now_ns = t0_ns
+    rng = np.random.default_rng(1)
+    sim = SimCore(np.array([*sc.q0_m, 100.0]), time_scale=scale)
+    stream: list[tuple[int, np.ndarray]] = []  # (stamp ns, xyz) in publication order
+
+    def now_s() -> float:
+        return (now_ns - t0_ns) * 1e-9
+
+    def stamp(wall_s: float) -> int:
+        return t0_ns + int(round(wall_s * 1e9))
+
+    def tick() -> None:  # SimUavNode._tick
+        if not sim.flying:
+            return
+        events, pose = sim.step(now_s())
+        stream.extend((stamp(e.wall_s), e.xyz_m.copy()) for e in events)
+        if sim.flying:
+            stream.append((stamp(pose.wall_s), pose.xyz_m.copy()))
+
+    def hold_tick() -> None:  # SimUavNode._hold_tick
+        if not sim.flying:
+            w = now_s()
+            stream.append((stamp(w), sim.holding_state()["xyz_m"].copy()))
+
+    for _ in range(3):
+        now_ns += int(rng.integers(400_000_000, 600_000_000))
+        hold_tick()
+    tick()  # _on_plan
+    ok, why = sim.offer(fp_of(plan, "A"), now_s())
+    assert ok, why
+    now_ns += int(rng.integers(1, 50_000))
+    tick()
+    while sim.flying:
+        now_ns += int(rng.integers(2_000_000, 40_000_000))  # 50 Hz, loaded: early and late
+        tick()
+        if rng.random() < 0.02:
+            now_ns += int(rng.integers(1, 2_000))
+            hold_tick()  # a hold tick between flight ticks publishes nothing while flying
+    for _ in range(3):
+        now_ns += int(rng.integers(400_000_000, 600_000_000))
+        hold_tick()
+
+    t_ns = np.array([t for t, _ in stream], dtype=np.int64)
+    q = np.array([x for _, x in stream])
+    assert len(stream) > plan.n_slots and np.all(np.diff(t_ns) >= 0)
+    dist = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    flight_dt = np.diff(t_ns) * 1e-9 * scale
+    moving = dist > 1e-6
+    assert (np.abs(dist[moving] - sc.max_speed_mps * flight_dt[moving]) < 1e-6).mean() > 0.5
+    # a slot end is stamped to the nearest ns: off its exact time by <= 0.5 ns, i.e. 2.3e-8 m
+    assert np.all(dist <= sc.max_speed_mps * flight_dt + 1e-7)
+    assert np.allclose(q[-1, :2], sc.qf_m) and sim.finished and sim.speed_clamps == 0
+
+
 # ---- monitor ------------------------------------------------------------------------------------
 def states_of(plan, pid, first=0):
     return [StateSample(first + n, (first + n + 1) * plan.slot_s, plan.q_xyz_m[n],
