@@ -101,7 +101,8 @@ def test_report_has_a_verdict_with_numbers_for_every_claim(drawn, tmp_path):
     ids = {c.ident for c in claims}
     assert ids >= {"beats-straight", "comparable-known", "proximity-alice", "ye-stabilizes",
                    "altitude-vs-time", "altitude-increases", "altitude-infeasible", "speed",
-                   "snr", "speed-vs-snr", "power", "convergence", "model-5"}
+                   "snr", "speed-vs-snr", "power", "convergence", "jamming-helps", "model-5",
+                   "known-bob", "flight-time", "trajectory"}
     for c in claims:
         assert c.verdict in (report.CONFIRMED, report.CONTRADICTED, report.UNTESTABLE)
         assert c.text in text and c.how

@@ -247,6 +247,7 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                 xlabel="iteration", ylabel="objective / final objective")
     if any(r["method"] == "known" for r in hl):
         axes[1].set_xscale("symlog", linthresh=10)
+        axes[1].set_xlabel("iteration (linear to 10, logarithmic beyond)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)

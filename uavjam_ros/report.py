@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -211,24 +211,30 @@ def claim_ye_stabilizes(d: SweepData) -> Claim:
             "received envelope power y_e increases (Fig. 5: it decreases, then the decrease "
             "becomes negligible).")
     how = ("`eve_gain` group: the paper's model (P1) value `paper_model_bps_hz` of the plan "
-           "optimized with the `paper` objective, versus y_e. 'Stabilizes' is read as the last "
-           "step changing the rate by less than a tenth of the first step. The consistent "
-           "model has no y_e (Eve's gain follows from her position), so there it cannot be "
-           "tested.")
+           "optimized with the `paper` objective, versus y_e. 'Stabilizes' is read as levelling "
+           "off at a positive floor: the last step changes the rate by less than 10 % of its "
+           "value. (In absolute terms any rate that tends to 0 has steps that become small; "
+           "both numbers are given.) The consistent model has no y_e (Eve's gain follows from "
+           "her position), so there it cannot be tested.")
     xs, ys = _series(d, "eve_gain", "paper", "eve_mean_gain_db", "paper_model_bps_hz")
     if len(xs) < 3:
         return Claim("ye-stabilizes", "abstract, Fig. 5", text, UNTESTABLE,
                      "fewer than three y_e values with a `paper` plan", how, "fig05")
     steps = np.diff(ys)
-    decreasing = bool(np.all(steps <= 1e-12))
-    stable = abs(steps[-1]) < 0.1 * abs(steps[0]) if steps[0] != 0 else False
+    rel_last = abs(steps[-1]) / ys[-2] if ys[-2] else None
+    floor = rel_last is not None and rel_last < 0.1
     pu = [r["jam_power_max_w"] for r in d.group("eve_gain", "paper")]
-    verdict = CONFIRMED if decreasing and stable else CONTRADICTED
+    slope = None
+    if np.all(ys > 0) and len(xs) >= 2:
+        slope = float(np.polyfit(xs / 10.0, np.log10(ys), 1)[0])
+    verdict = CONFIRMED if floor else CONTRADICTED
     ev = (f"paper model, `paper` plans: {_pairs(xs, ys, 'dB')} bits/s/Hz; first step "
-          f"{g(steps[0])}, last step {g(steps[-1])}. The rate falls towards 0 as y_e grows. "
-          f"These plans jam with at most {g(max(pu) if pu else None)} W, so the flattening "
-          f"is not due to jamming: in this model it comes from the rate tending to zero "
-          f"(see the MODEL.md section 5 finding below).")
+          f"{g(steps[0])}, last step {g(steps[-1])} (absolute steps shrink), but the last step "
+          f"is {g(None if rel_last is None else 100 * rel_last, 3)} % of the rate"
+          + (f", and the rate falls by a factor 10^{g(-slope, 3)} per 10 dB of y_e" if slope is not None else "")
+          + ": it tends to 0 and does not level off. These plans jam with at most "
+          f"{g(max(pu) if pu else None)} W, so nothing here is due to jamming (see the MODEL.md "
+          "section 5 finding below).")
     return Claim("ye-stabilizes", "abstract, Fig. 5", text, verdict, ev, how, "fig05")
 
 
@@ -612,12 +618,38 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     L.append(command)
     L.append("```")
     L.append("")
+    code = (meta.get("fingerprint") or {}).get("code")
+    older = [r for r in runs if r.get("code", code) != code]
+    runs = [r for r in runs if r.get("code", code) == code]
     last = runs[-1] if runs else {}
-    L.append(f"This report's run: {total_wall_s:.1f} s wall in all (sweep {last.get('wall_s', 'n/a')} s "
-             f"on backend `{last.get('backend')}` with {last.get('workers') or 'cluster'} workers: "
-             f"{last.get('computed')} points computed, {last.get('cached')} from the cache; "
-             f"figures and report {figures_wall_s:.1f} s) on a {os.cpu_count()}-core machine. "
-             "Every run recorded in the sweep directory:")
+    cold = [r for r in runs if r.get("cached") == 0 and r.get("missing", 0) == 0
+            and r.get("computed", 0) > 0]
+    L.append(f"**Run time.** This invocation took {total_wall_s:.1f} s wall: the sweep "
+             f"{last.get('wall_s', 'n/a')} s ({last.get('computed')} points computed, "
+             f"{last.get('cached')} from the cache, backend `{last.get('backend')}`), then the "
+             f"figures and this report {figures_wall_s:.1f} s, on a {os.cpu_count()}-core machine "
+             "that others were using too (see the load column).")
+    if cold:
+        best: dict[tuple[str, int], Mapping[str, Any]] = {}
+        for r in cold:
+            best[(r["backend"], r.get("workers") or 0)] = r
+        parts = [f"{r.get('workers') or 'cluster'} worker{'s' if (r.get('workers') or 2) > 1 else ''} "
+                 f"({b}): {r['wall_s']:.1f} s" for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
+        L.append(f" With every point computed (none from the cache), the sweep took: "
+                 + "; ".join(parts) + ".")
+        one = [r for r in cold if r.get("workers") == 1]
+        two = [r for r in cold if r.get("workers") == 2]
+        if one and two:
+            L.append(f" Two workers ran {one[-1]['wall_s'] / two[-1]['wall_s']:.2f}x as fast as one "
+                     f"(the sum of per-point compute times was {one[-1]['compute_s_this_run']:.0f} s "
+                     f"and {two[-1]['compute_s_this_run']:.0f} s).")
+        shas = {r.get("rows_sha256") for r in cold}
+        if len(shas) == 1:
+            L.append(f" All of them wrote the same rows (rows.csv sha256 `{shas.pop()}`).")
+    L.append("")
+    L.append("Every run recorded in the sweep directory with this code version"
+             + (f" ({len(older)} older runs of other code versions are left out)" if older else "")
+             + ":")
     L.append("")
     L.append(_run_table(runs))
     L.append("")
@@ -663,6 +695,17 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
                  "(their plans are feasible and are used as they are): " +
                  ", ".join(f"`{r['point_id']}` ({r['iterations']})" for r in nc) + ".")
         L.append("")
+    L.append("## Read this first")
+    L.append("")
+    by = {c.ident: c for c in claims}
+    for ident, lead in (("beats-straight", "Optimized versus straight"),
+                        ("jamming-helps", "Does the jamming help"),
+                        ("comparable-known", "Unknown versus known Eve"),
+                        ("model-5", "The paper's own model")):
+        c = by.get(ident)
+        if c is not None:
+            L.append(f"- **{lead}** ({c.verdict}): {c.evidence}")
+    L.append("")
     L.append(f"## Verdicts: {counts[CONFIRMED]} confirmed, {counts[CONTRADICTED]} contradicted, "
              f"{counts[UNTESTABLE]} not testable")
     L.append("")
@@ -689,9 +732,10 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     f5 = claims[-1]
     L.append("In the seed's model, dR_paper/dh_b = P(1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 "
              "and jamming only lowers Bob's gain h_b, so any jamming lowers the secrecy rate: the "
-             "optimum is P_u = 0 in every slot and the UAV's path has no effect. The paper's Figs. "
-             "5 to 9 therefore cannot come from that model with a jamming UAV that matters; the "
-             f"consistent model is where the UAV matters. Measured ({f5.verdict}): {f5.evidence}")
+             "optimum is P_u = 0 in every slot and the UAV's path has no effect. A figure in which "
+             "the UAV's path or jamming changes the secrecy rate therefore cannot show optima of "
+             "that model; the consistent model is where the UAV can matter. Measured "
+             f"({f5.verdict}): {f5.evidence}")
     L.append("")
     L.append("## Figures")
     L.append("")

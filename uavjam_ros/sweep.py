@@ -697,7 +697,8 @@ def _write_outputs(spec, out, points, results, timings, cached, computed, failed
                                            float(timings[k].get("eval_s", 0)) for k in timings), 3),
            "cores": os.cpu_count(),
            "load_avg_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
-           "rows_sha256": hashlib.sha256(rows_text.encode()).hexdigest()[:16]}
+           "rows_sha256": hashlib.sha256(rows_text.encode()).hexdigest()[:16],
+           "code": meta["fingerprint"]["code"]}
     with open(out / "runs.jsonl", "a") as f:
         f.write(json.dumps(run) + "\n")
     return rows

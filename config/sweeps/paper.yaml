@@ -1,10 +1,10 @@
 # The sweep behind docs/figures and docs/RESULTS.md:
 #   uavjam figures --config paper --out docs/figures --report docs/RESULTS.md --workers 2
 # Group names are what `uavjam figures` looks for (headline, flight_time, eve_gain, altitude,
-# speed, beta0). The headline point is Table I itself (slot 0.5 s, T = 300 s); the flight-time
-# group uses 1.5 s slots and the other parameter groups 3 s slots, so the whole run takes
-# minutes, not hours, on 2 cores: their absolute values are not Table I's, their trends are
-# what they test. Every CSV and rows.csv carry slot_s.
+# speed, beta0). The headline point and the flight-time group are at Table I's slot (0.5 s);
+# the groups that vary y_e, altitude, speed and beta0 use 1 s slots (half the slots) to keep
+# the whole run to minutes on 2 cores: their absolute values are not Table I's, their trends
+# are what they test. Every CSV and rows.csv carry slot_s.
 name: paper
 description: Section V of the paper (Figures 2-9) and a secrecy map, at Table I and coarser slots
 scenario: ../scenarios/table1.yaml
@@ -15,28 +15,28 @@ groups:
     eve: all
     exact: true
   - name: flight_time
-    about: Figs. 2 and 3, secrecy versus flight time, every method (slot 1.5 s)
-    set: {slot_s: 1.5}
+    about: Figs. 2 and 3, secrecy versus flight time, every method (Table I slot 0.5 s)
     vary: {flight_time_s: [210.0, 300.0, 450.0, 600.0]}
     methods: [expected, worst, known, paper, straight, hover]
     eve: all
+    exact: true  # as the headline group, so T = 300 s is the headline point (run once)
   - name: eve_gain
-    about: Fig. 5, secrecy versus y_e; only the paper's model uses y_e (slot 3 s)
-    set: {slot_s: 3.0}
+    about: Fig. 5, secrecy versus y_e; only the paper's model uses y_e (slot 1 s)
+    set: {slot_s: 1.0}
     vary: {eve_mean_gain_db: [0.0, 10.0, 20.0, 30.0, 40.0]}
     methods: [paper, straight]
   - name: altitude
-    about: Fig. 6, secrecy versus altitude; from 250 m the end point leaves the ellipse (slot 3 s)
-    set: {slot_s: 3.0}
+    about: Fig. 6, secrecy versus altitude; from 250 m the end point leaves the ellipse (slot 1 s)
+    set: {slot_s: 1.0}
     vary: {altitude_m: [50.0, 100.0, 150.0, 200.0, 250.0, 300.0]}
     methods: [expected, straight]
   - name: speed
-    about: Fig. 7, secrecy versus maximum speed (slot 3 s)
-    set: {slot_s: 3.0}
+    about: Fig. 7, secrecy versus maximum speed (slot 1 s)
+    set: {slot_s: 1.0}
     vary: {max_speed_mps: [2.5, 3.0, 4.0, 5.0, 6.0]}
     methods: [expected, straight]
   - name: beta0
-    about: Fig. 8, secrecy versus the reference SNR beta0 (slot 3 s)
-    set: {slot_s: 3.0}
+    about: Fig. 8, secrecy versus the reference SNR beta0 (slot 1 s)
+    set: {slot_s: 1.0}
     vary: {beta0_db: [80.0, 85.0, 90.0, 95.0, 100.0]}
     methods: [expected, straight]
