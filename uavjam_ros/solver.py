@@ -601,16 +601,33 @@ def _q_step_paper(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
 # ---- Algorithm 1 ------------------------------------------------------------------------------
 def initial_point(d: _Data, init: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Feasible starts: `straight` (MODEL.md section 6) or `hover:X,Y` (fly there, hover,
-    fly on in time); both with average powers."""
+    fly on in time), with average powers; a suffix `/jam=W` starts with P_u = W in every
+    slot instead (0 <= W <= the average), `/nojam` with P_u = 0."""
     sc = d.sc
     pa, pu = baselines.constant_powers(sc)
-    if init == "straight":
+    path, _, flag = init.partition("/")
+    if flag == "nojam":
+        pu = np.zeros_like(pu)
+    elif flag.startswith("jam="):
+        try:
+            w = float(flag[4:])
+        except ValueError:
+            w = math.nan
+        if not (0.0 <= w <= sc.uav_power_avg_w):
+            raise ValueError(f"init: /jam=W needs 0 <= W <= {sc.uav_power_avg_w:g} W, got {init!r}")
+        pu = np.full_like(pu, w)
+    elif flag:
+        raise ValueError(f"init: the suffix must be /jam=W or /nojam, got {init!r}")
+    if path == "straight":
         return baselines.straight_path(sc), pa, pu
-    if init.startswith("hover:"):
-        x, y = (float(v) for v in init.split(":", 1)[1].split(","))
+    if path.startswith("hover:"):
+        try:
+            x, y = (float(v) for v in path.split(":", 1)[1].split(","))
+        except ValueError:
+            raise ValueError(f"init: expected hover:X,Y, got {init!r}") from None
         q = baselines.hover_path(sc, _inside_ellipse(d, np.array([x, y])))
         return q, pa, pu
-    raise ValueError(f"init: must be 'straight' or 'hover:X,Y', got {init!r}")
+    raise ValueError(f"init: must be 'straight' or 'hover:X,Y' (optionally /nojam), got {init!r}")
 
 
 def _inside_ellipse(d: _Data, p: np.ndarray) -> np.ndarray:
@@ -631,18 +648,42 @@ def _inside_ellipse(d: _Data, p: np.ndarray) -> np.ndarray:
     return c + lo * (p - c)
 
 
+def best_hover_start(d: _Data, grid_m: float = 20.0, levels: int = 24) -> tuple[str, float]:
+    """Where one slot of jamming helps most: brute force over UAV positions (a grid inside
+    the ellipse) and jamming levels, with P_a at its average, of the slot's objective on the
+    optimizer's points. Returns (`hover:X,Y/jam=W`, that slot's objective in bits)."""
+    sc = d.sc
+    c = 0.5 * (d.alice + d.bob)
+    a = sc.ellipse_a_m
+    xs = np.arange(c[0] - a, c[0] + a + grid_m, grid_m)
+    ys = np.arange(c[1] - a, c[1] + a + grid_m, grid_m)
+    q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    q = q[_ellipse_slack_m(d, q) > ELLIPSE_WATCH_M]
+    pa = np.full(len(q), d.pa_avg)
+    best = (-1.0, q[0], 0.0)
+    for pu_w in np.concatenate([[0.0], np.geomspace(1e-4 * d.pu_avg, d.pu_max, levels)]):
+        pu = np.full(len(q), pu_w)
+        s = np.maximum(0.0, d._state(q, pa, pu)["f"])
+        val = s.min(axis=1) if d.objective == "worst" else s @ d.weights
+        i = int(np.argmax(val))
+        if val[i] > best[0]:
+            best = (float(val[i]), q[i], float(min(pu_w, d.pu_avg)))
+    v, p, w = best
+    return f"hover:{p[0]:.6g},{p[1]:.6g}/jam={w:.6g}", v / models.LN2
+
+
 def default_inits(d: _Data) -> list[str]:
-    """Several feasible starts (the start decides a lot; MODEL.md section 6)."""
-    if d.objective == "known":
-        e = d.points[0]
-        return [f"hover:{e[0]:.6g},{e[1]:.6g}", "straight"]
+    """Several feasible starts (the start decides a lot; MODEL.md section 6): the paper's
+    straight line at average powers, and starts that hover where jamming helps most with
+    little jamming (the optimum jams very sparingly: it reaches Bob too)."""
     if d.objective == "paper":
         return ["straight"]
-    a, b = d.alice, d.bob
-    if d.objective == "worst":
-        return [f"hover:{a[0]:.6g},{a[1]:.6g}", "straight"]
-    away = a - 60.0 * (b - a) / max(np.linalg.norm(b - a), 1e-9)
-    return ["straight", f"hover:{a[0]:.6g},{a[1]:.6g}", f"hover:{away[0]:.6g},{away[1]:.6g}"]
+    low = f"/jam={0.005 * d.pu_avg:.6g}"
+    hover, _ = best_hover_start(d)
+    if d.objective == "known":
+        e = d.points[0]
+        return [hover, f"hover:{e[0]:.6g},{e[1]:.6g}", "straight"]
+    return [hover, "straight" + low, "straight"]
 
 
 def _ascent(d: _Data, init: str | tuple, progress: ProgressFn | None, should_stop, label: str,
