@@ -619,8 +619,9 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     L.append("```")
     L.append("")
     code = (meta.get("fingerprint") or {}).get("code")
-    older = [r for r in runs if r.get("code", code) != code]
-    runs = [r for r in runs if r.get("code", code) == code]
+    # A run record without a code version is from before versions were recorded: older.
+    older = [r for r in runs if r.get("code") != code]
+    runs = [r for r in runs if r.get("code") == code]
     last = runs[-1] if runs else {}
     cold = [r for r in runs if r.get("cached") == 0 and r.get("missing", 0) == 0
             and r.get("computed", 0) > 0]

@@ -893,6 +893,8 @@ def _multistart(d: _Data, inits: list[str], progress, should_stop) -> list[dict[
     more["history"] = lead["history"] + more["history"][1:]
     more["times"] = {k: lead["times"][k] + v for k, v in more["times"].items()}
     more["nit"] += lead["nit"]
+    if more["message"].startswith("reached max_iterations"):
+        more["message"] = f"reached max_iterations = {d.sc.max_iterations}"
     for r in screened:
         r["screened_only"] = r is not lead
     return [more] + [r for r in screened if r is not lead]
