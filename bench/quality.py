@@ -14,11 +14,16 @@ from uavjam_ros.metrics import SecrecyEvaluator
 from uavjam_ros.scenario import Scenario
 
 
-def starts_for(eve: tuple[float, float] | None) -> list[str]:
+def starts_for(sc: Scenario, objective: str, eve: tuple[float, float] | None) -> list[str]:
+    """The paper's start, hovers at average jamming, the same with sparing jamming, and the
+    solver's own best-hover start."""
     pts = [(0.0, 0.0), (150.0, 150.0), (150.0, -150.0), (-60.0, 0.0)]
-    out = ["straight"] + [f"hover:{x:g},{y:g}" for x, y in pts]
     if eve is not None:
-        out.insert(1, f"hover:{eve[0]:g},{eve[1]:g}")
+        pts.insert(0, eve)
+    low = f"/jam={0.005 * sc.uav_power_avg_w:g}"
+    out = ["straight", "straight" + low]
+    out += [f"hover:{x:g},{y:g}" for x, y in pts] + [f"hover:{x:g},{y:g}{low}" for x, y in pts]
+    out.append(solver.best_hover_start(solver._Data(sc, objective, eve))[0])
     return out
 
 
@@ -44,7 +49,7 @@ def main() -> int:
                 base[name] = float(ev.secrecy_per_point(plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
                                                         ev.candidates_xy_m, ev.c_ac)[0])
         vals = {}
-        for init in starts_for(eve):
+        for init in starts_for(sc, objective, eve):
             t0 = time.perf_counter()
             r = solver.solve(sc, objective, eve_xy_m=eve, init=init)
             vals[init] = {"objective_bps_hz": r.fun, "iterations": r.nit, "seconds": time.perf_counter() - t0}
