@@ -96,3 +96,17 @@ def test_written_plan_roundtrips(tmp_path, small_scenario):
     p = read_plan(out)
     b = baselines.straight(p.scenario)
     assert np.array_equal(p.q_xy_m, b.q_xy_m) and np.array_equal(p.jam_power_w, b.jam_power_w)
+
+
+def test_written_files_honour_the_umask(tmp_path):
+    """Plan and data files get the mode a plain open() gives (mkstemp alone would make 0600)."""
+    import os
+    import stat
+
+    from uavjam_ros.planfile import atomic_write_text
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    atomic_write_text(tmp_path / "a.txt", "x")
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o666 & ~umask
+    assert (tmp_path / "a.txt").read_text() == "x"

@@ -22,6 +22,11 @@ POW_TOL_W = 1e-9
 SLOT_KEYS = ("t_s", "x_m", "y_m", "z_m", "source_power_w", "jam_power_w")
 
 
+#: The process umask, read once (os.umask can only be read by setting it).
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
 class PlanFileError(ValueError):
     """A plan file cannot be used; the message is one line."""
 
@@ -102,6 +107,8 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp makes the file 0600; give it the mode a plain open() would have.
+        os.chmod(tmp, 0o666 & ~_UMASK)
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
