@@ -295,7 +295,7 @@ def test_cli_sweep(tmp_path, capsys):
     assert len(list((tmp_path / "o" / "plans").glob("*.plan.json"))) == 2
     rc = cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--no-progress"])
     assert rc == 0 and "0 computed, 2 from cache" in capsys.readouterr().err
-    for argv, msg in ((["sweep", str(tmp_path / "none.yaml")], "sweep file not found"),
+    for argv, msg in ((["sweep", str(tmp_path / "none.yaml")], "sweep: file not found"),
                       (["sweep", str(cfg), "--workers", "0"], "--workers"),
                       (["sweep", str(cfg), "--scheduler", "http://x"], "tcp://HOST:PORT")):
         assert cli.main(argv) == 2

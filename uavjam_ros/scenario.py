@@ -222,24 +222,12 @@ def validate(sc: Scenario) -> None:
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
                   ) -> Scenario:
     """Load and validate a scenario file; `None` means the Table I defaults."""
-    import yaml
+    from .yamlfile import read_yaml
 
     data: dict[str, Any] = {}
     if path is not None:
         p = Path(path)
-        try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise ScenarioError(f"scenario: file not found: {p}") from None
-        except OSError as e:
-            raise ScenarioError(f"scenario: cannot read {p}: {e.strerror}") from None
-        try:
-            loaded = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-            raise ScenarioError(f"scenario: malformed YAML in {p}{where}: {problem}") from None
+        loaded = read_yaml(p, ScenarioError, "scenario")
         if loaded is None:
             loaded = {}
         if not isinstance(loaded, dict):

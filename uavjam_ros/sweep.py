@@ -209,23 +209,12 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep YAML file (a bare name means `config/sweeps/<name>.yaml`)."""
-    import yaml
+    from .yamlfile import read_yaml
 
     p = Path(path)
     if not p.exists() and not p.suffix and (SWEEPS_DIR / f"{p}.yaml").exists():
         p = SWEEPS_DIR / f"{p}.yaml"
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise UsageError(f"sweep file not found: {p}") from None
-    except OSError as e:
-        raise UsageError(f"cannot read sweep file {p}: {e.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark else ""
-        raise UsageError(f"{p}: malformed YAML{at}: {getattr(e, 'problem', None) or e}") from None
+    data = read_yaml(p, UsageError, "sweep")
     return parse_sweep(data, source=str(p), base_dir=p.resolve().parent)
 
 
