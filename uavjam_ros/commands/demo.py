@@ -340,7 +340,7 @@ def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
             lvl = st.level[0] if isinstance(st.level, bytes) else st.level
             if kv.get("last_solve") == "failed":
                 raise _Stop(f"the planner failed: {kv.get('last_solve_message', st.message)}")
-            note = (f"  solving: iteration {kv['progress_iteration']}, objective "
+            note = (f"  solving: {kv.get('progress_start', '')} iteration {kv['progress_iteration']}, objective "
                     f"{kv.get('progress_objective_bps_hz', '?')} bit/s/Hz"
                     if "progress_iteration" in kv else f"  {st.message}")
             if note != last_note and time.monotonic() >= next_print and lvl < 2:

@@ -536,10 +536,11 @@ def _make_node_class() -> type:
             it = getattr(info, "iteration", "?")
             obj = getattr(info, "objective_bps_hz", float("nan"))
             rel = getattr(info, "rel_change", float("nan"))
+            start = getattr(info, "start", "")
             self.core.progress = {"iteration": it, "objective_bps_hz": f"{obj:.6g}",
-                                  "rel_change": f"{rel:.3g}"}
-            self.get_logger().info(f"{self.core.solving}: iteration {it}, objective {obj:.6f} "
-                                   f"bps/Hz, relative change {rel:.3g}")
+                                  "rel_change": f"{rel:.3g}", "start": start}
+            self.get_logger().info(f"{self.core.solving}: {start} iteration {it}, objective "
+                                   f"{obj:.6f} bps/Hz, relative change {rel:.3g}")
 
         def _solve(self, req: SolveRequest) -> Plan:
             self.core.solving = (f"solving {req.objective} ({req.reason}, "
