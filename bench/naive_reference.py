@@ -103,6 +103,20 @@ def _tidy_power(x: np.ndarray, used: np.ndarray, peak: float, budget: float) -> 
 
 
 # ---- block steps ----------------------------------------------------------------------------
+def _power_problem(obj, x, ns, n: int, peak: float, avg: float, stats: StepStats, t0: float
+                   ) -> np.ndarray | None:
+    """Maximize `obj` over x = P / peak in [0, 1] with the average-power budget; solve the
+    freshly built cvxpy problem and return P (zeros when no pair is active)."""
+    prob = cp.Problem(cp.Maximize(obj), [x >= 0, x <= 1, cp.sum(x) <= n * avg / peak])
+    stats.build_s += time.perf_counter() - t0
+    if len(ns) == 0:
+        return np.zeros(n)
+    if not _solve(prob, stats) or x.value is None:
+        return None
+    used = np.bincount(ns, minlength=n) > 0
+    return _tidy_power(x.value * peak, used, peak, n * avg)
+
+
 def pa_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     t0 = time.perf_counter()
     ch = _channels(d, q, pa, pu)
@@ -120,14 +134,7 @@ def pa_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     # one linearized Eve term per active pair
     eve = (np.log1p(beta_p * pa[ns]) - bhat_p * pa[ns]) + cp.multiply(bhat_p * scale, x[ns])
     obj = cp.sum(cp.multiply(wt, bob[ns] - eve))
-    prob = cp.Problem(cp.Maximize(obj), [x >= 0, x <= 1, cp.sum(x) <= n * d.pa_avg / scale])
-    stats.build_s += time.perf_counter() - t0
-    if len(ns) == 0:
-        return np.zeros(n)
-    if not _solve(prob, stats) or x.value is None:
-        return None
-    used = np.bincount(ns, minlength=n) > 0
-    return _tidy_power(x.value * scale, used, d.pa_max, n * d.pa_avg)
+    return _power_problem(obj, x, ns, n, scale, d.pa_avg, stats, t0)
 
 
 def pu_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
@@ -152,14 +159,7 @@ def pu_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     # one cp.log(1 + u_w P) per active pair
     eve_log = cp.log(1.0 + cp.multiply(uw_p, x[ns]))
     obj = cp.sum(cp.multiply(wt, bob_log[ns] + bob_tan[ns] + eve_log + eve_tan))
-    prob = cp.Problem(cp.Maximize(obj), [x >= 0, x <= 1, cp.sum(x) <= n * d.pu_avg / scale])
-    stats.build_s += time.perf_counter() - t0
-    if len(ns) == 0:
-        return np.zeros(n)
-    if not _solve(prob, stats) or x.value is None:
-        return None
-    used = np.bincount(ns, minlength=n) > 0
-    return _tidy_power(x.value * scale, used, d.pu_max, n * d.pu_avg)
+    return _power_problem(obj, x, ns, n, scale, d.pu_avg, stats, t0)
 
 
 def q_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:

@@ -124,6 +124,8 @@ class _Data:
         #: flat, so points with no secure slot yet use a lower bound (_phase1_active).
         self.clip = True
         self._memo: list = []
+        #: Clarabel's stop statuses in the Q steps, counted (retries show as soft stops).
+        self.conic_statuses: dict[str, int] = {}
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
         self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
 
@@ -451,7 +453,8 @@ def _solve_q(d: _Data, q_cur: np.ndarray, n_extra: int, fill, solve_once=None):
 
         if solve_once is None:
             x, statuses = solve_with_retries(build, lambda x: _mobility_ok(d, path(x)))
-            _STATUS_LOG.extend(statuses)
+            for st in statuses:  # how often Clarabel needed a retry, for the plan's record
+                d.conic_statuses[st] = d.conic_statuses.get(st, 0) + 1
         else:
             x = solve_once(build)
         if x is None:
@@ -556,9 +559,6 @@ def _q_step(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
     q_new = x[: 2 * n].reshape(n, 2) * L
     q_new[-1] = d.qf
     return q_new
-
-
-_STATUS_LOG: list[str] = []
 
 
 def _feasible(d: _Data, q, pa, pu) -> bool:
@@ -794,6 +794,7 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
     plan.metrics = {"objective_bps_hz": best["f"]}
     plan.extra = {
         "solver": {"version": VERSION, "init": best["init"], "point_set": d.point_set,
+                   "conic_statuses": dict(d.conic_statuses),
                    "starts": [{"init": r["init"], "objective_bps_hz": r["f"], "iterations": r["nit"],
                                "converged": r["converged"],
                                "screened_only": bool(r.get("screened_only", False))} for r in runs],
