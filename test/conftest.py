@@ -25,13 +25,32 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_STATIC_PEERS"] = ""
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 
-_MAX_ID = rosenv.MAX_DOMAIN_ID  # ids 1..101: never 0, the default every stray ROS uses
+_MAX_ID = rosenv.AUTO_DOMAIN_MAX  # ids 1..101: never 0, the default every stray ROS uses
 _counter = itertools.count()
+
+
+def _domain_range() -> tuple[int, int]:
+    """The ids this run may use: 1..101, or UAVJAM_TEST_DOMAINS=LO-HI (within
+    1..rosenv.MAX_DOMAIN_ID), so that two test runs on one machine stay apart."""
+    spec = os.environ.get("UAVJAM_TEST_DOMAINS", "")
+    if not spec:
+        return 1, _MAX_ID
+    try:
+        lo, hi = (int(v) for v in spec.split("-"))
+    except ValueError:
+        raise SystemExit(f"UAVJAM_TEST_DOMAINS: expected LO-HI, got {spec!r}") from None
+    if not 1 <= lo <= hi <= rosenv.MAX_DOMAIN_ID:
+        raise SystemExit(f"UAVJAM_TEST_DOMAINS: need 1 <= LO <= HI <= "
+                         f"{rosenv.MAX_DOMAIN_ID}, got {spec!r}")
+    return lo, hi
+
+
+_LO, _HI = _domain_range()
 
 
 def _next_domain_id() -> int:
     """A domain id distinct per test within a worker, and spread across worker pids."""
-    return 1 + (os.getpid() * 37 + next(_counter)) % _MAX_ID
+    return _LO + (os.getpid() * 37 + next(_counter)) % (_HI - _LO + 1)
 
 
 # A session default, so that nothing in this process ever lands on domain 0.
@@ -72,7 +91,7 @@ def _ros_marker_check(request: pytest.FixtureRequest) -> None:
 
 @pytest.fixture
 def ros_domain_id(ros_available: None, monkeypatch: pytest.MonkeyPatch) -> int:
-    """A ROS_DOMAIN_ID in 1..101 of this test's own; also set in os.environ for the test."""
+    """A ROS_DOMAIN_ID of this test's own (in 1..101 unless UAVJAM_TEST_DOMAINS says); also set in os.environ for the test."""
     domain_id = _next_domain_id()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     return domain_id

@@ -16,8 +16,11 @@ from pathlib import Path
 
 #: Domain used when neither the caller nor the environment chooses one.
 DEFAULT_DOMAIN_ID = 42
-#: Valid ROS_DOMAIN_ID values that keep Fast DDS ports in range on Linux.
-MAX_DOMAIN_ID = 101
+#: The largest ROS_DOMAIN_ID Fast DDS accepts (its ports overflow beyond it).
+MAX_DOMAIN_ID = 232
+#: Domains picked automatically (demo, tests) come from 1..AUTO_DOMAIN_MAX, which keeps
+#: Fast DDS ports (7400 + 250 * id + ...) below the Linux ephemeral range (32768 up).
+AUTO_DOMAIN_MAX = 101
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 

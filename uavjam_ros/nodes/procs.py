@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Sequence
 
-from ..rosenv import MAX_DOMAIN_ID, ros_environment
+from ..rosenv import AUTO_DOMAIN_MAX, ros_environment
 
 NODE_MODULES = {
     "planner": "uavjam_ros.nodes.planner_node",
@@ -151,13 +151,13 @@ def domain_in_use(domain_id: int) -> bool:
 
 
 def pick_domain_id(seed: int | None = None) -> int:
-    """A domain id in 1..MAX_DOMAIN_ID derived from `seed` (default: the pid), not in use."""
+    """A domain id in 1..AUTO_DOMAIN_MAX derived from `seed` (default: the pid), not in use."""
     seed = os.getpid() if seed is None else int(seed)
-    for i in range(MAX_DOMAIN_ID):
-        d = 1 + (seed + 7 * i) % MAX_DOMAIN_ID
+    for i in range(AUTO_DOMAIN_MAX):
+        d = 1 + (seed + 7 * i) % AUTO_DOMAIN_MAX
         if not domain_in_use(d):
             return d
-    return 1 + seed % MAX_DOMAIN_ID
+    return 1 + seed % AUTO_DOMAIN_MAX
 
 
 def node_environment(domain_id: int) -> dict[str, str]:
