@@ -110,3 +110,50 @@ def test_written_files_honour_the_umask(tmp_path):
     atomic_write_text(tmp_path / "a.txt", "x")
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o666 & ~umask
     assert (tmp_path / "a.txt").read_text() == "x"
+
+
+@pytest.mark.parametrize("init", ["bogus", "hover:", "hover:a,b", "hover:1,2/jam=x", "hover:1,2,3",
+                                  "straight/loud", "hover:nan,1", "straight/jam=99"])
+def test_bad_init_is_one_line_exit_2(init, small_scenario, tmp_path, capsys):
+    from uavjam_ros import cli as uavjam
+
+    rc = uavjam.main(["plan", "--scenario", str(small_scenario), "--init", "straight",
+                      "--init", init, "--out", str(tmp_path / "p.json"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "init:" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_bad_init_has_no_traceback(small_scenario, tmp_path):
+    r = cli("plan", "--scenario", str(small_scenario), "--init", "bogus", "--out", str(tmp_path / "p.json"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines() == ["uavjam plan: init: must be 'straight' or 'hover:X,Y' "
+                                             "(optionally /jam=W or /nojam), got 'bogus'"]
+
+
+@pytest.mark.parametrize("eve_args", [["--eve", "-25,-74"], ["--eve=-25,-74"], ["--eve", "-25.5,-7.4e1"]])
+def test_negative_coordinates_as_typed(eve_args, small_scenario, tmp_path):
+    from uavjam_ros import cli as uavjam
+
+    out = tmp_path / "h.json"
+    rc = uavjam.main(["plan", "--scenario", str(small_scenario), "--objective", "hover", *eve_args,
+                      "--out", str(out), "--quiet"])
+    assert rc == 0
+    p = read_plan(out)
+    x, y = (float(v) for v in eve_args[-1].split("=")[-1].split(","))
+    assert p.extra["eve_m"] == [x, y, 0.0]
+    # the hover baseline flies to the typed point (it is reachable in Table I's 300 s)
+    assert np.min(np.hypot(p.q_xy_m[:, 0] - x, p.q_xy_m[:, 1] - y)) < 1e-6
+
+
+def test_negative_hover_start(small_scenario, tmp_path):
+    data = yaml.safe_load(small_scenario.read_text())
+    data["max_iterations"] = 2
+    f = tmp_path / "short.yaml"
+    f.write_text(yaml.safe_dump(data))
+    out = tmp_path / "k.json"
+    r = cli("plan", "--scenario", str(f), "--objective", "known", "--eve", "-25,-74",
+            "--init", "hover:-10,5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    assert d["solver"]["init"] == "hover:-10,5" and d["eve_m"][:2] == [-25.0, -74.0]

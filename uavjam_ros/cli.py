@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from .errors import INPUT_ERRORS
@@ -28,7 +29,16 @@ SUBCOMMANDS: list[tuple[str, str, str]] = [
 ]
 
 
+#: argparse takes "-25,-74" for an option; a number or a comma list of numbers that starts
+#: with a minus is a value, so `--eve -25,-74` and `--home -35.36,149.16,584` work as typed.
+NEGATIVE_VALUES = re.compile(r"^-\d*\.?\d+([eE][-+]?\d+)?(,\s*[-+]?\d*\.?\d+([eE][-+]?\d+)?)*$")
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_VALUES
+
     def error(self, message: str) -> None:  # one line, exit 2, like every other bad input
         self.print_usage(sys.stderr)
         sys.stderr.write(f"{self.prog}: error: {message}\n")
@@ -45,12 +55,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         if wanted in {n for n, _, _ in SUBCOMMANDS} and name != wanted:
             sub.add_parser(name, help=help_text)
             continue
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as e:
-            if e.name and e.name.startswith("uavjam_ros.commands"):
-                continue  # a subcommand not built yet
-            raise
+        mod = importlib.import_module(module)
         mod.register(sub.add_parser(name, help=help_text, description=help_text))
     return parser
 

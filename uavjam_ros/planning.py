@@ -1,36 +1,72 @@
-"""make_plan: the one entry point the CLI, the planner node and sweeps use to make a plan
-(an optimized objective or a baseline), with its metrics on the evaluation grid."""
+"""make_plan: the one way the CLI, the planner node, sweeps and the demo get a plan.
+
+It builds a baseline or runs the solver, checks the constraints (planfile.require_feasible)
+and fills the plan's metrics on the evaluation grid, with `objective_bps_hz` as
+`objectives.objective_bps_hz` defines it.
+"""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from typing import Callable
 
-from .errors import UsageError
+import numpy as np
+
+from . import baselines, metrics, objectives, solver
+from .planfile import InfeasiblePlanError, Plan, require_feasible
+from .scenario import Scenario
+from .solver import ProgressFn, SolveResult
 
 
-def make_plan(scenario_path, objective: str, eve_xy=None, flight_time_s=None, init=None,
-              progress=None, should_stop=None):
-    """The one function the CLI, the planner node and sweeps call to make a plan."""
-    from . import baselines, metrics, solver
-    from .scenario import load_scenario
+@dataclass(frozen=True)
+class PlanOutcome:
+    """A plan with its metrics, and whether it may be used (`success`, with `message`).
 
-    sc = load_scenario(scenario_path, {"flight_time_s": flight_time_s})
-    if objective in ("known", "hover") and eve_xy is None:
-        raise UsageError(f"--eve: the {objective} objective needs an Eve position X,Y")
+    `result` is the solver's result (None for a baseline); `feasible` is False when the
+    plan failed the constraint check (it must then not be written or flown)."""
+
+    plan: Plan
+    success: bool
+    message: str
+    result: SolveResult | None
+    feasible: bool = True
+
+
+def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
+              progress: ProgressFn | None = None, should_stop: Callable[[], bool] | None = None,
+              exact_metrics: bool = True) -> PlanOutcome:
+    """Make the plan for `objective` in `scenario` (Eve's position for known/hover).
+
+    Bad input (objective, Eve, init) raises an error in errors.INPUT_ERRORS. A plan that
+    fails the constraint check comes back with success False and the reason.
+    `exact_metrics` adds the exact ergodic figures (slower) to the metrics.
+    """
+    objectives.check(objective, eve_xy_m)
+    eve = None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2]
     t0 = time.perf_counter()
+    res: SolveResult | None = None
     if objective == "straight":
-        plan = baselines.straight(sc)
+        plan = baselines.straight(scenario)
     elif objective == "hover":
-        plan = baselines.hover(sc, eve_xy)
+        plan = baselines.hover(scenario, eve)
     else:
-        res = solver.solve(sc, objective, eve_xy_m=eve_xy, init=init, progress=progress,
-                           should_stop=should_stop)
+        res = solver.solve(scenario, objective, eve_xy_m=eve,
+                           init=init, progress=progress, should_stop=should_stop)
         plan = res.plan
-    if objective in solver.BASELINES:
+    if res is None:
         plan.solve_s = time.perf_counter() - t0
-    m = metrics.evaluate_plan(plan)
-    if objective in solver.BASELINES:
-        m["objective_bps_hz"] = m["expected_bps_hz"]
+        success, message = True, f"{objective} baseline"
     else:
-        m["objective_bps_hz"] = plan.metrics["objective_bps_hz"]
+        success, message = bool(res.success), res.message
+    feasible = True
+    try:
+        require_feasible(plan)
+    except InfeasiblePlanError as e:
+        success, message, feasible = False, str(e), False
+    m = metrics.evaluate_plan(plan, exact=exact_metrics)
+    m["objective_bps_hz"] = objectives.objective_bps_hz(objective, m,
+                                                        None if res is None else res.fun)
     plan.metrics = m
-    return plan
+    if eve is not None and objective in objectives.NEEDS_EVE:
+        plan.extra.setdefault("eve_m", [float(eve[0]), float(eve[1]), 0.0])
+    return PlanOutcome(plan, success, message, res, feasible)

@@ -16,8 +16,7 @@ import numpy as np
 from .planfile import Plan
 from .scenario import Scenario
 
-OBJECTIVES = ("expected", "worst", "known", "paper")
-BASELINES = ("straight", "hover")
+from .objectives import BASELINES, SOLVED as OBJECTIVES, ObjectiveError
 
 
 @dataclass
@@ -61,6 +60,7 @@ import math  # noqa: E402
 
 
 from . import baselines, models  # noqa: E402
+from .errors import UsageError  # noqa: E402
 from .conic import ConicError, ConicProblem, solve_with_retries  # noqa: E402
 from .planfile import POS_TOL_M, check_constraints  # noqa: E402
 from .region import RegionGeometry  # noqa: E402
@@ -82,7 +82,7 @@ class _Data:
 
     def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
         if objective not in OBJECTIVES:
-            raise ValueError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+            raise ObjectiveError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
         self.sc = sc
         self.objective = objective
         self.n = sc.n_slots
@@ -96,7 +96,7 @@ class _Data:
         self.c_ab = float(models.ground_gain(np.linalg.norm(self.bob - self.alice), self.g0, psi))
         if objective == "known":
             if eve_xy_m is None:
-                raise ValueError("eve: the known objective needs an Eve position (--eve X,Y)")
+                raise ObjectiveError("eve: the known objective needs an Eve position X,Y")
             self.points = np.asarray(eve_xy_m, float).reshape(1, 2)[:, :2]
             self.point_set = "the given Eve position"
         else:
@@ -599,35 +599,64 @@ def _q_step_paper(d: _Data, q, pa, pu, rho: float) -> np.ndarray | None:
 
 
 # ---- Algorithm 1 ------------------------------------------------------------------------------
+class StartError(UsageError):
+    """A start (`--init`) that is not `straight` or `hover:X,Y`, with an optional suffix."""
+
+
+@dataclass(frozen=True)
+class Start:
+    """A parsed start: the path (`straight`, or hover above `hover_xy_m`) and the jamming
+    power of every slot (None: the average)."""
+
+    text: str
+    hover_xy_m: tuple[float, float] | None
+    jam_w: float | None
+
+
+def parse_start(sc: Scenario, text: str) -> Start:
+    """`straight` or `hover:X,Y`, optionally `/jam=W` (0 <= W <= average) or `/nojam`."""
+    if not isinstance(text, str):
+        raise StartError(f"init: must be a string like straight or hover:X,Y, got {text!r}")
+    path, _, flag = text.partition("/")
+    jam: float | None = None
+    if flag == "nojam":
+        jam = 0.0
+    elif flag.startswith("jam="):
+        try:
+            jam = float(flag[4:])
+        except ValueError:
+            jam = math.nan
+        if not (0.0 <= jam <= sc.uav_power_avg_w):
+            raise StartError(f"init: /jam=W needs 0 <= W <= {sc.uav_power_avg_w:g} W, got {text!r}")
+    elif flag:
+        raise StartError(f"init: the suffix must be /jam=W or /nojam, got {text!r}")
+    if path == "straight":
+        return Start(text, None, jam)
+    if path.startswith("hover:"):
+        try:
+            x, y = (float(v) for v in path.split(":", 1)[1].split(","))
+        except ValueError:
+            raise StartError(f"init: expected hover:X,Y with two numbers, got {text!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise StartError(f"init: expected hover:X,Y with finite numbers, got {text!r}")
+        return Start(text, (x, y), jam)
+    raise StartError(f"init: must be 'straight' or 'hover:X,Y' (optionally /jam=W or /nojam), "
+                     f"got {text!r}")
+
+
 def initial_point(d: _Data, init: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Feasible starts: `straight` (MODEL.md section 6) or `hover:X,Y` (fly there, hover,
     fly on in time), with average powers; a suffix `/jam=W` starts with P_u = W in every
     slot instead (0 <= W <= the average), `/nojam` with P_u = 0."""
     sc = d.sc
+    start = parse_start(sc, init)
     pa, pu = baselines.constant_powers(sc)
-    path, _, flag = init.partition("/")
-    if flag == "nojam":
-        pu = np.zeros_like(pu)
-    elif flag.startswith("jam="):
-        try:
-            w = float(flag[4:])
-        except ValueError:
-            w = math.nan
-        if not (0.0 <= w <= sc.uav_power_avg_w):
-            raise ValueError(f"init: /jam=W needs 0 <= W <= {sc.uav_power_avg_w:g} W, got {init!r}")
-        pu = np.full_like(pu, w)
-    elif flag:
-        raise ValueError(f"init: the suffix must be /jam=W or /nojam, got {init!r}")
-    if path == "straight":
+    if start.jam_w is not None:
+        pu = np.full_like(pu, start.jam_w)
+    if start.hover_xy_m is None:
         return baselines.straight_path(sc), pa, pu
-    if path.startswith("hover:"):
-        try:
-            x, y = (float(v) for v in path.split(":", 1)[1].split(","))
-        except ValueError:
-            raise ValueError(f"init: expected hover:X,Y, got {init!r}") from None
-        q = baselines.hover_path(sc, _inside_ellipse(d, np.array([x, y])))
-        return q, pa, pu
-    raise ValueError(f"init: must be 'straight' or 'hover:X,Y' (optionally /nojam), got {init!r}")
+    q = baselines.hover_path(sc, _inside_ellipse(d, np.array(start.hover_xy_m)))
+    return q, pa, pu
 
 
 def _inside_ellipse(d: _Data, p: np.ndarray) -> np.ndarray:
@@ -780,6 +809,8 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
         runs = _solve_worst(sc, d, init, progress, should_stop)
     else:
         inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
+        for text in inits:  # a bad start is an input error before any work is done
+            parse_start(sc, text)
         runs = _multistart(d, inits, progress, should_stop)
     if not runs:
         raise RuntimeError("solve was stopped before it started")
@@ -787,8 +818,12 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
     plan = Plan(sc, objective, best["q"], best["pa"], best["pu"],
                 history=[{"iteration": i, "objective_bps_hz": v} for i, v in enumerate(best["history"])],
                 converged=best["converged"], iterations=best["nit"])
-    from .planfile import require_feasible
-    require_feasible(plan)
+    rep = check_constraints(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    # Acceptable stops: converged, or the iteration budget of the scenario spent (the plan is
+    # then feasible and no worse than its start); a stop on request is not a success.
+    stop_ok = best["converged"] or best["message"].startswith("reached max_iterations")
+    success = bool(rep.ok and stop_ok)
+    message = best["message"] if rep.ok else f"plan violates constraints: {rep}"
     solve_s = time.perf_counter() - t0
     plan.solve_s = solve_s
     plan.metrics = {"objective_bps_hz": best["f"]}
@@ -803,8 +838,8 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str
     if eve_xy_m is not None:
         e = np.asarray(eve_xy_m, float)
         plan.extra["eve_m"] = [float(e[0]), float(e[1]), 0.0]
-    return SolveResult(plan=plan, fun=best["f"], nit=best["nit"], success=True,
-                       converged=best["converged"], message=best["message"],
+    return SolveResult(plan=plan, fun=best["f"], nit=best["nit"], success=success,
+                       converged=best["converged"], message=message,
                        history=best["history"], step_times_s=best["times"], solve_s=solve_s,
                        info={"starts": plan.extra["solver"]["starts"]})
 

@@ -34,24 +34,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from . import objectives
 from .errors import UsageError
 from .planfile import atomic_write_text
 from .scenario import DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, load_scenario
 
 SWEEP_SCHEMA = "uavjam.sweep/1"
 POINT_SCHEMA = "uavjam.sweep-point/1"
-SOLVER_METHODS = ("expected", "worst", "known", "paper")
-BASELINE_METHODS = ("straight", "hover")
-METHODS = SOLVER_METHODS + BASELINE_METHODS
-#: Methods that need an Eve position (one point per Eve candidate).
-EVE_METHODS = ("known", "hover")
+#: The methods a group may list are the objectives (objectives.ALL); those that need an Eve
+#: position (objectives.NEEDS_EVE) expand to one point per Eve candidate.
+METHODS = objectives.ALL
 PACKAGE_DIR = Path(__file__).resolve().parent
 SWEEPS_DIR = PACKAGE_DIR.parent / "config" / "sweeps"
 #: Parts of the package that do not change a point's numbers (adapters, drawing, and this
 #: module, whose part in a point's result is `compute_point`, versioned by COMPUTE_VERSION).
 _NOT_NUMERICS = {"cli.py", "errors.py", "figures.py", "report.py", "sweep.py"}
 #: Bump when `compute_point` changes what it computes or stores: it is part of every key.
-COMPUTE_VERSION = 1
+COMPUTE_VERSION = 2
 _NOT_NUMERICS_DIRS = {"commands", "nodes", "mavlink", "__pycache__"}
 
 #: Scenario keys that rows always carry (the axes of the paper's figures).
@@ -246,7 +245,7 @@ def expand(spec: SweepSpec) -> list[Point]:
                     pass
             label = ",".join(f"{k}={_fmt_axis(v)}" for k, v in axes.items())
             for m in g.methods:
-                if m in EVE_METHODS:
+                if objectives.needs_eve(m):
                     idx = list(range(len(cands))) if g.eve is None else list(g.eve)
                     for i in idx:
                         if i >= len(cands) and scen is not None:
@@ -311,59 +310,39 @@ def point_key(p: Point, fp: Mapping[str, Any] | None = None) -> str:
 
 # ---- one point (runs in a worker: pure function of the task) --------------------------------------
 def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
-    """Solve or build the plan, evaluate it, return the plan dict, metrics and timings."""
+    """Make the plan (planning.make_plan), return the plan dict, metrics and timings."""
     import numpy as np
 
-    from . import baselines, metrics
-    from .planfile import require_feasible
+    from .planning import make_plan
     from .scenario import scenario_from_mapping
 
     t0 = time.perf_counter()
     sc = scenario_from_mapping(task["scenario"])
     method = task["method"]
     eve_xy = None if task.get("eve_m") is None else np.array(task["eve_m"][:2], float)
-    info: dict[str, Any] = {"iterations": 0, "converged": True, "success": True, "message": "",
-                            "objective_bps_hz": None}
     try:
-        if method in SOLVER_METHODS:
-            from . import solver
-
-            res = solver.solve(sc, method, eve_xy_m=eve_xy)
-            plan = res.plan
-            if not plan.history and res.history:
-                plan.history = [{"iteration": i, "objective_bps_hz": float(v)}
-                                for i, v in enumerate(res.history)]
-            plan.iterations = int(res.nit)
-            plan.converged = bool(res.converged)
-            plan.solve_s = float(res.solve_s or plan.solve_s or 0.0)
-            info.update(iterations=int(res.nit), converged=bool(res.converged),
-                        success=bool(res.success), message=str(res.message),
-                        objective_bps_hz=float(res.fun))
-        elif method == "straight":
-            plan = baselines.straight(sc)
-        elif method == "hover":
-            plan = baselines.hover(sc, eve_xy)
-        else:  # pragma: no cover - parse_sweep rejects it
-            raise ValueError(f"unknown method {method!r}")
-        require_feasible(plan)
+        out = make_plan(sc, method, eve_xy_m=eve_xy, exact_metrics=bool(task.get("exact")))
+        if not out.feasible:
+            raise RuntimeError(out.message)
     except Exception as e:  # a failed point is a row saying so, not a failed sweep
         msg = " ".join(f"{type(e).__name__}: {e}".split())
         return {"key": task["key"], "status": "error", "message": msg[:500],
                 "plan": None, "metrics": None,
                 "info": {"iterations": None, "converged": None, "success": None},
                 "timing": {"solve_s": time.perf_counter() - t0, "eval_s": 0.0}}
-    t1 = time.perf_counter()
-    m = metrics.evaluate_plan(plan, exact=bool(task.get("exact")))
-    m["objective_bps_hz"] = info["objective_bps_hz"]
-    plan.metrics = m
-    if method in EVE_METHODS:
+    plan = out.plan
+    if method in objectives.NEEDS_EVE:
         plan.extra.setdefault("eve_m", list(task["eve_m"]))
-    t2 = time.perf_counter()
+    info = {"iterations": int(plan.iterations), "converged": bool(plan.converged),
+            "success": bool(out.success), "message": out.message,
+            "objective_bps_hz": plan.metrics["objective_bps_hz"]}
+    solve_s = float(plan.solve_s)
     pd = plan.to_dict()
-    pd["metrics"] = m
-    return {"key": task["key"], "status": "ok", "message": info["message"], "plan": pd,
-            "metrics": m, "info": info,
-            "timing": {"solve_s": float(plan.solve_s or (t1 - t0)), "eval_s": t2 - t1}}
+    pd["metrics"] = plan.metrics
+    return {"key": task["key"], "status": "ok", "message": out.message, "plan": pd,
+            "metrics": plan.metrics, "info": info,
+            "timing": {"solve_s": solve_s,
+                       "eval_s": max(0.0, time.perf_counter() - t0 - solve_s)}}
 
 
 def _num(v: Any) -> Any:

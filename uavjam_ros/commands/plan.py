@@ -23,10 +23,10 @@ def parse_xy(text: str, what: str = "--eve") -> tuple[float, float]:
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    from ..solver import BASELINES, OBJECTIVES
+    from .. import objectives
 
     p.add_argument("--scenario", help=f"scenario YAML (default: Table I, {DEFAULT_SCENARIO_PATH.name})")
-    p.add_argument("--objective", default="expected", choices=OBJECTIVES + BASELINES,
+    p.add_argument("--objective", default="expected", choices=objectives.ALL,
                    help="what to maximize (baselines are not optimized)")
     p.add_argument("--eve", help="Eve position X,Y in metres (known objective, hover baseline)")
     p.add_argument("--flight-time", type=float, help="flight time T in seconds (overrides the scenario)")
@@ -40,6 +40,7 @@ def register(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..planfile import write_plan
     from ..planning import make_plan
+    from ..scenario import load_scenario
 
     eve = parse_xy(args.eve) if args.eve else None
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
@@ -52,10 +53,18 @@ def run(args: argparse.Namespace) -> int:
                              f"  change {info.rel_change:.2e}  ({time.perf_counter() - t0:6.1f} s)\n")
             sys.stderr.flush()
 
-    plan = make_plan(args.scenario, args.objective, eve, args.flight_time, args.init, progress)
+    sc = load_scenario(args.scenario, {"flight_time_s": args.flight_time})
+    out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
+    plan = out.plan
+    if not out.feasible:
+        sys.stderr.write(f"uavjam plan: {out.message}; nothing written\n")
+        return 1
     write_plan(args.out, plan)
     m = plan.metrics
     sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
                      f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f} bps/Hz "
                      f"(evaluation grid), {plan.iterations} iterations, {plan.solve_s:.1f} s\n")
+    if not out.success:
+        sys.stderr.write(f"uavjam plan: the solve did not succeed: {out.message}\n")
+        return 1
     return 0

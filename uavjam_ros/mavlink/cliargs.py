@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 from typing import Any
 
@@ -13,13 +12,8 @@ from .geo import HomeError, parse_home
 from .mission import AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError, build_mission
 
 
-#: argparse takes "-35.36,149.16,584" for an option; let a negative number list be a value,
-#: so that `--home -35.363261,149.165230,584` works as the issue writes it.
-_NEGATIVE_VALUES = re.compile(r"^-\d*\.?\d+([eE][-+]?\d+)?(,\s*[-+]?\d*\.?\d+([eE][-+]?\d+)?)*$")
-
 
 def add_mission_args(p: argparse.ArgumentParser) -> None:
-    p._negative_number_matcher = _NEGATIVE_VALUES  # type: ignore[attr-defined]
     p.add_argument("plan", help="a uavjam.plan/1 file")
     p.add_argument("--home", metavar="LAT,LON,ALT",
                    help="WGS84 home (Alice's position), degrees, degrees, metres AMSL "

@@ -1,0 +1,63 @@
+"""The objectives a plan can be made for (MODEL.md sections 4-6), defined once.
+
+`SOLVED` are optimized by the solver; `BASELINES` are fixed plans with constant powers.
+`objective_bps_hz(name, ...)` says what the plan's `metrics.objective_bps_hz` holds.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from .errors import UsageError
+
+SOLVED = ("expected", "worst", "known", "paper")
+BASELINES = ("straight", "hover")
+ALL = SOLVED + BASELINES
+#: Objectives that need Eve's position (the sweep expands them over the Eve candidates).
+NEEDS_EVE = ("known", "hover")
+
+#: What `metrics.objective_bps_hz` means, per objective (docs and `--help` quote these).
+MEANING: dict[str, str] = {
+    "expected": "the solver's objective: mean secrecy over the optimization sample of E",
+    "worst": "the solver's objective: minimum secrecy over the optimization sample of E "
+             "(points no plan can protect left out)",
+    "known": "the solver's objective: secrecy at the given Eve position",
+    "paper": "the solver's objective: the seed paper's rate model (MODEL.md section 5)",
+    "straight": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
+    "hover": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
+}
+
+
+class ObjectiveError(UsageError):
+    """An unknown objective, or one that needs an Eve position without one."""
+
+
+def check(name: Any, eve_xy_m: Any = None) -> str:
+    """`name` if it is an objective and has the Eve position it needs; else ObjectiveError."""
+    if name not in ALL:
+        raise ObjectiveError(f"objective: must be one of {', '.join(ALL)}, got {name!r}")
+    if needs_eve(name) and eve_xy_m is None:
+        raise ObjectiveError(f"eve: the {name} objective needs an Eve position X,Y")
+    return name
+
+
+def needs_eve(name: str) -> bool:
+    """True for the objectives defined by one Eve position (`known`, `hover`)."""
+    if name not in ALL:
+        raise ObjectiveError(f"objective: must be one of {', '.join(ALL)}, got {name!r}")
+    return name in NEEDS_EVE
+
+
+def is_baseline(name: str) -> bool:
+    check(name, eve_xy_m=())
+    return name in BASELINES
+
+
+def objective_bps_hz(name: str, metrics: Mapping[str, Any], solver_fun: float | None = None
+                     ) -> float:
+    """The plan's `objective_bps_hz` (see MEANING): the solver's value for a solved
+    objective, the evaluation grid's expected secrecy for a baseline."""
+    if is_baseline(name):
+        return float(metrics["expected_bps_hz"])
+    if solver_fun is None:
+        raise ValueError(f"objective_bps_hz: the {name} objective needs the solver's value")
+    return float(solver_fun)
