@@ -60,7 +60,10 @@ def test_histories_never_decrease(results):
         assert len(h) == r.nit + 1 or (r.nit and len(h) >= 2), key
         assert np.all(np.diff(h) >= -1e-9 * max(1.0, abs(h).max())), (key, h)
         assert r.fun == pytest.approx(h[-1])
-        assert r.success and r.plan is r.x
+        assert r.plan is r.x
+        # success is computed: an acceptable stop and a feasible plan (see the tests below)
+        assert r.success and r.stop in (solver.StopReason.CONVERGED, solver.StopReason.KEPT_START,
+                                        solver.StopReason.MAX_ITERATIONS), (key, r.stop, r.message)
 
 
 def test_every_plan_satisfies_every_constraint(results):
@@ -119,7 +122,7 @@ def test_paper_model_optimum_has_no_jamming_and_path_does_not_matter(results):
     r = results["paper"]
     p = r.plan
     assert np.all(p.jam_power_w == 0.0)
-    d = solver._Data(SC, "paper", None)
+    d = solver.ProblemData(SC, "paper", None)
     f0 = d.objective_value(p.q_xy_m, p.source_power_w, p.jam_power_w)
     rng = np.random.default_rng(3)
     # Any other feasible path gives the same objective when P_u = 0 ...
@@ -156,4 +159,34 @@ def test_stop_request_and_bad_objective():
     r = solver.solve(SC, "expected", init="straight", progress=calls.append,
                      should_stop=lambda: len(calls) >= 2)
     assert r.nit <= 3 and "stopped" in r.message
+    assert not r.success and r.stop is solver.StopReason.STOPPED  # a cut-short run is no success
     independent_constraint_check(SC, r.plan.q_xy_m, r.plan.source_power_w, r.plan.jam_power_w)
+
+
+def test_stop_before_the_first_iteration_still_gives_the_feasible_start():
+    r = solver.solve(SC, "expected", should_stop=lambda: True)
+    assert not r.success and r.nit == 0 and "stopped" in r.message
+    independent_constraint_check(SC, r.plan.q_xy_m, r.plan.source_power_w, r.plan.jam_power_w)
+
+
+def test_iteration_budget_is_an_acceptable_stop():
+    r = solver.solve(SC.replace(max_iterations=2), "expected", init="straight")
+    assert r.success and not r.converged and r.nit == 2 and "max_iterations" in r.message
+
+
+def test_an_infeasible_best_plan_is_not_a_success(monkeypatch):
+    """If the best run's plan broke a constraint (the steps never allow it; here we make
+    one), solve says so instead of returning success."""
+    from uavjam_ros.solver import api
+
+    real = api.multistart
+
+    def jumpy(d, inits, progress, should_stop):
+        runs = real(d, inits, progress, should_stop)
+        runs[0].q = runs[0].q.copy()
+        runs[0].q[len(runs[0].q) // 2] += 5 * SC.step_m  # one slot jumps too far
+        return runs
+
+    monkeypatch.setattr(api, "multistart", jumpy)
+    r = solver.solve(SC.replace(max_iterations=2), "expected", init="straight")
+    assert not r.success and "speed" in r.message

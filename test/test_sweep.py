@@ -310,3 +310,23 @@ def test_shipped_sweep_files_parse():
         assert pts and len({p.point_id for p in pts}) == len(pts)
         assert {g.name for g in spec.groups} >= {"headline", "flight_time", "eve_gain",
                                                  "altitude", "speed", "beta0"}
+
+
+def test_solver_config_fingerprints_the_real_settings(monkeypatch):
+    from uavjam_ros.solver import ascent, problem
+
+    cfg = sweep.solver_config()
+    assert cfg["version"] == "bca-sca/1"
+    assert cfg["screen_iterations"] == ascent.SCREEN_ITERATIONS
+    assert cfg["monotone_tol"] == problem.MONOTONE_TOL
+    key = sweep.fingerprint()
+    monkeypatch.setattr(ascent, "SCREEN_ITERATIONS", ascent.SCREEN_ITERATIONS + 1)
+    assert sweep.fingerprint() != key  # a changed setting is a new cache key
+
+
+def test_baseline_rows_carry_their_objective_and_a_real_success(tmp_path):
+    spec = sweep.parse_sweep({"name": "b", "base": TINY["base"],
+                              "groups": [{"name": "headline", "methods": ["straight"]}]})
+    res = sweep.run_sweep(spec, tmp_path, workers=1, progress=False)
+    (row,) = res.rows
+    assert row["objective_bps_hz"] == row["expected_bps_hz"] and row["success"] is True

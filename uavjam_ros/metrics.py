@@ -40,17 +40,22 @@ class SecrecyEvaluator:
                  candidates_xy_m: np.ndarray | None = None) -> None:
         self.sc = sc
         geo = RegionGeometry.of(sc)
-        self.points_xy_m = (geo.evaluation_grid(sc.eval_grid_spacing_m)
-                            if points_xy_m is None else np.asarray(points_xy_m, float))
+        if points_xy_m is None:
+            self.points_xy_m = geo.evaluation_grid(sc.eval_grid_spacing_m)
+            #: The grid's spacing (the requested one, refined to reach MIN_EVAL_POINTS).
+            self.spacing_m: float | None = geo.evaluation_spacing_m(sc.eval_grid_spacing_m)
+        else:
+            self.points_xy_m = np.asarray(points_xy_m, float)
+            self.spacing_m = None
         cand = (np.array([e[:2] for e in sc.eve_candidates_m], float).reshape(-1, 2)
                 if candidates_xy_m is None else np.asarray(candidates_xy_m, float).reshape(-1, 2))
         self.candidates_xy_m = cand
-        self.alice_xy = np.array(sc.alice_m[:2])
-        self.bob_xy = np.array(sc.bob_m[:2])
-        g0, psi = sc.gamma0, sc.path_loss_exponent
-        self.c_ab = float(models.ground_gain(np.linalg.norm(self.bob_xy - self.alice_xy), g0, psi))
-        self.c_aw = models.ground_gain(np.linalg.norm(self.points_xy_m - self.alice_xy, axis=1), g0, psi)
-        self.c_ac = models.ground_gain(np.linalg.norm(cand - self.alice_xy, axis=1), g0, psi)
+        self.channel = ch = models.Channel.of(sc)
+        self.alice_xy = np.array(ch.alice_xy_m)
+        self.bob_xy = np.array(ch.bob_xy_m)
+        self.c_ab = ch.c_ab
+        self.c_aw = ch.c_aw(self.points_xy_m)
+        self.c_ac = ch.c_aw(cand)
 
     # -- rates ---------------------------------------------------------------------------
     def bob_rate(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray) -> np.ndarray:
@@ -123,7 +128,9 @@ class RunningSecrecy:
         self.n = 0
         self.sum_point = np.zeros(m)
         self.sum_cand = np.zeros(len(self.ev.candidates_xy_m))
-        self.sum_fig = np.zeros(6)
+        #: Sums of Bob's rate and Eve's worst and mean rates (the rate figures average over
+        #: slots; the secrecy figures come from the per-point averages).
+        self.sum_rates = np.zeros(3)
 
     def add(self, q_xy: np.ndarray, p_a_w: float, p_u_w: float) -> tuple[SlotFigures, SlotFigures]:
         """Add one slot; return (this slot's figures, flight-average figures)."""
@@ -131,10 +138,9 @@ class RunningSecrecy:
         self.n += 1
         self.sum_point += s
         self.sum_cand += fig.secrecy_at_candidates_bps_hz
-        self.sum_fig += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz,
-                         0.0, 0.0, 0.0]
+        self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz]
         avg_point = self.sum_point / self.n
-        f = self.sum_fig / self.n
+        f = self.sum_rates / self.n
         avg = SlotFigures(float(f[0]), float(f[1]), float(f[2]), float(avg_point.min()),
                           float(avg_point.mean()), float(np.mean(avg_point > 0)),
                           self.sum_cand / self.n)
@@ -162,7 +168,7 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
         "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0], "secrecy_bps_hz": float(v)}
                           for c, v in zip(ev.candidates_xy_m, s_c)],
         "evaluation_set": {"name": "evaluation grid", "points": int(len(ev.points_xy_m)),
-                           "spacing_m": float(sc.eval_grid_spacing_m)},
+                           "spacing_m": float(ev.spacing_m)},
         "model": "consistent (Bob: Euler lower bound, Eve: Jensen upper bound)",
     }
     if exact:

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import math
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy import special
+
+from .geometry import ground_dist_m, uav_sq_dist_m2  # noqa: F401  (uav_sq_dist_m2 re-exported)
 
 EULER_GAMMA = 0.5772156649015329
 #: exp(-euler_gamma): Bob's ergodic-rate lower bound E[ln(1+c z)] >= ln(1 + c exp(-gamma)).
@@ -31,22 +35,56 @@ def w_to_dbm(w: float) -> float:
     return 10.0 * math.log10(w * 1000.0)
 
 
-# ---- geometry --------------------------------------------------------------------------------
-def uav_sq_dist_m2(q_xy: np.ndarray, w_xy: np.ndarray, altitude_m: float) -> np.ndarray:
-    """D_X[n] = |q[n] - w_X|^2 in 3-D (ground node at z = 0); broadcasts over leading axes."""
-    d = np.asarray(q_xy, float) - np.asarray(w_xy, float)
-    return np.einsum("...i,...i->...", d, d) + altitude_m ** 2
-
-
+# ---- geometry (the distances live in geometry.py; re-exported for the formulas here) ---------
 def ground_gain(d_m: np.ndarray, gamma0: float, psi: float) -> np.ndarray:
     """Alice-to-ground mean SNR per watt, gamma0 * d**(-psi) (Rayleigh mean)."""
     return gamma0 * np.power(np.asarray(d_m, float), -psi)
+
+
+@dataclass(frozen=True)
+class Channel:
+    """The channel constants of a scenario, computed once: gamma0 = beta0 (linear), the path
+    loss exponent psi, the altitude H, the ground nodes, c_ab = gamma0 d_ab**(-psi) (Alice to
+    Bob, also the paper's h_b numerator) and Eve's mean gain y_e of the paper's model."""
+
+    gamma0: float
+    psi: float
+    altitude_m: float
+    alice_xy_m: tuple[float, float]
+    bob_xy_m: tuple[float, float]
+    c_ab: float
+    eve_mean_gain: float
+
+    @classmethod
+    def of(cls, sc) -> "Channel":
+        alice, bob = tuple(map(float, sc.alice_m[:2])), tuple(map(float, sc.bob_m[:2]))
+        g0, psi = sc.gamma0, sc.path_loss_exponent
+        return cls(g0, psi, float(sc.altitude_m), alice, bob,
+                   float(ground_gain(ground_dist_m(bob, alice), g0, psi)), sc.eve_mean_gain)
+
+    def c_aw(self, points_xy_m: np.ndarray) -> np.ndarray:
+        """gamma0 d_aw**(-psi) for ground points w (Alice to each point)."""
+        return ground_gain(ground_dist_m(points_xy_m, self.alice_xy_m), self.gamma0, self.psi)
+
+    def d_b_m2(self, q_xy: np.ndarray) -> np.ndarray:
+        """D_b[n], the UAV-Bob squared distance."""
+        return uav_sq_dist_m2(q_xy, self.bob_xy_m, self.altitude_m)
 
 
 # ---- consistent model (MODEL.md section 3) ---------------------------------------------------
 def bob_sinr(p_a_w, p_u_w, d_b_m2, c_ab, gamma0):
     """SINR_b: Euler lower bound of Bob's ergodic rate; c_ab = gamma0 * d_ab**(-psi)."""
     return BOB_BOUND_FACTOR * p_a_w * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0)
+
+
+def bob_gain_per_w(p_u_w, d_b_m2, c_ab, gamma0):
+    """SINR_b per watt of P_a: e^-gamma c_ab / (P_u gamma0 / D_b + 1) (Bob's channel term)."""
+    return BOB_BOUND_FACTOR * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0)
+
+
+def eve_gain_per_w(p_u_w, d_w_m2, c_aw, gamma0):
+    """SINR_e(w) per watt of P_a: c_aw / (P_u gamma0 / D_w + 1)."""
+    return c_aw / (p_u_w * gamma0 / d_w_m2 + 1.0)
 
 
 def eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):

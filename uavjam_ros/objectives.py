@@ -31,12 +31,13 @@ class ObjectiveError(UsageError):
     """An unknown objective, or one that needs an Eve position without one."""
 
 
-def check(name: Any, eve_xy_m: Any = None) -> str:
-    """`name` if it is an objective and has the Eve position it needs; else ObjectiveError."""
+def check(name: Any, eve_xy_m: Any = None, *, eve_key: str = "eve") -> str:
+    """`name` if it is an objective and has the Eve position it needs; else ObjectiveError
+    (naming the Eve input as `eve_key`, e.g. the CLI's `--eve`)."""
     if name not in ALL:
         raise ObjectiveError(f"objective: must be one of {', '.join(ALL)}, got {name!r}")
     if needs_eve(name) and eve_xy_m is None:
-        raise ObjectiveError(f"eve: the {name} objective needs an Eve position X,Y")
+        raise ObjectiveError(f"{eve_key}: the {name} objective needs an Eve position X,Y")
     return name
 
 

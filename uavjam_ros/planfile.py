@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .geometry import scenario_ellipse_slack_m
 from .scenario import Scenario, ScenarioError, scenario_from_mapping
 
 SCHEMA = "uavjam.plan/1"
@@ -248,12 +249,10 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
     end_err = float(np.linalg.norm(q[-1] - qf))
     if end_err > POS_TOL_M:
         v.append(f"end: q[N] is {end_err:.3g} m from qf")
-    h2 = sc.altitude_m ** 2
-    s = (np.sqrt(np.sum((q - np.array(sc.alice_m[:2])) ** 2, axis=1) + h2)
-         + np.sqrt(np.sum((q - np.array(sc.bob_m[:2])) ** 2, axis=1) + h2))
-    excess = float(np.max(s - 2 * sc.ellipse_a_m))
+    slack = scenario_ellipse_slack_m(sc, q)
+    excess = float(np.max(-slack))
     if excess > POS_TOL_M:
-        v.append(f"ellipse: slot {int(np.argmax(s))} is {excess:.3g} m outside 2a")
+        v.append(f"ellipse: slot {int(np.argmin(slack))} is {excess:.3g} m outside 2a")
     for name, p, peak, avg in (("source_power_w", pa, sc.source_power_peak_w, sc.source_power_avg_w),
                                ("jam_power_w", pu, sc.uav_power_peak_w, sc.uav_power_avg_w)):
         if p.min() < -POW_TOL_W:

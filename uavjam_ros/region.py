@@ -70,6 +70,10 @@ class RegionGeometry:
         """Regular grid of cell centres inside E, refined until it has >= 10,000 points."""
         return _eval_grid_cached(self, float(spacing_m))
 
+    def evaluation_spacing_m(self, spacing_m: float = 5.0) -> float:
+        """The spacing evaluation_grid(spacing_m) uses: refined until >= 10,000 points."""
+        return _spacing_cached(self, float(spacing_m))
+
     def optimization_sample(self, n_points: int) -> np.ndarray:
         """Stratified sample: one jittered point per lattice cell, about n_points in all."""
         return _opt_sample_cached(self, int(n_points))
@@ -84,8 +88,13 @@ def _spacing_used(geo: RegionGeometry, spacing_m: float) -> float:
 
 
 @lru_cache(maxsize=16)
+def _spacing_cached(geo: RegionGeometry, spacing_m: float) -> float:
+    return _spacing_used(geo, spacing_m)
+
+
+@lru_cache(maxsize=16)
 def _eval_grid_cached(geo: RegionGeometry, spacing_m: float) -> np.ndarray:
-    pts = geo._lattice(_spacing_used(geo, spacing_m), None)
+    pts = geo._lattice(_spacing_cached(geo, spacing_m), None)
     pts.setflags(write=False)
     return pts
 

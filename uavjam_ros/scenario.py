@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import models
+from .geometry import scenario_ellipse_slack_m
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: The Table I scenario as shipped in the source tree (and installed to share/).
@@ -201,9 +202,9 @@ def validate(sc: Scenario) -> None:
             f"flight_time_s: must be a whole number (>= 2) of slots of slot_s = {sc.slot_s:g} s, "
             f"got {sc.flight_time_s:g} s")
     for key in ("uav_start_m", "uav_end_m"):
-        p = np.array([*getattr(sc, key), sc.altitude_m])
-        s = float(np.linalg.norm(p - wa) + np.linalg.norm(p - wb))
-        if s > 2.0 * sc.ellipse_a_m + 1e-9:
+        slack = float(scenario_ellipse_slack_m(sc, np.array(getattr(sc, key), float)))
+        s = 2.0 * sc.ellipse_a_m - slack
+        if slack < -1e-9:
             raise ScenarioError(
                 f"{key}: must lie inside the coverage ellipse (|q - w_a| + |q - w_b| <= 2a = "
                 f"{2 * sc.ellipse_a_m:g} m at altitude_m), got {s:.6g} m")

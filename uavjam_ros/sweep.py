@@ -284,16 +284,11 @@ def code_version() -> str:
     return f"uavjam_ros {__version__} src:{h.hexdigest()[:20]}"
 
 
-def solver_config() -> Any:
-    """Whatever the solver module declares about itself (version, fixed settings)."""
+def solver_config() -> dict[str, Any]:
+    """The solver's version and fixed settings (solver.settings), as plain JSON values."""
     from . import solver
 
-    out = {}
-    for name in ("VERSION", "SOLVER_VERSION", "__version__", "SOLVER_CONFIG", "DEFAULTS"):
-        v = getattr(solver, name, None)
-        if v is not None:
-            out[name] = json.loads(json.dumps(v, default=repr, sort_keys=True))
-    return out
+    return json.loads(json.dumps(solver.settings(), sort_keys=True))
 
 
 def fingerprint() -> dict[str, Any]:

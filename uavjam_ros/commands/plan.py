@@ -38,11 +38,13 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .. import objectives
     from ..planfile import write_plan
     from ..planning import make_plan
     from ..scenario import load_scenario
 
     eve = parse_xy(args.eve) if args.eve else None
+    objectives.check(args.objective, eve, eve_key="--eve")
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
         raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
     t0 = time.perf_counter()

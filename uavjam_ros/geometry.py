@@ -1,0 +1,33 @@
+"""Distances between the UAV and the ground nodes, and the coverage ellipse (MODEL.md
+section 1), written once. Ground nodes are at z = 0; the UAV flies at `altitude_m`."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def uav_sq_dist_m2(q_xy: np.ndarray, w_xy: np.ndarray, altitude_m: float) -> np.ndarray:
+    """D_X[n] = |q[n] - w_X|^2 in 3-D (ground node at z = 0); broadcasts over leading axes."""
+    d = np.asarray(q_xy, float) - np.asarray(w_xy, float)
+    return np.einsum("...i,...i->...", d, d) + altitude_m ** 2
+
+
+def uav_dist_m(q_xy: np.ndarray, w_xy: np.ndarray, altitude_m: float) -> np.ndarray:
+    """|q[n] - w_X| in 3-D: the UAV-to-node distance."""
+    return np.sqrt(uav_sq_dist_m2(q_xy, w_xy, altitude_m))
+
+
+def ground_dist_m(p_xy: np.ndarray, w_xy: np.ndarray) -> np.ndarray:
+    """|p - w| on the ground (last axis), e.g. Alice to Bob or Bob to an Eve point."""
+    return np.linalg.norm(np.asarray(p_xy, float) - np.asarray(w_xy, float), axis=-1)
+
+
+def ellipse_slack_m(q_xy: np.ndarray, alice_xy: np.ndarray, bob_xy: np.ndarray, a_m: float,
+                    altitude_m: float) -> np.ndarray:
+    """2a - (|(q, H) - w_a| + |(q, H) - w_b|): >= 0 where the UAV may fly (the 3-D ellipse)."""
+    return 2.0 * a_m - (uav_dist_m(q_xy, alice_xy, altitude_m) + uav_dist_m(q_xy, bob_xy, altitude_m))
+
+
+def scenario_ellipse_slack_m(sc, q_xy: np.ndarray) -> np.ndarray:
+    """ellipse_slack_m with the scenario's Alice, Bob, a and altitude."""
+    return ellipse_slack_m(q_xy, np.asarray(sc.alice_m[:2], float), np.asarray(sc.bob_m[:2], float),
+                           sc.ellipse_a_m, sc.altitude_m)

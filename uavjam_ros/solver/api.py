@@ -1,0 +1,94 @@
+"""solve(): Algorithm 1 from one or several starts, the best plan, and an honest result."""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from ..planfile import Plan, check_constraints
+from ..scenario import Scenario
+from . import ascent as ascent_mod, problem, starts, worst
+from .ascent import ascent, multistart
+from .problem import ProblemData
+from .result import ProgressFn, Run, SolveResult, StopReason
+from .starts import default_inits, parse_start
+
+VERSION = "bca-sca/1"
+
+
+def settings() -> dict[str, Any]:
+    """The solver's fixed settings (not scenario inputs), for cache keys and plan records."""
+    return {"version": VERSION,
+            "length_scale_m": problem.LENGTH_SCALE_M, "step_margin": problem.STEP_MARGIN,
+            "ellipse_margin_m": problem.ELLIPSE_MARGIN_M, "monotone_tol": problem.MONOTONE_TOL,
+            "phase1_max_iterations": problem.PHASE1_MAX_ITERATIONS,
+            "ellipse_watch_m": problem.ELLIPSE_WATCH_M,
+            "screen_iterations": ascent_mod.SCREEN_ITERATIONS, "q_proximal": ascent_mod.Q_PROXIMAL,
+            "cut_start": worst.CUT_START, "cut_add": worst.CUT_ADD, "cut_rounds": worst.CUT_ROUNDS,
+            "hover_start_grid_m": starts.HOVER_GRID_M, "hover_start_levels": starts.HOVER_LEVELS}
+
+
+def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
+          init: str | list[str] | None = None, progress: ProgressFn | None = None,
+          should_stop: Callable[[], bool] | None = None) -> SolveResult:
+    """Run Algorithm 1 from one or several feasible starts and keep the best plan.
+
+    `history` holds the true objective after each iteration of the best start and never
+    decreases. A bad objective, Eve or start raises an input error (errors.INPUT_ERRORS)
+    before any work; `success` is False when the run was stopped on request or the plan
+    fails the constraint check (`message` says which).
+    """
+    t0 = time.perf_counter()
+    d = ProblemData(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
+    if objective == "worst":
+        runs = _solve_worst(sc, d, init, progress, should_stop)
+    else:
+        inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
+        for text in inits:  # a bad start is an input error before any work is done
+            parse_start(sc, text)
+        runs = multistart(d, inits, progress, should_stop)
+    best = max(runs, key=lambda r: (r.f, r.tiebreak))
+    plan = Plan(sc, objective, best.q, best.pa, best.pu,
+                history=[{"iteration": i, "objective_bps_hz": v} for i, v in enumerate(best.history)],
+                converged=best.converged, iterations=best.nit)
+    rep = check_constraints(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    success = rep.ok and best.stop.acceptable
+    message = best.message if rep.ok else f"plan violates constraints: {rep}"
+    solve_s = time.perf_counter() - t0
+    plan.solve_s = solve_s
+    plan.metrics = {"objective_bps_hz": best.f}
+    plan.extra = {
+        "solver": {"version": VERSION, "init": best.init, "point_set": d.point_set,
+                   "conic_statuses": dict(d.conic_statuses),
+                   "starts": [{"init": r.init, "objective_bps_hz": r.f, "iterations": r.nit,
+                               "converged": r.converged, "screened_only": r.screened_only}
+                              for r in runs],
+                   "step_times_s": {k: float(np.sum(v)) for k, v in best.times.items()}},
+    }
+    if eve_xy_m is not None:
+        e = np.asarray(eve_xy_m, float)
+        plan.extra["eve_m"] = [float(e[0]), float(e[1]), 0.0]
+    return SolveResult(plan=plan, fun=best.f, nit=best.nit, success=success,
+                       converged=best.converged, message=message, history=best.history,
+                       step_times_s=best.times, solve_s=solve_s, stop=best.stop)
+
+
+def _solve_worst(sc: Scenario, d: ProblemData, init, progress, should_stop) -> list[Run]:
+    """Lexicographic: maximize the worst case; among plans with the same worst case (often
+    all 0), prefer the larger expected secrecy. So start from the `expected` optimum and
+    climb the worst case from there; if it stays at 0, the expected optimum is the answer."""
+    exp = solve(sc, "expected", init=init, progress=progress, should_stop=should_stop)
+    p = exp.plan
+    de = ProblemData(sc, "expected", None)
+    name = f"expected optimum ({exp.plan.extra['solver']['init']})"
+    start = (p.q_xy_m.copy(), p.source_power_w.copy(), p.jam_power_w.copy())
+    f_exp = d.objective_value(*start)
+    run = ascent(d, (name, start), progress, should_stop, "worst case from the expected optimum")
+    run.tiebreak = de.objective_value(run.q, run.pa, run.pu)
+    keep = Run(start[0], start[1], start[2], f_exp, [f_exp], run.times, StopReason.KEPT_START,
+               "the worst case did not rise above the expected optimum's; kept that plan", 0,
+               name, tiebreak=exp.fun)
+    if exp.stop is StopReason.STOPPED:  # the expected solve was cut short: so is this one
+        keep.stop, run.stop = StopReason.STOPPED, StopReason.STOPPED
+    return [run, keep]

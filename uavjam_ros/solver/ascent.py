@@ -1,0 +1,141 @@
+"""Algorithm 1's loop (MODEL.md section 6): block coordinate ascent over P_a, P_u and Q
+from one start, and the multistart screen over several starts."""
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..planfile import check_constraints
+from .power import pa_step, pu_step
+from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, Phase, ProblemData
+from .result import IterationInfo, ProgressFn, Run, StopReason
+from .starts import initial_point
+from .trajectory import q_step, q_step_paper
+from .worst import pa_step_worst, pu_step_worst, q_step_worst
+
+#: Iterations each start gets before only the best one goes on (the ranking after this many
+#: iterations matched the final ranking in every Table I run we made; see docs/SOLVER.md).
+SCREEN_ITERATIONS = 12
+#: Proximal weight of the Q step (keeps a step near the iterate where the minorant is tight).
+Q_PROXIMAL = 1e-5
+
+Iterate = tuple[np.ndarray, np.ndarray, np.ndarray]
+BlockStep = Callable[[ProblemData, np.ndarray, np.ndarray, np.ndarray, Phase], "Iterate | None"]
+
+
+def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
+    if phase is Phase.LOWER_BOUND:
+        return None  # keep Alice on: with P_a = 0 every proxy is 0, a dead end
+    x = (pa_step_worst if d.objective == "worst" else pa_step)(d, q, pa, pu, phase)
+    return None if x is None else (q, x, pu)
+
+
+def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
+    x = (pu_step_worst if d.objective == "worst" else pu_step)(d, q, pa, pu, phase)
+    return None if x is None else (q, pa, x)
+
+
+def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
+    step = {"paper": q_step_paper, "worst": q_step_worst}.get(d.objective, q_step)
+    qn = step(d, q, pa, pu, Q_PROXIMAL, phase)
+    return None if qn is None else (qn, pa, pu)
+
+
+#: The blocks of one iteration, in order, by the names their times are reported under.
+BLOCKS: tuple[tuple[str, BlockStep], ...] = (
+    ("source_power", _source_power), ("jam_power", _jam_power), ("trajectory", _trajectory))
+
+
+def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn | None,
+           should_stop: Callable[[], bool] | None, label: str,
+           max_iterations: int | None = None) -> Run:
+    """Run the block steps from `init` (a start's text, or a name and an iterate) until the
+    relative change of the true objective is below rel_tol, or the iteration limit."""
+    if isinstance(init, tuple):
+        init_name, (q, pa, pu) = init
+    else:
+        init_name = init
+        q, pa, pu = initial_point(d, init)
+    f_true = d.objective_value(q, pa, pu)
+    history = [f_true]
+    # A start with zero secrecy is flat for max(0, .): climb a lower bound first.
+    phase = Phase.LOWER_BOUND if d.objective != "paper" and f_true <= 0.0 else Phase.TRUE
+    f = d.objective_value(q, pa, pu, phase)
+    times: dict[str, list[float]] = {name: [] for name, _ in BLOCKS}
+    stop, message, it = StopReason.MAX_ITERATIONS, "", 0
+    sc = d.sc
+    f_prev = f
+    max_it = sc.max_iterations if max_iterations is None else max_iterations
+    for it in range(1, max_it + 1):
+        if should_stop is not None and should_stop():
+            stop, message = StopReason.STOPPED, "stopped on request"
+            it -= 1  # the iterations done
+            break
+        step_t: dict[str, float] = {}
+        for name, block in BLOCKS:
+            t0 = time.perf_counter()
+            cand = block(d, q, pa, pu, phase)
+            if cand is not None and not check_constraints(sc, *cand).ok:
+                cand = None  # never step to a point that breaks a constraint
+            if cand is not None:
+                fc = d.objective_value(*cand, phase)
+                # Each step maximizes a minorant that is tight at the current point, so the
+                # objective cannot fall; if round-off says otherwise, keep the iterate.
+                if fc >= f - MONOTONE_TOL * max(1.0, abs(f)):
+                    q, pa, pu = cand
+                    f = max(fc, f) if fc >= f else fc
+            dt = time.perf_counter() - t0
+            times[name].append(dt)
+            step_t[name] = dt
+        if phase is Phase.LOWER_BOUND:
+            f_true = d.objective_value(q, pa, pu)
+            proxy_rel = abs(f - f_prev) / max(abs(f), 1e-300)
+            if f_true > 0.0 or proxy_rel < sc.rel_tol or it >= PHASE1_MAX_ITERATIONS:
+                phase = Phase.TRUE  # secure everywhere protectable (or stuck): climb the true one
+                f = f_true
+        else:
+            f_true = f
+        prev = history[-1]
+        history.append(f_true)
+        rel = abs(f_true - prev) / max(abs(f_true), 1e-300) if f_true != 0 else (0.0 if prev == 0 else math.inf)
+        if progress is not None:
+            progress(IterationInfo(it, f_true, rel, step_t, label))
+        if rel < sc.rel_tol and phase is Phase.TRUE:
+            stop, message = StopReason.CONVERGED, f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
+            break
+        f_prev = f
+    else:
+        message = f"reached max_iterations = {max_it}"
+    return Run(q, pa, pu, d.objective_value(q, pa, pu), history, times, stop, message, it, init_name)
+
+
+def multistart(d: ProblemData, inits: list[str], progress: ProgressFn | None,
+               should_stop: Callable[[], bool] | None) -> list[Run]:
+    """Screen every start for SCREEN_ITERATIONS, then continue the best to convergence.
+
+    The first start always runs (a stop request then returns it at once), so there is
+    always a plan; the best run comes first."""
+    if len(inits) == 1:
+        return [ascent(d, inits[0], progress, should_stop, f"start 1/1 ({inits[0]})")]
+    screened: list[Run] = []
+    for i, ini in enumerate(inits):
+        if i and should_stop is not None and should_stop():
+            break
+        screened.append(ascent(d, ini, progress, should_stop,
+                               f"screen {i + 1}/{len(inits)} ({ini})", SCREEN_ITERATIONS))
+    lead = max(screened, key=lambda r: r.f)
+    if lead.converged or lead.stop is StopReason.STOPPED:
+        return screened
+    more = ascent(d, (lead.init, (lead.q, lead.pa, lead.pu)), progress, should_stop,
+                  f"best start ({lead.init})", d.sc.max_iterations - lead.nit)
+    more.history = lead.history + more.history[1:]
+    more.times = {k: lead.times[k] + v for k, v in more.times.items()}
+    more.nit += lead.nit
+    if more.stop is StopReason.MAX_ITERATIONS:
+        more.message = f"reached max_iterations = {d.sc.max_iterations}"
+    for r in screened:
+        r.screened_only = r is not lead
+    return [more] + [r for r in screened if r is not lead]

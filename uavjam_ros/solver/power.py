@@ -1,0 +1,183 @@
+"""The separable power steps (MODEL.md section 6): Alice's P_a and the UAV's P_u, each the
+maximizer of a concave minorant under peak and average limits, found through the budget's
+multiplier (no conic solver)."""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from .. import models
+from .problem import Phase, ProblemData
+
+
+def budget_split(x_of_lam: Callable[[float], tuple[np.ndarray, np.ndarray]], budget: float,
+                  lam_hi: float) -> np.ndarray:
+    """max sum f_n(x_n) s.t. sum x <= budget, through the multiplier lam of the budget.
+
+    x_of_lam(lam) returns x(lam) (non-increasing) and dx/dlam; the root of
+    sum x(lam) = budget is found by Newton's method kept inside a bisection bracket.
+    """
+    x, _ = x_of_lam(0.0)
+    if x.sum() <= budget:
+        return x
+    lo, hi = 0.0, max(lam_hi, 1e-300)
+    while x_of_lam(hi)[0].sum() > budget:
+        lo, hi = hi, hi * 4.0
+    lam = 0.5 * (lo + hi)
+    for _ in range(200):
+        x, dx = x_of_lam(lam)
+        f = x.sum() - budget
+        if abs(f) <= 1e-12 * budget:
+            break
+        if f > 0:
+            lo = lam
+        else:
+            hi = lam
+        slope = dx.sum()
+        nxt = lam - f / slope if slope < 0 else 0.5 * (lo + hi)
+        if not (lo < nxt < hi):
+            nxt = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * hi:
+            break
+        lam = nxt
+    if x.sum() > budget:  # the last point may sit on the wrong side by round-off
+        x = x * (budget / x.sum())
+    return x
+
+
+def root_decreasing(grad, hess, hi: np.ndarray, lam: float, iters: int = 100
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot, the x in [0, hi] where the decreasing grad(x, idx) equals lam.
+
+    Safeguarded Newton (bisection when a Newton step leaves the bracket), on the slots not
+    yet converged only, to a tolerance of 1e-12 of the upper bound. The gradients here are
+    convex as well as decreasing, so Newton started at the left end climbs to the root
+    without overshooting.
+    """
+    n = len(hi)
+    x = np.zeros(n)
+    dx = np.zeros(n)
+    all_idx = np.arange(n)
+    g_hi = grad(hi.copy(), all_idx) - lam
+    # Strict: a slot whose gradient is 0 everywhere (no term depends on it) takes 0, so
+    # x(lam) has no jump at lam = 0 and unused budget stays unused.
+    x[g_hi > 0] = hi[g_hi > 0]
+    g_lo = grad(np.zeros(n), all_idx) - lam
+    idx = np.flatnonzero((g_lo > 0) & (g_hi <= 0))
+    lo_b, hi_b = np.zeros(idx.size), hi[idx].copy()
+    xi = lo_b.copy() if hess is not None else 0.5 * (lo_b + hi_b)
+    tol = 1e-12 * hi[idx]
+    for _ in range(iters):
+        if idx.size == 0:
+            break
+        g = grad(xi, idx) - lam
+        up = g > 0
+        lo_b = np.where(up, xi, lo_b)
+        hi_b = np.where(up, hi_b, xi)
+        if hess is not None:
+            h = hess(xi, idx)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xn = xi - g / h
+                dxi = 1.0 / h
+            bad = ~np.isfinite(xn) | (xn < lo_b) | (xn > hi_b)
+            xn[bad] = 0.5 * (lo_b[bad] + hi_b[bad])
+        else:
+            xn = 0.5 * (lo_b + hi_b)
+            dxi = np.zeros_like(xn)
+        done = (np.abs(xn - xi) <= tol) | (hi_b - lo_b <= tol)
+        x[idx[done]] = xn[done]
+        dx[idx[done]] = np.where(np.isfinite(dxi[done]), dxi[done], 0.0)
+        keep = ~done
+        idx, xi, lo_b, hi_b, tol = idx[keep], xn[keep], lo_b[keep], hi_b[keep], tol[keep]
+    if idx.size:
+        x[idx] = xi
+    return x, dx
+
+
+def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """Alice's powers: the concave minorant's maximizer under the power limits."""
+    if d.objective == "paper":
+        d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
+        h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
+        y_e = d.sc.eve_mean_gain
+        hi = np.full(d.n, d.pa_max)
+        grad = lambda x, idx: models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
+        lam_hi = float(grad(np.zeros(d.n), np.arange(d.n)).max())
+        return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
+                             d.n * d.pa_avg, lam_hi)
+    st = d.state(q, pa, pu)
+    wmat = d.weights[None] * d.active(st, pa, pu, phase)
+    alpha = d.bob_alpha(pu, st["d_b"])
+    beta = d.eve_beta(pu, st["d_w"])
+    k = wmat.sum(axis=1)
+    # Eve's rate ln(1 + beta P) is concave in P: its tangent is an upper bound.
+    s = (wmat * beta / (1.0 + beta * pa[:, None])).sum(axis=1)
+    live = k > 0
+
+    def x_of(lam: float) -> tuple[np.ndarray, np.ndarray]:
+        x = np.zeros(d.n)
+        dx = np.zeros(d.n)
+        with np.errstate(divide="ignore"):
+            x[live] = k[live] / (s[live] + lam) - 1.0 / alpha[live]
+            dx[live] = -k[live] / (s[live] + lam) ** 2
+        inside = (x > 0) & (x < d.pa_max)
+        return np.clip(x, 0.0, d.pa_max), np.where(inside, dx, 0.0)
+
+    lam_hi = float(np.max(k * alpha - s)) if np.any(live) else 1.0
+    return budget_split(x_of, d.n * d.pa_avg, lam_hi)
+
+
+def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """The UAV's jamming powers: the concave minorant's maximizer under the power limits."""
+    hi = np.full(d.n, d.pu_max)
+    if d.objective == "paper":
+        # The true per-slot objective; its exact gradient (chain rule through h_b).
+        d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
+        u_b = d.g0 / d_b
+        y_e = d.sc.eve_mean_gain
+
+        def grad(x, idx):
+            h_b = models.paper_bob_gain(x, d_b[idx], d.c_ab, d.g0)
+            dh = -d.c_ab * u_b[idx] / (x * u_b[idx] + 1.0) ** 2
+            return models.paper_rate_dhb(h_b, pa[idx], y_e) * dh
+
+        lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
+        return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
+                             d.n * d.pu_avg, lam_hi)
+    st = d.state(q, pa, pu)
+    wmat = d.weights[None] * d.active(st, pa, pu, phase)
+    u_b = d.g0 / st["d_b"]
+    u_w = d.g0 / st["d_w"]
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    k = wmat.sum(axis=1)
+    # ln(1 + u_b P) and ln(a_w + u_w P) enter with a minus sign: tangents bound them above.
+    s = k * u_b / (1.0 + u_b * pu) + (wmat * u_w / (a_w + u_w * pu[:, None])).sum(axis=1)
+
+    # The kept Eve terms as a list of active (slot, point) pairs: work per Newton step is
+    # proportional to the pairs, not to N x M dense temporaries.
+    ps, pw = np.nonzero(wmat)
+    pu_w, pweight = u_w[ps, pw], wmat[ps, pw]
+    x_full = np.zeros(d.n)
+
+    def _pairs(x, idx, power):
+        x_full[idx] = x
+        if len(idx) < d.n:
+            member = np.zeros(d.n, bool)
+            member[idx] = True
+            sel = member[ps]
+        else:
+            sel = slice(None)
+        sl, uu, ww = ps[sel], pu_w[sel], pweight[sel]
+        val = ww * (uu / (1.0 + uu * x_full[sl])) ** power
+        return np.bincount(sl, val, minlength=d.n)[idx]
+
+    def grad(x, idx):
+        return k[idx] * u_b[idx] / (a_b[idx] + u_b[idx] * x) + _pairs(x, idx, 1) - s[idx]
+
+    def hess(x, idx):
+        return -k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2 - _pairs(x, idx, 2)
+
+    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
+    return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)

@@ -1,0 +1,162 @@
+"""The problem data of one solve (MODEL.md section 6): the scenario in arrays, the Eve
+point set, and the objective and its minorants' active sets, with an explicit phase."""
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+from .. import models
+from ..objectives import SOLVED, ObjectiveError
+from ..region import RegionGeometry
+from ..scenario import Scenario, ScenarioError
+
+#: Length scale of the conic Q step: 100 m keeps distances and D ~ O(1) (MODEL.md section 6).
+LENGTH_SCALE_M = 100.0
+#: Margins that keep interior-point round-off inside the 1e-6 m tolerance of a plan.
+STEP_MARGIN = 1e-9
+ELLIPSE_MARGIN_M = 1e-5
+#: A block step may not lower the true objective by more than this (solver round-off).
+MONOTONE_TOL = 1e-12
+#: Phase.LOWER_BOUND gives up after this many iterations.
+PHASE1_MAX_ITERATIONS = 40
+#: Slots closer than this to the ellipse get its constraint in a Q step; the others are
+#: checked after the solve and added if they cross it (the constraint is rarely active, and
+#: it is 60% of the rows of a Q step). Hover starts keep this far inside it.
+ELLIPSE_WATCH_M = 30.0
+
+
+class Phase(enum.Enum):
+    """Which objective the steps climb.
+
+    TRUE: the objective itself, with the per-slot max(0, .).
+    LOWER_BOUND: from a start whose objective is 0, where max(0, .) is flat: points with no
+    secure slot yet use the sum of R_b - R_e over their best N/20 slots (a lower bound of
+    their S), so the steps can push them up (`ProblemData.phase1_active`).
+    """
+
+    TRUE = "true"
+    LOWER_BOUND = "lower bound"
+
+
+class ProblemData:
+    """Everything fixed during one solve: the scenario in arrays, and the Eve point set."""
+
+    def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
+        if objective not in SOLVED:
+            raise ObjectiveError(f"objective: must be one of {', '.join(SOLVED)}, got {objective!r}")
+        self.sc = sc
+        self.objective = objective
+        self.n = sc.n_slots
+        self.channel = ch = models.Channel.of(sc)
+        self.g0 = ch.gamma0
+        self.h_m = ch.altitude_m
+        self.c_ab = ch.c_ab
+        self.alice = np.array(ch.alice_xy_m)
+        self.bob = np.array(ch.bob_xy_m)
+        self.q0 = sc.q0_m
+        self.qf = sc.qf_m
+        if objective == "known":
+            if eve_xy_m is None:
+                raise ObjectiveError("eve: the known objective needs an Eve position X,Y")
+            self.points = np.asarray(eve_xy_m, float).reshape(1, 2)[:, :2]
+            self.point_set = "the given Eve position"
+        else:
+            geo = RegionGeometry.of(sc)
+            self.points = np.asarray(geo.optimization_sample(sc.opt_sample_points))
+            self.point_set = f"stratified optimization sample ({len(self.points)} points)"
+        self.c_aw = ch.c_aw(self.points)
+        impossible = models.secrecy_impossible(self.c_aw, self.c_ab,
+                                               models.ground_dist_m(self.points, self.bob), self.h_m)
+        #: Points where no plan can give positive secrecy (models.secrecy_impossible).
+        self.n_impossible = int(impossible.sum())
+        self.n_sample = len(self.points)
+        if objective == "worst" and self.n_impossible:
+            # min over E is then 0 for every plan: every plan is optimal, and we break the
+            # tie by the worst case over the points that can be protected.
+            keep = ~impossible
+            if not np.any(keep):
+                raise ScenarioError("worst: no point of Eve's region can be given positive "
+                                    "secrecy by any plan in this scenario")
+            self.points, self.c_aw = self.points[keep], self.c_aw[keep]
+            self.point_set += (f", of which {self.n_impossible} can never have positive secrecy "
+                               f"(kept out: the optimized worst case is over the other {keep.sum()})")
+        self.weights = np.full(len(self.points), 1.0 / len(self.points))
+        self._memo: list = []
+        #: Clarabel's stop statuses in the Q steps, counted (retries show as soft stops).
+        self.conic_statuses: dict[str, int] = {}
+        self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
+        self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
+
+    # -- channel quantities of the current iterate ----------------------------------------
+    def state(self, q, pa, pu) -> dict[str, np.ndarray]:
+        """Distances and rates (nats) of an iterate; the last few are memoized because each
+        block step and each objective check asks for the same ones."""
+        for key, val in self._memo:
+            if all(np.array_equal(a, b) for a, b in zip(key, (q, pa, pu))):
+                return val
+        val = self.rates(q, pa, pu)
+        self._memo = [((q.copy(), pa.copy(), pu.copy()), val)] + self._memo[:2]
+        return val
+
+    def rates(self, q, pa, pu) -> dict[str, np.ndarray]:
+        """d_b (N), d_w (N x M), R_b, R_e and f = R_b - R_e in nats (not memoized)."""
+        d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
+        d_w = models.uav_sq_dist_m2(q[:, None, :], self.points[None], self.h_m)
+        rb = models.rate_nats(models.bob_sinr(pa, pu, d_b, self.c_ab, self.g0))
+        re = models.rate_nats(models.eve_sinr(pa[:, None], pu[:, None], d_w, self.c_aw[None], self.g0))
+        return {"d_b": d_b, "d_w": d_w, "rb": rb, "re": re, "f": rb[:, None] - re}
+
+    def bob_alpha(self, pu, d_b) -> np.ndarray:
+        """Bob's SINR per watt of P_a in each slot (models.bob_gain_per_w)."""
+        return models.bob_gain_per_w(pu, d_b, self.c_ab, self.g0)
+
+    def eve_beta(self, pu, d_w) -> np.ndarray:
+        """Eve's SINR per watt of P_a per (slot, point) (models.eve_gain_per_w)."""
+        return models.eve_gain_per_w(pu[:, None], d_w, self.c_aw[None], self.g0)
+
+    def objective_value(self, q, pa, pu, phase: Phase = Phase.TRUE) -> float:
+        """The objective in bits/s/Hz: the true one (Phase.TRUE, with the per-slot
+        max(0, .)), or the lower bound that Phase.LOWER_BOUND climbs."""
+        if self.objective == "paper":
+            d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
+            h_b = models.paper_bob_gain(pu, d_b, self.c_ab, self.g0)
+            return float(models.paper_rate_bits(h_b, pa, self.sc.eve_mean_gain).mean())
+        f = self.state(q, pa, pu)["f"]
+        if phase is Phase.TRUE:
+            s_w = np.maximum(0.0, f).mean(axis=0) / models.LN2
+        else:
+            s_w = np.where(self.phase1_active(f), f, 0.0).sum(axis=0) / (self.n * models.LN2)
+        if self.objective == "worst":
+            return float(s_w.min())
+        return float(self.weights @ s_w)
+
+    def phase1_active(self, f: np.ndarray) -> np.ndarray:
+        """Phase.LOWER_BOUND: a point with no secure slot takes its best N/20 slots, whose sum
+        of R_b - R_e (a lower bound of its S) the steps then push up."""
+        act = f > 0
+        dead = ~act.any(axis=0)
+        if np.any(dead):
+            k = max(1, self.n // 20)
+            top = np.argpartition(-f[:, dead], k - 1, axis=0)[:k]
+            sub = np.zeros((self.n, int(dead.sum())), bool)
+            np.put_along_axis(sub, top, True, axis=0)
+            act[:, dead] = sub
+        return act
+
+    def active(self, st, pa, pu, phase: Phase) -> np.ndarray:
+        """Per (slot, point): use f (not 0) as the minorant of max(0, f).
+
+        Both are tight where f = 0; at P_a = 0 we pick f for the points where a little
+        power favours Bob (dR_b/dP_a > dR_e/dP_a), so idle slots can come back to life.
+        """
+        f = st["f"]
+        if phase is Phase.LOWER_BOUND:
+            return self.phase1_active(f)
+        act = f > 0
+        idle = pa <= 0
+        if np.any(idle):
+            alpha = self.bob_alpha(pu[idle], st["d_b"][idle])
+            beta = self.eve_beta(pu[idle], st["d_w"][idle])
+            act[idle] = alpha[:, None] > beta
+        return act
