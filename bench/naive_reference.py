@@ -3,10 +3,13 @@
 It is what a direct port of the paper's CVX code would do: every block step (P_a, P_u, Q)
 is a cvxpy problem built from scratch at every step, with every active (slot, region point)
 term written out explicitly, compiled by cvxpy and solved by Clarabel. It runs the same
-algorithm as `uavjam_ros.solver` -- same data (`solver._Data`), same start
-(`solver.initial_point`), same minorants, same acceptance test and stopping rule -- but its
-minorant coefficients are computed here, independently of the solver's code, so agreement
-of the two objective histories is a cross-check of both (test/test_bench_reference.py).
+algorithm as `uavjam_ros.solver` (same point set, start, minorants, acceptance test and
+stopping rule), but everything is written here from MODEL.md, sharing no code with the
+solver: the channel constants, the objective, the active set of max(0, .), the straight
+start and every minorant coefficient. Agreement of the two objective histories is a
+cross-check of both (test/test_bench_reference.py). From the package it uses only the
+scenario, the region's optimization sample (the point set is an input of both) and the plan
+constraint check.
 
     naive_solve(sc, objective="expected", init="straight") -> dict
 
@@ -29,13 +32,56 @@ from typing import Any, Callable
 import cvxpy as cp
 import numpy as np
 
-from uavjam_ros import models, solver
 from uavjam_ros.planfile import check_constraints
+from uavjam_ros.region import RegionGeometry
 from uavjam_ros.scenario import Scenario
 
-L = solver.LENGTH_SCALE_M
-RHO = 1e-5                      # the proximal weight of the Q step, as in the solver
+#: Constants of MODEL.md section 6, as the solver uses them (written here, not imported).
+L = 100.0                       # length scale of the Q step, metres
+RHO = 1e-5                      # the proximal weight of the Q step
+STEP_MARGIN = 1e-9              # mobility and ellipse margins against interior-point round-off
+ELLIPSE_MARGIN_M = 1e-5
+MONOTONE_TOL = 1e-12            # a step may not lower the objective by more than this
+EULER_FACTOR = math.exp(-0.5772156649015329)   # Bob's bound: E ln(1 + c z) >= ln(1 + c e^-gamma)
 SOLVER_OPTS = dict(tol_gap_abs=1e-9, tol_gap_rel=1e-9, tol_feas=1e-9, max_iter=200)
+
+
+class Problem:
+    """The scenario in arrays (MODEL.md sections 1-3), for the reference only."""
+
+    def __init__(self, sc: Scenario, objective: str, eve_xy_m) -> None:
+        def watts(dbm: float) -> float:
+            return 10.0 ** (dbm / 10.0) / 1000.0
+
+        self.sc = sc
+        self.n = int(round(sc.flight_time_s / sc.slot_s))
+        self.g0 = 10.0 ** (sc.beta0_db / 10.0)
+        psi = sc.path_loss_exponent
+        self.h_m = sc.altitude_m
+        self.alice = np.array(sc.alice_m[:2], float)
+        self.bob = np.array(sc.bob_m[:2], float)
+        self.q0 = np.array(sc.uav_start_m, float)
+        self.qf = np.array(sc.uav_end_m, float)
+        if objective == "known":
+            self.points = np.asarray(eve_xy_m, float).reshape(1, 2)
+        else:
+            self.points = np.array(RegionGeometry.of(sc).optimization_sample(sc.opt_sample_points))
+        self.c_ab = self.g0 * math.hypot(*(self.bob - self.alice)) ** -psi
+        self.c_aw = self.g0 * np.hypot(*(self.points - self.alice).T) ** -psi
+        self.weights = np.full(len(self.points), 1.0 / len(self.points))
+        self.pa_max, self.pa_avg = watts(sc.source_power_peak_dbm), watts(sc.source_power_avg_dbm)
+        self.pu_max, self.pu_avg = watts(sc.uav_power_peak_dbm), watts(sc.uav_power_avg_dbm)
+
+    def straight_start(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """MODEL.md section 6: the straight line q0 -> qf at constant speed, average powers."""
+        frac = np.arange(1, self.n + 1) / self.n
+        q = self.q0 + frac[:, None] * (self.qf - self.q0)
+        return q, np.full(self.n, self.pa_avg), np.full(self.n, self.pu_avg)
+
+    def objective(self, q, pa, pu) -> float:
+        """sum_w W_w (1/N) sum_n max(0, R_b[n] - R_e[n](w)), bits/s/Hz (MODEL.md section 3)."""
+        f = _channels(self, q, pa, pu)["f"]
+        return float(self.weights @ (np.maximum(0.0, f).sum(axis=0) / self.n) / math.log(2.0))
 
 
 class StepStats:
@@ -75,7 +121,7 @@ def _channels(d, q, pa, pu) -> dict[str, np.ndarray]:
     d_w = ((q[:, None, :] - d.points[None, :, :]) ** 2).sum(axis=2) + h2         # (N, M)
     ub = d.g0 / d_b
     uw = d.g0 / d_w
-    sinr_b = models.BOB_BOUND_FACTOR * d.c_ab * pa / (pu * ub + 1.0)
+    sinr_b = EULER_FACTOR * d.c_ab * pa / (pu * ub + 1.0)
     sinr_e = d.c_aw[None, :] * pa[:, None] / (pu[:, None] * uw + 1.0)
     f = np.log1p(sinr_b)[:, None] - np.log1p(sinr_e)
     return {"d_b": d_b, "d_w": d_w, "ub": ub, "uw": uw, "f": f}
@@ -86,7 +132,7 @@ def _active_pairs(d, ch, pa, pu) -> tuple[np.ndarray, np.ndarray]:
     P_a = 0 the points where a little power favours Bob."""
     act = ch["f"] > 0
     for n in np.flatnonzero(pa <= 0):
-        alpha = models.BOB_BOUND_FACTOR * d.c_ab / (pu[n] * ch["ub"][n] + 1.0)
+        alpha = EULER_FACTOR * d.c_ab / (pu[n] * ch["ub"][n] + 1.0)
         beta = d.c_aw / (pu[n] * ch["uw"][n] + 1.0)
         act[n] = alpha > beta
     return np.nonzero(act)
@@ -123,7 +169,7 @@ def pa_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     ns, ws = _active_pairs(d, ch, pa, pu)
     stats.n_pairs = len(ns)
     n = d.n
-    alpha = models.BOB_BOUND_FACTOR * d.c_ab / (pu * ch["ub"] + 1.0)
+    alpha = EULER_FACTOR * d.c_ab / (pu * ch["ub"] + 1.0)
     beta = d.c_aw[None, :] / (pu[:, None] * ch["uw"] + 1.0)
     beta_p = beta[ns, ws]
     bhat_p = beta_p / (1.0 + beta_p * pa[ns])
@@ -147,7 +193,7 @@ def pu_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     ub = ch["ub"] * scale                                  # per unit of scaled power
     uw_p = ch["uw"][ns, ws] * scale
     x0 = pu / scale
-    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_b = 1.0 + EULER_FACTOR * d.c_ab * pa
     a_p = 1.0 + d.c_aw[ws] * pa[ns]
     wt = d.weights[ws]
     x = cp.Variable(n)                      # P_u / peak
@@ -180,7 +226,7 @@ def q_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     jam_p = v[ns] > 0
     if np.any(jam_p):
         nj = ns[jam_p]
-        a_b = models.BOB_BOUND_FACTOR * d.c_ab * pa[nj]
+        a_b = EULER_FACTOR * d.c_ab * pa[nj]
         d0 = ch["d_b"][nj] / L ** 2
         gb = 2.0 * (qs[nj] - d.bob / L)
         z0 = (1.0 + a_b) * d0 + v[nj]
@@ -198,10 +244,10 @@ def q_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
         diff = s[ns[kp], :] - pts[ws[kp]]
         obj = obj - cp.sum(cp.multiply((wt[kp] * kappa[kp])[:, None], cp.square(diff)))
     obj = obj - 0.5 * RHO * cp.sum_squares(s - qs)
-    step = sc.step_m / L * (1.0 - solver.STEP_MARGIN)
+    step = sc.step_m / L * (1.0 - STEP_MARGIN)
     prev = cp.vstack([np.reshape(d.q0 / L, (1, 2)), s[:-1, :]])
     hcol = np.full((n, 1), h)
-    two_a = (2 * sc.ellipse_a_m - solver.ELLIPSE_MARGIN_M) / L
+    two_a = (2 * sc.ellipse_a_m - ELLIPSE_MARGIN_M) / L
     cons = [cp.norm(s - prev, 2, axis=1) <= step,
             s[n - 1, :] == d.qf / L,
             cp.norm(cp.hstack([s - d.alice / L, hcol]), 2, axis=1)
@@ -222,14 +268,16 @@ def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, ini
                 progress: Callable[[int, float, dict[str, float]], None] | None = None
                 ) -> dict[str, Any]:
     """Block coordinate ascent with cvxpy steps; the same acceptance test and stopping rule
-    as `solver._ascent`. Returns q, pa, pu, f, history, times (per step name, per iteration),
+    as the solver's ascent. Returns q, pa, pu, f, history, times (per step name, per iteration),
     breakdown (build/compile/solve seconds per step name), nit, converged, solve_s."""
     if objective not in ("expected", "known"):
         raise ValueError(f"the naive reference implements expected and known, not {objective!r}")
     t_start = time.perf_counter()
-    d = solver._Data(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
-    q, pa, pu = solver.initial_point(d, init)
-    f = d.objective_value(q, pa, pu)
+    if init != "straight":
+        raise ValueError(f"the naive reference starts from the straight line only, not {init!r}")
+    d = Problem(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
+    q, pa, pu = d.straight_start()
+    f = d.objective(q, pa, pu)
     history = [f]
     steps = (("source_power", pa_step), ("jam_power", pu_step), ("trajectory", q_step))
     times: dict[str, list[float]] = {name: [] for name, _ in steps}
@@ -246,8 +294,8 @@ def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, ini
             if out is not None:
                 cand = {"source_power": (q, out, pu), "jam_power": (q, pa, out),
                         "trajectory": (out, pa, pu)}[name]
-                fc = d.objective_value(*cand)
-                if fc >= f - solver.MONOTONE_TOL * max(1.0, abs(f)):
+                fc = d.objective(*cand)
+                if fc >= f - MONOTONE_TOL * max(1.0, abs(f)):
                     q, pa, pu = cand
                     f = fc
             dt = time.perf_counter() - t0
@@ -264,7 +312,7 @@ def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, ini
             break
     else:
         message = f"reached max_iterations = {sc.max_iterations}"
-    return {"q": q, "pa": pa, "pu": pu, "f": d.objective_value(q, pa, pu), "history": history,
+    return {"q": q, "pa": pa, "pu": pu, "f": d.objective(q, pa, pu), "history": history,
             "times": times, "breakdown": {k: v.as_dict() for k, v in breakdown.items()},
             "pairs": pairs, "nit": it, "converged": converged, "message": message,
             "solve_s": time.perf_counter() - t_start}
