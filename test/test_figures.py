@@ -138,3 +138,69 @@ def test_cli_figures_no_run_and_errors(drawn, tmp_path, capsys):
                    "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "no sweep results" in err and err.count("\n") == 1
+
+
+class FakeSweep:
+    """The part of figures.SweepData the claims read, over in-memory plans."""
+
+    def __init__(self, plans):
+        self.plans = plans
+        self.rows = [{"group": "headline", "method": m, "status": "ok"} for m in plans]
+
+    def group(self, name, method=None, eve_index=None, status="ok"):
+        return [r for r in self.rows if r["group"] == name and method in (None, r["method"])]
+
+    def one(self, name, method, eve_index=None):
+        rs = self.group(name, method)
+        return rs[0] if rs else None
+
+    def plan(self, row):
+        return self.plans[row["method"]]
+
+
+def test_trajectory_claim_can_be_confirmed_and_contradicted():
+    import numpy as np
+
+    from uavjam_ros import baselines
+    from uavjam_ros.scenario import Scenario
+
+    sc = Scenario(slot_s=5.0, eval_grid_spacing_m=10.0)
+    straight = baselines.straight(sc)
+    away = baselines.hover(sc, np.array([150.0, 250.0]))  # 308 m from Bob while it hovers
+    verdict = report.claim_trajectory(FakeSweep({"expected": away, "straight": straight})).verdict
+    assert verdict == report.CONFIRMED
+    same = report.claim_trajectory(FakeSweep({"expected": straight, "straight": straight}))
+    assert same.verdict == report.CONTRADICTED  # not farther from Bob than the straight line
+    outside = baselines.hover(sc, np.array([600.0, 0.0]))  # leaves the ellipse
+    c = report.claim_trajectory(FakeSweep({"expected": outside, "straight": straight}))
+    assert c.verdict == report.CONTRADICTED and "ellipse" in c.evidence
+
+
+def test_report_prose_comes_from_the_scenario():
+    from uavjam_ros import baselines
+    from uavjam_ros.scenario import Scenario
+
+    table1 = FakeSweep({"straight": baselines.straight(Scenario(slot_s=5.0))})
+    assert report.region_prose(table1) == "the ellipse (a = 450 m) minus 50 m guard discs around Alice and Bob"
+    assert report.candidates_prose(table1) == (" (candidate 2 at (300, 20) lies inside Bob's guard "
+                                               "disc, so it is outside E)")
+    other = Scenario(slot_s=5.0, guard_alice_m=60.0, guard_bob_m=10.0,
+                     eve_candidates_m=((150.0, 250.0, 0.0), (300.0, 20.0, 0.0), (20.0, 30.0, 0.0)))
+    d = FakeSweep({"straight": baselines.straight(other)})
+    assert report.region_prose(d) == ("the ellipse (a = 450 m) minus guard discs of 60 m around "
+                                      "Alice and 10 m around Bob")
+    assert report.candidates_prose(d) == (" (candidate 2 at (20, 30) lies inside Alice's guard "
+                                          "disc, so it is outside E)")
+
+
+def test_report_picks_findings_by_key_not_position(drawn, monkeypatch):
+    res, figs, _, root = drawn
+    real = report.all_claims
+    monkeypatch.setattr(report, "all_claims", lambda d: list(reversed(real(d))))
+    md = root / "R2.md"
+    claims = report.write_report(root / "sweep", list(figs.values()), md, command="x",
+                                 figures_wall_s=1.0, total_wall_s=2.0)
+    f5 = next(c for c in claims if c.ident == "model-5")
+    section = md.read_text().split("## The finding of MODEL.md section 5")[1].split("## Figures")[0]
+    assert f5.evidence in section
+    assert "50 m guard discs" in md.read_text() and "candidate 2 at (300, 20)" in md.read_text()

@@ -19,6 +19,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from . import geometry
 from .planfile import atomic_write_text
 from .sweep import csv_text
 
@@ -495,7 +496,7 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
     for r in rs:
         p = d.plan(r)
         sc = p.scenario
-        dist = np.sqrt(np.sum((p.q_xy_m - np.array(sc.bob_m[:2])) ** 2, axis=1) + sc.altitude_m ** 2)
+        dist = geometry.uav_dist_m(p.q_xy_m, sc.bob_m[:2], sc.altitude_m)
         const = {"method": r["method"], "flight_time_s": r["flight_time_s"], "slot_s": r["slot_s"]}
         # Values hold over a slot, (t_s - slot_s, t_s]: draw them as steps.
         style = dict(color=METHOD_STYLE[r["method"]]["color"], lw=1, drawstyle="steps-pre")

@@ -15,6 +15,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import geometry, models
 from .figures import FigureOut, SweepData
 
 CONFIRMED, CONTRADICTED, UNTESTABLE = "confirmed", "contradicted", "not testable"
@@ -191,7 +192,7 @@ def claim_proximity_alice(d: SweepData) -> Claim:
     p = d.plan(r)
     ev = SecrecyEvaluator(p.scenario)
     s = ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)
-    dist = np.linalg.norm(ev.points_xy_m - np.array(p.scenario.alice_m[:2]), axis=1)
+    dist = geometry.ground_dist_m(ev.points_xy_m, p.scenario.alice_m[:2])
     rho = _spearman(dist, s)
     edges = [0, 100, 200, 300, 400, 500, 1e9]
     bands = []
@@ -444,7 +445,7 @@ def claim_known_bob(d: SweepData) -> Claim:
     pts = []
     for k in ks:
         i = k["eve_index"]
-        dist = math.hypot(k["eve_x_m"] - bob[0], k["eve_y_m"] - bob[1])
+        dist = float(geometry.ground_dist_m((k["eve_x_m"], k["eve_y_m"]), bob[:2]))
         pts.append((dist, k[f"secrecy_at_eve{i}_bps_hz"], i))
     pts.sort()
     rho = _spearman([p[0] for p in pts], [p[1] for p in pts])
@@ -465,29 +466,43 @@ def claim_known_bob(d: SweepData) -> Claim:
 def claim_trajectory(d: SweepData) -> Claim:
     text = ("The UAV trajectory stays within Eve's uncertainty region (the ellipse) and, in 3-D, "
             "moves away from Bob while still delivering jamming to all of the region (Fig. 4).")
-    how = ("Constraint check of the headline plans (every plan file is checked before it is "
-           "written) and the mean 3-D UAV-Bob distance of the `expected` plan versus the "
-           "straight line. 'Delivering jamming to all of the region' is not a measurable "
-           "statement.")
+    how = ("Constraint check of the headline `expected` plan (every plan file is checked before "
+           "it is written), its mean 3-D UAV-Bob distance against the straight line's, and the "
+           "share of the evaluation grid whose secrecy its jamming raises (the same plan with "
+           "P_u = 0 as the reference). Confirmed when the plan is inside the ellipse, farther "
+           "from Bob on average than the straight line, and its jamming raises S(w) somewhere "
+           "in every quarter of E (by angle around the ellipse centre).")
     r, st = d.one("headline", "expected"), d.one("headline", "straight")
     if not r or not st:
         return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans", how, "fig04")
+    from .metrics import SecrecyEvaluator
     from .planfile import check_constraints
 
     p, q = d.plan(r), d.plan(st)
-    rep = check_constraints(p.scenario, p.q_xy_m, p.source_power_w, p.jam_power_w)
+    sc = p.scenario
+    rep = check_constraints(sc, p.q_xy_m, p.source_power_w, p.jam_power_w)
 
     def mean_db(pl):
-        b = np.array(pl.scenario.bob_m[:2])
-        return float(np.mean(np.sqrt(np.sum((pl.q_xy_m - b) ** 2, axis=1) + pl.scenario.altitude_m ** 2)))
+        return float(np.mean(geometry.uav_dist_m(pl.q_xy_m, pl.scenario.bob_m[:2],
+                                                 pl.scenario.altitude_m)))
 
-    ev = (f"constraints of the expected plan: {rep}; largest ellipse excess "
-          f"{g(rep.max_ellipse_excess_m)} m (negative = inside). Mean UAV-Bob distance: "
-          f"expected {g(mean_db(p))} m vs straight {g(mean_db(q))} m.")
-    verdict = UNTESTABLE if rep.ok else CONTRADICTED
-    return Claim("trajectory", "Section V, Fig. 4", text, verdict,
-                 ev + " The inside-the-ellipse part holds by construction (a constraint); the "
-                 "rest is a description, not a testable claim.", how, "fig04")
+    ev = SecrecyEvaluator(sc)
+    pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
+    helped = (ev.secrecy_per_point(p.q_xy_m, pa, pu)
+              > ev.secrecy_per_point(p.q_xy_m, pa, np.zeros_like(pu)) + 1e-12)
+    centre = 0.5 * (np.asarray(sc.alice_m[:2]) + np.asarray(sc.bob_m[:2]))
+    rel = ev.points_xy_m - centre
+    quarter = ((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) // (np.pi / 2)).astype(int) % 4
+    shares = [float(helped[quarter == k].mean()) if np.any(quarter == k) else 0.0 for k in range(4)]
+    farther = mean_db(p) > mean_db(q)
+    ok = rep.ok and farther and min(shares) > 0.0
+    ev_txt = (f"constraints of the expected plan: {rep}; largest ellipse excess "
+              f"{g(rep.max_ellipse_excess_m)} m (negative = inside). Mean UAV-Bob distance: "
+              f"expected {g(mean_db(p))} m vs straight {g(mean_db(q))} m. Share of grid points "
+              f"whose secrecy the jamming raises, per quarter of E: "
+              + ", ".join(f"{g(100 * v, 3)} %" for v in shares) + ".")
+    return Claim("trajectory", "Section V, Fig. 4", text, CONFIRMED if ok else CONTRADICTED,
+                 ev_txt, how, "fig04")
 
 
 def finding_paper_model(d: SweepData) -> Claim:
@@ -501,17 +516,14 @@ def finding_paper_model(d: SweepData) -> Claim:
     if not r:
         return Claim("model-5", "MODEL.md section 5", text, UNTESTABLE, "no headline `paper` plan",
                      how, "fig05")
-    from . import models
     from .baselines import straight_path
 
     p = d.plan(r)
     sc = p.scenario
-    bob = np.array(sc.bob_m[:2])
-    c_ab = float(models.ground_gain(np.linalg.norm(bob - np.array(sc.alice_m[:2])), sc.gamma0,
-                                    sc.path_loss_exponent))
+    ch = models.Channel.of(sc)
 
     def rate(q, pa, pu):
-        hb = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, bob, sc.altitude_m), c_ab, sc.gamma0)
+        hb = models.paper_bob_gain(pu, ch.d_b_m2(q), ch.c_ab, ch.gamma0)
         return float(models.paper_rate_bits(hb, pa, sc.eve_mean_gain).mean())
 
     pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
@@ -576,6 +588,53 @@ def all_claims(d: SweepData) -> list[Claim]:
 
 
 # ---- the document ----------------------------------------------------------------------------------
+def _headline_scenario(d: SweepData):
+    """The scenario of the headline group (else of any plan), or None."""
+    for r in d.group("headline") or d.rows:
+        p = d.plan(r) if r.get("status") == "ok" else None
+        if p is not None:
+            return p.scenario
+    return None
+
+
+def region_prose(d: SweepData) -> str:
+    """E as the headline scenario defines it, e.g. 'the ellipse (a = 450 m) minus 50 m guard
+    discs around Alice and Bob'."""
+    sc = _headline_scenario(d)
+    if sc is None:
+        return "the ellipse minus the guard discs"
+    if sc.guard_alice_m == sc.guard_bob_m:
+        guards = f"{g(sc.guard_alice_m)} m guard discs around Alice and Bob"
+    else:
+        guards = (f"guard discs of {g(sc.guard_alice_m)} m around Alice and "
+                  f"{g(sc.guard_bob_m)} m around Bob")
+    return f"the ellipse (a = {g(sc.ellipse_a_m)} m) minus {guards}"
+
+
+def candidates_prose(d: SweepData) -> str:
+    """Which Eve candidates of the headline scenario lie outside E, and why."""
+    from .region import RegionGeometry
+
+    sc = _headline_scenario(d)
+    if sc is None:
+        return ""
+    geo = RegionGeometry.of(sc)
+    notes = []
+    for i, e in enumerate(sc.eve_candidates_m):
+        w = np.array(e[:2])
+        if geo.contains(w):
+            continue
+        d_a = float(geometry.ground_dist_m(w, sc.alice_m[:2]))
+        d_b = float(geometry.ground_dist_m(w, sc.bob_m[:2]))
+        why = ("inside Bob's guard disc" if d_b < sc.guard_bob_m else
+               "inside Alice's guard disc" if d_a < sc.guard_alice_m else "outside the ellipse")
+        notes.append(f"candidate {i} at ({g(e[0])}, {g(e[1])}) lies {why}")
+    if not notes:
+        return " (every candidate lies in E)"
+    return " (" + "; ".join(notes) + (", so it is" if len(notes) == 1 else ", so they are") + " outside E)"
+
+
+
 def _md_escape(s: str) -> str:
     return s.replace("|", "\\|").replace("\n", " ")
 
@@ -667,11 +726,10 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
              "one that uses y_e.")
     L.append("- **Point set.** 'Expected over E' and 'worst case over E' are the mean and the "
              "minimum of S(w) over the *evaluation grid* (at least 10,000 points of Eve's "
-             "region E, the ellipse minus 50 m guard discs). The optimizer used a smaller "
+             f"region E, {region_prose(d)}). The optimizer used a smaller "
              "stratified sample (`opt_sample_points`); its objective values (Fig. 2) are on "
              "that sample and are not comparable with grid numbers. 'At candidate i' is S at "
-             "that single point (candidate 2 at (300, 20) lies inside Bob's guard disc, so it "
-             "is outside E).")
+             f"that single point{candidates_prose(d)}.")
     L.append("- **Grid.** Each group of the sweep file sets its own inputs; the slot length "
              "of every number is in the CSV next to each figure and in `rows.csv`:")
     L.append("")
@@ -730,7 +788,7 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
         L.append("")
     L.append("## The finding of MODEL.md section 5")
     L.append("")
-    f5 = claims[-1]
+    f5 = by["model-5"]
     L.append("In the seed's model, dR_paper/dh_b = P(1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 "
              "and jamming only lowers Bob's gain h_b, so any jamming lowers the secrecy rate: the "
              "optimum is P_u = 0 in every slot and the UAV's path has no effect. A figure in which "
