@@ -157,3 +157,12 @@ def test_negative_hover_start(small_scenario, tmp_path):
     assert r.returncode == 0, r.stderr
     d = json.loads(out.read_text())
     assert d["solver"]["init"] == "hover:-10,5" and d["eve_m"][:2] == [-25.0, -74.0]
+
+
+def test_a_missing_subcommand_module_is_an_error_not_skipped(monkeypatch):
+    from uavjam_ros import cli as uavjam
+
+    monkeypatch.setattr(uavjam, "SUBCOMMANDS", uavjam.SUBCOMMANDS + [
+        ("ghost", "uavjam_ros.commands.ghost", "a subcommand whose module does not exist")])
+    with pytest.raises(ModuleNotFoundError, match="uavjam_ros.commands.ghost"):
+        uavjam.build_parser([])

@@ -18,3 +18,19 @@ def test_reported_spacing_is_the_grid_spacing(a_m, spacing_m):
     assert np.median(nn[:, 1]) == pytest.approx(spacing_m, rel=1e-9)
     assert m["evaluation_set"]["spacing_m"] == pytest.approx(spacing_m, rel=1e-9)
     assert m["evaluation_set"]["points"] == len(ev.points_xy_m) >= 10_000
+
+
+def test_running_secrecy_keeps_only_sums_it_uses():
+    """After a whole flight the running averages equal evaluate_plan's, and every sum it
+    carries has been fed (no always-zero slots)."""
+    sc = Scenario(slot_s=10.0, eval_grid_spacing_m=10.0)
+    plan = baselines.straight(sc)
+    ev = metrics.SecrecyEvaluator(sc)
+    run = metrics.RunningSecrecy(ev)
+    for q, pa, pu in zip(plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
+        fig, avg = run.add(q, pa, pu)
+    assert np.all(run.sum_rates > 0) and len(run.sum_rates) == 3
+    m = metrics.evaluate_plan(plan, exact=False)
+    assert avg.secrecy_mean_bps_hz == pytest.approx(m["expected_bps_hz"], rel=1e-12)
+    assert avg.secrecy_worst_bps_hz == pytest.approx(m["worst_bps_hz"], abs=1e-15)
+    assert avg.bob_rate_bps_hz == pytest.approx(m["bob_rate_mean_bps_hz"], rel=1e-12)
