@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from uavjam_ros import baselines, solver
+from uavjam_ros.solver.starts import best_hover_start
 from uavjam_ros.metrics import SecrecyEvaluator
 from uavjam_ros.scenario import Scenario
 
@@ -23,7 +24,7 @@ def starts_for(sc: Scenario, objective: str, eve: tuple[float, float] | None) ->
     low = f"/jam={0.005 * sc.uav_power_avg_w:g}"
     out = ["straight", "straight" + low]
     out += [f"hover:{x:g},{y:g}" for x, y in pts] + [f"hover:{x:g},{y:g}{low}" for x, y in pts]
-    out.append(solver.best_hover_start(solver._Data(sc, objective, eve))[0])
+    out.append(best_hover_start(solver.ProblemData(sc, objective, eve))[0])
     return out
 
 
@@ -59,7 +60,7 @@ def main() -> int:
         row = {"objective": objective, "eve_m": eve, "starts": vals, "baselines": base,
                "best": float(f.max()), "worst_start": float(f.min()),
                "spread_ratio": float(f.max() / f.min()) if f.min() > 0 else None,
-               "default_choice": solver.default_inits(solver._Data(sc, objective, eve))}
+               "default_choice": solver.default_inits(solver.ProblemData(sc, objective, eve))}
         rows.append(row)
         print(f"  -> best {f.max():.6f}, lowest start {f.min():.6f}, baselines {base}", flush=True)
     if args.json:
