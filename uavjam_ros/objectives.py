@@ -34,23 +34,25 @@ class ObjectiveError(UsageError):
 def check(name: Any, eve_xy_m: Any = None, *, eve_key: str = "eve") -> str:
     """`name` if it is an objective and has the Eve position it needs; else ObjectiveError
     (naming the Eve input as `eve_key`, e.g. the CLI's `--eve`)."""
-    if name not in ALL:
-        raise ObjectiveError(f"objective: must be one of {', '.join(ALL)}, got {name!r}")
     if needs_eve(name) and eve_xy_m is None:
         raise ObjectiveError(f"{eve_key}: the {name} objective needs an Eve position X,Y")
     return name
 
 
-def needs_eve(name: str) -> bool:
-    """True for the objectives defined by one Eve position (`known`, `hover`)."""
+def _known(name: Any) -> str:
     if name not in ALL:
         raise ObjectiveError(f"objective: must be one of {', '.join(ALL)}, got {name!r}")
-    return name in NEEDS_EVE
+    return name
+
+
+def needs_eve(name: str) -> bool:
+    """True for the objectives defined by one Eve position (`known`, `hover`)."""
+    return _known(name) in NEEDS_EVE
 
 
 def is_baseline(name: str) -> bool:
-    check(name, eve_xy_m=())
-    return name in BASELINES
+    """True for the plans that are not optimized (`straight`, `hover`)."""
+    return _known(name) in BASELINES
 
 
 def objective_bps_hz(name: str, metrics: Mapping[str, Any], solver_fun: float | None = None
