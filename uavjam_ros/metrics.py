@@ -79,25 +79,28 @@ class SecrecyEvaluator:
         return fig, s
 
     def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
-                          points_xy: np.ndarray | None = None, c_aw: np.ndarray | None = None
-                          ) -> np.ndarray:
-        """S(w) = (1/N) sum_n max(0, R_b[n] - R_e[n](w)) for every point w."""
+                          points_xy: np.ndarray | None = None, c_aw: np.ndarray | None = None,
+                          weights: np.ndarray | None = None) -> np.ndarray:
+        """S(w) = (1/N) sum_n max(0, R_b[n] - R_e[n](w)) for every point w; `weights[n]`
+        counts how many slots state n stands for (see `distinct_states`)."""
         pts = self.points_xy_m if points_xy is None else points_xy
         caw = self.c_aw if c_aw is None else c_aw
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
+        w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
         acc = np.zeros(len(pts))
         step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
         for i in range(0, len(q), step):
             sl = slice(i, i + step)
             re = self.eve_rate(q[sl], pa[sl], pu[sl], pts, caw)
-            acc += models.secrecy_bits(rb[sl, None], re).sum(axis=0)
-        return acc / len(q)
+            acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
+        return acc / w.sum()
 
-    def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray
-                                ) -> tuple[np.ndarray, float]:
+    def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
+                                weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Same average with exact ergodic rates (not a bound); also Bob's mean exact rate."""
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
+        w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         g0 = self.sc.gamma0
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
         rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, g0)
@@ -107,8 +110,18 @@ class SecrecyEvaluator:
             sl = slice(i, i + step)
             d_w = models.uav_sq_dist_m2(q[sl, None, :], self.points_xy_m[None], self.sc.altitude_m)
             re = models.exact_eve_rate_bits(pa[sl, None], pu[sl, None], d_w, self.c_aw[None], g0)
-            acc += models.secrecy_bits(rb[sl, None], re).sum(axis=0)
-        return acc / len(q), float(rb.mean())
+            acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
+        return acc / w.sum(), float(w @ rb / w.sum())
+
+
+def distinct_states(q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct (q, P_a, P_u) of a plan and how many slots have each, in O(N log N):
+    a hovering UAV repeats its state, and the N x M sums need each state only once."""
+    x = np.column_stack([np.asarray(q_xy, float).reshape(-1, 2), np.asarray(p_a, float),
+                         np.asarray(p_u, float)])
+    u, counts = np.unique(x, axis=0, return_counts=True)
+    return u[:, :2], u[:, 2], u[:, 3], counts.astype(float)
 
 
 class RunningSecrecy:
@@ -146,8 +159,9 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
     sc = plan.scenario
     ev = SecrecyEvaluator(sc)
     q, pa, pu = plan.q_xy_m, plan.source_power_w, plan.jam_power_w
-    s = ev.secrecy_per_point(q, pa, pu)
-    s_c = ev.secrecy_per_point(q, pa, pu, ev.candidates_xy_m, ev.c_ac)
+    uq, upa, upu, count = distinct_states(q, pa, pu)
+    s = ev.secrecy_per_point(uq, upa, upu, weights=count)
+    s_c = ev.secrecy_per_point(uq, upa, upu, ev.candidates_xy_m, ev.c_ac, weights=count)
     rb = ev.bob_rate(q, pa, pu)
     # c_ab = gamma0 d_ab^-psi is also the paper's h_b numerator (it has no Euler factor).
     h_b = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, ev.bob_xy, sc.altitude_m),
@@ -166,7 +180,7 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
         "model": "consistent (Bob: Euler lower bound, Eve: Jensen upper bound)",
     }
     if exact:
-        s_x, rb_x = ev.exact_secrecy_per_point(q, pa, pu)
+        s_x, rb_x = ev.exact_secrecy_per_point(uq, upa, upu, weights=count)
         out["exact_ergodic"] = {
             "note": "exact ergodic rates, not bounds; not comparable with the figures above",
             "expected_bps_hz": float(s_x.mean()),

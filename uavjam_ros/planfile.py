@@ -180,6 +180,13 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
                                 f"({sc.altitude_m:g} m) in every slot")
     known = {"schema", "scenario", "objective", "slot_s", "slots", "metrics", "history",
              "converged", "iterations", "solve_s"}
+    for k, types, what in (("metrics", dict, "an object"), ("history", list, "a list"),
+                           ("converged", bool, "true or false"),
+                           ("iterations", int, "a whole number"),
+                           ("solve_s", (int, float), "a number")):
+        v = d.get(k)
+        if v is not None and (not isinstance(v, types) or (isinstance(v, bool) and types != bool)):
+            raise PlanFileError(f"{source}: {k} must be {what}, got {type(v).__name__}")
     return Plan(
         scenario=sc,
         objective=str(d.get("objective", "unknown")),
@@ -210,6 +217,8 @@ def read_plan(path: str | Path) -> Plan:
 
     try:
         d = json.loads(text, parse_constant=_no_constants)
+    except RecursionError:
+        raise PlanFileError(f"{p}: JSON nested too deeply") from None
     except json.JSONDecodeError as e:
         raise PlanFileError(f"{p}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
     return plan_from_dict(d, str(p))

@@ -6,6 +6,7 @@ grid (>= 10,000 points, or 5 m spacing).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -16,6 +17,13 @@ from .scenario import Scenario
 #: Fixed seed: the optimization sample is part of the result, so it must be reproducible.
 SAMPLE_SEED = 20190601
 MIN_EVAL_POINTS = 10_000
+#: Most lattice points (over the ellipse's bounding box) one grid may have: about 64 MB of
+#: coordinates; a finer grid is refused by scenario validation before anything is allocated.
+MAX_LATTICE_POINTS = 4_000_000
+#: Eve's region must keep at least this share of the ellipse (guards may not swallow it).
+MIN_REGION_SHARE = 0.01
+#: Refinements of the evaluation grid's spacing (each / 1.25) before giving up.
+_MAX_REFINEMENTS = 60
 
 
 @dataclass(frozen=True)
@@ -54,7 +62,26 @@ class RegionGeometry:
         t = np.linspace(0, 2 * np.pi, n)
         return c + np.outer(a * np.cos(t), u) + np.outer(b * np.sin(t), v)
 
+    def lattice_size(self, spacing_m: float) -> float:
+        """How many points a lattice of this spacing has over the ellipse's bounding box."""
+        _, _, a, b, _ = self.bounding_box()
+        return math.ceil(2 * a / spacing_m) * math.ceil(2 * b / spacing_m)
+
+    def region_share(self, n: int = 256) -> float:
+        """Share of the ellipse left in E by the guard discs (an n x n lattice over its box)."""
+        c, u, a, b, _ = self.bounding_box()
+        v = np.array([-u[1], u[0]])
+        t = (np.arange(n) + 0.5) / n * 2 - 1
+        gx, gy = np.meshgrid(a * t, b * t, indexing="xy")
+        inside = (gx / a) ** 2 + (gy / b) ** 2 <= 1.0 if b > 0 else np.zeros_like(gx, bool)
+        pts = c + gx[inside][:, None] * u + gy[inside][:, None] * v
+        return float(self.contains(pts).sum() / max(1, inside.sum()))
+
     def _lattice(self, spacing_m: float, jitter: np.random.Generator | None) -> np.ndarray:
+        size = self.lattice_size(spacing_m)
+        if not size <= MAX_LATTICE_POINTS:
+            raise ValueError(f"a {spacing_m:g} m lattice over Eve's region needs {size:.3g} points "
+                             f"(at most {MAX_LATTICE_POINTS} fit)")
         c, u, a, b, _ = self.bounding_box()
         v = np.array([-u[1], u[0]])
         xs = np.arange(-a + spacing_m / 2, a, spacing_m)
@@ -78,9 +105,12 @@ class RegionGeometry:
 def _spacing_used(geo: RegionGeometry, spacing_m: float) -> float:
     """The requested spacing, refined until the grid has MIN_EVAL_POINTS."""
     s = spacing_m
-    while len(geo._lattice(s, None)) < MIN_EVAL_POINTS:
+    for _ in range(_MAX_REFINEMENTS):
+        if len(geo._lattice(s, None)) >= MIN_EVAL_POINTS:
+            return s
         s /= 1.25
-    return s
+    raise ValueError(f"Eve's region holds fewer than {MIN_EVAL_POINTS} grid points even at "
+                     f"{s:.3g} m spacing (is it empty?)")
 
 
 @lru_cache(maxsize=16)

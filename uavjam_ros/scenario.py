@@ -25,6 +25,16 @@ class ScenarioError(ValueError):
     """A scenario input breaks a rule; the message is one line naming the key."""
 
 
+class ScenarioWarning(UserWarning):
+    """A legitimate but unusual input (e.g. an Eve candidate inside a guard disc)."""
+
+
+#: Sizes beyond these cannot fit in memory (or in any time a user would wait): refused up
+#: front, before anything of that size is allocated.
+MAX_SLOTS = 1_000_000
+MAX_OPT_SAMPLE_POINTS = 100_000
+
+
 @dataclass(frozen=True)
 class Scenario:
     """All inputs of a mission (defaults are Table I of MODEL.md section 2)."""
@@ -145,6 +155,28 @@ def _point(key: str, v: Any, dim: int) -> tuple[float, ...]:
     return pts[:dim]
 
 
+def field_value(key: str, v: Any) -> Any:
+    """One key's value checked on its own (type, finite, sign); cross-field rules: validate."""
+    if key not in FIELD_NAMES:
+        raise ScenarioError(f"{key}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
+    if key in _POINT_FIELDS:
+        return _point(key, v, _POINT_FIELDS[key])
+    if key == "eve_candidates_m":
+        if not isinstance(v, (list, tuple)):
+            raise ScenarioError(f"{key}: must be a list of [x, y, 0] points, got {v!r}")
+        return tuple(_point(f"{key}[{i}]", p, 3) for i, p in enumerate(v))
+    x = _finite_number(key, v)
+    if key in _INT_FIELDS:
+        if x != int(x):
+            raise ScenarioError(f"{key}: must be a whole number, got {v!r}")
+        x = int(x)
+    if key in _POSITIVE and x <= 0:
+        raise ScenarioError(f"{key}: must be > 0, got {v!r}")
+    if key in _NON_NEGATIVE and x < 0:
+        raise ScenarioError(f"{key}: must be >= 0, got {v!r}")
+    return x
+
+
 def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     """Validate a flat mapping of scenario keys (missing keys take Table I defaults)."""
     if not isinstance(data, Mapping):
@@ -152,25 +184,7 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     unknown = sorted(set(data) - set(FIELD_NAMES))
     if unknown:
         raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
-    values: dict[str, Any] = {}
-    for key, v in data.items():
-        if key in _POINT_FIELDS:
-            values[key] = _point(key, v, _POINT_FIELDS[key])
-        elif key == "eve_candidates_m":
-            if not isinstance(v, (list, tuple)):
-                raise ScenarioError(f"{key}: must be a list of [x, y, 0] points, got {v!r}")
-            values[key] = tuple(_point(f"{key}[{i}]", p, 3) for i, p in enumerate(v))
-        else:
-            x = _finite_number(key, v)
-            if key in _INT_FIELDS:
-                if x != int(x):
-                    raise ScenarioError(f"{key}: must be a whole number, got {v!r}")
-                x = int(x)
-            if key in _POSITIVE and x <= 0:
-                raise ScenarioError(f"{key}: must be > 0, got {v!r}")
-            if key in _NON_NEGATIVE and x < 0:
-                raise ScenarioError(f"{key}: must be >= 0, got {v!r}")
-            values[key] = x
+    values = {key: field_value(key, v) for key, v in data.items()}
     sc = Scenario(**values)
     validate(sc)
     return sc
@@ -217,6 +231,54 @@ def validate(sc: Scenario) -> None:
     for i, e in enumerate(sc.eve_candidates_m):
         if e[2] != 0.0:
             raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got {e[2]!r}")
+    _validate_sizes(sc)
+    _validate_region(sc)
+
+
+def _validate_sizes(sc: Scenario) -> None:
+    """Refuse sizes that cannot fit, naming the size they imply."""
+    from .region import MAX_LATTICE_POINTS, RegionGeometry
+
+    if sc.n_slots > MAX_SLOTS:
+        raise ScenarioError(
+            f"slot_s: {sc.slot_s:g} s over flight_time_s = {sc.flight_time_s:g} s gives "
+            f"{sc.n_slots} slots; at most {MAX_SLOTS} fit")
+    if sc.opt_sample_points > MAX_OPT_SAMPLE_POINTS:
+        raise ScenarioError(f"opt_sample_points: at most {MAX_OPT_SAMPLE_POINTS} fit, "
+                            f"got {sc.opt_sample_points}")
+    size = RegionGeometry.of(sc).lattice_size(sc.eval_grid_spacing_m)
+    if size > MAX_LATTICE_POINTS:
+        raise ScenarioError(
+            f"eval_grid_spacing_m: a {sc.eval_grid_spacing_m:g} m grid over the coverage ellipse "
+            f"has {size:.3g} points; at most {MAX_LATTICE_POINTS} fit")
+
+
+def _validate_region(sc: Scenario) -> None:
+    """Eve's region must be a real area, and every candidate must lie in the ellipse."""
+    import warnings
+
+    from .region import MIN_REGION_SHARE, RegionGeometry
+
+    geo = RegionGeometry.of(sc)
+    share = geo.region_share()
+    if share < MIN_REGION_SHARE:
+        key = "guard_alice_m" if sc.guard_alice_m >= sc.guard_bob_m else "guard_bob_m"
+        raise ScenarioError(
+            f"{key}: the guard discs (guard_alice_m = {sc.guard_alice_m:g} m, guard_bob_m = "
+            f"{sc.guard_bob_m:g} m) leave {100 * share:.2g} % of the coverage ellipse to Eve's "
+            f"region; it needs >= {100 * MIN_REGION_SHARE:g} %")
+    wa, wb = np.array(sc.alice_m[:2]), np.array(sc.bob_m[:2])
+    for i, e in enumerate(sc.eve_candidates_m):
+        p = np.array(e[:2])
+        s = float(np.linalg.norm(p - wa) + np.linalg.norm(p - wb))
+        if s > 2.0 * sc.ellipse_a_m + 1e-9:
+            raise ScenarioError(
+                f"eve_candidates_m[{i}]: must lie inside the coverage ellipse (|p - w_a| + "
+                f"|p - w_b| <= 2a = {2 * sc.ellipse_a_m:g} m), got {s:.6g} m")
+        if not geo.contains(p):
+            warnings.warn(f"eve_candidates_m[{i}]: ({p[0]:g}, {p[1]:g}) lies inside a guard disc, "
+                          "outside Eve's region (allowed: it is still evaluated)",
+                          ScenarioWarning, stacklevel=2)
 
 
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None

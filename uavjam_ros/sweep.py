@@ -36,7 +36,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .errors import UsageError
 from .planfile import atomic_write_text
-from .scenario import DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, load_scenario
+from .scenario import (DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, field_value,
+                       load_scenario)
 
 SWEEP_SCHEMA = "uavjam.sweep/1"
 POINT_SCHEMA = "uavjam.sweep-point/1"
@@ -138,6 +139,18 @@ def _mapping(key: str, v: Any) -> dict[str, Any]:
     return dict(v)
 
 
+def _check_values(key: str, values: Mapping[str, Any], listed: bool) -> None:
+    """Each value on its own must be a valid scenario value (NaN, inf, text: refused here,
+    not turned into rows that say 'infeasible')."""
+    for k, v in values.items():
+        for i, x in enumerate(v if listed else [v]):
+            try:
+                field_value(k, x)
+            except ScenarioError as e:
+                where = f"{key}.{k}[{i}]" if listed else f"{key}.{k}"
+                raise UsageError(f"{where}: {str(e).split(': ', 1)[-1]}") from None
+
+
 def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) -> SweepSpec:
     """Validate a decoded sweep file; problems are one-line UsageErrors naming the key."""
     where = source or "sweep"
@@ -178,6 +191,7 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         seen.add(gname)
         vary_raw = _mapping(f"{gk}.vary", g.get("vary"))
         vary = {k: _as_list(f"{gk}.vary.{k}", v) for k, v in vary_raw.items()}
+        _check_values(f"{gk}.vary", vary, listed=True)
         methods = g.get("methods", ["expected"])
         if isinstance(methods, str):
             methods = [methods]
@@ -198,13 +212,23 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         if not isinstance(exact, bool):
             raise UsageError(f"{gk}.exact: must be true or false, got {exact!r}")
         about = g.get("about", "")
-        groups.append(GroupSpec(gname, str(about), _mapping(f"{gk}.set", g.get("set")), vary,
+        gset = _mapping(f"{gk}.set", g.get("set"))
+        _check_values(f"{gk}.set", gset, listed=False)
+        groups.append(GroupSpec(gname, str(about), gset, vary,
                                 tuple(dict.fromkeys(methods)), eve_t, exact))
     workers = data.get("workers")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise UsageError(f"{where}: workers: must be a whole number >= 1, got {workers!r}")
+    base = _mapping(f"{where}: base", data.get("base"))
+    _check_values(f"{where}: base", base, listed=False)
+    if scenario_path is not None:  # missing or unreadable: an error, not rows of 'infeasible'
+        from .yamlfile import read_yaml
+
+        scen_data = read_yaml(scenario_path, UsageError, f"{where}: scenario")
+        if scen_data is not None and not isinstance(scen_data, dict):
+            raise UsageError(f"{where}: scenario: {scenario_path} must hold a mapping of keys")
     return SweepSpec(name, str(data.get("description", "")), scenario_path,
-                     _mapping(f"{where}: base", data.get("base")), tuple(groups), source, workers)
+                     base, tuple(groups), source, workers)
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -445,27 +469,48 @@ def _point_path(out: Path, key: str) -> Path:
     return out / "points" / f"{key}.json"
 
 
-def load_cached(out: Path, p: Point) -> dict[str, Any] | None:
-    """The cached result of a point, or None if missing, foreign or damaged."""
+def _record_digest(rec: Mapping[str, Any]) -> str:
+    """SHA-256 over a point file's every field but the digest itself."""
+    return hashlib.sha256(canonical_json({k: v for k, v in rec.items() if k != "digest"})
+                          .encode()).hexdigest()
+
+
+def load_cached(out: Path, p: Point, warn: Callable[[str], None] | None = None
+                ) -> dict[str, Any] | None:
+    """The cached result of a point, or None if missing, foreign or damaged (a damaged entry
+    is reported to `warn`, default stderr, and will be computed again)."""
     path = _point_path(out, p.key)
+
+    def bad(why: str) -> None:
+        (warn or (lambda m: sys.stderr.write(m + "\n")))(
+            f"sweep: cache entry {path.relative_to(out)} {why}; computing the point again")
+
     try:
-        d = json.loads(path.read_text())
+        text = path.read_text()
+    except FileNotFoundError:
+        return None
     except (OSError, ValueError):
-        return None
-    if not isinstance(d, dict) or d.get("schema") != POINT_SCHEMA or d.get("key") != p.key:
-        return None
+        return bad("cannot be read")
+    try:
+        d = json.loads(text)
+    except (ValueError, RecursionError):
+        return bad("is not valid JSON")
+    if not isinstance(d, dict) or d.get("digest") != _record_digest(d):
+        return bad("fails its digest (edited or damaged)")
+    if d.get("schema") != POINT_SCHEMA or d.get("key") != p.key:
+        return bad("belongs to another point")
     if d.get("task") != json.loads(canonical_json(p.task())):
-        return None
+        return bad("belongs to another task")
     res = d.get("result")
     if not isinstance(res, dict) or res.get("status") != "ok":
-        return None
-    plan_path = out / d.get("plan_file", "")
+        return bad("holds no result")
+    plan_path = out / str(d.get("plan_file", ""))
     try:
         text = plan_path.read_text()
-    except OSError:
-        return None
+    except (OSError, ValueError):
+        return bad(f"names a plan file that cannot be read ({d.get('plan_file')})")
     if hashlib.sha256(text.encode()).hexdigest() != d.get("plan_sha256"):
-        return None
+        return bad(f"does not match its plan file {d.get('plan_file')} (edited or damaged)")
     res = dict(res)
     res["plan"] = json.loads(text)
     return res
@@ -484,7 +529,8 @@ def store_result(out: Path, p: Point, res: Mapping[str, Any]) -> str | None:
     rec = {"schema": POINT_SCHEMA, "key": p.key, "point_id": p.point_id,
            "task": json.loads(canonical_json(p.task())), "fingerprint": fingerprint(),
            "plan_file": rel, "plan_sha256": hashlib.sha256(text.encode()).hexdigest(),
-           "result": {k: v for k, v in res.items() if k != "plan"}}
+           "result": json.loads(canonical_json({k: v for k, v in res.items() if k != "plan"}))}
+    rec["digest"] = _record_digest(rec)
     atomic_write_text(_point_path(out, p.key), json.dumps(rec, indent=1, allow_nan=False) + "\n")
     return rel
 
@@ -589,7 +635,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     cached: list[str] = []
     todo: list[Point] = []
     for key, ps in by_key.items():
-        hit = None if recompute else load_cached(out, ps[0])
+        hit = None if recompute else load_cached(out, ps[0], log)
         if hit is not None:
             results[key] = hit
             cached.append(key)

@@ -129,6 +129,20 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def check_set_keys(sets: dict[str, Any], valid: set[str]) -> None:
+    """Refuse an unknown --set key, naming the closest valid ones."""
+    import difflib
+
+    from ..errors import UsageError
+
+    for k in sets:
+        if k not in valid:
+            close = difflib.get_close_matches(k, sorted(valid), n=3)
+            hint = (f"did you mean {' or '.join(close)}?" if close
+                    else f"valid keys: {', '.join(sorted(valid))}")
+            raise UsageError(f"--set: unknown key {k!r}; {hint}")
+
+
 # ---- running ----------------------------------------------------------------------------------
 class _Stop(Exception):
     pass
@@ -160,7 +174,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--time-scale: must be in 0.001..10000, got {args.time_scale:g}")
     if args.print_period <= 0:
         raise UsageError(f"--print-period: must be > 0, got {args.print_period:g}")
+    from ..rosenv import MAX_DOMAIN_ID
+
+    if args.domain_id is not None and not 1 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise UsageError(f"--domain-id: must be in 1..{MAX_DOMAIN_ID}, got {args.domain_id}")
     sets = parse_sets(args.set)
+    check_set_keys(sets, _planner_keys())
     scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
     overrides = {k: v for k, v in sets.items() if k in _scenario_keys()}
     sc = load_scenario(scenario_path, overrides)  # bad input: one line, exit 2
@@ -265,9 +284,10 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # finish the clean-up first
-        procs.stop_all(started)
-        if probe is not None:
-            probe.close()
+        with procs.interrupts_deferred():  # a second Ctrl-C waits for it too, then exits 130
+            procs.stop_all(started)
+            if probe is not None:
+                probe.close()
         signal.signal(signal.SIGTERM, old_term)
 
 
@@ -308,6 +328,13 @@ def _scenario_keys() -> set[str]:
     from ..scenario import FIELD_NAMES
 
     return set(FIELD_NAMES)
+
+
+def _planner_keys() -> set[str]:
+    """What --set may name: the planner's parameters (the scenario keys among them)."""
+    from ..nodes.planner_node import planner_specs
+
+    return {s.name for s in planner_specs()} | _scenario_keys()
 
 
 def _float_keys() -> set[str]:

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import UsageError
+from ..outpath import check_output_dir, check_output_file
 from .sweep import DEFAULT_OUT_ROOT, add_run_arguments, run_from_args
 
 
@@ -33,11 +33,9 @@ def _main(args: argparse.Namespace) -> int:
     from .. import figures, report, sweep
 
     t0 = time.perf_counter()
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a directory")
-    if args.report is not None and Path(args.report).is_dir():
-        raise UsageError(f"--report: {args.report} is a directory, expected a .md file path")
+    out = check_output_dir(args.out, "--out")
+    if args.report is not None:
+        check_output_file(args.report, "--report")
     failed = 0
     if args.run:
         res = run_from_args(args)
@@ -45,7 +43,7 @@ def _main(args: argparse.Namespace) -> int:
         failed = len(res.failed)
     else:
         spec = sweep.load_sweep(args.config)
-        sweep_dir = Path(args.sweep_out) if args.sweep_out else DEFAULT_OUT_ROOT / spec.name
+        sweep_dir = Path(args.sweep_out) if args.sweep_out is not None else DEFAULT_OUT_ROOT / spec.name
     t1 = time.perf_counter()
     done, skipped = figures.draw_all(sweep_dir, out)
     for f in done:

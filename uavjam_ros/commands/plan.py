@@ -7,6 +7,7 @@ import sys
 import time
 
 from ..errors import UsageError
+from ..outpath import check_output_file, writing
 from ..scenario import DEFAULT_SCENARIO_PATH
 
 
@@ -44,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     eve = parse_xy(args.eve) if args.eve else None
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
         raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
+    check_output_file(args.out, "--out")  # before the solve, so a bad path costs nothing
     t0 = time.perf_counter()
 
     def progress(info) -> None:
@@ -53,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.flush()
 
     plan = make_plan(args.scenario, args.objective, eve, args.flight_time, args.init, progress)
-    write_plan(args.out, plan)
+    with writing(args.out, "--out"):
+        write_plan(args.out, plan)
     m = plan.metrics
     sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
                      f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f} bps/Hz "

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
+from ..outpath import check_output_dir, writing
 
 DEFAULT_OUT_ROOT = Path("out") / "sweeps"
 _SCHED = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s/:]+(:\d{1,5})?/?$")
@@ -50,9 +51,8 @@ def run_from_args(args: argparse.Namespace):
 
     check_run_arguments(args)
     spec = sweep.load_sweep(args.config)
-    out = Path(args.sweep_out) if args.sweep_out else DEFAULT_OUT_ROOT / spec.name
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--sweep-out: {out} exists and is not a directory")
+    out = check_output_dir(args.sweep_out if args.sweep_out is not None
+                           else DEFAULT_OUT_ROOT / spec.name, "--sweep-out")
 
     def log(msg: str) -> None:
         sys.stderr.write(msg + "\n")
@@ -63,7 +63,8 @@ def run_from_args(args: argparse.Namespace):
     except OSError as e:
         if args.scheduler is not None:
             raise UsageError(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
-        raise
+        with writing(out, "--sweep-out"):  # a write that failed (disk full, folder removed)
+            raise
     n_inf = sum(1 for r in res.rows if r["status"] == "infeasible")
     log(f"sweep {spec.name}: {len(res.computed)} computed, {len(res.cached)} from cache, "
         f"{len(res.failed)} failed, {n_inf} infeasible by their inputs; "

@@ -7,15 +7,17 @@ import rclpy.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Sequence
+from typing import IO, Any, Iterator, Sequence
 
 from ..rosenv import AUTO_DOMAIN_MAX, ros_environment
 
@@ -115,8 +117,36 @@ def start_node(kind: str, env: dict[str, str], *, params: dict[str, Any] | None 
     return NodeProcess(kind, p, Path(log_path) if log_path else None, log)
 
 
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Hold SIGINT during a clean-up: the clean-up always finishes, then one
+    KeyboardInterrupt is raised if Ctrl-C was pressed meanwhile (the caller exits 130)."""
+    if threading.current_thread() is not threading.main_thread() or _deferring:
+        yield  # nested: the outermost block holds and raises
+        return
+    got: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    _deferring.append(True)
+    try:
+        yield
+    finally:
+        _deferring.clear()
+        signal.signal(signal.SIGINT, old)
+        if got and sys.exc_info()[0] is None:
+            raise KeyboardInterrupt
+
+
+_deferring: list[bool] = []
+
+
 def stop_all(procs: Sequence[NodeProcess], timeout_s: float = 10.0) -> None:
-    """SIGINT every group at once, give them time, then stop each for good."""
+    """SIGINT every group at once, give them time, then stop each for good (a Ctrl-C
+    meanwhile waits until every process is stopped)."""
+    with interrupts_deferred():
+        _stop_all(procs, timeout_s)
+
+
+def _stop_all(procs: Sequence[NodeProcess], timeout_s: float) -> None:
     for p in procs:
         if p.alive():
             try:
