@@ -104,6 +104,9 @@ FILES = {
     "nan.json": '{"schema": "uavjam.plan/1", "slots": {"x_m": [NaN], "y_m": [1], '
                 '"source_power_w": [1], "jam_power_w": [0]}}',
     "scenario_guard.json": "{good}:scenario.guard_alice_m=1000",
+    "unknown_key.yaml": "bogus_m: 1\n",
+    "cand_2d.yaml": "eve_candidates_m: [[1, 2]]\n",
+    "alice_z.yaml": "alice_m: [0, 0, 5]\n",
     "a_file": "not a folder\n",
 }
 
@@ -232,6 +235,27 @@ BAD = [
      "scenario.guard_alice_m: the guard discs"),
     ("evaluate-dir", ["evaluate", _p("a_dir")], "cannot read"),
     ("evaluate-missing", ["evaluate", _p("nope.json")], "file not found"),
+    # -- other plan and sweep arguments (these held already; kept so they stay held)
+    ("plan-eve-nan", ["plan", "--objective", "hover", "--eve", "nan,1", "--out", "o.json"],
+     "--eve: expected two finite numbers"),
+    ("plan-eve-four", ["plan", "--eve", "1,2,3,4", "--out", "o.json"], "--eve"),
+    ("plan-known-without-eve", ["plan", "--objective", "known", "--out", "o.json"],
+     "needs an Eve position"),
+    ("plan-flight-time-negative", ["plan", "--flight-time", "-1", "--out", "o.json"],
+     "--flight-time: must be a positive number"),
+    ("plan-flight-time-huge", ["plan", "--flight-time", "1e12", "--out", "o.json"],
+     "gives 2000000000000 slots; at most 1000000 fit"),
+    ("scenario-unknown-key", ["plan", "--scenario", _p("unknown_key.yaml"), "--out", "o.json"],
+     "bogus_m: unknown key"),
+    ("scenario-candidate-2d", ["plan", "--scenario", _p("cand_2d.yaml"), "--out", "o.json"],
+     "eve_candidates_m[0]: must be a list of 3 numbers"),
+    ("scenario-alice-in-the-air", ["plan", "--scenario", _p("alice_z.yaml"), "--out", "o.json"],
+     "alice_m: ground nodes must have z = 0"),
+    ("sweep-workers-0", [*SWEEP, "--workers", "0"], "--workers: must be >= 1"),
+    ("sweep-scheduler-bogus", ["sweep", "small", "--scheduler", "bogus"], "--scheduler"),
+    ("figures-no-results", ["figures", "--no-run", "--config", "small", "--out", _p("figs"),
+                            "--sweep-out", _p("none")], "no sweep results"),
+    ("evaluate-dev-null", ["evaluate", "/dev/null"], "not valid JSON"),
     # -- demo (refused before any ROS process starts)
     ("demo-domain-0", ["demo", "--domain-id", "0", "--out", _p("d")], "--domain-id: must be in 1..232"),
     ("demo-domain-233", ["demo", "--domain-id", "233", "--out", _p("d")], "must be in 1..232"),
