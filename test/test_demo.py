@@ -133,10 +133,15 @@ def test_demo_runs_table1_and_its_summary_matches_the_plan(ros_env, tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_ctrl_c_stops_every_process_the_demo_started(ros_env, tmp_path):
+@pytest.mark.parametrize("more_ctrl_c", [0, 3], ids=["once", "again-during-clean-up"])
+def test_ctrl_c_stops_every_process_the_demo_started(ros_env, ros_domain_id, tmp_path,
+                                                     more_ctrl_c):
+    """Ctrl-C, and Ctrl-C again while the demo stops its nodes (issue 9: that exited -2 or
+    -6): exit 130, every process stopped. --domain-id from the test range (ids > 101 too)."""
     out = tmp_path / "demo"
     p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "demo", "--objective",
-                          "straight", "--time-scale", "2", "--out", str(out)], env=ros_env,
+                          "straight", "--time-scale", "2", "--out", str(out),
+                          "--domain-id", str(ros_domain_id)], env=ros_env,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                          start_new_session=True)
     try:
@@ -148,12 +153,17 @@ def test_ctrl_c_stops_every_process_the_demo_started(ros_env, tmp_path):
             seen += line
         assert len(_demo_processes(out)) == 3, seen
         p.send_signal(signal.SIGINT)  # what Ctrl-C sends to the demo
+        time.sleep(0.3 if more_ctrl_c else 0.0)  # inside the clean-up now
+        for _ in range(more_ctrl_c):
+            p.send_signal(signal.SIGINT)
+            time.sleep(0.1)
         rest, _ = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     assert p.returncode == 130, seen + rest
-    assert "interrupted" in rest
+    assert "interrupted" in rest and "Traceback" not in rest, rest
+    assert f"ROS domain {ros_domain_id}" in seen
     assert _demo_processes(out) == []
 
 

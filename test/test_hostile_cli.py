@@ -2,14 +2,13 @@
 stderr with exit status 2 and no traceback; the legitimate oddities survive.
 
 The cases call `uavjam_ros.cli.main` in-process (fast); a subprocess only where the real
-process matters (how a warning prints, a double Ctrl-C on the demo). Fault tests at the end:
-corrupt stored plans read by `evaluate`, a corrupt sweep cache entry, a double Ctrl-C.
+process matters (how a warning prints). Fault tests: corrupt stored plans read by `evaluate` (in the
+table), a corrupt sweep cache entry (below); the double Ctrl-C on the demo is
+test_demo.py::test_ctrl_c_stops_every_process_the_demo_started[again-during-clean-up].
 """
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -388,51 +387,3 @@ def test_corrupt_cache_entries_are_recomputed_and_reported(files, capsys):
     rc, _, err = run_main(argv, capsys)
     assert rc == 0 and "is not valid JSON" in err and "1 computed" in err, err
     assert sweep.read_rows(out)[0]["expected_bps_hz"] == true_value
-
-
-def _demo_processes(out: Path) -> list[int]:
-    mark = f"UAVJAM_DEMO_OUT={out}".encode()
-    pids = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            if mark in (d / "environ").read_bytes().split(b"\0"):
-                if (d / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
-                    pids.append(int(d.name))
-        except OSError:
-            continue
-    return pids
-
-
-@pytest.mark.ros
-@pytest.mark.slow
-def test_double_ctrl_c_during_the_demo_clean_up_exits_130(ros_env, ros_domain_id, tmp_path):
-    """Ctrl-C, then Ctrl-C again (and again) while the demo stops its nodes: exit 130, every
-    process stopped. The domain comes from the test range, so ids above 101 are used too."""
-    out = tmp_path / "demo"
-    p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "demo", "--objective",
-                          "straight", "--time-scale", "2", "--out", str(out),
-                          "--domain-id", str(ros_domain_id)], env=ros_env,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                         start_new_session=True)
-    try:
-        seen = ""
-        deadline = time.monotonic() + 300
-        while "t [s]" not in seen and time.monotonic() < deadline:  # flying
-            line = p.stdout.readline()
-            assert line, f"demo ended early:\n{seen}"
-            seen += line
-        assert f"ROS domain {ros_domain_id}" in seen
-        p.send_signal(signal.SIGINT)
-        time.sleep(0.3)  # inside the clean-up now
-        for _ in range(3):
-            p.send_signal(signal.SIGINT)
-            time.sleep(0.1)
-        rest, _ = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-    assert p.returncode == 130, seen + rest
-    assert "Traceback" not in rest, rest
-    assert _demo_processes(out) == []
