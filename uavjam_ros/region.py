@@ -67,8 +67,11 @@ class RegionGeometry:
         _, _, a, b, _ = self.bounding_box()
         return math.ceil(2 * a / spacing_m) * math.ceil(2 * b / spacing_m)
 
-    def region_share(self, n: int = 256) -> float:
+    def region_share(self, n: int = 160) -> float:
         """Share of the ellipse left in E by the guard discs (an n x n lattice over its box)."""
+        return _region_share_cached(self, int(n))
+
+    def _region_share(self, n: int) -> float:
         c, u, a, b, _ = self.bounding_box()
         v = np.array([-u[1], u[0]])
         t = (np.arange(n) + 0.5) / n * 2 - 1
@@ -111,6 +114,11 @@ def _spacing_used(geo: RegionGeometry, spacing_m: float) -> float:
         s /= 1.25
     raise ValueError(f"Eve's region holds fewer than {MIN_EVAL_POINTS} grid points even at "
                      f"{s:.3g} m spacing (is it empty?)")
+
+
+@lru_cache(maxsize=256)
+def _region_share_cached(geo: RegionGeometry, n: int) -> float:
+    return geo._region_share(n)
 
 
 @lru_cache(maxsize=16)

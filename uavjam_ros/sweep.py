@@ -12,7 +12,9 @@ method, Eve's position, whether exact ergodic metrics are wanted, the solver's v
 config, and a digest of the library's source): `OUT/points/<key>.json` is its cached result
 and `OUT/plans/<key>.plan.json` its plan. A point file is written atomically after its plan,
 so an interrupted sweep loses at most the points in flight, and a rerun computes only the
-points whose key has no valid result. Points with the same key in two groups run once.
+points whose key has no valid result. A point file carries a SHA-256 `digest` over its
+content (and the plan file's): an entry edited or damaged is computed again, and said so on
+stderr. Points with the same key in two groups run once.
 
 The rows (`OUT/rows.csv`, `OUT/rows.json`) are in grid order and hold no wall times (those
 go to `OUT/timings.csv`), and floats are written with `repr` (shortest round trip), so a
