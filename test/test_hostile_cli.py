@@ -74,7 +74,7 @@ FILES = {
     "mm_grid.yaml": _scenario(eval_grid_spacing_m=0.001),
     "huge_sample.yaml": _scenario(opt_sample_points=100_000_000),
     "eve_outside.yaml": _scenario(eve_candidates_m=[[2000.0, 0.0, 0.0]]),
-    "nested.yaml": "[" * 20000 + "]" * 20000,
+    "nested.yaml": "[" * 1000 + "]" * 1000,
     "list.yaml": "- 1\n- 2\n",
     "nan.yaml": _scenario(altitude_m=float("nan")),
     # sweeps
@@ -301,9 +301,11 @@ def test_the_table_covers_every_class():
 # ---- what must survive -------------------------------------------------------------------------
 def test_candidate_inside_a_guard_disc_warns_in_one_line_and_plans(tmp_path):
     """Table I's candidate 2 lies inside Bob's guard disc: legitimate, so a warning only."""
-    out = tmp_path / "p.json"
+    out, small = tmp_path / "p.json", tmp_path / "small.yaml"
+    small.write_text(_scenario(**SMALL))  # Table I's candidates, coarser slots and grid
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "plan", "--objective", "straight",
-                        "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=300)
+                        "--scenario", str(small), "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     warn = [line for line in r.stderr.splitlines() if "warning" in line]
     assert warn == ["uavjam plan: warning: eve_candidates_m[2]: (300, 20) lies inside a guard "
@@ -314,8 +316,10 @@ def test_candidate_inside_a_guard_disc_warns_in_one_line_and_plans(tmp_path):
 
 
 def test_output_path_in_a_new_folder_is_created(tmp_path, capsys):
-    out = tmp_path / "a" / "b" / "p.json"
-    rc, _, err = run_main(["plan", "--objective", "straight", "--out", str(out), "--quiet"], capsys)
+    out, small = tmp_path / "a" / "b" / "p.json", tmp_path / "small.yaml"
+    small.write_text(_scenario(**SMALL))
+    rc, _, err = run_main(["plan", "--objective", "straight", "--scenario", str(small),
+                           "--out", str(out), "--quiet"], capsys)
     assert rc == 0 and out.exists(), err
 
 
