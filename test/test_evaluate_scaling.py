@@ -61,3 +61,16 @@ def test_exact_rates_grouped_match_ungrouped():
     assert m["expected_bps_hz"] == pytest.approx(s_all.mean(), rel=1e-12)
     assert m["worst_bps_hz"] == pytest.approx(s_all.min(), rel=1e-12, abs=1e-15)
     assert m["bob_rate_mean_bps_hz"] == pytest.approx(rb_all, rel=1e-12)
+
+
+def test_distinct_states_against_numpy_unique():
+    """Repeats both consecutive (hover) and scattered, against np.unique over the rows."""
+    rng = np.random.default_rng(7)
+    n = 5000
+    q = rng.integers(0, 6, (n, 2)).astype(float)
+    q[1000:3000] = [2.5, 1.5]  # a hover
+    pa, pu = rng.integers(0, 3, n) * 0.5, rng.integers(0, 2, n) * 0.01
+    uq, upa, upu, count = metrics.distinct_states(q, pa, pu)
+    want, want_count = np.unique(np.column_stack([q, pa, pu]), axis=0, return_counts=True)
+    assert np.array_equal(np.column_stack([uq, upa, upu]), want)
+    assert np.array_equal(count, want_count)

@@ -120,7 +120,14 @@ def distinct_states(q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray
     a hovering UAV repeats its state, and the N x M sums need each state only once."""
     x = np.column_stack([np.asarray(q_xy, float).reshape(-1, 2), np.asarray(p_a, float),
                          np.asarray(p_u, float)])
-    u, counts = np.unique(x, axis=0, return_counts=True)
+    # Runs of equal consecutive slots first (O(N): a hover is one run), then a lexsort of
+    # the runs; np.unique(axis=0) sorts byte strings, 5x slower at 1e6 rows.
+    starts = np.flatnonzero(np.r_[True, np.any(x[1:] != x[:-1], axis=1)])
+    runs, run_len = x[starts], np.diff(np.r_[starts, len(x)])
+    order = np.lexsort(runs.T[::-1])
+    runs, run_len = runs[order], run_len[order]
+    first = np.flatnonzero(np.r_[True, np.any(runs[1:] != runs[:-1], axis=1)])
+    u, counts = runs[first], np.add.reduceat(run_len, first)
     return u[:, :2], u[:, 2], u[:, 3], counts.astype(float)
 
 
