@@ -11,10 +11,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-import warnings
 
 from .errors import INPUT_ERRORS
-from .scenario import ScenarioWarning
 
 #: (name, module) of every subcommand; modules are imported lazily so `uavjam evaluate` does
 #: not pay for cvxpy or pymavlink.
@@ -35,12 +33,6 @@ class _Parser(argparse.ArgumentParser):
         message = " ".join(message.split())
         sys.stderr.write(f"{self.prog}: {message} (see {self.prog} --help)\n")
         raise SystemExit(2)
-
-
-def _print_warnings(command: str, caught: list) -> None:
-    """Warnings (e.g. ScenarioWarning) once each, one line, not a source excerpt."""
-    for text in dict.fromkeys(" ".join(str(w.message).split()) for w in caught):
-        sys.stderr.write(f"uavjam {command}: warning: {text}\n")
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
@@ -72,12 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"uavjam: a command is needed: one of {names} (see uavjam --help)\n")
         return 2
     try:
-        # Warnings are shown after a run that worked; a failed one prints its error alone.
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", ScenarioWarning)
-            rc = int(args.func(args) or 0)
-        _print_warnings(args.command, caught)
-        return rc
+        return int(args.func(args) or 0)
     except INPUT_ERRORS as e:
         sys.stderr.write(f"uavjam {args.command}: {e}\n")
         return 2

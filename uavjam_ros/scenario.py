@@ -25,10 +25,6 @@ class ScenarioError(ValueError):
     """A scenario input breaks a rule; the message is one line naming the key."""
 
 
-class ScenarioWarning(UserWarning):
-    """A legitimate but unusual input (e.g. an Eve candidate inside a guard disc)."""
-
-
 #: Sizes beyond these cannot fit in memory (or in any time a user would wait): refused up
 #: front, before anything of that size is allocated.
 MAX_SLOTS = 1_000_000
@@ -255,8 +251,6 @@ def _validate_sizes(sc: Scenario) -> None:
 
 def _validate_region(sc: Scenario) -> None:
     """Eve's region must be a real area, and every candidate must lie in the ellipse."""
-    import warnings
-
     from .region import MIN_REGION_SHARE, RegionGeometry
 
     geo = RegionGeometry.of(sc)
@@ -275,10 +269,16 @@ def _validate_region(sc: Scenario) -> None:
             raise ScenarioError(
                 f"eve_candidates_m[{i}]: must lie inside the coverage ellipse (|p - w_a| + "
                 f"|p - w_b| <= 2a = {2 * sc.ellipse_a_m:g} m), got {s:.6g} m")
-        if not geo.contains(p):
-            warnings.warn(f"eve_candidates_m[{i}]: ({p[0]:g}, {p[1]:g}) lies inside a guard disc, "
-                          "outside Eve's region (allowed: it is still evaluated)",
-                          ScenarioWarning, stacklevel=2)
+
+
+def scenario_warnings(sc: Scenario) -> list[str]:
+    """Legitimate but unusual inputs, one line each (the CLI prints them after a run)."""
+    from .region import RegionGeometry
+
+    geo = RegionGeometry.of(sc)
+    return [f"eve_candidates_m[{i}]: ({e[0]:g}, {e[1]:g}) lies inside a guard disc, outside "
+            "Eve's region (allowed: it is still evaluated)"
+            for i, e in enumerate(sc.eve_candidates_m) if not geo.contains(np.array(e[:2]))]
 
 
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None

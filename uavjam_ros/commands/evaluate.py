@@ -48,9 +48,11 @@ def format_table(plan, m: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..metrics import evaluate_plan
     from ..planfile import read_plan
+    from .plan import warn_about_scenario
 
     plan = read_plan(args.plan)
     m = evaluate_plan(plan, exact=not args.no_exact)
+    warn_about_scenario("evaluate", plan.scenario)
     if args.json:
         json.dump(m, sys.stdout, indent=1)
         sys.stdout.write("\n")

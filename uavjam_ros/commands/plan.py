@@ -23,6 +23,14 @@ def parse_xy(text: str, what: str = "--eve") -> tuple[float, float]:
     return vals[0], vals[1]
 
 
+def warn_about_scenario(command: str, sc) -> None:
+    """One line on stderr per legitimate oddity of the scenario (`scenario_warnings`)."""
+    from ..scenario import scenario_warnings
+
+    for w in scenario_warnings(sc):
+        sys.stderr.write(f"uavjam {command}: warning: {w}\n")
+
+
 def register(p: argparse.ArgumentParser) -> None:
     from ..solver import BASELINES, OBJECTIVES
 
@@ -57,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     plan = make_plan(args.scenario, args.objective, eve, args.flight_time, args.init, progress)
     with writing(args.out, "--out"):
         write_plan(args.out, plan)
+    warn_about_scenario("plan", plan.scenario)
     m = plan.metrics
     sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
                      f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f} bps/Hz "
