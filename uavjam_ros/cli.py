@@ -40,8 +40,8 @@ class _Parser(argparse.ArgumentParser):
         self._negative_number_matcher = NEGATIVE_VALUES
 
     def error(self, message: str) -> None:  # one line, exit 2, like every other bad input
-        self.print_usage(sys.stderr)
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        message = " ".join(message.split())
+        sys.stderr.write(f"{self.prog}: {message} (see {self.prog} --help)\n")
         raise SystemExit(2)
 
 
@@ -65,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
+        names = ", ".join(n for n, _, _ in SUBCOMMANDS)
+        sys.stderr.write(f"uavjam: a command is needed: one of {names} (see uavjam --help)\n")
         return 2
     try:
         return int(args.func(args) or 0)

@@ -7,6 +7,7 @@ import sys
 import time
 
 from ..errors import UsageError
+from ..outpath import check_output_file, writing
 from ..scenario import DEFAULT_SCENARIO_PATH
 
 
@@ -20,6 +21,14 @@ def parse_xy(text: str, what: str = "--eve") -> tuple[float, float]:
     if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals):
         raise UsageError(f"{what}: expected two finite numbers X,Y, got {text!r}")
     return vals[0], vals[1]
+
+
+def warn_about_scenario(command: str, sc) -> None:
+    """One line on stderr per legitimate oddity of the scenario (`scenario_warnings`)."""
+    from ..scenario import scenario_warnings
+
+    for w in scenario_warnings(sc):
+        sys.stderr.write(f"uavjam {command}: warning: {w}\n")
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -47,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     objectives.check(args.objective, eve, eve_key="--eve")
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
         raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
+    check_output_file(args.out, "--out")  # before the solve, so a bad path costs nothing
     t0 = time.perf_counter()
 
     def progress(info) -> None:
@@ -61,7 +71,9 @@ def run(args: argparse.Namespace) -> int:
     if not out.feasible:
         sys.stderr.write(f"uavjam plan: {out.message}; nothing written\n")
         return 1
-    write_plan(args.out, plan)
+    with writing(args.out, "--out"):
+        write_plan(args.out, plan)
+    warn_about_scenario("plan", plan.scenario)
     m = plan.metrics
     sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
                      f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f} bps/Hz "
