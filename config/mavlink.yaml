@@ -32,3 +32,14 @@ mavlink_bridge:
     relay_position: false
     heartbeat_timeout_s: 5.0
     diagnostics_period_s: 1.0
+
+# Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
+# yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.
+uavjam_mission:
+  ros__parameters:
+    # dbm: pwm_min_us = off (0 W); pwm_floor_us..pwm_max_us run linearly in dBm from
+    # (full scale - power_floor_db) to full scale. linear: 0 W..full scale linear in watts.
+    power_encoding: dbm
+    pwm_floor_us: 0              # <= 0: pwm_min_us + 10 % of the span (1100 us)
+    power_floor_db: 60.0         # dB below full scale; plan powers below it are flown as off
+    power_step_db: 0.25          # new servo item when the power moves by more (error <= 0.5 dB)

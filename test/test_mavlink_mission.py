@@ -92,8 +92,10 @@ def test_table1_mission_layout_ardupilot():
     assert speeds[0] == pytest.approx(3.0)            # transit at V
     assert speeds[1] == pytest.approx(600.0 / 300.0)  # |qf - q0| / T
     servos = [(i.param1, i.param2) for i in it if i.command == mm.MAV_CMD_DO_SET_SERVO]
-    # off for the transit, peak, 0 W, half the average (0.005 W of 0.04 W full scale), off
-    assert servos == [(9, 1000), (9, 2000), (9, 1000), (9, 1125), (9, 1000)]
+    # off for the transit, peak, 0 W, half the average (0.005 W of 0.04 W full scale), off;
+    # dbm encoding: 1100 us = 60 dB below full scale, 2000 us = full scale
+    half_avg = round(1100 + 900 * (1 + math.log10(0.005 / 0.04) / 6))
+    assert servos == [(9, 1000), (9, 2000), (9, 1000), (9, half_avg), (9, 1000)]
     assert m.worst_deviation_m < 1e-6
     assert m.report()["tolerance_m"] == 1.0
 
@@ -184,14 +186,14 @@ def test_power_mapping_and_step():
     sc = plan.scenario
     ramp = np.linspace(0, sc.uav_power_avg_w, sc.n_slots)
     plan.jam_power_w = ramp
-    fine = build_mission(plan, MissionOptions(power_step_w=0.0005, tolerance_m=1.0))
-    coarse = build_mission(plan, MissionOptions(power_step_w=0.004))
+    fine = build_mission(plan, MissionOptions(power_step_w=0.0005, tolerance_m=1.0, power_encoding="linear"))
+    coarse = build_mission(plan, MissionOptions(power_step_w=0.004, power_encoding="linear"))
     assert len(fine.servo_events) > len(coarse.servo_events) >= 2
     for m, step in ((fine, 0.0005), (coarse, 0.004)):
         # the PWM rounds to 1 us = full_scale/1000
         assert m.max_power_error_w <= step + sc.uav_power_peak_w / 1000
     m = build_mission(plan, MissionOptions(servo_channel=11, pwm_min_us=1100, pwm_max_us=1900,
-                                           power_full_scale_w=0.01))
+                                           power_full_scale_w=0.01, power_encoding="linear"))
     ev = m.servo_events[-1]
     assert ev["pwm_us"] == round(1100 + 800 * min(ev["power_w"] / 0.01, 1.0))
     assert all(i.param1 == 11 for i in m.items if i.command == mm.MAV_CMD_DO_SET_SERVO)

@@ -344,3 +344,39 @@ def test_url_parsing():
     for bad in ("udp:1.2.3.4", "udpout:127.0.0.1", "udpout::14550", "udpout:127.0.0.1:0", "x"):
         with pytest.raises(protocol.LinkError):
             protocol.parse_url(bad)
+
+
+def test_cli_tcp_peer_that_accepts_then_closes_is_one_line(tmp_path):
+    """Issue 9 item 9: pymavlink printed "EOF on TCP socket" ~780,000 times before failing."""
+    import threading
+
+    pf = tmp_path / "p.json"
+    write_plan(pf, table1_plan())
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    port = srv.getsockname()[1]
+    accepted = []
+
+    def serve() -> None:
+        while True:
+            try:
+                c, _ = srv.accept()
+            except OSError:
+                return
+            accepted.append(c)
+            c.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        t0 = time.monotonic()
+        r = run_cli("upload", str(pf), "--url", f"tcp:127.0.0.1:{port}", timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        srv.close()
+    assert accepted, "the CLI never connected"
+    assert r.returncode == 1, (r.returncode, r.stderr[-500:])
+    assert r.stdout == "" and "EOF on TCP socket" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("uavjam upload: ") and "closed" in lines[0], lines[:3]
+    assert took < 30

@@ -22,6 +22,7 @@ SUBCOMMANDS: list[tuple[str, str, str]] = [
     ("bench", "uavjam_ros.commands.bench", "benchmark the planner against a naive reference"),
     ("export", "uavjam_ros.commands.export", "export a plan as mission files"),
     ("upload", "uavjam_ros.commands.upload", "upload a plan to an autopilot and verify it"),
+    ("fly", "uavjam_ros.commands.fly", "fly a plan on an ArduPilot autopilot (SITL) and score it"),
     ("sweep", "uavjam_ros.commands.sweep", "run a grid of scenarios and objectives"),
     ("figures", "uavjam_ros.commands.figures", "draw the paper's figures from sweep results"),
     ("demo", "uavjam_ros.commands.demo", "plan, fly, monitor and export the Table I mission"),

@@ -17,6 +17,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "the .power.json sidecar is always written")
     parser.add_argument("--out", default=".", metavar="DIR", help="folder for the files (default .)")
     parser.add_argument("--stem", help="file name without extension (default: the plan's)")
+    parser.add_argument("--no-score", dest="score", action="store_false",
+                        help="skip scoring the mission as flown (its secrecy next to the plan's)")
     parser.set_defaults(func=run)
 
 
@@ -33,10 +35,33 @@ def run(args: argparse.Namespace) -> int:
         paths = files.export(plan, mission, args.out, formats, stem)
     except files.ExportError as e:
         raise UsageError(str(e)) from None
+    score = mission_score(plan, mission) if args.score else None
     if args.json:
-        print(json.dumps({"files": [str(p) for p in paths], **mission.report()}))
+        print(json.dumps({"files": [str(p) for p in paths], **mission.report(),
+                          **({"secrecy": score} if score else {})}))
     else:
         for p in paths:
             print(f"wrote {p}")
         print(describe(mission))
+        if score:
+            pl, fl = score["plan"], score["as_flown"]
+            print(f"secrecy [bit/s/Hz]  plan: expected {pl['expected_bps_hz']:.4f} worst "
+                  f"{pl['worst_bps_hz']:.4f}   mission as flown: expected {fl['expected_bps_hz']:.4f} "
+                  f"worst {fl['worst_bps_hz']:.4f}")
+            for c_p, c_f in zip(pl["at_candidates"], fl["at_candidates"]):
+                e = c_p["eve_m"]
+                print(f"  at Eve ({e[0]:g}, {e[1]:g}): plan {c_p['secrecy_bps_hz']:.4f}  "
+                      f"as flown {c_f['secrecy_bps_hz']:.4f}")
     return 0
+
+
+def mission_score(plan, mission) -> dict:
+    """The plan's secrecy and the mission's as flown (merged path, quantized powers), both by
+    metrics.evaluate_plan on the evaluation grid."""
+    from ..metrics import evaluate_plan
+
+    keys = ("expected_bps_hz", "worst_bps_hz", "at_candidates")
+    pl = evaluate_plan(plan, exact=False)
+    fl = evaluate_plan(mission.as_flown(plan), exact=False)
+    return {"plan": {k: pl[k] for k in keys}, "as_flown": {k: fl[k] for k in keys},
+            "evaluation_set": pl["evaluation_set"]}

@@ -35,12 +35,20 @@ def add_mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--power-full-scale-w", type=float, help="power at pwm-max (default: peak UAV power)")
     p.add_argument("--power-step-w", type=float, help="emit a servo item when the power changes by "
                                                       "more than this (default 5%% of full scale)")
+    p.add_argument("--power-encoding", choices=("dbm", "linear"),
+                   help="jammer power -> PWM: dbm (default; linear in dBm above a floor, plus 'off') "
+                        "or linear in watts (docs/MAVLINK.md)")
+    p.add_argument("--pwm-floor-us", type=int, help="dbm: PWM of the floor power (default pwm-min + 10%% of the span)")
+    p.add_argument("--power-floor-db", type=float, help="dbm: floor below full scale, dB (default 60)")
+    p.add_argument("--power-step-db", type=float, help="dbm: emit a servo item when the power moves "
+                                                       "more than this, dB (default 0.25)")
     p.add_argument("--max-items", type=int, help="refuse missions longer than this (default 700)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
 _KEYS = ("autopilot", "end_action", "tolerance_m", "servo_channel", "pwm_min_us", "pwm_max_us",
-         "power_full_scale_w", "power_step_w", "max_items")
+         "power_full_scale_w", "power_step_w", "max_items", "power_encoding", "pwm_floor_us",
+         "power_floor_db", "power_step_db")
 
 
 def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -50,6 +58,7 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if args.config:
             conf = settings.load_config(args.config)
             values.update({k: v for k, v in conf.items() if k in settings.DEFAULTS})
+            values.update(settings.load_encoding_config(args.config))
         for k in _KEYS:
             v = getattr(args, k, None)
             if v is not None:

@@ -132,7 +132,9 @@ def sidecar_document(plan: Plan, mission: Mission) -> dict[str, Any]:
         "home": {"lat_deg": o.home.lat_deg, "lon_deg": o.home.lon_deg, "alt_m": o.home.alt_m},
         "slot_s": float(plan.slot_s),
         "servo": {"channel": o.servo_channel, "pwm_min_us": o.pwm_min_us, "pwm_max_us": o.pwm_max_us,
-                  "power_full_scale_w": mission.power_full_scale_w, "power_step_w": float(step)},
+                  "power_full_scale_w": mission.power_full_scale_w, "power_step_w": float(step),
+                  "power_encoding": o.power_encoding, "pwm_floor_us": o.floor_pwm_us,
+                  "power_floor_db": o.power_floor_db, "power_step_db": o.power_step_db},
         "slots": {
             "t_s": plan.t_s.tolist(),
             "x_m": plan.q_xy_m[:, 0].tolist(),

@@ -20,6 +20,7 @@ model (instant speed changes, no overshoot) and reported.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -127,10 +128,22 @@ class MissionItem:
                 for f in fields(self)}
 
 
+POWER_ENCODINGS = ("dbm", "linear")
+#: The commanded power must stay this close to the plan over the slots where it jams (issue 10).
+MAX_POWER_ERROR_DB = 0.5
+
+
 @dataclass(frozen=True)
 class MissionOptions:
-    """How a plan becomes a mission. Power maps linearly to PWM: 0 W -> pwm_min_us,
-    `power_full_scale_w` (default: the scenario's peak UAV power) -> pwm_max_us."""
+    """How a plan becomes a mission. Jammer power -> PWM (docs/MAVLINK.md):
+
+    - `dbm` (default): 0 W, and any power below the floor (`power_floor_db` below full scale),
+      is "off" = pwm_min_us; from the floor to `power_full_scale_w` (default: the scenario's
+      peak UAV power) the PWM runs linearly in dBm from pwm_floor_us to pwm_max_us. A new
+      DO_SET_SERVO is emitted when the power moves more than `power_step_db` from the level
+      in force, or switches between off and on.
+    - `linear`: 0 W -> pwm_min_us, full scale -> pwm_max_us, step `power_step_w`.
+    """
 
     autopilot: str = "ardupilot"
     home: Home = geo.CMAC
@@ -150,6 +163,12 @@ class MissionOptions:
     #: Missions longer than this are refused (ArduPilot boards with 15 KiB of mission storage
     #: hold ~700 items); raise the tolerance to merge more.
     max_items: int = 700
+    power_encoding: str = "dbm"
+    #: dbm: PWM of the floor power; None: pwm_min_us + a tenth of the PWM span.
+    pwm_floor_us: int | None = None
+    #: dbm: the floor lies this many dB below full scale (60 dB: 0.067 dB per microsecond).
+    power_floor_db: float = 60.0
+    power_step_db: float = 0.25
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
@@ -176,6 +195,22 @@ class MissionOptions:
                                     f"got {self.pwm_min_us}, {self.pwm_max_us}")
         if self.max_items < 8:
             raise MissionBuildError(f"max_items: must be >= 8, got {self.max_items}")
+        if self.power_encoding not in POWER_ENCODINGS:
+            raise MissionBuildError(f"power_encoding: must be one of {', '.join(POWER_ENCODINGS)}, "
+                                    f"got {self.power_encoding!r}")
+        _positive("power_floor_db", self.power_floor_db)
+        _positive("power_step_db", self.power_step_db, allow_zero=True)
+        if self.pwm_floor_us is not None:
+            v = self.pwm_floor_us
+            if isinstance(v, bool) or not isinstance(v, int) or not self.pwm_min_us < v < self.pwm_max_us:
+                raise MissionBuildError("pwm_floor_us: must be a whole number strictly between "
+                                        f"pwm_min_us and pwm_max_us, got {v!r}")
+
+    @property
+    def floor_pwm_us(self) -> int:
+        if self.pwm_floor_us is not None:
+            return self.pwm_floor_us
+        return self.pwm_min_us + max(1, (self.pwm_max_us - self.pwm_min_us) // 10)
 
     def replace(self, **changes: Any) -> "MissionOptions":
         return replace(self, **changes)
@@ -209,10 +244,27 @@ class Mission:
     #: Per slot: the PWM in force and the power it stands for.
     pwm_per_slot_us: list[int] = field(default_factory=list)
     power_per_slot_w: list[float] = field(default_factory=list)
+    power_code: "PowerCode | None" = None
+    #: dbm: worst |commanded - planned| in dB over the slots where the plan jams.
+    max_power_error_db: float = math.nan
+    #: The ideal kinematic flight of the mission: piecewise linear through these (time, xy).
+    knots_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    knots_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def flown_xy_m(self, t_s: np.ndarray) -> np.ndarray:
+        """Where the ideal mission flight is at t_s (slot clock: t = 0 at q0)."""
+        return np.column_stack([np.interp(t_s, self.knots_t_s, self.knots_xy_m[:, 0]),
+                                np.interp(t_s, self.knots_t_s, self.knots_xy_m[:, 1])])
 
     @property
     def home(self) -> Home:
         return self.options.home
+
+    def as_flown(self, plan: Plan) -> Plan:
+        """The plan as the mission would fly it: the merged path at the slot times and the
+        quantized powers (Alice's schedule is the plan's: she is on the ground)."""
+        return replace(plan, q_xy_m=self.flown_xy_m(plan.t_s),
+                       jam_power_w=np.asarray(self.power_per_slot_w, float), metrics={})
 
     def items_with_home(self) -> list[MissionItem]:
         """Items as QGC WPL files want them: home at index 0 for every autopilot."""
@@ -233,6 +285,9 @@ class Mission:
             "worst_deviation_m": self.worst_deviation_m,
             "worst_deviation_slot": self.worst_deviation_slot,
             "max_power_error_w": self.max_power_error_w,
+            "power_encoding": self.options.power_encoding,
+            "max_power_error_db": (None if math.isnan(self.max_power_error_db)
+                                   else self.max_power_error_db),
             "end_action": self.options.end_action,
         }
 
@@ -256,14 +311,52 @@ def plan_id_of(plan: Plan) -> str:
     return h.hexdigest()[:12]
 
 
+@dataclass(frozen=True)
+class PowerCode:
+    """Jammer power <-> servo PWM, as the mission and `uavjam fly` command and decode it."""
+
+    encoding: str
+    pwm_off_us: int
+    pwm_floor_us: int
+    pwm_max_us: int
+    full_scale_w: float
+    floor_w: float
+
+    @classmethod
+    def of(cls, opts: MissionOptions, full_scale_w: float) -> "PowerCode":
+        floor = full_scale_w * 10.0 ** (-opts.power_floor_db / 10.0) if opts.power_encoding == "dbm" else 0.0
+        lo = opts.floor_pwm_us if opts.power_encoding == "dbm" else opts.pwm_min_us
+        return cls(opts.power_encoding, opts.pwm_min_us, lo, opts.pwm_max_us, float(full_scale_w), floor)
+
+    def to_pwm(self, power_w: np.ndarray | float) -> np.ndarray:
+        """Whole microseconds; powers above full scale clip to pwm_max_us."""
+        p = np.asarray(power_w, float)
+        span = self.pwm_max_us - self.pwm_floor_us
+        if self.encoding == "linear":
+            frac = np.clip(p / self.full_scale_w, 0.0, 1.0)
+            return np.rint(self.pwm_off_us + frac * span).astype(int)
+        on = p >= self.floor_w
+        frac = np.log10(np.maximum(p, self.floor_w) / self.floor_w) / np.log10(self.full_scale_w / self.floor_w)
+        pwm = np.rint(self.pwm_floor_us + np.clip(frac, 0.0, 1.0) * span).astype(int)
+        return np.where(on, pwm, self.pwm_off_us)
+
+    def to_power_w(self, pwm_us: np.ndarray | float) -> np.ndarray:
+        """The power a PWM stands for (dbm: below the floor PWM, 0 W)."""
+        u = np.asarray(pwm_us, float)
+        span = self.pwm_max_us - self.pwm_floor_us
+        if self.encoding == "linear":
+            return np.clip((u - self.pwm_off_us) / span, 0.0, None) * self.full_scale_w
+        frac = np.clip((u - self.pwm_floor_us) / span, 0.0, 1.0)
+        p = self.floor_w * (self.full_scale_w / self.floor_w) ** frac
+        return np.where(u >= self.pwm_floor_us - 0.5, p, 0.0)
+
+
 def power_to_pwm(power_w: np.ndarray | float, opts: MissionOptions, full_scale_w: float) -> np.ndarray:
-    """Linear map, clipped to [pwm_min_us, pwm_max_us], rounded to whole microseconds."""
-    frac = np.clip(np.asarray(power_w, float) / full_scale_w, 0.0, 1.0)
-    return np.rint(opts.pwm_min_us + frac * (opts.pwm_max_us - opts.pwm_min_us)).astype(int)
+    return PowerCode.of(opts, full_scale_w).to_pwm(power_w)
 
 
 def pwm_to_power(pwm_us: np.ndarray | int, opts: MissionOptions, full_scale_w: float) -> np.ndarray:
-    return (np.asarray(pwm_us, float) - opts.pwm_min_us) / (opts.pwm_max_us - opts.pwm_min_us) * full_scale_w
+    return PowerCode.of(opts, full_scale_w).to_power_w(pwm_us)
 
 
 def power_levels(jam_power_w: np.ndarray, step_w: float) -> tuple[np.ndarray, list[int]]:
@@ -272,12 +365,41 @@ def power_levels(jam_power_w: np.ndarray, step_w: float) -> tuple[np.ndarray, li
     level = np.empty_like(p)
     changes = [0]
     cur = p[0]
-    for n, v in enumerate(p):
+    for n, v in enumerate(p.tolist()):
         if n > 0 and abs(v - cur) > step_w:
             cur = v
             changes.append(n)
         level[n] = cur
     return level, changes
+
+
+def power_levels_db(jam_power_w: np.ndarray, floor_w: float, step_db: float) -> tuple[np.ndarray, list[int]]:
+    """Hold the power until P_u moves more than `step_db` away in dB, or crosses the floor
+    (below it the jammer is off): level per slot (0 when off), change slots."""
+    p = np.asarray(jam_power_w, float)
+    on = p >= floor_w
+    db = 10.0 * np.log10(np.maximum(p, floor_w))
+    level = np.empty_like(p)
+    changes = [0]
+    cur_on, cur_db, cur_w = bool(on[0]), float(db[0]), float(p[0]) if on[0] else 0.0
+    for n, (o, d, w) in enumerate(zip(on.tolist(), db.tolist(), p.tolist())):
+        if n > 0 and (o != cur_on or (o and abs(d - cur_db) > step_db)):
+            cur_on, cur_db, cur_w = o, d, (w if o else 0.0)
+            changes.append(n)
+        level[n] = cur_w
+    return level, changes
+
+
+def power_error_db(commanded_w: np.ndarray, planned_w: np.ndarray, floor_w: float) -> float:
+    """Worst |10 log10(commanded / planned)| over the slots where the plan jams (P_u >= floor);
+    inf when such a slot is commanded off."""
+    c, p = np.asarray(commanded_w, float), np.asarray(planned_w, float)
+    jam = p >= max(floor_w, np.finfo(float).tiny)
+    if not np.any(jam):
+        return 0.0
+    if np.any(c[jam] <= 0):
+        return math.inf
+    return float(np.max(np.abs(10.0 * np.log10(c[jam] / p[jam]))))
 
 
 def _track(start_xy: np.ndarray, end_xy: np.ndarray, t_start_s: float, v_mps: float,
@@ -291,20 +413,37 @@ def _track(start_xy: np.ndarray, end_xy: np.ndarray, t_start_s: float, v_mps: fl
     return start_xy + frac[:, None] * (end_xy - start_xy)
 
 
+def _merge_ok(q: np.ndarray, start_xy: np.ndarray, t_start_s: float, slot_s: float, i: int,
+              cand: int, tol_m: float) -> bool:
+    """Does flying start -> q[cand] at the constant speed that arrives at t_cand pass within
+    tol_m of every q[k], k in i..cand, at its t_k?"""
+    t = slot_s * np.arange(i + 1, cand + 2)
+    frac = (t - t_start_s) / max(t[-1] - t_start_s, 1e-9)
+    ideal = start_xy + np.clip(frac, 0.0, 1.0)[:, None] * (q[cand] - start_xy)
+    return bool(np.max(np.linalg.norm(q[i:cand + 1] - ideal, axis=1)) <= tol_m)
+
+
 def _merge_end(q: np.ndarray, start_xy: np.ndarray, t_start_s: float, slot_s: float, i: int,
                last: int, tol_m: float) -> int:
-    """Largest j in [i, last] such that flying start -> q[j] at the constant speed that
-    arrives at t_j passes within tol_m of every q[k] at its t_k (greedy: stops at the first
-    failure)."""
-    j = i
-    for cand in range(i + 1, last + 1):
-        t = slot_s * np.arange(i + 1, cand + 2)
-        frac = (t - t_start_s) / max(t[-1] - t_start_s, 1e-9)
-        ideal = start_xy + np.clip(frac, 0.0, 1.0)[:, None] * (q[cand] - start_xy)
-        if np.max(np.linalg.norm(q[i:cand + 1] - ideal, axis=1)) > tol_m:
-            break
-        j = cand
-    return j
+    """A j in [i, last] such that flying start -> q[j] stays within tol_m of every q[k]
+    (see _merge_ok): galloping then bisection, O(L log L) for a merged run of L slots (a
+    slot-by-slot scan is O(L^2): minutes for a straight 1e6-slot plan)."""
+    good, step, bad = i, 1, -1
+    while bad < 0:
+        cand = min(good + step, last)
+        if cand == good:
+            return good
+        if _merge_ok(q, start_xy, t_start_s, slot_s, i, cand, tol_m):
+            good, step = cand, step * 2
+        else:
+            bad = cand
+    while bad - good > 1:
+        mid = (good + bad) // 2
+        if _merge_ok(q, start_xy, t_start_s, slot_s, i, mid, tol_m):
+            good = mid
+        else:
+            bad = mid
+    return good
 
 
 def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Mission:
@@ -319,20 +458,40 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
     n_slots, slot_s, alt_m = len(q), float(plan.slot_s), float(sc.altitude_m)
     full_w = float(opts.power_full_scale_w or sc.uav_power_peak_w)
     step_w = 0.05 * full_w if opts.power_step_w is None else float(opts.power_step_w)
+    code = PowerCode.of(opts, full_w)
+    if opts.power_encoding == "dbm" and float(np.max(pu)) > full_w * (1 + 1e-9):
+        raise MissionBuildError(
+            f"mission cannot express the plan: it jams at {float(np.max(pu)):.4g} W, above the "
+            f"power_full_scale_w of {full_w:.4g} W (pwm_max_us)")
     px4 = opts.autopilot == "px4"
     yaw = math.nan if px4 else 0.0  # PX4: NaN keeps the current yaw mode; ArduPilot: 0 = default
     home = opts.home
     q0 = np.asarray(sc.q0_m, float)
 
-    level_w, changes = power_levels(pu, step_w)
-    pwm_slot = power_to_pwm(level_w, opts, full_w)
-    power_slot = pwm_to_power(pwm_slot, opts, full_w)
+    if opts.power_encoding == "dbm":
+        level_w, changes = power_levels_db(pu, code.floor_w, opts.power_step_db)
+    else:
+        level_w, changes = power_levels(pu, step_w)
+    pwm_slot = code.to_pwm(level_w)
+    power_slot = code.to_power_w(pwm_slot)
     change_set = set(changes)
+    err_db = power_error_db(power_slot, pu, code.floor_w) if opts.power_encoding == "dbm" else math.nan
+    if err_db > MAX_POWER_ERROR_DB:
+        raise MissionBuildError(
+            f"mission cannot express the plan: the commanded jamming power is {err_db:.3g} dB "
+            f"off the plan (limit {MAX_POWER_ERROR_DB:g} dB); lower power_step_db (now "
+            f"{opts.power_step_db:g}) or power_floor_db (now {opts.power_floor_db:g}), or widen "
+            "the PWM span")
 
     items: list[MissionItem] = []
 
     def add(frame: int, command: int, params: tuple[float, float, float, float] = (0, 0, 0, 0),
             xy: tuple[int, int] = (0, 0), z: float = 0.0) -> int:
+        if len(items) >= opts.max_items:  # stop early: a huge plan must not build for minutes
+            raise MissionBuildError(
+                f"mission: more than max_items = {opts.max_items} items; raise tolerance_m (now "
+                f"{opts.tolerance_m:g} m) or power_step_{'db' if opts.power_encoding == 'dbm' else 'w'} "
+                f"(now {opts.power_step_db if opts.power_encoding == 'dbm' else step_w:g})")
         items.append(MissionItem.make(len(items), frame, command, params, xy[0], xy[1], z))
         return len(items) - 1
 
@@ -355,7 +514,7 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
         items.append(home_item(home))
     home_e7 = tuple(int(v) for v in geo.deg_to_e7([home.lat_deg, home.lon_deg]))
     add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, yaw), home_e7, alt_m)
-    pwm_off = int(power_to_pwm(0.0, opts, full_w))
+    pwm_off = int(code.to_pwm(0.0))
     servo(pwm_off)
     v_cur = f32(sc.max_speed_mps)
     speed(v_cur)
@@ -368,7 +527,8 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
     t_sim, pos = 0.0, q0
     i = 0
     while i < n_slots:
-        nxt = next((c for c in changes if c > i), n_slots)
+        k = bisect.bisect_right(changes, i)
+        nxt = changes[k] if k < len(changes) else n_slots
         j = _merge_end(q, pos, t_sim, slot_s, i, nxt - 1, opts.tolerance_m)
         if i in change_set:
             seq = servo(int(pwm_slot[i]))
@@ -417,11 +577,6 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
     else:
         add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_LOITER_UNLIM, (0, 0, 0, yaw), qf_e7, alt_m)
 
-    if len(items) > opts.max_items:
-        raise MissionBuildError(
-            f"mission: {len(items)} items exceed max_items = {opts.max_items}; "
-            f"raise tolerance_m (now {opts.tolerance_m:g} m) or power_step_w (now {step_w:g} W)")
-
     dev = deviation_per_slot(np.array(knots_t), np.array(knots_xy), q, slot_s)
     worst = int(np.argmax(dev))
     return Mission(
@@ -430,7 +585,8 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
         worst_deviation_m=float(dev[worst]), worst_deviation_slot=worst,
         max_power_error_w=float(np.max(np.abs(power_slot - pu))),
         power_full_scale_w=full_w, pwm_per_slot_us=[int(v) for v in pwm_slot],
-        power_per_slot_w=[float(v) for v in power_slot])
+        power_per_slot_w=[float(v) for v in power_slot], power_code=code,
+        max_power_error_db=err_db, knots_t_s=np.array(knots_t), knots_xy_m=np.array(knots_xy))
 
 
 def deviation_per_slot(knots_t_s: np.ndarray, knots_xy_m: np.ndarray, q_xy_m: np.ndarray,

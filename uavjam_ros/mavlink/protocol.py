@@ -171,9 +171,24 @@ class Link:
             socket.setdefaulttimeout(old)
         if scheme == "tcp":
             self.conn.port.settimeout(0)
+            self.conn.recv = self._tcp_recv  # type: ignore[method-assign]
         if signing is not None:
             self.conn.setup_signing(signing.key, sign_outgoing=True, link_id=signing.link_id,
                                     allow_unsigned_callback=self._refuse_unsigned)
+
+    def _tcp_recv(self, n: int | None = None) -> bytes:
+        """pymavlink's TCP read prints "EOF on TCP socket" and returns b'' for ever once the
+        peer has closed (hundreds of thousands of lines before a timeout); end it with one
+        ConnectionError instead."""
+        if n is None:
+            n = self.conn.mav.bytes_needed()
+        try:
+            data = self.conn.port.recv(n)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        if not data:
+            raise ConnectionError("the peer closed the connection")
+        return data
 
     def _refuse_unsigned(self, _mav: Any, _msg_id: int) -> bool:
         self.rejected_unsigned += 1

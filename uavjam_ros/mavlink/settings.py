@@ -26,18 +26,29 @@ DEFAULTS: dict[str, Any] = {
     "max_items": 700,
 }
 
+#: Power-encoding keys (issue 10), optional everywhere: the bridge node's parameter list is
+#: DEFAULTS, and a caller that does not pass these gets the defaults. pwm_floor_us <= 0: a
+#: tenth of the PWM span above pwm_min_us.
+ENCODING_DEFAULTS: dict[str, Any] = {
+    "power_encoding": "dbm",
+    "pwm_floor_us": 0,
+    "power_floor_db": 60.0,
+    "power_step_db": 0.25,
+}
+
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "config" / "mavlink.yaml"
 
 
 def mission_options(values: Mapping[str, Any]) -> MissionOptions:
     """MissionOptions from flat keys (missing keys take DEFAULTS). Raises HomeError or
     MissionBuildError with a one-line message."""
-    unknown = sorted(set(values) - set(DEFAULTS))
+    known = {**DEFAULTS, **ENCODING_DEFAULTS}
+    unknown = sorted(set(values) - set(known))
     if unknown:
-        raise MissionBuildError(f"{unknown[0]}: unknown mission setting (known: {', '.join(DEFAULTS)})")
-    v = {**DEFAULTS, **{k: x for k, x in values.items() if x is not None}}
+        raise MissionBuildError(f"{unknown[0]}: unknown mission setting (known: {', '.join(known)})")
+    v = {**known, **{k: x for k, x in values.items() if x is not None}}
     for k in ("home_lat_deg", "home_lon_deg", "home_alt_m", "tolerance_m", "power_full_scale_w",
-              "power_step_w"):
+              "power_step_w", "power_floor_db", "power_step_db"):
         x = v[k]
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
             err = HomeError if k.startswith("home_") else MissionBuildError
@@ -50,7 +61,9 @@ def mission_options(values: Mapping[str, Any]) -> MissionOptions:
         end_action=str(v["end_action"]), servo_channel=_whole("servo_channel", v["servo_channel"]),
         pwm_min_us=_whole("pwm_min_us", v["pwm_min_us"]), pwm_max_us=_whole("pwm_max_us", v["pwm_max_us"]),
         power_full_scale_w=full if full > 0 else None, power_step_w=step if step >= 0 else None,
-        max_items=_whole("max_items", v["max_items"]))
+        max_items=_whole("max_items", v["max_items"]), power_encoding=str(v["power_encoding"]),
+        pwm_floor_us=floor_us if (floor_us := _whole("pwm_floor_us", v["pwm_floor_us"])) > 0 else None,
+        power_floor_db=float(v["power_floor_db"]), power_step_db=float(v["power_step_db"]))
 
 
 def _whole(name: str, x: Any) -> int:
@@ -74,4 +87,23 @@ def load_config(path: str | Path, node_name: str = "mavlink_bridge") -> dict[str
     params = node.get("ros__parameters") if isinstance(node, dict) else None
     if not isinstance(params, dict):
         raise MissionBuildError(f"config: {p} has no {node_name}.ros__parameters mapping")
+    return dict(params)
+
+
+def load_encoding_config(path: str | Path) -> dict[str, Any]:
+    """The `uavjam_mission` block of a parameter file (encoding keys); {} when absent."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return {}  # load_config has already reported an unreadable file
+    node = data.get("uavjam_mission") if isinstance(data, dict) else None
+    params = node.get("ros__parameters") if isinstance(node, dict) else None
+    if not isinstance(params, dict):
+        return {}
+    unknown = sorted(set(params) - set(ENCODING_DEFAULTS))
+    if unknown:
+        raise MissionBuildError(f"config: {path}: uavjam_mission: unknown key {unknown[0]!r} "
+                                f"(known: {', '.join(ENCODING_DEFAULTS)})")
     return dict(params)

@@ -1,0 +1,89 @@
+"""`uavjam fly PLAN --connect URL --mode offboard|mission --out DIR`: fly a plan on an
+ArduPilot autopilot (no ROS) and write flight.csv, flight.json and flight.png.
+
+Exit status: 0 the flight finished; 1 it failed (no autopilot, arming refused, link lost),
+with everything flown so far kept; 2 bad input, including a plan the mission cannot
+express; 130 Ctrl-C (after commanding the end action)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..errors import UsageError
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    from ..mavlink.cliargs import add_mission_args
+
+    add_mission_args(parser)
+    parser.add_argument("--connect", required=True, metavar="URL",
+                        help="the autopilot: tcp:HOST:PORT (SITL: tcp:127.0.0.1:5760), udpin:, udpout:")
+    parser.add_argument("--mode", choices=("offboard", "mission"), default="offboard",
+                        help="offboard: GUIDED setpoints slot by slot (default); mission: upload, AUTO")
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder for flight.csv/json/png")
+    parser.add_argument("--connect-timeout-s", type=float, default=10.0,
+                        help="wait this long for the autopilot's heartbeat (default 10 s)")
+    parser.add_argument("--ready-timeout-s", type=float, default=120.0,
+                        help="wait this long for the autopilot to accept arming (default 120 s)")
+    parser.add_argument("--link-timeout-s", type=float, default=5.0,
+                        help="mid-flight: no telemetry for this long is a lost link (default 5 s)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..mavlink import protocol
+    from ..mavlink.cliargs import load_mission
+    from ..mavlink.flight import FlightError, FlightOptions, fly
+
+    try:
+        protocol.parse_url(args.connect)
+    except protocol.LinkError as e:
+        raise UsageError(str(e).replace("url:", "connect:", 1)) from None
+    for name in ("connect_timeout_s", "ready_timeout_s", "link_timeout_s"):
+        v = getattr(args, name)
+        if not v > 0 or v == float("inf"):
+            raise UsageError(f"{name.replace('_', '-')}: must be a positive number of seconds, got {v!r}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"out: {out} exists and is not a folder")
+    plan, mission = load_mission(args)
+    end = mission.options.end_action
+    if end == "loiter":
+        raise UsageError("end: fly ends with rtl or land, got loiter")
+    try:
+        opts = FlightOptions(mode=args.mode, end_action=end, connect_timeout_s=args.connect_timeout_s,
+                             ready_timeout_s=args.ready_timeout_s, link_timeout_s=args.link_timeout_s)
+    except FlightError as e:
+        raise UsageError(str(e)) from None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"out: cannot create {out}: {e.strerror or e}") from None
+    res = fly(plan, mission, args.connect, out, opts)
+    r = res.report
+    if r is not None:
+        pl, fl = r["planned"], r["flown"]
+        summary = {"exit_code": res.exit_code, "message": res.message,
+                   "planned_expected_bps_hz": pl["expected_bps_hz"],
+                   "flown_expected_bps_hz": fl["expected_bps_hz"],
+                   "max_horizontal_error_m": r["max_horizontal_error_m"],
+                   "max_lateness_s": r["max_lateness_s"], "out": str(out)}
+        if args.json:
+            print(json.dumps(summary))
+        else:
+            print(f"{res.message}: {r['rows']} rows over {r['flown_s']:.1f} s in {out}/flight.csv")
+            print(f"secrecy [bit/s/Hz] expected over E: planned {pl['expected_bps_hz']:.4f}, "
+                  f"flown {fl['expected_bps_hz']:.4f}; worst: planned {pl['worst_bps_hz']:.4f}, "
+                  f"flown {fl['worst_bps_hz']:.4f}")
+            for p, f in zip(pl["at_candidates"], fl["at_candidates"]):
+                e = p["eve_m"]
+                print(f"  at Eve ({e[0]:g}, {e[1]:g}): planned {p['secrecy_bps_hz']:.4f}, "
+                      f"flown {f['secrecy_bps_hz']:.4f}")
+            print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
+                  f"largest waypoint lateness {r['max_lateness_s']} s")
+    if res.exit_code != 0:
+        sys.stderr.write(f"uavjam fly: {res.message}\n")
+    return res.exit_code

@@ -1,0 +1,134 @@
+"""Start and stop the bundled ArduCopter SITL (../shared/ardupilot-sitl/README.txt).
+
+The bundle is found through UAVJAM_ARDUPILOT_SITL (a folder), else ../shared/ardupilot-sitl
+beside the repository. A missing binary is a SitlNotFound error that says how to point at
+one. SITL exits when the process that started it exits, and it boots only once a client
+connects on its TCP port (5760 + 10 * instance).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .geo import CMAC, Home
+
+ENV_VAR = "UAVJAM_ARDUPILOT_SITL"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class SitlNotFound(RuntimeError):
+    """The SITL bundle is not where we looked; the message says where and how to fix it."""
+
+
+def bundle_dir() -> Path:
+    """The folder holding arducopter and default_params/copter.parm (checked)."""
+    d = Path(os.environ.get(ENV_VAR) or REPO_ROOT.parent / "shared" / "ardupilot-sitl")
+    binary, parm = d / "arducopter", d / "default_params" / "copter.parm"
+    if not binary.is_file() or not os.access(binary, os.X_OK):
+        raise SitlNotFound(f"ArduCopter SITL: no executable {binary}; set {ENV_VAR} to the folder "
+                           "of the ArduCopter SITL bundle (arducopter, default_params/copter.parm)")
+    if not parm.is_file():
+        raise SitlNotFound(f"ArduCopter SITL: no {parm}; set {ENV_VAR} to a complete bundle")
+    return d
+
+
+@dataclass
+class Sitl:
+    """One running arducopter; `stop()` ends it by PID."""
+
+    instance: int = 1
+    speedup: float = 10.0
+    home: Home = CMAC
+    heading_deg: float = 0.0
+    params: dict[str, float] = field(default_factory=dict)
+    workdir: Path | None = None
+    proc: subprocess.Popen | None = None
+
+    @property
+    def port(self) -> int:
+        return 5760 + 10 * self.instance
+
+    @property
+    def url(self) -> str:
+        return f"tcp:127.0.0.1:{self.port}"
+
+    @property
+    def extra_urls(self) -> list[str]:
+        """SERIAL1 and SERIAL2: further MAVLink ports (a second observer)."""
+        return [f"tcp:127.0.0.1:{self.port + 2}", f"tcp:127.0.0.1:{self.port + 3}"]
+
+    def start(self, wait_listen_s: float = 10.0) -> "Sitl":
+        d = bundle_dir()
+        if self.workdir is None:
+            self.workdir = Path(tempfile.mkdtemp(prefix=f"uavjam-sitl-I{self.instance}-"))
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        env = dict(os.environ)
+        shim = d / "tools" / "loopback_bind.so"
+        if shim.is_file():
+            env["LD_PRELOAD"] = str(shim) + (":" + env["LD_PRELOAD"] if env.get("LD_PRELOAD") else "")
+        h = self.home
+        cmd = [str(d / "arducopter"), "--model", "+", "--speedup", f"{self.speedup:g}",
+               "--defaults", str(d / "default_params" / "copter.parm"),
+               "--home", f"{h.lat_deg},{h.lon_deg},{h.alt_m},{self.heading_deg:g}",
+               f"-I{self.instance}", "--wipe"]
+        for k, v in self.params.items():
+            cmd += ["-P", f"{k}={v:g}"]
+        log = open(self.workdir / "sitl.log", "wb")
+        self.proc = subprocess.Popen(cmd, cwd=self.workdir, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        deadline = time.monotonic() + wait_listen_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"ArduCopter SITL exited at start (code {self.proc.returncode}); "
+                                   f"see {self.workdir / 'sitl.log'}")
+            if _listening(self.port):
+                return self
+            time.sleep(0.05)
+        self.stop()
+        raise RuntimeError(f"ArduCopter SITL did not listen on {self.port} within {wait_listen_s:g} s")
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.proc is None or self.proc.poll() is not None:
+            return
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout_s)
+
+    def __enter__(self) -> "Sitl":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _listening(port: int) -> bool:
+    """Is something listening on 127.0.0.1:port? (Checked with /proc, not by connecting:
+    the first client to connect is the one SITL boots for.)"""
+    want = f"0100007F:{port:04X}"
+    for table in ("/proc/net/tcp",):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            break
+        for ln in lines:
+            parts = ln.split()
+            if len(parts) > 3 and parts[3] == "0A" and parts[1] in (want, f"00000000:{port:04X}"):
+                return True
+        return False
+    try:  # no /proc: fall back to a bind test (a listener makes the bind fail)
+        s = socket.socket()
+        s.bind(("127.0.0.1", port))
+        s.close()
+        return False
+    except OSError:
+        return True
