@@ -385,7 +385,8 @@ class Flight:
     def configure(self) -> None:
         """Telemetry rates, the jammer channel, speed/acceleration limits the plan needs."""
         us = int(1e6 / self.opts.telemetry_hz)
-        for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW):
+        for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+                       mavlink.MAVLINK_MSG_ID_MISSION_CURRENT):
             self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, us)
         self.set_param(f"SERVO{self.ch}_FUNCTION", 0)  # DO_SET_SERVO works on 0 or 1 only
         self.set_param(f"SERVO{self.ch}_MIN", min(self.mission.options.pwm_min_us, 1100))
