@@ -245,6 +245,9 @@ class Flight:
         self._last_row_ms = -1
         self.ch = mission.options.servo_channel
         self.echo_statustext = bool(os.environ.get("UAVJAM_FLY_VERBOSE"))
+        self._k_ref: tuple[int, float] | None = None
+        self._rx_wall = time.monotonic()
+        self.speed_ratio: float | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     @property
@@ -283,7 +286,15 @@ class Flight:
         st.last_rx = time.monotonic()
         t = m.get_type()
         if t == "GLOBAL_POSITION_INT":
+            now = time.monotonic()
+            if self._k_ref is None or m.time_boot_ms < self._k_ref[0]:
+                self._k_ref = (int(m.time_boot_ms), now)
+            elif now - self._k_ref[1] >= 1.0:  # autopilot seconds per wall second (speed-up)
+                k = (m.time_boot_ms - self._k_ref[0]) / 1000.0 / (now - self._k_ref[1])
+                self.speed_ratio = k if self.speed_ratio is None else 0.7 * self.speed_ratio + 0.3 * k
+                self._k_ref = (int(m.time_boot_ms), now)
             st.time_boot_ms = int(m.time_boot_ms)
+            self._rx_wall = now
             x, y, _ = geo.geodetic_to_enu(m.lat / 1e7, m.lon / 1e7, self.home.alt_m, self.home)
             st.xy_m = np.array([float(x), float(y)])
             st.z_m = m.relative_alt / 1000.0
@@ -308,6 +319,12 @@ class Flight:
 
     def _clock_s(self) -> float:
         return -1.0 if self.t0_ms is None else (self.st.time_boot_ms - self.t0_ms) / 1000.0
+
+    def _now_s(self) -> float:
+        """The slot clock now: the last position message's time plus the wall time since,
+        scaled by the measured speed-up (a slow reader would otherwise lag the vehicle)."""
+        k = self.speed_ratio or 1.0
+        return self._clock_s() + min(time.monotonic() - self._rx_wall, 0.5) * k
 
     def _q0_seq(self) -> int:
         return self.mission.waypoint_slots[0][0]
@@ -478,10 +495,12 @@ class Flight:
         last_slot, last_ms = -1, -1
         while True:
             m = self._recv(0.5)
-            if m is None or self.st.time_boot_ms == last_ms:
+            while m is not None:  # drain first: a setpoint for a stale message is worse than none
+                m = self._recv(0.0)
+            if self.st.time_boot_ms == last_ms:
                 continue
             last_ms = self.st.time_boot_ms
-            t = self._clock_s()
+            t = self._now_s()
             if t >= T:
                 break
             n = slot_at(plan, t)
