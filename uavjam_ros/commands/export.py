@@ -24,7 +24,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..mavlink import files
-    from ..mavlink.cliargs import describe, load_mission, stem_of
+    from ..mavlink.cliargs import describe, load_mission, secrecy_lines, stem_of
 
     plan, mission = load_mission(args)
     formats = files.FORMATS if args.format == "all" else (args.format,)
@@ -44,24 +44,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {p}")
         print(describe(mission))
         if score:
-            pl, fl = score["plan"], score["as_flown"]
-            print(f"secrecy [bit/s/Hz]  plan: expected {pl['expected_bps_hz']:.4f} worst "
-                  f"{pl['worst_bps_hz']:.4f}   mission as flown: expected {fl['expected_bps_hz']:.4f} "
-                  f"worst {fl['worst_bps_hz']:.4f}")
-            for c_p, c_f in zip(pl["at_candidates"], fl["at_candidates"]):
-                e = c_p["eve_m"]
-                print(f"  at Eve ({e[0]:g}, {e[1]:g}): plan {c_p['secrecy_bps_hz']:.4f}  "
-                      f"as flown {c_f['secrecy_bps_hz']:.4f}")
+            print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan", "mission as flown")))
     return 0
 
 
 def mission_score(plan, mission) -> dict:
     """The plan's secrecy and the mission's as flown (merged path, quantized powers), both by
     metrics.evaluate_plan on the evaluation grid."""
-    from ..metrics import evaluate_plan
+    from ..mavlink.flight import secrecy_figures
 
-    keys = ("expected_bps_hz", "worst_bps_hz", "at_candidates")
-    pl = evaluate_plan(plan, exact=False)
-    fl = evaluate_plan(mission.as_flown(plan), exact=False)
-    return {"plan": {k: pl[k] for k in keys}, "as_flown": {k: fl[k] for k in keys},
-            "evaluation_set": pl["evaluation_set"]}
+    return {"plan": secrecy_figures(plan), "as_flown": secrecy_figures(mission.as_flown(plan))}

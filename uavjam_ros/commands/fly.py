@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..mavlink import protocol
-    from ..mavlink.cliargs import load_mission
+    from ..mavlink.cliargs import load_mission, secrecy_lines
     from ..mavlink.flight import FlightError, FlightOptions, fly
 
     try:
@@ -75,13 +75,7 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(summary))
         else:
             print(f"{res.message}: {r['rows']} rows over {r['flown_s']:.1f} s in {out}/flight.csv")
-            print(f"secrecy [bit/s/Hz] expected over E: planned {pl['expected_bps_hz']:.4f}, "
-                  f"flown {fl['expected_bps_hz']:.4f}; worst: planned {pl['worst_bps_hz']:.4f}, "
-                  f"flown {fl['worst_bps_hz']:.4f}")
-            for p, f in zip(pl["at_candidates"], fl["at_candidates"]):
-                e = p["eve_m"]
-                print(f"  at Eve ({e[0]:g}, {e[1]:g}): planned {p['secrecy_bps_hz']:.4f}, "
-                      f"flown {f['secrecy_bps_hz']:.4f}")
+            print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
             print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
                   f"largest waypoint lateness {r['max_lateness_s']} s")
     if res.exit_code != 0:

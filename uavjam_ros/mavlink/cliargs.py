@@ -96,3 +96,15 @@ def describe(mission: Mission) -> str:
 
 def stem_of(path: str) -> str:
     return Path(path).name.removesuffix(".json") or "mission"
+
+
+def secrecy_lines(a: dict[str, Any], b: dict[str, Any], name_a: str, name_b: str) -> list[str]:
+    """Two secrecy figure sets (expected, worst, at each candidate) side by side."""
+    out = [f"secrecy [bit/s/Hz] expected over E: {name_a} {a['expected_bps_hz']:.4f}, {name_b} "
+           f"{b['expected_bps_hz']:.4f}; worst: {name_a} {a['worst_bps_hz']:.4f}, {name_b} "
+           f"{b['worst_bps_hz']:.4f}"]
+    for ca, cb in zip(a["at_candidates"], b["at_candidates"]):
+        e = ca["eve_m"]
+        out.append(f"  at Eve ({e[0]:g}, {e[1]:g}): {name_a} {ca['secrecy_bps_hz']:.4f}, "
+                   f"{name_b} {cb['secrecy_bps_hz']:.4f}")
+    return out

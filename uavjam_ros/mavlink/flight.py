@@ -115,12 +115,9 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness."""
     from dataclasses import replace
 
-    from ..metrics import evaluate_plan
-
     q, pu = flown_slots(plan, rows)
     flown = replace(plan, q_xy_m=q, jam_power_w=pu, metrics={})
-    keys = ("expected_bps_hz", "worst_bps_hz", "at_candidates")
-    pl, fl = evaluate_plan(plan, exact=False), evaluate_plan(flown, exact=False)
+    pl, fl = secrecy_figures(plan), secrecy_figures(flown)
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
@@ -137,8 +134,8 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
                      "lateness_s": None if t_got is None else t_got - t_plan, "by": how})
     lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
     return {
-        "planned": {k: pl[k] for k in keys},
-        "flown": {k: fl[k] for k in keys},
+        "planned": pl,
+        "flown": fl,
         "ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]),
         "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
                                 for f, p in zip(fl["at_candidates"], pl["at_candidates"])],
@@ -150,6 +147,14 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
         "flown_s": float(rows[-1, 0]) if len(rows) else 0.0,
         "evaluation_set": pl["evaluation_set"],
     }
+
+
+def secrecy_figures(plan: Plan) -> dict[str, Any]:
+    """Expected and worst secrecy over E (evaluation grid) and at each candidate."""
+    from ..metrics import evaluate_plan
+
+    r = evaluate_plan(plan, exact=False)
+    return {k: r[k] for k in ("expected_bps_hz", "worst_bps_hz", "at_candidates", "evaluation_set")}
 
 
 def _ratio(a: float, b: float) -> float | None:
