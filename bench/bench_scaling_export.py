@@ -29,7 +29,7 @@ def scaling_plan(n_slots: int):
     sc = Scenario().replace(slot_s=300.0 / n_slots)
     p = straight(sc)
     k = np.arange(n_slots)
-    p.jam_power_w = np.where(k < n_slots // 4, sc.uav_power_peak_w,
+    p.jam_power_w = np.where(k < n_slots // 8, sc.uav_power_peak_w,
                              np.where(k < n_slots // 2, 0.0, 0.5 * sc.uav_power_avg_w))
     return p
 

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from ..errors import UsageError
+
+
+#: Scoring costs slots x grid points; beyond this many slots it waits for --score (export
+#: itself is O(N log N): bench/bench_scaling_export.py).
+AUTO_SCORE_SLOTS = 20_000
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -17,8 +23,12 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "the .power.json sidecar is always written")
     parser.add_argument("--out", default=".", metavar="DIR", help="folder for the files (default .)")
     parser.add_argument("--stem", help="file name without extension (default: the plan's)")
-    parser.add_argument("--no-score", dest="score", action="store_false",
-                        help="skip scoring the mission as flown (its secrecy next to the plan's)")
+    score = parser.add_mutually_exclusive_group()
+    score.add_argument("--score", dest="score", action="store_true", default=None,
+                       help="score the mission as flown next to the plan (default: when the plan "
+                            f"has at most {AUTO_SCORE_SLOTS:,} slots)")
+    score.add_argument("--no-score", dest="score", action="store_false",
+                       help="skip scoring the mission as flown")
     parser.set_defaults(func=run)
 
 
@@ -35,7 +45,10 @@ def run(args: argparse.Namespace) -> int:
         paths = files.export(plan, mission, args.out, formats, stem)
     except files.ExportError as e:
         raise UsageError(str(e)) from None
-    score = mission_score(plan, mission) if args.score else None
+    want = args.score if args.score is not None else plan.n_slots <= AUTO_SCORE_SLOTS
+    score = mission_score(plan, mission) if want else None
+    if args.score is None and not want:
+        sys.stderr.write(f"uavjam export: {plan.n_slots} slots: not scored as flown (--score to do it)\n")
     if args.json:
         print(json.dumps({"files": [str(p) for p in paths], **mission.report(),
                           **({"secrecy": score} if score else {})}))
