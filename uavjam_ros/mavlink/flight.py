@@ -58,7 +58,7 @@ class FlightOptions:
     mode: str = "offboard"
     end_action: str = "rtl"
     #: Wall-clock limit for the autopilot's first heartbeat.
-    connect_timeout_s: float = 10.0
+    connect_timeout_s: float = 8.0
     #: Wall-clock limit for the autopilot to accept arming (GPS lock, EKF...).
     ready_timeout_s: float = 120.0
     #: No telemetry for this long (wall clock) mid-flight: the link is lost.
@@ -69,7 +69,7 @@ class FlightOptions:
     arrive_m: float = 1.0
     arrive_speed_mps: float = 0.3
     #: Setpoints lead the slot clock by this (autopilot seconds): the controller's lag.
-    lead_s: float = 0.3
+    lead_s: float = 0.1
     #: Mission mode: stop waiting for the last waypoint this long after T (autopilot time).
     overrun_s: float = 60.0
 
@@ -123,13 +123,13 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
     worst = int(np.argmax(err)) if len(err) else -1
     late = []
-    for seq, slot in mission.waypoint_slots:
-        t_plan = 0.0 if slot < 0 else (slot + 1) * plan.slot_s
+    for (seq, slot), t_plan in zip(mission.waypoint_slots, mission.waypoint_arrival_s):
         target = plan.scenario.q0_m if slot < 0 else plan.q_xy_m[slot]
         if reached_s and seq in reached_s:
             t_got, how = reached_s[seq], "MISSION_ITEM_REACHED"
         else:
-            t_got, how = _closest_approach_s(rows, np.asarray(target, float), t_plan), "closest approach"
+            t_got, how = _arrival_s(rows, np.asarray(target, float), t_plan,
+                                    _speed_into(plan, slot)), "closest approach on the first pass"
         late.append({"seq": seq, "slot": slot, "planned_s": t_plan, "reached_s": t_got,
                      "lateness_s": None if t_got is None else t_got - t_plan, "by": how})
     lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
@@ -157,17 +157,34 @@ def secrecy_figures(plan: Plan) -> dict[str, Any]:
     return {k: r[k] for k in ("expected_bps_hz", "worst_bps_hz", "at_candidates", "evaluation_set")}
 
 
+def _speed_into(plan: Plan, slot: int) -> float:
+    """The planned speed of the slot that ends at q[slot]."""
+    if slot < 0:
+        return 0.0
+    prev = plan.scenario.q0_m if slot == 0 else plan.q_xy_m[slot - 1]
+    return float(np.hypot(*(plan.q_xy_m[slot] - prev))) / plan.slot_s
+
+
 def _ratio(a: float, b: float) -> float | None:
     return a / b if b > 0 else None
 
 
-def _closest_approach_s(rows: np.ndarray, xy: np.ndarray, t_plan: float, window_s: float = 30.0
-                        ) -> float | None:
+def _arrival_s(rows: np.ndarray, xy: np.ndarray, t_plan: float, speed_mps: float,
+               window_s: float = 30.0, near_m: float = 2.0) -> float | None:
+    """When the flight reached xy, near t_plan (+- window_s): the closest approach during
+    the first pass through the near_m disc (the time a pass at speed_mps takes to cross it),
+    so that a hover there counts from its start; without a pass, the closest approach."""
     sel = np.abs(rows[:, 0] - t_plan) <= window_s
     if not np.any(sel):
         return None
+    t = rows[sel, 0]
     d = np.hypot(rows[sel, 1] - xy[0], rows[sel, 2] - xy[1])
-    return float(rows[sel, 0][int(np.argmin(d))])
+    near = np.flatnonzero(d <= near_m)
+    if not len(near):
+        return float(t[int(np.argmin(d))])
+    t_in = t[near[0]]
+    w = (t >= t_in) & (t <= t_in + 2 * near_m / max(speed_mps, 0.1))
+    return float(t[w][int(np.argmin(d[w]))])
 
 
 def read_csv(path: str | Path) -> np.ndarray:
@@ -411,6 +428,9 @@ class Flight:
                        mavlink.MAVLINK_MSG_ID_MISSION_CURRENT):
             self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, us)
         self.set_param(f"SERVO{self.ch}_FUNCTION", 0)  # DO_SET_SERVO works on 0 or 1 only
+        # GUIDED stops the vehicle when setpoints pause this long (autopilot seconds; at most
+        # 5): at a 10x speed-up a busy ground station pauses for 0.3 s of wall time easily.
+        self.set_param("GUID_TIMEOUT", 5.0)
         self.set_param(f"SERVO{self.ch}_MIN", min(self.mission.options.pwm_min_us, 1100))
         self.set_param(f"SERVO{self.ch}_MAX", max(self.mission.options.pwm_max_us, 1900))
         v_need, a_need = plan_limits(self.plan)

@@ -247,6 +247,9 @@ class Mission:
     power_code: "PowerCode | None" = None
     #: dbm: worst |commanded - planned| in dB over the slots where the plan jams.
     max_power_error_db: float = math.nan
+    #: Slot-clock time each waypoint of waypoint_slots is reached in the ideal flight
+    #: (before any hold there).
+    waypoint_arrival_s: list[float] = field(default_factory=list)
     #: The ideal kinematic flight of the mission: piecewise linear through these (time, xy).
     knots_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     knots_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -519,6 +522,7 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
     v_cur = f32(sc.max_speed_mps)
     speed(v_cur)
     waypoint_slots = [(waypoint(q0), -1)]
+    arrivals_s = [0.0]
     servo_events: list[dict[str, Any]] = []
 
     # Fly the segments on a simulated clock, so that a rounded hold or an unchanged speed is
@@ -559,6 +563,7 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
             travel = length / v_cur
         waypoint_slots.append((waypoint(q[j], hold), j))
         t_sim += travel
+        arrivals_s.append(t_sim)
         knots_t.append(t_sim)
         knots_xy.append(q[j])
         if hold > 0:
@@ -586,7 +591,7 @@ def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Missio
         max_power_error_w=float(np.max(np.abs(power_slot - pu))),
         power_full_scale_w=full_w, pwm_per_slot_us=[int(v) for v in pwm_slot],
         power_per_slot_w=[float(v) for v in power_slot], power_code=code,
-        max_power_error_db=err_db, knots_t_s=np.array(knots_t), knots_xy_m=np.array(knots_xy))
+        max_power_error_db=err_db, waypoint_arrival_s=arrivals_s, knots_t_s=np.array(knots_t), knots_xy_m=np.array(knots_xy))
 
 
 def deviation_per_slot(knots_t_s: np.ndarray, knots_xy_m: np.ndarray, q_xy_m: np.ndarray,
