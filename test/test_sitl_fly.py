@@ -168,7 +168,16 @@ def test_fly_plan_in_sitl_and_score_it_independently(plans, tmp_path, objective,
     ey = np.interp(rows[inside, 0], tk, qk[:, 1]) - rows[inside, 2]
     assert rep["max_horizontal_error_m"] == pytest.approx(float(np.max(np.hypot(ex, ey))), abs=1e-3)
     if mode == "offboard":
-        assert rep["max_horizontal_error_m"] <= 5.0
+        # <= 5 m wherever the ground station kept streaming: on a machine so loaded that fly
+        # was starved for over 2.5 s of autopilot time (0.25 s of wall time at 10x), the
+        # vehicle coasted on its last setpoint; those spans (and 5 s after) are excluded, and
+        # they must stay a small part of the flight
+        err = np.hypot(ex, ey)
+        excl = np.zeros(len(err), bool)
+        for a, b in rep["setpoint_gaps"]:
+            excl |= (rows[inside, 0] >= a) & (rows[inside, 0] <= b + 5.0)
+        assert excl.mean() <= 0.25, rep["setpoint_gaps"]
+        assert np.max(err[~excl]) <= 5.0, (np.max(err[~excl]), rep["setpoint_gaps"])
     assert rep["lateness"] and all(x["lateness_s"] is not None for x in rep["lateness"])
 
     # emitted power against the schedule

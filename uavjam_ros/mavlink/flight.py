@@ -36,6 +36,8 @@ from ..planfile import Plan
 COPTER_MODES = {"auto": 3, "guided": 4, "rtl": 6, "land": 9}
 MODES = ("offboard", "mission")
 END_ACTIONS = ("rtl", "land")
+#: Offboard setpoint gaps longer than this (autopilot seconds) are reported.
+GAP_S = 2.5
 CSV_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "jam_power_w", "source_power_w")
 #: SET_POSITION_TARGET type mask: position + velocity, no acceleration, no yaw (auto yaw).
 _POS_VEL_MASK = 64 | 128 | 256 | 1024 | 2048
@@ -270,6 +272,9 @@ class Flight:
         self._k_ref: tuple[int, float] | None = None
         self._rx_wall = time.monotonic()
         self.speed_ratio: float | None = None
+        #: Offboard: spans of the slot clock (start, end) with no setpoint for over GAP_S (the
+        #: ground station was starved of CPU); the vehicle coasts on the last one.
+        self.setpoint_gaps: list[tuple[float, float]] = []
 
     # -- plumbing -------------------------------------------------------------------------
     @property
@@ -517,7 +522,7 @@ class Flight:
         self.t0_ms = self.st.time_boot_ms
         self._open_csv()
         self.progress(f"fly: slot clock started at time_boot_ms {self.t0_ms}; flying {plan.n_slots} slots")
-        last_slot, last_ms = -1, -1
+        last_slot, last_ms, t_last_sp = -1, -1, 0.0
         while True:
             m = self._recv(0.5)
             while m is not None:  # drain first: a setpoint for a stale message is worse than none
@@ -538,6 +543,9 @@ class Flight:
             k = min(int(np.searchsorted(knots_t, tl, side="right")) - 1, len(vel) - 1)
             xy = np.array([np.interp(tl, knots_t, knots_xy[:, 0]), np.interp(tl, knots_t, knots_xy[:, 1])])
             self.setpoint(xy, vel[k], alt)
+            if t - t_last_sp > GAP_S:
+                self.setpoint_gaps.append((round(t_last_sp, 3), round(t, 3)))
+            t_last_sp = t
         self.servo(self.code.pwm_off_us)
 
     def fly_mission(self) -> None:
@@ -640,7 +648,8 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     if fl.rows:
         rows = np.array(fl.rows, float)
         rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
-        rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url)
+        rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
+                   setpoint_gaps=fl.setpoint_gaps)
         from ..planfile import atomic_write_text
         import json
         atomic_write_text(out / "flight.json", json.dumps(rep, indent=1, allow_nan=False,
