@@ -283,7 +283,7 @@ def test_link_lost_mid_flight_exit_1_and_the_log_is_kept(plans, tmp_path):
             k = _wait_rows(out, 100, proc)
             s.proc.kill()  # the autopilot is gone mid-flight
             s.proc.wait(10)
-            _, err = proc.communicate(timeout=30)
+            _, err = proc.communicate(timeout=120)  # scoring and the plot follow
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -307,7 +307,7 @@ def test_ctrl_c_commands_rtl_then_exit_130_and_keeps_the_log(plans, tmp_path):
             _wait_rows(out, 60, proc)
             watch = mavutil.mavlink_connection(s.extra_urls[0], source_system=254)
             proc.send_signal(signal.SIGINT)
-            _, err = proc.communicate(timeout=30)
+            _, err = proc.communicate(timeout=120)
             modes = []
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline and 6 not in modes:

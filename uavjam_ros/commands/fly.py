@@ -22,8 +22,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("offboard", "mission"), default="offboard",
                         help="offboard: GUIDED setpoints slot by slot (default); mission: upload, AUTO")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for flight.csv/json/png")
-    parser.add_argument("--connect-timeout-s", type=float, default=8.0,
-                        help="wait this long for the autopilot's heartbeat (default 8 s)")
+    parser.add_argument("--connect-timeout-s", type=float, default=5.0,
+                        help="wait this long for the autopilot's heartbeat (default 5 s)")
     parser.add_argument("--ready-timeout-s", type=float, default=120.0,
                         help="wait this long for the autopilot to accept arming (default 120 s)")
     parser.add_argument("--link-timeout-s", type=float, default=5.0,

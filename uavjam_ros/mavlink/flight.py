@@ -60,7 +60,7 @@ class FlightOptions:
     mode: str = "offboard"
     end_action: str = "rtl"
     #: Wall-clock limit for the autopilot's first heartbeat.
-    connect_timeout_s: float = 8.0
+    connect_timeout_s: float = 5.0
     #: Wall-clock limit for the autopilot to accept arming (GPS lock, EKF...).
     ready_timeout_s: float = 120.0
     #: No telemetry for this long (wall clock) mid-flight: the link is lost.
@@ -235,6 +235,47 @@ def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
 
 
 # ---- the flight ---------------------------------------------------------------------------
+class _CsvWriter:
+    """flight.csv written and flushed by a thread every 0.5 s, so that a disk stalled by
+    others' writes never holds up the setpoint stream; close() writes everything queued."""
+
+    def __init__(self, path: Path):
+        import queue
+        import threading
+
+        self._q: "queue.Queue[list[str] | None]" = queue.Queue()
+        self._f = open(path, "w", newline="")
+        self._w = csv.writer(self._f)
+        self._t = threading.Thread(target=self._run, name="flight.csv", daemon=True)
+        self._t.start()
+
+    def put(self, row: list[str]) -> None:
+        self._q.put(row)
+
+    def _run(self) -> None:
+        import queue
+
+        last = time.monotonic()
+        while True:
+            try:
+                row = self._q.get(timeout=0.5)
+            except queue.Empty:
+                row = []
+            if row is None:
+                break
+            if row:
+                self._w.writerow(row)
+            if time.monotonic() - last >= 0.5:
+                self._f.flush()
+                last = time.monotonic()
+        self._f.flush()
+        self._f.close()
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._t.join()
+
+
 @dataclass
 class _State:
     time_boot_ms: int = -1
@@ -264,8 +305,7 @@ class Flight:
         self.t0_ms: int | None = None
         self.rows: list[tuple[float, ...]] = []
         self.reached_s: dict[int, float] = {}
-        self._csv = None
-        self._writer = None
+        self._writer: _CsvWriter | None = None
         self._last_row_ms = -1
         self.ch = mission.options.servo_channel
         self.echo_statustext = bool(os.environ.get("UAVJAM_FLY_VERBOSE"))
@@ -363,11 +403,10 @@ class Flight:
         t = self._clock_s()
         jam = float(self.code.to_power_w(self.st.pwm_us)) if self.st.pwm_us is not None else math.nan
         pa = float(self.plan.source_power_w[slot_at(self.plan, t)])
-        row = (t, float(self.st.xy_m[0]), float(self.st.xy_m[1]), self.st.z_m, jam, pa)
-        self.rows.append(row)
-        self._writer.writerow([f"{t:.3f}", f"{row[1]:.3f}", f"{row[2]:.3f}", f"{row[3]:.3f}",
-                               f"{jam:.6e}", f"{pa:.6e}"])
-        self._csv.flush()
+        text = [f"{t:.3f}", f"{self.st.xy_m[0]:.3f}", f"{self.st.xy_m[1]:.3f}", f"{self.st.z_m:.3f}",
+                f"{jam:.6e}", f"{pa:.6e}"]
+        self.rows.append(tuple(float(v) for v in text))  # what the file holds, to the digit
+        self._writer.put(text)
 
     def _wait(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -491,15 +530,13 @@ class Flight:
 
     def _open_csv(self) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self._csv = open(self.out_dir / "flight.csv", "w", newline="")
-        self._writer = csv.writer(self._csv)
-        self._writer.writerow(CSV_COLUMNS)
-        self._csv.flush()
+        self._writer = _CsvWriter(self.out_dir / "flight.csv")
+        self._writer.put(list(CSV_COLUMNS))
 
     def close(self) -> None:
-        if self._csv is not None:
-            self._csv.close()
-            self._csv = None
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
 
     def fly_offboard(self) -> None:
         plan, alt = self.plan, float(self.plan.scenario.altitude_m)
