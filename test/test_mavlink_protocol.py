@@ -378,5 +378,6 @@ def test_cli_tcp_peer_that_accepts_then_closes_is_one_line(tmp_path):
     assert r.returncode == 1, (r.returncode, r.stderr[-500:])
     assert r.stdout == "" and "EOF on TCP socket" not in r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("uavjam upload: ") and "closed" in lines[0], lines[:3]
+    # EOF ("closed the connection") or, after our first heartbeat, a reset: one line either way
+    assert len(lines) == 1 and lines[0].startswith("uavjam upload: ") and " lost: " in lines[0], lines[:3]
     assert took < 30

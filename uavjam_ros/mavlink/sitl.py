@@ -105,7 +105,7 @@ class Sitl:
             self.proc.wait(timeout_s)
 
     def __enter__(self) -> "Sitl":
-        return self.start()
+        return self if self.proc is not None else self.start()
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
