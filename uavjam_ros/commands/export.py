@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from ..errors import UsageError
+
+
+#: Scoring costs slots x grid points; beyond this many slots it waits for --score (export
+#: itself is O(N log N): bench/bench_scaling_export.py).
+AUTO_SCORE_SLOTS = 20_000
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -17,12 +23,18 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "the .power.json sidecar is always written")
     parser.add_argument("--out", default=".", metavar="DIR", help="folder for the files (default .)")
     parser.add_argument("--stem", help="file name without extension (default: the plan's)")
+    score = parser.add_mutually_exclusive_group()
+    score.add_argument("--score", dest="score", action="store_true", default=None,
+                       help="score the mission as flown next to the plan (default: when the plan "
+                            f"has at most {AUTO_SCORE_SLOTS:,} slots)")
+    score.add_argument("--no-score", dest="score", action="store_false",
+                       help="skip scoring the mission as flown")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..mavlink import files
-    from ..mavlink.cliargs import describe, load_mission, stem_of
+    from ..mavlink.cliargs import describe, load_mission, secrecy_lines, stem_of
 
     plan, mission = load_mission(args)
     formats = files.FORMATS if args.format == "all" else (args.format,)
@@ -33,10 +45,25 @@ def run(args: argparse.Namespace) -> int:
         paths = files.export(plan, mission, args.out, formats, stem)
     except files.ExportError as e:
         raise UsageError(str(e)) from None
+    want = args.score if args.score is not None else plan.n_slots <= AUTO_SCORE_SLOTS
+    score = mission_score(plan, mission) if want else None
+    if args.score is None and not want:
+        sys.stderr.write(f"uavjam export: {plan.n_slots} slots: not scored as flown (--score to do it)\n")
     if args.json:
-        print(json.dumps({"files": [str(p) for p in paths], **mission.report()}))
+        print(json.dumps({"files": [str(p) for p in paths], **mission.report(),
+                          **({"secrecy": score} if score else {})}))
     else:
         for p in paths:
             print(f"wrote {p}")
         print(describe(mission))
+        if score:
+            print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan", "mission as flown")))
     return 0
+
+
+def mission_score(plan, mission) -> dict:
+    """The plan's secrecy and the mission's as flown (merged path, quantized powers), both by
+    metrics.evaluate_plan on the evaluation grid."""
+    from ..mavlink.flight import secrecy_figures
+
+    return {"plan": secrecy_figures(plan), "as_flown": secrecy_figures(mission.as_flown(plan))}

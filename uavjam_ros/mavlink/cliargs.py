@@ -29,12 +29,20 @@ def add_mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--power-full-scale-w", type=float, help="power at pwm-max (default: peak UAV power)")
     p.add_argument("--power-step-w", type=float, help="emit a servo item when the power changes by "
                                                       "more than this (default 5%% of full scale)")
+    p.add_argument("--power-encoding", choices=("dbm", "linear"),
+                   help="jammer power -> PWM: dbm (default; linear in dBm above a floor, plus 'off') "
+                        "or linear in watts (docs/MAVLINK.md)")
+    p.add_argument("--pwm-floor-us", type=int, help="dbm: PWM of the floor power (default pwm-min + 10%% of the span)")
+    p.add_argument("--power-floor-db", type=float, help="dbm: floor below full scale, dB (default 60)")
+    p.add_argument("--power-step-db", type=float, help="dbm: emit a servo item when the power moves "
+                                                       "more than this, dB (default 0.25)")
     p.add_argument("--max-items", type=int, help="refuse missions longer than this (default 700)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
 _KEYS = ("autopilot", "end_action", "tolerance_m", "servo_channel", "pwm_min_us", "pwm_max_us",
-         "power_full_scale_w", "power_step_w", "max_items")
+         "power_full_scale_w", "power_step_w", "max_items", "power_encoding", "pwm_floor_us",
+         "power_floor_db", "power_step_db")
 
 
 def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -44,6 +52,7 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if args.config:
             conf = settings.load_config(args.config)
             values.update({k: v for k, v in conf.items() if k in settings.DEFAULTS})
+            values.update(settings.load_encoding_config(args.config))
         for k in _KEYS:
             v = getattr(args, k, None)
             if v is not None:
@@ -81,3 +90,15 @@ def describe(mission: Mission) -> str:
 
 def stem_of(path: str) -> str:
     return Path(path).name.removesuffix(".json") or "mission"
+
+
+def secrecy_lines(a: dict[str, Any], b: dict[str, Any], name_a: str, name_b: str) -> list[str]:
+    """Two secrecy figure sets (expected, worst, at each candidate) side by side."""
+    out = [f"secrecy [bit/s/Hz] expected over E: {name_a} {a['expected_bps_hz']:.4f}, {name_b} "
+           f"{b['expected_bps_hz']:.4f}; worst: {name_a} {a['worst_bps_hz']:.4f}, {name_b} "
+           f"{b['worst_bps_hz']:.4f}"]
+    for ca, cb in zip(a["at_candidates"], b["at_candidates"]):
+        e = ca["eve_m"]
+        out.append(f"  at Eve ({e[0]:g}, {e[1]:g}): {name_a} {ca['secrecy_bps_hz']:.4f}, "
+                   f"{name_b} {cb['secrecy_bps_hz']:.4f}")
+    return out
