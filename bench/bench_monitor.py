@@ -28,7 +28,8 @@ import numpy as np  # noqa: E402
 
 from uavjam_ros import baselines  # noqa: E402
 from uavjam_ros.nodes import convert  # noqa: E402
-from uavjam_ros.nodes.monitor_node import MonitorCore, StateSample  # noqa: E402
+from uavjam_ros.nodes.convert import StateSample  # noqa: E402
+from uavjam_ros.nodes.monitor_core import MonitorCore  # noqa: E402
 from uavjam_ros.region import RegionGeometry  # noqa: E402
 from uavjam_ros.scenario import Scenario  # noqa: E402
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from uavjam_ros.nodes.convert import Diag, diagnostic_name
 from uavjam_ros.planfile import check_constraints, read_plan, require_feasible
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -26,6 +27,8 @@ NODES_YAML = REPO / "config" / "nodes.yaml"
 SHORT = {"uav_start_m": [0.0, 100.0], "uav_end_m": [300.0, 100.0], "slot_s": 1.0,
          "flight_time_s": 120.0}
 WAIT = 90.0
+PLANNER_DIAG = diagnostic_name("planner", Diag.PLANNER_TASK)
+MONITOR_DIAG = diagnostic_name("monitor", Diag.MONITOR_TASK)
 
 
 @pytest.fixture
@@ -179,7 +182,7 @@ def test_flight_follows_plan_and_monitor_matches_evaluate(graph):
     assert grid.info.width * grid.info.height == len(grid.data) and grid.header.frame_id == "map"
     vals = np.array(grid.data)
     assert vals.min() == -1 and 0 <= vals.max() <= 100
-    assert diag_of(p, "uavjam: planner") and diag_of(p, "uavjam: monitor")
+    assert diag_of(p, PLANNER_DIAG) and diag_of(p, MONITOR_DIAG)
 
 
 def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
@@ -217,7 +220,7 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     r = p.trigger("/planner/replan")
     assert not r.success and "violates constraints" in r.message
     p.wait_for(lambda: any(lvl == 1 and "last solve failed" in msg
-                           for lvl, msg, _ in diag_of(p, "uavjam: planner")), WAIT,
+                           for lvl, msg, _ in diag_of(p, PLANNER_DIAG)), WAIT,
                "the failure in diagnostics")
     assert all(m.plan_id in (first.plan_id, second.plan_id) for m in p.got(convert.PLAN_TOPIC))
     assert read_plan(graph.dir / "store" / "plan.json").extra["plan_id"] == second.plan_id
@@ -311,7 +314,7 @@ def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
     assert not res[0].successful
     # ... diagnostics say it is solving, with the solver's progress
     p.wait_for(lambda: any("progress_iteration" in kv and kv["solving"].startswith("solving")
-                           for _, _, kv in diag_of(p, "uavjam: planner")), WAIT, "progress")
+                           for _, _, kv in diag_of(p, PLANNER_DIAG)), WAIT, "progress")
     wait_log(planner, "accepted plan", timeout_s=600)
     assert "iteration" in planner.log_text()
     from uavjam_ros.nodes import convert

@@ -9,12 +9,12 @@ import pytest
 
 from uavjam_ros import baselines, metrics
 from uavjam_ros.nodes import convert
-from uavjam_ros.nodes.convert import FlightPlan
-from uavjam_ros.nodes.monitor_node import HeatGrid, MonitorCore, StateSample, build_markers
+from uavjam_ros.nodes.convert import FlightPlan, MessageError, StateSample
+from uavjam_ros.nodes.monitor_core import MonitorCore
 from uavjam_ros.nodes.params import ParamSpec, check_value
-from uavjam_ros.nodes.planner_node import (PlannerCore, SolveFailed, SolveRequest,
-                                           UavObservation, planner_specs)
-from uavjam_ros.nodes.sim_uav_node import SimCore
+from uavjam_ros.nodes.planner_core import PlannerCore, SolveFailed, SolveRequest, planner_specs
+from uavjam_ros.nodes.sim_core import SimCore
+from uavjam_ros.nodes.viz import HeatGrid, build_markers
 from uavjam_ros.planfile import check_constraints, read_plan
 from uavjam_ros.scenario import Scenario
 
@@ -24,6 +24,12 @@ SHORT = dict(uav_start_m=[0.0, 100.0], uav_end_m=[300.0, 100.0], slot_s=1.0,
 
 def short_scenario(**kw) -> Scenario:
     return Scenario().replace(**{**SHORT, **kw})
+
+
+def UavObservation(slot, t_s, xy_m, plan_id, finished, holding, wall_s, stamp_s=None):
+    """What the planner node makes of a UavState (powers do not matter to the planner)."""
+    return StateSample(slot, t_s, np.array([*xy_m, 100.0]), 0.0, 0.0, plan_id, finished,
+                       holding, wall_s=wall_s, stamp_s=stamp_s)
 
 
 def values_for(sc: Scenario, **kw) -> dict:
@@ -120,7 +126,7 @@ def test_continuation_request_starts_where_the_uav_will_be(core):
                             start_xy_m=plan.q_xy_m[35], end_xy_m=plan.scenario.qf_m)
     assert rep.ok, rep
     # too close to the end
-    core.observe(UavObservation(plan.n_slots - 3, 0.0, plan.q_xy_m[-3], pid, False, False, 0.0))
+    core.observe(UavObservation(plan.n_slots - 3, plan.n_slots - 2.0, plan.q_xy_m[-3], pid, False, False, 0.0))
     with pytest.raises(SolveFailed, match="too close to the end"):
         core.continuation(values_for(core.base), lead_slots=1)
     core.observe(UavObservation(5, 0.0, plan.q_xy_m[5], pid, True, True, 0.0))
@@ -263,7 +269,7 @@ def test_sim_pose_stream_as_published_never_exceeds_v_in_integer_stamps():
     def hold_tick() -> None:  # SimUavNode._hold_tick
         if not sim.flying:
             w = now_s()
-            stream.append((stamp(w), sim.holding_state()["xyz_m"].copy()))
+            stream.append((stamp(w), sim.holding_state(w).xyz_m.copy()))
 
     for _ in range(3):
         now_ns += int(rng.integers(400_000_000, 600_000_000))
@@ -322,14 +328,45 @@ def test_monitor_flight_average_equals_evaluate_plan():
     assert last.avg_secrecy_worst_bps_hz == pytest.approx(ref["worst_bps_hz"], abs=1e-9)
     cand = [c["secrecy_bps_hz"] for c in ref["at_candidates"]]
     assert np.allclose(last.avg_secrecy_at_candidates_bps_hz, cand, atol=1e-9)
-    # a per-slot figure against an independent computation
-    n = 7
-    ev = metrics.SecrecyEvaluator(sc)
-    rb = ev.bob_rate(plan.q_xy_m[n:n + 1], plan.source_power_w[n:n + 1], plan.jam_power_w[n:n + 1])[0]
-    assert recs[n].bob_rate_bps_hz == pytest.approx(rb, rel=1e-12)
-    # a new flight starts the averages again
-    again = mon.on_state(states_of(plan, "A2")[0]) if "A2" in mon.plans else None
-    assert again is None
+    # per-slot Bob rate and flight-average secrecy at the candidates, against MODEL.md 3
+    # written out slot by slot here (no SecrecyEvaluator)
+    g0 = 10 ** (sc.beta0_db / 10)
+    a, b = np.array(sc.alice_m[:2]), np.array(sc.bob_m[:2])
+    d_ab = float(np.hypot(*(b - a)))
+    s_cand = np.zeros(len(sc.eve_candidates_m))
+    for n in range(plan.n_slots):
+        q, pa, pu = plan.q_xy_m[n], plan.source_power_w[n], plan.jam_power_w[n]
+        d_b = float(np.sum((q - b) ** 2) + sc.altitude_m ** 2)
+        sinr_b = np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent) / (pu * g0 / d_b + 1)
+        r_b = np.log2(1 + sinr_b)
+        assert recs[n].bob_rate_bps_hz == pytest.approx(r_b, rel=1e-9)
+        for i, e in enumerate(sc.eve_candidates_m):
+            w = np.array(e[:2])
+            d_aw = float(np.hypot(*(w - a)))
+            d_w = float(np.sum((q - w) ** 2) + sc.altitude_m ** 2)
+            r_e = np.log2(1 + pa * g0 * d_aw ** (-sc.path_loss_exponent) / (pu * g0 / d_w + 1))
+            s_cand[i] += max(0.0, r_b - r_e) / plan.n_slots
+    assert np.allclose(last.avg_secrecy_at_candidates_bps_hz, s_cand, rtol=1e-9, atol=1e-15)
+    assert s_cand.max() > 1e-6  # the check compares numbers, not zeros
+    # the mean over the monitor's point set, slot by slot from the same formulas
+    pts = mon.evaluator.points_xy_m
+    d_aw = np.hypot(pts[:, 0] - a[0], pts[:, 1] - a[1])
+    s_pts = np.zeros(len(pts))
+    for n in range(plan.n_slots):
+        q, pa, pu = plan.q_xy_m[n], plan.source_power_w[n], plan.jam_power_w[n]
+        r_b = np.log2(1 + np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent)
+                      / (pu * g0 / (np.sum((q - b) ** 2) + sc.altitude_m ** 2) + 1))
+        d_w = (pts[:, 0] - q[0]) ** 2 + (pts[:, 1] - q[1]) ** 2 + sc.altitude_m ** 2
+        r_e = np.log2(1 + pa * g0 * d_aw ** (-sc.path_loss_exponent) / (pu * g0 / d_w + 1))
+        s_pts += np.maximum(0.0, r_b - r_e) / plan.n_slots
+    assert last.avg_secrecy_mean_bps_hz == pytest.approx(s_pts.mean(), rel=1e-9)
+    assert last.avg_secrecy_worst_bps_hz == pytest.approx(s_pts.min(), rel=1e-9, abs=1e-15)
+    assert s_pts.mean() > 1e-4
+    # a new flight (another plan id, from flight slot 0) starts the averages again
+    mon.on_plan(fp_of(plan, "A2"))
+    again = mon.on_state(states_of(plan, "A2")[0])
+    assert len(again) == 1 and again[0].slots_averaged == 1 and again[0].plan_id == "A2"
+    assert again[0].avg_secrecy_mean_bps_hz == pytest.approx(recs[0].avg_secrecy_mean_bps_hz, abs=1e-12)
     mon.on_plan(fp_of(baselines.straight(sc), "S"))
     r0 = mon.on_state(states_of(baselines.straight(sc), "S")[0])
     assert r0[0].slots_averaged == 1
@@ -437,3 +474,17 @@ def test_planner_estimates_the_time_scale_from_state_stamps(core):
     assert core.auto_lead_slots("straight", 1.0) in (20, 21)  # ceil of 20 +- rounding
     core.observe(UavObservation(9, 10.0, plan.q_xy_m[9], pid, True, True, now, stamp_s=1001.0))
     assert not core.uav_flying() and core.flight_rate() == 1.0
+
+
+def test_planner_refuses_a_state_outside_a_known_plan(core):
+    """A hostile slot index must not reach continuation(), where a negative index into the
+    flown plan would wrap around to its end."""
+    plan = accepted(core)
+    pid = convert.plan_id_of(plan)
+    core.observe(UavObservation(10, 11.0, plan.q_xy_m[10], pid, False, False, 0.0))
+    for slot in (plan.n_slots, 2 ** 32 - 1):
+        with pytest.raises(MessageError, match="^slot: "):
+            core.observe(UavObservation(slot, slot + 1.0, plan.q_xy_m[0], pid, False, False, 0.0))
+    assert core.uav.slot == 10
+    with pytest.raises(MessageError, match="^t_s: "):
+        core.observe(UavObservation(12, 99.0, plan.q_xy_m[12], pid, False, False, 0.0))

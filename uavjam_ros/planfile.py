@@ -274,3 +274,21 @@ def require_feasible(plan: Plan, **kw: Any) -> ConstraintReport:
     if not rep.ok:
         raise InfeasiblePlanError(f"plan violates constraints: {rep}")
     return rep
+
+
+#: Key of ``Plan.extra`` that holds the plan's id (the planner sets it when it accepts a plan).
+PLAN_ID_KEY = "plan_id"
+
+
+def plan_id_of(plan: Plan) -> str:
+    """The plan's id: ``extra["plan_id"]`` if it carries one, else a stable content hash."""
+    pid = plan.extra.get(PLAN_ID_KEY) if isinstance(plan.extra, dict) else None
+    if isinstance(pid, str) and pid:
+        return pid
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
+        h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
+    h.update(repr(plan.scenario.to_dict()).encode())
+    return h.hexdigest()[:12]

@@ -17,8 +17,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .. import objectives
+
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
-OBJECTIVES = ("expected", "worst", "known", "paper", "straight", "hover")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +29,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo_out", metavar="DIR",
                         help="folder for plan.json, status.csv, summary.json and logs/ "
                              "(default ./demo_out)")
-    parser.add_argument("--objective", default="expected", choices=OBJECTIVES,
+    parser.add_argument("--objective", default="expected", choices=objectives.ALL,
                         help="what the planner maximizes (default expected; straight and hover "
                              "are baselines without optimization)")
     parser.add_argument("--scenario", default="", metavar="FILE",
@@ -166,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(scenario_path, overrides)  # bad input: one line, exit 2
     _ensure_ros_importable(args)
 
-    from ..nodes import procs
+    from ..nodes import convert, procs
     from ..nodes.probe import Probe
 
     out = Path(args.out).resolve()
@@ -204,10 +205,7 @@ def run(args: argparse.Namespace) -> int:
         if args.bridge is not None:
             from uavjam_msgs.msg import UploadStatus
 
-            from ..nodes import convert
-            from ..nodes.mavlink_bridge_node import STATUS_TOPIC
-
-            probe.listen(STATUS_TOPIC, UploadStatus, convert.latched_qos())
+            probe.listen(convert.UPLOAD_STATUS_TOPIC, UploadStatus, convert.latched_qos())
             started.append(procs.start_node(
                 "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
                 params={"export_dir": str(out / "bridge"), "url": args.bridge}))
@@ -226,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         t_fly = time.monotonic()
         last = _fly(probe, started, n, plan_msg.slot_s, args)
         flight_wall = time.monotonic() - t_fly
-        statuses = sorted({s.slot: s for s in probe.got("/uavjam/secrecy")}.values(),
+        statuses = sorted({s.slot: s for s in probe.got(convert.SECRECY_TOPIC)}.values(),
                           key=lambda s: s.slot)
         plan = read_plan(out / "plan.json")
         with open(out / "status.csv", "w", newline="") as f:
@@ -238,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
         diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
                    abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]))
         summary = {
-            "plan_id": plan.extra.get("plan_id", ""), "objective": plan.objective,
+            "plan_id": convert.plan_id_of(plan), "objective": plan.objective,
             "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
             "iterations": plan.iterations, "slots_flown": len(statuses),
             "flight_time_s": last.t_s, "flight_wall_s": flight_wall,
@@ -273,10 +271,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _bridge_result(probe: Any, started: list, plan_id: str, timeout_s: float) -> dict[str, Any]:
     """The mavlink_bridge's UploadStatus for the flown plan (export, and upload if a URL)."""
-    from ..nodes.mavlink_bridge_node import STATUS_TOPIC
+    from ..nodes.convert import UPLOAD_STATUS_TOPIC
 
     def mine() -> Any:
-        got = [m for m in probe.got(STATUS_TOPIC) if m.plan_id == plan_id]
+        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC) if m.plan_id == plan_id]
         return got[-1] if got else None
 
     try:
@@ -311,7 +309,7 @@ def _scenario_keys() -> set[str]:
 
 
 def _float_keys() -> set[str]:
-    from ..nodes.planner_node import planner_specs
+    from ..nodes.planner_core import planner_specs
 
     return {s.name for s in planner_specs() if s.kind is float}
 
@@ -324,25 +322,30 @@ def _check_alive(started: list) -> None:
 
 
 def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
+    from ..nodes.convert import DIAGNOSTICS_TOPIC, PLAN_TOPIC, Diag, diagnostic_name
+    from ..nodes.planner_core import NODE_NAME
+
+    planner = diagnostic_name(NODE_NAME, Diag.PLANNER_TASK)
     deadline = time.monotonic() + timeout_s
     last_note = ""
     next_print = time.monotonic() + 2.0
     while time.monotonic() < deadline:
-        plans = probe.got("/uavjam/plan")
+        plans = probe.got(PLAN_TOPIC)
         if plans:
             return plans[-1]
         _check_alive(started)
-        for arr in reversed(probe.got("/diagnostics")):
-            st = next((s for s in arr.status if s.name == "uavjam: planner"), None)
+        for arr in reversed(probe.got(DIAGNOSTICS_TOPIC)):
+            st = next((s for s in arr.status if s.name == planner), None)
             if st is None:
                 continue
             kv = {k.key: k.value for k in st.values}
             lvl = st.level[0] if isinstance(st.level, bytes) else st.level
-            if kv.get("last_solve") == "failed":
-                raise _Stop(f"the planner failed: {kv.get('last_solve_message', st.message)}")
-            note = (f"  solving: {kv.get('progress_start', '')} iteration {kv['progress_iteration']}, objective "
-                    f"{kv.get('progress_objective_bps_hz', '?')} bit/s/Hz"
-                    if "progress_iteration" in kv else f"  {st.message}")
+            if kv.get(Diag.LAST_SOLVE) == "failed":
+                raise _Stop(f"the planner failed: {kv.get(Diag.LAST_SOLVE_MESSAGE, st.message)}")
+            pre = Diag.PROGRESS
+            note = (f"  solving: {kv.get(pre + 'start', '')} iteration {kv[pre + 'iteration']}, "
+                    f"objective {kv.get(pre + 'objective_bps_hz', '?')} bit/s/Hz"
+                    if pre + "iteration" in kv else f"  {st.message}")
             if note != last_note and time.monotonic() >= next_print and lvl < 2:
                 print(note, flush=True)
                 last_note, next_print = note, time.monotonic() + 2.0
@@ -352,13 +355,15 @@ def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
 
 
 def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namespace) -> Any:
+    from ..nodes.convert import SECRECY_TOPIC
+
     next_print = time.monotonic()
     printed_slot = -1
     wall_budget = max(60.0, 3.0 * n * slot_s / args.time_scale + 60.0)
     deadline = time.monotonic() + wall_budget
     while time.monotonic() < deadline:
         _check_alive(started)
-        sts = probe.got("/uavjam/secrecy")
+        sts = probe.got(SECRECY_TOPIC)
         if sts:
             last = sts[-1]
             done = last.slot >= n - 1

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import geo
 from .geo import Home
-from ..planfile import Plan
+from ..planfile import Plan, plan_id_of
 
 # MAVLink enum values (common.xml). Spelled out so that this module does not need pymavlink.
 MAV_FRAME_GLOBAL = 0
@@ -241,19 +241,6 @@ def home_item(home: Home) -> MissionItem:
     e7 = geo.deg_to_e7([home.lat_deg, home.lon_deg])
     return MissionItem.make(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=int(e7[0]), y=int(e7[1]),
                             z=home.alt_m, current=0)
-
-
-def plan_id_of(plan: Plan) -> str:
-    """A stable id for a plan: `plan_id` if the plan carries one, else a content hash."""
-    pid = plan.extra.get("plan_id") if isinstance(plan.extra, dict) else None
-    if isinstance(pid, str) and pid:
-        return pid
-    import hashlib
-    h = hashlib.sha256()
-    for a in (plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
-        h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
-    h.update(repr(plan.scenario.to_dict()).encode())
-    return h.hexdigest()[:12]
 
 
 def power_to_pwm(power_w: np.ndarray | float, opts: MissionOptions, full_scale_w: float) -> np.ndarray:

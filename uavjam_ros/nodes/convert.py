@@ -1,24 +1,30 @@
-"""Plan <-> ROS message conversions, topic names and QoS profiles shared by every node.
+"""The message boundary: topic names, QoS, diagnostics names and keys, plan ids, and the one
+encoder/decoder (with validation) for each message the nodes exchange.
+
+Every number a node takes from a message passes through here: ``plan_from_msg`` and
+``state_from_msg`` check every field (finite numbers, array lengths, index ranges, ids) and
+raise ``MessageError`` naming the field, so a node drops a bad message with one line.
 
 The messages carry exactly the plan file's numbers (float64 everywhere), so a node that
-receives a plan computes with the same values the planner wrote to disk. ``plan_from_msg``
-validates what it receives like ``planfile.read_plan`` does for a file.
-
-``uavjam_msgs`` is imported lazily, so the pure helpers here (plan ids, flight metadata)
-work without the message package.
+receives a plan computes with the same values the planner wrote to disk. ``uavjam_msgs`` and
+``rclpy`` are imported lazily: the pure parts here work without ROS.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
-from ..planfile import Plan, PlanFileError, plan_from_dict
-from ..scenario import Scenario, ScenarioError, scenario_from_mapping
+from ..planfile import (PLAN_ID_KEY, POS_TOL_M, Plan, PlanFileError, check_constraints,
+                        plan_from_dict, plan_id_of)
+from ..scenario import Scenario
+
+__all__ = ["PLAN_ID_KEY", "plan_id_of"]  # re-exported: the one plan id
 
 FRAME_ID = "map"
 
@@ -30,14 +36,45 @@ STATE_TOPIC = "/uav/state"
 SECRECY_TOPIC = "/uavjam/secrecy"
 MARKERS_TOPIC = "/uavjam/markers"
 HEATMAP_TOPIC = "/uavjam/secrecy_map"
+UPLOAD_STATUS_TOPIC = "/uavjam/upload_status"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
 #: Keys of ``Plan.extra`` that carry flight bookkeeping through the plan file.
-PLAN_ID_KEY = "plan_id"
 OFFSET_KEY = "flight_offset_s"
 PARENT_KEY = "parent_plan_id"
 
+#: Subscription depth of the monitor's /uav/state: a burst of this many states (a late join,
+#: a fast time scale) is kept whole in the reader until the monitor takes it.
+BURST_DEPTH = 50_000
+MAX_ID_CHARS = 128
+MAX_SCENARIO_JSON_CHARS = 1_000_000
+UINT32_MAX = 2 ** 32 - 1
 
+
+# ---- diagnostics (named "<node>: <task>" as diagnostic_updater names them) -------------------
+class Diag:
+    """Status names' tasks and the key-value keys other programs read."""
+
+    PLANNER_TASK = "planning"
+    SIM_TASK = "flight"
+    MONITOR_TASK = "secrecy"
+    BRIDGE_TASK = "mission upload"
+    SOLVING = "solving"
+    PROGRESS = "progress_"          # prefix of the solver's progress keys
+    LAST_SOLVE = "last_solve"       # "ok" or "failed"
+    LAST_SOLVE_MESSAGE = "last_solve_message"
+    STORE_FALLBACK = "stored_plan_fallback"
+    REJECTED = "rejected_messages"  # messages dropped by validation, since start
+    LAST_REJECTED = "last_rejected"
+    UPDATES = "updates"
+    FILLED = "slots_filled_from_plan"
+
+
+def diagnostic_name(node_name: str, task: str) -> str:
+    return f"{node_name}: {task}"
+
+
+# ---- QoS -------------------------------------------------------------------------------------
 def latched_qos() -> Any:
     """Reliable, transient-local, depth 1 (REP-2003 "map" QoS): late joiners get the plan."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -72,10 +109,6 @@ def new_plan_id(plan: Plan, salt: str | None = None) -> str:
     return hashlib.sha256((text + "|" + salt).encode()).hexdigest()[:16]
 
 
-def plan_id_of(plan: Plan) -> str:
-    return str(plan.extra.get(PLAN_ID_KEY, ""))
-
-
 def flight_offset_of(plan: Plan) -> float:
     return float(plan.extra.get(OFFSET_KEY, 0.0) or 0.0)
 
@@ -91,7 +124,7 @@ def start_xy_of(plan: Plan) -> np.ndarray:
 
 @dataclass
 class FlightPlan:
-    """What the simulator and the monitor need of a plan (decoded from a Plan message)."""
+    """What the simulator and the monitor need of a plan."""
 
     plan_id: str
     slot_s: float
@@ -118,16 +151,102 @@ class FlightPlan:
 
     @classmethod
     def of(cls, plan: Plan) -> "FlightPlan":
-        m = plan.metrics or {}
         return cls(plan_id=plan_id_of(plan), slot_s=plan.slot_s,
                    start_xyz_m=np.array([*start_xy_of(plan), plan.scenario.altitude_m]),
                    waypoints_xyz_m=plan.q_xyz_m, source_power_w=np.asarray(plan.source_power_w, float),
                    jam_power_w=np.asarray(plan.jam_power_w, float),
                    max_speed_mps=plan.scenario.max_speed_mps, flight_offset_s=flight_offset_of(plan),
                    parent_plan_id=parent_of(plan), scenario=plan.scenario,
-                   expected_bps_hz=float(m.get("expected_bps_hz", float("nan")) or float("nan")),
-                   worst_bps_hz=float(m.get("worst_bps_hz", float("nan")) or float("nan")),
-                   objective=plan.objective)
+                   expected_bps_hz=_metric(plan, "expected_bps_hz"),
+                   worst_bps_hz=_metric(plan, "worst_bps_hz"), objective=plan.objective)
+
+
+@dataclass
+class StateSample:
+    """One uavjam_msgs/UavState, as plain numbers (the only UavState type of the suite)."""
+
+    slot: int
+    t_s: float
+    xyz_m: np.ndarray
+    source_power_w: float
+    jam_power_w: float
+    plan_id: str
+    finished: bool = False
+    holding: bool = False
+    wall_s: float = 0.0               # receipt (or, in sim_uav, slot-end) time, monotonic
+    stamp_s: float | None = None      # the publisher's header stamp (ROS time)
+
+    @property
+    def xy_m(self) -> np.ndarray:
+        return self.xyz_m[:2]
+
+
+# ---- validation ------------------------------------------------------------------------------
+class MessageError(PlanFileError):
+    """A message field is unusable; ``field`` names it, the text is one line."""
+
+    def __init__(self, field: str, why: str) -> None:
+        super().__init__(f"{field}: {why}")
+        self.field = field
+
+
+def _number(field: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise MessageError(field, f"not a number ({v!r})") from None
+    if not math.isfinite(x):
+        raise MessageError(field, f"not a finite number ({x})")
+    if not lo <= x <= hi:
+        raise MessageError(field, f"{x:g} outside [{lo:g}, {hi:g}]")
+    return x
+
+
+def _array(field: str, v: Sequence[Any], n: int, lo: float = -math.inf) -> np.ndarray:
+    a = np.asarray(v, float)
+    if a.shape != (n,):
+        raise MessageError(field, f"has {a.size} entries, expected {n}")
+    bad = np.flatnonzero(~np.isfinite(a) | (a < lo))
+    if bad.size:
+        raise MessageError(f"{field}[{bad[0]}]", f"{a[bad[0]]} is not a finite number >= {lo:g}")
+    return a
+
+
+def _points(field: str, pts: Sequence[Any]) -> np.ndarray:
+    a = np.array([(p.x, p.y, p.z) for p in pts], float).reshape(-1, 3)
+    bad = np.argwhere(~np.isfinite(a))
+    if bad.size:
+        i, j = bad[0]
+        raise MessageError(f"{field}[{i}].{'xyz'[j]}", f"not a finite number ({a[i, j]})")
+    return a
+
+
+def _point(field: str, p: Any) -> np.ndarray:
+    a = np.array([p.x, p.y, p.z], float)
+    for j in np.flatnonzero(~np.isfinite(a))[:1]:
+        raise MessageError(f"{field}.{'xyz'[j]}", f"not a finite number ({a[j]})")
+    return a
+
+
+def _ident(field: str, v: Any, required: bool = True) -> str:
+    if not isinstance(v, str):
+        raise MessageError(field, "not a string")
+    if required and not v:
+        raise MessageError(field, "empty")
+    if len(v) > MAX_ID_CHARS or not v.isprintable():
+        raise MessageError(field, f"not an id (longer than {MAX_ID_CHARS} or unprintable)")
+    return v
+
+
+def check_state_in_plan(s: StateSample, fp: FlightPlan) -> None:
+    """A flying state's slot and time must lie in its plan (MessageError otherwise)."""
+    first = fp.first_flight_slot
+    if not first <= s.slot < first + fp.n_slots:
+        raise MessageError("slot", f"{s.slot} is outside plan {fp.plan_id}'s flight slots "
+                           f"{first}..{first + fp.n_slots - 1}")
+    t = (s.slot + 1) * fp.slot_s
+    if abs(s.t_s - t) > 1e-6 * max(1.0, t):
+        raise MessageError("t_s", f"{s.t_s:g} s is not the end of flight slot {s.slot} ({t:g} s)")
 
 
 # ---- messages --------------------------------------------------------------------------------
@@ -174,69 +293,94 @@ def plan_to_msg(plan: Plan, stamp: Any = None) -> Any:
     msg.start = point(q0[0], q0[1], z)
     msg.plan_id = plan_id_of(plan)
     msg.scenario_json = json.dumps(plan.scenario.to_dict(), sort_keys=True)
-    if hasattr(msg, "flight_offset_s"):
-        msg.flight_offset_s = flight_offset_of(plan)
-        msg.parent_plan_id = parent_of(plan)
+    msg.flight_offset_s = flight_offset_of(plan)
+    msg.parent_plan_id = parent_of(plan)
     return msg
 
 
 def plan_from_msg(msg: Any) -> Plan:
-    """Rebuild and validate a Plan from a message (PlanFileError on a malformed one)."""
+    """The one Plan decoder: every field checked (MessageError naming the field)."""
+    pid = _ident("plan_id", msg.plan_id)
+    text = msg.scenario_json
+    if not isinstance(text, str) or not text or len(text) > MAX_SCENARIO_JSON_CHARS:
+        raise MessageError("scenario_json", f"must be a scenario as JSON of 1..{MAX_SCENARIO_JSON_CHARS} "
+                           "characters")
     try:
-        scenario = json.loads(msg.scenario_json) if msg.scenario_json else {}
-    except json.JSONDecodeError as e:
-        raise PlanFileError(f"plan message: scenario_json is not valid JSON ({e.msg})") from None
-    d = {
-        "schema": "uavjam.plan/1",
-        "scenario": scenario,
-        "objective": msg.objective,
-        "slot_s": msg.slot_s,
-        "slots": {
-            "t_s": list(msg.t_s),
-            "x_m": [p.x for p in msg.waypoints],
-            "y_m": [p.y for p in msg.waypoints],
-            "z_m": [p.z for p in msg.waypoints],
-            "source_power_w": list(msg.source_power_w),
-            "jam_power_w": list(msg.jam_power_w),
-        },
-        "metrics": {k: v for k, v in (("expected_bps_hz", msg.expected_bps_hz),
-                                      ("worst_bps_hz", msg.worst_bps_hz),
-                                      ("objective_bps_hz", msg.objective_bps_hz))
-                    if np.isfinite(v)},
-        "converged": bool(msg.converged),
-        "iterations": int(msg.iterations),
-        "solve_s": float(msg.solve_s),
-        PLAN_ID_KEY: msg.plan_id,
-        OFFSET_KEY: float(getattr(msg, "flight_offset_s", 0.0)),
-        PARENT_KEY: str(getattr(msg, "parent_plan_id", "")),
-    }
-    return plan_from_dict(d, "plan message")
+        scenario = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as e:
+        raise MessageError("scenario_json", f"not valid JSON ({getattr(e, 'msg', 'nested too deeply')})") from None
+    if not isinstance(scenario, dict):
+        raise MessageError("scenario_json", "not a JSON object")
+    slot_s = _number("slot_s", msg.slot_s, 1e-9, 1e6)
+    wp = _points("waypoints", msg.waypoints)
+    n = wp.shape[0]
+    if n == 0:
+        raise MessageError("waypoints", "empty")
+    t = _array("t_s", msg.t_s, n)
+    if np.max(np.abs(t - slot_s * np.arange(1, n + 1))) > 1e-6 * slot_s * n:
+        raise MessageError("t_s", "not the slot end times (n + 1) * slot_s")
+    pa = _array("source_power_w", msg.source_power_w, n, 0.0)
+    pu = _array("jam_power_w", msg.jam_power_w, n, 0.0)
+    start = _point("start", msg.start)
+    offset = _number("flight_offset_s", msg.flight_offset_s, 0.0, (UINT32_MAX - n) * slot_s)
+    if abs(offset / slot_s - round(offset / slot_s)) > 1e-6:
+        raise MessageError("flight_offset_s", f"{offset:g} s is not a whole number of slots")
+    parent = _ident("parent_plan_id", msg.parent_plan_id, required=offset > 0)
+    m = {}
+    for k in ("expected_bps_hz", "worst_bps_hz", "objective_bps_hz"):
+        v = float(getattr(msg, k))
+        if math.isinf(v):
+            raise MessageError(k, f"not a finite number ({v})")
+        if math.isfinite(v):  # NaN: not given
+            m[k] = v
+    d = {"schema": "uavjam.plan/1", "scenario": scenario,
+         "objective": _ident("objective", msg.objective), "slot_s": slot_s,
+         "slots": {"t_s": t.tolist(), "x_m": wp[:, 0].tolist(), "y_m": wp[:, 1].tolist(),
+                   "z_m": wp[:, 2].tolist(), "source_power_w": pa.tolist(),
+                   "jam_power_w": pu.tolist()},
+         "metrics": m, "converged": bool(msg.converged), "iterations": int(msg.iterations),
+         "solve_s": _number("solve_s", msg.solve_s, 0.0),
+         PLAN_ID_KEY: pid, OFFSET_KEY: offset, PARENT_KEY: parent}
+    try:
+        plan = plan_from_dict(d, "plan message")
+    except PlanFileError as e:
+        raise MessageError("scenario_json" if "scenario" in str(e) else "plan", str(e)) from None
+    q0 = np.array([*plan.scenario.q0_m, plan.scenario.altitude_m])
+    if np.max(np.abs(start - q0)) > POS_TOL_M:
+        raise MessageError("start", f"({start[0]:g}, {start[1]:g}, {start[2]:g}) is not the "
+                           "scenario's uav_start_m at its altitude")
+    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    if not rep.ok:
+        raise MessageError("waypoints", f"plan violates constraints: {rep}")
+    return plan
 
 
 def flight_plan_from_msg(msg: Any) -> FlightPlan:
-    """The simulator's and monitor's view of a Plan message."""
-    sc = None
-    if msg.scenario_json:
-        try:
-            sc = scenario_from_mapping(json.loads(msg.scenario_json))
-        except (json.JSONDecodeError, ScenarioError) as e:
-            raise PlanFileError(f"plan message {msg.plan_id}: bad scenario_json: {e}") from None
-    n = len(msg.waypoints)
-    if n == 0 or len(msg.source_power_w) != n or len(msg.jam_power_w) != n:
-        raise PlanFileError(f"plan message {msg.plan_id}: {n} waypoints, "
-                            f"{len(msg.source_power_w)} source and {len(msg.jam_power_w)} jam powers")
-    wp = np.array([[p.x, p.y, p.z] for p in msg.waypoints], float)
-    if not (np.all(np.isfinite(wp)) and msg.slot_s > 0):
-        raise PlanFileError(f"plan message {msg.plan_id}: non-finite waypoint or bad slot_s")
-    v = sc.max_speed_mps if sc is not None else float("inf")
-    return FlightPlan(plan_id=msg.plan_id, slot_s=float(msg.slot_s),
-                      start_xyz_m=np.array([msg.start.x, msg.start.y, msg.start.z], float),
-                      waypoints_xyz_m=wp, source_power_w=np.array(msg.source_power_w, float),
-                      jam_power_w=np.array(msg.jam_power_w, float), max_speed_mps=float(v),
-                      flight_offset_s=float(getattr(msg, "flight_offset_s", 0.0)),
-                      parent_plan_id=str(getattr(msg, "parent_plan_id", "")), scenario=sc,
-                      expected_bps_hz=float(msg.expected_bps_hz), worst_bps_hz=float(msg.worst_bps_hz),
-                      objective=msg.objective)
+    """The simulator's and the monitor's view of a Plan message (checked by plan_from_msg)."""
+    return FlightPlan.of(plan_from_msg(msg))
+
+
+def state_from_msg(msg: Any, wall_s: float = 0.0) -> StateSample:
+    """The one UavState decoder: every field checked (MessageError naming the field)."""
+    xyz = _point("position", msg.position)
+    return StateSample(slot=int(msg.slot), t_s=_number("t_s", msg.t_s, 0.0), xyz_m=xyz,
+                       source_power_w=_number("source_power_w", msg.source_power_w, 0.0),
+                       jam_power_w=_number("jam_power_w", msg.jam_power_w, 0.0),
+                       plan_id=_ident("plan_id", msg.plan_id, required=False),
+                       finished=bool(msg.finished), holding=bool(msg.holding), wall_s=wall_s,
+                       stamp_s=stamp_to_s(msg.header.stamp))
+
+
+def state_to_msg(s: StateSample, stamp: Any = None) -> Any:
+    from uavjam_msgs.msg import UavState
+
+    st = UavState()
+    st.header = header(stamp)
+    st.slot, st.t_s = int(s.slot), float(s.t_s)
+    st.position = point(*s.xyz_m)
+    st.source_power_w, st.jam_power_w = float(s.source_power_w), float(s.jam_power_w)
+    st.plan_id, st.finished, st.holding = s.plan_id, bool(s.finished), bool(s.holding)
+    return st
 
 
 def path_msg(plan: Plan | FlightPlan, stamp: Any = None) -> Any:

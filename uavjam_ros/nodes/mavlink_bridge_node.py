@@ -12,282 +12,30 @@ once the vehicle reaches the plan's start waypoint (MISSION_ITEM_REACHED), /uav/
 vehicle in place of sim_uav.
 
 The MAVLink link lives on one worker thread: it pumps the link (relaying positions, also
-during an upload) and runs one plan at a time, latest plan first. ``BridgeCore`` holds the
-logic without ROS, for tests.
+during an upload) and runs one plan at a time, latest plan first. ``bridge_core.BridgeCore``
+holds the logic without ROS, for tests.
 """
 from __future__ import annotations
 
-import math
-import os
 import queue
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-import numpy as np
-
-from ..mavlink import files, geo, protocol, settings
-from ..mavlink.mission import (AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError,
-                               build_mission)
-from ..planfile import Plan, check_constraints
+from ..mavlink import protocol
 from . import convert
-from .params import ParamSpec, by_name, check_value, declare_all, plain
+from .base import Diagnostics, Rejects, check_params, declare_checked, set_result
+from .bridge_core import (LINK_KEYS, NODE_NAME, STATUS_TOPIC, BridgeCore, BridgeResult,
+                          bridge_specs, check_values)
+from .convert import Diag
+from .params import by_name, plain
 
-NODE_NAME = "mavlink_bridge"
-STATUS_TOPIC = "/uavjam/upload_status"
-DEFAULT_EXPORT_DIR = "~/.uavjam/missions"
-
-
-def bridge_specs() -> list[ParamSpec]:
-    d = settings.DEFAULTS
-    return [
-        ParamSpec("home_lat_deg", float(d["home_lat_deg"]), "Home (Alice) latitude, WGS84 [deg].", -89.0, 89.0),
-        ParamSpec("home_lon_deg", float(d["home_lon_deg"]), "Home (Alice) longitude, WGS84 [deg].", -180.0, 180.0),
-        ParamSpec("home_alt_m", float(d["home_alt_m"]), "Home altitude above mean sea level [m].", -500.0, 10000.0),
-        ParamSpec("autopilot", str(d["autopilot"]), "Mission convention (ArduPilot: item 0 is home).",
-                  choices=AUTOPILOTS),
-        ParamSpec("end_action", str(d["end_action"]), "What the vehicle does after the plan.",
-                  choices=END_ACTIONS),
-        ParamSpec("tolerance_m", float(d["tolerance_m"]), "Slot merge tolerance [m].", 1e-4, 1e4),
-        ParamSpec("servo_channel", int(d["servo_channel"]), "DO_SET_SERVO channel of the jammer.", 1, 32),
-        ParamSpec("pwm_min_us", int(d["pwm_min_us"]), "PWM for 0 W [us].", 500, 2500),
-        ParamSpec("pwm_max_us", int(d["pwm_max_us"]), "PWM for full-scale power [us].", 500, 2500),
-        ParamSpec("power_full_scale_w", float(d["power_full_scale_w"]),
-                  "Power at pwm_max_us [W]; <= 0: the scenario's peak UAV power.", -1.0, 1e6),
-        ParamSpec("power_step_w", float(d["power_step_w"]),
-                  "New servo item when the power changes by more [W]; < 0: 5 % of full scale.", -1.0, 1e6),
-        ParamSpec("max_items", int(d["max_items"]), "Refuse missions longer than this.", 8, 100000),
-        ParamSpec("export_dir", "", f"Folder for the mission files ('' : {DEFAULT_EXPORT_DIR})."),
-        ParamSpec("formats", "all", "Mission files to write (the power sidecar always).",
-                  choices=("waypoints", "plan", "all")),
-        ParamSpec("url", "", "Autopilot link: udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT; '' : no upload."),
-        ParamSpec("signing_key_file", "", "MAVLink 2 signing key file (32 bytes or 64 hex digits); '' : unsigned."),
-        ParamSpec("clear_on_failure", True, "Clear the vehicle's mission after a failed upload."),
-        ParamSpec("response_timeout_s", 1.5, "Mission protocol response timeout [s].", 0.01, 60.0),
-        ParamSpec("retries", 5, "Mission protocol retries per step.", 0, 20),
-        ParamSpec("heartbeat_timeout_s", 5.0, "Wait for the autopilot's heartbeat [s].", 0.1, 600.0),
-        ParamSpec("relay_position", False, "Publish the autopilot's GLOBAL_POSITION_INT on /uav/pose "
-                  "(and /uav/state) in local metres."),
-        ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics [s].", 0.05, 3600.0),
-    ]
-
-
-MISSION_KEYS = tuple(settings.DEFAULTS)
-#: Changing these needs a new link.
-LINK_KEYS = ("url", "signing_key_file", "response_timeout_s", "retries", "heartbeat_timeout_s")
-
-
-def check_values(values: dict[str, Any]) -> str | None:
-    """Cross-field check of a full parameter set: None if usable, else the reason."""
-    try:
-        settings.mission_options({k: values[k] for k in MISSION_KEYS})
-    except (geo.HomeError, MissionBuildError) as e:
-        return str(e)
-    if values["url"]:
-        try:
-            protocol.parse_url(values["url"])
-        except protocol.LinkError as e:
-            return str(e)
-    if values["signing_key_file"]:
-        try:
-            protocol.Signing.from_key_file(os.path.expanduser(values["signing_key_file"]))
-        except protocol.SigningError as e:
-            return str(e)
-    if values["relay_position"] and not values["url"]:
-        return "relay_position: needs url (the link the autopilot's positions come in on)"
-    return None
-
-
-@dataclass
-class BridgeResult:
-    """What handling one plan did (an UploadStatus message's fields, plus the report)."""
-
-    plan_id: str
-    url: str
-    success: bool
-    message: str
-    item_count: int = 0
-    duration_s: float = 0.0
-    exported_files: list[str] = field(default_factory=list)
-    report: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class SlotState:
-    """A /uav/state sample derived from the real vehicle."""
-
-    slot: int
-    t_s: float
-    xyz_m: np.ndarray
-    source_power_w: float
-    jam_power_w: float
-    plan_id: str
-    finished: bool
-    holding: bool
-
-
-class BridgeCore:
-    """The bridge without ROS: settings -> mission -> files -> upload; position relay."""
-
-    def __init__(self, values: dict[str, Any], log: Callable[[str], None] = print) -> None:
-        self.values = dict(values)
-        self.log = log
-        self.plans_handled = 0
-        self.last: BridgeResult | None = None
-        self.positions_relayed = 0
-        self.last_position_xyz_m: np.ndarray | None = None
-        self.last_heartbeat_s: float | None = None
-        # flight clock for /uav/state: the active plan, its mission, when q0 was reached
-        self.active_plan: Plan | None = None
-        self.active_mission: Mission | None = None
-        self.flight_t0_s: float | None = None
-        self.slots_published = 0
-
-    @property
-    def home(self) -> geo.Home:
-        v = self.values
-        return geo.Home(float(v["home_lat_deg"]), float(v["home_lon_deg"]), float(v["home_alt_m"]))
-
-    def export_dir(self) -> Path:
-        return Path(os.path.expanduser(self.values["export_dir"] or DEFAULT_EXPORT_DIR))
-
-    def timeouts(self) -> protocol.Timeouts:
-        v = self.values
-        return protocol.Timeouts(response_s=float(v["response_timeout_s"]), retries=int(v["retries"]),
-                                 heartbeat_s=float(v["heartbeat_timeout_s"]))
-
-    def signing(self) -> protocol.Signing | None:
-        f = self.values["signing_key_file"]
-        return protocol.Signing.from_key_file(os.path.expanduser(f)) if f else None
-
-    def open_link(self) -> protocol.Link:
-        """A connected link to `url` (LinkError / TransferError when nobody answers)."""
-        link = protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
-        try:
-            link.connect()
-        except BaseException:
-            link.close()
-            raise
-        return link
-
-    # ---- plans -----------------------------------------------------------------------
-    def handle_plan(self, plan: Plan, link_for: Callable[[], protocol.Link] | None = None) -> BridgeResult:
-        """Build, export and (when a link is given) upload and verify one plan."""
-        t0 = time.monotonic()
-        pid = convert.plan_id_of(plan) or "plan"
-        url = self.values["url"]
-        self.plans_handled += 1
-        rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
-                                start_xy_m=convert.start_xy_of(plan))
-        if not rep.ok:
-            return self._done(BridgeResult(pid, url, False, f"plan {pid} refused: {rep}"), t0)
-        try:
-            opts = settings.mission_options({k: self.values[k] for k in MISSION_KEYS})
-            mission = build_mission(plan, opts)
-        except (geo.HomeError, MissionBuildError) as e:
-            return self._done(BridgeResult(pid, url, False, f"plan {pid}: {e}"), t0)
-        fmts = files.FORMATS if self.values["formats"] == "all" else (self.values["formats"],)
-        try:
-            paths = files.export(plan, mission, self.export_dir(), fmts, f"uavjam_{pid}")
-        except files.ExportError as e:
-            return self._done(BridgeResult(pid, url, False, f"plan {pid}: {e}", len(mission.items),
-                                           report=mission.report()), t0)
-        res = BridgeResult(pid, url, True, f"exported {len(paths)} files", len(mission.items),
-                           exported_files=[str(p) for p in paths], report=mission.report())
-        self.active_plan, self.active_mission, self.flight_t0_s = plan, mission, None
-        self.slots_published = 0
-        if not url or link_for is None:
-            res.message += "; no url set, upload skipped"
-            return self._done(res, t0)
-        try:
-            link = link_for()
-            up = protocol.transfer(link, mission.items, autopilot=mission.options.autopilot,
-                                   clear_on_failure=bool(self.values["clear_on_failure"]))
-        except (protocol.LinkError, protocol.TransferError) as e:
-            res.success, res.message = False, f"{res.message}; upload failed: {e}"
-            return self._done(res, t0)
-        res.success = up.success
-        res.message = (f"{res.message}; {up.message} (upload {up.upload_s:.3f} s, read-back "
-                       f"{up.verify_s:.3f} s)" if up.success else f"{res.message}; {up.message}")
-        return self._done(res, t0)
-
-    def _done(self, res: BridgeResult, t0: float) -> BridgeResult:
-        res.duration_s = time.monotonic() - t0
-        self.last = res
-        self.log(("" if res.success else "FAILED: ") + res.message)
-        return res
-
-    # ---- relay -------------------------------------------------------------------------
-    def on_mavlink(self, m: Any, now_s: float) -> tuple[np.ndarray, float] | None:
-        """Digest one message from the autopilot; returns (xyz, yaw) for GLOBAL_POSITION_INT."""
-        t = m.get_type()
-        if t == "HEARTBEAT":
-            self.last_heartbeat_s = now_s
-            return None
-        if t == "MISSION_ITEM_REACHED" and self.active_mission is not None:
-            start_seq = self.active_mission.waypoint_slots[0][0]
-            if int(m.seq) == start_seq and self.flight_t0_s is None:
-                self.flight_t0_s = now_s  # at q0: the plan's t = 0
-            return None
-        if t != "GLOBAL_POSITION_INT":
-            return None
-        x, y, z = geo.relative_to_local(int(m.lat), int(m.lon), m.relative_alt / 1000.0, self.home)
-        # hdg: centidegrees clockwise from north (65535: unknown); ENU yaw is from east, CCW
-        yaw = 0.0 if m.hdg == 65535 else math.radians(90.0 - m.hdg / 100.0)
-        self.positions_relayed += 1
-        self.last_position_xyz_m = np.array([x, y, z])
-        return self.last_position_xyz_m, yaw
-
-    def due_states(self, now_s: float) -> list[SlotState]:
-        """UavState samples for every slot end passed since the last call (flight clock from
-        the moment the vehicle reached q0), or a holding sample when not flying."""
-        plan, pos = self.active_plan, self.last_position_xyz_m
-        if plan is None or pos is None:
-            return []
-        pid = convert.plan_id_of(plan)
-        if self.flight_t0_s is None:
-            return [SlotState(0, 0.0, pos, 0.0, 0.0, pid, False, True)]
-        n_due = min(int((now_s - self.flight_t0_s) / plan.slot_s), plan.n_slots)
-        out = []
-        while self.slots_published < n_due:
-            k = self.slots_published
-            self.slots_published += 1
-            out.append(SlotState(k, float((k + 1) * plan.slot_s), pos, float(plan.source_power_w[k]),
-                                 float(plan.jam_power_w[k]), pid, self.slots_published == plan.n_slots,
-                                 False))
-        return out
-
-    def diagnostic(self, now_s: float) -> tuple[int, str, dict[str, str]]:
-        """(level 0 OK / 1 WARN / 2 ERROR, message, key values)."""
-        kv = {"plans_handled": str(self.plans_handled), "url": self.values["url"] or "(none)",
-              "export_dir": str(self.export_dir()), "positions_relayed": str(self.positions_relayed)}
-        level, msg = 0, "waiting for a plan"
-        if self.values["url"]:
-            age = None if self.last_heartbeat_s is None else now_s - self.last_heartbeat_s
-            kv["heartbeat_age_s"] = "never" if age is None else f"{age:.1f}"
-            if age is None or age > 3.0:
-                level, msg = 1, "no autopilot heartbeat"
-        if self.last is not None:
-            r = self.last
-            kv.update(plan_id=r.plan_id, success=str(r.success), item_count=str(r.item_count),
-                      duration_s=f"{r.duration_s:.3f}", last_message=r.message)
-            for k in ("worst_deviation_m", "tolerance_m", "waypoints", "servo_events"):
-                if k in r.report:
-                    kv[k] = f"{r.report[k]:.6g}" if isinstance(r.report[k], float) else str(r.report[k])
-            if not r.success:
-                level, msg = 2, "last plan failed: " + r.message
-            elif level == 0:
-                msg = "last plan " + ("uploaded and verified" if self.values["url"] else "exported")
-        return level, msg, kv
+__all__ = ["NODE_NAME", "BridgeCore", "bridge_specs", "check_values", "main"]
 
 
 # ======================================================================================
 def _make_node_class() -> type:
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import PoseStamped
-    from rcl_interfaces.msg import SetParametersResult
     from rclpy.node import Node
     from uavjam_msgs.msg import Plan as PlanMsg
     from uavjam_msgs.msg import UavState, UploadStatus
@@ -297,11 +45,7 @@ def _make_node_class() -> type:
             super().__init__(NODE_NAME, **kwargs)
             self.specs = bridge_specs()
             self.spec_by_name = by_name(self.specs)
-            v = {k: plain(x) for k, x in declare_all(self, self.specs).items()}
-            for s in self.specs:
-                why = check_value(s, v[s.name])
-                if why:
-                    raise ValueError(why)
+            v = declare_checked(self, self.specs)
             why = check_values(v)
             if why:
                 raise ValueError(why)
@@ -314,9 +58,10 @@ def _make_node_class() -> type:
             self._link: protocol.Link | None = None
             self._link_retry_s = 0.0
             self._link_error = ""
+            self.rejects = Rejects(self.get_logger().warning)
             self.add_on_set_parameters_callback(self._on_set_parameters)
             self.status_pub = self.create_publisher(UploadStatus, STATUS_TOPIC, convert.latched_qos())
-            self.diag_pub = self.create_publisher(DiagnosticArray, convert.DIAGNOSTICS_TOPIC, 10)
+            self.diag = Diagnostics(self, Diag.BRIDGE_TASK, "uavjam_mavlink_bridge", self.rejects)
             self.pose_pub = self.create_publisher(PoseStamped, convert.POSE_TOPIC, 100)
             self.state_pub = self.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
             self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
@@ -329,17 +74,12 @@ def _make_node_class() -> type:
 
         # ---- parameters --------------------------------------------------------------
         def _on_set_parameters(self, params: list[Any]) -> Any:
-            new = dict(self.core.values)
-            for p in params:
-                spec = self.spec_by_name.get(p.name)
-                why = check_value(spec, plain(p.value)) if spec is not None else None
-                if why:
-                    return SetParametersResult(successful=False, reason=why)
-                if spec is not None:
-                    new[p.name] = plain(p.value)
-            why = check_values(new)
+            why = check_params(params, self.spec_by_name)
+            new = {**self.core.values, **{p.name: plain(p.value) for p in params
+                                          if p.name in self.spec_by_name}}
+            why = why or check_values(new)
             if why:
-                return SetParametersResult(successful=False, reason=why)
+                return set_result(why)
             relink = any(new[k] != self.core.values[k] for k in LINK_KEYS)
             self.core.values = new
             if relink:
@@ -348,14 +88,12 @@ def _make_node_class() -> type:
                 if p.name == "diagnostics_period_s":
                     self._diag_timer.cancel()
                     self._diag_timer = self.create_timer(float(p.value), self._publish_diagnostics)
-            return SetParametersResult(successful=True, reason="")
+            return set_result(None)
 
         # ---- plans -------------------------------------------------------------------
         def _on_plan(self, msg: Any) -> None:
-            try:
-                plan = convert.plan_from_msg(msg)
-            except ValueError as e:
-                self.get_logger().error(f"plan ignored: {e}")
+            plan = self.rejects.take(convert.PLAN_TOPIC, convert.plan_from_msg, msg)
+            if plan is None:
                 return
             try:  # latest plan wins: drop a queued one that has not started
                 self._jobs.get_nowait()
@@ -435,13 +173,7 @@ def _make_node_class() -> type:
             if states and states[0].holding and getattr(self, "_last_hold_s", 0.0) > now - 0.5:
                 return  # holding: 2 Hz is enough
             for s in states:
-                st = UavState()
-                st.header = convert.header(self.get_clock().now().to_msg())
-                st.slot, st.t_s = int(s.slot), float(s.t_s)
-                st.position = convert.point(*s.xyz_m)
-                st.source_power_w, st.jam_power_w = s.source_power_w, s.jam_power_w
-                st.plan_id, st.finished, st.holding = s.plan_id, s.finished, s.holding
-                self.state_pub.publish(st)
+                self.state_pub.publish(convert.state_to_msg(s, self.get_clock().now().to_msg()))
                 if s.holding:
                     self._last_hold_s = now
 
@@ -456,14 +188,7 @@ def _make_node_class() -> type:
             self._publish_diagnostics()
 
         def _publish_diagnostics(self) -> None:
-            level, msg, kv = self.core.diagnostic(self._now())
-            st = DiagnosticStatus(level=bytes([level]), name=f"uavjam: {self.get_name()}",
-                                  message=msg[:500], hardware_id="uavjam_mavlink_bridge",
-                                  values=[KeyValue(key=k, value=v) for k, v in kv.items()])
-            arr = DiagnosticArray()
-            arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status = [st]
-            self.diag_pub.publish(arr)
+            self.diag.publish(*self.core.diagnostic(self._now()))
 
         def destroy_node(self) -> None:
             self._stop.set()
@@ -476,28 +201,9 @@ def _make_node_class() -> type:
 
 
 def main(args: list[str] | None = None) -> int:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from .runner import run_node
 
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = _make_node_class()()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as e:  # a bad parameter: one line, like the CLI
-        import sys
-
-        sys.stderr.write(f"{NODE_NAME}: {e}\n")
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(_make_node_class, NODE_NAME, args, threads=1)
 
 
 if __name__ == "__main__":
