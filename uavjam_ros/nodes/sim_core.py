@@ -1,10 +1,5 @@
 """The simulated UAV's flight without ROS (``SimCore``); ``sim_uav_node`` is its adapter.
 
-Subscribes /uavjam/plan (transient local). Publishes /uav/pose (geometry_msgs/PoseStamped)
-at ``pose_rate_hz`` while flying (linear between the slot ends q[n-1] -> q[n], so never
-faster than V), and /uav/state (uavjam_msgs/UavState) once at the end of every slot with
-that slot's position and powers. ``time_scale`` 1.0 is real time.
-
 Flight semantics (``SimCore``):
 - idle (no plan yet, or the last flight finished): hold position; a new plan starts a new
   flight at its start q0 (a plan id already flown is a repeat and is ignored);

@@ -5,14 +5,9 @@ at ``pose_rate_hz`` while flying (linear between the slot ends q[n-1] -> q[n], s
 faster than V), and /uav/state (uavjam_msgs/UavState) once at the end of every slot with
 that slot's position and powers. ``time_scale`` 1.0 is real time.
 
-Flight semantics (``SimCore``):
-- idle (no plan yet, or the last flight finished): hold position; a new plan starts a new
-  flight at its start q0 (a plan id already flown is a repeat and is ignored);
-- flying: a plan that continues the flight (``flight_offset_s`` > 0, from the planner's
-  ``~/replan_from_current``) is taken at its switch slot if that slot has not begun yet and
-  its start is where the UAV will be then; anything else is rejected with a warning;
-- after the last slot: stop there (``finished``), and keep publishing the pose slowly.
-The flight's slot index (UavState.slot) counts on across plan switches.
+Flight semantics: see ``sim_core``. A plan message that fails validation is dropped with one
+warning line (counted in /diagnostics, "sim_uav: flight"); a plan it cannot fly cleanly is
+refused with a warning.
 """
 from __future__ import annotations
 
