@@ -2,7 +2,8 @@
 # or launch/uavjam.launch.py). Every key is declared by the node it belongs to, with a
 # description and a range: `ros2 param describe /planner flight_time_s`.
 # Floating-point values keep their decimal point: ROS reads 300 as an integer.
-planner:
+# Sections are "/**/<node>" so that they also apply to a stack in a namespace (__ns:=/uav1).
+/**/planner:
   ros__parameters:
     scenario_file: ""            # empty: Table I (config/scenarios/table1.yaml)
     objective: expected          # expected | worst | known | paper | straight | hover
@@ -17,14 +18,14 @@ planner:
     replan_on_change: true
     replan_lead_slots: 0         # 0: from the solve time and the UAV's time scale
     diagnostics_period_s: 1.0
-sim_uav:
+/**/sim_uav:
   ros__parameters:
     time_scale: 1.0              # 1.0 is real time
     pose_rate_hz: 50.0
     hold_rate_hz: 2.0
     initial_xy_m: [-100.0, 100.0]
     altitude_m: 100.0
-monitor:
+/**/monitor:
   ros__parameters:
     heatmap_resolution_m: 10.0
     heatmap_rate_hz: 2.0

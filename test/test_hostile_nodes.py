@@ -242,7 +242,6 @@ def nodes(ros_env, ros_domain_id, tmp_path):
 
     started: list = []
     probe = Probe(ros_domain_id, "hostile_probe")
-    probe.listen_defaults()
 
     def start(kind, **params):
         p = procs.start_node(kind, ros_env, params=params, log_path=tmp_path / f"{kind}.log")
@@ -260,6 +259,7 @@ def test_sim_uav_monitor_bridge_drop_bad_plans_and_go_on(nodes, tmp_path):
     from uavjam_msgs.msg import Plan as PlanMsg
 
     probe, start = nodes
+    probe.listen_defaults()
     sim = start("sim_uav", time_scale=50.0)
     mon = start("monitor")
     bridge = start("mavlink_bridge", export_dir=str(tmp_path / "bridge"))
@@ -312,6 +312,7 @@ def test_monitor_and_planner_drop_bad_states_and_go_on(nodes, tmp_path):
     from uavjam_msgs.msg import UavState
 
     probe, start = nodes
+    probe.listen_defaults()
     mon = start("monitor")
     planner = start("planner", objective="straight", plan_store_path=str(tmp_path / "p.json"),
                     plan_on_start=False, **{k: v for k, v in SHORT.items() if k != "eval_grid_spacing_m"})
@@ -347,6 +348,7 @@ def test_monitor_and_planner_drop_bad_states_and_go_on(nodes, tmp_path):
 
 def test_planner_with_a_wrongly_typed_stored_plan_solves_and_says_so(nodes, tmp_path):
     probe, start = nodes
+    probe.listen_defaults()
     store = tmp_path / "store.json"
     write_plan(store, short_plan())
     d = json.loads(store.read_text())
@@ -361,12 +363,15 @@ def test_planner_with_a_wrongly_typed_stored_plan_solves_and_says_so(nodes, tmp_
                       for kv in _diag(probe, name)), "the fallback in diagnostics", proc=planner)
 
 
+@pytest.mark.timeout(900)  # 10,000 updates over a 10,000-point grid: slow on a loaded machine
 def test_monitor_processes_a_burst_of_10000_states_whole(nodes):
     """Issue 9.11: 10,000 states published at once (a late join, a fast time scale)."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from uavjam_msgs.msg import Plan as PlanMsg
     from uavjam_msgs.msg import UavState
 
     probe, start = nodes
+    probe.listen(convert.DIAGNOSTICS_TOPIC, DiagnosticArray, 100)  # not the 2 x 10,000 messages
     n = 10_000
     plan = short_plan("burst", slot_s=0.03, flight_time_s=300.0, eval_grid_spacing_m=20.0)
     assert plan.n_slots == n
@@ -385,8 +390,12 @@ def test_monitor_processes_a_burst_of_10000_states_whole(nodes):
     for st in states:
         state_pub.publish(st)
     name = diagnostic_name("monitor", Diag.MONITOR_TASK)
-    _wait(lambda: any(kv.get(Diag.UPDATES) == str(n) for kv in _diag(probe, name)),
-          f"{n} monitor updates", timeout_s=300.0, proc=mon)
+    try:
+        _wait(lambda: any(kv.get(Diag.UPDATES) == str(n) for kv in _diag(probe, name)),
+              f"{n} monitor updates", timeout_s=800.0, proc=mon)
+    except TimeoutError:
+        last = (_diag(probe, name) or [{}])[-1]
+        raise AssertionError(f"the monitor's last diagnostics: {last}") from None
     kv = [kv for kv in _diag(probe, name) if kv.get(Diag.UPDATES) == str(n)][-1]
     assert kv[Diag.FILLED] == "0" and kv[Diag.REJECTED] == "0"
     assert "flight done (10000 slots)" in mon.log_text()

@@ -64,8 +64,17 @@ def launch_nodes(tree: ast.Module) -> list[dict]:
         nodes.append({"package": ast.literal_eval(kw["package"]),
                       "executable": ast.literal_eval(kw["executable"]),
                       "name": ast.literal_eval(kw["name"]),
+                      "namespace": ast.unparse(kw["namespace"]) if "namespace" in kw else None,
                       "param_keys": [k for d in params_dicts for k in d], "files": files})
     return nodes
+
+
+def node_sections() -> dict:
+    """config/nodes.yaml by node name; every section is "/**/<node>", so that it applies in
+    any namespace (a plain "planner" section would not reach /uav1/planner)."""
+    raw = yaml.safe_load(CONFIG.read_text())
+    assert all(k.startswith("/**/") for k in raw), sorted(raw)
+    return {k.removeprefix("/**/"): v for k, v in raw.items()}
 
 
 def test_launch_executables_are_console_scripts_with_main(launch_tree, console_scripts):
@@ -78,10 +87,11 @@ def test_launch_executables_are_console_scripts_with_main(launch_tree, console_s
         assert module == f"uavjam_ros.nodes.{n['executable']}_node"
         assert callable(getattr(importlib.import_module(module), func))
         assert n["files"] == ["params_file"], "each node reads config/nodes.yaml"
+        assert n["namespace"] == "namespace", "each node runs in the launch file's namespace"
 
 
 def test_launch_node_names_match_config_sections(launch_tree):
-    config = yaml.safe_load(CONFIG.read_text())
+    config = node_sections()
     names = [n["name"] for n in launch_nodes(launch_tree)]
     assert sorted(names) == sorted(config)
     for name in names:
@@ -90,7 +100,7 @@ def test_launch_node_names_match_config_sections(launch_tree):
 
 
 def test_every_parameter_is_declared_and_valid(launch_tree):
-    config = yaml.safe_load(CONFIG.read_text())
+    config = node_sections()
     for name, section in config.items():
         specs = {s.name: s for s in SPECS[name]}
         params = section["ros__parameters"]

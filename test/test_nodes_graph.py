@@ -45,8 +45,9 @@ def graph(ros_env, ros_domain_id, tmp_path):
         dir = tmp_path
         probe = Probe(ros_domain_id, "test_probe")
 
-        def start(self, kind, params_file=None, **params):
+        def start(self, kind, params_file=None, namespace=None, **params):
             p = procs.start_node(kind, ros_env, params=params, params_file=params_file,
+                                 namespace=namespace,
                                  log_path=tmp_path / f"{kind}.{len(started)}.log")
             started.append(p)
             return p
@@ -380,3 +381,48 @@ def test_bad_start_up_parameters_are_one_line_and_exit_2(ros_env, tmp_path, kind
     assert r.returncode == 2, r.stdout + r.stderr
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"{kind}: ") and reason in err[0], r.stderr
+
+
+def test_two_stacks_in_namespaces_fly_side_by_side_without_crosstalk(graph):
+    """Issue 11.5: relative topic names; /uav1 and /uav2 each plan, fly and monitor their own
+    mission on one domain, and config/nodes.yaml's sections reach the namespaced nodes."""
+    from uavjam_ros.nodes import convert
+
+    import yaml
+
+    p = graph.probe
+    # the shipped params file, with one value changed to see that it reaches /uav1/monitor
+    cfg = yaml.safe_load(NODES_YAML.read_text())
+    cfg["/**/monitor"]["ros__parameters"]["heatmap_resolution_m"] = 7.5
+    params_file = graph.dir / "nodes.yaml"
+    params_file.write_text(yaml.safe_dump(cfg))
+    lanes = {"uav1": [50.0, 100.0], "uav2": [50.0, 50.0]}   # y of start, end
+    for ns, (y0, y1) in lanes.items():
+        p.listen_defaults(ns)
+        graph.start("planner", params_file=NODES_YAML, namespace=ns,
+                    **planner_params(graph.dir / ns, uav_start_m=[0.0, y0], uav_end_m=[300.0, y1]))
+        graph.start("monitor", params_file=params_file, namespace=ns)
+        graph.start("sim_uav", params_file=NODES_YAML, namespace=ns, time_scale=30.0,
+                    initial_xy_m=[0.0, y0])
+    p.listen_defaults()  # the root namespace: nothing may arrive there
+    topic = {ns: {t: convert.topic_in(ns, t) for t in (convert.PLAN_TOPIC, convert.STATE_TOPIC,
+                                                      convert.SECRECY_TOPIC)} for ns in lanes}
+    n = SHORT["flight_time_s"] / SHORT["slot_s"]
+    for ns in lanes:
+        p.wait_for(lambda ns=ns: any(s.slot == n - 1 for s in p.got(topic[ns][convert.SECRECY_TOPIC])),
+                   WAIT, f"{ns}'s flight to end\n{graph.logs()}")
+    ids = {}
+    for ns, (y0, y1) in lanes.items():
+        plans = p.got(topic[ns][convert.PLAN_TOPIC])
+        assert len({m.plan_id for m in plans}) == 1, ns
+        ids[ns] = plans[-1].plan_id
+        assert plans[-1].start.y == y0 and plans[-1].waypoints[-1].y == y1
+        flown = [s for s in p.got(topic[ns][convert.STATE_TOPIC]) if not s.holding]
+        assert {s.plan_id for s in flown} == {ids[ns]}, ns
+        assert {s.plan_id for s in p.got(topic[ns][convert.SECRECY_TOPIC])} == {ids[ns]}, ns
+        assert flown[-1].position.y == pytest.approx(y1)
+    assert ids["uav1"] != ids["uav2"]
+    for t in (convert.PLAN_TOPIC, convert.STATE_TOPIC, convert.SECRECY_TOPIC):
+        assert p.got(t) == [], f"a stack published on the root namespace's {t}"
+    # config/nodes.yaml's "/**/<node>" sections apply in a namespace
+    assert p.get_parameters("uav1/monitor", ["heatmap_resolution_m"]) == {"heatmap_resolution_m": 7.5}

@@ -488,3 +488,24 @@ def test_planner_refuses_a_state_outside_a_known_plan(core):
     assert core.uav.slot == 10
     with pytest.raises(MessageError, match="^t_s: "):
         core.observe(UavObservation(12, 99.0, plan.q_xy_m[12], pid, False, False, 0.0))
+
+
+def test_planner_reports_an_unsuccessful_solve(core, monkeypatch):
+    """make_plan's honest `success` reaches the planner: an unsuccessful solver result is a
+    SolveFailed with the solver's message, and nothing is accepted."""
+    import dataclasses
+
+    from uavjam_ros import solver
+
+    def unsuccessful(sc, objective, **kw):  # a real result shape, from a feasible plan
+        plan = baselines.straight(sc)
+        plan.objective, plan.metrics = objective, {"objective_bps_hz": 0.0}
+        return solver.SolveResult(plan=plan, fun=0.0, nit=3, success=False, converged=False,
+                                  message="stopped on request after 3 iterations")
+
+    monkeypatch.setattr(solver, "solve", unsuccessful)
+    sc = core.scenario_for(values_for(core.base))
+    with pytest.raises(SolveFailed, match="^solver failed: stopped on request after 3 iterations$"):
+        core.solve(SolveRequest(sc, "expected"))
+    assert core.current is None and not core.store_path.exists()
+    assert dataclasses.is_dataclass(solver.SolveResult)

@@ -28,16 +28,26 @@ __all__ = ["PLAN_ID_KEY", "plan_id_of"]  # re-exported: the one plan id
 
 FRAME_ID = "map"
 
-# Topic names (absolute: the nodes share them whatever their namespace).
-PLAN_TOPIC = "/uavjam/plan"
-PATH_TOPIC = "/uavjam/path"
-POSE_TOPIC = "/uav/pose"
-STATE_TOPIC = "/uav/state"
-SECRECY_TOPIC = "/uavjam/secrecy"
-MARKERS_TOPIC = "/uavjam/markers"
-HEATMAP_TOPIC = "/uavjam/secrecy_map"
-UPLOAD_STATUS_TOPIC = "/uavjam/upload_status"
+# Topic names, relative: a stack started in a namespace (``__ns:=/uav1``) talks among itself
+# on /uav1/uavjam/plan ..., and one in the root namespace on /uavjam/plan. /diagnostics stays
+# absolute, as every aggregator expects it.
+PLAN_TOPIC = "uavjam/plan"
+PATH_TOPIC = "uavjam/path"
+POSE_TOPIC = "uav/pose"
+STATE_TOPIC = "uav/state"
+SECRECY_TOPIC = "uavjam/secrecy"
+MARKERS_TOPIC = "uavjam/markers"
+HEATMAP_TOPIC = "uavjam/secrecy_map"
+UPLOAD_STATUS_TOPIC = "uavjam/upload_status"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+
+
+def topic_in(namespace: str, topic: str) -> str:
+    """The absolute name of a relative topic of a stack in `namespace` ("" : the root)."""
+    if topic.startswith("/"):
+        return topic
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{topic}"
 
 #: Keys of ``Plan.extra`` that carry flight bookkeeping through the plan file.
 OFFSET_KEY = "flight_offset_s"

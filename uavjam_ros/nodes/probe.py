@@ -12,6 +12,8 @@ from typing import Any, Callable
 
 from . import convert
 
+DIAGNOSTICS_KEY = convert.DIAGNOSTICS_TOPIC
+
 
 class Probe:
     def __init__(self, domain_id: int, name: str = "uavjam_probe") -> None:
@@ -59,8 +61,9 @@ class Probe:
         self.node.create_subscription(msg_type, topic, cb, qos if qos is not None else 100)
         return key
 
-    def listen_defaults(self) -> None:
-        """Every topic of the suite, with the QoS its publisher uses."""
+    def listen_defaults(self, namespace: str = "") -> None:
+        """Every topic of the suite (of the stack in `namespace`), with its publisher's QoS;
+        keyed by the relative name for the root namespace, else by the absolute name."""
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import OccupancyGrid, Path
@@ -68,14 +71,17 @@ class Probe:
         from visualization_msgs.msg import MarkerArray
 
         latched = convert.latched_qos()
-        self.listen(convert.PLAN_TOPIC, Plan, latched)
-        self.listen(convert.PATH_TOPIC, Path, latched)
-        self.listen(convert.POSE_TOPIC, PoseStamped, 1000)
-        self.listen(convert.STATE_TOPIC, UavState, convert.state_qos())
-        self.listen(convert.SECRECY_TOPIC, SecrecyStatus, convert.state_qos())
-        self.listen(convert.MARKERS_TOPIC, MarkerArray, latched)
-        self.listen(convert.HEATMAP_TOPIC, OccupancyGrid, latched)
-        self.listen(convert.DIAGNOSTICS_TOPIC, DiagnosticArray, 100)
+        for topic, typ, qos in ((convert.PLAN_TOPIC, Plan, latched),
+                                (convert.PATH_TOPIC, Path, latched),
+                                (convert.POSE_TOPIC, PoseStamped, 1000),
+                                (convert.STATE_TOPIC, UavState, convert.state_qos()),
+                                (convert.SECRECY_TOPIC, SecrecyStatus, convert.state_qos()),
+                                (convert.MARKERS_TOPIC, MarkerArray, latched),
+                                (convert.HEATMAP_TOPIC, OccupancyGrid, latched)):
+            name = convert.topic_in(namespace, topic)
+            self.listen(name, typ, qos, key=name if namespace else topic)
+        if DIAGNOSTICS_KEY not in self.messages:
+            self.listen(convert.DIAGNOSTICS_TOPIC, DiagnosticArray, 100)
 
     def got(self, key: str) -> list[Any]:
         with self.lock:

@@ -28,11 +28,13 @@ NODE_MODULES = {
 
 
 def ros_args(params: dict[str, Any] | None = None, params_file: str | Path | None = None,
-             name: str | None = None) -> list[str]:
+             name: str | None = None, namespace: str | None = None) -> list[str]:
     """``--ros-args`` for a node: ``-p name:=value`` per parameter (YAML literals)."""
     out = ["--ros-args"]
     if name:
         out += ["-r", f"__node:={name}"]
+    if namespace:
+        out += ["-r", f"__ns:=/{namespace.strip('/')}"]
     if params_file:
         out += ["--params-file", str(params_file)]
     for k, v in (params or {}).items():
@@ -97,10 +99,11 @@ class NodeProcess:
 
 def start_node(kind: str, env: dict[str, str], *, params: dict[str, Any] | None = None,
                params_file: str | Path | None = None, log_path: str | Path | None = None,
-               name: str | None = None, extra_args: Sequence[str] = ()) -> NodeProcess:
+               name: str | None = None, namespace: str | None = None,
+               extra_args: Sequence[str] = ()) -> NodeProcess:
     """Start node `kind` (planner, sim_uav, monitor) as a process of its own."""
-    cmd = [sys.executable, "-u", "-m", NODE_MODULES[kind], *ros_args(params, params_file, name),
-           *extra_args]
+    cmd = [sys.executable, "-u", "-m", NODE_MODULES[kind],
+           *ros_args(params, params_file, name, namespace), *extra_args]
     log = None
     if log_path is not None:
         log_path = Path(log_path)
