@@ -104,6 +104,7 @@ PLAN_CASES = [
     ("metric_inf", _set("expected_bps_hz", INF), "expected_bps_hz"),
     ("solve_nan", _set("solve_s", NAN), "solve_s"),
     ("objective_empty", _set("objective", ""), "objective"),
+    ("objective_unknown", _set("objective", "fastest"), "objective"),
 ]
 
 
@@ -146,6 +147,16 @@ def bad_plan_msg(mutate):
 
 
 # ---- the decoder, case by case -------------------------------------------------------------
+def test_plan_message_objective_constants_are_the_objectives():
+    from uavjam_msgs.msg import Plan as PlanMsg
+
+    from uavjam_ros import objectives
+
+    assert sorted(convert.msg_objectives()) == sorted(objectives.ALL)
+    assert PlanMsg.OBJECTIVE_EXPECTED == "expected" and PlanMsg.OBJECTIVE_HOVER == "hover"
+
+
+
 def test_good_messages_decode():
     msg = convert.plan_to_msg(short_plan())
     plan = convert.plan_from_msg(msg)
@@ -363,7 +374,7 @@ def test_planner_with_a_wrongly_typed_stored_plan_solves_and_says_so(nodes, tmp_
                       for kv in _diag(probe, name)), "the fallback in diagnostics", proc=planner)
 
 
-@pytest.mark.timeout(900)  # 10,000 updates over a 10,000-point grid: slow on a loaded machine
+@pytest.mark.timeout(600)  # 10,000 updates over a 10,000-point grid: minutes on a loaded machine
 def test_monitor_processes_a_burst_of_10000_states_whole(nodes):
     """Issue 9.11: 10,000 states published at once (a late join, a fast time scale)."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -392,7 +403,7 @@ def test_monitor_processes_a_burst_of_10000_states_whole(nodes):
     name = diagnostic_name("monitor", Diag.MONITOR_TASK)
     try:
         _wait(lambda: any(kv.get(Diag.UPDATES) == str(n) for kv in _diag(probe, name)),
-              f"{n} monitor updates", timeout_s=800.0, proc=mon)
+              f"{n} monitor updates", timeout_s=500.0, proc=mon)
     except TimeoutError:
         last = (_diag(probe, name) or [{}])[-1]
         raise AssertionError(f"the monitor's last diagnostics: {last}") from None

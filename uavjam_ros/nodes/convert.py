@@ -11,6 +11,7 @@ receives a plan computes with the same values the planner wrote to disk. ``uavja
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -308,9 +309,20 @@ def plan_to_msg(plan: Plan, stamp: Any = None) -> Any:
     return msg
 
 
+@functools.lru_cache(maxsize=1)
+def msg_objectives() -> tuple[str, ...]:
+    """The values of Plan.objective, from the message's OBJECTIVE_* constants."""
+    from uavjam_msgs.msg import Plan as PlanMsg
+
+    # rosidl puts the constants on the message's metaclass
+    return tuple(getattr(PlanMsg, k) for k in dir(type(PlanMsg)) if k.startswith("OBJECTIVE_"))
+
+
 def plan_from_msg(msg: Any) -> Plan:
     """The one Plan decoder: every field checked (MessageError naming the field)."""
     pid = _ident("plan_id", msg.plan_id)
+    if msg.objective not in msg_objectives():
+        raise MessageError("objective", f"{msg.objective!r} is not one of the Plan.OBJECTIVE_* values")
     text = msg.scenario_json
     if not isinstance(text, str) or not text or len(text) > MAX_SCENARIO_JSON_CHARS:
         raise MessageError("scenario_json", f"must be a scenario as JSON of 1..{MAX_SCENARIO_JSON_CHARS} "

@@ -3,7 +3,14 @@
 
 std_msgs/Header header
 
-# Objective the plan was solved for (e.g. "worst" or "expected").
+# Objective the plan was solved for: one of the OBJECTIVE_* values below (the same as
+# uavjam_ros.objectives.ALL; receivers refuse any other).
+string OBJECTIVE_EXPECTED="expected"
+string OBJECTIVE_WORST="worst"
+string OBJECTIVE_KNOWN="known"
+string OBJECTIVE_PAPER="paper"
+string OBJECTIVE_STRAIGHT="straight"
+string OBJECTIVE_HOVER="hover"
 string objective
 # Slot length [s].
 float64 slot_s
