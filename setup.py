@@ -14,11 +14,14 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
+        (f"share/{PACKAGE}/config/sweeps", glob("config/sweeps/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
-    package_data={PACKAGE: ["py.typed"]},
+    # the default files, found with importlib.resources (uavjam_ros/resources.py);
+    # uavjam_ros/config is a link to config/ in the source tree
+    package_data={PACKAGE: ["py.typed", "config/*.yaml", "config/*/*.yaml"]},
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="uavjam developers",
     maintainer_email="uavjam@example.com",
     description="UAV jamming mission planner, simulator, secrecy monitor and MAVLink bridge",

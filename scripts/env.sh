@@ -7,11 +7,17 @@
 # from this file's location. uavjam_ros/rosenv.py computes the same for Python callers.
 
 _uj_root="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")/.." && pwd)"
-_uj_venv="$_uj_root/.venv"
-_uj_ws="$_uj_root/.ros_ws/install"
+# UAVJAM_ROS_DISTRO=jazzy: the Jazzy venv and workspace (scripts/setup.sh makes both kinds)
+if [[ "${UAVJAM_ROS_DISTRO:-kilted}" == jazzy ]]; then
+    _uj_venv="$_uj_root/.venv-jazzy"
+    _uj_ws="$_uj_root/.ros_ws-jazzy/install"
+else
+    _uj_venv="$_uj_root/.venv"
+    _uj_ws="$_uj_root/.ros_ws/install"
+fi
 
 if [[ ! -x "$_uj_venv/bin/python" ]]; then
-    echo "env.sh: $_uj_venv is missing; run: bash scripts/setup.sh" >&2
+    echo "env.sh: $_uj_venv is missing; run: UAVJAM_ROS_DISTRO=${UAVJAM_ROS_DISTRO:-kilted} bash scripts/setup.sh" >&2
 fi
 
 _uj_sp=""

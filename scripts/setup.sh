@@ -14,11 +14,23 @@
 # nothing changed a run takes well under a second; a msg_defs edit only rebuilds step 4.
 # UAVJAM_FORCE_SETUP=1 redoes everything; PYTHON=/path/to/python3.11 picks the
 # interpreter the venv is made from.
+#
+# UAVJAM_ROS_DISTRO=kilted (default) or jazzy picks the ROS 2 distribution: Kilted uses
+# requirements.txt, .venv and .ros_ws; Jazzy requirements-jazzy.txt, .venv-jazzy and
+# .ros_ws-jazzy, so both can coexist. On Kilted, when the ros2cli bundle is next to the
+# repo (../shared/ros2-cli, or UAVJAM_ROS2CLI_BUNDLE=DIR), step 6 builds the real `ros2`
+# command into .ros2cli_ws (its build.sh; the ros2-CLI tests need it).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-VENV="$ROOT/.venv"
-WS="$ROOT/.ros_ws"
+DISTRO="${UAVJAM_ROS_DISTRO:-kilted}"
+case "$DISTRO" in
+    kilted) VENV="$ROOT/.venv" WS="$ROOT/.ros_ws" REQ="requirements.txt" ;;
+    jazzy) VENV="$ROOT/.venv-jazzy" WS="$ROOT/.ros_ws-jazzy" REQ="requirements-jazzy.txt" ;;
+    *) echo "setup.sh: ERROR: UAVJAM_ROS_DISTRO must be kilted or jazzy, got '$DISTRO'" >&2; exit 1 ;;
+esac
+BUNDLE="${UAVJAM_ROS2CLI_BUNDLE:-$ROOT/../shared/ros2-cli}"
+CLI_WS="$ROOT/.ros2cli_ws"
 PY_STAMP="$VENV/.uavjam-python-stamp"
 MSG_STAMP="$WS/.uavjam-msgs-stamp"
 PYTHON="${PYTHON:-python3}"
@@ -34,7 +46,8 @@ command -v "$PYTHON" >/dev/null 2>&1 || die "'$PYTHON' not found; install Python
 hash_of() { sha256sum | cut -d' ' -f1; }
 PY_KEY="$({
     "$PYTHON" -c 'import sys; print(sys.version)'
-    cat requirements.txt setup.py setup.cfg package.xml scripts/setup.sh scripts/fix_wheel_cmake.py
+    echo "$DISTRO"
+    cat "$REQ" setup.py setup.cfg package.xml scripts/setup.sh scripts/fix_wheel_cmake.py
 } | hash_of)"
 MSG_KEY="$({
     echo "$PY_KEY"
@@ -51,8 +64,15 @@ msgs_ok() {
     [[ $FORCE != 1 && -f "$MSG_STAMP" && "$(cat "$MSG_STAMP")" == "$MSG_KEY" ]] &&
         compgen -G "$WS/install/lib/python3.*/site-packages/uavjam_msgs/__init__.py" >/dev/null
 }
+# step 6 (Kilted only): the bundle's build.sh has its own stamp; a rerun takes ~5 s
+build_ros2cli() {
+    [[ $DISTRO == kilted && -f "$BUNDLE/build.sh" ]] || return 0
+    log "ros2cli bundle: $BUNDLE/build.sh .venv .ros2cli_ws"
+    bash "$BUNDLE/build.sh" "$VENV" "$CLI_WS" || die "building the ros2cli bundle failed (see above)"
+}
 if python_ok && msgs_ok; then
-    log "up to date (.venv and .ros_ws match requirements.txt and msg_defs)"
+    log "up to date ($(basename "$VENV") and $(basename "$WS") match $REQ and msg_defs)"
+    build_ros2cli
     exit 0
 fi
 
@@ -61,7 +81,7 @@ mkdir -p "$WS"
 if command -v flock >/dev/null 2>&1; then
     exec 9>"$WS/.setup.lock"
     flock 9
-    if python_ok && msgs_ok; then log "up to date (set up by a concurrent run)"; exit 0; fi
+    if python_ok && msgs_ok; then log "up to date (set up by a concurrent run)"; build_ros2cli; exit 0; fi
 fi
 T0=$SECONDS
 
@@ -97,9 +117,9 @@ if ! python_ok; then
         "${PIP[@]}" "$@" 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || true; }
         return "${PIPESTATUS[0]}"
     }
-    log "installing requirements.txt into .venv (from scratch: about 3 minutes)"
-    pip_run install -q --progress-bar off -r requirements.txt ||
-        die "pip install -r requirements.txt failed (see above)"
+    log "installing $REQ into $(basename "$VENV") (from scratch: about 3 minutes)"
+    pip_run install -q --progress-bar off -r "$REQ" ||
+        die "pip install -r $REQ failed (see above)"
 
     log "pip install -e . (uavjam_ros, editable)"
     pip_run install -q --progress-bar off --no-deps -e . ||
@@ -145,6 +165,7 @@ fi
 
 # ---- step 5: check the result as every user of env.sh will see it -------------------
 (
+    export UAVJAM_ROS_DISTRO="$DISTRO"
     # shellcheck source=scripts/env.sh
     source "$ROOT/scripts/env.sh"
     python -c 'import rclpy, std_msgs.msg, geometry_msgs.msg
@@ -153,4 +174,5 @@ from uavjam_msgs.msg import Plan, SecrecyStatus, UavState, UploadStatus'
 ) || die "set-up finished but rclpy/uavjam_msgs/uavjam do not work under scripts/env.sh"
 
 echo "$MSG_KEY" >"$MSG_STAMP"
+build_ros2cli
 log "done in $((SECONDS - T0)) s"

@@ -23,10 +23,16 @@ MAX_DOMAIN_ID = 232
 AUTO_DOMAIN_MAX = 101
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+#: UAVJAM_ROS_DISTRO -> (venv, workspace) folders in the repo, as scripts/setup.sh makes them.
+DISTRO_DIRS = {"kilted": (".venv", ".ros_ws"), "jazzy": (".venv-jazzy", ".ros_ws-jazzy")}
+
+
+def _distro_dirs() -> tuple[str, str]:
+    return DISTRO_DIRS.get(os.environ.get("UAVJAM_ROS_DISTRO", "kilted"), DISTRO_DIRS["kilted"])
 
 
 def _venv_dir() -> Path | None:
-    venv = Path(os.environ.get("UAVJAM_VENV", REPO_ROOT / ".venv"))
+    venv = Path(os.environ.get("UAVJAM_VENV", REPO_ROOT / _distro_dirs()[0]))
     return venv if (venv / "bin" / "python").exists() else None
 
 
@@ -46,7 +52,7 @@ def ros_paths() -> dict[str, Path]:
     venv = _venv_dir()
     if venv is not None:
         paths["venv"] = venv
-    ws = REPO_ROOT / ".ros_ws" / "install"
+    ws = REPO_ROOT / _distro_dirs()[1] / "install"
     if ws.is_dir():
         paths["workspace"] = ws
     return paths

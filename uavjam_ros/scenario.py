@@ -15,10 +15,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import models
+from .resources import default_file
 
-PACKAGE_DIR = Path(__file__).resolve().parent
-#: The Table I scenario as shipped in the source tree (and installed to share/).
-DEFAULT_SCENARIO_PATH = PACKAGE_DIR.parent / "config" / "scenarios" / "table1.yaml"
+#: The Table I scenario, as installed with the package.
+DEFAULT_SCENARIO_PATH = default_file("scenarios", "table1.yaml")
 
 
 class ScenarioError(ValueError):

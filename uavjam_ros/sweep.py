@@ -36,6 +36,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .errors import UsageError
 from .planfile import atomic_write_text
+from .resources import default_file
 from .scenario import DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, load_scenario
 
 SWEEP_SCHEMA = "uavjam.sweep/1"
@@ -46,10 +47,10 @@ METHODS = SOLVER_METHODS + BASELINE_METHODS
 #: Methods that need an Eve position (one point per Eve candidate).
 EVE_METHODS = ("known", "hover")
 PACKAGE_DIR = Path(__file__).resolve().parent
-SWEEPS_DIR = PACKAGE_DIR.parent / "config" / "sweeps"
+SWEEPS_DIR = default_file("sweeps")
 #: Parts of the package that do not change a point's numbers (adapters, drawing, and this
 #: module, whose part in a point's result is `compute_point`, versioned by COMPUTE_VERSION).
-_NOT_NUMERICS = {"cli.py", "errors.py", "figures.py", "report.py", "sweep.py"}
+_NOT_NUMERICS = {"cli.py", "errors.py", "figures.py", "report.py", "resources.py", "sweep.py"}
 #: Bump when `compute_point` changes what it computes or stores: it is part of every key.
 COMPUTE_VERSION = 1
 _NOT_NUMERICS_DIRS = {"commands", "nodes", "mavlink", "__pycache__"}

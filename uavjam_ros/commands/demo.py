@@ -49,6 +49,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "tcp:...), uploads and verifies the mission on that autopilot")
     parser.add_argument("--bridge-timeout", type=float, default=120.0, metavar="S",
                         help="seconds to wait for the bridge's upload status (default 120)")
+    parser.add_argument("--bag", default=None, metavar="DIR",
+                        help="record every topic of the run to a new rosbag2 (MCAP) folder DIR "
+                             "(`uavjam evaluate --bag DIR` recomputes the flown secrecy)")
     parser.set_defaults(func=run)
 
 
@@ -164,6 +167,10 @@ def run(args: argparse.Namespace) -> int:
     scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
     overrides = {k: v for k, v in sets.items() if k in _scenario_keys()}
     sc = load_scenario(scenario_path, overrides)  # bad input: one line, exit 2
+    if args.bag is not None:
+        from ..bag import check_new_bag
+
+        args.bag = str(check_new_bag(args.bag))  # before the re-exec and the nodes
     _ensure_ros_importable(args)
 
     from ..nodes import procs
@@ -188,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         planner_params[k] = float(v) if isinstance(v, int) and k in _float_keys() else v
     started: list[procs.NodeProcess] = []
     probe = None
+    recorder = None
 
     def on_term(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
@@ -198,6 +206,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"uavjam demo: ROS domain {domain} (localhost only); logs in {out}/logs", flush=True)
         probe = Probe(domain, "uavjam_demo")
         probe.listen_defaults()
+        if args.bag is not None:
+            from ..bag import BagRecorder
+
+            recorder = BagRecorder(probe.node, args.bag)
         started.append(procs.start_node("planner", env, params=planner_params,
                                         log_path=out / "logs" / "planner.log"))
         started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
@@ -266,6 +278,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # finish the clean-up first
         procs.stop_all(started)
+        if recorder is not None:
+            counts = recorder.close()
+            print(f"uavjam demo: recorded {sum(counts.values())} messages on {len(counts)} topics "
+                  f"to {args.bag}", flush=True)
         if probe is not None:
             probe.close()
         signal.signal(signal.SIGTERM, old_term)

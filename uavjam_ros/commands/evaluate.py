@@ -1,4 +1,8 @@
-"""`uavjam evaluate PLAN.json`: the metrics of any uavjam.plan/1 file, as a table or JSON."""
+"""`uavjam evaluate PLAN.json`: the metrics of any uavjam.plan/1 file, as a table or JSON.
+
+`uavjam evaluate --bag DIR`: the flown secrecy of a recorded flight (any rosbag2 with the
+plan topic and /uav/state or /uav/pose), computed as the monitor does (uavjam_ros/bag.py).
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,7 +11,9 @@ import sys
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.add_argument("plan", help="a uavjam.plan/1 file (ours or anyone's)")
+    p.add_argument("plan", nargs="?", help="a uavjam.plan/1 file (ours or anyone's)")
+    p.add_argument("--bag", metavar="DIR",
+                   help="instead of a plan file: a recorded flight (rosbag2 folder, .mcap or .db3)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--no-exact", action="store_true", help="skip the exact ergodic rates (faster)")
     p.set_defaults(func=run)
@@ -45,10 +51,41 @@ def format_table(plan, m: dict) -> str:
     return "\n".join(f"{a:<{w}}  {b}" if a else "" for a, b in rows)
 
 
+def format_bag_table(r: dict) -> str:
+    rows = [("recorded flight", r["bag"]),
+            ("plan", f"{r['plan_id']} ({r['objective']}; {r['plans']} plan message(s))"),
+            ("slots flown", f"{r['slots_flown']} (from {r['source']} messages"
+                            + (f", {r['filled_from_plan']} filled from the plan" if r["filled_from_plan"] else "")
+                            + (")" if r["finished"] else "; the flight did not finish)")),
+            ("", ""), ("average secrecy over Eve's region, flown", ""),
+            ("  expected (mean over region)", f"{r['expected_bps_hz']:.6f} bps/Hz"),
+            ("  worst (min over region)", f"{r['worst_bps_hz']:.6f} bps/Hz"),
+            ("  Bob's mean rate", f"{r['bob_rate_mean_bps_hz']:.6f} bps/Hz")]
+    for c in r["at_candidates"]:
+        rows.append((f"  Eve at ({c['eve_m'][0]:g}, {c['eve_m'][1]:g})", f"{c['secrecy_bps_hz']:.6f} bps/Hz"))
+    rows += [("", ""), ("the plan message says", f"expected {r['plan_expected_bps_hz']:.6f}, "
+                                                  f"worst {r['plan_worst_bps_hz']:.6f} bps/Hz")]
+    w = max(len(a) for a, _ in rows)
+    return "\n".join(f"{a:<{w}}  {b}" if a else "" for a, b in rows)
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..errors import UsageError
     from ..metrics import evaluate_plan
     from ..planfile import read_plan
 
+    if (args.plan is None) == (args.bag is None):
+        raise UsageError("evaluate: give a plan file or --bag DIR (one of them)")
+    if args.bag is not None:
+        from ..bag import evaluate_bag
+
+        r = evaluate_bag(args.bag)
+        if args.json:
+            json.dump(r, sys.stdout, indent=1)
+            sys.stdout.write("\n")
+        else:
+            sys.stdout.write(format_bag_table(r) + "\n")
+        return 0
     plan = read_plan(args.plan)
     m = evaluate_plan(plan, exact=not args.no_exact)
     if args.json:

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..resources import default_file
 from .geo import CMAC, Home, HomeError
 from .mission import MissionBuildError, MissionOptions
 
@@ -26,7 +27,7 @@ DEFAULTS: dict[str, Any] = {
     "max_items": 700,
 }
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "config" / "mavlink.yaml"
+DEFAULT_CONFIG_PATH = default_file("mavlink.yaml")
 
 
 def mission_options(values: Mapping[str, Any]) -> MissionOptions:
