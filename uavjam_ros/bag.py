@@ -243,8 +243,8 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
                 raise BagError(f"--bag: {path}: without {STATE_TYPE} only a plan flown from slot 0 "
                                "can be evaluated from poses")
             core.on_plan(fp)
-            after = [xyz for t, xyz in poses if t >= plans[-1][1]]
-            for s in states_from_poses(fp, after):
+            # all poses: a recorder may get the latched plan after the flight began
+            for s in states_from_poses(fp, [xyz for _, xyz in poses]):
                 core.on_state(s)
     except (PlanFileError, ValueError) as e:
         if isinstance(e, BagError):

@@ -3,9 +3,15 @@
 Uses ``rclpy.init(args=...)`` / ``rclpy.try_shutdown()`` in try/finally (Jazzy has no
 ``with rclpy.init():``). A bad parameter or scenario at start-up is one line on stderr and
 exit status 2, like the CLI.
+
+Ctrl-C in a terminal running ``ros2 launch`` reaches every node twice: the terminal sends
+SIGINT to the whole process group, and launch forwards its own. The first one stops the
+node; SIGINT is then ignored, so the second cannot break the clean-up with a
+``KeyboardInterrupt`` traceback. rclpy keeps handling SIGTERM.
 """
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Any, Callable
 
@@ -16,11 +22,14 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
     from rclpy.exceptions import ParameterException
     from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                                  SingleThreadedExecutor)
+    from rclpy.signals import SignalHandlerOptions
 
     from ..planfile import PlanFileError
     from ..scenario import ScenarioError
 
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, _interrupt_once)
     node: Any = None
     code = 0
     try:
@@ -35,6 +44,7 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
         sys.stderr.write(f"{name}: {msg}\n")
         code = 2
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             stop = getattr(node, "shutdown", None)
             if callable(stop):
@@ -42,3 +52,8 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _interrupt_once(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
