@@ -153,8 +153,9 @@ def test_ros2_run_planner_topics_params_and_replan(shell):
     assert r.returncode == 0, r.stderr
     assert "Type: double" in r.stdout and "Min value: 1.0" in r.stdout and "Flight time T [s]" in r.stdout
     r = shell.run(readme("ros2 param set /planner flight_time_s 100.0"))
-    assert "Setting parameter failed: flight_time_s: too short to fly |uav_end_m - uav_start_m| = 600 m" \
-        in r.stdout, r.stdout + r.stderr
+    assert r.stderr.strip() == ("Setting parameter failed: flight_time_s: too short to fly |uav_end_m - "
+                                "uav_start_m| = 600 m at max_speed_mps = 3 (needs >= 200 s), got 100 s"), \
+        r.stdout + r.stderr
     r = shell.run("ros2 param get /planner flight_time_s")
     assert "Double value is: 300.0" in r.stdout, "a refused value is not applied"
 

@@ -7,7 +7,8 @@ exit status 2, like the CLI.
 Ctrl-C in a terminal running ``ros2 launch`` reaches every node twice: the terminal sends
 SIGINT to the whole process group, and launch forwards its own. The first one stops the
 node; SIGINT is then ignored, so the second cannot break the clean-up with a
-``KeyboardInterrupt`` traceback. rclpy keeps handling SIGTERM.
+``KeyboardInterrupt`` traceback. rclpy keeps handling SIGTERM. The Python handler runs
+only between the executor's waits, hence the bounded wait.
 """
 from __future__ import annotations
 
@@ -28,15 +29,15 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
     from ..scenario import ScenarioError
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
-    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-        signal.signal(signal.SIGINT, _interrupt_once)
+    signal.signal(signal.SIGINT, _interrupt_once)  # also if inherited ignored, as rclpy's own
     node: Any = None
     code = 0
     try:
         node = make_node_class()()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():  # executor.spin(), waking at least every 0.2 s for a Ctrl-C
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ScenarioError, PlanFileError, ParameterException, ValueError) as e:
