@@ -87,7 +87,8 @@ def test_a_second_reader_sees_the_same_messages(recorded):
             plan = msg
         elif channel.topic == "/uav/state" and not msg.holding:
             flying.append(msg)
-    assert counts == {t: n for t, (_, n) in _rosbags_counts(recorded["bag"]).items()}
+    # (a topic discovered without messages, e.g. /parameter_events, has a channel but no message)
+    assert counts == {t: n for t, (_, n) in _rosbags_counts(recorded["bag"]).items() if n}
     s = recorded["summary"]
     assert plan.plan_id == s["plan_id"] and plan.objective == "straight" and len(plan.waypoints) == 600
     assert [st.slot for st in flying] == list(range(600))

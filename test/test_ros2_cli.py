@@ -135,8 +135,13 @@ def test_ros2_interface_show_plan(shell):
 
 def test_ros2_run_planner_topics_params_and_replan(shell):
     planner, log = shell.start(readme("ros2 run uavjam_ros planner"))
+    _wait_for(log, r"\[planner\]: solving expected", 300, planner)  # up: "in a second shell" now
     # the default scenario comes from the installed package (a source-tree path would fail here)
-    r = shell.run(readme("ros2 topic echo --once /uavjam/plan"), timeout=600)
+    for _ in range(30):  # discovery of the new publisher can lag its log line
+        r = shell.run(readme("ros2 topic echo --once /uavjam/plan"), timeout=600)
+        if "does not appear to be published yet" not in r.stdout:
+            break
+        time.sleep(2)
     assert r.returncode == 0, r.stderr + "".join(log[-30:])
     echoed = dict(re.findall(r"^(objective|plan_id|slot_s): (.*)$", r.stdout, re.M))
     stored = json.loads((shell.home / ".ros" / "uavjam" / "plan.json").read_text())
