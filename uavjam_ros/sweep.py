@@ -39,6 +39,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from . import objectives
 from .errors import UsageError
 from .planfile import atomic_write_text
+from .resources import default_file
 from .scenario import (DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, field_value,
                        load_scenario)
 
@@ -48,10 +49,10 @@ POINT_SCHEMA = "uavjam.sweep-point/1"
 #: position (objectives.NEEDS_EVE) expand to one point per Eve candidate.
 METHODS = objectives.ALL
 PACKAGE_DIR = Path(__file__).resolve().parent
-SWEEPS_DIR = PACKAGE_DIR.parent / "config" / "sweeps"
+SWEEPS_DIR = default_file("sweeps")
 #: Parts of the package that do not change a point's numbers (adapters, drawing, and this
 #: module, whose part in a point's result is `compute_point`, versioned by COMPUTE_VERSION).
-_NOT_NUMERICS = {"cli.py", "errors.py", "figures.py", "report.py", "sweep.py"}
+_NOT_NUMERICS = {"cli.py", "errors.py", "figures.py", "report.py", "resources.py", "sweep.py"}
 #: Bump when `compute_point` changes what it computes or stores: it is part of every key.
 COMPUTE_VERSION = 2
 _NOT_NUMERICS_DIRS = {"commands", "nodes", "mavlink", "__pycache__"}

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..resources import default_file
 from .geo import CMAC, Home, HomeError
 from .mission import MissionBuildError, MissionOptions
 
@@ -36,7 +37,7 @@ ENCODING_DEFAULTS: dict[str, Any] = {
     "power_step_db": 0.25,
 }
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "config" / "mavlink.yaml"
+DEFAULT_CONFIG_PATH = default_file("mavlink.yaml")
 
 
 def mission_options(values: Mapping[str, Any]) -> MissionOptions:

@@ -3,9 +3,16 @@
 Uses ``rclpy.init(args=...)`` / ``rclpy.try_shutdown()`` in try/finally (Jazzy has no
 ``with rclpy.init():``). A bad parameter or scenario at start-up is one line on stderr and
 exit status 2, like the CLI.
+
+Ctrl-C in a terminal running ``ros2 launch`` reaches every node twice: the terminal sends
+SIGINT to the whole process group, and launch forwards its own. The first one stops the
+node; SIGINT is then ignored, so the second cannot break the clean-up with a
+``KeyboardInterrupt`` traceback. rclpy keeps handling SIGTERM. The Python handler runs
+only between the executor's waits, hence the bounded wait.
 """
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Any, Callable
 
@@ -16,18 +23,21 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
     from rclpy.exceptions import ParameterException
     from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                                  SingleThreadedExecutor)
+    from rclpy.signals import SignalHandlerOptions
 
     from ..planfile import PlanFileError
     from ..scenario import ScenarioError
 
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
+    signal.signal(signal.SIGINT, _interrupt_once)  # also if inherited ignored, as rclpy's own
     node: Any = None
     code = 0
     try:
         node = make_node_class()()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():  # executor.spin(), waking at least every 0.2 s for a Ctrl-C
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ScenarioError, PlanFileError, ParameterException, ValueError) as e:
@@ -35,6 +45,7 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
         sys.stderr.write(f"{name}: {msg}\n")
         code = 2
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             stop = getattr(node, "shutdown", None)
             if callable(stop):
@@ -42,3 +53,8 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _interrupt_once(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
