@@ -145,7 +145,7 @@ SWEEP = ["sweep", str(REPO / "config" / "sweeps" / "small.yaml"), "--workers", "
 BAD = [
     # -- argparse: one line, not the usage block
     ("no-command", [], "a command is needed"),
-    ("unknown-command", ["fly"], "invalid choice"),
+    ("unknown-command", ["levitate"], "invalid choice"),
     ("unknown-option", ["--nonsense"], "unrecognized arguments"),
     ("plan-missing-out", ["plan"], "--out"),
     ("plan-bad-objective", ["plan", "--objective", "best", "--out", "x.json"], "invalid choice"),
