@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from . import models
+from . import models, prior, risk
 from .planfile import Plan
 from .region import RegionGeometry
 from .scenario import Scenario
@@ -56,6 +56,14 @@ class SecrecyEvaluator:
         self.c_ab = ch.c_ab
         self.c_aw = ch.c_aw(self.points_xy_m)
         self.c_ac = ch.c_aw(cand)
+        #: The prior's weight on each point (MODEL.md section 4.1); sums to 1.
+        self.weights = prior.weights(sc, self.points_xy_m)
+
+    def impossible(self) -> np.ndarray:
+        """True at the grid points where no plan can make S positive (models.secrecy_impossible)."""
+        return models.secrecy_impossible(self.c_aw, self.c_ab,
+                                         models.ground_dist_m(self.points_xy_m, self.bob_xy),
+                                         self.sc.altitude_m)
 
     # -- rates ---------------------------------------------------------------------------
     def bob_rate(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray) -> np.ndarray:
@@ -79,8 +87,9 @@ class SecrecyEvaluator:
         re = self.eve_rate(q, pa, pu, self.points_xy_m, self.c_aw)[0]
         s = models.secrecy_bits(rb, re)
         sc_c = models.secrecy_bits(rb, self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0])
-        fig = SlotFigures(rb, float(re.max()), float(re.mean()), float(s.min()), float(s.mean()),
-                          float(np.mean(s > 0)), sc_c)
+        w = self.weights
+        fig = SlotFigures(rb, float(re.max()), float(w @ re), float(s.min()), float(w @ s),
+                          float(w @ (s > 0)), sc_c)
         return fig, s
 
     def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
@@ -161,8 +170,9 @@ class RunningSecrecy:
         self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz]
         avg_point = self.sum_point / self.n
         f = self.sum_rates / self.n
+        w = self.ev.weights
         avg = SlotFigures(float(f[0]), float(f[1]), float(f[2]), float(avg_point.min()),
-                          float(avg_point.mean()), float(np.mean(avg_point > 0)),
+                          float(w @ avg_point), float(w @ (avg_point > 0)),
                           self.sum_cand / self.n)
         return fig, avg
 
@@ -181,23 +191,29 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
                                 ev.c_ab, sc.gamma0)
     out: dict[str, Any] = {
         "objective_bps_hz": plan.metrics.get("objective_bps_hz") if plan.metrics else None,
-        "expected_bps_hz": float(s.mean()),
+        "expected_bps_hz": float(ev.weights @ s),
         "worst_bps_hz": float(s.min()),
-        "positive_share": float(np.mean(s > 0)),
+        "cvar_bps_hz": risk.cvar_bits(s, ev.weights, sc.alpha),
+        "coverage": risk.coverage_share(s, ev.weights, sc.s_min),
+        "alpha": sc.alpha, "s_min": sc.s_min,
+        "positive_share": float(ev.weights @ (s > 0)),
+        "unprotectable_share": float(ev.weights @ ev.impossible()),
         "bob_rate_mean_bps_hz": float(rb.mean()),
         "paper_model_bps_hz": float(models.paper_rate_bits(h_b, pa, sc.eve_mean_gain).mean()),
         "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0], "secrecy_bps_hz": float(v)}
                           for c, v in zip(ev.candidates_xy_m, s_c)],
         "evaluation_set": {"name": "evaluation grid", "points": int(len(ev.points_xy_m)),
-                           "spacing_m": float(ev.spacing_m)},
+                           "spacing_m": float(ev.spacing_m), "prior": prior.describe(sc)},
         "model": "consistent (Bob: Euler lower bound, Eve: Jensen upper bound)",
     }
     if exact:
         s_x, rb_x = ev.exact_secrecy_per_point(uq, upa, upu, weights=count)
         out["exact_ergodic"] = {
             "note": "exact ergodic rates, not bounds; not comparable with the figures above",
-            "expected_bps_hz": float(s_x.mean()),
+            "expected_bps_hz": float(ev.weights @ s_x),
             "worst_bps_hz": float(s_x.min()),
+            "cvar_bps_hz": risk.cvar_bits(s_x, ev.weights, sc.alpha),
+            "coverage": risk.coverage_share(s_x, ev.weights, sc.s_min),
             "bob_rate_mean_bps_hz": rb_x,
         }
     return out

@@ -9,7 +9,7 @@ from typing import Any, Mapping
 
 from .errors import UsageError
 
-SOLVED = ("expected", "worst", "known", "paper")
+SOLVED = ("expected", "worst", "known", "paper", "cvar", "coverage")
 BASELINES = ("straight", "hover")
 ALL = SOLVED + BASELINES
 #: Objectives that need Eve's position (the sweep expands them over the Eve candidates).
@@ -22,6 +22,11 @@ MEANING: dict[str, str] = {
              "(points no plan can protect left out)",
     "known": "the solver's objective: secrecy at the given Eve position",
     "paper": "the solver's objective: the seed paper's rate model (MODEL.md section 5)",
+    "cvar": "the solver's objective: mean secrecy over the worst alpha share of the "
+            "optimization sample of E under the prior (CVaR_alpha)",
+    "coverage": "the solver's objective: a smooth (logistic) surrogate of the share of the "
+                "optimization sample of E with secrecy >= s_min under the prior "
+                "(metrics.coverage holds the true share)",
     "straight": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
     "hover": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
 }

@@ -60,6 +60,14 @@ class Scenario:
     max_iterations: int = 200
     opt_sample_points: int = 300
     eval_grid_spacing_m: float = 5.0
+    #: Prior over Eve's position and the risk measures' levels (MODEL.md section 4.1).
+    eve_prior: str = "uniform"
+    eve_prior_centres_m: tuple[tuple[float, float], ...] = ()
+    eve_prior_sigmas_m: tuple[float, ...] = ()
+    eve_prior_weights: tuple[float, ...] = ()
+    eve_prior_file: str = ""
+    alpha: float = 0.5
+    s_min: float = 0.05
 
     # ---- derived quantities -------------------------------------------------------------
     @property
@@ -132,7 +140,7 @@ _POINT_FIELDS = {"alice_m": 3, "bob_m": 3, "uav_start_m": 2, "uav_end_m": 2}
 #: Fields that must be > 0 (the rest of the scalars may be any finite number).
 _POSITIVE = {"altitude_m", "max_speed_mps", "slot_s", "flight_time_s", "path_loss_exponent",
              "ellipse_a_m", "rel_tol", "max_iterations", "opt_sample_points",
-             "eval_grid_spacing_m"}
+             "eval_grid_spacing_m", "s_min"}
 _NON_NEGATIVE = {"guard_bob_m", "guard_alice_m"}
 
 
@@ -158,6 +166,18 @@ def field_value(key: str, v: Any) -> Any:
         raise ScenarioError(f"{key}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
     if key in _POINT_FIELDS:
         return _point(key, v, _POINT_FIELDS[key])
+    if key in ("eve_prior", "eve_prior_file"):
+        if not isinstance(v, str):
+            raise ScenarioError(f"{key}: must be a string, got {v!r}")
+        return v
+    if key == "eve_prior_centres_m":
+        if not isinstance(v, (list, tuple)):
+            raise ScenarioError(f"{key}: must be a list of [x, y] points, got {v!r}")
+        return tuple(_point(f"{key}[{i}]", p, 2) for i, p in enumerate(v))
+    if key in ("eve_prior_sigmas_m", "eve_prior_weights"):
+        if not isinstance(v, (list, tuple)):
+            raise ScenarioError(f"{key}: must be a list of numbers, got {v!r}")
+        return tuple(_finite_number(f"{key}[{i}]", x) for i, x in enumerate(v))
     if key == "eve_candidates_m":
         if not isinstance(v, (list, tuple)):
             raise ScenarioError(f"{key}: must be a list of [x, y, 0] points, got {v!r}")
@@ -171,6 +191,8 @@ def field_value(key: str, v: Any) -> Any:
         raise ScenarioError(f"{key}: must be > 0, got {v!r}")
     if key in _NON_NEGATIVE and x < 0:
         raise ScenarioError(f"{key}: must be >= 0, got {v!r}")
+    if key == "alpha" and not 0 < x <= 1:
+        raise ScenarioError(f"{key}: must be in (0, 1], got {v!r}")
     return x
 
 
@@ -230,6 +252,9 @@ def validate(sc: Scenario) -> None:
             raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got {e[2]!r}")
     _validate_sizes(sc)
     _validate_region(sc)
+    from . import prior
+
+    prior.validate(sc)
 
 
 def _validate_sizes(sc: Scenario) -> None:

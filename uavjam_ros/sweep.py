@@ -53,7 +53,7 @@ SWEEPS_DIR = PACKAGE_DIR.parent / "config" / "sweeps"
 #: module, whose part in a point's result is `compute_point`, versioned by COMPUTE_VERSION).
 _NOT_NUMERICS = {"cli.py", "errors.py", "figures.py", "report.py", "sweep.py"}
 #: Bump when `compute_point` changes what it computes or stores: it is part of every key.
-COMPUTE_VERSION = 2
+COMPUTE_VERSION = 3
 _NOT_NUMERICS_DIRS = {"commands", "nodes", "mavlink", "__pycache__"}
 
 #: Scenario keys that rows always carry (the axes of the paper's figures).
@@ -64,6 +64,7 @@ ROW_COLUMNS = (
     "index", "group", "point_id", "method", "eve_index", "eve_x_m", "eve_y_m",
     *AXIS_KEYS, "n_slots", "status", "message",
     "objective_bps_hz", "expected_bps_hz", "worst_bps_hz", "positive_share",
+    "cvar_bps_hz", "coverage", "unprotectable_share",
     "bob_rate_mean_bps_hz", "paper_model_bps_hz",
     "secrecy_at_eve0_bps_hz", "secrecy_at_eve1_bps_hz", "secrecy_at_eve2_bps_hz",
     "secrecy_at_eve3_bps_hz",
@@ -400,6 +401,8 @@ def make_row(p: Point, result: Mapping[str, Any] | None, plan_file: str | None) 
     row.update(objective_bps_hz=_num(m.get("objective_bps_hz")),
                expected_bps_hz=_num(m["expected_bps_hz"]), worst_bps_hz=_num(m["worst_bps_hz"]),
                positive_share=_num(m["positive_share"]),
+               cvar_bps_hz=_num(m.get("cvar_bps_hz")), coverage=_num(m.get("coverage")),
+               unprotectable_share=_num(m.get("unprotectable_share")),
                bob_rate_mean_bps_hz=_num(m["bob_rate_mean_bps_hz"]),
                paper_model_bps_hz=_num(m["paper_model_bps_hz"]),
                eval_points=int(m["evaluation_set"]["points"]), plan_file=plan_file)

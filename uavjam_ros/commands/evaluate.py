@@ -24,9 +24,13 @@ def format_table(plan, m: dict) -> str:
         ("constraints", str(rep)),
         ("", ""),
         (f"secrecy over Eve's region ({ev['points']} grid points, {ev['spacing_m']:g} m)", ""),
+        ("  prior over Eve's position", ev.get("prior", "uniform over E")),
         ("  expected (mean over region)", f"{m['expected_bps_hz']:.6f} bps/Hz"),
         ("  worst (min over region)", f"{m['worst_bps_hz']:.6f} bps/Hz"),
+        (f"  CVaR (mean over the worst {100 * m['alpha']:g} %)", f"{m['cvar_bps_hz']:.6f} bps/Hz"),
+        (f"  coverage (share with secrecy >= {m['s_min']:g})", f"{100 * m['coverage']:.1f} %"),
         ("  share of region with secrecy > 0", f"{100 * m['positive_share']:.1f} %"),
+        ("  share no plan can make secure", f"{100 * m['unprotectable_share']:.1f} %"),
         ("  Bob's mean rate", f"{m['bob_rate_mean_bps_hz']:.6f} bps/Hz"),
     ]
     if m.get("objective_bps_hz") is not None:

@@ -39,6 +39,10 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="what to maximize (baselines are not optimized)")
     p.add_argument("--eve", help="Eve position X,Y in metres (known objective, hover baseline)")
     p.add_argument("--flight-time", type=float, help="flight time T in seconds (overrides the scenario)")
+    p.add_argument("--alpha", type=float,
+                   help="CVaR level: the worst share of E the cvar figures average (scenario key alpha)")
+    p.add_argument("--s-min", type=float,
+                   help="secrecy in bps/Hz a point needs to count as covered (scenario key s_min)")
     p.add_argument("--init", action="append",
                    help="start(s): straight or hover:X,Y (repeatable; default: several)")
     p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
@@ -65,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
                              f"  change {info.rel_change:.2e}  ({time.perf_counter() - t0:6.1f} s)\n")
             sys.stderr.flush()
 
-    sc = load_scenario(args.scenario, {"flight_time_s": args.flight_time})
+    sc = load_scenario(args.scenario, {"flight_time_s": args.flight_time, "alpha": args.alpha,
+                                       "s_min": args.s_min})
     out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
     plan = out.plan
     if not out.feasible:
@@ -76,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
     warn_about_scenario("plan", plan.scenario)
     m = plan.metrics
     sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
-                     f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f} bps/Hz "
+                     f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f}, "
+                     f"CVaR_{m['alpha']:g} {m['cvar_bps_hz']:.6f} bps/Hz, coverage "
+                     f"{100 * m['coverage']:.1f} % at {m['s_min']:g} "
                      f"(evaluation grid), {plan.iterations} iterations, {plan.solve_s:.1f} s\n")
     if not out.success:
         sys.stderr.write(f"uavjam plan: the solve did not succeed: {out.message}\n")

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..planfile import check_constraints
 from .power import pa_step, pu_step
-from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, Phase, ProblemData
+from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, RISK, Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, StopReason
 from .starts import initial_point
 from .trajectory import q_step, q_step_paper
@@ -19,6 +19,8 @@ from .worst import pa_step_worst, pu_step_worst, q_step_worst
 #: Iterations each start gets before only the best one goes on (the ranking after this many
 #: iterations matched the final ranking in every Table I run we made; see docs/SOLVER.md).
 SCREEN_ITERATIONS = 12
+#: Halvings of a risk objective's step towards the current iterate before it is dropped.
+RISK_BACKTRACKS = 6
 #: Proximal weight of the Q step (keeps a step near the iterate where the minorant is tight).
 Q_PROXIMAL = 1e-5
 
@@ -77,9 +79,13 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
         step_t: dict[str, float] = {}
         for name, block in BLOCKS:
             t0 = time.perf_counter()
+            if d.objective in RISK:
+                d.set_step_weights(q, pa, pu, phase)
             cand = block(d, q, pa, pu, phase)
             if cand is not None and not check_constraints(sc, *cand).ok:
                 cand = None  # never step to a point that breaks a constraint
+            if cand is not None and d.objective in RISK:
+                cand = _backtrack(d, (q, pa, pu), cand, f, phase)
             if cand is not None:
                 fc = d.objective_value(*cand, phase)
                 # Each step maximizes a minorant that is tight at the current point, so the
@@ -110,6 +116,19 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
     else:
         message = f"reached max_iterations = {max_it}"
     return Run(q, pa, pu, d.objective_value(q, pa, pu), history, times, stop, message, it, init_name)
+
+
+def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Phase
+               ) -> Iterate | None:
+    """A risk objective's step maximizes the weighted secrecy with its supergradient weights,
+    an ascent direction but not a minorant: halve the step towards the current iterate (the
+    feasible set is convex) until the objective does not fall."""
+    for k in range(RISK_BACKTRACKS + 1):
+        frac = 0.5 ** k
+        trial = tuple(c + frac * (n - c) for c, n in zip(cur, cand))
+        if d.objective_value(*trial, phase) >= f - MONOTONE_TOL * max(1.0, abs(f)):
+            return trial  # type: ignore[return-value]
+    return None
 
 
 def multistart(d: ProblemData, inits: list[str], progress: ProgressFn | None,

@@ -6,7 +6,7 @@ import enum
 
 import numpy as np
 
-from .. import models
+from .. import models, prior, risk
 from ..objectives import SOLVED, ObjectiveError
 from ..region import RegionGeometry
 from ..scenario import Scenario, ScenarioError
@@ -24,6 +24,10 @@ PHASE1_MAX_ITERATIONS = 40
 #: checked after the solve and added if they cross it (the constraint is rarely active, and
 #: it is 60% of the rows of a Q step). Hover starts keep this far inside it.
 ELLIPSE_WATCH_M = 30.0
+
+
+#: Objectives whose steps re-weight the points at each iterate (`set_step_weights`).
+RISK = ("cvar", "coverage")
 
 
 class Phase(enum.Enum):
@@ -70,6 +74,7 @@ class ProblemData:
                                                models.ground_dist_m(self.points, self.bob), self.h_m)
         #: Points where no plan can give positive secrecy (models.secrecy_impossible).
         self.n_impossible = int(impossible.sum())
+        self.impossible = impossible
         self.n_sample = len(self.points)
         if objective == "worst" and self.n_impossible:
             # min over E is then 0 for every plan: every plan is optimal, and we break the
@@ -81,7 +86,11 @@ class ProblemData:
             self.points, self.c_aw = self.points[keep], self.c_aw[keep]
             self.point_set += (f", of which {self.n_impossible} can never have positive secrecy "
                                f"(kept out: the optimized worst case is over the other {keep.sum()})")
-        self.weights = np.full(len(self.points), 1.0 / len(self.points))
+        #: The prior's weights on the point set (MODEL.md section 4.1); one point for `known`.
+        self.weights = (np.ones(1) if objective == "known" else prior.weights(sc, self.points))
+        #: The prior's weights; `weights` are what the block steps use, which the risk
+        #: objectives set before each step (`set_step_weights`).
+        self.prior_weights = self.weights.copy()
         self._memo: list = []
         #: Clarabel's stop statuses in the Q steps, counted (retries show as soft stops).
         self.conic_statuses: dict[str, int] = {}
@@ -129,7 +138,38 @@ class ProblemData:
             s_w = np.where(self.phase1_active(f), f, 0.0).sum(axis=0) / (self.n * models.LN2)
         if self.objective == "worst":
             return float(s_w.min())
+        if self.objective in RISK:
+            return self.risk_value(s_w, phase)
         return float(self.weights @ s_w)
+
+    # -- the risk objectives (MODEL.md section 4.1) -----------------------------------------
+    def risk_value(self, s_w: np.ndarray, phase: Phase = Phase.TRUE) -> float:
+        """`cvar`: CVaR_alpha of the per-point values; `coverage`: the logistic surrogate."""
+        if phase is Phase.LOWER_BOUND:
+            # Unprotectable points have S = 0 under every plan: 0 is their tight lower bound.
+            s_w = np.where(self.impossible, 0.0, s_w)
+        if self.objective == "cvar":
+            return risk.cvar_bits(s_w, self.prior_weights, self.sc.alpha)
+        return float(self.prior_weights @ risk.coverage_surrogate(s_w, self.sc.s_min))
+
+    def set_step_weights(self, q, pa, pu, phase: Phase) -> None:
+        """The weights the block steps maximize the weighted secrecy with: the supergradient
+        of the risk objective in S at this iterate. For `cvar`, the Rockafellar-Uryasev
+        optimum t = VaR_alpha and epigraph (t - S_w)^+ give weights pi_w / alpha on the
+        worst alpha share (the fractional atom in part); for `coverage`, the logistic's slope."""
+        f = self.state(q, pa, pu)["f"]
+        if phase is Phase.TRUE:
+            s_w = np.maximum(0.0, f).mean(axis=0) / models.LN2
+        else:
+            s_w = np.where(self.phase1_active(f), f, 0.0).sum(axis=0) / (self.n * models.LN2)
+            s_w = np.where(self.impossible, 0.0, s_w)
+        if self.objective == "cvar":
+            w = risk.cvar_weights(s_w, self.prior_weights, self.sc.alpha)
+        else:
+            w = self.prior_weights * risk.coverage_surrogate_slope(s_w, self.sc.s_min)
+        w = np.where(self.impossible, 0.0, w)  # S is 0 there whatever the step does
+        total = w.sum()
+        self.weights = w / total if total > 0 else self.prior_weights.copy()
 
     def phase1_active(self, f: np.ndarray) -> np.ndarray:
         """Phase.LOWER_BOUND: a point with no secure slot takes its best N/20 slots, whose sum

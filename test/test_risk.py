@@ -1,0 +1,205 @@
+"""Priors over Eve's position and the risk measures (MODEL.md section 4.1), checked against
+independent computations: the LP and Rockafellar-Uryasev definitions of CVaR written out here,
+and the solver's own `known` objective for a prior concentrated at one point."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from uavjam_ros import prior, risk
+from uavjam_ros.metrics import SecrecyEvaluator, evaluate_plan
+from uavjam_ros.planning import make_plan
+from uavjam_ros.scenario import Scenario, ScenarioError, scenario_from_mapping
+from uavjam_ros.solver.problem import ProblemData
+
+SHORT = {"flight_time_s": 220.0, "slot_s": 2.0}
+
+
+def cvar_lp(s, w, alpha):
+    """min sum nu s  s.t. 0 <= nu <= w / alpha, sum nu = 1 (the dual form)."""
+    res = linprog(s, A_eq=np.ones((1, len(s))), b_eq=[1.0],
+                  bounds=[(0.0, wi / alpha) for wi in w], method="highs")
+    assert res.status == 0
+    return res.fun
+
+
+def cvar_ru(s, w, alpha):
+    """max_t t - (1/alpha) sum w (t - s)^+, concave piecewise linear: a kink is optimal."""
+    return max(t - (w @ np.maximum(0.0, t - s)) / alpha for t in s)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cvar_matches_lp_and_ru_definitions(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 9))
+    s = rng.choice([0.0, 0.1, 0.3, 0.7, 1.2], m) if seed % 2 else rng.random(m)
+    w = rng.random(m) + (0.0 if seed % 3 else 0.5)
+    w /= w.sum()
+    for alpha in (1.0, 0.7, 0.5, 0.31, 0.1, 0.01):
+        got = risk.cvar_bits(s, w, alpha)
+        assert got == pytest.approx(cvar_lp(s, w, alpha), abs=1e-9)
+        assert got == pytest.approx(cvar_ru(s, w, alpha), abs=1e-9)
+
+
+def test_cvar_limits_and_monotone_in_alpha():
+    rng = np.random.default_rng(3)
+    s, w = rng.random(40), rng.random(40)
+    w /= w.sum()
+    assert risk.cvar_bits(s, w, 1.0) == pytest.approx(float(w @ s), rel=1e-12)
+    alphas = np.linspace(1.0, 1e-4, 200)
+    vals = [risk.cvar_bits(s, w, a) for a in alphas]
+    assert np.all(np.diff(vals) <= 1e-12)
+    assert vals[-1] == pytest.approx(s.min(), abs=1e-12)  # alpha below the min's weight
+
+
+def test_coverage_share_counts_weight_at_or_above():
+    s = np.array([0.0, 0.05, 0.2, 0.04])
+    w = np.array([0.1, 0.2, 0.3, 0.4])
+    assert risk.coverage_share(s, w, 0.05) == pytest.approx(0.5)
+
+
+@pytest.fixture(scope="module")
+def straight():
+    sc = scenario_from_mapping(SHORT)
+    return make_plan(sc, "straight").plan
+
+
+def test_plan_metrics_report_cvar_coverage_and_unprotectable(straight):
+    m = evaluate_plan(straight, exact=False)
+    assert m["worst_bps_hz"] - 1e-12 <= m["cvar_bps_hz"] <= m["expected_bps_hz"] + 1e-12
+    assert m["coverage"] <= m["positive_share"] + 1e-12
+    assert 0.0 < m["unprotectable_share"] <= 1.0 - m["positive_share"] + 1e-12
+    assert m["alpha"] == 0.5 and m["s_min"] == 0.05
+    assert m["evaluation_set"]["prior"] == "uniform over E"
+    # At alpha = 1 the CVaR is the expected secrecy.
+    p1 = type(straight)(straight.scenario.replace(alpha=1.0), straight.objective, straight.q_xy_m,
+                        straight.source_power_w, straight.jam_power_w)
+    m1 = evaluate_plan(p1, exact=False)
+    assert m1["cvar_bps_hz"] == pytest.approx(m1["expected_bps_hz"], rel=1e-12)
+
+
+def test_unprotectable_share_is_the_share_of_points_always_zero(straight):
+    """Points flagged unprotectable have S = 0 under this plan (and any plan)."""
+    ev = SecrecyEvaluator(straight.scenario)
+    s = ev.secrecy_per_point(straight.q_xy_m, straight.source_power_w, straight.jam_power_w)
+    imp = ev.impossible()
+    assert imp.any() and np.all(s[imp] == 0.0)
+
+
+def _with(sc: Scenario, **kw) -> Scenario:
+    return sc.replace(**kw)
+
+
+def test_gaussian_prior_with_small_sigma_gives_known(straight):
+    sc = straight.scenario
+    ev = SecrecyEvaluator(sc)
+    pt = ev.points_xy_m[len(ev.points_xy_m) // 3]  # a grid point, so sigma -> 0 picks it
+    known = ProblemData(sc, "known", pt).objective_value(
+        straight.q_xy_m, straight.source_power_w, straight.jam_power_w)
+    errs = []
+    for sigma in (80.0, 20.0, 0.5):
+        p = type(straight)(_with(sc, eve_prior="gaussian", eve_prior_centres_m=[list(pt)],
+                                 eve_prior_sigmas_m=[sigma]),
+                           "straight", straight.q_xy_m, straight.source_power_w, straight.jam_power_w)
+        m = evaluate_plan(p, exact=False)
+        errs.append(abs(m["expected_bps_hz"] - known))
+        assert m["evaluation_set"]["prior"].startswith("gaussian at")
+    assert errs[-1] <= 1e-9 * max(1.0, known)
+    assert errs[0] >= errs[-1]
+
+
+def test_mixture_and_grid_priors_weight_points(tmp_path):
+    sc = scenario_from_mapping(SHORT)
+    pts = np.array([[150.0, 250.0], [150.0, -250.0], [400.0, 0.0]])
+    mix = _with(sc, eve_prior="mixture", eve_prior_centres_m=[[150, 250], [150, -250]],
+                eve_prior_sigmas_m=[30, 30], eve_prior_weights=[3, 1])
+    w = prior.weights(mix, pts)
+    assert w.sum() == pytest.approx(1.0)
+    assert w[0] / w[1] == pytest.approx(3.0, rel=1e-9) and w[2] < 1e-6
+    f = tmp_path / "prior.csv"
+    f.write_text("x_m,y_m,weight\n150,250,2\n150,-250,0\n400,0,1\n")
+    g = _with(sc, eve_prior="grid", eve_prior_file=str(f))
+    assert prior.weights(g, pts + 1.0) == pytest.approx([2 / 3, 0.0, 1 / 3])
+    d = ProblemData(g, "expected", None)
+    assert d.weights.sum() == pytest.approx(1.0) and d.weights.min() == 0.0
+
+
+@pytest.mark.parametrize("changes, key", [
+    ({"eve_prior": "gaussian", "eve_prior_centres_m": [[150, 250]], "eve_prior_sigmas_m": [0]},
+     "eve_prior_sigmas_m[0]"),
+    ({"eve_prior": "gaussian", "eve_prior_centres_m": [[0, 0]], "eve_prior_sigmas_m": [10]},
+     "eve_prior_centres_m[0]"),
+    ({"eve_prior": "gaussian", "eve_prior_centres_m": [[150, 250], [150, -250]],
+      "eve_prior_sigmas_m": [10, 10]}, "eve_prior_centres_m"),
+    ({"eve_prior": "mixture", "eve_prior_centres_m": [[150, 250], [150, -250]],
+      "eve_prior_sigmas_m": [10, 10], "eve_prior_weights": [1, -1]}, "eve_prior_weights[1]"),
+    ({"eve_prior": "mixture", "eve_prior_centres_m": [[150, 250], [150, -250]],
+      "eve_prior_sigmas_m": [10, 10], "eve_prior_weights": [0, 0]}, "eve_prior_weights"),
+    ({"eve_prior": "beta"}, "eve_prior"),
+    ({"eve_prior": "grid"}, "eve_prior_file"),
+    ({"eve_prior": "grid", "eve_prior_file": "/nonexistent/p.csv"}, "eve_prior_file"),
+    ({"alpha": 0.0}, "alpha"), ({"alpha": 1.5}, "alpha"), ({"s_min": 0.0}, "s_min"),
+])
+def test_bad_prior_inputs_give_one_line_errors(changes, key):
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_mapping(changes)
+    msg = str(e.value)
+    assert msg.startswith(key + ":") and "\n" not in msg
+
+
+@pytest.mark.parametrize("body, what", [
+    ("x_m,y_m,weight\n150,250,-1\n", "weight must be >= 0"),
+    ("x_m,y_m,weight\n150,250,0\n400,0,0\n", "all weights are 0"),
+    ("x_m,y_m,weight\n150,250\n", "needs 3 columns"),
+    ("x_m,y_m,weight\n150,abc,1\n", "not numbers"),
+])
+def test_bad_weight_grid_files(tmp_path, body, what):
+    f = tmp_path / "p.csv"
+    f.write_text(body)
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_mapping({"eve_prior": "grid", "eve_prior_file": str(f)})
+    assert what in str(e.value) and str(e.value).startswith("eve_prior_file:")
+
+
+# ---- the cvar and coverage objectives ---------------------------------------------------
+SOLVE = Scenario(slot_s=5.0, opt_sample_points=80)
+
+
+@pytest.fixture(scope="module")
+def solved():
+    from uavjam_ros.solver import solve
+
+    return {obj: solve(SOLVE, obj) for obj in ("expected", "cvar", "coverage")}
+
+
+@pytest.mark.parametrize("obj", ["cvar", "coverage"])
+def test_risk_history_never_decreases(solved, obj):
+    h = np.array(solved[obj].history)
+    assert len(h) >= 2 and np.all(np.diff(h) >= -1e-12 * np.maximum(1.0, np.abs(h[:-1])))
+
+
+def _on_sample(res, obj):
+    d = ProblemData(SOLVE, obj, None)
+    p = res.plan
+    return d.objective_value(p.q_xy_m, p.source_power_w, p.jam_power_w)
+
+
+def test_cvar_plan_lifts_the_worst_share_above_the_expected_plan(solved):
+    """The objective value is the CVaR of the sample, recomputed here by the LP definition."""
+    res = solved["cvar"]
+    d = ProblemData(SOLVE, "expected", None)
+    p = res.plan
+    s = np.maximum(0.0, d.rates(p.q_xy_m, p.source_power_w, p.jam_power_w)["f"]).mean(0) / np.log(2)
+    assert res.fun == pytest.approx(cvar_lp(s, d.weights, SOLVE.alpha), abs=1e-9)
+    assert res.fun >= _on_sample(solved["expected"], "cvar") - 1e-12
+    assert res.success
+
+
+def test_coverage_plan_reports_the_true_share(solved):
+    res = solved["coverage"]
+    assert res.fun >= _on_sample(solved["expected"], "coverage") - 1e-12
+    m = evaluate_plan(res.plan, exact=False)
+    ev = SecrecyEvaluator(SOLVE)
+    s = ev.secrecy_per_point(res.plan.q_xy_m, res.plan.source_power_w, res.plan.jam_power_w)
+    assert m["coverage"] == pytest.approx(np.count_nonzero(s >= SOLVE.s_min) / len(s), abs=1e-12)

@@ -1,0 +1,48 @@
+"""The risk measures of secrecy over Eve's region under a prior (MODEL.md section 4.1).
+
+`S` is the per-point secrecy, `w` the prior's weights on the same points (summing to 1).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def cvar_bits(s: np.ndarray, w: np.ndarray, alpha: float) -> float:
+    """CVaR_alpha(S): the mean of S over the worst `alpha` share of E under the prior, exact on
+    a weighted point set (sorted values; the point where the share reaches `alpha` counts
+    only with the part of its weight that fits, the fractional atom)."""
+    return float(cvar_weights(s, w, alpha) @ np.asarray(s, float).ravel())
+
+
+def cvar_weights(s: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
+    """The weights nu with CVaR_alpha(S) = nu @ S: w / alpha on the worst alpha share (the
+    dual optimum, a supergradient of CVaR in S)."""
+    s, w = np.asarray(s, float).ravel(), np.asarray(w, float).ravel()
+    order = np.argsort(s, kind="stable")
+    ws = w[order] / w.sum()
+    before = np.concatenate([[0.0], np.cumsum(ws)[:-1]])
+    nu = np.empty_like(ws)
+    nu[order] = np.clip(alpha - before, 0.0, ws) / alpha
+    return nu
+
+
+#: Width of the coverage surrogate's logistic, as a share of s_min.
+COVERAGE_SOFTNESS = 0.25
+
+
+def coverage_surrogate(s: np.ndarray, s_min: float) -> np.ndarray:
+    """Smooth stand-in for [S >= s_min]: a logistic in (S - s_min) / (COVERAGE_SOFTNESS s_min)."""
+    z = (np.asarray(s, float) - s_min) / (COVERAGE_SOFTNESS * s_min)
+    return 0.5 * (1.0 + np.tanh(0.5 * z))
+
+
+def coverage_surrogate_slope(s: np.ndarray, s_min: float) -> np.ndarray:
+    """d coverage_surrogate / dS."""
+    g = coverage_surrogate(s, s_min)
+    return g * (1.0 - g) / (COVERAGE_SOFTNESS * s_min)
+
+
+def coverage_share(s: np.ndarray, w: np.ndarray, s_min: float) -> float:
+    """P_pi(S >= s_min): the share of E, under the prior, with secrecy at least s_min."""
+    w = np.asarray(w, float)
+    return float(w[np.asarray(s) >= s_min].sum() / w.sum())
