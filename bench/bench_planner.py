@@ -209,6 +209,28 @@ def scaling(ns: tuple[int, ...], iterations: int, naive_n: int | None, naive_ite
     return out
 
 
+#: A cvar solve may cost at most this many times an expected solve per iteration (issue 12).
+RISK_GOAL_RATIO = 2.0
+
+
+def risk_compare(iterations: int) -> dict[str, Any]:
+    """(c) cvar against expected: the planner at N = 600, same start and iterations, timed in
+    this run; only the per-iteration ratio is judged."""
+    _say(f"(c) cvar vs expected objective (N = 600, planner, {iterations} iterations each)")
+    exp = run_child("planner", 600, iterations, "expected")
+    cvar = run_child("planner", 600, iterations, "cvar")
+    for r in (exp, cvar):
+        if "error" in r:
+            _say(f"    {r.get('objective', '?')}: failed: {r['error']}")
+            return {"expected": exp, "cvar": cvar, "error": r["error"]}
+    ratio = cvar["per_iteration_s"] / exp["per_iteration_s"]
+    verdict = "MET" if ratio <= RISK_GOAL_RATIO else "MISSED"
+    _say(f"    expected: {exp['per_iteration_s']:.3f} s/iteration, cvar: {cvar['per_iteration_s']:.3f} "
+         f"s/iteration -> {ratio:.2f}x (goal <= {RISK_GOAL_RATIO:g}x: {verdict})")
+    return {"expected": exp, "cvar": cvar, "ratio_per_iteration": ratio,
+            "goal_met": ratio <= RISK_GOAL_RATIO}
+
+
 def run_benchmark(*, iterations: int = 5, scaling_iterations: int = 5,
                   ns: tuple[int, ...] = SCALING_N, naive_scaling: bool = False,
                   skip_compare: bool = False, json_path: str | None = None, repeat: int = 1
@@ -223,6 +245,8 @@ def run_benchmark(*, iterations: int = 5, scaling_iterations: int = 5,
         _say()
     result["scaling"] = scaling(tuple(ns), scaling_iterations, 1200 if naive_scaling else None,
                                 min(iterations, 3), repeat)
+    _say()
+    result["risk"] = risk_compare(scaling_iterations)
     result["total_s"] = time.perf_counter() - t0
     _say()
     _say(f"closing note: measured absolute times on this machine (load average "

@@ -203,3 +203,47 @@ def test_coverage_plan_reports_the_true_share(solved):
     ev = SecrecyEvaluator(SOLVE)
     s = ev.secrecy_per_point(res.plan.q_xy_m, res.plan.source_power_w, res.plan.jam_power_w)
     assert m["coverage"] == pytest.approx(np.count_nonzero(s >= SOLVE.s_min) / len(s), abs=1e-12)
+
+
+# ---- the CLI, as a user runs it -----------------------------------------------------------
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "uavjam_ros.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_cli_cvar_plan_with_alpha_and_gaussian_prior(tmp_path):
+    import json
+
+    import yaml
+
+    scf = tmp_path / "sc.yaml"
+    scf.write_text(yaml.safe_dump({"slot_s": 5.0, "opt_sample_points": 60,
+                                   "eval_grid_spacing_m": 10.0, "eve_prior": "gaussian",
+                                   "eve_prior_centres_m": [[150.0, 250.0]],
+                                   "eve_prior_sigmas_m": [60.0]}))
+    out = tmp_path / "p.json"
+    r = _cli("plan", "--scenario", str(scf), "--objective", "cvar", "--alpha", "0.3",
+             "--s-min", "0.1", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    m = d["metrics"]
+    assert d["objective"] == "cvar" and d["scenario"]["alpha"] == 0.3 and m["s_min"] == 0.1
+    assert m["evaluation_set"]["prior"].startswith("gaussian at (150, 250) m sigma 60 m")
+    assert m["worst_bps_hz"] - 1e-12 <= m["cvar_bps_hz"] <= m["expected_bps_hz"] + 1e-12
+    r = _cli("evaluate", str(out), "--no-exact")
+    assert r.returncode == 0, r.stderr
+    assert "CVaR (mean over the worst 30 %)" in r.stdout and "gaussian at" in r.stdout
+    assert "coverage (share with secrecy >= 0.1)" in r.stdout
+    r = _cli("evaluate", str(out), "--no-exact", "--json")
+    j = json.loads(r.stdout)
+    assert j["cvar_bps_hz"] == pytest.approx(m["cvar_bps_hz"], rel=1e-12)
+
+
+@pytest.mark.parametrize("args, key", [(["--alpha", "0"], "alpha"), (["--s-min", "-1"], "s_min")])
+def test_cli_bad_levels_are_one_line(tmp_path, args, key):
+    r = _cli("plan", "--objective", "cvar", *args, "--out", str(tmp_path / "x.json"))
+    assert r.returncode == 2 and key in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
