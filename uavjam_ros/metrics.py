@@ -88,8 +88,8 @@ class SecrecyEvaluator:
         s = models.secrecy_bits(rb, re)
         sc_c = models.secrecy_bits(rb, self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0])
         w = self.weights
-        fig = SlotFigures(rb, float(re.max()), float(w @ re), float(s.min()), float(w @ s),
-                          float(w @ (s > 0)), sc_c)
+        fig = SlotFigures(rb, float(re.max()), risk.weighted_mean(w, re), float(s.min()), risk.weighted_mean(w, s),
+                          risk.weighted_mean(w, s > 0), sc_c)
         return fig, s
 
     def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
@@ -172,7 +172,7 @@ class RunningSecrecy:
         f = self.sum_rates / self.n
         w = self.ev.weights
         avg = SlotFigures(float(f[0]), float(f[1]), float(f[2]), float(avg_point.min()),
-                          float(w @ avg_point), float(w @ (avg_point > 0)),
+                          risk.weighted_mean(w, avg_point), risk.weighted_mean(w, avg_point > 0),
                           self.sum_cand / self.n)
         return fig, avg
 
@@ -191,13 +191,13 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
                                 ev.c_ab, sc.gamma0)
     out: dict[str, Any] = {
         "objective_bps_hz": plan.metrics.get("objective_bps_hz") if plan.metrics else None,
-        "expected_bps_hz": float(ev.weights @ s),
+        "expected_bps_hz": risk.weighted_mean(ev.weights, s),
         "worst_bps_hz": float(s.min()),
         "cvar_bps_hz": risk.cvar_bits(s, ev.weights, sc.alpha),
         "coverage": risk.coverage_share(s, ev.weights, sc.s_min),
         "alpha": sc.alpha, "s_min": sc.s_min,
-        "positive_share": float(ev.weights @ (s > 0)),
-        "unprotectable_share": float(ev.weights @ ev.impossible()),
+        "positive_share": risk.weighted_mean(ev.weights, s > 0),
+        "unprotectable_share": risk.weighted_mean(ev.weights, ev.impossible()),
         "bob_rate_mean_bps_hz": float(rb.mean()),
         "paper_model_bps_hz": float(models.paper_rate_bits(h_b, pa, sc.eve_mean_gain).mean()),
         "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0], "secrecy_bps_hz": float(v)}
@@ -210,7 +210,7 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
         s_x, rb_x = ev.exact_secrecy_per_point(uq, upa, upu, weights=count)
         out["exact_ergodic"] = {
             "note": "exact ergodic rates, not bounds; not comparable with the figures above",
-            "expected_bps_hz": float(ev.weights @ s_x),
+            "expected_bps_hz": risk.weighted_mean(ev.weights, s_x),
             "worst_bps_hz": float(s_x.min()),
             "cvar_bps_hz": risk.cvar_bits(s_x, ev.weights, sc.alpha),
             "coverage": risk.coverage_share(s_x, ev.weights, sc.s_min),

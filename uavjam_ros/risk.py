@@ -7,11 +7,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def weighted_mean(w: np.ndarray, x: np.ndarray) -> float:
+    """sum w x by numpy's pairwise sum, not a BLAS dot: the same bits whatever the thread
+    count (sweep rows must not depend on which worker computed them)."""
+    return float(np.sum(np.asarray(w, float) * np.asarray(x, float)))
+
+
 def cvar_bits(s: np.ndarray, w: np.ndarray, alpha: float) -> float:
     """CVaR_alpha(S): the mean of S over the worst `alpha` share of E under the prior, exact on
     a weighted point set (sorted values; the point where the share reaches `alpha` counts
     only with the part of its weight that fits, the fractional atom)."""
-    return float(cvar_weights(s, w, alpha) @ np.asarray(s, float).ravel())
+    return weighted_mean(cvar_weights(s, w, alpha), np.asarray(s, float).ravel())
 
 
 def cvar_weights(s: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
@@ -45,4 +51,4 @@ def coverage_surrogate_slope(s: np.ndarray, s_min: float) -> np.ndarray:
 def coverage_share(s: np.ndarray, w: np.ndarray, s_min: float) -> float:
     """P_pi(S >= s_min): the share of E, under the prior, with secrecy at least s_min."""
     w = np.asarray(w, float)
-    return float(w[np.asarray(s) >= s_min].sum() / w.sum())
+    return weighted_mean(w, np.asarray(s) >= s_min) / float(np.sum(w))
