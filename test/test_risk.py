@@ -123,6 +123,7 @@ def test_mixture_and_grid_priors_weight_points(tmp_path):
     assert prior.weights(g, pts + 1.0) == pytest.approx([2 / 3, 0.0, 1 / 3])
     d = ProblemData(g, "expected", None)
     assert d.weights.sum() == pytest.approx(1.0) and d.weights.min() == 0.0
+    assert d.point_set.endswith(f"weighted by the prior: weight grid {f}, truncated to E")
 
 
 @pytest.mark.parametrize("changes, key", [

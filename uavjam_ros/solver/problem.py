@@ -88,6 +88,8 @@ class ProblemData:
                                f"(kept out: the optimized worst case is over the other {keep.sum()})")
         #: The prior's weights on the point set (MODEL.md section 4.1); one point for `known`.
         self.weights = (np.ones(1) if objective == "known" else prior.weights(sc, self.points))
+        if objective != "known" and sc.eve_prior != "uniform":
+            self.point_set += f", weighted by the prior: {prior.describe(sc)}"
         #: The prior's weights; `weights` are what the block steps use, which the risk
         #: objectives set before each step (`set_step_weights`).
         self.prior_weights = self.weights.copy()
