@@ -11,6 +11,8 @@ string OBJECTIVE_KNOWN="known"
 string OBJECTIVE_PAPER="paper"
 string OBJECTIVE_STRAIGHT="straight"
 string OBJECTIVE_HOVER="hover"
+string OBJECTIVE_CVAR="cvar"
+string OBJECTIVE_COVERAGE="coverage"
 string objective
 # Slot length [s].
 float64 slot_s
