@@ -215,8 +215,8 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
     """The flown secrecy of a recorded flight, as the monitor computes it (flight averages
     over Eve's region after the last state), from the plan messages and /uav/state, or the
     poses when the bag has no states."""
-    from .nodes.convert import flight_plan_from_msg
-    from .nodes.monitor_node import MonitorCore, StateSample
+    from .nodes.convert import flight_plan_from_msg, state_from_msg
+    from .nodes.monitor_core import MonitorCore
     from .planfile import PlanFileError
 
     msgs = read_messages(path, (PLAN_TYPE, STATE_TYPE, POSE_TYPE))
@@ -232,9 +232,7 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
                 if kind == PLAN_TYPE:
                     core.on_plan(flight_plan_from_msg(msg))
                 elif kind == STATE_TYPE:
-                    core.on_state(StateSample(int(msg.slot), float(msg.t_s), _xyz(msg.position),
-                                              float(msg.source_power_w), float(msg.jam_power_w),
-                                              msg.plan_id, bool(msg.finished), bool(msg.holding)))
+                    core.on_state(state_from_msg(msg))
         else:
             source = "pose"
             poses = [(t, _xyz(m.pose.position)) for kind, t, _, m in msgs if kind == POSE_TYPE]
@@ -275,7 +273,7 @@ def states_from_poses(fp: Any, poses_xyz: list[np.ndarray]) -> list[Any]:
     """UAV states of a plan's slots from a pose track: slot n's position is the pose nearest
     q[n] at or after slot n-1's (a forward search that stops once the track moves away),
     with the plan's powers. Slots the track does not reach are left out."""
-    from .nodes.monitor_node import StateSample
+    from .nodes.convert import StateSample
 
     if not poses_xyz:
         return []
