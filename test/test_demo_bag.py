@@ -35,7 +35,7 @@ def recorded(tmp_path_factory, ros_available):
     out, bag = base / "demo", base / "flight"
     env = rosenv.ros_environment(_next_domain_id())
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--objective", "straight",
-                        "--time-scale", "100", "--no-export", "--out", str(out), "--bag", str(bag)],
+                        "--time-scale", "20", "--no-export", "--out", str(out), "--bag", str(bag)],
                        env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     m = re.search(r"recorded (\d+) messages on (\d+) topics to (\S+)", r.stdout)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import re
+import signal
 import sys
 
 from .errors import INPUT_ERRORS
@@ -75,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"uavjam {args.command}: {e}\n")
         return 2
     except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a further Ctrl-C must not turn 130 into -2
         sys.stderr.write(f"uavjam {args.command}: interrupted\n")
         return 130
 

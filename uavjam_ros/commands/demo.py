@@ -287,6 +287,8 @@ def run(args: argparse.Namespace) -> int:
         bridge_ok = args.bridge is None or summary["bridge"]["success"]
         return 0 if summary["match"] and bridge_ok else 1
     except KeyboardInterrupt:
+        # Ctrl-C again (now, or after the clean-up below) must not cut the clean-up or the exit
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         print("\nuavjam demo: interrupted; stopping the nodes", file=sys.stderr, flush=True)
         return 130
     except _Stop as e:
