@@ -80,8 +80,10 @@ def test_a_second_reader_sees_the_same_messages(recorded):
     counts: dict[str, int] = {}
     flying = []
     plan = None
-    for schema, channel, _, msg in _mcap_messages(files[0]):
+    first_log_ns: dict[str, int] = {}
+    for schema, channel, message, msg in _mcap_messages(files[0]):
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        first_log_ns.setdefault(channel.topic, message.log_time)
         assert schema.name == TYPES.get(channel.topic, schema.name)
         if channel.topic == "/uavjam/plan":
             plan = msg
@@ -92,6 +94,8 @@ def test_a_second_reader_sees_the_same_messages(recorded):
     s = recorded["summary"]
     assert plan.plan_id == s["plan_id"] and plan.objective == "straight" and len(plan.waypoints) == 600
     assert [st.slot for st in flying] == list(range(600))
+    # the volatile pose stream was recorded from before the plan existed: no flown pose is lost
+    assert first_log_ns["/uav/pose"] < first_log_ns["/uavjam/plan"]
     assert flying[-1].finished and (flying[-1].position.x, flying[-1].position.y) == pytest.approx(
         tuple(s["end_xy_m"]))
 

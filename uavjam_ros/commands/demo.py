@@ -152,6 +152,16 @@ class _Stop(Exception):
     pass
 
 
+def _wait_recording(recorder: Any, started: list, topic: str, timeout_s: float) -> None:
+    """Until the bag recorder has written a message of ``topic`` (its subscription matched)."""
+    deadline = time.monotonic() + timeout_s
+    while recorder.counts.get(topic, 0) == 0:
+        _check_alive(started)
+        if time.monotonic() > deadline:
+            raise _Stop(f"--bag: the recorder received no {topic} after {timeout_s:g} s")
+        time.sleep(0.05)
+
+
 def _ensure_ros_importable(args: argparse.Namespace) -> None:
     """Re-exec under the ROS environment (rosenv) when the messages are not importable."""
     try:
@@ -230,8 +240,6 @@ def run(args: argparse.Namespace) -> int:
             from ..bag import BagRecorder
 
             recorder = BagRecorder(probe.node, args.bag)
-        started.append(procs.start_node("planner", env, params=planner_params,
-                                        log_path=out / "logs" / "planner.log"))
         started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
         if args.bridge is not None:
             from uavjam_msgs.msg import UploadStatus
@@ -244,6 +252,13 @@ def run(args: argparse.Namespace) -> int:
             "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
             params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
                     "altitude_m": float(sc.altitude_m)}))
+        if recorder is not None:
+            # /uav/pose is volatile: the flight may start only once the recorder receives it
+            _wait_recording(recorder, started, convert.topic_in("", convert.POSE_TOPIC),
+                            args.solve_timeout)
+        # the planner last: the UAV and the monitor are ready before a plan can exist
+        started.append(procs.start_node("planner", env, params=planner_params,
+                                        log_path=out / "logs" / "planner.log"))
         print(f"planning: objective {args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s "
               f"(T = {sc.flight_time_s:g} s) ...", flush=True)
         plan_msg = _wait_plan(probe, started, args.solve_timeout)
