@@ -151,8 +151,15 @@ def test_flight_follows_plan_and_monitor_matches_evaluate(graph):
     assert np.allclose(xy, plan.q_xy_m, atol=1e-9)
     assert np.allclose([s.jam_power_w for s in states], plan.jam_power_w)
     assert states[-1].finished and states[-1].t_s == pytest.approx(SHORT["flight_time_s"])
-    # ... and its poses never go faster than V (from consecutive poses and their stamps)
-    poses = p.got(convert.POSE_TOPIC)
+    # ... and its poses never go faster than V (from consecutive poses and their stamps);
+    # the pose topic is separate from the monitor's, so wait for the pose at the end too
+    def at_end() -> list:
+        got = p.got(convert.POSE_TOPIC)
+        ok = got and np.allclose([got[-1].pose.position.x, got[-1].pose.position.y],
+                                 plan.scenario.qf_m)
+        return got if ok else []
+
+    poses = p.wait_for(at_end, WAIT, "a pose at qf")
     # Stamp differences in integer nanoseconds: epoch seconds (~1.8e9) as float64 are only
     # good to 2.4e-7 s, which at 15 x V is 1.1e-5 m, more than the tolerance below.
     t_ns = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in poses],
