@@ -75,6 +75,15 @@ def test_planner_check_rejects_cross_field_rule_with_reason(core):
     assert "max_speed_mps" in core.check({**good, "max_speed_mps": -1.0}, specs)
 
 
+def test_planner_parameter_range_is_what_the_scenario_accepts(core):
+    """A value inside the descriptor's range is never refused later by the scenario check."""
+    specs = {s.name: s for s in planner_specs(core.base)}
+    good = values_for(core.base)
+    top = specs["opt_sample_points"].max
+    assert core.check({**good, "opt_sample_points": int(top)}, specs) is None
+    assert "opt_sample_points" in core.check({**good, "opt_sample_points": int(top) + 1}, specs)
+
+
 # ---- planner core ------------------------------------------------------------------------------
 def test_planner_solve_accept_persist_restore(core, tmp_path):
     plan = accepted(core)

@@ -15,7 +15,7 @@ import numpy as np
 from .. import objectives, planning
 from ..errors import UsageError
 from ..planfile import InfeasiblePlanError, Plan, PlanFileError, read_plan, require_feasible, write_plan
-from ..scenario import DEFAULT_SCENARIO_PATH, Scenario, ScenarioError
+from ..scenario import DEFAULT_SCENARIO_PATH, MAX_OPT_SAMPLE_POINTS, Scenario, ScenarioError
 from . import convert
 from .convert import Diag, StateSample
 from .params import ParamSpec, check_value, plain
@@ -41,7 +41,7 @@ SCENARIO_PARAMS: tuple[tuple[str, float, float, str], ...] = (
     ("guard_alice_m", 0.0, 10000.0, "Guard radius around Alice where Eve is assumed absent [m]."),
     ("rel_tol", 1e-12, 1.0, "Stopping rule theta: relative change of the objective."),
     ("max_iterations", 1, 100000, "Stopping rule m_max: iterations of Algorithm 1."),
-    ("opt_sample_points", 10, 1000000, "Points of Eve's region the optimizer uses."),
+    ("opt_sample_points", 10, MAX_OPT_SAMPLE_POINTS, "Points of Eve's region the optimizer uses."),
     ("eval_grid_spacing_m", 0.1, 1000.0, "Spacing of the evaluation grid [m] (>= 10,000 points)."),
 )
 POINT_PARAMS: tuple[tuple[str, str], ...] = (
