@@ -32,6 +32,13 @@ mavlink_bridge:
     relay_position: false
     heartbeat_timeout_s: 5.0
     diagnostics_period_s: 1.0
+    # Fly each plan on the autopilot at url (issue 10): none | offboard | mission. Flying
+    # publishes /uav/pose, /uav/state (slot clock) and /alice/source_power (W); files in
+    # flight_dir/flight_<plan id>/ ('' : export_dir).
+    fly_mode: none
+    flight_dir: ''
+    ready_timeout_s: 120.0
+    link_timeout_s: 5.0
 
 # Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
 # yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.

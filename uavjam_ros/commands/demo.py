@@ -4,6 +4,11 @@ Starts the planner, the simulated UAV and the monitor as separate processes on a
 of its own with loopback-only discovery, prints a live table while the UAV flies, then a
 summary; writes the plan, a per-slot status log and the node logs to the output folder.
 Ctrl-C (or SIGTERM) stops every process it started.
+
+`--autopilot sitl` (the bundled ArduCopter SITL, started and stopped here by PID) or
+`--autopilot URL` (one already running): the mavlink_bridge flies the plan on the autopilot
+(no sim_uav), the monitor follows its telemetry, and the summary sets the planned secrecy
+against the flown one.
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from typing import Any
 from .. import objectives
 
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
+DEFAULT_SPEEDUP = 10.0     # --autopilot sitl: ArduCopter SITL's --speedup
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -50,6 +56,18 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "tcp:...), uploads and verifies the mission on that autopilot")
     parser.add_argument("--bridge-timeout", type=float, default=120.0, metavar="S",
                         help="seconds to wait for the bridge's upload status (default 120)")
+    parser.add_argument("--autopilot", default=None, metavar="sitl|URL",
+                        help="fly the plan on an autopilot instead of sim_uav: 'sitl' starts the "
+                             "bundled ArduCopter SITL (UAVJAM_ARDUPILOT_SITL), a URL (tcp:HOST:PORT, "
+                             "udpin:..., udpout:...) uses one already running; the mavlink_bridge "
+                             "flies it, flight files in DIR/flight_<plan id>/")
+    parser.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, metavar="X",
+                        help=f"--autopilot sitl: SITL speed-up (default {DEFAULT_SPEEDUP:g})")
+    parser.add_argument("--fly-mode", choices=("offboard", "mission"), default="offboard",
+                        help="--autopilot: offboard (GUIDED setpoints, default) or mission (AUTO)")
+    parser.add_argument("--sitl-instance", type=int, default=None, metavar="N",
+                        help="--autopilot sitl: SITL instance (ports 5760 + 10 N; default the "
+                             "first free one)")
     parser.add_argument("--bag", default=None, metavar="DIR",
                         help="record every topic of the run to a new rosbag2 (MCAP) folder DIR "
                              "(`uavjam evaluate --bag DIR` recomputes the flown secrecy)")
@@ -102,6 +120,33 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
         f"wrote {s['out']}/plan.json, status.csv, summary.json, logs/"
         + (", mission/" if s.get("mission_files") else ""),
     ] + _bridge_lines(s.get("bridge"))
+
+
+def autopilot_summary_lines(s: dict[str, Any]) -> list[str]:
+    """The summary of a demo flown on an autopilot: planned versus flown secrecy."""
+    a = s["autopilot"]
+
+    def ratio(f: float, p: float) -> str:
+        return f" ({f / p:.3f} of plan)" if p > 0 else ""
+    err = a.get("max_horizontal_error_m")
+    return [
+        "",
+        f"plan {s['plan_id']}: objective {s['objective']}, {s['slots']} slots of {s['slot_s']:g} s, "
+        f"solved in {s['solve_s']:.1f} s ({s['iterations']} iterations)",
+        f"flown on {a['url']} ({a['fly_mode']}{', SITL at %gx' % a['speedup'] if a['sitl'] else ''}): "
+        f"{s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in {s['flight_wall_s']:.1f} s wall; "
+        f"ended at ({s['end_xy_m'][0]:.1f}, {s['end_xy_m'][1]:.1f}); {a['message']}",
+        f"secrecy over Eve's region, planned:  expected {s['plan_expected_bps_hz']:.6f}, "
+        f"worst {s['plan_worst_bps_hz']:.6f} bit/s/Hz",
+        f"secrecy over Eve's region, flown (monitor):  expected {s['monitor_expected_bps_hz']:.6f}"
+        f"{ratio(s['monitor_expected_bps_hz'], s['plan_expected_bps_hz'])}, worst "
+        f"{s['monitor_worst_bps_hz']:.6f} bit/s/Hz",
+        f"monitor vs flight.json (uavjam fly's scoring of flight.csv): difference "
+        f"{s['max_abs_diff_bps_hz']:.2e} ({'match' if s['match'] else 'MISMATCH'})"
+        + (f"; largest horizontal error vs plan {err:.2f} m" if err is not None else ""),
+        f"wrote {s['out']}/plan.json, status.csv, alice_power.csv, summary.json, logs/, "
+        f"{Path(a['flight_dir']).name}/" + (", mission/" if s.get("mission_files") else ""),
+    ]
 
 
 def _bridge_lines(b: dict[str, Any] | None) -> list[str]:
@@ -192,6 +237,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.domain_id is not None and not 1 <= args.domain_id <= MAX_DOMAIN_ID:
         raise UsageError(f"--domain-id: must be in 1..{MAX_DOMAIN_ID}, got {args.domain_id}")
+    if args.autopilot is not None:
+        _check_autopilot_args(args)
     sets = parse_sets(args.set)
     check_set_keys(sets, _planner_keys())
     scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
@@ -226,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
     started: list[procs.NodeProcess] = []
     probe = None
     recorder = None
+    sitl = None
 
     def on_term(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
@@ -241,17 +289,30 @@ def run(args: argparse.Namespace) -> int:
 
             recorder = BagRecorder(probe.node, args.bag)
         started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
-        if args.bridge is not None:
+        if args.bridge is not None or args.autopilot is not None:
             from uavjam_msgs.msg import UploadStatus
 
             probe.listen(convert.UPLOAD_STATUS_TOPIC, UploadStatus, convert.latched_qos())
+        if args.autopilot is not None:
+            from std_msgs.msg import Float64
+
+            probe.listen(convert.ALICE_POWER_TOPIC, Float64, convert.state_qos())
+            if args.autopilot == "sitl":
+                sitl = _start_sitl(args, out)
+            url = sitl.url if sitl is not None else args.autopilot
+            started.append(procs.start_node(
+                "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
+                params={"export_dir": str(out / "bridge"), "url": url, "fly_mode": args.fly_mode,
+                        "flight_dir": str(out)}))
+        elif args.bridge is not None:
             started.append(procs.start_node(
                 "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
                 params={"export_dir": str(out / "bridge"), "url": args.bridge}))
-        started.append(procs.start_node(
-            "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
-            params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
-                    "altitude_m": float(sc.altitude_m)}))
+        if args.autopilot is None:
+            started.append(procs.start_node(
+                "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
+                params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
+                        "altitude_m": float(sc.altitude_m)}))
         if recorder is not None:
             # /uav/pose is volatile: the flight may start only once the recorder receives it
             _wait_recording(recorder, started, convert.topic_in("", convert.POSE_TOPIC),
@@ -263,12 +324,18 @@ def run(args: argparse.Namespace) -> int:
               f"(T = {sc.flight_time_s:g} s) ...", flush=True)
         plan_msg = _wait_plan(probe, started, args.solve_timeout)
         n = len(plan_msg.waypoints)
+        pace = (f"on {url} ({args.fly_mode}); the table starts when the UAV leaves q0 (after "
+                "arming, take-off and the way to q0)" if args.autopilot is not None
+                else f"at time scale {args.time_scale:g}")
         print(f"plan {plan_msg.plan_id}: expected {plan_msg.expected_bps_hz:.6f}, worst "
               f"{plan_msg.worst_bps_hz:.6f} bit/s/Hz (solved in {plan_msg.solve_s:.1f} s); flying "
-              f"at time scale {args.time_scale:g}\n", flush=True)
+              f"{pace}\n", flush=True)
         print(table_header(), flush=True)
         t_fly = time.monotonic()
-        last = _fly(probe, started, n, plan_msg.slot_s, args)
+        speed = (args.speedup if sitl is not None else 1.0) if args.autopilot is not None else args.time_scale
+        budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
+        last = _fly(probe, started, n, plan_msg.slot_s, args, budget,
+                    _flight_failed(probe, plan_msg.plan_id) if args.autopilot is not None else None)
         flight_wall = time.monotonic() - t_fly
         statuses = sorted({s.slot: s for s in probe.got(convert.SECRECY_TOPIC)}.values(),
                           key=lambda s: s.slot)
@@ -297,10 +364,30 @@ def run(args: argparse.Namespace) -> int:
             summary["mission_files"] = _export(out)
         if args.bridge is not None:
             summary["bridge"] = _bridge_result(probe, started, plan_msg.plan_id, args.bridge_timeout)
+        if args.autopilot is not None:
+            ap = _flight_result(probe, plan_msg.plan_id, args.bridge_timeout)
+            ap.update(url=url, sitl=sitl is not None, speedup=args.speedup if sitl else None,
+                      fly_mode=args.fly_mode,
+                      monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
+            alice = [float(m.data) for m in probe.got(convert.ALICE_POWER_TOPIC)]
+            (out / "alice_power.csv").write_text(
+                "source_power_w\n" + "".join(f"{p!r}\n" for p in alice))
+            ap["alice_power_messages"] = len(alice)
+            summary["autopilot"] = ap
+            summary["time_scale"] = None
+            fl = ap.get("flown")
+            if fl is not None:  # the monitor against uavjam fly's scoring of the same flight
+                diff = max(abs(last.avg_secrecy_mean_bps_hz - fl["expected_bps_hz"]),
+                           abs(last.avg_secrecy_worst_bps_hz - fl["worst_bps_hz"]))
+                summary.update(max_abs_diff_bps_hz=diff, match=bool(diff <= 1e-6))
+            else:
+                summary.update(max_abs_diff_bps_hz=float("nan"), match=False)
         (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-        print("\n".join(summary_lines(summary)), flush=True)
+        lines = autopilot_summary_lines(summary) if args.autopilot is not None else summary_lines(summary)
+        print("\n".join(lines), flush=True)
         bridge_ok = args.bridge is None or summary["bridge"]["success"]
-        return 0 if summary["match"] and bridge_ok else 1
+        flown_ok = args.autopilot is None or summary["autopilot"]["finished"]
+        return 0 if summary["match"] and bridge_ok and flown_ok else 1
     except KeyboardInterrupt:
         # Ctrl-C again (now, or after the clean-up below) must not cut the clean-up or the exit
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -312,7 +399,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # finish the clean-up first
         with procs.interrupts_deferred():  # a second Ctrl-C waits for it too, then exits 130
-            procs.stop_all(started)
+            procs.stop_all(started)  # the bridge first commands RTL/LAND, then SITL goes
+            if sitl is not None:
+                sitl.stop()
+                print(f"uavjam demo: ArduCopter SITL (pid {sitl.proc.pid}) stopped", flush=True)
             if recorder is not None:
                 counts = recorder.close()
                 print(f"uavjam demo: recorded {sum(counts.values())} messages on {len(counts)} "
@@ -320,6 +410,82 @@ def run(args: argparse.Namespace) -> int:
             if probe is not None:
                 probe.close()
         signal.signal(signal.SIGTERM, old_term)
+
+
+def _check_autopilot_args(args: argparse.Namespace) -> None:
+    from ..errors import UsageError
+    from ..mavlink import protocol
+
+    if args.bridge is not None:
+        raise UsageError("--bridge: not with --autopilot (the bridge then flies the plan)")
+    if args.autopilot != "sitl":
+        try:
+            protocol.parse_url(args.autopilot)
+        except protocol.LinkError as e:
+            raise UsageError(str(e).replace("url:", "--autopilot: sitl or", 1)) from None
+    if not 1.0 <= args.speedup <= 100.0:
+        raise UsageError(f"--speedup: must be in 1..100, got {args.speedup:g}")
+    if args.sitl_instance is not None and not 0 <= args.sitl_instance <= 99:
+        raise UsageError(f"--sitl-instance: must be in 0..99, got {args.sitl_instance}")
+
+
+def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
+    """The bundled ArduCopter SITL, its working dir and log in DIR/sitl (stopped by PID)."""
+    from ..mavlink.sitl import Sitl, SitlNotFound, free_instance
+
+    try:
+        inst = args.sitl_instance if args.sitl_instance is not None else free_instance()
+        s = Sitl(instance=inst, speedup=args.speedup, workdir=out / "sitl").start()
+    except (SitlNotFound, RuntimeError) as e:
+        raise _Stop(str(e)) from None
+    print(f"ArduCopter SITL: instance {inst} on {s.url}, speed-up {args.speedup:g}, pid "
+          f"{s.proc.pid}; log {out / 'sitl' / 'sitl.log'}", flush=True)
+    return s
+
+
+def _flight_result(probe: Any, plan_id: str, timeout_s: float) -> dict[str, Any]:
+    """The bridge's end-of-flight status for the plan, and its flight.json figures."""
+    from ..nodes.bridge_core import FLIGHT_STATUS_PREFIX
+    from ..nodes.convert import UPLOAD_STATUS_TOPIC
+
+    def mine() -> Any:
+        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC)
+               if m.plan_id == plan_id and m.message.startswith(FLIGHT_STATUS_PREFIX)]
+        return got[-1] if got else None
+
+    try:
+        msg = probe.wait_for(mine, timeout_s, "the mavlink_bridge's flight status")
+    except TimeoutError as e:
+        return {"finished": False, "message": f"no flight status: {e}", "flight_dir": ""}
+    files = list(msg.exported_files)
+    out: dict[str, Any] = {"finished": bool(msg.success), "message": msg.message,
+                           "flight_files": files,
+                           "flight_dir": str(Path(files[0]).parent) if files else ""}
+    fj = next((f for f in files if f.endswith("flight.json")), None)
+    if fj is not None:
+        rep = json.loads(Path(fj).read_text())
+        out.update(planned=_figures(rep["planned"]), flown=_figures(rep["flown"]),
+                   max_horizontal_error_m=rep["max_horizontal_error_m"],
+                   setpoint_gaps=rep.get("setpoint_gaps", []))
+    return out
+
+
+def _flight_failed(probe: Any, plan_id: str) -> Any:
+    """A check for _fly: the bridge's reason when the flight of plan_id ended unfinished, or
+    when the bridge refused or failed to export the plan."""
+    from ..nodes.convert import UPLOAD_STATUS_TOPIC
+
+    def why() -> str | None:
+        for m in probe.got(UPLOAD_STATUS_TOPIC):
+            if m.plan_id == plan_id and not m.success:
+                return f"the mavlink_bridge: {m.message}"
+        return None
+    return why
+
+
+def _figures(f: dict[str, Any]) -> dict[str, Any]:
+    return {"expected_bps_hz": f["expected_bps_hz"], "worst_bps_hz": f["worst_bps_hz"],
+            "at_candidates_bps_hz": [c["secrecy_bps_hz"] for c in f["at_candidates"]]}
 
 
 def _bridge_result(probe: Any, started: list, plan_id: str, timeout_s: float) -> dict[str, Any]:
@@ -414,15 +580,21 @@ def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
     raise _Stop(f"no plan after {timeout_s:g} s")
 
 
-def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namespace) -> Any:
+def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namespace,
+         wall_budget: float, failed: Any = None) -> Any:
+    """The monitor's last SecrecyStatus of the flight, printing the table meanwhile;
+    `failed()` (the flight's end as a reason, or None) stops the wait early."""
     from ..nodes.convert import SECRECY_TOPIC
 
     next_print = time.monotonic()
     printed_slot = -1
-    wall_budget = max(60.0, 3.0 * n * slot_s / args.time_scale + 60.0)
+    wall_budget = max(60.0, wall_budget)
     deadline = time.monotonic() + wall_budget
     while time.monotonic() < deadline:
         _check_alive(started)
+        why = failed() if failed is not None else None
+        if why:
+            raise _Stop(why)
         sts = probe.got(SECRECY_TOPIC)
         if sts:
             last = sts[-1]

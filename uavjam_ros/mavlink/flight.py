@@ -1,7 +1,7 @@
 """Fly a plan on an ArduPilot autopilot over MAVLink, and log what was flown (issue 10).
 
-No ROS: `uavjam fly` calls `fly()`, and a ROS bridge can call it too (telemetry reaches the
-caller through `on_row`). Two modes:
+No ROS: `uavjam fly` calls `fly()`, and so does the mavlink_bridge node (it passes `on_sample`,
+called with every position message as a `Telemetry`, and a `stop` event). Two modes:
 
 - `mission`: upload and verify the mission of `mission.build_mission` (items, servo and
   speed commands), take off in GUIDED, switch to AUTO;
@@ -19,6 +19,7 @@ import csv
 import math
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +54,24 @@ class FlightError(RuntimeError):
 
 class LinkLost(FlightError):
     pass
+
+
+class Interrupted(Exception):
+    """The caller's `stop` event was set (a node shutting down): handled like Ctrl-C."""
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One GLOBAL_POSITION_INT as the flight sees it (plan frame). Once the slot clock runs,
+    t_s, xyz_m, jam_power_w and source_power_w are the flight.csv row's numbers, to the
+    digit; before it, t_s is None and source_power_w 0."""
+
+    time_boot_ms: int
+    t_s: float | None
+    xyz_m: np.ndarray
+    yaw_rad: float
+    jam_power_w: float  # decoded SERVO_OUTPUT_RAW; NaN before the first one
+    source_power_w: float
 
 
 @dataclass(frozen=True)
@@ -100,16 +119,24 @@ def slot_at(plan: Plan, t_s: float) -> int:
 
 
 # ---- scoring (pure; the test recomputes it independently) ---------------------------------
-def flown_slots(plan: Plan, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per slot n, from flight.csv rows: the flown position at the slot's end, (n + 1) slot_s
-    (linear between rows), and the jamming power in force at mid-slot (the last row at or
-    before it)."""
+def flown_at(plan: Plan, rows: np.ndarray, slots: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot n (all, or `slots`), from flight.csv rows: the flown position (x, y, z) at the
+    slot's end, (n + 1) slot_s (linear between rows), and the jamming power in force at
+    mid-slot (the last row at or before it). Rows after the slot's end do not change it, so
+    a stream can score each slot as soon as a row reaches its end (bridge_core.FlownStates)."""
     t = rows[:, 0]
-    te = plan.t_s
-    q = np.column_stack([np.interp(te, t, rows[:, 1]), np.interp(te, t, rows[:, 2])])
+    te = plan.t_s if slots is None else plan.t_s[np.asarray(slots, int)]
+    q = np.column_stack([np.interp(te, t, rows[:, j]) for j in (1, 2, 3)])
     mid = te - 0.5 * plan.slot_s
     k = np.clip(np.searchsorted(t, mid, side="right") - 1, 0, len(t) - 1)
     return q, np.nan_to_num(rows[k, 4], nan=0.0)  # no SERVO_OUTPUT_RAW yet: counted as off
+
+
+def flown_slots(plan: Plan, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """flown_at for every slot, positions (x, y) only."""
+    q, pu = flown_at(plan, rows)
+    return q[:, :2], pu
 
 
 def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
@@ -295,8 +322,11 @@ class Flight:
     KeyboardInterrupt (after commanding the end action)."""
 
     def __init__(self, plan: Plan, mission: Mission, link: Link, out_dir: Path,
-                 opts: FlightOptions, progress: Callable[[str], None] | None = None):
+                 opts: FlightOptions, progress: Callable[[str], None] | None = None,
+                 on_sample: Callable[[Telemetry], None] | None = None,
+                 stop: threading.Event | None = None):
         self.plan, self.mission, self.link, self.opts = plan, mission, link, opts
+        self.on_sample, self.stop = on_sample, stop
         self.out_dir = Path(out_dir)
         self.progress = progress or (lambda s: sys.stderr.write(s + "\n"))
         self.code = mission.power_code or mm.PowerCode.of(mission.options, mission.power_full_scale_w)
@@ -330,6 +360,8 @@ class Flight:
         deadline = time.monotonic() + timeout_s
         conn = self.link.conn
         while True:
+            if self.stop is not None and self.stop.is_set():
+                raise Interrupted
             self.link.heartbeat()
             try:
                 m = conn.recv_msg()
@@ -366,7 +398,18 @@ class Flight:
             st.xy_m = np.array([float(x), float(y)])
             st.z_m = m.relative_alt / 1000.0
             st.speed_mps = math.hypot(m.vx, m.vy) / 100.0
-            self._log_row()
+            row = self._log_row()
+            if self.on_sample is not None:
+                # hdg: centidegrees clockwise from north (65535: unknown); ENU yaw: from east, CCW
+                yaw = 0.0 if m.hdg == 65535 else math.radians(90.0 - m.hdg / 100.0)
+                if row is None:
+                    jam = (float(self.code.to_power_w(st.pwm_us)) if st.pwm_us is not None
+                           else math.nan)
+                    self.on_sample(Telemetry(st.time_boot_ms, None, np.array([*st.xy_m, st.z_m]),
+                                             yaw, jam, 0.0))
+                else:
+                    self.on_sample(Telemetry(st.time_boot_ms, row[0], np.array(row[1:4]), yaw,
+                                             row[4], row[5]))
         elif t == "SERVO_OUTPUT_RAW":
             v = getattr(m, f"servo{self.ch}_raw", None) if self.ch <= 16 else None
             if v is not None:
@@ -396,17 +439,19 @@ class Flight:
     def _q0_seq(self) -> int:
         return self.mission.waypoint_slots[0][0]
 
-    def _log_row(self) -> None:
+    def _log_row(self) -> tuple[float, ...] | None:
         if self.t0_ms is None or self._writer is None or self.st.time_boot_ms <= self._last_row_ms:
-            return
+            return None
         self._last_row_ms = self.st.time_boot_ms
         t = self._clock_s()
         jam = float(self.code.to_power_w(self.st.pwm_us)) if self.st.pwm_us is not None else math.nan
         pa = float(self.plan.source_power_w[slot_at(self.plan, t)])
         text = [f"{t:.3f}", f"{self.st.xy_m[0]:.3f}", f"{self.st.xy_m[1]:.3f}", f"{self.st.z_m:.3f}",
                 f"{jam:.6e}", f"{pa:.6e}"]
-        self.rows.append(tuple(float(v) for v in text))  # what the file holds, to the digit
+        row = tuple(float(v) for v in text)  # what the file holds, to the digit
+        self.rows.append(row)
         self._writer.put(text)
+        return row
 
     def _wait(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -646,16 +691,21 @@ class FlightResult:
 
 
 def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: FlightOptions,
-        progress: Callable[[str], None] | None = None) -> FlightResult:
+        progress: Callable[[str], None] | None = None,
+        on_sample: Callable[[Telemetry], None] | None = None,
+        stop: threading.Event | None = None, link: Link | None = None) -> FlightResult:
     """Connect, configure, arm, take off, fly, end; write flight.csv/json/png.
+    `on_sample` gets every position message (Telemetry); `stop` set ends the flight like
+    Ctrl-C; `link` (connected or not; closed at the end) replaces a new one to `url`.
     Exit codes: 0 finished, 1 failed (no autopilot, refused, link lost), 130 interrupted."""
     out = Path(out_dir)
     say = progress or (lambda s: sys.stderr.write(s + "\n"))
-    try:
-        link = Link(url, timeouts=Timeouts(heartbeat_s=opts.connect_timeout_s, response_s=1.5))
-    except LinkError as e:
-        return FlightResult(1, str(e), None, out)
-    fl = Flight(plan, mission, link, out, opts, say)
+    if link is None:
+        try:
+            link = Link(url, timeouts=Timeouts(heartbeat_s=opts.connect_timeout_s, response_s=1.5))
+        except LinkError as e:
+            return FlightResult(1, str(e), None, out)
+    fl = Flight(plan, mission, link, out, opts, say, on_sample, stop)
     code, msg = 0, "flight finished"
     try:
         try:
@@ -665,8 +715,9 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
         fl.st.last_rx = time.monotonic()
         say(f"fly: connected to system {link.target_system} at {link.url}")
         fl.run()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         code, msg = 130, "interrupted"
+        fl.stop = None  # the end action still needs the link
         try:
             fl.end()
         except (FlightError, KeyboardInterrupt) as e:
@@ -674,6 +725,7 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     except FlightError as e:
         code, msg = e.exit_code, str(e)
         if fl.st.armed and not isinstance(e, LinkLost):
+            fl.stop = None
             try:
                 fl.end()
             except FlightError:

@@ -111,6 +111,14 @@ class Sitl:
         self.stop()
 
 
+def free_instance(first: int = 0, last: int = 49) -> int:
+    """The first instance in first..last none of whose TCP ports is listening."""
+    for i in range(first, last + 1):
+        if not any(_listening(5760 + 10 * i + k) for k in (0, 2, 3)):
+            return i
+    raise RuntimeError(f"ArduCopter SITL: instances {first}..{last} are all in use")
+
+
 def _listening(port: int) -> bool:
     """Is something listening on 127.0.0.1:port? (Checked with /proc, not by connecting:
     the first client to connect is the one SITL boots for.)"""

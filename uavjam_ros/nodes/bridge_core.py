@@ -1,5 +1,7 @@
 """The mavlink_bridge without ROS (``BridgeCore``): settings -> mission -> files -> upload,
-and the autopilot's positions -> UAV states. ``mavlink_bridge_node`` is its adapter."""
+the autopilot's positions -> UAV states, and, flying a plan (``fly_mode``), the flight's
+telemetry on the slot clock -> UAV states and Alice's power (``FlownStates``).
+``mavlink_bridge_node`` is its adapter."""
 from __future__ import annotations
 
 import math
@@ -11,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..mavlink import files, geo, protocol, settings
+from ..mavlink import files, flight, geo, protocol, settings
 from ..mavlink.mission import (AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError,
                                build_mission)
 from ..planfile import Plan, check_constraints
@@ -22,6 +24,10 @@ from .params import ParamSpec
 NODE_NAME = "mavlink_bridge"
 STATUS_TOPIC = convert.UPLOAD_STATUS_TOPIC
 DEFAULT_EXPORT_DIR = "~/.uavjam/missions"
+FLY_MODES = ("none",) + flight.MODES
+#: Prefix of the UploadStatus message that reports a flight's end (the second status of a
+#: flown plan; the first reports the export).
+FLIGHT_STATUS_PREFIX = "flight: "
 
 
 def bridge_specs() -> list[ParamSpec]:
@@ -55,6 +61,15 @@ def bridge_specs() -> list[ParamSpec]:
         ParamSpec("relay_position", False, "Publish the autopilot's GLOBAL_POSITION_INT on /uav/pose "
                   "(and /uav/state) in local metres."),
         ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics [s].", 0.05, 3600.0),
+        ParamSpec("fly_mode", "none", "Fly each plan on the autopilot at url (uavjam fly): "
+                  "offboard (GUIDED setpoints) or mission (upload, AUTO); none: export/upload only.",
+                  choices=FLY_MODES),
+        ParamSpec("flight_dir", "", "Folder for each flight's flight.csv/json/png, in "
+                  "flight_<plan id>/ ('' : export_dir)."),
+        ParamSpec("ready_timeout_s", 120.0, "Flying: wait this long for the autopilot to accept "
+                  "arming [s].", 1.0, 3600.0),
+        ParamSpec("link_timeout_s", 5.0, "Flying: no telemetry for this long is a lost link [s].",
+                  0.1, 600.0),
     ]
 
 
@@ -81,6 +96,13 @@ def check_values(values: dict[str, Any]) -> str | None:
             return str(e)
     if values["relay_position"] and not values["url"]:
         return "relay_position: needs url (the link the autopilot's positions come in on)"
+    if values["fly_mode"] != "none":
+        if not values["url"]:
+            return f"fly_mode: {values['fly_mode']} needs url (the autopilot to fly)"
+        if values["relay_position"]:
+            return "fly_mode: publishes the flown states itself; relay_position must be false"
+        if values["end_action"] not in flight.END_ACTIONS:
+            return f"end_action: a flight ends with rtl or land, got {values['end_action']}"
     return None
 
 
@@ -168,6 +190,9 @@ class BridgeCore:
                            exported_files=[str(p) for p in paths], report=mission.report())
         self.active_plan, self.active_mission, self.flight_t0_s = plan, mission, None
         self.slots_published = 0
+        if self.values["fly_mode"] != "none":
+            res.message += f"; flying it ({self.values['fly_mode']})"
+            return self._done(res, t0)
         if not url or link_for is None:
             res.message += "; no url set, upload skipped"
             return self._done(res, t0)
@@ -229,6 +254,34 @@ class BridgeCore:
                                    False, wall_s=now_s))
         return out
 
+    # ---- flying ------------------------------------------------------------------------
+    def flight_options(self) -> flight.FlightOptions:
+        v = self.values
+        return flight.FlightOptions(mode=v["fly_mode"], end_action=v["end_action"],
+                                    connect_timeout_s=float(v["heartbeat_timeout_s"]),
+                                    ready_timeout_s=float(v["ready_timeout_s"]),
+                                    link_timeout_s=float(v["link_timeout_s"]))
+
+    def flight_out_dir(self, plan_id: str) -> Path:
+        base = self.values["flight_dir"]
+        return (Path(os.path.expanduser(base)) if base else self.export_dir()) / f"flight_{plan_id}"
+
+    def new_link(self) -> protocol.Link:
+        """A link to `url`, not yet connected (fly() connects it)."""
+        return protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+
+    def flight_result(self, plan_id: str, res: flight.FlightResult) -> BridgeResult:
+        """The UploadStatus of a flight's end: success when it finished; the files it wrote."""
+        names = ("flight.csv", "flight.json", "flight.png")
+        out = [str(res.out_dir / n) for n in names if (res.out_dir / n).exists()]
+        r = BridgeResult(plan_id, self.values["url"], res.exit_code == 0,
+                         f"{FLIGHT_STATUS_PREFIX}{res.message} (exit {res.exit_code})",
+                         self.last.item_count if self.last else 0, exported_files=out,
+                         report=self.last.report if self.last else {})
+        self.last = r
+        self.log(("" if r.success else "FAILED: ") + r.message)
+        return r
+
     def diagnostic(self, now_s: float) -> tuple[int, str, dict[str, str]]:
         """(level 0 OK / 1 WARN / 2 ERROR, message, key values)."""
         kv = {"plans_handled": str(self.plans_handled), "url": self.values["url"] or "(none)",
@@ -251,3 +304,92 @@ class BridgeCore:
             elif level == 0:
                 msg = "last plan " + ("uploaded and verified" if self.values["url"] else "exported")
         return level, msg, kv
+
+
+# ---- flying: the slot clock -> UAV states ----------------------------------------------------
+def idle_state(xyz_m: np.ndarray, wall_s: float) -> StateSample:
+    """/uav/state before any flight (as sim_uav holds before its first plan)."""
+    return StateSample(0, 0.0, np.asarray(xyz_m, float).copy(), 0.0, 0.0, "", False, True,
+                       wall_s=wall_s)
+
+
+class FlownStates:
+    """A flight's telemetry (``flight.Telemetry``, in order) -> the UavState of every slot and
+    Alice's scheduled power, on the slot clock of ``flight.fly``.
+
+    Slot n's state goes out once a sample reaches its end t = (n + 1) slot_s: the flown
+    position at that time and the jamming power the autopilot output at mid-slot, exactly
+    ``flight.flown_at`` of the flight.csv rows (so the monitor's flight averages equal
+    flight.json's flown figures); Alice's power is the plan's ``P_a[n]``. Alice's power goes
+    out at each slot's start, then 0.0 once the schedule has ended or the flight stopped.
+    """
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        self.plan_id = convert.plan_id_of(plan)
+        self.T_s = plan.n_slots * plan.slot_s
+        self._rows: list[tuple[float, ...]] = []  # the window the next slot needs
+        self.next_slot = 0
+        self.next_alice = 0
+        self.alice_ended = False
+        self.last: StateSample | None = None
+        self.xyz_m: np.ndarray | None = None
+
+    def on_sample(self, s: flight.Telemetry, wall_s: float) -> tuple[list[StateSample], list[float]]:
+        """(states of the slots that ended, Alice's powers to publish, in order)."""
+        self.xyz_m = np.asarray(s.xyz_m, float)
+        if s.t_s is None or self.alice_ended and self.next_slot >= self.plan.n_slots:
+            return [], []
+        t = float(s.t_s)
+        self._rows.append((t, *map(float, s.xyz_m), float(s.jam_power_w), float(s.source_power_w)))
+        n_due = int(np.searchsorted(self.plan.t_s, t, side="right"))  # slots with t_end <= t
+        states = self._states(n_due, wall_s)
+        return states, self._alice(t)
+
+    def finish(self, finished: bool, wall_s: float) -> tuple[list[StateSample], list[float]]:
+        """At the flight's end: a finished flight scores the slots left (the rows it has:
+        np.interp holds the last), an aborted one does not; Alice's power goes to 0."""
+        states = self._states(self.plan.n_slots, wall_s) if finished and self._rows else []
+        alice = [] if self.alice_ended else [0.0]
+        self.alice_ended = True
+        return states, alice
+
+    def holding(self, wall_s: float) -> StateSample:
+        """/uav/state while not flying: before the slot clock as before any flight; after the
+        last slot its state, holding, at the vehicle's position now."""
+        xyz = self.xyz_m if self.xyz_m is not None else np.zeros(3)
+        if self.last is None or not self.last.finished:
+            return idle_state(xyz, wall_s)
+        s = self.last
+        return StateSample(s.slot, s.t_s, xyz.copy(), s.source_power_w, s.jam_power_w, s.plan_id,
+                           True, True, wall_s=wall_s)
+
+    def _states(self, n_due: int, wall_s: float) -> list[StateSample]:
+        plan, n_due = self.plan, min(n_due, self.plan.n_slots)
+        if n_due <= self.next_slot:
+            return []
+        slots = np.arange(self.next_slot, n_due)
+        rows = np.array(self._rows, float)
+        q, pu = flight.flown_at(plan, rows, slots)
+        out = [StateSample(int(k), float(plan.t_s[k]), q[i].copy(), float(plan.source_power_w[k]),
+                           float(pu[i]), self.plan_id, int(k) == plan.n_slots - 1, False,
+                           wall_s=wall_s) for i, k in enumerate(slots)]
+        self.next_slot = n_due
+        self.last = out[-1]
+        # keep the last row at or before the next slot's middle, and all after it
+        mid = (self.next_slot + 0.5) * plan.slot_s
+        i = int(np.searchsorted(rows[:, 0], mid, side="right")) - 1
+        self._rows = self._rows[max(i, 0):]
+        return out
+
+    def _alice(self, t: float) -> list[float]:
+        plan = self.plan
+        if self.alice_ended:
+            return []
+        started = min(int(math.floor(t / plan.slot_s)) + 1, plan.n_slots) if t >= 0 else 0
+        out = [float(plan.source_power_w[k]) for k in range(self.next_alice, started)]
+        self.next_alice = max(self.next_alice, started)
+        if t >= self.T_s:
+            out.append(0.0)
+            self.alice_ended = True
+        return out

@@ -40,6 +40,10 @@ SECRECY_TOPIC = "uavjam/secrecy"
 MARKERS_TOPIC = "uavjam/markers"
 HEATMAP_TOPIC = "uavjam/secrecy_map"
 UPLOAD_STATUS_TOPIC = "uavjam/upload_status"
+#: Alice's scheduled transmit power P_a[n], std_msgs/Float64 in W, published by the flying
+#: mavlink_bridge at the start of every slot on the slot clock (then 0.0 once the flight has
+#: ended or stopped), with state_qos(): a ground transmitter follows the latest value.
+ALICE_POWER_TOPIC = "alice/source_power"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
 

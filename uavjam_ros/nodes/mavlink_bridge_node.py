@@ -11,9 +11,22 @@ once the vehicle reaches the plan's start waypoint (MISSION_ITEM_REACHED), /uav/
 (UavState) at the end of every slot with the plan's powers, so the monitor follows the real
 vehicle in place of sim_uav.
 
+With ``fly_mode`` offboard or mission the bridge FLIES each plan on the autopilot at ``url``
+with ``mavlink.flight.fly`` (what ``uavjam fly`` runs): it publishes /uav/pose at the
+telemetry rate, /uav/state once per slot on the slot clock (``bridge_core.FlownStates``: the
+flown position, the jamming power the autopilot output, Alice's scheduled power) and Alice's
+power on /alice/source_power (std_msgs/Float64, W) at each slot's start; before the slot
+clock and after the flight, holding states at 2 Hz. flight.csv/json/png go to
+``flight_dir``/flight_<plan id>/. A plan that arrives while flying is refused with a
+warning (and an UploadStatus saying so); shutting down (Ctrl-C) commands the end action
+(RTL or LAND) before the node exits. A flown plan gets two UploadStatus messages: after the
+export, and after the flight (message "flight: ...", success when it finished, the flight
+files in exported_files).
+
 The MAVLink link lives on one worker thread: it pumps the link (relaying positions, also
-during an upload) and runs one plan at a time, latest plan first. ``bridge_core.BridgeCore``
-holds the logic without ROS, for tests.
+during an upload), runs one plan at a time, latest plan first, and flies it; the executor
+stays free for parameters and plans. ``bridge_core.BridgeCore`` holds the logic without
+ROS, for tests.
 """
 from __future__ import annotations
 
@@ -22,11 +35,11 @@ import threading
 import time
 from typing import Any
 
-from ..mavlink import protocol
+from ..mavlink import flight, protocol
 from . import convert
 from .base import Diagnostics, Rejects, check_params, declare_checked, set_result
 from .bridge_core import (LINK_KEYS, NODE_NAME, STATUS_TOPIC, BridgeCore, BridgeResult,
-                          bridge_specs, check_values)
+                          FlownStates, bridge_specs, check_values, idle_state)
 from .convert import Diag
 from .params import by_name, plain
 
@@ -37,6 +50,7 @@ __all__ = ["NODE_NAME", "BridgeCore", "bridge_specs", "check_values", "main"]
 def _make_node_class() -> type:
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
+    from std_msgs.msg import Float64
     from uavjam_msgs.msg import Plan as PlanMsg
     from uavjam_msgs.msg import UavState, UploadStatus
 
@@ -64,13 +78,20 @@ def _make_node_class() -> type:
             self.diag = Diagnostics(self, Diag.BRIDGE_TASK, "uavjam_mavlink_bridge", self.rejects)
             self.pose_pub = self.create_publisher(PoseStamped, convert.POSE_TOPIC, 100)
             self.state_pub = self.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
+            self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC, convert.state_qos())
+            # flying: the plan id in the air (set and cleared by the worker), its states
+            self._flying: str | None = None
+            self._flown: FlownStates | None = None
+            self._flown_ids: set[str] = set()
+            self._last_hold_s = 0.0
             self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
             self._diag_timer = self.create_timer(float(v["diagnostics_period_s"]), self._publish_diagnostics)
             self._worker = threading.Thread(target=self._work, name="mavlink", daemon=True)
             self._worker.start()
             self.get_logger().info(
                 f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
-                f"url {v['url'] or '(none: export only)'}, relay {'on' if v['relay_position'] else 'off'}")
+                f"url {v['url'] or '(none: export only)'}, relay {'on' if v['relay_position'] else 'off'}, "
+                f"fly_mode {v['fly_mode']}")
 
         # ---- parameters --------------------------------------------------------------
         def _on_set_parameters(self, params: list[Any]) -> Any:
@@ -94,6 +115,15 @@ def _make_node_class() -> type:
         def _on_plan(self, msg: Any) -> None:
             plan = self.rejects.take(convert.PLAN_TOPIC, convert.plan_from_msg, msg)
             if plan is None:
+                return
+            pid = convert.plan_id_of(plan)
+            if pid in self._flown_ids:  # a repeat of a plan flown or in the air: no news
+                self.get_logger().info(f"plan {pid} ignored: already flown")
+                return
+            if self._flying is not None:
+                why = f"plan {pid} refused: flying plan {self._flying}; send it after the flight"
+                self.get_logger().warning(why)
+                self._publish_status(BridgeResult(pid, self.core.values["url"], False, why))
                 return
             try:  # latest plan wins: drop a queued one that has not started
                 self._jobs.get_nowait()
@@ -128,12 +158,15 @@ def _make_node_class() -> type:
                     self._relink.clear()
                     self._drop_link()
                 try:
+                    flying = self.core.values["fly_mode"] != "none"
                     if plan is not None:
                         res = self.core.handle_plan(plan, self._ensure_link)
-                        if not self.core.values["relay_position"] or not res.success:
+                        if not (self.core.values["relay_position"] or flying) or not res.success:
                             self._drop_link()  # reconnect next time: fresh ids, no stale state
                         self._publish_status(res)
-                    elif self.core.values["url"] and self.core.values["relay_position"]:
+                        if flying and res.success:
+                            self._fly(plan)
+                    elif self.core.values["url"] and (self.core.values["relay_position"] or flying):
                         self._pump()
                     self._publish_states()
                 except Exception as e:  # keep the node alive; report why
@@ -161,11 +194,66 @@ def _make_node_class() -> type:
 
         def _on_mavlink(self, m: Any) -> None:
             out = self.core.on_mavlink(m, self._now())
-            if out is not None and self.core.values["relay_position"]:
+            if out is not None and (self.core.values["relay_position"]
+                                    or self.core.values["fly_mode"] != "none"):
                 xyz, yaw = out
                 self.pose_pub.publish(convert.pose_msg(xyz, self.get_clock().now().to_msg(), yaw))
 
+        # ---- flying (worker thread) ----------------------------------------------------
+        def _fly(self, plan: Any) -> None:
+            """Fly `plan` with mavlink.flight.fly; publish its telemetry; report its end."""
+            core = self.core
+            pid = convert.plan_id_of(plan)
+            fs = FlownStates(plan)
+            self._flown, self._flying = fs, pid
+            self._flown_ids.add(pid)
+            link = self._link if self._link is not None else core.new_link()
+            link.on_message = None  # the flight reads every message itself
+            self._link = None       # fly() owns and closes it
+            out = core.flight_out_dir(pid)
+            self.get_logger().info(f"flying plan {pid} ({core.values['fly_mode']}); "
+                                   f"flight files in {out}")
+
+            def on_sample(s: flight.Telemetry) -> None:
+                now = self._now()
+                stamp = self.get_clock().now().to_msg()
+                self.pose_pub.publish(convert.pose_msg(s.xyz_m, stamp, s.yaw_rad))
+                core.last_position_xyz_m = s.xyz_m
+                self._publish_flown(*fs.on_sample(s, now), stamp)
+                if s.t_s is None or fs.last is not None and fs.last.finished:
+                    self._hold(fs.holding(now), now)
+
+            res = None
+            try:
+                res = flight.fly(plan, core.active_mission, core.values["url"], out,
+                                 core.flight_options(), progress=self.get_logger().info,
+                                 on_sample=on_sample, stop=self._stop, link=link)
+            finally:  # also when fly() raised: Alice's power goes to 0
+                self._publish_flown(*fs.finish(res is not None and res.exit_code == 0, self._now()),
+                                    self.get_clock().now().to_msg())
+                self._flying = None
+            self._publish_status(core.flight_result(pid, res))
+
+        def _publish_flown(self, states: list, alice: list, stamp: Any) -> None:
+            for s in states:
+                self.state_pub.publish(convert.state_to_msg(s, stamp))
+            for p in alice:
+                self.alice_pub.publish(Float64(data=float(p)))
+
+        def _hold(self, s: Any, now: float) -> None:
+            if now - self._last_hold_s >= 0.5:  # holding: 2 Hz is enough
+                self.state_pub.publish(convert.state_to_msg(s, self.get_clock().now().to_msg()))
+                self._last_hold_s = now
+
         def _publish_states(self) -> None:
+            if self.core.values["fly_mode"] != "none":
+                pos = self.core.last_position_xyz_m
+                if self._flying is None and pos is not None:
+                    now = self._now()
+                    s = self._flown.holding(now) if self._flown is not None else idle_state(pos, now)
+                    s.xyz_m = pos.copy()
+                    self._hold(s, now)
+                return
             if not self.core.values["relay_position"]:
                 return
             now = self._now()
@@ -188,7 +276,12 @@ def _make_node_class() -> type:
             self._publish_diagnostics()
 
         def _publish_diagnostics(self) -> None:
-            self.diag.publish(*self.core.diagnostic(self._now()))
+            level, msg, kv = self.core.diagnostic(self._now())
+            fs, pid = self._flown, self._flying
+            if pid is not None and fs is not None:  # the flight reads the link, not the relay
+                level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
+                kv.update(flying=pid, slots_flown=str(fs.next_slot))
+            self.diag.publish(level, msg, kv)
 
         def destroy_node(self) -> None:
             self._stop.set()
