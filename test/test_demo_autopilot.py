@@ -1,0 +1,85 @@
+"""`uavjam demo --autopilot sitl` (issue 10, item 3): planner + mavlink_bridge flying the
+plan on the real ArduCopter SITL + monitor, no sim_uav.
+
+The demo starts its own SITL (instance 20 and up: the lead's and test_sitl_fly's SITL use
+lower ones) at a speed-up of 10 on config/scenarios/sitl_short.yaml (80 s of flight). The
+monitor's flown secrecy is recomputed here from flight.csv with plain numpy
+(test_sitl_fly's evaluator of MODEL.md section 3, not uavjam's), the monitor's per-slot
+states are checked against the same rows, and the Alice power the bridge published against
+the plan's schedule.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavjam_ros.planfile import read_plan
+
+from test_sitl_fly import flown_states, read_rows, region_points, secrecy_at
+
+REPO = Path(__file__).resolve().parent.parent
+SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
+#: SITL instances of this file (ports 5960.. for 20): clear of the fly tests' 1..7.
+INSTANCE = 20 + (os.getpid() % 5)
+
+
+@pytest.mark.ros
+def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_domain_id, tmp_path):
+    out = tmp_path / "demo"
+    r = subprocess.run(
+        [sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl", "--speedup", "10",
+         "--sitl-instance", str(INSTANCE), "--scenario", str(SHORT), "--domain-id",
+         str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1"],
+        cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in (out / "logs").glob("*.log"))
+    assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:], logs)
+    s = json.loads((out / "summary.json").read_text())
+    ap = s["autopilot"]
+    plan = read_plan(out / "plan.json")
+    sc = plan.scenario
+    assert ap["finished"] and ap["sitl"] and ap["fly_mode"] == "offboard"
+    assert s["slots_flown"] == plan.n_slots and s["match"], s
+    assert "flown (monitor)" in r.stdout and "planned" in r.stdout
+    # SITL started by the demo was stopped by it, by PID
+    pid = int(re.search(r"SITL: instance \d+ on \S+, speed-up 10, pid (\d+)", r.stdout).group(1))
+    assert f"ArduCopter SITL (pid {pid}) stopped" in r.stdout
+    assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+
+    # the monitor's per-slot states are the flown rows: position at the slot's end, jamming
+    # output at mid-slot, Alice's scheduled power
+    rows = read_rows(Path(ap["flight_dir"]) / "flight.csv")
+    q_f, pu_f = flown_states(plan, rows)
+    with open(out / "status.csv") as f:
+        st = list(csv.DictReader(f))
+    assert [int(x["slot"]) for x in st] == list(range(plan.n_slots))
+    xy = np.array([[float(x["x_m"]), float(x["y_m"])] for x in st])
+    assert np.allclose(xy, q_f, atol=1e-9)
+    assert np.array_equal(np.array([float(x["jam_power_w"]) for x in st]), pu_f)
+    assert np.array_equal(np.array([float(x["source_power_w"]) for x in st]), plan.source_power_w)
+    # jamming actually flown, not the plan copied: the output is quantized (dBm PWM)
+    on = plan.jam_power_w > 0
+    assert np.any(pu_f[on] != plan.jam_power_w[on])
+
+    # the monitor's flown secrecy, recomputed here
+    cand = np.array([c[:2] for c in sc.eve_candidates_m])
+    s_flown = secrecy_at(sc, q_f, plan.source_power_w, pu_f, cand)
+    assert np.allclose(ap["monitor_at_candidates_bps_hz"], s_flown, rtol=1e-6, atol=1e-9)
+    e_flown = secrecy_at(sc, q_f, plan.source_power_w, pu_f, region_points(sc)).mean()
+    assert s["monitor_expected_bps_hz"] == pytest.approx(e_flown, rel=0.03)
+    e_plan = secrecy_at(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
+                        region_points(sc)).mean()
+    assert s["plan_expected_bps_hz"] == pytest.approx(e_plan, rel=0.03)
+    assert e_flown >= 0.9 * e_plan  # the targets themselves are bench/bench_flight.py's
+
+    # Alice's power as published on /alice/source_power: the schedule slot by slot, then off
+    alice = [float(v) for v in (out / "alice_power.csv").read_text().split()[1:]]
+    assert alice == [*plan.source_power_w.tolist(), 0.0]
+    assert ap["alice_power_messages"] == plan.n_slots + 1
