@@ -83,3 +83,58 @@ def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_dom
     alice = [float(v) for v in (out / "alice_power.csv").read_text().split()[1:]]
     assert alice == [*plan.source_power_w.tolist(), 0.0]
     assert ap["alice_power_messages"] == plan.n_slots + 1
+
+
+@pytest.mark.ros
+def test_ctrl_c_mid_flight_commands_rtl_keeps_the_log_and_stops_sitl(ros_env, ros_domain_id,
+                                                                     tmp_path):
+    """Ctrl-C while the bridge flies: the bridge commands RTL, the demo exits 130, its SITL is
+    stopped by PID, flight.csv is kept; a plan that arrives mid-flight is refused."""
+    import glob
+    import signal
+    import time
+
+    import rclpy
+
+    from test_mavlink_bridge import plan_with_id
+    from uavjam_ros.nodes import convert
+    from uavjam_msgs.msg import Plan as PlanMsg
+
+    out = tmp_path / "demo"
+    rclpy.init(domain_id=ros_domain_id)
+    node = rclpy.create_node("test_second_plan")  # discovered while the demo starts
+    pub = node.create_publisher(PlanMsg, convert.PLAN_TOPIC, convert.latched_qos())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl", "--speedup", "10",
+         "--sitl-instance", str(INSTANCE + 5), "--scenario", str(SHORT), "--objective", "straight",
+         "--domain-id", str(ros_domain_id), "--out", str(out), "--no-export"],
+        cwd=REPO, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    bridge_log = out / "logs" / "mavlink_bridge.log"
+    try:
+        deadline = time.monotonic() + 240
+        rows = 0
+        while time.monotonic() < deadline and rows < 20:
+            assert proc.poll() is None, proc.communicate()
+            f = glob.glob(str(out / "flight_*" / "flight.csv"))
+            rows = len(Path(f[0]).read_text().splitlines()) - 1 if f else 0
+            time.sleep(0.05)
+        assert rows >= 20, "the flight never started"
+        pub.publish(convert.plan_to_msg(plan_with_id("second")))
+        while time.monotonic() < deadline and "refused: flying plan" not in bridge_log.read_text():
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    log = bridge_log.read_text()
+    assert proc.returncode == 130, (stdout[-2000:], stderr[-2000:], log[-3000:])
+    assert "plan second refused: flying plan" in log
+    assert "fly: RTL commanded" in log, log[-3000:]
+    pid = int(re.search(r"SITL: instance \d+ on \S+, speed-up 10, pid (\d+)", stdout).group(1))
+    assert f"ArduCopter SITL (pid {pid}) stopped" in stdout
+    assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+    flown = read_rows(glob.glob(str(out / "flight_*" / "flight.csv"))[0])
+    assert len(flown) >= 20 and flown[-1, 0] < 80.0  # kept, and the flight did not finish
