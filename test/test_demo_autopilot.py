@@ -138,3 +138,38 @@ def test_ctrl_c_mid_flight_commands_rtl_keeps_the_log_and_stops_sitl(ros_env, ro
     assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
     flown = read_rows(glob.glob(str(out / "flight_*" / "flight.csv"))[0])
     assert len(flown) >= 20 and flown[-1, 0] < 80.0  # kept, and the flight did not finish
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--autopilot", "serial:/dev/ttyUSB0"], "--autopilot: must be sitl or a URL"),
+    (["--autopilot", "sitl", "--bridge"], "--bridge: not with --autopilot"),
+    (["--autopilot", "sitl", "--speedup", "0"], "--speedup: must be in 1..100"),
+    (["--autopilot", "sitl", "--sitl-instance", "-1"], "--sitl-instance: must be in 0..99"),
+])
+def test_bad_autopilot_options_are_one_line_exit_2(tmp_path, args, word):
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", *args, "--out",
+                        str(tmp_path / "o")], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and word in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.ros
+def test_a_missing_sitl_bundle_is_a_clear_failure_and_nothing_is_left_running(
+        ros_env, ros_domain_id, tmp_path):
+    env = dict(ros_env, UAVJAM_ARDUPILOT_SITL=str(tmp_path / "nowhere"))
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl",
+                        "--domain-id", str(ros_domain_id), "--out", str(tmp_path / "o")],
+                       cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "set UAVJAM_ARDUPILOT_SITL" in r.stderr and "no executable" in r.stderr
+    # the monitor it had started is gone: no process of this demo's output folder remains
+    out = str(tmp_path / "o")
+    left = [p for p in Path("/proc").glob("[0-9]*") if _environ_has(p, out)]
+    assert not left, left
+
+
+def _environ_has(proc: Path, out: str) -> bool:
+    try:
+        return f"UAVJAM_DEMO_OUT={out}".encode() in (proc / "environ").read_bytes()
+    except OSError:
+        return False

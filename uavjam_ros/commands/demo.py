@@ -422,7 +422,8 @@ def _check_autopilot_args(args: argparse.Namespace) -> None:
         try:
             protocol.parse_url(args.autopilot)
         except protocol.LinkError as e:
-            raise UsageError(str(e).replace("url:", "--autopilot: sitl or", 1)) from None
+            raise UsageError(f"--autopilot: must be sitl or a URL; {str(e).removeprefix('url: ')}"
+                             ) from None
     if not 1.0 <= args.speedup <= 100.0:
         raise UsageError(f"--speedup: must be in 1..100, got {args.speedup:g}")
     if args.sitl_instance is not None and not 0 <= args.sitl_instance <= 99:
