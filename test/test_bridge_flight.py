@@ -154,3 +154,14 @@ def test_fly_mode_exports_and_leaves_the_upload_to_the_flight(tmp_path):
     opts = core.flight_options()
     assert opts.mode == "offboard" and opts.end_action == "rtl"
     assert core.flight_out_dir("fm") == tmp_path / "flight_fm"
+
+
+def test_between_flights_the_core_holds_at_2_hz_where_the_autopilot_is():
+    core = BridgeCore(values(url="tcp:127.0.0.1:9", fly_mode="offboard"), log=lambda s: None)
+    assert core.hold_states(0.0) == []  # no position yet
+    core.last_position_xyz_m = np.array([4.0, 5.0, 0.1])
+    first = core.hold_states(10.0)
+    assert len(first) == 1 and first[0].holding and np.allclose(first[0].xyz_m, [4, 5, 0.1])
+    assert core.hold_states(10.3) == [] and len(core.hold_states(10.5)) == 1
+    core.flying_id = "busy"  # the flight publishes its own states
+    assert core.hold_states(20.0) == []

@@ -1,8 +1,10 @@
 """`uavjam fly` against the real ArduCopter SITL (issue 10, items 2, 4 and 5).
 
 Each test starts its own SITL instance (-I N, own working dir, --speedup 10) and stops it by
-PID. The flights use config/scenarios/sitl_short.yaml (the Table I geometry, an 80 s flight at
-30 m) so the whole file takes a few minutes. The flown secrecy is recomputed here from
+PID (UAVJAM_SITL_INSTANCE_BASE, default 0, shifts every instance: parallel runs on one machine
+stay apart). The flights use config/scenarios/sitl_short.yaml (the Table I geometry, an 80 s
+flight at 30 m) so the whole file takes a few minutes, except one: Table I itself (300 s at
+100 m), its known plan offboard. The flown secrecy is recomputed here from
 flight.csv with plain numpy from MODEL.md section 3, not with uavjam's evaluator.
 """
 from __future__ import annotations
@@ -28,6 +30,7 @@ from uavjam_ros.planfile import read_plan
 REPO = Path(__file__).resolve().parent.parent
 SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
 SPEEDUP = 10.0
+INSTANCE_BASE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0"))
 EULER = 0.5772156649
 
 
@@ -46,6 +49,11 @@ def plans(tmp_path_factory) -> dict[str, Path]:
                 "--out", str(p), "--quiet")
         assert r.returncode == 0, r.stderr
         out[obj] = p
+    # one flight of Table I itself (300 s, 100 m up): its known plan, offboard
+    p = d / "known_table1.json"
+    r = cli("plan", "--objective", "known", "--eve", "150,250", "--out", str(p), "--quiet")
+    assert r.returncode == 0, r.stderr
+    out["known_table1"] = p
     return out
 
 
@@ -106,11 +114,11 @@ def read_rows(path):
 
 
 def start(instance: int, **params: float) -> Sitl:
-    return Sitl(instance=instance, speedup=SPEEDUP, params=params).start()
+    return Sitl(instance=INSTANCE_BASE + instance, speedup=SPEEDUP, params=params).start()
 
 
 # ---- flights ------------------------------------------------------------------------------
-CASES = [("known", "offboard", 1), ("known", "mission", 2), ("expected", "offboard", 3),
+CASES = [("known_table1", "offboard", 1), ("known", "mission", 2), ("expected", "offboard", 3),
          ("expected", "mission", 4)]
 
 
@@ -155,7 +163,7 @@ def test_fly_plan_in_sitl_and_score_it_independently(plans, tmp_path, objective,
     assert rep["planned"]["expected_bps_hz"] == pytest.approx(e_plan, rel=0.03)
     assert rep["flown"]["expected_bps_hz"] == pytest.approx(e_flown, rel=0.03)
     # the flight keeps most of the plan (the targets themselves are bench/bench_flight.py's)
-    if objective == "known":
+    if objective.startswith("known"):
         assert s_flown[0] >= (0.9 if mode == "offboard" else 0.75) * s_plan[0]
     else:
         assert e_flown >= (0.9 if mode == "offboard" else 0.75) * e_plan

@@ -136,6 +136,11 @@ class BridgeCore:
         self.active_mission: Mission | None = None
         self.flight_t0_s: float | None = None
         self.slots_published = 0
+        # fly_mode: the plan id in the air, the last flight's states, the ids flown
+        self.flying_id: str | None = None
+        self.flown: FlownStates | None = None
+        self.flown_ids: set[str] = set()
+        self._last_hold_s = -math.inf
 
     @property
     def home(self) -> geo.Home:
@@ -269,6 +274,55 @@ class BridgeCore:
     def new_link(self) -> protocol.Link:
         """A link to `url`, not yet connected (fly() connects it)."""
         return protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+
+    def fly_plan(self, plan: Plan, link: protocol.Link,
+                 emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]], None],
+                 now: Callable[[], float], stop: Any = None) -> BridgeResult:
+        """Fly an exported plan (handle_plan first) with flight.fly over `link` (it closes
+        it). `emit(pose, states, alice_powers)` gets every position message's (xyz, yaw),
+        the slot states due (holding ones at 2 Hz before the slot clock and after the
+        flight) and Alice's powers; at the end (pose None) the rest. Returns the flight's
+        UploadStatus."""
+        pid = convert.plan_id_of(plan)
+        fs = FlownStates(plan)
+        self.flown, self.flying_id = fs, pid
+        self.flown_ids.add(pid)
+        link.on_message = None  # the flight reads every message itself
+        out = self.flight_out_dir(pid)
+        self.log(f"flying plan {pid} ({self.values['fly_mode']}); flight files in {out}")
+
+        def on_sample(s: flight.Telemetry) -> None:
+            t = now()
+            self.last_position_xyz_m = s.xyz_m
+            states, alice = fs.on_sample(s, t)
+            if s.t_s is None or fs.last is not None and fs.last.finished:
+                states = states + self._hold(fs.holding(t), t)
+            emit((s.xyz_m, s.yaw_rad), states, alice)
+
+        res = None
+        try:
+            res = flight.fly(plan, self.active_mission, self.values["url"], out,
+                             self.flight_options(), progress=self.log, on_sample=on_sample,
+                             stop=stop, link=link)
+        finally:  # also when fly() raised: Alice's power goes to 0
+            emit(None, *fs.finish(res is not None and res.exit_code == 0, now()))
+            self.flying_id = None
+        return self.flight_result(pid, res)
+
+    def hold_states(self, now_s: float) -> list[StateSample]:
+        """fly_mode between flights: a holding state (2 Hz) at the autopilot's position."""
+        pos = self.last_position_xyz_m
+        if self.flying_id is not None or pos is None:
+            return []
+        s = self.flown.holding(now_s) if self.flown is not None else idle_state(pos, now_s)
+        s.xyz_m = np.asarray(pos, float).copy()
+        return self._hold(s, now_s)
+
+    def _hold(self, s: StateSample, now_s: float) -> list[StateSample]:
+        if now_s - self._last_hold_s < 0.5:
+            return []
+        self._last_hold_s = now_s
+        return [s]
 
     def flight_result(self, plan_id: str, res: flight.FlightResult) -> BridgeResult:
         """The UploadStatus of a flight's end: success when it finished; the files it wrote."""

@@ -11,17 +11,10 @@ once the vehicle reaches the plan's start waypoint (MISSION_ITEM_REACHED), /uav/
 (UavState) at the end of every slot with the plan's powers, so the monitor follows the real
 vehicle in place of sim_uav.
 
-With ``fly_mode`` offboard or mission the bridge FLIES each plan on the autopilot at ``url``
-with ``mavlink.flight.fly`` (what ``uavjam fly`` runs): it publishes /uav/pose at the
-telemetry rate, /uav/state once per slot on the slot clock (``bridge_core.FlownStates``: the
-flown position, the jamming power the autopilot output, Alice's scheduled power) and Alice's
-power on /alice/source_power (std_msgs/Float64, W) at each slot's start; before the slot
-clock and after the flight, holding states at 2 Hz. flight.csv/json/png go to
-``flight_dir``/flight_<plan id>/. A plan that arrives while flying is refused with a
-warning (and an UploadStatus saying so); shutting down (Ctrl-C) commands the end action
-(RTL or LAND) before the node exits. A flown plan gets two UploadStatus messages: after the
-export, and after the flight (message "flight: ...", success when it finished, the flight
-files in exported_files).
+With ``fly_mode`` offboard or mission it FLIES each plan on the autopilot at ``url``
+(``BridgeCore.fly_plan``: ``mavlink.flight.fly``, as ``uavjam fly``), publishing /uav/pose,
+/uav/state on the slot clock and /alice/source_power (std_msgs/Float64, W); a plan arriving
+mid-flight is refused, shutdown commands RTL/LAND first (docs/MAVLINK.md, section 5).
 
 The MAVLink link lives on one worker thread: it pumps the link (relaying positions, also
 during an upload), runs one plan at a time, latest plan first, and flies it; the executor
@@ -35,11 +28,11 @@ import threading
 import time
 from typing import Any
 
-from ..mavlink import flight, protocol
+from ..mavlink import protocol
 from . import convert
 from .base import Diagnostics, Rejects, check_params, declare_checked, set_result
 from .bridge_core import (LINK_KEYS, NODE_NAME, STATUS_TOPIC, BridgeCore, BridgeResult,
-                          FlownStates, bridge_specs, check_values, idle_state)
+                          bridge_specs, check_values)
 from .convert import Diag
 from .params import by_name, plain
 
@@ -79,10 +72,6 @@ def _make_node_class() -> type:
             self.pose_pub = self.create_publisher(PoseStamped, convert.POSE_TOPIC, 100)
             self.state_pub = self.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
             self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC, convert.state_qos())
-            # flying: the plan id in the air (set and cleared by the worker), its states
-            self._flying: str | None = None
-            self._flown: FlownStates | None = None
-            self._flown_ids: set[str] = set()
             self._last_hold_s = 0.0
             self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
             self._diag_timer = self.create_timer(float(v["diagnostics_period_s"]), self._publish_diagnostics)
@@ -117,11 +106,11 @@ def _make_node_class() -> type:
             if plan is None:
                 return
             pid = convert.plan_id_of(plan)
-            if pid in self._flown_ids:  # a repeat of a plan flown or in the air: no news
+            if pid in self.core.flown_ids:  # a repeat of a plan flown or in the air: no news
                 self.get_logger().info(f"plan {pid} ignored: already flown")
                 return
-            if self._flying is not None:
-                why = f"plan {pid} refused: flying plan {self._flying}; send it after the flight"
+            if self.core.flying_id is not None:
+                why = f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the flight"
                 self.get_logger().warning(why)
                 self._publish_status(BridgeResult(pid, self.core.values["url"], False, why))
                 return
@@ -201,58 +190,22 @@ def _make_node_class() -> type:
 
         # ---- flying (worker thread) ----------------------------------------------------
         def _fly(self, plan: Any) -> None:
-            """Fly `plan` with mavlink.flight.fly; publish its telemetry; report its end."""
-            core = self.core
-            pid = convert.plan_id_of(plan)
-            fs = FlownStates(plan)
-            self._flown, self._flying = fs, pid
-            self._flown_ids.add(pid)
-            link = self._link if self._link is not None else core.new_link()
-            link.on_message = None  # the flight reads every message itself
-            self._link = None       # fly() owns and closes it
-            out = core.flight_out_dir(pid)
-            self.get_logger().info(f"flying plan {pid} ({core.values['fly_mode']}); "
-                                   f"flight files in {out}")
+            link = self._link if self._link is not None else self.core.new_link()
+            self._link = None  # fly() owns and closes it
+            self._publish_status(self.core.fly_plan(plan, link, self._emit, self._now, self._stop))
 
-            def on_sample(s: flight.Telemetry) -> None:
-                now = self._now()
-                stamp = self.get_clock().now().to_msg()
-                self.pose_pub.publish(convert.pose_msg(s.xyz_m, stamp, s.yaw_rad))
-                core.last_position_xyz_m = s.xyz_m
-                self._publish_flown(*fs.on_sample(s, now), stamp)
-                if s.t_s is None or fs.last is not None and fs.last.finished:
-                    self._hold(fs.holding(now), now)
-
-            res = None
-            try:
-                res = flight.fly(plan, core.active_mission, core.values["url"], out,
-                                 core.flight_options(), progress=self.get_logger().info,
-                                 on_sample=on_sample, stop=self._stop, link=link)
-            finally:  # also when fly() raised: Alice's power goes to 0
-                self._publish_flown(*fs.finish(res is not None and res.exit_code == 0, self._now()),
-                                    self.get_clock().now().to_msg())
-                self._flying = None
-            self._publish_status(core.flight_result(pid, res))
-
-        def _publish_flown(self, states: list, alice: list, stamp: Any) -> None:
+        def _emit(self, pose: Any, states: list, alice: list) -> None:
+            stamp = self.get_clock().now().to_msg()
+            if pose is not None:
+                self.pose_pub.publish(convert.pose_msg(pose[0], stamp, pose[1]))
             for s in states:
                 self.state_pub.publish(convert.state_to_msg(s, stamp))
             for p in alice:
                 self.alice_pub.publish(Float64(data=float(p)))
 
-        def _hold(self, s: Any, now: float) -> None:
-            if now - self._last_hold_s >= 0.5:  # holding: 2 Hz is enough
-                self.state_pub.publish(convert.state_to_msg(s, self.get_clock().now().to_msg()))
-                self._last_hold_s = now
-
         def _publish_states(self) -> None:
             if self.core.values["fly_mode"] != "none":
-                pos = self.core.last_position_xyz_m
-                if self._flying is None and pos is not None:
-                    now = self._now()
-                    s = self._flown.holding(now) if self._flown is not None else idle_state(pos, now)
-                    s.xyz_m = pos.copy()
-                    self._hold(s, now)
+                self._emit(None, self.core.hold_states(self._now()), [])
                 return
             if not self.core.values["relay_position"]:
                 return
@@ -277,7 +230,7 @@ def _make_node_class() -> type:
 
         def _publish_diagnostics(self) -> None:
             level, msg, kv = self.core.diagnostic(self._now())
-            fs, pid = self._flown, self._flying
+            fs, pid = self.core.flown, self.core.flying_id
             if pid is not None and fs is not None:  # the flight reads the link, not the relay
                 level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
                 kv.update(flying=pid, slots_flown=str(fs.next_slot))
