@@ -165,3 +165,11 @@ def test_between_flights_the_core_holds_at_2_hz_where_the_autopilot_is():
     assert core.hold_states(10.3) == [] and len(core.hold_states(10.5)) == 1
     core.flying_id = "busy"  # the flight publishes its own states
     assert core.hold_states(20.0) == []
+
+
+def test_diagnostics_say_which_plan_is_flying():
+    core = BridgeCore(values(url="tcp:127.0.0.1:9", fly_mode="offboard"), log=lambda s: None)
+    assert core.diagnostic(0.0)[0] == 1  # no heartbeat yet
+    core.flown, core.flying_id = FlownStates(plan_with_id("air")), "air"
+    level, msg, kv = core.diagnostic(0.0)
+    assert level == 0 and msg == "flying plan air: 0/600 slots" and kv["flying"] == "air"

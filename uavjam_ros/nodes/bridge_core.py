@@ -357,6 +357,10 @@ class BridgeCore:
                 level, msg = 2, "last plan failed: " + r.message
             elif level == 0:
                 msg = "last plan " + ("uploaded and verified" if self.values["url"] else "exported")
+        fs, pid = self.flown, self.flying_id
+        if pid is not None and fs is not None:  # the flight reads the link, not the relay
+            level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
+            kv.update(flying=pid, slots_flown=str(fs.next_slot))
         return level, msg, kv
 
 

@@ -229,12 +229,7 @@ def _make_node_class() -> type:
             self._publish_diagnostics()
 
         def _publish_diagnostics(self) -> None:
-            level, msg, kv = self.core.diagnostic(self._now())
-            fs, pid = self.core.flown, self.core.flying_id
-            if pid is not None and fs is not None:  # the flight reads the link, not the relay
-                level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
-                kv.update(flying=pid, slots_flown=str(fs.next_slot))
-            self.diag.publish(level, msg, kv)
+            self.diag.publish(*self.core.diagnostic(self._now()))
 
         def destroy_node(self) -> None:
             self._stop.set()
