@@ -11,9 +11,15 @@ once the vehicle reaches the plan's start waypoint (MISSION_ITEM_REACHED), /uav/
 (UavState) at the end of every slot with the plan's powers, so the monitor follows the real
 vehicle in place of sim_uav.
 
+With ``fly_mode`` offboard or mission it FLIES each plan on the autopilot at ``url``
+(``BridgeCore.fly_plan``: ``mavlink.flight.fly``, as ``uavjam fly``), publishing /uav/pose,
+/uav/state on the slot clock and /alice/source_power (std_msgs/Float64, W); a plan arriving
+mid-flight is refused, shutdown commands RTL/LAND first (docs/MAVLINK.md, section 5).
+
 The MAVLink link lives on one worker thread: it pumps the link (relaying positions, also
-during an upload) and runs one plan at a time, latest plan first. ``bridge_core.BridgeCore``
-holds the logic without ROS, for tests.
+during an upload), runs one plan at a time, latest plan first, and flies it; the executor
+stays free for parameters and plans. ``bridge_core.BridgeCore`` holds the logic without
+ROS, for tests.
 """
 from __future__ import annotations
 
@@ -37,6 +43,7 @@ __all__ = ["NODE_NAME", "BridgeCore", "bridge_specs", "check_values", "main"]
 def _make_node_class() -> type:
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
+    from std_msgs.msg import Float64
     from uavjam_msgs.msg import Plan as PlanMsg
     from uavjam_msgs.msg import UavState, UploadStatus
 
@@ -64,13 +71,16 @@ def _make_node_class() -> type:
             self.diag = Diagnostics(self, Diag.BRIDGE_TASK, "uavjam_mavlink_bridge", self.rejects)
             self.pose_pub = self.create_publisher(PoseStamped, convert.POSE_TOPIC, 100)
             self.state_pub = self.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
+            self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC, convert.state_qos())
+            self._last_hold_s = 0.0
             self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
             self._diag_timer = self.create_timer(float(v["diagnostics_period_s"]), self._publish_diagnostics)
             self._worker = threading.Thread(target=self._work, name="mavlink", daemon=True)
             self._worker.start()
             self.get_logger().info(
                 f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
-                f"url {v['url'] or '(none: export only)'}, relay {'on' if v['relay_position'] else 'off'}")
+                f"url {v['url'] or '(none: export only)'}, relay {'on' if v['relay_position'] else 'off'}, "
+                f"fly_mode {v['fly_mode']}")
 
         # ---- parameters --------------------------------------------------------------
         def _on_set_parameters(self, params: list[Any]) -> Any:
@@ -94,6 +104,15 @@ def _make_node_class() -> type:
         def _on_plan(self, msg: Any) -> None:
             plan = self.rejects.take(convert.PLAN_TOPIC, convert.plan_from_msg, msg)
             if plan is None:
+                return
+            pid = convert.plan_id_of(plan)
+            if pid in self.core.flown_ids:  # a repeat of a plan flown or in the air: no news
+                self.get_logger().info(f"plan {pid} ignored: already flown")
+                return
+            if self.core.flying_id is not None:
+                why = f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the flight"
+                self.get_logger().warning(why)
+                self._publish_status(BridgeResult(pid, self.core.values["url"], False, why))
                 return
             try:  # latest plan wins: drop a queued one that has not started
                 self._jobs.get_nowait()
@@ -128,12 +147,15 @@ def _make_node_class() -> type:
                     self._relink.clear()
                     self._drop_link()
                 try:
+                    flying = self.core.values["fly_mode"] != "none"
                     if plan is not None:
                         res = self.core.handle_plan(plan, self._ensure_link)
-                        if not self.core.values["relay_position"] or not res.success:
+                        if not (self.core.values["relay_position"] or flying) or not res.success:
                             self._drop_link()  # reconnect next time: fresh ids, no stale state
                         self._publish_status(res)
-                    elif self.core.values["url"] and self.core.values["relay_position"]:
+                        if flying and res.success:
+                            self._fly(plan)
+                    elif self.core.values["url"] and (self.core.values["relay_position"] or flying):
                         self._pump()
                     self._publish_states()
                 except Exception as e:  # keep the node alive; report why
@@ -161,11 +183,30 @@ def _make_node_class() -> type:
 
         def _on_mavlink(self, m: Any) -> None:
             out = self.core.on_mavlink(m, self._now())
-            if out is not None and self.core.values["relay_position"]:
+            if out is not None and (self.core.values["relay_position"]
+                                    or self.core.values["fly_mode"] != "none"):
                 xyz, yaw = out
                 self.pose_pub.publish(convert.pose_msg(xyz, self.get_clock().now().to_msg(), yaw))
 
+        # ---- flying (worker thread) ----------------------------------------------------
+        def _fly(self, plan: Any) -> None:
+            link = self._link if self._link is not None else self.core.new_link()
+            self._link = None  # fly() owns and closes it
+            self._publish_status(self.core.fly_plan(plan, link, self._emit, self._now, self._stop))
+
+        def _emit(self, pose: Any, states: list, alice: list) -> None:
+            stamp = self.get_clock().now().to_msg()
+            if pose is not None:
+                self.pose_pub.publish(convert.pose_msg(pose[0], stamp, pose[1]))
+            for s in states:
+                self.state_pub.publish(convert.state_to_msg(s, stamp))
+            for p in alice:
+                self.alice_pub.publish(Float64(data=float(p)))
+
         def _publish_states(self) -> None:
+            if self.core.values["fly_mode"] != "none":
+                self._emit(None, self.core.hold_states(self._now()), [])
+                return
             if not self.core.values["relay_position"]:
                 return
             now = self._now()
