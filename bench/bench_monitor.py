@@ -131,21 +131,22 @@ def main(argv: list[str] | None = None) -> int:
     worst_diff = 0.0
     for s, ref in zip(states[:k], naive):
         rec = mon.on_state(s)[-1]
-        pairs = [(rec.bob_rate_bps_hz, ref["bob"]), (rec.eve_rate_worst_bps_hz, ref["eve_worst"]),
-                 (rec.eve_rate_mean_bps_hz, ref["eve_mean"]),
-                 (rec.secrecy_worst_bps_hz, ref["secrecy_worst"]),
-                 (rec.secrecy_mean_bps_hz, ref["secrecy_mean"]),
-                 (rec.positive_share, ref["positive_share"]),
-                 (rec.avg_secrecy_mean_bps_hz, ref["avg_secrecy_mean"]),
-                 (rec.avg_secrecy_worst_bps_hz, ref["avg_secrecy_worst"])]
-        pairs += list(zip(rec.secrecy_at_candidates_bps_hz, ref["cand"]))
+        now, avg = rec.now, rec.avg
+        pairs = [(now.bob_rate_bps_hz, ref["bob"]), (now.eve_rate_worst_bps_hz, ref["eve_worst"]),
+                 (now.eve_rate_mean_bps_hz, ref["eve_mean"]),
+                 (now.secrecy_worst_bps_hz, ref["secrecy_worst"]),
+                 (now.secrecy_mean_bps_hz, ref["secrecy_mean"]),
+                 (now.positive_share, ref["positive_share"]),
+                 (avg.secrecy_mean_bps_hz, ref["avg_secrecy_mean"]),
+                 (avg.secrecy_worst_bps_hz, ref["avg_secrecy_worst"])]
+        pairs += list(zip(now.secrecy_at_candidates_bps_hz, ref["cand"]))
         worst_diff = max(worst_diff, max(abs(a - b) for a, b in pairs))
     agree = worst_diff <= 1e-9
     out = {"points": int(len(pts)), "slots": plan.n_slots, "cpu": cpu,
            "monitor_updates_per_s": fast_rate, "naive_updates_per_s": naive_rate,
            "ratio": fast_rate / naive_rate, "goal_updates_per_s": GOAL_UPDATES_PER_S,
            "goal_met": fast_rate >= GOAL_UPDATES_PER_S, "max_abs_diff": worst_diff,
-           "agree": agree, "final_avg_secrecy_mean_bps_hz": final.avg_secrecy_mean_bps_hz}
+           "agree": agree, "final_avg_secrecy_mean_bps_hz": final.avg.secrecy_mean_bps_hz}
     if args.json:
         print(json.dumps(out))
     else:

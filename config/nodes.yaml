@@ -6,12 +6,19 @@
 /**/planner:
   ros__parameters:
     scenario_file: ""            # empty: Table I (config/scenarios/table1.yaml)
-    objective: expected          # expected | worst | known | paper | straight | hover
+    objective: expected          # expected | worst | cvar | coverage | known | paper | straight | hover
     eve_x_m: 150.0               # Eve for `known` / `hover`
     eve_y_m: 250.0
     # Scenario overrides (every scalar key of the scenario file, plus uav_start_m and
     # uav_end_m) default to the scenario file's values; set them here only to override, e.g.
     # flight_time_s: 300.0
+    # Risk levels of the cvar / coverage objectives and of every plan's figures (MODEL.md 4.1):
+    # alpha: 0.5                 # CVaR over the worst alpha share of E, in (0, 1]
+    # s_min: 0.05                # a point is covered when its secrecy is >= s_min [bit/s/Hz], > 0
+    # Prior over Eve's position, one line (default: the scenario file's, e.g. "uniform"):
+    # prior: "gaussian(x=150.0, y=250.0, sigma=40.0)"   # centre in E, sigma > 0 [m]
+    # prior: "mixture(3*gaussian(x=150.0, y=250.0, sigma=40.0) + 1*gaussian(x=300.0, y=70.0, sigma=20.0))"
+    # prior: "grid(/path/prior.csv)"   # rows x_m,y_m,weight; the plan carries them inline
     plan_store_path: ~/.ros/uavjam/plan.json
     restore_plan: true
     plan_on_start: true

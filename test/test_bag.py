@@ -91,7 +91,9 @@ def write_flight(path: Path, plan, *, states: bool, poses: bool, plan_id: str = 
             "source_power_w": [float(x) for x in plan.source_power_w],
             "jam_power_w": [float(x) for x in plan.jam_power_w],
             "expected_bps_hz": plan.metrics["expected_bps_hz"], "worst_bps_hz": plan.metrics["worst_bps_hz"],
-            "objective_bps_hz": plan.metrics["expected_bps_hz"], "converged": True, "iterations": 0,
+            "objective_bps_hz": plan.metrics["expected_bps_hz"], "cvar_bps_hz": plan.metrics["cvar_bps_hz"],
+            "coverage": plan.metrics["coverage"], "alpha": sc.alpha, "s_min": sc.s_min, "prior": "uniform",
+            "converged": True, "iterations": 0,
             "solve_s": 0.0, "start": _pt(*q0), "plan_id": plan_id,
             "scenario_json": json.dumps(sc.to_dict(), sort_keys=True), "flight_offset_s": 0.0,
             "parent_plan_id": ""})

@@ -26,7 +26,8 @@ REPO = Path(__file__).resolve().parent.parent
 def fake_status(**kw):
     d = dict(t_s=12.5, uav_position=SimpleNamespace(x=-62.5, y=100.0, z=100.0),
              source_power_w=0.5, jam_power_w=0.0123, secrecy_worst_bps_hz=0.0, secrecy_mean_bps_hz=0.25,
-             avg_secrecy_mean_bps_hz=0.123456, avg_secrecy_worst_bps_hz=0.001)
+             avg_secrecy_mean_bps_hz=0.123456, avg_secrecy_worst_bps_hz=0.001,
+             avg_cvar_bps_hz=0.0625, avg_coverage=0.4375)
     d.update(kw)
     return SimpleNamespace(**d)
 
@@ -36,7 +37,7 @@ def test_table_rows_line_up_with_the_header():
     row = table_row(fake_status())
     assert len(row) == len(head) == len(rule)
     assert row.split() == ["12.5", "-62.5", "100.0", "0.500", "12.30", "0.0000", "0.2500",
-                           "0.123456", "0.001000"]
+                           "0.123456", "0.001000", "0.062500", "0.4375"]
     # the columns' right edges match the header's
     ends = [m.end() for m in re.finditer(r"\S+", row)]
     assert ends == [m.end() for m in re.finditer(r"-+", rule)]
@@ -118,6 +119,9 @@ def test_demo_runs_table1_and_its_summary_matches_the_plan(ros_env, tmp_path):
     assert float(last[1]) == pytest.approx(plan.q_xy_m[-1, 0]) and \
         float(last[2]) == pytest.approx(plan.q_xy_m[-1, 1])
     assert float(last[7]) == pytest.approx(ref["expected_bps_hz"], abs=1e-6)
+    assert float(last[9]) == pytest.approx(ref["cvar_bps_hz"], abs=1e-6)
+    assert summary["monitor_cvar_bps_hz"] == pytest.approx(ref["cvar_bps_hz"], abs=1e-6)
+    assert summary["prior"] == "uniform" and summary["alpha"] == ref["alpha"]
     assert float(last[3]) == pytest.approx(plan.source_power_w[-1], abs=1e-3)
     # the mission files of the flown plan
     assert summary["mission_files"] and all(Path(f).exists() for f in summary["mission_files"])

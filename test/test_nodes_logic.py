@@ -324,10 +324,10 @@ def test_monitor_flight_average_equals_evaluate_plan():
     last = recs[-1]
     ref = metrics.evaluate_plan(plan, exact=False)
     assert last.slots_averaged == plan.n_slots and last.finished
-    assert last.avg_secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
-    assert last.avg_secrecy_worst_bps_hz == pytest.approx(ref["worst_bps_hz"], abs=1e-9)
+    assert last.avg.secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
+    assert last.avg.secrecy_worst_bps_hz == pytest.approx(ref["worst_bps_hz"], abs=1e-9)
     cand = [c["secrecy_bps_hz"] for c in ref["at_candidates"]]
-    assert np.allclose(last.avg_secrecy_at_candidates_bps_hz, cand, atol=1e-9)
+    assert np.allclose(last.avg.secrecy_at_candidates_bps_hz, cand, atol=1e-9)
     # per-slot Bob rate and flight-average secrecy at the candidates, against MODEL.md 3
     # written out slot by slot here (no SecrecyEvaluator)
     g0 = 10 ** (sc.beta0_db / 10)
@@ -339,14 +339,14 @@ def test_monitor_flight_average_equals_evaluate_plan():
         d_b = float(np.sum((q - b) ** 2) + sc.altitude_m ** 2)
         sinr_b = np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent) / (pu * g0 / d_b + 1)
         r_b = np.log2(1 + sinr_b)
-        assert recs[n].bob_rate_bps_hz == pytest.approx(r_b, rel=1e-9)
+        assert recs[n].now.bob_rate_bps_hz == pytest.approx(r_b, rel=1e-9)
         for i, e in enumerate(sc.eve_candidates_m):
             w = np.array(e[:2])
             d_aw = float(np.hypot(*(w - a)))
             d_w = float(np.sum((q - w) ** 2) + sc.altitude_m ** 2)
             r_e = np.log2(1 + pa * g0 * d_aw ** (-sc.path_loss_exponent) / (pu * g0 / d_w + 1))
             s_cand[i] += max(0.0, r_b - r_e) / plan.n_slots
-    assert np.allclose(last.avg_secrecy_at_candidates_bps_hz, s_cand, rtol=1e-9, atol=1e-15)
+    assert np.allclose(last.avg.secrecy_at_candidates_bps_hz, s_cand, rtol=1e-9, atol=1e-15)
     assert s_cand.max() > 1e-6  # the check compares numbers, not zeros
     # the mean over the monitor's point set, slot by slot from the same formulas
     pts = mon.evaluator.points_xy_m
@@ -359,14 +359,14 @@ def test_monitor_flight_average_equals_evaluate_plan():
         d_w = (pts[:, 0] - q[0]) ** 2 + (pts[:, 1] - q[1]) ** 2 + sc.altitude_m ** 2
         r_e = np.log2(1 + pa * g0 * d_aw ** (-sc.path_loss_exponent) / (pu * g0 / d_w + 1))
         s_pts += np.maximum(0.0, r_b - r_e) / plan.n_slots
-    assert last.avg_secrecy_mean_bps_hz == pytest.approx(s_pts.mean(), rel=1e-9)
-    assert last.avg_secrecy_worst_bps_hz == pytest.approx(s_pts.min(), rel=1e-9, abs=1e-15)
+    assert last.avg.secrecy_mean_bps_hz == pytest.approx(s_pts.mean(), rel=1e-9)
+    assert last.avg.secrecy_worst_bps_hz == pytest.approx(s_pts.min(), rel=1e-9, abs=1e-15)
     assert s_pts.mean() > 1e-4
     # a new flight (another plan id, from flight slot 0) starts the averages again
     mon.on_plan(fp_of(plan, "A2"))
     again = mon.on_state(states_of(plan, "A2")[0])
     assert len(again) == 1 and again[0].slots_averaged == 1 and again[0].plan_id == "A2"
-    assert again[0].avg_secrecy_mean_bps_hz == pytest.approx(recs[0].avg_secrecy_mean_bps_hz, abs=1e-12)
+    assert again[0].avg.secrecy_mean_bps_hz == pytest.approx(recs[0].avg.secrecy_mean_bps_hz, abs=1e-12)
     mon.on_plan(fp_of(baselines.straight(sc), "S"))
     r0 = mon.on_state(states_of(baselines.straight(sc), "S")[0])
     assert r0[0].slots_averaged == 1
@@ -383,7 +383,7 @@ def test_monitor_fills_a_missed_slot_from_the_plan():
             recs += mon.on_state(s)
     ref = metrics.evaluate_plan(plan, exact=False)
     assert recs[-1].filled_from_plan == 1 and recs[-1].slots_averaged == plan.n_slots
-    assert recs[-1].avg_secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
+    assert recs[-1].avg.secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
 
 
 def test_monitor_averages_a_flight_across_a_replan():
@@ -405,7 +405,7 @@ def test_monitor_averages_a_flight_across_a_replan():
     flown_pu = np.concatenate([a.jam_power_w[:K + 1], b.jam_power_w])
     s = metrics.SecrecyEvaluator(sc).secrecy_per_point(flown_q, flown_pa, flown_pu)
     assert recs[-1].slots_averaged == a.n_slots
-    assert recs[-1].avg_secrecy_mean_bps_hz == pytest.approx(s.mean(), abs=1e-9)
+    assert recs[-1].avg.secrecy_mean_bps_hz == pytest.approx(s.mean(), abs=1e-9)
 
 
 def test_heat_grid_cells():

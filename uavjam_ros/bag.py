@@ -256,11 +256,13 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
         "bag": str(path), "source": source, "plan_id": r.plan_id, "objective": fp.objective,
         "plans": len(plans), "slots_flown": int(r.slots_averaged), "last_slot": int(r.slot),
         "finished": bool(r.finished), "filled_from_plan": int(r.filled_from_plan),
-        "expected_bps_hz": float(r.avg_secrecy_mean_bps_hz),
-        "worst_bps_hz": float(r.avg_secrecy_worst_bps_hz),
-        "bob_rate_mean_bps_hz": float(r.avg_bob_rate_bps_hz),
+        "expected_bps_hz": float(r.avg.secrecy_mean_bps_hz),
+        "worst_bps_hz": float(r.avg.secrecy_worst_bps_hz),
+        "cvar_bps_hz": float(r.avg.cvar_bps_hz), "coverage": float(r.avg.coverage),
+        "alpha": r.alpha, "s_min": r.s_min, "prior": r.prior,
+        "bob_rate_mean_bps_hz": float(r.avg.bob_rate_bps_hz),
         "at_candidates": [{"eve_m": c[:2], "secrecy_bps_hz": float(s)} for c, s in
-                          zip(r.eve_candidates, r.avg_secrecy_at_candidates_bps_hz)],
+                          zip(r.eve_candidates, r.avg.secrecy_at_candidates_bps_hz)],
         "plan_expected_bps_hz": float(fp.expected_bps_hz), "plan_worst_bps_hz": float(fp.worst_bps_hz),
     }
 

@@ -22,7 +22,12 @@ _CHUNK_ELEMS = 2_000_000
 
 @dataclass
 class SlotFigures:
-    """Live figures of one slot (what the monitor publishes)."""
+    """The figures of one slot, or their flight averages (what the monitor publishes).
+
+    The secrecy figures are of a per-point secrecy S over the evaluation grid: this slot's,
+    or the per-point flight average (as the plan reports them); `secrecy_mean_bps_hz` and
+    `positive_share` are under the prior, `cvar_bps_hz` at the scenario's `alpha`,
+    `coverage` the share (under the prior) with S >= `s_min`."""
 
     bob_rate_bps_hz: float
     eve_rate_worst_bps_hz: float
@@ -30,6 +35,8 @@ class SlotFigures:
     secrecy_worst_bps_hz: float
     secrecy_mean_bps_hz: float
     positive_share: float
+    cvar_bps_hz: float
+    coverage: float
     secrecy_at_candidates_bps_hz: np.ndarray
 
 
@@ -59,6 +66,21 @@ class SecrecyEvaluator:
         #: The prior's weight on each point (MODEL.md section 4.1); sums to 1.
         self.weights = prior.weights(sc, self.points_xy_m)
 
+    def adopt(self, sc: Scenario) -> None:
+        """Take another scenario with the same physics: its prior, alpha and s_min."""
+        if {k: getattr(sc, k) for k in prior.KEYS} != {k: getattr(self.sc, k) for k in prior.KEYS}:
+            self.weights = prior.weights(sc, self.points_xy_m)
+        self.sc = sc
+
+    def figures(self, rates: tuple[float, float, float], s: np.ndarray,
+                s_cand: np.ndarray) -> SlotFigures:
+        """SlotFigures of Bob's and Eve's (worst, mean) rates and a per-point secrecy `s`."""
+        w, sc = self.weights, self.sc
+        return SlotFigures(float(rates[0]), float(rates[1]), float(rates[2]), float(s.min()),
+                           risk.weighted_mean(w, s), risk.weighted_mean(w, s > 0),
+                           risk.cvar_bits(s, w, sc.alpha), risk.coverage_share(s, w, sc.s_min),
+                           s_cand)
+
     def impossible(self) -> np.ndarray:
         """True at the grid points where no plan can make S positive (models.secrecy_impossible)."""
         return models.secrecy_impossible(self.c_aw, self.c_ab,
@@ -87,10 +109,7 @@ class SecrecyEvaluator:
         re = self.eve_rate(q, pa, pu, self.points_xy_m, self.c_aw)[0]
         s = models.secrecy_bits(rb, re)
         sc_c = models.secrecy_bits(rb, self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0])
-        w = self.weights
-        fig = SlotFigures(rb, float(re.max()), risk.weighted_mean(w, re), float(s.min()), risk.weighted_mean(w, s),
-                          risk.weighted_mean(w, s > 0), sc_c)
-        return fig, s
+        return self.figures((rb, float(re.max()), risk.weighted_mean(self.weights, re)), s, sc_c), s
 
     def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
                           points_xy: np.ndarray | None = None, c_aw: np.ndarray | None = None,
@@ -168,12 +187,8 @@ class RunningSecrecy:
         self.sum_point += s
         self.sum_cand += fig.secrecy_at_candidates_bps_hz
         self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz]
-        avg_point = self.sum_point / self.n
-        f = self.sum_rates / self.n
-        w = self.ev.weights
-        avg = SlotFigures(float(f[0]), float(f[1]), float(f[2]), float(avg_point.min()),
-                          risk.weighted_mean(w, avg_point), risk.weighted_mean(w, avg_point > 0),
-                          self.sum_cand / self.n)
+        avg = self.ev.figures(tuple(self.sum_rates / self.n), self.sum_point / self.n,
+                              self.sum_cand / self.n)
         return fig, avg
 
 

@@ -4,11 +4,22 @@ Kinds (scenario key `eve_prior`): `uniform` (default); `gaussian` (one centre an
 truncated to E); `mixture` (several centres and sigmas, `eve_prior_weights` per component,
 default equal); `grid` (a CSV file `x_m,y_m,weight`, each point of E taking the weight of the
 nearest file row). Weights are always normalized to sum 1 over the points they are for.
+
+A plan must be self-contained, so loading a scenario copies the grid file's rows into the
+scenario key `eve_prior_grid_m` ([x_m, y_m, weight] rows): plan files and Plan messages
+carry them, and a monitor on another machine weights by the same prior without the file.
+Once the rows are there they are the prior; `eve_prior_file` then only names where they
+came from.
+
+`spec` and `parse` write and read the prior as one line ("uniform",
+"gaussian(x=150, y=250, sigma=40)", "mixture(3*gaussian(x=..) + 1*gaussian(x=..))",
+"grid(FILE)"): the planner node's `prior` parameter and the messages' `prior` field.
 """
 from __future__ import annotations
 
 import csv
 import math
+import re
 from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,6 +30,11 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 KINDS = ("uniform", "gaussian", "mixture", "grid")
+#: Grid rows a scenario may carry inline (a Plan message must stay below its size limit).
+MAX_GRID_ROWS = 10_000
+#: The scenario keys a prior consists of (`parse` sets every one of them).
+KEYS = ("eve_prior", "eve_prior_centres_m", "eve_prior_sigmas_m", "eve_prior_weights",
+        "eve_prior_file", "eve_prior_grid_m")
 
 
 def _error(msg: str) -> Exception:
@@ -53,11 +69,31 @@ def _read_grid_cached(path: str, mtime_ns: int) -> tuple[np.ndarray, np.ndarray]
         raise _error(f"eve_prior_file: cannot read {path}: {e.strerror or e}") from None
     if not rows:
         raise _error(f"eve_prior_file: {path} holds no rows x_m,y_m,weight")
-    a = np.array(rows, float)
+    return _checked_rows(rows, f"eve_prior_file: {path}")
+
+
+def _checked_rows(rows: object, where: str) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array(rows, float).reshape(-1, 3)
+    if len(a) > MAX_GRID_ROWS:
+        raise _error(f"{where}: {len(a)} rows; at most {MAX_GRID_ROWS} (plans carry them inline)")
     if not np.any(a[:, 2] > 0):
-        raise _error(f"eve_prior_file: {path}: all weights are 0")
+        raise _error(f"{where}: all weights are 0")
     a.setflags(write=False)
     return a[:, :2], a[:, 2]
+
+
+def grid_rows(sc: "Scenario") -> tuple[np.ndarray, np.ndarray]:
+    """The grid prior's (points, weights): the inline rows, else the file's."""
+    if sc.eve_prior_grid_m:
+        return _checked_rows(sc.eve_prior_grid_m, "eve_prior_grid_m")
+    return read_grid(sc.eve_prior_file)
+
+
+def inline_grid(data: dict) -> None:
+    """Copy a grid prior's file rows into `data` (a scenario mapping) unless it has rows."""
+    if data.get("eve_prior") == "grid" and data.get("eve_prior_file") and not data.get("eve_prior_grid_m"):
+        pts, w = read_grid(data["eve_prior_file"])
+        data["eve_prior_grid_m"] = tuple((float(x), float(y), float(v)) for (x, y), v in zip(pts, w))
 
 
 def read_grid(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -102,11 +138,18 @@ def validate(sc: "Scenario") -> None:
                 raise _error(f"eve_prior_centres_m[{i}]: ({c[0]:g}, {c[1]:g}) lies outside Eve's "
                              "region E (ellipse minus guard discs)")
     elif kind == "grid":
-        if not sc.eve_prior_file:
+        if not sc.eve_prior_file and not sc.eve_prior_grid_m:
             raise _error("eve_prior_file: the grid prior needs a CSV file x_m,y_m,weight")
-        read_grid(sc.eve_prior_file)
-    if kind != "grid" and sc.eve_prior_file:
-        raise _error(f"eve_prior_file: only the grid prior reads a file (eve_prior is {kind!r})")
+        if sc.eve_prior_grid_m:
+            for i, r in enumerate(sc.eve_prior_grid_m):
+                if len(r) != 3:
+                    raise _error(f"eve_prior_grid_m[{i}]: needs [x_m, y_m, weight], got {list(r)!r}")
+                if r[2] < 0:
+                    raise _error(f"eve_prior_grid_m[{i}]: weight must be >= 0, got {r[2]:g}")
+        grid_rows(sc)
+    if kind != "grid" and (sc.eve_prior_file or sc.eve_prior_grid_m):
+        key = "eve_prior_file" if sc.eve_prior_file else "eve_prior_grid_m"
+        raise _error(f"{key}: only the grid prior reads a file or rows (eve_prior is {kind!r})")
     if kind not in ("gaussian", "mixture") and (cs or ss or ws):
         raise _error(f"eve_prior_centres_m: only gaussian and mixture priors take centres, "
                      f"sigmas and weights (eve_prior is {kind!r})")
@@ -120,14 +163,15 @@ def weights(sc: "Scenario", points_xy_m: np.ndarray) -> np.ndarray:
     if kind == "uniform" or m == 0:
         return np.full(m, 1.0 / max(m, 1))
     if kind == "grid":
-        gp, gw = read_grid(sc.eve_prior_file)
+        gp, gw = grid_rows(sc)
         from scipy.spatial import cKDTree
 
         _, idx = cKDTree(gp).query(pts)
         w = gw[idx]
         total = w.sum()
         if not total > 0:
-            raise _error(f"eve_prior_file: {sc.eve_prior_file}: puts no weight on Eve's region")
+            raise _error(f"eve_prior_file: {sc.eve_prior_file or 'eve_prior_grid_m'}: puts no "
+                         "weight on Eve's region")
         return w / total
     cs = np.array(sc.eve_prior_centres_m, float).reshape(-1, 2)
     ss = np.array(sc.eve_prior_sigmas_m, float)
@@ -148,10 +192,64 @@ def describe(sc: "Scenario") -> str:
     if kind == "uniform":
         return "uniform over E"
     if kind == "grid":
-        return f"weight grid {sc.eve_prior_file}, truncated to E"
+        return f"weight grid {sc.eve_prior_file or '(inline rows)'}, truncated to E"
     parts = [f"({c[0]:g}, {c[1]:g}) m sigma {s:g} m" for c, s in
              zip(sc.eve_prior_centres_m, sc.eve_prior_sigmas_m)]
     if kind == "gaussian":
         return f"gaussian at {parts[0]}, truncated to E"
     ws = sc.eve_prior_weights or (1.0,) * len(parts)
     return "mixture of " + "; ".join(f"{w:g} x {p}" for w, p in zip(ws, parts)) + ", truncated to E"
+
+
+def spec(sc: "Scenario") -> str:
+    """The prior as one line that `parse` reads back (the `prior` parameter and message field)."""
+    kind = sc.eve_prior
+    if kind == "uniform":
+        return "uniform"
+    if kind == "grid":
+        return f"grid({sc.eve_prior_file})" if sc.eve_prior_file else \
+            f"grid(inline, {len(sc.eve_prior_grid_m)} rows)"
+    terms = [f"gaussian(x={c[0]:.17g}, y={c[1]:.17g}, sigma={s:.17g})"
+             for c, s in zip(sc.eve_prior_centres_m, sc.eve_prior_sigmas_m)]
+    if kind == "gaussian":
+        return terms[0]
+    ws = sc.eve_prior_weights or (1.0,) * len(terms)
+    return "mixture(" + " + ".join(f"{w:.17g}*{t}" for w, t in zip(ws, terms)) + ")"
+
+
+_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)"
+_GAUSS = re.compile(r"\s*gaussian\(\s*x\s*=\s*" + _NUM + r"\s*,\s*y\s*=\s*" + _NUM
+                    + r"\s*,\s*sigma\s*=\s*" + _NUM + r"\s*\)\s*$")
+_TERM = re.compile(r"\s*(?:" + _NUM + r"\s*\*)?(.*)$", re.S)
+
+
+def parse(text: str, key: str = "prior") -> dict:
+    """The scenario keys (all of `KEYS`) of a one-line prior; ScenarioError naming `key`.
+    The values are checked further (sigma > 0, centre in E) by the scenario's validation."""
+    t = text.strip() if isinstance(text, str) else ""
+    out: dict = {"eve_prior": "uniform", "eve_prior_centres_m": [], "eve_prior_sigmas_m": [],
+                 "eve_prior_weights": [], "eve_prior_file": "", "eve_prior_grid_m": []}
+    form = ('"uniform", "gaussian(x=X, y=Y, sigma=S)", "mixture(W*gaussian(...) + ...)" '
+            'or "grid(FILE.csv)"')
+    if t == "uniform":
+        return out
+    if t.startswith("grid(") and t.endswith(")") and t[5:-1].strip():
+        out.update(eve_prior="grid", eve_prior_file=t[5:-1].strip())
+        return out
+    if t.startswith("mixture(") and t.endswith(")"):
+        out["eve_prior"] = "mixture"
+        parts = re.split(r"\)\s*\+", t[8:-1])  # "... sigma=S) + W*gaussian(..."
+        terms = [p + ")" for p in parts[:-1]] + parts[-1:]
+    else:
+        out["eve_prior"] = "gaussian"
+        terms = [t]
+    for term in terms:
+        m = _TERM.match(term)
+        g = _GAUSS.match(m.group(2)) if m else None
+        if g is None or (out["eve_prior"] == "gaussian" and m.group(1)):
+            raise _error(f"{key}: {text!r} is not a prior; write {form}")
+        out["eve_prior_centres_m"].append([float(g.group(1)), float(g.group(2))])
+        out["eve_prior_sigmas_m"].append(float(g.group(3)))
+        if out["eve_prior"] == "mixture":
+            out["eve_prior_weights"].append(float(m.group(1)) if m.group(1) else 1.0)
+    return out

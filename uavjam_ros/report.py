@@ -611,6 +611,14 @@ def region_prose(d: SweepData) -> str:
     return f"the ellipse (a = {g(sc.ellipse_a_m)} m) minus {guards}"
 
 
+def prior_prose(d: SweepData) -> str:
+    """The prior over Eve's position the headline scenario weights E by (MODEL.md 4.1)."""
+    from .prior import describe
+
+    sc = _headline_scenario(d)
+    return describe(sc) if sc is not None else "uniform over E"
+
+
 def candidates_prose(d: SweepData) -> str:
     """Which Eve candidates of the headline scenario lie outside E, and why."""
     from .region import RegionGeometry
@@ -729,7 +737,9 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
              f"region E, {region_prose(d)}). The optimizer used a smaller "
              "stratified sample (`opt_sample_points`); its objective values (Fig. 2) are on "
              "that sample and are not comparable with grid numbers. 'At candidate i' is S at "
-             f"that single point{candidates_prose(d)}.")
+             f"that single point{candidates_prose(d)}. Means, CVaR and coverage weight the grid "
+             f"by the prior over Eve's position: {prior_prose(d)} (a group that sets "
+             "another prior says so in its inputs).")
     L.append("- **Grid.** Each group of the sweep file sets its own inputs; the slot length "
              "of every number is in the CSV next to each figure and in `rows.csv`:")
     L.append("")

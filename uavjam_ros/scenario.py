@@ -66,6 +66,8 @@ class Scenario:
     eve_prior_sigmas_m: tuple[float, ...] = ()
     eve_prior_weights: tuple[float, ...] = ()
     eve_prior_file: str = ""
+    #: The grid prior's rows [x_m, y_m, weight], copied from eve_prior_file on loading (prior.py).
+    eve_prior_grid_m: tuple[tuple[float, float, float], ...] = ()
     alpha: float = 0.5
     s_min: float = 0.05
 
@@ -122,6 +124,8 @@ class Scenario:
     def replace(self, **changes: Any) -> "Scenario":
         """A validated copy with some fields changed."""
         data = self.to_dict()
+        if ({"eve_prior", "eve_prior_file"} & set(changes)) and "eve_prior_grid_m" not in changes:
+            data["eve_prior_grid_m"] = []  # another prior: the old file's rows are not it
         data.update(changes)
         return scenario_from_mapping(data)
 
@@ -178,6 +182,10 @@ def field_value(key: str, v: Any) -> Any:
         if not isinstance(v, (list, tuple)):
             raise ScenarioError(f"{key}: must be a list of numbers, got {v!r}")
         return tuple(_finite_number(f"{key}[{i}]", x) for i, x in enumerate(v))
+    if key == "eve_prior_grid_m":
+        if not isinstance(v, (list, tuple)):
+            raise ScenarioError(f"{key}: must be a list of [x_m, y_m, weight] rows, got {v!r}")
+        return tuple(_point(f"{key}[{i}]", p, 3) for i, p in enumerate(v))
     if key == "eve_candidates_m":
         if not isinstance(v, (list, tuple)):
             raise ScenarioError(f"{key}: must be a list of [x, y, 0] points, got {v!r}")
@@ -204,6 +212,9 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     if unknown:
         raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
     values = {key: field_value(key, v) for key, v in data.items()}
+    from . import prior
+
+    prior.inline_grid(values)
     sc = Scenario(**values)
     validate(sc)
     return sc

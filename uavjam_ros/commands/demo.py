@@ -58,7 +58,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 # ---- formatting (tested without ROS) ----------------------------------------------------------
 COLUMNS = (("t [s]", 7), ("x [m]", 8), ("y [m]", 8), ("Alice [W]", 9), ("jam [mW]", 8),
-           ("worst S", 8), ("mean S", 8), ("avg mean S", 10), ("avg worst S", 11))
+           ("worst S", 8), ("mean S", 8), ("avg mean S", 10), ("avg worst S", 11),
+           ("avg CVaR", 9), ("avg cover", 9))
 
 
 def table_header() -> str:
@@ -71,14 +72,16 @@ def table_row(st: Any) -> str:
     vals = (f"{st.t_s:7.1f}", f"{st.uav_position.x:8.1f}", f"{st.uav_position.y:8.1f}",
             f"{st.source_power_w:9.3f}", f"{1000.0 * st.jam_power_w:8.2f}", f"{st.secrecy_worst_bps_hz:8.4f}",
             f"{st.secrecy_mean_bps_hz:8.4f}", f"{st.avg_secrecy_mean_bps_hz:10.6f}",
-            f"{st.avg_secrecy_worst_bps_hz:11.6f}")
+            f"{st.avg_secrecy_worst_bps_hz:11.6f}", f"{st.avg_cvar_bps_hz:9.6f}",
+            f"{st.avg_coverage:9.4f}")
     return "  ".join(vals)
 
 
 STATUS_FIELDS = ("slot", "t_s", "x_m", "y_m", "z_m", "source_power_w", "jam_power_w",
                  "bob_rate_bps_hz", "eve_rate_worst_bps_hz", "eve_rate_mean_bps_hz",
                  "secrecy_worst_bps_hz", "secrecy_mean_bps_hz", "positive_share",
-                 "avg_secrecy_worst_bps_hz", "avg_secrecy_mean_bps_hz", "plan_id")
+                 "avg_secrecy_worst_bps_hz", "avg_secrecy_mean_bps_hz", "plan_id",
+                 "cvar_bps_hz", "coverage", "avg_cvar_bps_hz", "avg_coverage")
 
 
 def status_row(st: Any) -> dict[str, Any]:
@@ -98,6 +101,11 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
         f"worst {s['plan_worst_bps_hz']:.6f} bit/s/Hz",
         f"average secrecy over Eve's region, monitored:  expected {s['monitor_expected_bps_hz']:.6f}, "
         f"worst {s['monitor_worst_bps_hz']:.6f} bit/s/Hz",
+    ] + ([
+        f"CVaR_{s['alpha']:g} and coverage at {s['s_min']:g} (prior {s['prior']}): plan file "
+        f"{s['plan_cvar_bps_hz']:.6f} bit/s/Hz, {100 * s['plan_coverage']:.1f} %; monitored "
+        f"{s['monitor_cvar_bps_hz']:.6f} bit/s/Hz, {100 * s['monitor_coverage']:.1f} %",
+    ] if "monitor_cvar_bps_hz" in s else []) + [
         f"difference: {s['max_abs_diff_bps_hz']:.2e} ({'match' if s['match'] else 'MISMATCH'})",
         f"wrote {s['out']}/plan.json, status.csv, summary.json, logs/"
         + (", mission/" if s.get("mission_files") else ""),
@@ -280,7 +288,8 @@ def run(args: argparse.Namespace) -> int:
                 w.writerow(status_row(s))
         m = plan.metrics
         diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
-                   abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]))
+                   abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]),
+                   abs(last.avg_cvar_bps_hz - m["cvar_bps_hz"]))
         summary = {
             "plan_id": convert.plan_id_of(plan), "objective": plan.objective,
             "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
@@ -290,6 +299,9 @@ def run(args: argparse.Namespace) -> int:
             "plan_expected_bps_hz": m["expected_bps_hz"], "plan_worst_bps_hz": m["worst_bps_hz"],
             "monitor_expected_bps_hz": last.avg_secrecy_mean_bps_hz,
             "monitor_worst_bps_hz": last.avg_secrecy_worst_bps_hz,
+            "plan_cvar_bps_hz": m["cvar_bps_hz"], "plan_coverage": m["coverage"],
+            "monitor_cvar_bps_hz": last.avg_cvar_bps_hz, "monitor_coverage": last.avg_coverage,
+            "alpha": last.alpha, "s_min": last.s_min, "prior": last.prior,
             "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),
             "domain_id": domain, "wall_s": time.monotonic() - t_start, "out": str(out),
         }

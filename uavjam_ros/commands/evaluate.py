@@ -16,6 +16,10 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="instead of a plan file: a recorded flight (rosbag2 folder, .mcap or .db3)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--no-exact", action="store_true", help="skip the exact ergodic rates (faster)")
+    p.add_argument("--alpha", type=float, help="CVaR level in (0, 1]: the worst share of E the "
+                   "cvar figure averages (default: the plan's scenario key alpha)")
+    p.add_argument("--s-min", type=float, help="secrecy in bps/Hz (> 0) a point needs to count as "
+                   "covered (default: the plan's scenario key s_min)")
     p.set_defaults(func=run)
 
 
@@ -77,10 +81,12 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import UsageError
     from ..metrics import evaluate_plan
     from ..planfile import read_plan
-    from .plan import warn_about_scenario
+    from .plan import warn_about_scenario, with_levels
 
     if (args.plan is None) == (args.bag is None):
         raise UsageError("evaluate: give a plan file or --bag DIR (one of them)")
+    if args.bag is not None and (args.alpha is not None or args.s_min is not None):
+        raise UsageError("--alpha, --s-min: only with a plan file (a flight is evaluated at its plan's)")
     if args.bag is not None:
         from ..bag import evaluate_bag
 
@@ -92,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(format_bag_table(r) + "\n")
         return 0
     plan = read_plan(args.plan)
+    plan.scenario = with_levels(plan.scenario, args.alpha, args.s_min)
     m = evaluate_plan(plan, exact=not args.no_exact)
     warn_about_scenario("evaluate", plan.scenario)
     if args.json:

@@ -50,6 +50,23 @@ def register(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=run)
 
 
+def with_levels(sc, alpha: float | None, s_min: float | None):
+    """`sc` with --alpha / --s-min applied (UsageError naming the option)."""
+    from ..scenario import ScenarioError
+
+    changes = {k: v for k, v in (("alpha", alpha), ("s_min", s_min)) if v is not None}
+    if not changes:
+        return sc
+    try:
+        return sc.replace(**changes)
+    except ScenarioError as e:
+        why = str(e)
+        for key, opt in (("alpha", "--alpha"), ("s_min", "--s-min")):
+            if why.startswith(key + ":"):
+                raise UsageError(f"{opt}{why[len(key):]} (scenario key {key})") from None
+        raise
+
+
 def run(args: argparse.Namespace) -> int:
     from .. import objectives
     from ..planfile import write_plan
@@ -69,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
                              f"  change {info.rel_change:.2e}  ({time.perf_counter() - t0:6.1f} s)\n")
             sys.stderr.flush()
 
-    sc = load_scenario(args.scenario, {"flight_time_s": args.flight_time, "alpha": args.alpha,
-                                       "s_min": args.s_min})
+    sc = with_levels(load_scenario(args.scenario, {"flight_time_s": args.flight_time}),
+                     args.alpha, args.s_min)
     out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
     plan = out.plan
     if not out.feasible:
@@ -84,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
                      f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f}, "
                      f"CVaR_{m['alpha']:g} {m['cvar_bps_hz']:.6f} bps/Hz, coverage "
                      f"{100 * m['coverage']:.1f} % at {m['s_min']:g} "
-                     f"(evaluation grid), {plan.iterations} iterations, {plan.solve_s:.1f} s\n")
+                     f"(evaluation grid, prior {m['evaluation_set']['prior']}), {plan.iterations} iterations, {plan.solve_s:.1f} s\n")
     if not out.success:
         sys.stderr.write(f"uavjam plan: the solve did not succeed: {out.message}\n")
         return 1

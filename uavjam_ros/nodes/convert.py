@@ -23,6 +23,7 @@ import numpy as np
 
 from ..planfile import (PLAN_ID_KEY, POS_TOL_M, Plan, PlanFileError, check_constraints,
                         plan_from_dict, plan_id_of)
+from ..prior import spec as prior_spec
 from ..scenario import Scenario
 
 __all__ = ["PLAN_ID_KEY", "plan_id_of"]  # re-exported: the one plan id
@@ -297,6 +298,9 @@ def plan_to_msg(plan: Plan, stamp: Any = None) -> Any:
     msg.expected_bps_hz = _metric(plan, "expected_bps_hz")
     msg.worst_bps_hz = _metric(plan, "worst_bps_hz")
     msg.objective_bps_hz = _metric(plan, "objective_bps_hz")
+    msg.cvar_bps_hz, msg.coverage = _metric(plan, "cvar_bps_hz"), _metric(plan, "coverage")
+    msg.alpha, msg.s_min = float(plan.scenario.alpha), float(plan.scenario.s_min)
+    msg.prior = prior_spec(plan.scenario)
     msg.converged = bool(plan.converged)
     msg.iterations = max(0, int(plan.iterations))
     msg.solve_s = float(plan.solve_s)
@@ -349,8 +353,8 @@ def plan_from_msg(msg: Any) -> Plan:
         raise MessageError("flight_offset_s", f"{offset:g} s is not a whole number of slots")
     parent = _ident("parent_plan_id", msg.parent_plan_id, required=offset > 0)
     m = {}
-    for k in ("expected_bps_hz", "worst_bps_hz", "objective_bps_hz"):
-        v = float(getattr(msg, k))
+    for k in ("expected_bps_hz", "worst_bps_hz", "objective_bps_hz", "cvar_bps_hz", "coverage"):
+        v = float(getattr(msg, k, math.nan))
         if math.isinf(v):
             raise MessageError(k, f"not a finite number ({v})")
         if math.isfinite(v):  # NaN: not given
@@ -367,6 +371,11 @@ def plan_from_msg(msg: Any) -> Plan:
         plan = plan_from_dict(d, "plan message")
     except PlanFileError as e:
         raise MessageError("scenario_json" if "scenario" in str(e) else "plan", str(e)) from None
+    sc = plan.scenario
+    for k, own in (("alpha", sc.alpha), ("s_min", sc.s_min), ("prior", prior_spec(sc))):
+        v = getattr(msg, k, own)  # absent in a bag recorded before the field existed
+        if v != own:
+            raise MessageError(k, f"{v!r} is not scenario_json's {own!r}")
     q0 = np.array([*plan.scenario.q0_m, plan.scenario.altitude_m])
     if np.max(np.abs(start - q0)) > POS_TOL_M:
         raise MessageError("start", f"({start[0]:g}, {start[1]:g}, {start[2]:g}) is not the "

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from ..metrics import RunningSecrecy, SecrecyEvaluator
+from .. import prior
+from ..metrics import RunningSecrecy, SecrecyEvaluator, SlotFigures
 from ..scenario import Scenario
 from .convert import FlightPlan, MessageError, StateSample, check_state_in_plan
 from .params import ParamSpec
@@ -36,34 +37,33 @@ def monitor_specs() -> list[ParamSpec]:
 
 @dataclass
 class StatusRecord:
-    """Every field of SecrecyStatus (and what the demo logs)."""
+    """Every field of SecrecyStatus (and what the demo logs): this slot's figures and the
+    flight averages, each a ``metrics.SlotFigures``; the risk levels and the prior they are
+    taken at (the plan's scenario)."""
 
     slot: int
     t_s: float
     uav_position: list[float]
     source_power_w: float
     jam_power_w: float
-    bob_rate_bps_hz: float
-    eve_rate_worst_bps_hz: float
-    eve_rate_mean_bps_hz: float
-    secrecy_worst_bps_hz: float
-    secrecy_mean_bps_hz: float
-    positive_share: float
-    avg_bob_rate_bps_hz: float
-    avg_eve_rate_worst_bps_hz: float
-    avg_eve_rate_mean_bps_hz: float
-    avg_secrecy_worst_bps_hz: float
-    avg_secrecy_mean_bps_hz: float
+    now: SlotFigures
+    avg: SlotFigures
     eve_candidates: list[list[float]]
-    secrecy_at_candidates_bps_hz: list[float]
-    avg_secrecy_at_candidates_bps_hz: list[float]
     plan_id: str
+    alpha: float = 0.5
+    s_min: float = 0.05
+    prior: str = "uniform"
     finished: bool = False
     slots_averaged: int = 0
     filled_from_plan: int = 0
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """Flat, with SecrecyStatus's field names: `now`'s as they are, `avg`'s as avg_*."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("now", "avg")}
+        for prefix, fig in (("", self.now), ("avg_", self.avg)):
+            for k, v in asdict(fig).items():
+                d[prefix + k] = [float(x) for x in v] if isinstance(v, np.ndarray) else float(v)
+        return d
 
 
 def physics_key(sc: Scenario) -> str:
@@ -111,6 +111,10 @@ class MonitorCore:
             self._key = key
             self.flight_ids.clear()
             self.last_slot = -1
+        else:  # same physics: the per-point sums stay; the prior and the levels may change
+            self.scenario = fp.scenario
+            assert self.evaluator is not None
+            self.evaluator.adopt(fp.scenario)
         pending, self.pending = self.pending, []
         out: list[StatusRecord] = []
         for s in pending:
@@ -165,22 +169,12 @@ class MonitorCore:
         fig, avg = self.running.add(s.xyz_m[:2], s.source_power_w, s.jam_power_w)
         self.updates += 1
         cand = [[float(c[0]), float(c[1]), 0.0] for c in self.evaluator.candidates_xy_m]
+        sc = self.evaluator.sc
         rec = StatusRecord(
             slot=s.slot, t_s=s.t_s, uav_position=[float(x) for x in s.xyz_m],
             source_power_w=float(s.source_power_w), jam_power_w=float(s.jam_power_w),
-            bob_rate_bps_hz=fig.bob_rate_bps_hz, eve_rate_worst_bps_hz=fig.eve_rate_worst_bps_hz,
-            eve_rate_mean_bps_hz=fig.eve_rate_mean_bps_hz,
-            secrecy_worst_bps_hz=fig.secrecy_worst_bps_hz,
-            secrecy_mean_bps_hz=fig.secrecy_mean_bps_hz, positive_share=fig.positive_share,
-            avg_bob_rate_bps_hz=avg.bob_rate_bps_hz,
-            avg_eve_rate_worst_bps_hz=avg.eve_rate_worst_bps_hz,
-            avg_eve_rate_mean_bps_hz=avg.eve_rate_mean_bps_hz,
-            avg_secrecy_worst_bps_hz=avg.secrecy_worst_bps_hz,
-            avg_secrecy_mean_bps_hz=avg.secrecy_mean_bps_hz,
-            eve_candidates=cand,
-            secrecy_at_candidates_bps_hz=[float(x) for x in fig.secrecy_at_candidates_bps_hz],
-            avg_secrecy_at_candidates_bps_hz=[float(x) for x in avg.secrecy_at_candidates_bps_hz],
-            plan_id=s.plan_id, finished=s.finished, slots_averaged=self.running.n,
-            filled_from_plan=self.filled)
+            now=fig, avg=avg, eve_candidates=cand, plan_id=s.plan_id, alpha=sc.alpha,
+            s_min=sc.s_min, prior=prior.spec(sc), finished=s.finished,
+            slots_averaged=self.running.n, filled_from_plan=self.filled)
         self.last_record, self.last_sample = rec, s
         return rec

@@ -14,24 +14,29 @@ Why an OccupancyGrid and not an image: RViz's Map display places it in the `map`
 its own origin and resolution (no camera or image projection), cells outside the region are
 -1 ("unknown", drawn transparent), and any ROS tool reads it as data. The price is a 0..100
 scale: 100 means the secrecy rate equals Bob's rate in this slot (Eve learns nothing), i.e.
-a cell holds round(100 * S(w) / R_b), unless ``heatmap_max_bps_hz`` fixes the scale.
+a cell holds round(100 * S(w) / R_b), unless ``heatmap_max_bps_hz`` fixes the scale. Under a
+prior that is not uniform, cells where the prior's density is negligible are -1 too (see
+``viz``). Every SecrecyStatus names the prior, alpha and s_min it was computed with (the plan's).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
+from ..metrics import SlotFigures
 from . import convert
 from .base import OK, WARN, Diagnostics, Rejects, declare_checked, param_callback
 from .convert import Diag
-from .monitor_core import NODE_NAME, MonitorCore, StatusRecord, monitor_specs, physics_key
+from .monitor_core import NODE_NAME, MonitorCore, StatusRecord, monitor_specs
 from .viz import HeatGrid, build_markers
 
 __all__ = ["NODE_NAME", "MonitorCore", "monitor_specs", "main"]
-STATUS_FLOATS = ("source_power_w", "jam_power_w", "bob_rate_bps_hz", "eve_rate_worst_bps_hz",
-                 "eve_rate_mean_bps_hz", "secrecy_worst_bps_hz", "secrecy_mean_bps_hz",
-                 "positive_share", "avg_bob_rate_bps_hz", "avg_eve_rate_worst_bps_hz",
-                 "avg_eve_rate_mean_bps_hz", "avg_secrecy_worst_bps_hz", "avg_secrecy_mean_bps_hz")
+_FIGURES = tuple(f.name for f in dataclasses.fields(SlotFigures))
+#: SecrecyStatus's float64 fields, and its float64[] ones (StatusRecord.to_dict's keys).
+STATUS_FLOATS = ("source_power_w", "jam_power_w", "alpha", "s_min") + tuple(
+    p + k for p in ("", "avg_") for k in _FIGURES if k != "secrecy_at_candidates_bps_hz")
+STATUS_ARRAYS = ("secrecy_at_candidates_bps_hz", "avg_secrecy_at_candidates_bps_hz")
 
 
 def _make_node_class() -> type:
@@ -109,7 +114,9 @@ def _make_node_class() -> type:
                 if r.finished:
                     self.get_logger().info(
                         f"flight done ({r.slots_averaged} slots): average secrecy mean "
-                        f"{r.avg_secrecy_mean_bps_hz:.6f}, worst {r.avg_secrecy_worst_bps_hz:.6f} bps/Hz")
+                        f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f}, "
+                        f"CVaR_{r.alpha:g} {r.avg.cvar_bps_hz:.6f} bps/Hz, coverage "
+                        f"{100 * r.avg.coverage:.1f} % at {r.s_min:g} (prior {r.prior})")
 
         def _state_records(self, msg: Any) -> list[StatusRecord]:
             return self.core.on_state(convert.state_from_msg(msg))
@@ -119,12 +126,13 @@ def _make_node_class() -> type:
             m.header = convert.header(stamp if stamp is not None else self.get_clock().now().to_msg())
             m.slot, m.t_s = int(r.slot), float(r.t_s)
             m.uav_position = convert.point(*r.uav_position)
+            d = r.to_dict()
             for k in STATUS_FLOATS:
-                setattr(m, k, float(getattr(r, k)))
+                setattr(m, k, float(d[k]))
+            for k in STATUS_ARRAYS:
+                setattr(m, k, d[k])
             m.eve_candidates = [convert.point(*c) for c in r.eve_candidates]
-            m.secrecy_at_candidates_bps_hz = r.secrecy_at_candidates_bps_hz
-            m.avg_secrecy_at_candidates_bps_hz = r.avg_secrecy_at_candidates_bps_hz
-            m.plan_id = r.plan_id
+            m.plan_id, m.prior = r.plan_id, r.prior
             self.status_pub.publish(m)
 
         def _publish_markers(self) -> None:
@@ -140,7 +148,7 @@ def _make_node_class() -> type:
             if self.core.scenario is None or s is None:
                 return
             res = float(self.get_parameter("heatmap_resolution_m").value)
-            if self._heat is None or self._heat.key != (physics_key(self.core.scenario), res):
+            if self._heat is None or self._heat.key != HeatGrid.key_for(self.core.scenario, res):
                 self._heat = HeatGrid.of(self.core.scenario, res)
             data, scale = self._heat.values(s, float(self.get_parameter("heatmap_max_bps_hz").value))
             g = OccupancyGrid()
@@ -162,8 +170,10 @@ def _make_node_class() -> type:
                 kv["evaluation_points"] = len(c.evaluator.points_xy_m)
             if r is not None:
                 kv.update(plan_id=r.plan_id, slot=r.slot,
-                          avg_secrecy_mean_bps_hz=f"{r.avg_secrecy_mean_bps_hz:.6g}",
-                          avg_secrecy_worst_bps_hz=f"{r.avg_secrecy_worst_bps_hz:.6g}")
+                          avg_secrecy_mean_bps_hz=f"{r.avg.secrecy_mean_bps_hz:.6g}",
+                          avg_secrecy_worst_bps_hz=f"{r.avg.secrecy_worst_bps_hz:.6g}",
+                          avg_cvar_bps_hz=f"{r.avg.cvar_bps_hz:.6g}",
+                          avg_coverage=f"{r.avg.coverage:.6g}", prior=r.prior)
             level = OK if c.filled == 0 else WARN
             msg = ("no plan yet" if c.scenario is None else
                    "ok" if level == OK else f"{c.filled} slots missed and taken from the plan")

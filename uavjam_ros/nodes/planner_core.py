@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import objectives, planning
+from .. import objectives, planning, prior
 from ..errors import UsageError
 from ..planfile import InfeasiblePlanError, Plan, PlanFileError, read_plan, require_feasible, write_plan
 from ..scenario import DEFAULT_SCENARIO_PATH, Scenario, ScenarioError
@@ -43,14 +43,20 @@ SCENARIO_PARAMS: tuple[tuple[str, float, float, str], ...] = (
     ("max_iterations", 1, 100000, "Stopping rule m_max: iterations of Algorithm 1."),
     ("opt_sample_points", 10, 1000000, "Points of Eve's region the optimizer uses."),
     ("eval_grid_spacing_m", 0.1, 1000.0, "Spacing of the evaluation grid [m] (>= 10,000 points)."),
+    ("alpha", 0.0, 1.0, "CVaR level in (0, 1]: the `cvar` objective and figures average the "
+     "secrecy over the worst alpha share of Eve's region (1 = expected)."),
+    ("s_min", 0.0, 100.0, "Secrecy a point of Eve's region needs to count as covered, > 0 "
+     "[bit/s/Hz] (the `coverage` objective and figures)."),
 )
 POINT_PARAMS: tuple[tuple[str, str], ...] = (
     ("uav_start_m", "UAV start q0 [x, y] in metres (x east, y north, Alice at origin)."),
     ("uav_end_m", "UAV end qf [x, y] in metres."),
 )
 SCENARIO_KEYS = tuple(n for n, *_ in SCENARIO_PARAMS) + tuple(n for n, _ in POINT_PARAMS)
+#: The prior over Eve's position, as one line (prior.parse); it sets the scenario's eve_prior* keys.
+PRIOR_PARAM = "prior"
 #: Parameters whose change means the plan is out of date.
-PLAN_KEYS = SCENARIO_KEYS + ("objective", "eve_x_m", "eve_y_m")
+PLAN_KEYS = SCENARIO_KEYS + ("objective", "eve_x_m", "eve_y_m", PRIOR_PARAM)
 
 
 def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
@@ -74,6 +80,11 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
         specs.append(ParamSpec(name, [float(x) for x in getattr(base, name)],
                                text + " Overrides the scenario file.", -100000.0, 100000.0,
                                length=2))
+    specs.append(ParamSpec(PRIOR_PARAM, prior.spec(base), "Prior over Eve's position, one "
+                           "line: uniform | gaussian(x=X, y=Y, sigma=S) (metres, truncated to "
+                           "E) | mixture(W*gaussian(...) + W*gaussian(...)) | grid(FILE.csv) "
+                           "(rows x_m,y_m,weight). Weights the expected, cvar and coverage "
+                           "objectives and figures. Overrides the scenario file."))
     specs += [
         ParamSpec("plan_store_path", DEFAULT_STORE, "Where each accepted plan is written "
                   "(atomically); republished from there after a restart.", read_only=True),
@@ -141,6 +152,9 @@ class PlannerCore:
     def scenario_for(self, values: dict[str, Any]) -> Scenario:
         """The scenario file with the parameter overrides (ScenarioError if invalid)."""
         changes = {k: plain(values[k]) for k in SCENARIO_KEYS if k in values}
+        text = values.get(PRIOR_PARAM)
+        if text is not None and text != prior.spec(self.base):  # else keep the file's (its rows)
+            changes.update(prior.parse(text, PRIOR_PARAM))
         return self.base.replace(**changes)
 
     def check(self, values: dict[str, Any], specs: dict[str, ParamSpec]) -> str | None:
@@ -154,7 +168,8 @@ class PlannerCore:
         try:
             self.scenario_for(values)
         except ScenarioError as e:
-            return str(e)
+            why = str(e)
+            return f"{PRIOR_PARAM}: {why}" if why.startswith("eve_prior") else why
         return None
 
     @staticmethod

@@ -1,4 +1,15 @@
-"""RViz outputs of the monitor: the secrecy heat map grid and the marker array."""
+"""RViz outputs of the monitor: the secrecy heat map grid and the marker array.
+
+The heat map is weighted by the prior over Eve's position (MODEL.md section 4.1) this way:
+a cell of Eve's region where the prior's density is below ``PRIOR_SHOWN_SHARE`` of its
+largest value over the region is "unknown" (-1, transparent in RViz), like the cells
+outside the region: Eve is not expected there, so its secrecy is not drawn. The other
+cells keep their secrecy value unscaled (round(100 S / scale)), so a colour means the
+same rate whatever the prior. Under the uniform prior every cell of the region is drawn;
+a grid prior's zero-weight cells are never drawn. The markers name the prior (a text
+marker, ns "prior") and draw a Gaussian's or a mixture's centres with a 1-sigma and a
+2-sigma circle (ns "prior_centres").
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -6,12 +17,16 @@ from typing import Any
 
 import numpy as np
 
+from .. import prior
 from ..metrics import SecrecyEvaluator
 from ..region import RegionGeometry
 from ..scenario import Scenario
 from . import convert
 from .convert import FlightPlan, StateSample
 from .monitor_core import physics_key
+
+#: Cells whose prior density is below this share of the largest are drawn as unknown (-1).
+PRIOR_SHOWN_SHARE = 1e-3
 
 
 @dataclass
@@ -25,6 +40,13 @@ class HeatGrid:
     inside: np.ndarray               # (height*width,) bool, row-major from the origin
     evaluator: SecrecyEvaluator
     key: tuple = field(default=())
+    #: Of the inside cells, those the prior lets through (PRIOR_SHOWN_SHARE).
+    shown: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+    @staticmethod
+    def key_for(sc: Scenario, resolution_m: float) -> tuple:
+        """What the grid depends on: rebuild it when this changes."""
+        return (physics_key(sc), prior.spec(sc), sc.eve_prior_grid_m, float(resolution_m))
 
     @classmethod
     def of(cls, sc: Scenario, resolution_m: float) -> "HeatGrid":
@@ -40,17 +62,20 @@ class HeatGrid:
         cells = np.column_stack([gx.ravel(), gy.ravel()])
         inside = geo.contains(cells)
         ev = SecrecyEvaluator(sc, cells[inside])
-        return cls(lo, float(resolution_m), w, h, inside, ev, (physics_key(sc), resolution_m))
+        dens = ev.weights
+        shown = dens >= PRIOR_SHOWN_SHARE * dens.max() if dens.size else np.zeros(0, bool)
+        return cls(lo, float(resolution_m), w, h, inside, ev, cls.key_for(sc, resolution_m), shown)
 
     def values(self, s: StateSample, max_bps_hz: float = 0.0) -> tuple[np.ndarray, float]:
-        """int8 cells: round(100 * S / scale) inside the region, -1 outside; and the scale."""
+        """int8 cells: round(100 * S / scale) in the region where the prior is not negligible,
+        -1 elsewhere; and the scale."""
         fig, sec = self.evaluator.slot(s.xyz_m[:2], s.source_power_w, s.jam_power_w)
         scale = max_bps_hz if max_bps_hz > 0 else fig.bob_rate_bps_hz
+        vals = (np.clip(np.rint(100.0 * sec / scale), 0, 100).astype(np.int8) if scale > 0
+                else np.zeros(len(sec), np.int8))
+        vals[~self.shown] = -1
         data = np.full(self.width * self.height, -1, np.int8)
-        if scale > 0:
-            data[self.inside] = np.clip(np.rint(100.0 * sec / scale), 0, 100).astype(np.int8)
-        else:
-            data[self.inside] = 0
+        data[self.inside] = vals
         return data, float(scale)
 
 
@@ -80,7 +105,8 @@ def build_markers(sc: Scenario, plan: FlightPlan | None, uav_xyz: np.ndarray | N
     geo = RegionGeometry.of(sc)
     out = MarkerArray()
     ell = mk("ellipse", 0, Marker.LINE_STRIP, (0.2, 0.6, 1.0, 1.0), (2.0, 0, 0))
-    ell.points = [convert.point(x, y, 0.0) for x, y in geo.ellipse_outline(181)]
+    ell_xy = geo.ellipse_outline(181)
+    ell.points = [convert.point(x, y, 0.0) for x, y in ell_xy]
     out.markers.append(ell)
     for i, (c, r) in enumerate(((sc.alice_m, sc.guard_alice_m), (sc.bob_m, sc.guard_bob_m))):
         if r > 0:
@@ -95,6 +121,18 @@ def build_markers(sc: Scenario, plan: FlightPlan | None, uav_xyz: np.ndarray | N
     out.markers.append(eve)
     for i, e in enumerate(sc.eve_candidates_m):
         out.markers.append(text("eve_candidates", i + 1, f"Eve {i + 1}", e))
+    top = ell_xy[ell_xy[:, 1].argmax()]  # the prior's name above the ellipse
+    out.markers.append(text("prior", 0, f"prior: {prior.spec(sc)}", (top[0], top[1] + 20.0, 0.0)))
+    for i, (c, sig) in enumerate(zip(sc.eve_prior_centres_m, sc.eve_prior_sigmas_m)):
+        out.markers.append(mk("prior_centres", 3 * i, Marker.SPHERE, (1.0, 0.6, 0.9, 1.0), (8, 8, 8),
+                              (c[0], c[1], 0.0)))
+        for k in (1, 2):
+            ring = mk("prior_centres", 3 * i + k, Marker.LINE_STRIP, (1.0, 0.6, 0.9, 0.8 / k),
+                      (1.0, 0, 0))
+            ang = np.linspace(0.0, 2 * np.pi, 73)
+            ring.points = [convert.point(c[0] + k * sig * np.cos(a), c[1] + k * sig * np.sin(a), 0.0)
+                           for a in ang]
+            out.markers.append(ring)
     if plan is not None:
         path = mk("path", 0, Marker.LINE_STRIP, (1.0, 1.0, 0.0, 1.0), (1.5, 0, 0))
         path.points = [convert.point(*p) for p in np.vstack([plan.start_xyz_m[None], plan.waypoints_xyz_m])]

@@ -25,10 +25,22 @@ float64[] source_power_w
 # The UAV's jamming power in slot n [W].
 float64[] jam_power_w
 
-# Average secrecy rate figures of the plan [bit/s/Hz].
+# Average secrecy rate figures of the plan [bit/s/Hz] (NaN: not given).
 float64 expected_bps_hz
 float64 worst_bps_hz
 float64 objective_bps_hz
+# CVaR at `alpha` [bit/s/Hz] and the share of Eve's region with secrecy >= s_min (0..1).
+float64 cvar_bps_hz
+float64 coverage
+
+# The risk levels and the prior over Eve's position the figures are taken at. They are also
+# in scenario_json (keys alpha, s_min, eve_prior*), which is what receivers compute with and
+# which they check these against; a grid prior's weights are in it too (eve_prior_grid_m),
+# so the plan is self-contained. `prior` is one line (uavjam_ros.prior.spec), e.g.
+# "uniform", "gaussian(x=150, y=250, sigma=40)", "mixture(3*gaussian(...) + 1*gaussian(...))".
+float64 alpha
+float64 s_min
+string prior
 
 # Solver outcome.
 bool converged
