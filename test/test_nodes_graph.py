@@ -128,8 +128,9 @@ def test_flight_follows_plan_and_monitor_matches_evaluate(graph):
     from uavjam_ros.nodes import convert
 
     graph.probe.listen_defaults()
-    graph.start("planner", params_file=NODES_YAML, **planner_params(graph.dir, objective="hover",
-                                                                     eve_x_m=150.0, eve_y_m=160.0))
+    graph.start("planner", params_file=NODES_YAML, **planner_params(
+        graph.dir, objective="hover", eve_x_m=150.0, eve_y_m=160.0, alpha=0.7, s_min=0.001,
+        prior="gaussian(x=150.0, y=160.0, sigma=150.0)"))
     graph.start("monitor", params_file=NODES_YAML)
     graph.start("sim_uav", params_file=NODES_YAML, time_scale=15.0,
                 initial_xy_m=SHORT["uav_start_m"])
@@ -174,11 +175,21 @@ def test_flight_follows_plan_and_monitor_matches_evaluate(graph):
     assert np.allclose(last.avg_secrecy_at_candidates_bps_hz,
                        [c["secrecy_bps_hz"] for c in m["at_candidates"]], atol=1e-6)
     assert [s.slot for s in p.got(convert.SECRECY_TOPIC)] == list(range(n))
+    # ... at the planner's alpha, s_min and prior, which the plan and every status name
+    prior = "gaussian(x=150, y=160, sigma=150)"
+    assert (plan_msg.alpha, plan_msg.s_min, plan_msg.prior) == (0.7, 0.001, prior)
+    assert (last.alpha, last.s_min, last.prior) == (0.7, 0.001, prior)
+    assert m["evaluation_set"]["prior"].startswith("gaussian at (150, 160) m sigma 150 m")
+    assert last.avg_cvar_bps_hz == pytest.approx(m["cvar_bps_hz"], abs=1e-6)
+    assert last.avg_coverage == pytest.approx(m["coverage"], abs=1e-3) and 0 < m["coverage"] < 1
+    assert 0 < m["cvar_bps_hz"] < m["expected_bps_hz"]
+    assert all(0 <= s.coverage <= 1 and s.cvar_bps_hz <= s.secrecy_mean_bps_hz + 1e-12
+               for s in p.got(convert.SECRECY_TOPIC))
 
     # RViz topics
     marr = p.wait_for(lambda: p.got(convert.MARKERS_TOPIC), WAIT, "markers")[-1]
-    assert {"ellipse", "guard_discs", "alice", "bob", "eve_candidates", "path", "uav"} <= \
-        {mk.ns for mk in marr.markers}
+    assert {"ellipse", "guard_discs", "alice", "bob", "eve_candidates", "path", "uav", "prior",
+            "prior_centres"} <= {mk.ns for mk in marr.markers}
     grid = p.wait_for(lambda: p.got(convert.HEATMAP_TOPIC), WAIT, "heat map")[-1]
     assert grid.info.width * grid.info.height == len(grid.data) and grid.header.frame_id == "map"
     vals = np.array(grid.data)
@@ -205,6 +216,14 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     res = p.set_parameters("sim_uav", {"time_scale": 0.0})
     assert not res[0].successful and res[0].reason
     assert p.get_parameters("planner", ["flight_time_s"]) == {"flight_time_s": 120.0}
+    # the risk levels and the prior: a range, a cross-field rule, a form
+    for name, value, why in (("alpha", 0.0, "alpha: must be in (0, 1]"),
+                             ("prior", "gaussian(x=0.0, y=0.0, sigma=30.0)",
+                              "prior: eve_prior_centres_m[0]: (0, 0) lies outside"),
+                             ("prior", "pareto", "prior: 'pareto' is not a prior")):
+        res = p.set_parameters("planner", {name: value})
+        assert not res[0].successful and res[0].reason.startswith(why), res[0].reason
+    assert p.get_parameters("planner", ["alpha", "prior"]) == {"alpha": 0.5, "prior": "uniform"}
 
     # ... and the node keeps serving
     r = p.trigger("/planner/replan")
