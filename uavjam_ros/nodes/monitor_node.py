@@ -114,8 +114,8 @@ def _make_node_class() -> type:
                 if r.finished:
                     self.get_logger().info(
                         f"flight done ({r.slots_averaged} slots): average secrecy mean "
-                        f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f}, "
-                        f"CVaR_{r.alpha:g} {r.avg.cvar_bps_hz:.6f} bps/Hz, coverage "
+                        f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f} "
+                        f"bps/Hz; CVaR_{r.alpha:g} {r.avg.cvar_bps_hz:.6f} bps/Hz, coverage "
                         f"{100 * r.avg.coverage:.1f} % at {r.s_min:g} (prior {r.prior})")
 
         def _state_records(self, msg: Any) -> list[StatusRecord]:
