@@ -131,6 +131,9 @@ def test_evaluate_bag_of_an_independent_writer_equals_the_plan_metrics(tmp_path,
     assert r["filled_from_plan"] == 0
     assert r["expected_bps_hz"] == pytest.approx(straight.metrics["expected_bps_hz"], abs=1e-9)
     assert r["worst_bps_hz"] == pytest.approx(straight.metrics["worst_bps_hz"], abs=1e-9)
+    assert r["cvar_bps_hz"] == pytest.approx(straight.metrics["cvar_bps_hz"], abs=1e-9)
+    assert r["coverage"] == pytest.approx(straight.metrics["coverage"], abs=1e-6)
+    assert (r["alpha"], r["s_min"], r["prior"]) == (0.5, 0.05, "uniform")
     at = {tuple(c["eve_m"]): c["secrecy_bps_hz"] for c in r["at_candidates"]}
     for c in straight.metrics["at_candidates"]:
         assert at[tuple(c["eve_m"][:2])] == pytest.approx(c["secrecy_bps_hz"], abs=1e-9)
@@ -148,6 +151,7 @@ def test_evaluate_bag_cli_reads_a_folder_without_metadata(tmp_path, straight):
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag", str(d)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "flown" in r.stdout and f"{got['worst_bps_hz']:.6f}" in r.stdout
+    assert f"{got['cvar_bps_hz']:.6f}" in r.stdout and "CVaR (mean over the worst 50 %)" in r.stdout
 
 
 def test_evaluate_bag_errors_are_one_line(tmp_path, straight):

@@ -68,6 +68,9 @@ def format_bag_table(r: dict) -> str:
             ("", ""), ("average secrecy over Eve's region, flown", ""),
             ("  expected (mean over region)", f"{r['expected_bps_hz']:.6f} bps/Hz"),
             ("  worst (min over region)", f"{r['worst_bps_hz']:.6f} bps/Hz"),
+            (f"  CVaR (mean over the worst {100 * r['alpha']:g} %)", f"{r['cvar_bps_hz']:.6f} bps/Hz"),
+            (f"  coverage (share with secrecy >= {r['s_min']:g})", f"{100 * r['coverage']:.1f} %"),
+            ("  prior over Eve's position", r["prior"]),
             ("  Bob's mean rate", f"{r['bob_rate_mean_bps_hz']:.6f} bps/Hz")]
     for c in r["at_candidates"]:
         rows.append((f"  Eve at ({c['eve_m'][0]:g}, {c['eve_m'][1]:g})", f"{c['secrecy_bps_hz']:.6f} bps/Hz"))
