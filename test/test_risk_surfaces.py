@@ -270,3 +270,16 @@ def test_evaluate_takes_alpha_and_s_min(plan_file):
     assert m["coverage"] >= base["coverage"]  # a lower bar covers at least as much
     t = _evaluate(plan_file, "--no-exact", "--alpha", "0.25")
     assert "CVaR (mean over the worst 25 %)" in t.stdout and "uniform over E" in t.stdout
+
+
+def test_the_report_names_the_headline_prior():
+    from types import SimpleNamespace
+
+    from uavjam_ros import report
+
+    plan = baselines.straight(short_scenario(**GAUSS))
+    row = {"status": "ok"}
+    d = SimpleNamespace(group=lambda name: [row], rows=[row], plan=lambda r: plan)
+    assert report.prior_prose(d) == "gaussian at (300, 90) m sigma 60 m, truncated to E"
+    empty = SimpleNamespace(group=lambda name: [], rows=[], plan=lambda r: None)
+    assert report.prior_prose(empty) == "uniform over E"
