@@ -32,6 +32,18 @@ def cvar_weights(s: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
     return nu
 
 
+def cvar_rows(s_rows: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
+    """cvar_bits of every row of s_rows (K x M) at once, by the same sorted-atom rule (a
+    segment search in the cvar steps evaluates many points of a segment at a time)."""
+    s_rows = np.atleast_2d(np.asarray(s_rows, float))
+    w = np.asarray(w, float).ravel()
+    order = np.argsort(s_rows, axis=1, kind="stable")
+    ws = w[order] / w.sum()
+    before = np.cumsum(ws, axis=1) - ws
+    take = np.clip(alpha - before, 0.0, ws)
+    return np.sum(take * np.take_along_axis(s_rows, order, axis=1), axis=1) / alpha
+
+
 #: Width of the coverage surrogate's logistic, as a share of s_min.
 COVERAGE_SOFTNESS = 0.25
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from ..planfile import check_constraints
 from .power import pa_step, pu_step
-from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, RISK, Phase, ProblemData
+from .cvar import pa_step_cvar, pu_step_cvar, q_step_cvar
+from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, REWEIGHTED, Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, StopReason
 from .starts import initial_point
 from .trajectory import q_step, q_step_paper
@@ -19,7 +20,7 @@ from .worst import pa_step_worst, pu_step_worst, q_step_worst
 #: Iterations each start gets before only the best one goes on (the ranking after this many
 #: iterations matched the final ranking in every Table I run we made; see docs/SOLVER.md).
 SCREEN_ITERATIONS = 12
-#: Halvings of a risk objective's step towards the current iterate before it is dropped.
+#: Halvings of a re-weighted objective's step towards the current iterate before it is dropped.
 RISK_BACKTRACKS = 6
 #: Proximal weight of the Q step (keeps a step near the iterate where the minorant is tight).
 Q_PROXIMAL = 1e-5
@@ -31,17 +32,19 @@ BlockStep = Callable[[ProblemData, np.ndarray, np.ndarray, np.ndarray, Phase], "
 def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
     if phase is Phase.LOWER_BOUND:
         return None  # keep Alice on: with P_a = 0 every proxy is 0, a dead end
-    x = (pa_step_worst if d.objective == "worst" else pa_step)(d, q, pa, pu, phase)
+    step = {"worst": pa_step_worst, "cvar": pa_step_cvar}.get(d.objective, pa_step)
+    x = step(d, q, pa, pu, phase)
     return None if x is None else (q, x, pu)
 
 
 def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
-    x = (pu_step_worst if d.objective == "worst" else pu_step)(d, q, pa, pu, phase)
+    step = {"worst": pu_step_worst, "cvar": pu_step_cvar}.get(d.objective, pu_step)
+    x = step(d, q, pa, pu, phase)
     return None if x is None else (q, pa, x)
 
 
 def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
-    step = {"paper": q_step_paper, "worst": q_step_worst}.get(d.objective, q_step)
+    step = {"paper": q_step_paper, "worst": q_step_worst, "cvar": q_step_cvar}.get(d.objective, q_step)
     qn = step(d, q, pa, pu, Q_PROXIMAL, phase)
     return None if qn is None else (qn, pa, pu)
 
@@ -79,12 +82,12 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
         step_t: dict[str, float] = {}
         for name, block in BLOCKS:
             t0 = time.perf_counter()
-            if d.objective in RISK:
+            if d.objective in REWEIGHTED:
                 d.set_step_weights(q, pa, pu, phase)
             cand = block(d, q, pa, pu, phase)
             if cand is not None and not check_constraints(sc, *cand).ok:
                 cand = None  # never step to a point that breaks a constraint
-            if cand is not None and d.objective in RISK:
+            if cand is not None and d.objective in REWEIGHTED:
                 cand = _backtrack(d, (q, pa, pu), cand, f, phase)
             if cand is not None:
                 fc = d.objective_value(*cand, phase)
@@ -120,7 +123,7 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
 
 def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Phase
                ) -> Iterate | None:
-    """A risk objective's step maximizes the weighted secrecy with its supergradient weights,
+    """A re-weighted objective's step maximizes the weighted secrecy with its slope weights,
     an ascent direction but not a minorant: halve the step towards the current iterate (the
     feasible set is convex) until the objective does not fall."""
     for k in range(RISK_BACKTRACKS + 1):

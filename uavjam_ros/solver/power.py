@@ -181,3 +181,45 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
     lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
     return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)
+
+
+def pa_minorant(d: ProblemData, st, pa, pu, act):
+    """The P_a step's minorant per Eve point (nats, summed over the active slots, / N) as a
+    function of P_a, tight at `pa`: Bob's ln(1 + alpha P) kept, Eve's by its tangent.
+    Returns the function and its terms (alpha, bhat, eve0): Eve's tangent is eve0 + bhat P."""
+    n = d.n
+    alpha = d.bob_alpha(pu, st["d_b"])
+    beta = d.eve_beta(pu, st["d_w"])
+    bhat = beta / (1.0 + beta * pa[:, None])
+    eve0 = np.log1p(beta * pa[:, None]) - bhat * pa[:, None]
+
+    def surr_all(p):
+        return ((np.log1p(alpha * p)[:, None] - eve0 - bhat * p[:, None]) * act).sum(axis=0) / n
+
+    return surr_all, (alpha, bhat, eve0)
+
+
+def pu_minorant(d: ProblemData, st, pa, pu, act):
+    """The P_u step's minorant per Eve point (nats, / N) as a function of x = P_u / P_u,max,
+    tight at `pu`: ln(a_b + u_b P) and ln(1 + u_w P) kept, the other two logs by tangents.
+    Returns the function and its terms (ub, uw, x0, a_b, zb0, ze0, slope, const)."""
+    n = d.n
+    scale = d.pu_max
+    ub = d.g0 / st["d_b"] * scale                     # per unit of scaled power
+    uw = d.g0 / st["d_w"] * scale
+    x0 = pu / scale
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    zb0 = a_b + ub * x0
+    ze0 = 1.0 + uw * x0[:, None]
+    # affine part per (n, w): const + slope * x
+    slope = -ub[:, None] / (1.0 + ub * x0)[:, None] - uw / (a_w + uw * x0[:, None])
+    const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(ub * x0)[:, None]
+             - np.log(a_w + uw * x0[:, None]) - slope * x0[:, None])
+
+    def surr_all(x):
+        val = (np.log((a_b + ub * x) / zb0)[:, None] + np.log((1.0 + uw * x[:, None]) / ze0)
+               + const + slope * x[:, None])
+        return (val * act).sum(axis=0) / n
+
+    return surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const)

@@ -26,8 +26,11 @@ PHASE1_MAX_ITERATIONS = 40
 ELLIPSE_WATCH_M = 30.0
 
 
-#: Objectives whose steps re-weight the points at each iterate (`set_step_weights`).
+#: The risk objectives (MODEL.md section 4.1).
 RISK = ("cvar", "coverage")
+#: Objectives whose steps re-weight the points at each iterate (`set_step_weights`); `cvar`
+#: steps solve the Rockafellar-Uryasev form instead (solver/cvar.py).
+REWEIGHTED = ("coverage",)
 
 
 class Phase(enum.Enum):
@@ -90,8 +93,8 @@ class ProblemData:
         self.weights = (np.ones(1) if objective == "known" else prior.weights(sc, self.points))
         if objective != "known" and sc.eve_prior != "uniform":
             self.point_set += f", weighted by the prior: {prior.describe(sc)}"
-        #: The prior's weights; `weights` are what the block steps use, which the risk
-        #: objectives set before each step (`set_step_weights`).
+        #: The prior's weights; `weights` are what the block steps use, which `coverage` sets
+        #: before each step (`set_step_weights`) and `cvar` to its master's duals (cvar.py).
         self.prior_weights = self.weights.copy()
         self._memo: list = []
         #: Clarabel's stop statuses in the Q steps, counted (retries show as soft stops).
@@ -155,20 +158,15 @@ class ProblemData:
         return float(self.prior_weights @ risk.coverage_surrogate(s_w, self.sc.s_min))
 
     def set_step_weights(self, q, pa, pu, phase: Phase) -> None:
-        """The weights the block steps maximize the weighted secrecy with: the supergradient
-        of the risk objective in S at this iterate. For `cvar`, the Rockafellar-Uryasev
-        optimum t = VaR_alpha and epigraph (t - S_w)^+ give weights pi_w / alpha on the
-        worst alpha share (the fractional atom in part); for `coverage`, the logistic's slope."""
+        """The weights the `coverage` steps maximize the weighted secrecy with: the slope of
+        the logistic surrogate in S at this iterate, times the prior."""
         f = self.state(q, pa, pu)["f"]
         if phase is Phase.TRUE:
             s_w = np.maximum(0.0, f).mean(axis=0) / models.LN2
         else:
             s_w = np.where(self.phase1_active(f), f, 0.0).sum(axis=0) / (self.n * models.LN2)
             s_w = np.where(self.impossible, 0.0, s_w)
-        if self.objective == "cvar":
-            w = risk.cvar_weights(s_w, self.prior_weights, self.sc.alpha)
-        else:
-            w = self.prior_weights * risk.coverage_surrogate_slope(s_w, self.sc.s_min)
+        w = self.prior_weights * risk.coverage_surrogate_slope(s_w, self.sc.s_min)
         w = np.where(self.impossible, 0.0, w)  # S is 0 there whatever the step does
         total = w.sum()
         self.weights = w / total if total > 0 else self.prior_weights.copy()

@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import models
 from ..conic import ConicError, ConicProblem
+from .power import pa_minorant, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_q
 
@@ -77,13 +78,7 @@ def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     n = d.n
-    alpha = d.bob_alpha(pu, st["d_b"])
-    beta = d.eve_beta(pu, st["d_w"])
-    bhat = beta / (1.0 + beta * pa[:, None])
-    eve0 = np.log1p(beta * pa[:, None]) - bhat * pa[:, None]   # tangent: eve0 + bhat P
-
-    def surr_all(p):
-        return ((np.log1p(alpha * p)[:, None] - eve0 - bhat * p[:, None]) * act).sum(axis=0) / n
+    surr_all, (alpha, bhat, eve0) = pa_minorant(d, st, pa, pu, act)
 
     def solve_for(work):
         a_w = act[:, work]
@@ -116,22 +111,7 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
     act = d.active(st, pa, pu, phase)
     n = d.n
     scale = d.pu_max
-    ub = d.g0 / st["d_b"] * scale                     # per unit of scaled power
-    uw = d.g0 / st["d_w"] * scale
-    x0 = pu / scale
-    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
-    a_w = 1.0 + d.c_aw[None] * pa[:, None]
-    zb0 = a_b + ub * x0
-    ze0 = 1.0 + uw * x0[:, None]
-    # affine part per (n, w): const + slope * x
-    slope = -ub[:, None] / (1.0 + ub * x0)[:, None] - uw / (a_w + uw * x0[:, None])
-    const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(ub * x0)[:, None]
-             - np.log(a_w + uw * x0[:, None]) - slope * x0[:, None])
-
-    def surr_all(x):
-        val = (np.log((a_b + ub * x) / zb0)[:, None] + np.log((1.0 + uw * x[:, None]) / ze0)
-               + const + slope * x[:, None])
-        return (val * act).sum(axis=0) / n
+    surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const) = pu_minorant(d, st, pa, pu, act)
 
     def solve_for(work):
         a_w_ = act[:, work]
