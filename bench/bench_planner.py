@@ -209,6 +209,8 @@ def scaling(ns: tuple[int, ...], iterations: int, naive_n: int | None, naive_ite
     return out
 
 
+from uavjam_ros.solver.cvar import RU_COLUMNS  # noqa: E402
+
 #: A cvar solve may cost at most this many times an expected solve per iteration (issue 12).
 RISK_GOAL_RATIO = 2.0
 
@@ -225,8 +227,13 @@ def risk_compare(iterations: int) -> dict[str, Any]:
             return {"expected": exp, "cvar": cvar, "error": r["error"]}
     ratio = cvar["per_iteration_s"] / exp["per_iteration_s"]
     verdict = "MET" if ratio <= RISK_GOAL_RATIO else "MISSED"
+    for name in STEPS:
+        e, c = exp["per_step_per_iteration_s"][name], cvar["per_step_per_iteration_s"][name]
+        _say(f"    {name:>12}: expected {e * 1e3:7.1f} ms, cvar {c * 1e3:7.1f} ms per iteration"
+             + (f" ({c / e:.2f}x)" if e > 0 else ""))
     _say(f"    expected: {exp['per_iteration_s']:.3f} s/iteration, cvar: {cvar['per_iteration_s']:.3f} "
-         f"s/iteration -> {ratio:.2f}x (goal <= {RISK_GOAL_RATIO:g}x: {verdict})")
+         f"s/iteration -> {ratio:.2f}x (goal <= {RISK_GOAL_RATIO:g}x: {verdict}); cvar's steps "
+         f"run up to {RU_COLUMNS} weighted expected steps each (solver/cvar.py)")
     return {"expected": exp, "cvar": cvar, "ratio_per_iteration": ratio,
             "goal_met": ratio <= RISK_GOAL_RATIO}
 

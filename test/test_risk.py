@@ -248,3 +248,113 @@ def test_cli_bad_levels_are_one_line(tmp_path, args, key):
     r = _cli("plan", "--objective", "cvar", *args, "--out", str(tmp_path / "x.json"))
     assert r.returncode == 2 and key in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+# ---- the cvar block steps in the Rockafellar-Uryasev form (solver/cvar.py) ---------------
+TINY = Scenario(flight_time_s=220.0, slot_s=11.0, opt_sample_points=12, max_iterations=30)
+
+
+def ru_lp(s, w, alpha):
+    """max t - (1/alpha) w.u  s.t. u >= t - s, u >= 0: the RU primal with t and u written out."""
+    m = len(s)
+    c = np.concatenate([[-1.0], w / alpha])
+    a_ub = np.hstack([np.ones((m, 1)), -np.eye(m)])
+    res = linprog(c, A_ub=a_ub, b_ub=s, bounds=[(None, None)] + [(0, None)] * m, method="highs")
+    assert res.status == 0
+    return -res.fun
+
+
+def test_cvar_rows_is_cvar_of_each_row():
+    rng = np.random.default_rng(7)
+    s, w = rng.random((5, 30)), rng.random(30)
+    for alpha in (1.0, 0.5, 0.13):
+        assert risk.cvar_rows(s, w, alpha) == pytest.approx(
+            [cvar_lp(r, w / w.sum(), alpha) for r in s], abs=1e-12)
+
+
+def _tiny_iterate(alpha=0.5):
+    from uavjam_ros.solver.starts import initial_point
+
+    sc = TINY.replace(alpha=alpha)
+    d = ProblemData(sc, "cvar", None)
+    q, pa, pu = initial_point(d, "straight/jam=0.001")
+    return sc, d, q, pa, pu
+
+
+def _pa_minorant_cvxpy(d, q, pa, pu, alpha):
+    """The P_a step's RU program written out in cvxpy (a second implementation): Bob's
+    ln(1 + a_n P_n) kept, Eve's ln(1 + b_nw P_n) replaced by its tangent at pa."""
+    import cvxpy as cp
+
+    from uavjam_ros import models
+    from uavjam_ros.solver.problem import Phase
+
+    st = d.state(q, pa, pu)
+    act = d.active(st, pa, pu, Phase.TRUE) & ~d.impossible[None]
+    a = models.bob_gain_per_w(pu, st["d_b"], d.c_ab, d.g0)
+    b = models.eve_gain_per_w(pu[:, None], st["d_w"], d.c_aw[None], d.g0)
+    p = cp.Variable(d.n, nonneg=True)
+    t, u = cp.Variable(), cp.Variable(d.n_sample, nonneg=True)
+    bob = cp.log(1 + cp.multiply(a, p))
+    cons = [p <= d.pa_max, cp.sum(p) <= d.n * d.pa_avg]
+    for i in range(d.n_sample):
+        sl = np.flatnonzero(act[:, i])
+        eve = np.log1p(b[sl, i] * pa[sl]) + cp.multiply(b[sl, i] / (1 + b[sl, i] * pa[sl]), p[sl] - pa[sl])
+        s_i = (cp.sum(bob[sl]) - cp.sum(eve)) / (d.n * np.log(2)) if len(sl) else 0.0
+        cons.append(u[i] >= t - s_i)
+    w = d.prior_weights / d.prior_weights.sum()
+    prob = cp.Problem(cp.Maximize(t - (w @ u) / alpha), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return prob.value, p.value
+
+
+@pytest.mark.parametrize("alpha", [0.7, 0.9])
+def test_cvar_power_step_is_the_ru_optimum_of_its_minorant(alpha):
+    """The P_a step's RU value: (a) what it reports equals the RU LP (t, u written out) on its
+    own per-point minorant values, (b) those values are the minorant recomputed in cvxpy's
+    terms, (c) with enough columns it comes within 0.5 % of the cvxpy optimum of the same RU program, and
+    with the default two it never falls below the current CVaR."""
+    from uavjam_ros.solver import cvar
+    from uavjam_ros.solver.power import pa_minorant, pa_step
+    from uavjam_ros.solver.problem import Phase
+
+    sc, d, q, pa, pu = _tiny_iterate(alpha)
+    st = d.state(q, pa, pu)
+    surr, _ = pa_minorant(d, st, pa, pu, d.active(st, pa, pu, Phase.TRUE))
+    w = d.prior_weights / d.prior_weights.sum()
+    f0 = d.objective_value(q, pa, pu)
+    best, p_best = _pa_minorant_cvxpy(d, q, pa, pu, alpha)
+    for cols in (cvar.RU_COLUMNS, 80):
+        x, value, s = cvar.ru_step(d, pa, surr, lambda: pa_step(d, q, pa, pu, Phase.TRUE), cols)
+        assert x is not None
+        assert value == pytest.approx(ru_lp(s, w, alpha), abs=1e-10)
+        s_true = np.maximum(0.0, d.rates(q, x, pu)["f"]).mean(0) / np.log(2)
+        assert np.all(s <= s_true + 1e-12)           # a minorant of the clipped secrecy
+        assert f0 - 1e-12 <= value <= best + 1e-7     # monotone, and feasible for cvxpy's program
+        assert np.all(x >= 0) and x.max() <= d.pa_max and x.sum() <= d.n * d.pa_avg * (1 + 1e-12)
+    # the segment-wise column generation stops within 0.5 % of the exact step optimum here
+    # (0.28 % measured: 0.0049734 against cvxpy's 0.0049872 at alpha 0.7)
+    assert value >= best * (1 - 5e-3)
+    # at the iterate the minorant is tight: its CVaR is the objective
+    assert risk.cvar_bits(np.where(d.impossible, 0, surr(pa) / np.log(2)), w, alpha) == pytest.approx(f0, abs=1e-12)
+
+
+def test_cvar_at_alpha_one_is_the_expected_plan():
+    from uavjam_ros.solver import solve
+
+    one = solve(TINY.replace(alpha=1.0), "cvar")
+    exp = solve(TINY, "expected")
+    # the same steps, but cvar's weights leave out the unprotectable points and sum to 1 over
+    # the others, which shifts the Q step's proximal term slightly (6e-6 measured)
+    assert one.fun == pytest.approx(exp.fun, rel=1e-4)
+    assert np.all(np.diff(one.history) >= -1e-12)
+
+
+def test_cvar_plan_metric_is_the_lp_cvar_on_the_grid(solved):
+    """The plan's cvar_bps_hz (evaluation grid, prior weights) against the LP definition."""
+    res = solved["cvar"]
+    ev = SecrecyEvaluator(SOLVE)
+    s = ev.secrecy_per_point(res.plan.q_xy_m, res.plan.source_power_w, res.plan.jam_power_w)
+    w = np.asarray(ev.weights, float)
+    m = evaluate_plan(res.plan, exact=False)
+    assert m["cvar_bps_hz"] == pytest.approx(cvar_lp(s, w / w.sum(), SOLVE.alpha), abs=1e-9)
