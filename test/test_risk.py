@@ -344,9 +344,7 @@ def test_cvar_at_alpha_one_is_the_expected_plan():
 
     one = solve(TINY.replace(alpha=1.0), "cvar")
     exp = solve(TINY, "expected")
-    # the same steps, but cvar's weights leave out the unprotectable points and sum to 1 over
-    # the others, which shifts the Q step's proximal term slightly (6e-6 measured)
-    assert one.fun == pytest.approx(exp.fun, rel=1e-4)
+    assert one.fun == pytest.approx(exp.fun, rel=1e-9)
     assert np.all(np.diff(one.history) >= -1e-12)
 
 

@@ -34,6 +34,8 @@ METHOD_STYLE = {"expected": dict(color="tab:blue", marker="o"),
                 "paper": dict(color="tab:purple", marker="v"),
                 "straight": dict(color="tab:gray", marker="x", linestyle="--"),
                 "known": dict(color="tab:green", marker="^"),
+                "cvar": dict(color="tab:red", marker="D"),
+                "coverage": dict(color="tab:olive", marker="P"),
                 "hover": dict(color="tab:brown", marker="d", linestyle=":")}
 EVE_COLORS = ["tab:green", "tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
 METHOD_LABEL = {"expected": "optimized, expected over E (ours)",
@@ -584,6 +586,95 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
                     "beside the straight baseline, on one colour scale.")
 
 
+# ---- Figures 11-13: the risk objectives and priors (issue 12, config/sweeps/risk.yaml) -------------
+def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, metric: str, methods,
+                ylabel: str) -> None:
+    for m in methods:
+        rs = [r for r in _sorted_by(d.group(group, m), col) if r[metric] is not None]
+        if rs:
+            rec.line(ax, f"{m} {metric}", col, [r[col] for r in rs], "value", [r[metric] for r in rs],
+                     const={"method": m, "metric": metric}, label=m, marker="o",
+                     **{k: v for k, v in METHOD_STYLE.get(m, {}).items() if k != "marker"})
+    ax.set(xlabel=col, ylabel=ylabel, title=f"{metric}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def fig_risk_alpha(d: SweepData, out: Path) -> FigureOut | None:
+    """CVaR_alpha, expected and worst against alpha: cvar plans and the expected plan."""
+    if not d.has("risk_alpha"):
+        return None
+    plt = _mpl()
+    rec = Recorder(["method", "alpha", "metric", "value"])
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    for ax, metric in zip(axes, ("cvar_bps_hz", "expected_bps_hz", "worst_bps_hz")):
+        _risk_lines(d, rec, ax, "risk_alpha", "alpha", metric, ("cvar", "expected"), SECRECY_LABEL)
+    fig.suptitle("Fig. 11: secrecy against alpha, cvar plans and the expected plan (Table I, "
+                 "evaluation grid)")
+    fig.tight_layout()
+    return rec.save(fig, out, "fig11_risk_alpha", "Secrecy against alpha (cvar)",
+                    "CVaR_alpha (the mean over the worst alpha share of E), the expected and the "
+                    "worst-case secrecy of the cvar plan solved at each alpha, and of the expected "
+                    "plan measured at the same alpha.")
+
+
+def fig_risk_coverage(d: SweepData, out: Path) -> FigureOut | None:
+    """The covered share of E against s_min: coverage plans and the expected plan."""
+    if not d.has("risk_coverage"):
+        return None
+    plt = _mpl()
+    rec = Recorder(["method", "s_min", "metric", "value"])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    _risk_lines(d, rec, axes[0], "risk_coverage", "s_min", "coverage", ("coverage", "expected"),
+                "share of E with S >= s_min")
+    rs = d.group("risk_coverage")
+    if rs and rs[0].get("unprotectable_share") is not None:
+        axes[0].axhline(1.0 - rs[0]["unprotectable_share"], color="grey", ls=":",
+                        label="1 - unprotectable share")
+        axes[0].legend(fontsize=7)
+    _risk_lines(d, rec, axes[1], "risk_coverage", "s_min", "expected_bps_hz",
+                ("coverage", "expected"), SECRECY_LABEL)
+    fig.suptitle("Fig. 12: coverage against s_min (Table I, evaluation grid)")
+    fig.tight_layout()
+    return rec.save(fig, out, "fig12_risk_coverage", "Coverage against s_min",
+                    "The true share of E with secrecy >= s_min of the coverage plan solved at each "
+                    "s_min (a smooth surrogate is maximized) and of the expected plan.")
+
+
+def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
+    """The expected plan under a Gaussian prior around each Eve candidate, beside known."""
+    groups = [r["group"] for r in d.rows if r["group"].startswith("prior_eve")]
+    groups = list(dict.fromkeys(groups))
+    if not groups:
+        return None
+    plt = _mpl()
+    rec = Recorder(["group", "eve_index", "method", "metric", "value"])
+    fig, ax = plt.subplots(figsize=(8, 4.4))
+    width = 0.38
+    for gi, g in enumerate(groups):
+        i = int(g[len("prior_eve"):])
+        for k, (m, lab) in enumerate((("expected", "expected, Gaussian prior (30 m)"),
+                                      ("known", "known Eve"))):
+            r = d.one(g, m, i if m == "known" else None)
+            v = None if r is None else r.get(f"secrecy_at_eve{i}_bps_hz")
+            if v is None:
+                continue
+            ax.bar(gi + (k - 0.5) * width, v, width, color=("C0", "C3")[k],
+                   label=lab if gi == 0 else None)
+            rec.record(f"{g} {m}", {"value": [v]}, {"group": g, "eve_index": i, "method": m,
+                                                    "metric": f"secrecy_at_eve{i}_bps_hz"})
+    ax.set_xticks(range(len(groups)))
+    ax.set_xticklabels([_eve_label(None, int(g[len('prior_eve'):]), d.rows) for g in groups])
+    ax.set(ylabel="secrecy at the candidate " + SECRECY_LABEL,
+           title="Fig. 13: expected plan under a prior around Eve, beside the known plan")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return rec.save(fig, out, "fig13_prior_known", "Gaussian prior around Eve versus known Eve",
+                    "Secrecy at each Eve candidate of the expected plan under a Gaussian prior "
+                    "(sigma 30 m) centred there, and of the known plan for that candidate.")
+
+
 FIGURES = (
     ("fig02_convergence", fig_convergence),
     ("fig03_secrecy_vs_flight_time", fig_secrecy_vs_flight_time),
@@ -598,6 +689,9 @@ FIGURES = (
         d, o, "beta0", 8, "fig08_secrecy_vs_beta0", "Secrecy versus reference SNR beta0")),
     ("fig09_power", fig_power),
     ("fig10_secrecy_map", fig_secrecy_map),
+    ("fig11_risk_alpha", fig_risk_alpha),
+    ("fig12_risk_coverage", fig_risk_coverage),
+    ("fig13_prior_known", fig_prior_known),
 )
 
 

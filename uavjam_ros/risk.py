@@ -24,6 +24,8 @@ def cvar_weights(s: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
     """The weights nu with CVaR_alpha(S) = nu @ S: w / alpha on the worst alpha share (the
     dual optimum, a supergradient of CVaR in S)."""
     s, w = np.asarray(s, float).ravel(), np.asarray(w, float).ravel()
+    if alpha >= 1.0:
+        return w / w.sum()  # the mean, without the sorted sum's round-off
     order = np.argsort(s, kind="stable")
     ws = w[order] / w.sum()
     before = np.concatenate([[0.0], np.cumsum(ws)[:-1]])

@@ -59,7 +59,7 @@ _NOT_NUMERICS_DIRS = {"commands", "nodes", "mavlink", "__pycache__"}
 
 #: Scenario keys that rows always carry (the axes of the paper's figures).
 AXIS_KEYS = ("flight_time_s", "slot_s", "altitude_m", "max_speed_mps", "beta0_db",
-             "eve_mean_gain_db")
+             "eve_mean_gain_db", "alpha", "s_min")
 
 ROW_COLUMNS = (
     "index", "group", "point_id", "method", "eve_index", "eve_x_m", "eve_y_m",

@@ -34,10 +34,12 @@ from .trajectory import bob_q_terms, eve_q_terms, q_step, q_surrogate_all
 #: Columns (weighted `expected` block steps) per cvar block step at most. Each costs one
 #: `expected` step; bench/bench_planner.py section (c) holds the total to <= 2x per iteration.
 RU_COLUMNS = 2
-#: A column that lifts the step's RU value by less than this (relative) ends the step.
+#: A column that lifts the step's RU value by less than this (relative) is the last.
 RU_REL_GAIN = 1e-9
 #: The segment search: grid points per round, rounds (cells shrink 16x a round).
 SEGMENT_GRID, SEGMENT_ROUNDS = 33, 4
+#: Values of the segment search this close (relative) count as equal.
+SEGMENT_TIE = 1e-13
 
 
 def segment_max(s0: np.ndarray, s1: np.ndarray, w: np.ndarray, alpha: float
@@ -56,8 +58,11 @@ def segment_max(s0: np.ndarray, s1: np.ndarray, w: np.ndarray, alpha: float
     for _ in range(SEGMENT_ROUNDS):
         ths = np.linspace(lo, hi, SEGMENT_GRID)
         vals = risk.cvar_rows(s0[None] + ths[:, None] * dv[None], w, alpha)
-        j = int(np.flatnonzero(vals >= vals.max())[-1])  # ties: nearer the new column
-        if vals[j] > best or (vals[j] >= best and ths[j] > best_th):
+        # ties (to round-off: a linear g, as at alpha = 1, has no exact ties): the largest th
+        tie = vals.max() - SEGMENT_TIE * max(1.0, abs(float(vals.max())))
+        j = int(np.flatnonzero(vals >= tie)[-1])
+        if vals[j] > best or (vals[j] >= best - SEGMENT_TIE * max(1.0, abs(best))
+                              and ths[j] > best_th):
             best_th, best = float(ths[j]), float(vals[j])
         lo, hi = ths[max(j - 1, 0)], ths[min(j + 1, SEGMENT_GRID - 1)]
     nu_dn = risk.cvar_weights(s0 + lo * dv, w, alpha)   # slope >= 0 left of the optimum
@@ -72,12 +77,14 @@ def segment_max(s0: np.ndarray, s1: np.ndarray, w: np.ndarray, alpha: float
 
 
 def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
-            oracle: Callable[[], object], columns: int = RU_COLUMNS):
+            oracle: Callable[[], object], columns: int | None = None):
     """Column generation for one block (module docstring). `surrogate(x)` gives every point's
     minorant in nats / N; `oracle()` is the block's `expected` step for the weights it finds
     in d.weights (set here to the RU duals). Returns (the new block value or None, the step's
     RU value CVaR_alpha(s(x)) in bits, s(x) in bits)."""
     w, alpha = d.prior_weights, d.sc.alpha
+    # At alpha = 1 the RU program is the weighted mean: the first column is its optimum.
+    columns = (RU_COLUMNS if columns is None else columns) if alpha < 1.0 else 1
 
     def bits(x):
         # S is 0 at unprotectable points under every plan: 0 is their tight minorant (and
@@ -88,22 +95,30 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
     value = value0 = risk.cvar_bits(s_b, w, alpha)
     nu = risk.cvar_weights(s_b, w, alpha)
     moved = False
+    if alpha >= 1.0:
+        nu = w  # the duals are the prior itself: the steps are `expected`'s, to the bit
     try:
         for _ in range(columns):
+            # Unprotectable points' S does not move: no pull. Not renormalized, so that at
+            # alpha = 1 (nu = pi) the steps are the `expected` steps exactly.
             step_w = np.where(d.impossible, 0.0, nu)
             if step_w.sum() <= 0:
                 break  # the worst alpha share is all unprotectable: CVaR is 0 for every plan
-            d.weights = step_w / step_w.sum()
+            d.weights = step_w
             x_k = oracle()
             if x_k is None:
                 break
             s_k = bits(x_k)
-            th, val, nu = segment_max(s_b, s_k, w, alpha)
-            if th <= 0.0 or val <= value + RU_REL_GAIN * max(abs(value), 1e-12):
+            th, val, nu_k = segment_max(s_b, s_k, w, alpha)
+            nu = w if alpha >= 1.0 else nu_k
+            if th <= 0.0 or val < value:
                 break
             x_b = x_k if th >= 1.0 else (1.0 - th) * np.asarray(x_b) + th * np.asarray(x_k)
             s_b = bits(x_b)  # >= the segment's bound (concavity): the RU value only rises
-            value, moved = risk.cvar_bits(s_b, w, alpha), True
+            gain = risk.cvar_bits(s_b, w, alpha) - value
+            value, moved = value + gain, True
+            if gain <= RU_REL_GAIN * max(abs(value), 1e-12):
+                break  # no progress: another column would be the same
     finally:
         d.weights = d.prior_weights.copy()
     if not moved or value < value0:
