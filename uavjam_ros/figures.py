@@ -586,16 +586,18 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
                     "beside the straight baseline, on one colour scale.")
 
 
-# ---- Figures 11-13: the risk objectives and priors (issue 12, config/sweeps/risk.yaml) -------------
-def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, metric: str, methods,
-                ylabel: str) -> None:
+# ---- Figures 11-13: the risk objectives and priors (issue 12, groups of config/sweeps/paper.yaml) -------------
+def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, x_col: str,
+                metric: str, y_col: str, methods, ylabel: str) -> None:
+    """One line per method of `metric` against the row key `col` (CSV columns x_col, y_col)."""
     for m in methods:
         rs = [r for r in _sorted_by(d.group(group, m), col) if r[metric] is not None]
         if rs:
-            rec.line(ax, f"{m} {metric}", col, [r[col] for r in rs], "value", [r[metric] for r in rs],
-                     const={"method": m, "metric": metric}, label=m, marker="o",
-                     **{k: v for k, v in METHOD_STYLE.get(m, {}).items() if k != "marker"})
-    ax.set(xlabel=col, ylabel=ylabel, title=f"{metric}")
+            style = {k: v for k, v in METHOD_STYLE.get(m, {}).items() if k != "marker"}
+            rec.line(ax, f"{m} {metric}", x_col, [r[col] for r in rs], y_col,
+                     [r[metric] for r in rs], const={"method": m, "metric": metric}, label=m,
+                     marker="o", **style)
+    ax.set(xlabel=col, ylabel=ylabel, title=metric)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
 
@@ -605,10 +607,11 @@ def fig_risk_alpha(d: SweepData, out: Path) -> FigureOut | None:
     if not d.has("risk_alpha"):
         return None
     plt = _mpl()
-    rec = Recorder(["method", "alpha", "metric", "value"])
+    rec = Recorder(["method", "alpha", "metric", "secrecy_bps_hz"])
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     for ax, metric in zip(axes, ("cvar_bps_hz", "expected_bps_hz", "worst_bps_hz")):
-        _risk_lines(d, rec, ax, "risk_alpha", "alpha", metric, ("cvar", "expected"), SECRECY_LABEL)
+        _risk_lines(d, rec, ax, "risk_alpha", "alpha", "alpha", metric, "secrecy_bps_hz",
+                    ("cvar", "expected"), SECRECY_LABEL)
     fig.suptitle("Fig. 11: secrecy against alpha, cvar plans and the expected plan (Table I, "
                  "evaluation grid)")
     fig.tight_layout()
@@ -623,17 +626,17 @@ def fig_risk_coverage(d: SweepData, out: Path) -> FigureOut | None:
     if not d.has("risk_coverage"):
         return None
     plt = _mpl()
-    rec = Recorder(["method", "s_min", "metric", "value"])
+    rec = Recorder(["method", "s_min_bps_hz", "metric", "coverage", "secrecy_bps_hz"])
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
-    _risk_lines(d, rec, axes[0], "risk_coverage", "s_min", "coverage", ("coverage", "expected"),
-                "share of E with S >= s_min")
+    _risk_lines(d, rec, axes[0], "risk_coverage", "s_min", "s_min_bps_hz", "coverage", "coverage",
+                ("coverage", "expected"), "share of E with S >= s_min")
     rs = d.group("risk_coverage")
     if rs and rs[0].get("unprotectable_share") is not None:
         axes[0].axhline(1.0 - rs[0]["unprotectable_share"], color="grey", ls=":",
                         label="1 - unprotectable share")
         axes[0].legend(fontsize=7)
-    _risk_lines(d, rec, axes[1], "risk_coverage", "s_min", "expected_bps_hz",
-                ("coverage", "expected"), SECRECY_LABEL)
+    _risk_lines(d, rec, axes[1], "risk_coverage", "s_min", "s_min_bps_hz", "expected_bps_hz",
+                "secrecy_bps_hz", ("coverage", "expected"), SECRECY_LABEL)
     fig.suptitle("Fig. 12: coverage against s_min (Table I, evaluation grid)")
     fig.tight_layout()
     return rec.save(fig, out, "fig12_risk_coverage", "Coverage against s_min",
@@ -648,7 +651,7 @@ def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
     if not groups:
         return None
     plt = _mpl()
-    rec = Recorder(["group", "eve_index", "method", "metric", "value"])
+    rec = Recorder(["group", "eve_index", "method", "metric", "secrecy_bps_hz"])
     fig, ax = plt.subplots(figsize=(8, 4.4))
     width = 0.38
     for gi, g in enumerate(groups):
@@ -661,8 +664,9 @@ def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
                 continue
             ax.bar(gi + (k - 0.5) * width, v, width, color=("C0", "C3")[k],
                    label=lab if gi == 0 else None)
-            rec.record(f"{g} {m}", {"value": [v]}, {"group": g, "eve_index": i, "method": m,
-                                                    "metric": f"secrecy_at_eve{i}_bps_hz"})
+            rec.record(f"{g} {m}", {"secrecy_bps_hz": [v]},
+                       {"group": g, "eve_index": i, "method": m,
+                        "metric": f"secrecy_at_eve{i}_bps_hz"})
     ax.set_xticks(range(len(groups)))
     ax.set_xticklabels([_eve_label(None, int(g[len('prior_eve'):]), d.rows) for g in groups])
     ax.set(ylabel="secrecy at the candidate " + SECRECY_LABEL,

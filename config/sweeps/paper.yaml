@@ -1,7 +1,7 @@
 # The sweep behind docs/figures and docs/RESULTS.md:
 #   uavjam figures --config paper --out docs/figures --report docs/RESULTS.md --workers 2
 # Group names are what `uavjam figures` looks for (headline, flight_time, eve_gain, altitude,
-# speed, beta0). The headline point and the flight-time group are at Table I's slot (0.5 s);
+# speed, beta0; risk_alpha, risk_coverage and prior_eve* for the risk objectives, issue 12). The headline point and the flight-time group are at Table I's slot (0.5 s);
 # the groups that vary y_e, altitude, speed and beta0 use 1 s slots (half the slots) to keep
 # the whole run to minutes on 2 cores: their absolute values are not Table I's, their trends
 # are what they test. Every CSV and rows.csv carry slot_s.
@@ -40,3 +40,30 @@ groups:
     set: {slot_s: 1.0}
     vary: {beta0_db: [80.0, 85.0, 90.0, 95.0, 100.0]}
     methods: [expected, straight]
+  # Issue 12 (MODEL.md section 4.1), Table I: cvar plans per alpha and coverage plans per
+  # s_min beside the expected plan (measured at the same level); the expected plan under a
+  # Gaussian prior (sigma 30 m) around candidates 0, 1, 3 beside the known plan. Candidate 2,
+  # (300, 20), lies inside Bob's guard disc, outside E: no prior can be centred there.
+  - name: risk_alpha
+    about: secrecy (CVaR_alpha, expected, worst) against alpha, cvar plans and the expected plan
+    vary: {alpha: [0.1, 0.25, 0.5, 0.75, 1.0]}
+    methods: [cvar, expected]
+  - name: risk_coverage
+    about: covered share against s_min, coverage plans and the expected plan
+    vary: {s_min: [0.02, 0.05, 0.1]}
+    methods: [coverage, expected]
+  - name: prior_eve0
+    about: expected plan under a Gaussian prior around Eve candidate 0, beside known
+    set: {eve_prior: gaussian, eve_prior_centres_m: [[150.0, 250.0]], eve_prior_sigmas_m: [30.0]}
+    methods: [expected, known]
+    eve: [0]
+  - name: prior_eve1
+    about: expected plan under a Gaussian prior around Eve candidate 1, beside known
+    set: {eve_prior: gaussian, eve_prior_centres_m: [[350.0, 0.0]], eve_prior_sigmas_m: [30.0]}
+    methods: [expected, known]
+    eve: [1]
+  - name: prior_eve3
+    about: expected plan under a Gaussian prior around Eve candidate 3, beside known
+    set: {eve_prior: gaussian, eve_prior_centres_m: [[300.0, 70.0]], eve_prior_sigmas_m: [30.0]}
+    methods: [expected, known]
+    eve: [3]

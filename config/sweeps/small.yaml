@@ -32,3 +32,16 @@ groups:
     about: secrecy versus beta0 (beta0 = 90 dB is the headline straight point, run once)
     vary: {beta0_db: [80.0, 90.0]}
     methods: [straight]
+  - name: risk_alpha
+    about: cvar against alpha (one level, and alpha = 1)
+    vary: {alpha: [0.7, 1.0]}
+    methods: [cvar]
+  - name: risk_coverage
+    about: coverage against s_min
+    vary: {s_min: [0.05]}
+    methods: [coverage]
+  - name: prior_eve0
+    about: expected under a Gaussian prior around Eve candidate 0, beside known
+    set: {eve_prior: gaussian, eve_prior_centres_m: [[150.0, 250.0]], eve_prior_sigmas_m: [30.0]}
+    methods: [expected, known]
+    eve: [0]
