@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import geometry, models
-from .figures import FigureOut, SweepData
+from .figures import FigureOut, SweepData, _eve_label
 
 CONFIRMED, CONTRADICTED, UNTESTABLE = "confirmed", "contradicted", "not testable"
 GRID = "consistent model, evaluation grid"
@@ -651,6 +651,114 @@ def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _pct(x: Any) -> str:
+    return "n/a" if x is None else f"{100.0 * float(x):.1f} %"
+
+
+def _prior_ratio(d: SweepData, gname: str) -> float | None:
+    """S at candidate i of the expected plan under the prior around i, over the known plan's."""
+    i = int(gname[len("prior_eve"):])
+    e, k = d.one(gname, "expected"), d.one(gname, "known", i)
+    se = e and e.get(f"secrecy_at_eve{i}_bps_hz")
+    sk = k and k.get(f"secrecy_at_eve{i}_bps_hz")
+    return se / sk if se is not None and sk else None
+
+
+def risk_section(d: SweepData) -> list[str]:
+    """What `cvar`, `coverage` and a prior buy on Table I (MODEL.md section 4.1, issue 12),
+    from the groups risk_alpha, risk_coverage and prior_eve*; empty without them."""
+    L: list[str] = []
+    al = {(r["method"], r["alpha"]): r for r in d.group("risk_alpha")}
+    cv = {(r["method"], r["s_min"]): r for r in d.group("risk_coverage")}
+    pri = list(dict.fromkeys(r["group"] for r in d.rows if r["group"].startswith("prior_eve")))
+    if not (al or cv or pri):
+        return L
+    L.append("## What each risk measure buys on Table I")
+    L.append("")
+    L.append("MODEL.md section 4.1; evaluation grid, uniform prior unless a line says otherwise. "
+             "`CVaR_alpha` is the mean secrecy over the worst `alpha` share of E, `coverage` the "
+             "share of E with S >= s_min. Each plan is a local optimum of its own objective "
+             "(default starts). Figures 11 to 13 draw these rows.")
+    L.append("")
+    unprot = next((r["unprotectable_share"] for r in d.rows
+                   if r["group"] in ("risk_alpha", "risk_coverage")
+                   and r["status"] == "ok" and r["unprotectable_share"] is not None), None)
+    if al:
+        alphas = sorted({a for _, a in al})
+        L.append("| alpha | cvar plan: CVaR_alpha | expected plan: CVaR_alpha | cvar plan: expected "
+                 "| expected plan: expected | cvar plan: worst | cvar plan: S > 0 | "
+                 "expected plan: S > 0 |")
+        L.append("|---|---|---|---|---|---|---|---|")
+        for a in alphas:
+            c, e = al.get(("cvar", a)), al.get(("expected", a))
+            L.append(f"| {a:g} | {g(c and c['cvar_bps_hz'])} | {g(e and e['cvar_bps_hz'])} | "
+                     f"{g(c and c['expected_bps_hz'])} | {g(e and e['expected_bps_hz'])} | "
+                     f"{g(c and c['worst_bps_hz'])} | {_pct(c and c['positive_share'])} | "
+                     f"{_pct(e and e['positive_share'])} |")
+        L.append("")
+        c, e = al.get(("cvar", 0.5)), al.get(("expected", 0.5))
+        if c and e:
+            loss = 1.0 - c["expected_bps_hz"] / e["expected_bps_hz"] if e["expected_bps_hz"] else None
+            L.append(f"**The worst half (alpha = 0.5).** The expected plan's CVaR_0.5 is "
+                     f"{g(e['cvar_bps_hz'])} bit/s/Hz ({_pct(1 - e['positive_share'])} of E at "
+                     f"S = 0, {_pct(unprot)} unprotectable); the cvar plan lifts it to "
+                     f"{g(c['cvar_bps_hz'])} bit/s/Hz and gives S > 0 on "
+                     f"{_pct(c['positive_share'])} of E (expected plan: "
+                     f"{_pct(e['positive_share'])}), at {_pct(loss)} less expected secrecy "
+                     f"({g(c['expected_bps_hz'])} against {g(e['expected_bps_hz'])}). The worst "
+                     f"case stays {g(c['worst_bps_hz'])}: the unprotectable share is at 0 under "
+                     "every plan.")
+            L.append("")
+        zero = [a for a in alphas if (r := al.get(("cvar", a))) and r["cvar_bps_hz"] == 0.0]
+        if zero:
+            L.append(f"At alpha = {', '.join(f'{a:g}' for a in zero)} the cvar plan's CVaR is 0: "
+                     f"at alpha <= {_pct(unprot)} every plan has CVaR 0, and above it a plan "
+                     "needs S > 0 on every protectable point of the worst share, which no plan "
+                     "found has (the first phase climbs a lower bound of S and stops there).")
+            L.append("")
+    if cv:
+        smins = sorted({s_ for _, s_ in cv})
+        L.append("| s_min (bit/s/Hz) | coverage plan: covered | expected plan: covered | "
+                 "coverage plan: expected | expected plan: expected | coverage plan: CVaR_0.5 |")
+        L.append("|---|---|---|---|---|---|")
+        for s_ in smins:
+            c, e = cv.get(("coverage", s_)), cv.get(("expected", s_))
+            L.append(f"| {s_:g} | {_pct(c and c['coverage'])} | {_pct(e and e['coverage'])} | "
+                     f"{g(c and c['expected_bps_hz'])} | {g(e and e['expected_bps_hz'])} | "
+                     f"{g(c and c['cvar_bps_hz'])} |")
+        L.append("")
+        c, e = cv.get(("coverage", 0.05)), cv.get(("expected", 0.05))
+        if c and e:
+            L.append(f"**Coverage at s_min = 0.05.** The coverage plan covers "
+                     f"{_pct(c['coverage'])} of E against {_pct(e['coverage'])} for the expected "
+                     f"plan; at most {_pct(None if unprot is None else 1 - unprot)} can be "
+                     "covered (where some plan makes S > 0). It climbs a smooth surrogate of the "
+                     "share, and the ascent is local.")
+            L.append("")
+    if pri:
+        L.append("| Eve candidate | expected plan, Gaussian prior (sigma 30 m) there: S at the "
+                 "candidate | known plan: S at the candidate | prior plan / known | prior plan: "
+                 "expected under the prior |")
+        L.append("|---|---|---|---|---|")
+        for gname in pri:
+            i = int(gname[len("prior_eve"):])
+            e, k = d.one(gname, "expected"), d.one(gname, "known", i)
+            r = _prior_ratio(d, gname)
+            L.append(f"| {_eve_label(None, i, d.rows)} | "
+                     f"{g(e and e.get(f'secrecy_at_eve{i}_bps_hz'))} | "
+                     f"{g(k and k.get(f'secrecy_at_eve{i}_bps_hz'))} | "
+                     f"{'n/a' if r is None else f'{r:.2f}'} | {g(e and e['expected_bps_hz'])} |")
+        L.append("")
+        ratios = [r for gname in pri if (r := _prior_ratio(d, gname)) is not None]
+        if ratios:
+            L.append(f"A Gaussian prior centred on a candidate gives {min(ratios):.2f} to "
+                     f"{max(ratios):.2f} times the known plan's secrecy there, without betting the "
+                     "plan on one point. Candidates without a row lie outside E (a prior's centre "
+                     "must be in E; (300, 20) is inside Bob's guard disc).")
+            L.append("")
+    return L
+
+
 def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: str | Path, *,
                  command: str, figures_wall_s: float, total_wall_s: float,
                  skipped: Sequence[str] = ()) -> list[Claim]:
@@ -786,6 +894,7 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
         if c.figure:
             L.append(f"- Figure: [{c.figure}](#{c.figure})")
         L.append("")
+    L.extend(risk_section(d))
     L.append("## The finding of MODEL.md section 5")
     L.append("")
     f5 = by["model-5"]
