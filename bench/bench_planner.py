@@ -11,6 +11,8 @@ scaling in the number of slots N.
 (b) Scaling: N = 600, 1200, 3000, 6000 (T = 300 s, slot_s = 0.5, 0.25, 0.1, 0.05), the
     planner for a fixed number of iterations; time per iteration, ratio to N = 600, peak RSS.
     `--naive-scaling` also runs the reference at N = 1200.
+(c) cvar against expected (issue 12): the planner at N = 600 from the same start, same number
+    of iterations, per block and per iteration, in the same run; the ratio is judged (<= 2x).
 
 Every run is a fresh child process (so each peak RSS is its own); the rel_tol stopping rule
 is set to 1e-12 so both implementations do exactly the requested number of iterations (the
