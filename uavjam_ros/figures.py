@@ -669,7 +669,7 @@ def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
                         "metric": f"secrecy_at_eve{i}_bps_hz"})
     ax.set_xticks(range(len(groups)))
     ax.set_xticklabels([_eve_label(None, int(g[len('prior_eve'):]), d.rows) for g in groups])
-    ax.set(ylabel="secrecy at the candidate " + SECRECY_LABEL,
+    ax.set(ylabel=SECRECY_LABEL + " at the candidate",
            title="Fig. 13: expected plan under a prior around Eve, beside the known plan")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
