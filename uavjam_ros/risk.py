@@ -24,12 +24,26 @@ def cvar_weights(s: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
     """The weights nu with CVaR_alpha(S) = nu @ S: w / alpha on the worst alpha share (the
     dual optimum, a supergradient of CVaR in S)."""
     s, w = np.asarray(s, float).ravel(), np.asarray(w, float).ravel()
+    if alpha >= 1.0:
+        return w / w.sum()  # the mean, without the sorted sum's round-off
     order = np.argsort(s, kind="stable")
     ws = w[order] / w.sum()
     before = np.concatenate([[0.0], np.cumsum(ws)[:-1]])
     nu = np.empty_like(ws)
     nu[order] = np.clip(alpha - before, 0.0, ws) / alpha
     return nu
+
+
+def cvar_rows(s_rows: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
+    """cvar_bits of every row of s_rows (K x M) at once, by the same sorted-atom rule (a
+    segment search in the cvar steps evaluates many points of a segment at a time)."""
+    s_rows = np.atleast_2d(np.asarray(s_rows, float))
+    w = np.asarray(w, float).ravel()
+    order = np.argsort(s_rows, axis=1, kind="stable")
+    ws = w[order] / w.sum()
+    before = np.cumsum(ws, axis=1) - ws
+    take = np.clip(alpha - before, 0.0, ws)
+    return np.sum(take * np.take_along_axis(s_rows, order, axis=1), axis=1) / alpha
 
 
 #: Width of the coverage surrogate's logistic, as a share of s_min.
