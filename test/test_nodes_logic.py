@@ -442,6 +442,12 @@ def test_markers_have_every_item():
     assert len(path.points) == plan.n_slots + 1
     ids = [(m.ns, m.id) for m in arr.markers]
     assert len(ids) == len(set(ids))
+    # the path is built once per plan (markers go out at a fixed rate) and follows a new plan
+    other = FlightPlan.of(baselines.hover(sc, np.array([150.0, 160.0])))
+    for fp in (other, FlightPlan.of(plan), other):
+        path = next(m for m in build_markers(sc, fp, None).markers if m.ns == "path")
+        got = np.array([[pt.x, pt.y, pt.z] for pt in path.points])
+        assert np.array_equal(got, np.vstack([fp.start_xyz_m[None], fp.waypoints_xyz_m]))
 
 
 @pytest.mark.ros

@@ -42,6 +42,19 @@ def test_cvar_matches_lp_and_ru_definitions(seed):
         assert got == pytest.approx(cvar_ru(s, w, alpha), abs=1e-9)
 
 
+@pytest.mark.parametrize("m", [1, 2, 5, 8, 40])
+def test_cvar_with_equal_weights_matches_lp_ru_and_the_dual_weights(m):
+    """Equal weights take the selection path: the LP, the RU maximum and nu @ s agree."""
+    rng = np.random.default_rng(m)
+    s = np.round(rng.random(m), 1)  # ties
+    w = np.full(m, 1.0 / m)
+    for alpha in (0.999, 0.75, 0.5, 0.25, 1.0 / m, 0.5 / m, 1e-3):
+        got = risk.cvar_bits(s, w, alpha)
+        assert got == pytest.approx(cvar_lp(s, w, alpha), abs=1e-9)
+        assert got == pytest.approx(cvar_ru(s, w, alpha), abs=1e-9)
+        assert got == pytest.approx(float(risk.cvar_weights(s, w, alpha) @ s), abs=1e-12)
+
+
 def test_cvar_limits_and_monotone_in_alpha():
     rng = np.random.default_rng(3)
     s, w = rng.random(40), rng.random(40)

@@ -17,7 +17,15 @@ def cvar_bits(s: np.ndarray, w: np.ndarray, alpha: float) -> float:
     """CVaR_alpha(S): the mean of S over the worst `alpha` share of E under the prior, exact on
     a weighted point set (sorted values; the point where the share reaches `alpha` counts
     only with the part of its weight that fits, the fractional atom)."""
-    return weighted_mean(cvar_weights(s, w, alpha), np.asarray(s, float).ravel())
+    s, w = np.asarray(s, float).ravel(), np.asarray(w, float).ravel()
+    if alpha < 1.0 and s.size and w.max() == w.min():
+        # equal weights (the uniform prior; the monitor calls this twice per slot): the worst
+        # k = alpha M points by selection, O(M), instead of a sort
+        k = alpha * s.size
+        j = int(np.floor(k))
+        part = np.partition(s, j)
+        return float((np.sum(part[:j]) + (k - j) * part[j]) / k)
+    return weighted_mean(cvar_weights(s, w, alpha), s)
 
 
 def cvar_weights(s: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:

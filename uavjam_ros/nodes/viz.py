@@ -135,10 +135,22 @@ def build_markers(sc: Scenario, plan: FlightPlan | None, uav_xyz: np.ndarray | N
             out.markers.append(ring)
     if plan is not None:
         path = mk("path", 0, Marker.LINE_STRIP, (1.0, 1.0, 0.0, 1.0), (1.5, 0, 0))
-        path.points = [convert.point(*p) for p in np.vstack([plan.start_xyz_m[None], plan.waypoints_xyz_m])]
+        path.points = _path_points(plan)
         out.markers.append(path)
     if uav_xyz is not None:
         out.markers.append(mk("uav", 0, Marker.SPHERE, (1.0, 0.0, 1.0, 1.0), (10, 10, 4), uav_xyz))
         label = "UAV" if jam_power_w is None else f"UAV {1000 * jam_power_w:.1f} mW"
         out.markers.append(text("uav", 1, label, uav_xyz))
     return out
+
+
+_path_cache: list = []  # [(plan, points)]: the last plan's path
+
+
+def _path_points(plan: FlightPlan) -> list:
+    """q0, q[0..N-1] as geometry_msgs/Point, built once per plan: the markers go out at
+    markers_rate_hz, and a 10,000-slot path rebuilt each time was most of the monitor's CPU."""
+    if not _path_cache or _path_cache[0][0] is not plan:
+        pts = np.vstack([plan.start_xyz_m[None], plan.waypoints_xyz_m])
+        _path_cache[:] = [(plan, [convert.point(*p) for p in pts])]
+    return _path_cache[0][1]
