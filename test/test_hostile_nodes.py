@@ -410,3 +410,48 @@ def test_monitor_processes_a_burst_of_10000_states_whole(nodes):
     kv = [kv for kv in _diag(probe, name) if kv.get(Diag.UPDATES) == str(n)][-1]
     assert kv[Diag.FILLED] == "0" and kv[Diag.REJECTED] == "0"
     assert "flight done (10000 slots)" in mon.log_text()
+
+
+def test_a_node_ends_when_its_starter_is_killed(ros_env, tmp_path):
+    """No node outlives the run that started it, even a starter killed by SIGKILL."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    starter = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys, time\n"
+         "from uavjam_ros.nodes import procs\n"
+         "from uavjam_ros.rosenv import ros_environment\n"
+         f"p = procs.start_node('sim_uav', ros_environment({int(ros_env['ROS_DOMAIN_ID'])}), "
+         f"log_path={str(tmp_path / 'sim.log')!r})\n"
+         "print(p.popen.pid, flush=True)\n"
+         "time.sleep(600)\n"],
+        env=ros_env, stdout=subprocess.PIPE, text=True)
+    node_pid = int(starter.stdout.readline())
+    try:
+        _wait(lambda: "sim_uav" in (tmp_path / "sim.log").read_text()
+              if (tmp_path / "sim.log").exists() else False, "the node to start", 60.0)
+        time.sleep(1.0)
+        assert _alive(node_pid)
+        starter.kill()  # SIGKILL: the starter runs no clean-up at all
+        starter.wait(10)
+        deadline = time.monotonic() + 20.0
+        while _alive(node_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(node_pid), (tmp_path / "sim.log").read_text()[-2000:]
+    finally:
+        if starter.poll() is None:
+            starter.kill()
+        if _alive(node_pid):
+            os.kill(node_pid, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    """Whether pid runs (not gone, not a zombie)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

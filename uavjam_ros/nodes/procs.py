@@ -99,11 +99,17 @@ class NodeProcess:
         return self.popen.poll()
 
 
+#: The starter's pid, for the node's parent-death signal (runner.die_with_parent).
+PARENT_PID_ENV = "UAVJAM_PARENT_PID"
+
+
 def start_node(kind: str, env: dict[str, str], *, params: dict[str, Any] | None = None,
                params_file: str | Path | None = None, log_path: str | Path | None = None,
                name: str | None = None, namespace: str | None = None,
                extra_args: Sequence[str] = ()) -> NodeProcess:
-    """Start node `kind` (planner, sim_uav, monitor) as a process of its own."""
+    """Start node `kind` (planner, sim_uav, monitor) as a process of its own. It ends with
+    the calling thread's process, even one killed by SIGKILL (call it from a thread that
+    lives as long as the node should: Linux ties the parent-death signal to that thread)."""
     cmd = [sys.executable, "-u", "-m", NODE_MODULES[kind],
            *ros_args(params, params_file, name, namespace), *extra_args]
     log = None
@@ -113,6 +119,7 @@ def start_node(kind: str, env: dict[str, str], *, params: dict[str, Any] | None 
         log = open(log_path, "a", buffering=1)
     env = dict(env)
     env.setdefault("PYTHONUNBUFFERED", "1")
+    env[PARENT_PID_ENV] = str(os.getpid())  # runner.run_node: the node ends with its starter
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     p = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
                          stdout=log if log is not None else subprocess.DEVNULL,

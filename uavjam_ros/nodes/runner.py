@@ -12,6 +12,7 @@ only between the executor's waits, hence the bounded wait.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from typing import Any, Callable
@@ -28,6 +29,7 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
     from ..planfile import PlanFileError
     from ..scenario import ScenarioError
 
+    die_with_parent()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
     signal.signal(signal.SIGINT, _interrupt_once)  # also if inherited ignored, as rclpy's own
     node: Any = None
@@ -58,3 +60,19 @@ def run_node(make_node_class: Callable[[], type], name: str, args: list[str] | N
 def _interrupt_once(signum: int, frame: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     raise KeyboardInterrupt
+
+
+def die_with_parent() -> None:
+    """A node started by procs.start_node (the demo, the tests) gets SIGTERM, which rclpy turns
+    into a clean shutdown, when its starter dies, even by SIGKILL or a crash: no node outlives
+    the run that started it. Linux only (prctl PR_SET_PDEATHSIG); elsewhere nothing."""
+    from .procs import PARENT_PID_ENV
+
+    starter = os.environ.get(PARENT_PID_ENV, "")
+    if not starter.isdigit() or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG = 1
+    if os.getppid() != int(starter):  # the starter died before prctl could take effect
+        sys.exit(0)
