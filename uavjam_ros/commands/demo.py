@@ -456,18 +456,25 @@ def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
     return s
 
 
+def _latest_status(probe: Any, plan_id: str, prefix: str = "") -> Any:
+    """A check for probe.wait_for: the bridge's latest UploadStatus of plan_id whose message
+    starts with prefix, or None."""
+    from ..nodes.convert import UPLOAD_STATUS_TOPIC
+
+    def latest() -> Any:
+        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC)
+               if m.plan_id == plan_id and m.message.startswith(prefix)]
+        return got[-1] if got else None
+    return latest
+
+
 def _flight_result(probe: Any, plan_id: str, timeout_s: float) -> dict[str, Any]:
     """The bridge's end-of-flight status for the plan, and its flight.json figures."""
     from ..nodes.bridge_core import FLIGHT_STATUS_PREFIX
-    from ..nodes.convert import UPLOAD_STATUS_TOPIC
-
-    def mine() -> Any:
-        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC)
-               if m.plan_id == plan_id and m.message.startswith(FLIGHT_STATUS_PREFIX)]
-        return got[-1] if got else None
 
     try:
-        msg = probe.wait_for(mine, timeout_s, "the mavlink_bridge's flight status")
+        msg = probe.wait_for(_latest_status(probe, plan_id, FLIGHT_STATUS_PREFIX), timeout_s,
+                             "the mavlink_bridge's flight status")
     except TimeoutError as e:
         return {"finished": False, "message": f"no flight status: {e}", "flight_dir": ""}
     files = list(msg.exported_files)
@@ -503,14 +510,9 @@ def _figures(f: dict[str, Any]) -> dict[str, Any]:
 
 def _bridge_result(probe: Any, started: list, plan_id: str, timeout_s: float) -> dict[str, Any]:
     """The mavlink_bridge's UploadStatus for the flown plan (export, and upload if a URL)."""
-    from ..nodes.convert import UPLOAD_STATUS_TOPIC
-
-    def mine() -> Any:
-        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC) if m.plan_id == plan_id]
-        return got[-1] if got else None
-
     try:
-        msg = probe.wait_for(mine, timeout_s, "the mavlink_bridge's upload status")
+        msg = probe.wait_for(_latest_status(probe, plan_id), timeout_s,
+                             "the mavlink_bridge's upload status")
     except TimeoutError as e:  # reported, not raised: the flight itself went fine
         return {"success": False, "message": f"no upload status: {e}"}
     return {"success": bool(msg.success), "message": msg.message, "url": msg.url,
