@@ -1,11 +1,57 @@
-"""Errors that the CLI reports as one line with exit status 2 (bad input)."""
-from .planfile import PlanFileError
-from .scenario import ScenarioError
+"""The one error hierarchy of uavjam_ros, and the exit status each branch maps to.
+
+    UavjamError                 root: everything the package raises on purpose
+    +-- InputError              bad input (options, files, parameters, messages): exit 2
+    |   +-- UsageError          a command-line argument is wrong
+    |   +-- ScenarioError       a scenario value is wrong (names the key)
+    |   +-- PlanFileError       a plan file (or Plan message) is malformed
+    +-- VehicleError            the link or the autopilot failed (no answer, refused, lost): 1
+    +-- SolveError              the solver or a conic program failed: exit 1
+
+Every message is one line. The CLI maps a branch to its exit status in one place
+(`exit_code`); modules define their own subclasses of these branches, never of bare
+`ValueError`/`RuntimeError`. This module imports nothing from the package: every other
+module may import it.
+"""
+from __future__ import annotations
+
+#: Exit status of a command that ends with an error of each branch.
+EXIT_INPUT = 2
+EXIT_FAILURE = 1
 
 
-class UsageError(ValueError):
+class UavjamError(Exception):
+    """The root of every error the package raises on purpose; the message is one line."""
+
+
+class InputError(UavjamError, ValueError):
+    """Bad input: an option, a file, a parameter or a message (exit status 2)."""
+
+
+class VehicleError(UavjamError, RuntimeError):
+    """The link or the autopilot failed: no answer, a refusal, a lost link (exit status 1)."""
+
+
+class SolveError(UavjamError, RuntimeError):
+    """The solver or a conic program failed (exit status 1)."""
+
+
+class UsageError(InputError):
     """A command-line argument is wrong; the message is one line."""
 
 
+class ScenarioError(InputError):
+    """A scenario value is wrong; the message names the key."""
+
+
+class PlanFileError(InputError):
+    """A plan file (or a Plan message) is malformed or violates the schema."""
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit status for an error: 2 for bad input, 1 for anything else."""
+    return EXIT_INPUT if isinstance(exc, InputError) else EXIT_FAILURE
+
+
 #: Exceptions the CLI turns into `uavjam: <message>` and exit status 2.
-INPUT_ERRORS: tuple[type[BaseException], ...] = (UsageError, ScenarioError, PlanFileError)
+INPUT_ERRORS: tuple[type[BaseException], ...] = (InputError,)

@@ -5,15 +5,36 @@
 """
 from __future__ import annotations
 
+import enum
 from typing import Any, Mapping
 
 from .errors import UsageError
 
-SOLVED = ("expected", "worst", "known", "paper", "cvar", "coverage")
-BASELINES = ("straight", "hover")
+
+
+class Objective(str, enum.Enum):
+    """Every objective a plan can be made for. A `str` enum: `Objective.EXPECTED ==
+    "expected"`, so the names read and write as plain strings (plan files, messages, YAML)."""
+
+    EXPECTED = "expected"
+    WORST = "worst"
+    KNOWN = "known"
+    PAPER = "paper"
+    CVAR = "cvar"
+    COVERAGE = "coverage"
+    STRAIGHT = "straight"
+    HOVER = "hover"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+SOLVED = tuple(o.value for o in (Objective.EXPECTED, Objective.WORST, Objective.KNOWN,
+                                 Objective.PAPER, Objective.CVAR, Objective.COVERAGE))
+BASELINES = (Objective.STRAIGHT.value, Objective.HOVER.value)
 ALL = SOLVED + BASELINES
 #: Objectives that need Eve's position (the sweep expands them over the Eve candidates).
-NEEDS_EVE = ("known", "hover")
+NEEDS_EVE = (Objective.KNOWN.value, Objective.HOVER.value)
 
 #: What `metrics.objective_bps_hz` means, per objective (docs and `--help` quote these).
 MEANING: dict[str, str] = {

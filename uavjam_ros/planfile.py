@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from .errors import PlanFileError, ScenarioError
 from .geometry import scenario_ellipse_slack_m
-from .scenario import Scenario, ScenarioError, scenario_from_mapping
+from .scenario import Scenario, scenario_from_mapping
 
 SCHEMA = "uavjam.plan/1"
 #: Constraint tolerances of MODEL.md section 6.
@@ -26,10 +27,6 @@ SLOT_KEYS = ("t_s", "x_m", "y_m", "z_m", "source_power_w", "jam_power_w")
 #: The process umask, read once (os.umask can only be read by setting it).
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
-
-
-class PlanFileError(ValueError):
-    """A plan file cannot be used; the message is one line."""
 
 
 @dataclass

@@ -15,15 +15,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import models
+from .errors import ScenarioError
 from .geometry import scenario_ellipse_slack_m
 from .resources import default_file
 
 #: The Table I scenario, as installed with the package.
 DEFAULT_SCENARIO_PATH = default_file("scenarios", "table1.yaml")
-
-
-class ScenarioError(ValueError):
-    """A scenario input breaks a rule; the message is one line naming the key."""
 
 
 #: Sizes beyond these cannot fit in memory (or in any time a user would wait): refused up
