@@ -121,12 +121,7 @@ class SecrecyEvaluator:
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
-        acc = np.zeros(len(pts))
-        step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
-        for i in range(0, len(q), step):
-            sl = slice(i, i + step)
-            re = self.eve_rate(q[sl], pa[sl], pu[sl], pts, caw)
-            acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
+        acc = self._secure_sum(q, pa, pu, w, rb, pts, caw, models.rate_bits)
         return acc / w.sum()
 
     def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
@@ -134,17 +129,22 @@ class SecrecyEvaluator:
         """Same average with exact ergodic rates (not a bound); also Bob's mean exact rate."""
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
-        g0 = self.sc.gamma0
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
-        rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, g0)
-        acc = np.zeros(len(self.points_xy_m))
-        step = max(1, _CHUNK_ELEMS // max(1, len(self.points_xy_m)))
+        rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, self.sc.gamma0)
+        acc = self._secure_sum(q, pa, pu, w, rb, self.points_xy_m, self.c_aw,
+                               models.ergodic_rate_bits)
+        return acc / w.sum(), float(w @ rb / w.sum())
+
+    def _secure_sum(self, q, pa, pu, w, rb, pts, caw, rate) -> np.ndarray:
+        """sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w))) for every point w, in slot chunks."""
+        acc = np.zeros(len(pts))
+        step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
         for i in range(0, len(q), step):
             sl = slice(i, i + step)
-            d_w = models.uav_sq_dist_m2(q[sl, None, :], self.points_xy_m[None], self.sc.altitude_m)
-            re = models.exact_eve_rate_bits(pa[sl, None], pu[sl, None], d_w, self.c_aw[None], g0)
+            d_w = models.uav_sq_dist_m2(q[sl, None, :], pts[None], self.sc.altitude_m)
+            re = rate(models.eve_sinr(pa[sl, None], pu[sl, None], d_w, caw[None], self.sc.gamma0))
             acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
-        return acc / w.sum(), float(w @ rb / w.sum())
+        return acc
 
 
 def distinct_states(q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray

@@ -6,6 +6,7 @@ functions are vectorized with numpy broadcasting; rates are in bits/s/Hz unless 
 """
 from __future__ import annotations
 
+import functools
 import math
 
 from dataclasses import dataclass
@@ -107,33 +108,73 @@ def secrecy_bits(r_b, r_e) -> np.ndarray:
     return np.maximum(0.0, r_b - r_e)
 
 
-def scaled_exp1(z) -> np.ndarray:
-    """exp(z) * E1(z) for z > 0, without overflow (z up to 1e300) or NaN.
+#: exp(z) E1(z) is tabulated on t = ln z in [_EXP1_T_LO, ln _EXP1_CF_Z) with this step
+#: (cubic Hermite pieces; relative error below 1e-13, test_models checks 1e-12 against scipy).
+_EXP1_T_STEP = 1.0 / 512
+_EXP1_T_LO = -40.0
+#: From here on the continued fraction of depth _EXP1_CF_DEPTH is exact to rounding.
+_EXP1_CF_Z = 50.0
+_EXP1_CF_DEPTH = 8
 
-    Below 50 the product of scipy's E1 and exp is exact to rounding; above it the
-    asymptotic series (1/z) sum_k (-1)^k k! / z^k, truncated at 12 terms, is accurate to
-    ~1e-14 relative.
+
+def _scaled_exp1_cf(z: np.ndarray) -> np.ndarray:
+    """exp(z) E1(z) = 1/(z+1- 1/(z+3- 4/(z+5- ...))) (even contraction), for z >= 50."""
+    t = np.zeros_like(z)
+    for k in range(_EXP1_CF_DEPTH, 0, -1):
+        t = k * k / (z + (2 * k + 1) - t)
+    return 1.0 / (z + 1.0 - t)
+
+
+@functools.cache
+def _scaled_exp1_table() -> np.ndarray:
+    """Per-interval cubic coefficients (a, b, c, d) in the local variable s in [0, 1):
+    Hermite through f = exp(z)E1(z) and df/dt = z f - 1 at the knots (scipy's E1)."""
+    n = int(math.ceil((math.log(_EXP1_CF_Z) - _EXP1_T_LO) / _EXP1_T_STEP))
+    z = np.exp(_EXP1_T_LO + _EXP1_T_STEP * np.arange(n + 1))
+    f = np.exp(z) * special.exp1(z)  # z < 51 here: exact to rounding, no overflow
+    d = (z * f - 1.0) * _EXP1_T_STEP
+    f0, f1, d0, d1 = f[:-1], f[1:], d[:-1], d[1:]
+    return np.ascontiguousarray(np.column_stack(
+        [f0, d0, 3.0 * (f1 - f0) - 2.0 * d0 - d1, 2.0 * (f0 - f1) + d0 + d1]))
+
+
+def scaled_exp1(z) -> np.ndarray:
+    """exp(z) * E1(z) for z > 0, without overflow (z up to 1e300) or NaN, vectorised.
+
+    ln z in [-40, ln 50): a cubic Hermite table (4x faster than scipy's E1 and exp);
+    z >= 50: a continued fraction; z < e^-40: -gamma - ln z (the rest is below 1e-16 relative).
     """
     z = np.asarray(z, float)
-    out = np.empty_like(z)
-    small = z < 50.0
-    zs = z[small]
-    out[small] = np.exp(zs) * special.exp1(zs)
-    zl = z[~small]
-    if zl.size:
-        inv = 1.0 / zl
-        term = np.ones_like(zl)
-        acc = np.ones_like(zl)
-        for k in range(1, 12):
-            term = term * (-k) * inv
-            acc = acc + term
-        out[~small] = acc * inv
+    table = _scaled_exp1_table()
+    u = np.log(z)
+    u -= _EXP1_T_LO
+    u *= 1.0 / _EXP1_T_STEP
+    np.clip(u, 0.0, np.nextafter(len(table), 0.0), out=u)  # z >= 50 and tiny z: fixed below
+    i = u.astype(np.intp)
+    u -= i
+    c = np.take(table, i, axis=0)
+    out = c[..., 3] * u
+    out += c[..., 2]
+    out *= u
+    out += c[..., 1]
+    out *= u
+    out += c[..., 0]
+    if z.size and z.max() >= _EXP1_CF_Z:
+        big = z >= _EXP1_CF_Z
+        out[big] = _scaled_exp1_cf(z[big])
+    if z.size and z.min() < math.exp(_EXP1_T_LO):
+        tiny = z < math.exp(_EXP1_T_LO)
+        out[tiny] = -EULER_GAMMA - np.log(z[tiny])
     return out
 
 
 def ergodic_rate_bits(c) -> np.ndarray:
     """Exact E[log2(1 + c*zeta)], zeta ~ Exp(1): exp(1/c) E1(1/c) / ln 2 (0 for c = 0)."""
     c = np.asarray(c, float)
+    if c.size and c.min() > 0:  # the common case: no masks
+        out = scaled_exp1(1.0 / c)
+        out *= 1.0 / LN2
+        return out
     out = np.zeros_like(c)
     pos = c > 0
     out[pos] = scaled_exp1(1.0 / c[pos]) / LN2
