@@ -82,7 +82,8 @@ class SecrecyEvaluator:
                            s_cand)
 
     def impossible(self) -> np.ndarray:
-        """True at the grid points where no plan can make S positive (models.secrecy_impossible)."""
+        """True at the grid points where no plan can make S positive
+        (models.secrecy_impossible)."""
         return models.secrecy_impossible(self.c_aw, self.c_ab,
                                          models.ground_dist_m(self.points_xy_m, self.bob_xy),
                                          self.sc.altitude_m)
@@ -108,8 +109,10 @@ class SecrecyEvaluator:
         rb = float(self.bob_rate(q, pa, pu)[0])
         re = self.eve_rate(q, pa, pu, self.points_xy_m, self.c_aw)[0]
         s = models.secrecy_bits(rb, re)
-        sc_c = models.secrecy_bits(rb, self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0])
-        return self.figures((rb, float(re.max()), risk.weighted_mean(self.weights, re)), s, sc_c), s
+        re_c = self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0]
+        sc_c = models.secrecy_bits(rb, re_c)
+        rates = (rb, float(re.max()), risk.weighted_mean(self.weights, re))
+        return self.figures(rates, s, sc_c), s
 
     def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
                           points_xy: np.ndarray | None = None, c_aw: np.ndarray | None = None,
@@ -186,7 +189,8 @@ class RunningSecrecy:
         self.n += 1
         self.sum_point += s
         self.sum_cand += fig.secrecy_at_candidates_bps_hz
-        self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz]
+        self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz,
+                           fig.eve_rate_mean_bps_hz]
         avg = self.ev.figures(tuple(self.sum_rates / self.n), self.sum_point / self.n,
                               self.sum_cand / self.n)
         return fig, avg
