@@ -102,7 +102,10 @@ def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
         y_e = d.sc.eve_mean_gain
         hi = np.full(d.n, d.pa_max)
-        grad = lambda x, idx: models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
+
+        def grad(x, idx):
+            return models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
+
         lam_hi = float(grad(np.zeros(d.n), np.arange(d.n)).max())
         return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
                              d.n * d.pa_avg, lam_hi)
@@ -157,30 +160,48 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
     # The kept Eve terms as a list of active (slot, point) pairs: work per Newton step is
     # proportional to the pairs, not to N x M dense temporaries.
-    ps, pw = np.nonzero(wmat)
-    pu_w, pweight = u_w[ps, pw], wmat[ps, pw]
-    x_full = np.zeros(d.n)
-
-    def _pairs(x, idx, power):
-        x_full[idx] = x
-        if len(idx) < d.n:
-            member = np.zeros(d.n, bool)
-            member[idx] = True
-            sel = member[ps]
-        else:
-            sel = slice(None)
-        sl, uu, ww = ps[sel], pu_w[sel], pweight[sel]
-        val = ww * (uu / (1.0 + uu * x_full[sl])) ** power
-        return np.bincount(sl, val, minlength=d.n)[idx]
+    pairs = _PairSums(d.n, wmat, u_w)
 
     def grad(x, idx):
-        return k[idx] * u_b[idx] / (a_b[idx] + u_b[idx] * x) + _pairs(x, idx, 1) - s[idx]
+        return k[idx] * u_b[idx] / (a_b[idx] + u_b[idx] * x) + pairs(x, idx)[0] - s[idx]
 
     def hess(x, idx):
-        return -k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2 - _pairs(x, idx, 2)
+        return -k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2 - pairs(x, idx)[1]
 
     lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
     return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)
+
+
+class _PairSums:
+    """Per slot n in `idx`, sum over its active pairs of w u/(1 + u x_n) and of w (u/(1 + u x_n))^2
+    (the P_u step's Eve terms and their slopes). The pairs are stored by slot (CSR), so a call
+    costs the pairs of `idx` only, and the two sums of one (x, idx) are computed once, for the
+    gradient and the Hessian that root_decreasing asks for at the same point."""
+
+    def __init__(self, n: int, wmat: np.ndarray, u_w: np.ndarray) -> None:
+        ps, pw = np.nonzero(wmat)  # row-major: sorted by slot
+        self.n, self.ps, self.u, self.w = n, ps, u_w[ps, pw], wmat[ps, pw]
+        self.ptr = np.searchsorted(ps, np.arange(n + 1))
+        self._last: tuple | None = None
+
+    def __call__(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        last = self._last
+        if last is not None and np.array_equal(last[0], idx) and np.array_equal(last[1], x):
+            return last[2]
+        if len(idx) < self.n:
+            cnt = self.ptr[idx + 1] - self.ptr[idx]
+            first = np.repeat(self.ptr[idx] - np.cumsum(cnt) + cnt, cnt)
+            sel = first + np.arange(int(cnt.sum()))
+        else:
+            sel = slice(None)
+        x_full = np.zeros(self.n)
+        x_full[idx] = x
+        sl, uu, ww = self.ps[sel], self.u[sel], self.w[sel]
+        r = uu / (1.0 + uu * x_full[sl])
+        out = (np.bincount(sl, ww * r, minlength=self.n)[idx],
+               np.bincount(sl, ww * r ** 2, minlength=self.n)[idx])
+        self._last = (idx.copy(), np.array(x, copy=True), out)
+        return out
 
 
 def pa_minorant(d: ProblemData, st, pa, pu, act):

@@ -51,7 +51,8 @@ class ProblemData:
 
     def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
         if objective not in SOLVED:
-            raise ObjectiveError(f"objective: must be one of {', '.join(SOLVED)}, got {objective!r}")
+            raise ObjectiveError(f"objective: must be one of {', '.join(SOLVED)}, "
+                                 f"got {objective!r}")
         self.sc = sc
         self.objective = objective
         self.n = sc.n_slots
@@ -73,8 +74,8 @@ class ProblemData:
             self.points = np.asarray(geo.optimization_sample(sc.opt_sample_points))
             self.point_set = f"stratified optimization sample ({len(self.points)} points)"
         self.c_aw = ch.c_aw(self.points)
-        impossible = models.secrecy_impossible(self.c_aw, self.c_ab,
-                                               models.ground_dist_m(self.points, self.bob), self.h_m)
+        impossible = models.secrecy_impossible(
+            self.c_aw, self.c_ab, models.ground_dist_m(self.points, self.bob), self.h_m)
         #: Points where no plan can give positive secrecy (models.secrecy_impossible).
         self.n_impossible = int(impossible.sum())
         self.impossible = impossible
@@ -87,8 +88,9 @@ class ProblemData:
                 raise ScenarioError("worst: no point of Eve's region can be given positive "
                                     "secrecy by any plan in this scenario")
             self.points, self.c_aw = self.points[keep], self.c_aw[keep]
-            self.point_set += (f", of which {self.n_impossible} can never have positive secrecy "
-                               f"(kept out: the optimized worst case is over the other {keep.sum()})")
+            self.point_set += (f", of which {self.n_impossible} can never have positive "
+                               f"secrecy (kept out: the optimized worst case is over the other "
+                               f"{keep.sum()})")
         #: The prior's weights on the point set (MODEL.md section 4.1); one point for `known`.
         self.weights = (np.ones(1) if objective == "known" else prior.weights(sc, self.points))
         if objective != "known" and sc.eve_prior != "uniform":
@@ -97,6 +99,7 @@ class ProblemData:
         #: before each step (`set_step_weights`) and `cvar` to its master's duals (cvar.py).
         self.prior_weights = self.weights.copy()
         self._memo: list = []
+        self._dist_memo: tuple | None = None
         #: Clarabel's stop statuses in the Q steps, counted (retries show as soft stops).
         self.conic_statuses: dict[str, int] = {}
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
@@ -113,12 +116,24 @@ class ProblemData:
         self._memo = [((q.copy(), pa.copy(), pu.copy()), val)] + self._memo[:2]
         return val
 
-    def rates(self, q, pa, pu) -> dict[str, np.ndarray]:
-        """d_b (N), d_w (N x M), R_b, R_e and f = R_b - R_e in nats (not memoized)."""
+    def distances(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """d_b (N) and d_w (N x M) of a path; the last path's are kept, since the power steps
+        and the multistart's screening change the powers only (read-only arrays)."""
+        memo = self._dist_memo
+        if memo is not None and memo[0].shape == q.shape and np.array_equal(memo[0], q):
+            return memo[1], memo[2]
         d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
         d_w = models.uav_sq_dist_m2(q[:, None, :], self.points[None], self.h_m)
+        d_b.flags.writeable = d_w.flags.writeable = False
+        self._dist_memo = (np.array(q, copy=True), d_b, d_w)
+        return d_b, d_w
+
+    def rates(self, q, pa, pu) -> dict[str, np.ndarray]:
+        """d_b (N), d_w (N x M), R_b, R_e and f = R_b - R_e in nats (not memoized)."""
+        d_b, d_w = self.distances(q)
         rb = models.rate_nats(models.bob_sinr(pa, pu, d_b, self.c_ab, self.g0))
-        re = models.rate_nats(models.eve_sinr(pa[:, None], pu[:, None], d_w, self.c_aw[None], self.g0))
+        re = models.rate_nats(models.eve_sinr(pa[:, None], pu[:, None], d_w, self.c_aw[None],
+                                              self.g0))
         return {"d_b": d_b, "d_w": d_w, "rb": rb, "re": re, "f": rb[:, None] - re}
 
     def bob_alpha(self, pu, d_b) -> np.ndarray:
