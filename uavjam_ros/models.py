@@ -116,18 +116,20 @@ _EXP1_CF_Z = 50.0
 _EXP1_CF_DEPTH = 8
 
 
-def _scaled_exp1_cf(z: np.ndarray) -> np.ndarray:
-    """exp(z) E1(z) = 1/(z+1- 1/(z+3- 4/(z+5- ...))) (even contraction), for z >= 50."""
+def _scaled_exp1_cf(z: np.ndarray, depth: int) -> np.ndarray:
+    """exp(z) E1(z) = 1/(z+1- 1/(z+3- 4/(z+5- ...))) (even contraction), to `depth`."""
     t = np.zeros_like(z)
-    for k in range(_EXP1_CF_DEPTH, 0, -1):
+    for k in range(depth, 0, -1):
         t = k * k / (z + (2 * k + 1) - t)
     return 1.0 / (z + 1.0 - t)
 
 
-def _scaled_exp1_knots(z: np.ndarray) -> np.ndarray:
-    """exp(z) E1(z) to rounding for 0 < z < 51, slowly (the table's knots only): the series
+def scaled_exp1_exact(z) -> np.ndarray:
+    """exp(z) E1(z) for z > 0 to rounding, at ~15x the cost of `scaled_exp1`: the series
     E1 = -gamma - ln z - sum_k (-z)^k / (k k!) below 1 (no cancellation there), the
-    continued fraction of depth 120 above (converged to 1e-16 from z = 1 on)."""
+    continued fraction of depth 120 above (converged to 1e-16 from z = 1 on). For the
+    table's knots, and for the paper model, whose difference of two values cancels."""
+    z = np.asarray(z, float)
     out = np.empty_like(z)
     lo = z < 1.0
     zs = z[lo]
@@ -136,11 +138,7 @@ def _scaled_exp1_knots(z: np.ndarray) -> np.ndarray:
         term = term * (-zs) / k
         acc += term / k
     out[lo] = np.exp(zs) * (-EULER_GAMMA - np.log(zs) - acc)
-    zc = z[~lo]
-    t = np.zeros_like(zc)
-    for k in range(120, 0, -1):
-        t = k * k / (zc + (2 * k + 1) - t)
-    out[~lo] = 1.0 / (zc + 1.0 - t)
+    out[~lo] = _scaled_exp1_cf(z[~lo], 120)
     return out
 
 
@@ -151,7 +149,7 @@ def _scaled_exp1_table() -> np.ndarray:
     scipy.special costs more than a whole evaluation)."""
     n = int(math.ceil((math.log(_EXP1_CF_Z) - _EXP1_T_LO) / _EXP1_T_STEP))
     z = np.exp(_EXP1_T_LO + _EXP1_T_STEP * np.arange(n + 1))
-    f = _scaled_exp1_knots(z)
+    f = scaled_exp1_exact(z)
     d = (z * f - 1.0) * _EXP1_T_STEP
     f0, f1, d0, d1 = f[:-1], f[1:], d[:-1], d[1:]
     return np.ascontiguousarray(np.column_stack(
@@ -166,7 +164,7 @@ def scaled_exp1(z) -> np.ndarray:
     """
     z = np.asarray(z, float)
     table = _scaled_exp1_table()
-    u = np.log(z)
+    u = np.asarray(np.log(z))  # an array even for a 0-d z: the steps below work in place
     u -= _EXP1_T_LO
     u *= 1.0 / _EXP1_T_STEP
     np.clip(u, 0.0, np.nextafter(len(table), 0.0), out=u)  # z >= 50 and tiny z: fixed below
@@ -181,7 +179,7 @@ def scaled_exp1(z) -> np.ndarray:
     out += c[..., 0]
     if z.size and z.max() >= _EXP1_CF_Z:
         big = z >= _EXP1_CF_Z
-        out[big] = _scaled_exp1_cf(z[big])
+        out[big] = _scaled_exp1_cf(z[big], _EXP1_CF_DEPTH)
     if z.size and z.min() < math.exp(_EXP1_T_LO):
         tiny = z < math.exp(_EXP1_T_LO)
         out[tiny] = -EULER_GAMMA - np.log(z[tiny])
@@ -221,7 +219,8 @@ def paper_rate_bits(h_b, p_a_w, y_e) -> np.ndarray:
     """R_paper per slot: E[(log2(1+h_b P) - log2(1+h_e P))^+], h_e ~ Exp(mean y_e).
 
     = (1/ln2) [ ln(1+h_b P) - exp(z) (E1(z) - E1(z + h_b/y_e)) ],  z = 1/(y_e P).
-    exp(z) E1(z + c) is computed as exp(-c) * scaled_exp1(z + c), so nothing overflows.
+    exp(z) E1(z + c) is computed as exp(-c) * scaled_exp1_exact(z + c), so nothing overflows
+    (the exact form: the difference cancels, up to 1e5-fold for small h_b / y_e).
     """
     h_b, p = np.broadcast_arrays(np.asarray(h_b, float), np.asarray(p_a_w, float))
     out = np.zeros(h_b.shape)
@@ -229,7 +228,7 @@ def paper_rate_bits(h_b, p_a_w, y_e) -> np.ndarray:
     hb, pp = h_b[pos], p[pos]
     z = 1.0 / (y_e * pp)
     c = hb / y_e
-    eve_nats = scaled_exp1(z) - np.exp(-c) * scaled_exp1(z + c)
+    eve_nats = scaled_exp1_exact(z) - np.exp(-c) * scaled_exp1_exact(z + c)
     out[pos] = np.maximum(0.0, np.log1p(hb * pp) - eve_nats) / LN2
     return out
 
@@ -262,7 +261,7 @@ def paper_rate_dp(h_b, p_a_w, y_e) -> np.ndarray:
         hbb, pb, Fb = hb[big], pp[big], F[big]
         z = 1.0 / (y_e * pb)
         c = hbb / y_e
-        bracket = Fb - z * (scaled_exp1(z) - np.exp(-c) * scaled_exp1(z + c))
+        bracket = Fb - z * (scaled_exp1_exact(z) - np.exp(-c) * scaled_exp1_exact(z + c))
         res[big] = Fb * hbb / (1.0 + hbb * pb) - bracket / pb
     out[pos] = np.maximum(res, 0.0) / LN2
     return out

@@ -1,0 +1,132 @@
+"""The fast paths of issue 17 item 2 against slow references written here: exp(z)E1(z) by
+table against scipy, the evaluators against a slot-by-slot loop with scipy's E1, the
+solver's cached distances and CSR pair sums against dense recomputation."""
+import math
+
+import numpy as np
+import pytest
+from scipy import special
+
+from uavjam_ros import baselines, metrics, models
+from uavjam_ros.scenario import Scenario
+from uavjam_ros.solver import power
+from uavjam_ros.solver.problem import ProblemData
+
+
+def scipy_scaled_exp1(z):
+    """exp(z) E1(z) by scipy below 700 (no overflow there), the asymptotic series above."""
+    z = np.asarray(z, float)
+    out = np.empty_like(z)
+    s = z < 700
+    out[s] = np.exp(z[s]) * special.exp1(z[s])
+    inv = 1.0 / z[~s]
+    out[~s] = inv * sum((-1) ** k * math.factorial(k) * inv ** k for k in range(11))
+    return out
+
+
+def log_uniform_points(n, seed=3):
+    """1e5 points over every range: the tiny-z branch, the table, the continued fraction."""
+    rng = np.random.default_rng(seed)
+    z = np.exp(rng.uniform(-46.0, 12.0, n))
+    edges = [math.exp(-40.0), 50.0, 1.0, 700.0, 1e17, 1e300]
+    return np.concatenate([z, np.exp(rng.uniform(3.9, 3.92, n // 10)), edges,
+                           np.nextafter(edges, 0), np.geomspace(1e-300, 1e300, 1001)])
+
+
+def test_scaled_exp1_against_scipy_everywhere():
+    z = log_uniform_points(100_000)
+    got, ref = models.scaled_exp1(z), scipy_scaled_exp1(z)
+    assert np.all(np.isfinite(got))
+    assert np.max(np.abs(got / ref - 1)) <= 1e-12
+    exact = models.scaled_exp1_exact(z)
+    assert np.max(np.abs(exact / ref - 1)) <= 1e-14
+    # scalars and 0-d arrays take the same path
+    assert models.scaled_exp1(2.5) == pytest.approx(float(scipy_scaled_exp1(np.array([2.5]))[0]),
+                                                    rel=1e-12)
+
+
+def test_ergodic_rate_bits_against_scipy():
+    rng = np.random.default_rng(5)
+    c = np.concatenate([[0.0], np.exp(rng.uniform(-30, 30, 20_000))])
+    got = models.ergodic_rate_bits(c)
+    ref = np.zeros_like(c)
+    ref[1:] = scipy_scaled_exp1(1.0 / c[1:]) / math.log(2)
+    assert got[0] == 0.0
+    assert np.max(np.abs(got[1:] / ref[1:] - 1)) <= 1e-12
+
+
+def brute_force_exact(sc, q, pa, pu, pts):
+    """Exact-ergodic S(w) and Bob's mean rate, slot by slot with scipy's E1 (no shared code)."""
+    g0, h2 = 10 ** (sc.beta0_db / 10), sc.altitude_m ** 2
+    psi = sc.path_loss_exponent
+    c_ab = g0 * math.dist(sc.alice_m[:2], sc.bob_m[:2]) ** (-psi)
+    c_aw = g0 * np.hypot(pts[:, 0] - sc.alice_m[0], pts[:, 1] - sc.alice_m[1]) ** (-psi)
+
+    def rate(c):
+        c = np.atleast_1d(np.asarray(c, float))
+        out = np.zeros_like(c)
+        out[c > 0] = scipy_scaled_exp1(1.0 / c[c > 0]) / math.log(2)
+        return out
+
+    acc, rb_sum = np.zeros(len(pts)), 0.0
+    for (x, y), a, u in zip(q, pa, pu):
+        d_b = (x - sc.bob_m[0]) ** 2 + (y - sc.bob_m[1]) ** 2 + h2
+        r_b = rate(a * c_ab / (u * g0 / d_b + 1))[0]
+        d_w = (x - pts[:, 0]) ** 2 + (y - pts[:, 1]) ** 2 + h2
+        acc += np.maximum(0.0, r_b - rate(a * c_aw / (u * g0 / d_w + 1)))
+        rb_sum += r_b
+    return acc / len(q), rb_sum / len(q)
+
+
+def test_exact_evaluation_against_slot_by_slot_scipy():
+    """A plan with a hover (repeated states), a moving part and idle slots (P_a = 0)."""
+    sc = Scenario().replace(slot_s=5.0, eval_grid_spacing_m=10.0)
+    plan = baselines.hover(sc, np.array([150.0, 250.0]))
+    k = np.arange(plan.n_slots)
+    plan.jam_power_w = np.where(k % 3 == 0, sc.uav_power_avg_w, 0.5 * sc.uav_power_avg_w)
+    plan.source_power_w = np.where(k % 7 == 0, 0.0, plan.source_power_w)
+    m = metrics.evaluate_plan(plan, exact=True)
+    ev = metrics.SecrecyEvaluator(sc)
+    s, rb = brute_force_exact(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
+                              ev.points_xy_m)
+    x = m["exact_ergodic"]
+    assert x["expected_bps_hz"] == pytest.approx(float(ev.weights @ s), rel=1e-10)
+    assert x["worst_bps_hz"] == pytest.approx(float(s.min()), rel=1e-10, abs=1e-15)
+    assert x["bob_rate_mean_bps_hz"] == pytest.approx(rb, rel=1e-10)
+
+
+def test_problem_distances_follow_the_path():
+    """The cached distances are those of the path asked for, even after another path."""
+    sc = Scenario().replace(slot_s=5.0)
+    d = ProblemData(sc, "expected", None)
+    q1 = baselines.straight_path(sc)
+    q2 = q1 + np.array([3.0, -2.0])
+    pa, pu = baselines.constant_powers(sc)
+    for q in (q1, q2, q1):
+        st = d.rates(q, pa, pu)
+        dw = ((q[:, None, :] - d.points[None]) ** 2).sum(-1) + sc.altitude_m ** 2
+        db = ((q - d.bob) ** 2).sum(-1) + sc.altitude_m ** 2
+        np.testing.assert_allclose(st["d_w"], dw, rtol=1e-14)
+        np.testing.assert_allclose(st["d_b"], db, rtol=1e-14)
+    q1[0] += 1.0  # a path changed in place is a new path
+    np.testing.assert_allclose(d.rates(q1, pa, pu)["d_b"][0],
+                               ((q1[0] - d.bob) ** 2).sum() + sc.altitude_m ** 2, rtol=1e-14)
+
+
+def test_pair_sums_against_dense():
+    rng = np.random.default_rng(11)
+    n, m = 40, 25
+    wmat = rng.uniform(0, 1, (n, m)) * (rng.uniform(0, 1, (n, m)) < 0.4)
+    wmat[5] = 0.0  # a slot with no active pair
+    u_w = rng.uniform(0.1, 3.0, (n, m))
+    sums = power._PairSums(n, wmat, u_w)
+    for idx in (np.arange(n), np.sort(rng.choice(n, 13, replace=False)), np.array([5]),
+                np.array([], int)):
+        x = rng.uniform(0, 2, len(idx))
+        r = u_w[idx] / (1.0 + u_w[idx] * x[:, None])
+        g, h = sums(x, idx)
+        np.testing.assert_allclose(g, (wmat[idx] * r).sum(1), rtol=1e-13, atol=1e-300)
+        np.testing.assert_allclose(h, (wmat[idx] * r ** 2).sum(1), rtol=1e-13, atol=1e-300)
+        g2, _ = sums(x + 0.5, idx)  # a new point is recomputed, not served from the cache
+        r2 = u_w[idx] / (1.0 + u_w[idx] * (x + 0.5)[:, None])
+        np.testing.assert_allclose(g2, (wmat[idx] * r2).sum(1), rtol=1e-13, atol=1e-300)
