@@ -6,6 +6,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..objectives import Objective
 from ..planfile import Plan, check_constraints
 from ..scenario import Scenario
 from . import ascent as ascent_mod, problem, starts, worst
@@ -41,7 +42,7 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
     """
     t0 = time.perf_counter()
     d = ProblemData(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
-    if objective == "worst":
+    if objective == Objective.WORST:
         runs = _solve_worst(sc, d, init, progress, should_stop)
     else:
         inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
@@ -50,7 +51,8 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
         runs = multistart(d, inits, progress, should_stop)
     best = max(runs, key=lambda r: (r.f, r.tiebreak))
     plan = Plan(sc, objective, best.q, best.pa, best.pu,
-                history=[{"iteration": i, "objective_bps_hz": v} for i, v in enumerate(best.history)],
+                history=[{"iteration": i, "objective_bps_hz": v}
+                         for i, v in enumerate(best.history)],
                 converged=best.converged, iterations=best.nit)
     rep = check_constraints(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
     success = rep.ok and best.stop.acceptable
@@ -78,17 +80,20 @@ def _solve_worst(sc: Scenario, d: ProblemData, init, progress, should_stop) -> l
     """Lexicographic: maximize the worst case; among plans with the same worst case (often
     all 0), prefer the larger expected secrecy. So start from the `expected` optimum and
     climb the worst case from there; if it stays at 0, the expected optimum is the answer."""
-    exp = solve(sc, "expected", init=init, progress=progress, should_stop=should_stop)
+    exp = solve(sc, Objective.EXPECTED, init=init, progress=progress, should_stop=should_stop)
     p = exp.plan
-    de = ProblemData(sc, "expected", None)
+    de = ProblemData(sc, Objective.EXPECTED, None)
     name = f"expected optimum ({exp.plan.extra['solver']['init']})"
     start = (p.q_xy_m.copy(), p.source_power_w.copy(), p.jam_power_w.copy())
     f_exp = d.objective_value(*start)
     run = ascent(d, (name, start), progress, should_stop, "worst case from the expected optimum")
     run.tiebreak = de.objective_value(run.q, run.pa, run.pu)
-    keep = Run(start[0], start[1], start[2], f_exp, [f_exp], run.times, StopReason.KEPT_START,
-               "the worst case did not rise above the expected optimum's; kept that plan", 0,
-               name, tiebreak=exp.fun)
+    # The kept plan reports the iterations the worst-case ascent spent (and logged) trying
+    # to beat it, with their history (never above f_exp, or that run would have won).
+    keep = Run(start[0], start[1], start[2], f_exp, list(run.history), run.times,
+               StopReason.KEPT_START,
+               f"the worst case did not rise above the expected optimum's in {run.nit} "
+               "iterations; kept that plan", run.nit, name, tiebreak=exp.fun, moves=run.moves)
     if exp.stop is StopReason.STOPPED:  # the expected solve was cut short: so is this one
         keep.stop, run.stop = StopReason.STOPPED, StopReason.STOPPED
     return [run, keep]

@@ -8,8 +8,10 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import SolveError
+from ..objectives import Objective
 from ..planfile import check_constraints
-from .power import pa_step, pu_step
+from .power import pa_step, pu_step, silence_jam
 from .cvar import pa_step_cvar, pu_step_cvar, q_step_cvar
 from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, REWEIGHTED, Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, StopReason
@@ -26,27 +28,46 @@ RISK_BACKTRACKS = 6
 Q_PROXIMAL = 1e-5
 
 Iterate = tuple[np.ndarray, np.ndarray, np.ndarray]
-BlockStep = Callable[[ProblemData, np.ndarray, np.ndarray, np.ndarray, Phase], "Iterate | None"]
+#: A block step returns the new iterate, or the current one (the same values) when it cannot
+#: improve; None means the step is missing or broken and is an error (BlockStepError).
+BlockStep = Callable[[ProblemData, np.ndarray, np.ndarray, np.ndarray, Phase], Iterate]
 
 
-def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
+class BlockStepError(SolveError):
+    """A block step returned no point: a bug (not implemented), never "no improvement"."""
+
+
+def _need(x, block: str, d: ProblemData):
+    if x is None:
+        raise BlockStepError(f"solver: the {block} step of objective {d.objective} returned "
+                             "no point (a step that cannot improve returns the current one)")
+    return x
+
+
+def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
     if phase is Phase.LOWER_BOUND:
-        return None  # keep Alice on: with P_a = 0 every proxy is 0, a dead end
-    step = {"worst": pa_step_worst, "cvar": pa_step_cvar}.get(d.objective, pa_step)
-    x = step(d, q, pa, pu, phase)
-    return None if x is None else (q, x, pu)
+        return q, pa, pu  # keep Alice on: with P_a = 0 every proxy is 0, a dead end
+    step = {Objective.WORST: pa_step_worst, Objective.CVAR: pa_step_cvar}.get(d.objective,
+                                                                              pa_step)
+    return q, _need(step(d, q, pa, pu, phase), "source_power", d), pu
 
 
-def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
-    step = {"worst": pu_step_worst, "cvar": pu_step_cvar}.get(d.objective, pu_step)
-    x = step(d, q, pa, pu, phase)
-    return None if x is None else (q, pa, x)
+def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
+    step = {Objective.WORST: pu_step_worst, Objective.CVAR: pu_step_cvar}.get(d.objective,
+                                                                              pu_step)
+    # No jamming where Alice is silent, whatever the step (power.jam_peak_w says why).
+    return q, pa, silence_jam(pa, _need(step(d, q, pa, pu, phase), "jam_power", d))
 
 
-def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate | None:
-    step = {"paper": q_step_paper, "worst": q_step_worst, "cvar": q_step_cvar}.get(d.objective, q_step)
-    qn = step(d, q, pa, pu, Q_PROXIMAL, phase)
-    return None if qn is None else (qn, pa, pu)
+def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
+    step = {Objective.PAPER: q_step_paper, Objective.WORST: q_step_worst,
+            Objective.CVAR: q_step_cvar}.get(d.objective, q_step)
+    return _need(step(d, q, pa, pu, Q_PROXIMAL, phase), "trajectory", d), pa, pu
+
+
+def moved(cur: Iterate, cand: Iterate) -> bool:
+    """Whether a block step changed the iterate (False: it could not improve)."""
+    return not all(np.array_equal(a, b) for a, b in zip(cur, cand))
 
 
 #: The blocks of one iteration, in order, by the names their times are reported under.
@@ -67,9 +88,10 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
     f_true = d.objective_value(q, pa, pu)
     history = [f_true]
     # A start with zero secrecy is flat for max(0, .): climb a lower bound first.
-    phase = Phase.LOWER_BOUND if d.objective != "paper" and f_true <= 0.0 else Phase.TRUE
+    phase = Phase.LOWER_BOUND if d.objective != Objective.PAPER and f_true <= 0.0 else Phase.TRUE
     f = d.objective_value(q, pa, pu, phase)
     times: dict[str, list[float]] = {name: [] for name, _ in BLOCKS}
+    moves = {name: 0 for name, _ in BLOCKS}
     stop, message, it = StopReason.MAX_ITERATIONS, "", 0
     sc = d.sc
     f_prev = f
@@ -79,26 +101,9 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
             stop, message = StopReason.STOPPED, "stopped on request"
             it -= 1  # the iterations done
             break
-        step_t: dict[str, float] = {}
-        for name, block in BLOCKS:
-            t0 = time.perf_counter()
-            if d.objective in REWEIGHTED:
-                d.set_step_weights(q, pa, pu, phase)
-            cand = block(d, q, pa, pu, phase)
-            if cand is not None and not check_constraints(sc, *cand).ok:
-                cand = None  # never step to a point that breaks a constraint
-            if cand is not None and d.objective in REWEIGHTED:
-                cand = _backtrack(d, (q, pa, pu), cand, f, phase)
-            if cand is not None:
-                fc = d.objective_value(*cand, phase)
-                # Each step maximizes a minorant that is tight at the current point, so the
-                # objective cannot fall; if round-off says otherwise, keep the iterate.
-                if fc >= f - MONOTONE_TOL * max(1.0, abs(f)):
-                    q, pa, pu = cand
-                    f = max(fc, f) if fc >= f else fc
-            dt = time.perf_counter() - t0
+        (q, pa, pu), f, step_t = iteration(d, (q, pa, pu), f, phase, moves)
+        for name, dt in step_t.items():
             times[name].append(dt)
-            step_t[name] = dt
         if phase is Phase.LOWER_BOUND:
             f_true = d.objective_value(q, pa, pu)
             proxy_rel = abs(f - f_prev) / max(abs(f), 1e-300)
@@ -109,16 +114,52 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
             f_true = f
         prev = history[-1]
         history.append(f_true)
-        rel = abs(f_true - prev) / max(abs(f_true), 1e-300) if f_true != 0 else (0.0 if prev == 0 else math.inf)
+        rel = (abs(f_true - prev) / max(abs(f_true), 1e-300) if f_true != 0
+               else (0.0 if prev == 0 else math.inf))
         if progress is not None:
             progress(IterationInfo(it, f_true, rel, step_t, label))
         if rel < sc.rel_tol and phase is Phase.TRUE:
-            stop, message = StopReason.CONVERGED, f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
+            stop = StopReason.CONVERGED
+            message = f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
             break
         f_prev = f
     else:
         message = f"reached max_iterations = {max_it}"
-    return Run(q, pa, pu, d.objective_value(q, pa, pu), history, times, stop, message, it, init_name)
+    return Run(q, pa, pu, d.objective_value(q, pa, pu), history, times, stop, message, it,
+               init_name, moves=moves)
+
+
+def iteration(d: ProblemData, x: Iterate, f: float, phase: Phase,
+              moves: dict[str, int] | None = None) -> tuple[Iterate, float, dict[str, float]]:
+    """One pass of the block steps from `x` (objective `f` in `phase`): each candidate is
+    taken if it is feasible and does not lower the objective beyond round-off. Counts in
+    `moves` the blocks that changed the iterate. Returns (iterate, objective, step times)."""
+    q, pa, pu = x
+    step_t: dict[str, float] = {}
+    for name, block in BLOCKS:
+        t0 = time.perf_counter()
+        if d.objective in REWEIGHTED:
+            d.set_step_weights(q, pa, pu, phase)
+        cand: Iterate | None = block(d, q, pa, pu, phase)
+        if not moved((q, pa, pu), cand):
+            cand = None  # the step could not improve: nothing to check
+        if cand is not None and not check_constraints(d.sc, *cand).ok:
+            cand = None  # never step to a point that breaks a constraint
+        if cand is not None and d.objective in REWEIGHTED:
+            cand = _backtrack(d, (q, pa, pu), cand, f, phase)
+        if cand is not None:
+            fc = d.objective_value(*cand, phase)
+            # Each step maximizes a minorant that is tight at the current point, so the
+            # objective cannot fall; if round-off says otherwise, keep the iterate.
+            if fc >= f - MONOTONE_TOL * max(1.0, abs(f)):
+                q, pa, pu = cand
+                f = fc
+                if moves is not None:
+                    moves[name] += 1
+        step_t[name] = time.perf_counter() - t0
+    # A step that was not taken may leave jamming in a slot the P_a step silenced: it is
+    # worth nothing there (power.jam_peak_w), and the objective does not change.
+    return (q, pa, silence_jam(pa, pu)), f, step_t
 
 
 def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Phase

@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from .. import models, risk
-from .power import pa_minorant, pa_step, pu_minorant, pu_step
+from .power import pa_minorant, pa_step, pu_minorant, pu_step, silence_jam
 from .problem import Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_step, q_surrogate_all
 
@@ -106,8 +106,8 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
                 break  # the worst alpha share is all unprotectable: CVaR is 0 for every plan
             d.weights = step_w
             x_k = oracle()
-            if x_k is None:
-                break
+            if x_k is None or np.array_equal(x_k, x_b):
+                break  # the weighted step could not improve: no column
             s_k = bits(x_k)
             th, val, nu_k = segment_max(s_b, s_k, w, alpha)
             nu = w if alpha >= 1.0 else nu_k
@@ -126,30 +126,37 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
     return x_b, value, s_b
 
 
-def pa_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
-    """Alice's powers for `cvar`: the RU form over the P_a step's minorant."""
+def pa_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """Alice's powers for `cvar`: the RU form over the P_a step's minorant (the current
+    powers when no column helps)."""
     st = d.state(q, pa, pu)
     surr, _ = pa_minorant(d, st, pa, pu, d.active(st, pa, pu, phase))
-    return ru_step(d, pa, surr, lambda: pa_step(d, q, pa, pu, phase))[0]
+    x = ru_step(d, pa, surr, lambda: pa_step(d, q, pa, pu, phase))[0]
+    return pa if x is None else x
 
 
-def pu_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
-    """The UAV's jamming powers for `cvar`: the RU form over the P_u step's minorant."""
+def pu_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """The UAV's jamming powers for `cvar`: the RU form over the P_u step's minorant, no
+    jamming where Alice is silent (power.silence_jam; the current powers when no column
+    helps)."""
     st = d.state(q, pa, pu)
     surr, _ = pu_minorant(d, st, pa, pu, d.active(st, pa, pu, phase))
-    return ru_step(d, pu, lambda x: surr(x / d.pu_max), lambda: pu_step(d, q, pa, pu, phase))[0]
+    x = ru_step(d, pu, lambda x: surr(x / d.pu_max), lambda: pu_step(d, q, pa, pu, phase))[0]
+    return pu if x is None else silence_jam(pa, x)
 
 
-def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | None:
+def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     """The path for `cvar`: the RU form over the Q step's minorant (a convex combination of
-    feasible paths is feasible: the mobility, end-point and ellipse sets are convex)."""
+    feasible paths is feasible: the mobility, end-point and ellipse sets are convex); the
+    current path when no column helps."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     bob = bob_q_terms(d, q, pa, pu, st)
     eve = eve_q_terms(d, pa, pu, st)
     out = ru_step(d, q, lambda qn: q_surrogate_all(d, qn, bob, eve, act),
                   lambda: q_step(d, q, pa, pu, rho, phase))[0]
-    if out is not None:
-        out = np.array(out)
-        out[-1] = d.qf
+    if out is None:
+        return q
+    out = np.array(out)
+    out[-1] = d.qf
     return out

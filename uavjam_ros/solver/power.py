@@ -8,6 +8,7 @@ from typing import Callable
 import numpy as np
 
 from .. import models
+from ..objectives import Objective
 from .problem import Phase, ProblemData
 
 
@@ -95,14 +96,30 @@ def root_decreasing(grad, hess, hi: np.ndarray, lam: float, iters: int = 100
     return x, dx
 
 
+# -- no jamming where Alice is silent (docs/SOLVER.md, "Silent slots") ---------------------
+def jam_peak_w(d: ProblemData, pa: np.ndarray) -> np.ndarray:
+    """Each slot's jamming limit: the peak, or 0 where Alice is silent (P_a = 0: both
+    rates are 0 whatever P_u, so jamming there only spends the budget)."""
+    return np.where(pa > 0, d.pu_max, 0.0)
+
+
+def silence_jam(pa: np.ndarray, pu: np.ndarray) -> np.ndarray:
+    """`pu` with 0 wherever P_a = 0 (the objective does not change: see jam_peak_w)."""
+    return np.where(pa > 0, pu, 0.0)
+# -- end of the silent-slot rule -----------------------------------------------------------
+
+
 def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     """Alice's powers: the concave minorant's maximizer under the power limits."""
-    if d.objective == "paper":
+    if d.objective == Objective.PAPER:
         d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
         h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
         y_e = d.sc.eve_mean_gain
         hi = np.full(d.n, d.pa_max)
-        grad = lambda x, idx: models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
+
+        def grad(x, idx):
+            return models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
+
         lam_hi = float(grad(np.zeros(d.n), np.arange(d.n)).max())
         return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
                              d.n * d.pa_avg, lam_hi)
@@ -129,9 +146,10 @@ def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
 
 def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
-    """The UAV's jamming powers: the concave minorant's maximizer under the power limits."""
-    hi = np.full(d.n, d.pu_max)
-    if d.objective == "paper":
+    """The UAV's jamming powers: the concave minorant's maximizer under the power limits,
+    with no jamming where Alice is silent (jam_peak_w), so its budget can go elsewhere."""
+    hi = jam_peak_w(d, pa)
+    if d.objective == Objective.PAPER:
         # The true per-slot objective; its exact gradient (chain rule through h_b).
         d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
         u_b = d.g0 / d_b

@@ -58,6 +58,9 @@ class Run:
     tiebreak: float = 0.0
     #: True for a start that only ran the screening iterations (another start went on).
     screened_only: bool = False
+    #: Per block, the iterations in which its step changed the iterate (the others could
+    #: not improve it, or their candidate was refused).
+    moves: dict[str, int] = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:

@@ -154,8 +154,9 @@ def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
     return ((bob_val[:, None] + eve_val) * act).sum(axis=0) / d.n
 
 
-def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | None:
-    """One SCA step on Q (expected, known); returns the new path or None (keep the current)."""
+def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
+    """One SCA step on Q (expected, known); returns the new path, or the current one when
+    the conic solve gives nothing acceptable."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     L, n = LENGTH_SCALE_M, d.n
@@ -189,13 +190,13 @@ def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | 
 
     x, _ = solve_q(d, q, len(slots), fill)
     if x is None:
-        return None
+        return q
     q_new = x[: 2 * n].reshape(n, 2) * L
     q_new[-1] = d.qf
     return q_new
 
 
-def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | None:
+def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     """Paper model: R depends on q only through D_b, increasingly. Ascend the tangent of the
     true objective in D_lin within the feasible set (a conic step), then backtrack on the
     segment to the current point (feasible by convexity) until the true objective rises."""
@@ -207,7 +208,7 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
     dr_dd = models.paper_rate_dhb(h_b, pa, d.sc.eve_mean_gain) * d.c_ab * pu * u_b / (
         d_b * (pu * u_b + 1.0) ** 2) * L ** 2
     if not np.any(dr_dd > 0):
-        return None  # the objective does not depend on the path (P_u = 0): keep it
+        return q  # the objective does not depend on the path (P_u = 0): keep it
     qs = q / L
     gb = 2.0 * (qs - d.bob / L)
 
@@ -217,7 +218,7 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
 
     x, _ = solve_q(d, q, 0, fill)
     if x is None:
-        return None
+        return q
     cand = x[: 2 * n].reshape(n, 2) * L
     f0 = d.objective_value(q, pa, pu)
     for frac in 0.5 ** np.arange(0, 20):
@@ -225,4 +226,4 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
         qt[-1] = d.qf
         if d.objective_value(qt, pa, pu) > f0:
             return qt
-    return None
+    return q

@@ -7,9 +7,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import models
 from ..conic import ConicError, ConicProblem
-from .power import pa_minorant, pu_minorant
+from .power import jam_peak_w, pa_minorant, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_q
 
@@ -43,15 +42,16 @@ def cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[np
     return best
 
 
-def power_limits(prob: ConicProblem, n: int, peak: float, budget: float) -> None:
-    """0 <= x_n <= peak and sum x <= budget on the first n variables."""
+def power_limits(prob: ConicProblem, n: int, peak, budget: float) -> None:
+    """0 <= x_n <= peak (a number, or one per slot) and sum x <= budget on the first n
+    variables."""
     idx = np.arange(n)
     prob.nonneg(np.concatenate([idx, n + idx, np.full(n, 2 * n)]), np.concatenate([idx, idx, idx]),
                 np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
-                np.concatenate([np.zeros(n), np.full(n, peak), [budget]]))
+                np.concatenate([np.zeros(n), np.broadcast_to(peak, (n,)), [budget]]))
 
 
-def solve_power_epigraph(prob: ConicProblem, n: int, itau: int, x0: np.ndarray, peak: float,
+def solve_power_epigraph(prob: ConicProblem, n: int, itau: int, x0: np.ndarray, peak,
                           budget: float):
     """Maximize tau (a tiny proximal term keeps slots no constraint sees where they are);
     return (x, tau) pulled exactly inside the limits, or None."""
@@ -73,8 +73,9 @@ def worst_scores(d: ProblemData, st) -> np.ndarray:
     return np.maximum(0.0, st["f"]).mean(axis=0)
 
 
-def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
-    """Alice's powers for the worst case: an epigraph over a growing set of points."""
+def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """Alice's powers for the worst case: an epigraph over a growing set of points (the
+    current powers when no solve succeeds)."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     n = d.n
@@ -83,7 +84,7 @@ def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
     def solve_for(work):
         a_w = act[:, work]
         slots = np.flatnonzero(a_w.any(axis=1))
-        ns, nw = len(slots), len(work)
+        ns = len(slots)
         iy, itau = n, n + ns           # variables: P (n), y (ns), tau
         prob = ConicProblem(n + ns + 1)
         j = np.arange(ns)
@@ -102,15 +103,19 @@ def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
         prob.nonneg(rows, cols, vals, rhs)
         return solve_power_epigraph(prob, n, itau, pa, d.pa_max, n * d.pa_avg)
 
-    return cutting_plane(surr_all, solve_for, worst_scores(d, st))
+    x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
+    return pa if x is None else x
 
 
-def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
-    """The jamming powers for the worst case: an epigraph over a growing set of points."""
+def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """The jamming powers for the worst case: an epigraph over a growing set of points,
+    no jamming where Alice is silent (power.jam_peak_w); the current powers when no solve
+    succeeds."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     n = d.n
     scale = d.pu_max
+    peak = jam_peak_w(d, pa) / scale
     surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const) = pu_minorant(d, st, pa, pu, act)
 
     def solve_for(work):
@@ -131,8 +136,9 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
             k = np.arange(npairs)
             prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, ps]),
                      np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
-                     np.column_stack([np.zeros(npairs), np.ones(npairs), 1.0 / ze0[ps, pw]]).ravel())
-        power_limits(prob, n, 1.0, n * d.pu_avg / scale)
+                     np.column_stack([np.zeros(npairs), np.ones(npairs),
+                                      1.0 / ze0[ps, pw]]).ravel())
+        power_limits(prob, n, peak, n * d.pu_avg / scale)
         pos = {s_: k for k, s_ in enumerate(slots)}
         rows, cols, vals, rhs = [], [], [], []
         kpair = 0
@@ -146,47 +152,92 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray | None:
             rhs.append(float(const[sl, w].sum()))
             kpair += m
         prob.nonneg(rows, cols, vals, rhs)
-        return solve_power_epigraph(prob, n, itau, x0, 1.0, n * d.pu_avg / scale)
+        return solve_power_epigraph(prob, n, itau, np.minimum(x0, peak), peak,
+                                    n * d.pu_avg / scale)
 
     x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
-    return None if x is None else x * scale
+    return pu if x is None else x * scale
 
 
-def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | None:
-    """The Q step of the worst case: max tau with one minorant constraint per point in W."""
+def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
+    """The Q step of the worst case: max tau with one minorant constraint per point in W
+    (the `expected` Q step's per-point minorant, `trajectory.q_surrogate_all`), N tau <= its
+    Bob terms + Eve constants - s_w and s_w >= sum_n kappa_nw |q_n - w|^2 as one
+    second-order cone per point. Returns the current path when no solve succeeds."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     bob = bob_q_terms(d, q, pa, pu, st)
     eve = eve_q_terms(d, pa, pu, st)
-    L, n = LENGTH_SCALE_M, d.n
-    qs0 = q / L
-    jam = bob["jam"]
-    kappa = eve["kappa"]
-    pts = d.points / L
-
-    def surr_all(qn):
-        return q_surrogate_all(d, qn, bob, eve, act)
+    n = d.n
 
     def solve_for(work):
-        slots = np.flatnonzero(act[:, work].any(axis=1) & jam)
+        slots = np.flatnonzero(act[:, work].any(axis=1) & bob["jam"])
         ns, nw = len(slots), len(work)
-        x, lay = solve_q(d, q, ns + 1 + nw, lambda prob, lay: fill(prob, lay, work, slots),
-                          solve_once=_solve_once)
+        x, lay = solve_q(d, q, ns + 1 + nw,
+                         lambda prob, lay: _q_worst_fill(d, prob, lay, q, rho, act, bob, eve,
+                                                         work, slots),
+                         solve_once=_solve_once)
         if x is None:
             return None
-        qn = x[: 2 * n].reshape(n, 2) * L
+        qn = x[: 2 * n].reshape(n, 2) * LENGTH_SCALE_M
         qn[-1] = d.qf
         return qn, float(x[lay.extra + ns])
 
-    def _solve_once(build):
-        try:
-            return build().solve().x
-        except ConicError:
-            return None
+    out = cutting_plane(lambda qn: q_surrogate_all(d, qn, bob, eve, act), solve_for,
+                        worst_scores(d, st))
+    return q if out is None else out
 
-    def fill(prob, lay, work, slots):
-        ns = len(slots)
-        it, itau, isw = lay.extra, lay.extra + ns, lay.extra + ns + 1
-        j = np.arange(ns)
-        rows = np.concatenate([3 * j, 3 * j + 2, 3 * j + 2])
-        cols = np.concatenate([it + j, 2 * slots, 2 * slots + 1])
+
+def _solve_once(build):
+    try:
+        return build().solve().x
+    except ConicError:
+        return None
+
+
+def _q_worst_fill(d: ProblemData, prob: ConicProblem, lay, q, rho: float, act, bob, eve,
+                  work, slots) -> None:
+    """The worst-case Q step's objective and blocks: variables t (one per jamming slot,
+    t <= ln z_n(q) as an exponential cone), tau, and s_w per point of `work`."""
+    L, n = LENGTH_SCALE_M, d.n
+    jam, kappa, pts = bob["jam"], eve["kappa"], d.points / L
+    ns = len(slots)
+    it, itau, isw = lay.extra, lay.extra + ns, lay.extra + ns + 1
+    j = np.arange(ns)
+    rows = np.concatenate([3 * j, 3 * j + 2, 3 * j + 2])
+    cols = np.concatenate([it + j, 2 * slots, 2 * slots + 1])
+    vals = np.concatenate([-np.ones(ns), -bob["zg"][slots, 0], -bob["zg"][slots, 1]])
+    b = np.zeros(3 * ns)
+    b[3 * j + 1] = 1.0
+    b[3 * j + 2] = bob["z_c"][slots]
+    prob.exp(ns, rows, cols, vals, b)
+    # N tau + s_w - sum_n (t_n + lin_n . q_n) <= sum_n (Bob's and Eve's constants)
+    pos = {s_: k for k, s_ in enumerate(slots)}
+    rows, cols, vals, rhs = [], [], [], []
+    for r, w in enumerate(work):
+        sl = np.flatnonzero(act[:, w])
+        sj = sl[jam[sl]]
+        rows += [r] * (2 + 3 * len(sj))
+        cols += ([itau, isw + r] + [it + pos[s_] for s_ in sj] + (2 * sj).tolist()
+                 + (2 * sj + 1).tolist())
+        vals += ([float(n), 1.0] + [-1.0] * len(sj) + (-bob["lin"][sj, 0]).tolist()
+                 + (-bob["lin"][sj, 1]).tolist())
+        bob_c = np.where(jam[sl], bob["const"][sl], bob["flat"][sl]).sum()
+        rhs.append(float(bob_c + eve["const"][sl, w].sum()))
+    prob.nonneg(rows, cols, vals, rhs)
+    # s_w >= sum_n kappa |q_n - w|^2  as  ||(2 sqrt(kappa)(q - w), s - 1)|| <= s + 1
+    for r, w in enumerate(work):
+        sl = np.flatnonzero(act[:, w] & (kappa[:, w] > 0))
+        m = len(sl)
+        sq = 2.0 * np.sqrt(kappa[sl, w])
+        rws = np.concatenate([[0, 1], 2 + 2 * np.arange(m), 3 + 2 * np.arange(m)])
+        cls = np.concatenate([[isw + r, isw + r], 2 * sl, 2 * sl + 1])
+        vls = np.concatenate([[-1.0, -1.0], -sq, -sq])
+        bb = np.zeros(2 + 2 * m)
+        bb[0], bb[1] = 1.0, -1.0
+        bb[2::2] = -sq * pts[w, 0]
+        bb[3::2] = -sq * pts[w, 1]
+        prob.soc(1, 2 + 2 * m, rws, cls, vls, bb)
+    prob.c[itau] = -1.0
+    prob.c[: 2 * n] = -rho * (q / L).ravel()
+    prob.p_diag[: 2 * n] = rho
