@@ -103,6 +103,13 @@ def jam_peak_w(d: ProblemData, pa: np.ndarray) -> np.ndarray:
     return np.where(pa > 0, d.pu_max, 0.0)
 
 
+def pu_active(d: ProblemData, st, pa, pu, phase: Phase) -> np.ndarray:
+    """The active set of a P_u step: `ProblemData.active` without the silent slots, whose
+    terms are exactly 0 for every P_u (so 0 is their exact minorant; the tangent form would
+    pull P_u back to its current value there)."""
+    return d.active(st, pa, pu, phase) & (pa > 0)[:, None]
+
+
 def silence_jam(pa: np.ndarray, pu: np.ndarray) -> np.ndarray:
     """`pu` with 0 wherever P_a = 0 (the objective does not change: see jam_peak_w)."""
     return np.where(pa > 0, pu, 0.0)
@@ -164,7 +171,7 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
                              d.n * d.pu_avg, lam_hi)
     st = d.state(q, pa, pu)
-    wmat = d.weights[None] * d.active(st, pa, pu, phase)
+    wmat = d.weights[None] * pu_active(d, st, pa, pu, phase)
     u_b = d.g0 / st["d_b"]
     u_w = d.g0 / st["d_w"]
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import geometry, models
-from ..conic import ConicProblem, solve_with_retries
+from ..conic import ConicError, ConicProblem, solve_with_retries
 from ..planfile import POS_TOL_M
 from .problem import (ELLIPSE_MARGIN_M, ELLIPSE_WATCH_M, LENGTH_SCALE_M, STEP_MARGIN, Phase,
                       ProblemData)
@@ -216,7 +216,10 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
         prob.c[: 2 * n] = (-(dr_dd[:, None] * gb) - rho * qs).ravel()
         prob.p_diag[: 2 * n] = rho
 
-    x, _ = solve_q(d, q, 0, fill)
+    # The linear objective puts the solution on the speed limit, where interior-point
+    # round-off can exceed mobility_ok's tolerance: take the point as it comes and let the
+    # line search below keep only feasible trials.
+    x, _ = solve_q(d, q, 0, fill, solve_once=solve_plain)
     if x is None:
         return q
     cand = x[: 2 * n].reshape(n, 2) * L
@@ -224,6 +227,14 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
     for frac in 0.5 ** np.arange(0, 20):
         qt = q + frac * (cand - q)
         qt[-1] = d.qf
-        if d.objective_value(qt, pa, pu) > f0:
+        if mobility_ok(d, qt) and d.objective_value(qt, pa, pu) > f0:
             return qt
     return q
+
+
+def solve_plain(build):
+    """One conic solve, no retries; None when Clarabel gives nothing."""
+    try:
+        return build().solve().x
+    except ConicError:
+        return None

@@ -8,9 +8,9 @@ from typing import Any, Callable
 import numpy as np
 
 from ..conic import ConicError, ConicProblem
-from .power import jam_peak_w, pa_minorant, pu_minorant
+from .power import jam_peak_w, pa_minorant, pu_active, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
-from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_q
+from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_plain, solve_q
 
 
 #: Eve points in the first round and added per round; only a few are ever active.
@@ -112,7 +112,7 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     no jamming where Alice is silent (power.jam_peak_w); the current powers when no solve
     succeeds."""
     st = d.state(q, pa, pu)
-    act = d.active(st, pa, pu, phase)
+    act = pu_active(d, st, pa, pu, phase)
     n = d.n
     scale = d.pu_max
     peak = jam_peak_w(d, pa) / scale
@@ -176,7 +176,7 @@ def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
         x, lay = solve_q(d, q, ns + 1 + nw,
                          lambda prob, lay: _q_worst_fill(d, prob, lay, q, rho, act, bob, eve,
                                                          work, slots),
-                         solve_once=_solve_once)
+                         solve_once=solve_plain)
         if x is None:
             return None
         qn = x[: 2 * n].reshape(n, 2) * LENGTH_SCALE_M
@@ -186,13 +186,6 @@ def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
     out = cutting_plane(lambda qn: q_surrogate_all(d, qn, bob, eve, act), solve_for,
                         worst_scores(d, st))
     return q if out is None else out
-
-
-def _solve_once(build):
-    try:
-        return build().solve().x
-    except ConicError:
-        return None
 
 
 def _q_worst_fill(d: ProblemData, prob: ConicProblem, lay, q, rho: float, act, bob, eve,
