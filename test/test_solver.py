@@ -2,11 +2,12 @@
 
 Scenarios keep Table I geometry and powers but use 5 s slots (N = 60) so the suite is fast.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from uavjam_ros import baselines, metrics, models, solver
-from uavjam_ros.planfile import Plan
 from uavjam_ros.scenario import Scenario
 
 SC = Scenario(slot_s=5.0, opt_sample_points=80)
@@ -39,7 +40,8 @@ def brute_secrecy(sc, q, pa, pu, w):
     for n in range(len(q)):
         db = np.sum((q[n] - wb) ** 2) + sc.altitude_m ** 2
         dw = np.sum((q[n] - w) ** 2) + sc.altitude_m ** 2
-        sb = np.exp(-0.5772156649) * pa[n] * g0 * np.linalg.norm(wb - wa) ** -psi / (pu[n] * g0 / db + 1)
+        sb = (np.exp(-0.5772156649) * pa[n] * g0 * np.linalg.norm(wb - wa) ** -psi
+              / (pu[n] * g0 / db + 1))
         se = pa[n] * g0 * np.linalg.norm(w - wa) ** -psi / (pu[n] * g0 / dw + 1)
         tot += max(0.0, np.log2(1 + sb) - np.log2(1 + se))
     return tot / len(q)
@@ -76,7 +78,8 @@ def test_known_objective_value_is_the_secrecy_at_eve(results):
     for e in CANDIDATES:
         p = results[("known", e)].plan
         assert results[("known", e)].fun == pytest.approx(
-            brute_secrecy(SC, p.q_xy_m, p.source_power_w, p.jam_power_w, np.array(e)), rel=1e-9, abs=1e-12)
+            brute_secrecy(SC, p.q_xy_m, p.source_power_w, p.jam_power_w, np.array(e)),
+            rel=1e-9, abs=1e-12)
 
 
 def test_known_beats_straight_and_hover_where_secrecy_is_possible(results):
@@ -86,8 +89,10 @@ def test_known_beats_straight_and_hover_where_secrecy_is_possible(results):
         known = results[("known", e)].fun
         base = [brute_secrecy(SC, b.q_xy_m, b.source_power_w, b.jam_power_w, w)
                 for b in (baselines.straight(SC), baselines.hover(SC, w))]
-        c_aw = models.ground_gain(np.linalg.norm(w - ev.alice_xy), SC.gamma0, SC.path_loss_exponent)
-        impossible = models.secrecy_impossible(c_aw, ev.c_ab, np.linalg.norm(w - ev.bob_xy), SC.altitude_m)
+        c_aw = models.ground_gain(np.linalg.norm(w - ev.alice_xy), SC.gamma0,
+                                  SC.path_loss_exponent)
+        impossible = models.secrecy_impossible(c_aw, ev.c_ab, np.linalg.norm(w - ev.bob_xy),
+                                               SC.altitude_m)
         if impossible:
             # Provably no plan can give this Eve positive secrecy (models.secrecy_impossible):
             # all three are exactly 0.
@@ -113,9 +118,11 @@ def test_expected_metric_against_brute_force_on_a_few_points(results):
     ev = metrics.SecrecyEvaluator(SC)
     pts = ev.points_xy_m[:: len(ev.points_xy_m) // 7][:7]
     s = ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w, pts,
-                             models.ground_gain(np.linalg.norm(pts - ev.alice_xy, axis=1), SC.gamma0, 3.4))
+                             models.ground_gain(np.linalg.norm(pts - ev.alice_xy, axis=1),
+                                                SC.gamma0, 3.4))
     for w, v in zip(pts, s):
-        assert v == pytest.approx(brute_secrecy(SC, p.q_xy_m, p.source_power_w, p.jam_power_w, w), rel=1e-9, abs=1e-14)
+        assert v == pytest.approx(
+            brute_secrecy(SC, p.q_xy_m, p.source_power_w, p.jam_power_w, w), rel=1e-9, abs=1e-14)
 
 
 def test_paper_model_optimum_has_no_jamming_and_path_does_not_matter(results):
@@ -128,7 +135,8 @@ def test_paper_model_optimum_has_no_jamming_and_path_does_not_matter(results):
     # Any other feasible path gives the same objective when P_u = 0 ...
     for q in (baselines.straight_path(SC), baselines.hover_path(SC, np.array([150.0, 250.0])),
               baselines.hover_path(SC, np.array([300.0, 0.0]))):
-        assert d.objective_value(q, p.source_power_w, p.jam_power_w) == pytest.approx(f0, rel=1e-13)
+        assert d.objective_value(q, p.source_power_w, p.jam_power_w) == pytest.approx(
+            f0, rel=1e-13)
     # ... and any jamming lowers it, wherever the UAV is.
     for _ in range(5):
         pu = rng.uniform(0, SC.uav_power_peak_w, SC.n_slots)
@@ -190,3 +198,72 @@ def test_an_infeasible_best_plan_is_not_a_success(monkeypatch):
     monkeypatch.setattr(api, "multistart", jumpy)
     r = solver.solve(SC.replace(max_iterations=2), "expected", init="straight")
     assert not r.success and "speed" in r.message
+
+
+# -- issue 17: the worst case moves the path, counts its iterations, no idle jamming -------
+SC_ALL = SC.replace(guard_alice_m=400.0)  # every point of E can be protected
+
+
+def test_worst_moves_the_path_and_beats_the_expected_optimums_worst_case():
+    """With all of E protectable the expected optimum has a positive worst case; `worst`
+    starts there and must climb it, moving the path (its Q step: on 438f540 the path was
+    exactly its start, q_step_worst returned None)."""
+    from uavjam_ros.solver.problem import ProblemData
+
+    exp = solver.solve(SC_ALL, "expected")
+    wst = solver.solve(SC_ALL, "worst")
+    d = ProblemData(SC_ALL, "worst", None)
+    ep = exp.plan
+    exp_worst = d.objective_value(ep.q_xy_m, ep.source_power_w, ep.jam_power_w)
+    assert exp_worst > 0.0
+    assert wst.plan.extra["solver"]["init"].startswith("expected optimum")
+    assert np.abs(wst.plan.q_xy_m - ep.q_xy_m).max() > 0.1  # metres
+    p = wst.plan
+    got = d.objective_value(p.q_xy_m, p.source_power_w, p.jam_power_w)
+    assert got == pytest.approx(wst.fun, abs=1e-12)
+    assert got > exp_worst * 1.01
+    # the worst case straight from MODEL.md at the optimizer's points
+    brute = min(brute_secrecy(SC_ALL, p.q_xy_m, p.source_power_w, p.jam_power_w, w)
+                for w in d.points)
+    assert brute == pytest.approx(got, rel=1e-9)
+    independent_constraint_check(SC_ALL, p.q_xy_m, p.source_power_w, p.jam_power_w)
+
+
+def test_worst_reports_the_iterations_it_logged(results):
+    """`worst` climbs from the expected optimum; its result counts the iterations that
+    climb logged (on 438f540 a kept start reported 0 after logging 40)."""
+    calls = []
+    r = solver.solve(SC, "worst", progress=calls.append)
+    climbed = [c for c in calls if c.start == "worst case from the expected optimum"]
+    assert climbed and r.nit == len(climbed) == r.plan.iterations
+    assert len(r.history) == r.nit + 1
+    assert r.fun == pytest.approx(results["worst"].fun, abs=1e-12)
+
+
+@pytest.fixture(scope="module")
+def sitl_plans():
+    from uavjam_ros.scenario import load_scenario
+
+    sc = load_scenario(REPO_SCENARIOS / "sitl_short.yaml")
+    out = {o: solver.solve(sc, o) for o in ("expected", "worst", "paper", "cvar", "coverage")}
+    out["known"] = solver.solve(sc, "known", eve_xy_m=CANDIDATES[0])
+    return sc, out
+
+
+REPO_SCENARIOS = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+
+
+def test_no_jamming_where_alice_is_silent(sitl_plans):
+    """MODEL.md section 3: with P_a = 0 both SINRs are 0 whatever P_u, so jamming there is
+    wasted budget (on 438f540 the expected plan left Alice at 0 W for its last 6 slots and
+    jammed ~35 uW). No objective's plan may jam in a silent slot; the budget freed is
+    spent elsewhere or not at all (the average limit holds)."""
+    sc, plans = sitl_plans
+    for name, r in plans.items():
+        p = r.plan
+        silent = p.source_power_w <= 0
+        assert not np.any(p.jam_power_w[silent] > 0), (
+            name, np.flatnonzero(silent & (p.jam_power_w > 0)))
+        assert p.jam_power_w.mean() <= sc.uav_power_avg_w * (1 + 1e-12)
+        independent_constraint_check(sc, p.q_xy_m, p.source_power_w, p.jam_power_w)
+        assert r.success, (name, r.message)

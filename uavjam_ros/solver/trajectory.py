@@ -147,8 +147,8 @@ def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
     qs = q_new / L
     z = bob["z_c"] + np.einsum("ij,ij->i", bob["zg"], qs)
     with np.errstate(divide="ignore", invalid="ignore"):
-        bob_val = np.where(bob["jam"], np.log(np.maximum(z, 1e-300)) + np.einsum("ij,ij->i", bob["lin"], qs)
-                           + bob["const"], bob["flat"])
+        bob_val = np.where(bob["jam"], np.log(np.maximum(z, 1e-300))
+                           + np.einsum("ij,ij->i", bob["lin"], qs) + bob["const"], bob["flat"])
     dq = ((qs[:, None, :] - d.points[None] / L) ** 2).sum(axis=2)
     eve_val = eve["const"] - eve["kappa"] * dq
     return ((bob_val[:, None] + eve_val) * act).sum(axis=0) / d.n
