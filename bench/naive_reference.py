@@ -187,9 +187,6 @@ def pu_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
     t0 = time.perf_counter()
     ch = _channels(d, q, pa, pu)
     ns, ws = _active_pairs(d, ch, pa, pu)
-    # Slots where Alice is silent have terms exactly 0 in P_u: left out, so they take 0
-    # (docs/SOLVER.md, "Silent slots").
-    ns, ws = ns[pa[ns] > 0], ws[pa[ns] > 0]
     stats.n_pairs = len(ns)
     n = d.n
     scale = d.pu_max
@@ -304,7 +301,6 @@ def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, ini
             dt = time.perf_counter() - t0
             times[name].append(dt)
             step_t[name] = dt
-        pu = np.where(pa > 0, pu, 0.0)  # no jamming where Alice is silent (as the solver)
         prev = history[-1]
         history.append(f)
         rel = abs(f - prev) / max(abs(f), 1e-300) if f != 0 else (0.0 if prev == 0 else math.inf)

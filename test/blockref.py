@@ -120,10 +120,8 @@ class Case:
 
     def pu_surrogate(self, x, lib=NP, act=None):
         """x = P_u / P_u,max. ln(a_b + u_b P) and ln(1 + u_w P) kept, ln(1 + u_b P) and
-        ln(a_w + u_w P) by their tangents at pu. Slots where Alice is silent are left out:
-        with P_a = 0 both SINRs are 0 for every P_u, so their exact term is 0."""
-        act = (self.active() if act is None else act) & (self.pa > 0)[:, None]
-        act = act.astype(float)
+        ln(a_w + u_w P) by their tangents at pu."""
+        act = (self.active() if act is None else act).astype(float)
         pmax = self.sc.uav_power_peak_w
         ub = self.g0 / self.d_b(self.q) * pmax
         uw = self.g0 / self.d_w(self.q) * pmax
@@ -173,13 +171,9 @@ class Case:
         return [p >= 0, p <= sc.source_power_peak_w, cp.sum(p) <= self.n * sc.source_power_avg_w]
 
     def pu_limits(self, x) -> list:
-        """x = P_u / P_u,max; no jamming where Alice is silent (docs/SOLVER.md)."""
+        """x = P_u / P_u,max."""
         sc = self.sc
-        cons = [x >= 0, x <= 1, cp.sum(x) <= self.n * sc.uav_power_avg_w / sc.uav_power_peak_w]
-        silent = np.flatnonzero(self.pa <= 0)
-        if silent.size:
-            cons.append(x[silent] == 0)
-        return cons
+        return [x >= 0, x <= 1, cp.sum(x) <= self.n * sc.uav_power_avg_w / sc.uav_power_peak_w]
 
     def q_limits(self, qs) -> list:
         sc = self.sc

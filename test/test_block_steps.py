@@ -73,17 +73,15 @@ def test_reference_minorants_are_tight_lower_bounds():
     act = c.active()
     assert np.array_equal(act, d.active(d.state(q, pa, pu), pa, pu, Phase.TRUE))
     s_true = c.secrecy_bits(q, pa, pu) * br.LN2
-    live = pa > 0
-    tight = (np.where(act, c.f(q, pa, pu), 0.0) * live[:, None]).mean(0)
     assert np.allclose(c.pa_surrogate(pa), s_true, atol=1e-12)
-    assert np.allclose(c.pu_surrogate(pu / SC.uav_power_peak_w), tight, atol=1e-12)
+    assert np.allclose(c.pu_surrogate(pu / SC.uav_power_peak_w), s_true, atol=1e-12)
     assert np.allclose(c.q_surrogate(q / br.L_M), s_true, atol=1e-12)
     rng = np.random.default_rng(3)
     for _ in range(30):
         p = rng.uniform(0, SC.source_power_peak_w, SC.n_slots)
         p *= min(1.0, SC.n_slots * SC.source_power_avg_w / p.sum())
         assert np.all(c.pa_surrogate(p) <= c.secrecy_bits(q, p, pu) * br.LN2 + 1e-12)
-        j = rng.uniform(0, SC.uav_power_peak_w, SC.n_slots) * live
+        j = rng.uniform(0, SC.uav_power_peak_w, SC.n_slots)
         assert np.all(c.pu_surrogate(j / SC.uav_power_peak_w)
                       <= c.secrecy_bits(q, pa, j) * br.LN2 + 1e-12)
         qq = q + np.vstack([rng.uniform(-8, 8, (SC.n_slots - 1, 2)), [[0.0, 0.0]]])
@@ -106,8 +104,6 @@ def test_step_reaches_the_cvxpy_optimum_of_its_surrogate(objective, sc, blk):
     # minimize: N times the mean for expected / known, the epigraph variable for worst.
     prox = (br.RHO_Q if kind == "min" else br.RHO_Q / c.n) if blk == "q" else 0.0
     new = _steps(objective)[blk](d, *x, Phase.TRUE)
-    if blk == "pu":
-        assert np.all(new[x[1] <= 0] == 0.0)  # no jamming where Alice is silent
     assert check_constraints(sc, *({"pa": (x[0], new, x[2]), "pu": (x[0], x[1], new),
                                     "q": (new, x[1], x[2])}[blk])).ok
     opt, _ = br.solve_block(c, blk, kind, proximal=prox)

@@ -257,10 +257,14 @@ def test_no_jamming_where_alice_is_silent(sitl_plans):
     """MODEL.md section 3: with P_a = 0 both SINRs are 0 whatever P_u, so jamming there is
     wasted budget (on 438f540 the expected plan left Alice at 0 W for its last 6 slots and
     jammed ~35 uW). No objective's plan may jam in a silent slot; the budget freed is
-    spent elsewhere or not at all (the average limit holds)."""
+    not spent (the average limit holds), and the objective is the one reported."""
+    from uavjam_ros.solver.problem import ProblemData
+
     sc, plans = sitl_plans
     for name, r in plans.items():
         p = r.plan
+        d = ProblemData(sc, name, CANDIDATES[0] if name == "known" else None)
+        assert d.objective_value(p.q_xy_m, p.source_power_w, p.jam_power_w) == r.fun, name
         silent = p.source_power_w <= 0
         assert not np.any(p.jam_power_w[silent] > 0), (
             name, np.flatnonzero(silent & (p.jam_power_w > 0)))

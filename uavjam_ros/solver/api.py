@@ -11,6 +11,7 @@ from ..planfile import Plan, check_constraints
 from ..scenario import Scenario
 from . import ascent as ascent_mod, problem, starts, worst
 from .ascent import ascent, multistart
+from .power import silence_jam
 from .problem import ProblemData
 from .result import ProgressFn, Run, SolveResult, StopReason
 from .starts import default_inits, parse_start
@@ -50,6 +51,9 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
             parse_start(sc, text)
         runs = multistart(d, inits, progress, should_stop)
     best = max(runs, key=lambda r: (r.f, r.tiebreak))
+    # No jamming where Alice is silent: worth nothing there, so the objective is unchanged
+    # to the bit, and the budget it held is left unspent (docs/SOLVER.md, "Silent slots").
+    best.pu = silence_jam(best.pa, best.pu)
     plan = Plan(sc, objective, best.q, best.pa, best.pu,
                 history=[{"iteration": i, "objective_bps_hz": v}
                          for i, v in enumerate(best.history)],

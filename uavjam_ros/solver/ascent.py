@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import SolveError
 from ..objectives import Objective
 from ..planfile import check_constraints
-from .power import pa_step, pu_step, silence_jam
+from .power import pa_step, pu_step
 from .cvar import pa_step_cvar, pu_step_cvar, q_step_cvar
 from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, REWEIGHTED, Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, StopReason
@@ -55,8 +55,7 @@ def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
 def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
     step = {Objective.WORST: pu_step_worst, Objective.CVAR: pu_step_cvar}.get(d.objective,
                                                                               pu_step)
-    # No jamming where Alice is silent, whatever the step (power.jam_peak_w says why).
-    return q, pa, silence_jam(pa, _need(step(d, q, pa, pu, phase), "jam_power", d))
+    return q, pa, _need(step(d, q, pa, pu, phase), "jam_power", d)
 
 
 def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
@@ -157,9 +156,7 @@ def iteration(d: ProblemData, x: Iterate, f: float, phase: Phase,
                 if moves is not None:
                     moves[name] += 1
         step_t[name] = time.perf_counter() - t0
-    # A step that was not taken may leave jamming in a slot the P_a step silenced: it is
-    # worth nothing there (power.jam_peak_w), and the objective does not change.
-    return (q, pa, silence_jam(pa, pu)), f, step_t
+    return (q, pa, pu), f, step_t
 
 
 def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Phase

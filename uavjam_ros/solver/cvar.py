@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from .. import models, risk
-from .power import pa_minorant, pa_step, pu_active, pu_minorant, pu_step, silence_jam
+from .power import pa_minorant, pa_step, pu_minorant, pu_step
 from .problem import Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_step, q_surrogate_all
 
@@ -136,13 +136,12 @@ def pa_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
 
 def pu_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
-    """The UAV's jamming powers for `cvar`: the RU form over the P_u step's minorant, no
-    jamming where Alice is silent (power.silence_jam; the current powers when no column
-    helps)."""
+    """The UAV's jamming powers for `cvar`: the RU form over the P_u step's minorant (the
+    current powers when no column helps)."""
     st = d.state(q, pa, pu)
-    surr, _ = pu_minorant(d, st, pa, pu, pu_active(d, st, pa, pu, phase))
+    surr, _ = pu_minorant(d, st, pa, pu, d.active(st, pa, pu, phase))
     x = ru_step(d, pu, lambda x: surr(x / d.pu_max), lambda: pu_step(d, q, pa, pu, phase))[0]
-    return pu if x is None else silence_jam(pa, x)
+    return pu if x is None else x
 
 
 def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:

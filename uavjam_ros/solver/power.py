@@ -96,24 +96,10 @@ def root_decreasing(grad, hess, hi: np.ndarray, lam: float, iters: int = 100
     return x, dx
 
 
-# -- no jamming where Alice is silent (docs/SOLVER.md, "Silent slots") ---------------------
-def jam_peak_w(d: ProblemData, pa: np.ndarray) -> np.ndarray:
-    """Each slot's jamming limit: the peak, or 0 where Alice is silent (P_a = 0: both
-    rates are 0 whatever P_u, so jamming there only spends the budget)."""
-    return np.where(pa > 0, d.pu_max, 0.0)
-
-
-def pu_active(d: ProblemData, st, pa, pu, phase: Phase) -> np.ndarray:
-    """The active set of a P_u step: `ProblemData.active` without the silent slots, whose
-    terms are exactly 0 for every P_u (so 0 is their exact minorant; the tangent form would
-    pull P_u back to its current value there)."""
-    return d.active(st, pa, pu, phase) & (pa > 0)[:, None]
-
-
 def silence_jam(pa: np.ndarray, pu: np.ndarray) -> np.ndarray:
-    """`pu` with 0 wherever P_a = 0 (the objective does not change: see jam_peak_w)."""
+    """`pu` with 0 wherever Alice is silent: with P_a = 0 both rates are 0 whatever P_u, so
+    jamming there only spends the budget (docs/SOLVER.md, "Silent slots")."""
     return np.where(pa > 0, pu, 0.0)
-# -- end of the silent-slot rule -----------------------------------------------------------
 
 
 def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
@@ -153,9 +139,8 @@ def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
 
 def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
-    """The UAV's jamming powers: the concave minorant's maximizer under the power limits,
-    with no jamming where Alice is silent (jam_peak_w), so its budget can go elsewhere."""
-    hi = jam_peak_w(d, pa)
+    """The UAV's jamming powers: the concave minorant's maximizer under the power limits."""
+    hi = np.full(d.n, d.pu_max)
     if d.objective == Objective.PAPER:
         # The true per-slot objective; its exact gradient (chain rule through h_b).
         d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
@@ -171,7 +156,7 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
                              d.n * d.pu_avg, lam_hi)
     st = d.state(q, pa, pu)
-    wmat = d.weights[None] * pu_active(d, st, pa, pu, phase)
+    wmat = d.weights[None] * d.active(st, pa, pu, phase)
     u_b = d.g0 / st["d_b"]
     u_w = d.g0 / st["d_w"]
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa

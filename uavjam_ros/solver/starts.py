@@ -41,7 +41,8 @@ def parse_start(sc: Scenario, text: str) -> Start:
         except ValueError:
             jam = math.nan
         if not (0.0 <= jam <= sc.uav_power_avg_w):
-            raise StartError(f"init: /jam=W needs 0 <= W <= {sc.uav_power_avg_w:g} W, got {text!r}")
+            raise StartError(f"init: /jam=W needs 0 <= W <= {sc.uav_power_avg_w:g} W, "
+                             f"got {text!r}")
     elif flag:
         raise StartError(f"init: the suffix must be /jam=W or /nojam, got {text!r}")
     if path == "straight":

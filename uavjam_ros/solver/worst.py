@@ -8,7 +8,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..conic import ConicError, ConicProblem
-from .power import jam_peak_w, pa_minorant, pu_active, pu_minorant
+from .power import pa_minorant, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_plain, solve_q
 
@@ -108,14 +108,12 @@ def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
 
 def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
-    """The jamming powers for the worst case: an epigraph over a growing set of points,
-    no jamming where Alice is silent (power.jam_peak_w); the current powers when no solve
-    succeeds."""
+    """The jamming powers for the worst case: an epigraph over a growing set of points (the
+    current powers when no solve succeeds)."""
     st = d.state(q, pa, pu)
-    act = pu_active(d, st, pa, pu, phase)
+    act = d.active(st, pa, pu, phase)
     n = d.n
     scale = d.pu_max
-    peak = jam_peak_w(d, pa) / scale
     surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const) = pu_minorant(d, st, pa, pu, act)
 
     def solve_for(work):
@@ -138,7 +136,7 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
                      np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
                      np.column_stack([np.zeros(npairs), np.ones(npairs),
                                       1.0 / ze0[ps, pw]]).ravel())
-        power_limits(prob, n, peak, n * d.pu_avg / scale)
+        power_limits(prob, n, 1.0, n * d.pu_avg / scale)
         pos = {s_: k for k, s_ in enumerate(slots)}
         rows, cols, vals, rhs = [], [], [], []
         kpair = 0
@@ -152,8 +150,7 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
             rhs.append(float(const[sl, w].sum()))
             kpair += m
         prob.nonneg(rows, cols, vals, rhs)
-        return solve_power_epigraph(prob, n, itau, np.minimum(x0, peak), peak,
-                                    n * d.pu_avg / scale)
+        return solve_power_epigraph(prob, n, itau, x0, 1.0, n * d.pu_avg / scale)
 
     x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
     return pu if x is None else x * scale
