@@ -312,6 +312,9 @@ def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, ini
             break
     else:
         message = f"reached max_iterations = {sc.max_iterations}"
+    # the solver's plans never jam where Alice is silent (cvxpy leaves up to ~1e-8 W for
+    # its 0, so below 1e-6 of the average counts as silent)
+    pu = np.where(pa > 1e-6 * d.pa_avg, pu, 0.0)
     return {"q": q, "pa": pa, "pu": pu, "f": d.objective(q, pa, pu), "history": history,
             "times": times, "breakdown": {k: v.as_dict() for k, v in breakdown.items()},
             "pairs": pairs, "nit": it, "converged": converged, "message": message,

@@ -147,9 +147,20 @@ def test_coverage_step_is_the_weighted_expected_step(blk):
     assert np.allclose(d.weights, w, rtol=1e-12, atol=1e-15)
     prox = br.RHO_Q / c.n if blk == "q" else 0.0
     new = _steps(Objective.EXPECTED)[blk](d, *x, Phase.TRUE)
-    opt, _ = br.solve_block(c, blk, "mean", pi=w, proximal=prox)
-    got = br.block_value(c, blk, "mean", new, pi=w, proximal=prox)
-    assert close(got, opt), (got, opt)
+    # Points whose weight is below 1e-7 of the largest (the logistic's tails) make cvxpy's
+    # problem badly scaled: they are left out, and the step, optimal for all the points, may
+    # then be below cvxpy's optimum by at most their weight times the spread of their values.
+    keep = w > 1e-7 * w.max()
+    full = c
+    c = br.Case(c.sc, c.pts[keep], w[keep], c.q, c.pa, c.pu)
+    opt, x_opt = br.solve_block(c, blk, "mean", pi=w[keep], proximal=prox)
+    got = br.block_value(c, blk, "mean", new, pi=w[keep], proximal=prox)
+    surr = {"pa": full.pa_surrogate, "pu": lambda p: full.pu_surrogate(p / SC.uav_power_peak_w),
+            "q": lambda p: np.array(full.q_surrogate(p / br.L_M))}[blk]
+    pt_opt = x_opt * {"pa": 1.0, "pu": SC.uav_power_peak_w, "q": br.L_M}[blk]
+    slack = float(w[~keep] @ np.abs(surr(new) - surr(pt_opt))[~keep])
+    assert got <= opt + TOL_ABS + TOL_REL * abs(opt)
+    assert got >= opt - slack - TOL_ABS - TOL_REL * abs(opt), (got, opt, slack)
 
 
 CVAR_STEPS = {"pa": cvar.pa_step_cvar, "pu": cvar.pu_step_cvar,
