@@ -264,7 +264,8 @@ def q_step(d, q, pa, pu, stats: StepStats) -> np.ndarray | None:
 
 
 # ---- Algorithm 1 ------------------------------------------------------------------------------
-def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None, init: str = "straight",
+def naive_solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
+                init: str = "straight",
                 progress: Callable[[int, float, dict[str, float]], None] | None = None
                 ) -> dict[str, Any]:
     """Block coordinate ascent with cvxpy steps; the same acceptance test and stopping rule
