@@ -5,7 +5,7 @@
 Without --plan the mission is the Table I straight line with piecewise jamming power (no
 solver run); with --plan any uavjam.plan/1 file (e.g. a solved Table I plan).
 
-Times one `protocol.transfer` (upload, download, compare) over an already connected link, so
+Times one `mission_protocol.transfer` (upload, download, compare) over an already connected link, so
 the autopilot's 1 Hz heartbeat wait is not counted; the connect time is printed separately.
 """
 from __future__ import annotations
@@ -25,8 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from uavjam_ros.baselines import straight  # noqa: E402
-from uavjam_ros.mavlink import protocol  # noqa: E402
+from uavjam_ros.mavlink.mission_protocol import transfer  # noqa: E402
 from uavjam_ros.mavlink.mission import MissionOptions, build_mission  # noqa: E402
+from uavjam_ros.mavlink.transport import Link  # noqa: E402
 from uavjam_ros.scenario import Scenario  # noqa: E402
 
 
@@ -66,13 +67,13 @@ def main() -> int:
         mission = build_mission(plan, MissionOptions(tolerance_m=a.tolerance_m))
         build_s = time.perf_counter() - t
         times = []
-        with protocol.Link(f"udpout:127.0.0.1:{port}") as link:
+        with Link(f"udpout:127.0.0.1:{port}") as link:
             t = time.perf_counter()
             link.connect()
             connect_s = time.perf_counter() - t
             for _ in range(a.repeat):
                 t = time.perf_counter()
-                rep = protocol.transfer(link, mission.items)
+                rep = transfer(link, mission.items)
                 times.append(time.perf_counter() - t)
                 if not rep.success:
                     print(f"bench_upload: failed: {rep.message}", file=sys.stderr)

@@ -3,7 +3,7 @@ one UavState per slot and Alice's power (bridge_core.FlownStates), and the fly_m
 
 The expected states are computed here by brute force from the samples fed in (a track that
 is linear in time, so the position at a slot's end is known in closed form; the jamming in
-force at mid-slot by scanning the samples), not with flight.flown_at."""
+force at mid-slot by scanning the samples), not with report.flown_at."""
 from __future__ import annotations
 
 import math
@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 import pytest
 
-from uavjam_ros.mavlink.flight import Telemetry
+from uavjam_ros.mavlink.telemetry import Telemetry
 from uavjam_ros.nodes import convert
 from uavjam_ros.nodes.bridge_core import BridgeCore, FlownStates, check_values, idle_state
 

@@ -15,8 +15,10 @@ import pytest
 
 from uavjam_ros.baselines import straight
 from uavjam_ros.mavlink import mission as mm
-from uavjam_ros.mavlink.flight import flight_report, plan_xy_at
-from uavjam_ros.mavlink.mission import MissionBuildError, MissionOptions, build_mission
+from uavjam_ros.mavlink.report import flight_report
+from uavjam_ros.mavlink.track import plan_xy_at
+from uavjam_ros.errors import MissionBuildError
+from uavjam_ros.mavlink.mission import MissionOptions, build_mission
 from uavjam_ros.planfile import write_plan
 from uavjam_ros.scenario import Scenario
 

@@ -18,7 +18,8 @@ import pytest
 from uavjam_ros.baselines import hover, straight
 from uavjam_ros.mavlink import files, geo
 from uavjam_ros.mavlink import mission as mm
-from uavjam_ros.mavlink.mission import MissionBuildError, MissionOptions, build_mission
+from uavjam_ros.errors import ExportError, HomeError, MissionBuildError
+from uavjam_ros.mavlink.mission import MissionOptions, build_mission
 from uavjam_ros.planfile import Plan, write_plan
 from uavjam_ros.scenario import Scenario
 
@@ -65,7 +66,7 @@ def test_geo_matches_pymap3d_and_round_trips():
 
 @pytest.mark.parametrize("text", ["91,0,0", "-35,181,0", "nan,0,0", "1,2", "a,b,c", "0,0,inf", "90,0,0"])
 def test_bad_home_is_refused(text):
-    with pytest.raises(geo.HomeError):
+    with pytest.raises(HomeError):
         geo.parse_home(text)
 
 
@@ -310,7 +311,7 @@ def test_export_is_all_or_nothing(tmp_path, monkeypatch):
         return None
 
     monkeypatch.setattr(files.os, "fsync", failing_fsync)
-    with pytest.raises(files.ExportError, match="No space"):
+    with pytest.raises(ExportError, match="No space"):
         files.export(plan, m, tmp_path, files.FORMATS, "t1")
     assert list(tmp_path.iterdir()) == []  # no file, no staging folder
 

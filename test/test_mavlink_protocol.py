@@ -18,7 +18,10 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import pytest
 
-from uavjam_ros.mavlink import protocol
+from uavjam_ros.errors import LinkError, SigningError, TransferError
+from uavjam_ros.mavlink.mission_protocol import (MissionProtocol, compare, transfer,
+                                                 upload_and_verify)
+from uavjam_ros.mavlink.transport import Link, Signing, Timeouts, parse_url
 from uavjam_ros.mavlink.fakepeer import FakeAutopilot, PeerBehaviour
 from uavjam_ros.mavlink.mission import MissionItem, MissionOptions, build_mission
 from uavjam_ros.planfile import write_plan
@@ -89,23 +92,23 @@ def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_table1_mission_uploads_to_mavsdk_exactly_and_reads_back(mavsdk_peer, autopilot):
     m = build_mission(table1_plan(), MissionOptions(autopilot=autopilot))
-    rep = protocol.upload_and_verify(mavsdk_peer.url, m.items, autopilot=autopilot)
+    rep = upload_and_verify(mavsdk_peer.url, m.items, autopilot=autopilot)
     assert rep.success, rep.message
     assert rep.item_count == len(m.items) and rep.differences == []
     result, plan = mavsdk_peer.incoming.get(timeout=5)
     assert result.name == "SUCCESS"
     assert_received_exactly(m.items, plan.mission_items)
     # independent read-back: download again and compare field by field ourselves
-    with protocol.Link(mavsdk_peer.url) as link:
+    with Link(mavsdk_peer.url) as link:
         link.connect()
-        got = link.download()
+        got = MissionProtocol(link).download()
     assert_received_exactly(m.items, got)
 
 
 def test_long_mission_uploads_to_mavsdk(mavsdk_peer):
     m = build_mission(wavy_plan(), MissionOptions(tolerance_m=0.005))
     assert len(m.items) > 100
-    rep = protocol.upload_and_verify(mavsdk_peer.url, m.items)
+    rep = upload_and_verify(mavsdk_peer.url, m.items)
     assert rep.success, rep.message
     _, plan = mavsdk_peer.incoming.get(timeout=5)
     assert_received_exactly(m.items, plan.mission_items)
@@ -140,13 +143,13 @@ def test_tcp_and_udpin_links_to_mavsdk():
         server = MissionRawServer(peer.server_component())
         got: queue.Queue = queue.Queue()
         server.subscribe_incoming_mission(lambda r, plan, _u: got.put(plan))
-        rep = protocol.upload_and_verify(f"tcp:127.0.0.1:{port}", m.items)
+        rep = upload_and_verify(f"tcp:127.0.0.1:{port}", m.items)
         assert rep.success, rep.message
         assert_received_exactly(m.items, got.get(timeout=5).mission_items)
     finally:
         peer.destroy()
     port = free_udp_port()
-    with protocol.Link(f"udpin:127.0.0.1:{port}") as link:  # listen before the peer sends
+    with Link(f"udpin:127.0.0.1:{port}") as link:  # listen before the peer sends
         peer = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
         try:
             peer.add_any_connection(f"udpout://127.0.0.1:{port}")
@@ -154,7 +157,7 @@ def test_tcp_and_udpin_links_to_mavsdk():
             got = queue.Queue()
             server.subscribe_incoming_mission(lambda r, plan, _u: got.put(plan))
             link.connect()
-            rep = protocol.transfer(link, m.items)
+            rep = transfer(link, m.items)
             assert rep.success, rep.message
             assert_received_exactly(m.items, got.get(timeout=5).mission_items)
         finally:
@@ -166,7 +169,7 @@ def test_tcp_and_udpin_links_to_mavsdk():
 def test_accepts_mission_request_and_request_int(request_int):
     m = build_mission(table1_plan())
     with FakeAutopilot(PeerBehaviour(request_int=request_int)) as peer:
-        rep = protocol.upload_and_verify(peer.url, m.items)
+        rep = upload_and_verify(peer.url, m.items)
         assert rep.success, rep.message
         assert peer.state.stored == m.items
 
@@ -174,10 +177,10 @@ def test_accepts_mission_request_and_request_int(request_int):
 @pytest.mark.slow
 def test_silent_peer_mid_upload_fails_within_protocol_limits():
     m = build_mission(table1_plan())
-    t = protocol.Timeouts()  # the specification's: 1.5 s, 5 retries
+    t = Timeouts()  # the specification's: 1.5 s, 5 retries
     with FakeAutopilot(PeerBehaviour(silent_after_items=5)) as peer:
         t0 = time.monotonic()
-        rep = protocol.upload_and_verify(peer.url, m.items, timeouts=t)
+        rep = upload_and_verify(peer.url, m.items, timeouts=t)
         elapsed = time.monotonic() - t0
     assert not rep.success and rep.error_kind == "timeout"
     assert "stopped answering" in rep.message and "after item 4" in rep.message
@@ -205,19 +208,19 @@ def test_nack_is_an_error_and_the_partial_mission_is_cleared():
     from pymavlink import mavutil
 
     with FakeAutopilot(PeerBehaviour(nack_on_count=mavutil.mavlink.MAV_MISSION_NO_SPACE)) as peer:
-        rep = protocol.upload_and_verify(peer.url, m.items)
+        rep = upload_and_verify(peer.url, m.items)
         assert not rep.success and rep.error_kind == "nack"
         assert "MAV_MISSION_NO_SPACE" in rep.message
         assert rep.cleared is True and peer.state.clears == 1
         # and --keep-partial leaves the vehicle alone
-        rep = protocol.upload_and_verify(peer.url, m.items, clear_on_failure=False)
+        rep = upload_and_verify(peer.url, m.items, clear_on_failure=False)
         assert not rep.success and rep.cleared is None and peer.state.clears == 1
 
 
 def test_readback_difference_is_an_error():
     m = build_mission(table1_plan())
     with FakeAutopilot(PeerBehaviour(corrupt_readback=(4, "x", m.items[4].x + 1))) as peer:
-        rep = protocol.upload_and_verify(peer.url, m.items)
+        rep = upload_and_verify(peer.url, m.items)
         assert not rep.success and rep.error_kind == "mismatch"
         assert "item 4: x" in rep.message
         assert rep.cleared is True and peer.state.stored == []
@@ -231,10 +234,10 @@ def test_compare_ignores_what_autopilots_rewrite():
     back[0] = replace(back[0], x=back[0].x + 100, current=1)     # ArduPilot's own home
     back[2] = replace(back[2], frame=0)                          # DO item: frame is meaningless
     back[4] = replace(back[4], frame=3)                          # float frame for an INT one
-    assert protocol.compare(m.items, back, "ardupilot") == []
-    assert protocol.compare(m.items, back[:-1], "ardupilot")[0].startswith("read back")
+    assert compare(m.items, back, "ardupilot") == []
+    assert compare(m.items, back[:-1], "ardupilot")[0].startswith("read back")
     back[4] = replace(back[4], frame=0)                          # AMSL for relative: a real change
-    assert protocol.compare(m.items, back, "ardupilot") == ["item 4: frame 6 != 0"]
+    assert compare(m.items, back, "ardupilot") == ["item 4: frame 6 != 0"]
 
 
 # ---- signing --------------------------------------------------------------------------
@@ -244,8 +247,8 @@ KEY = hashlib.sha256(b"uavjam test passphrase").digest()
 def test_signed_peer_is_accepted():
     m = build_mission(table1_plan())
     with FakeAutopilot(PeerBehaviour(signing_key=KEY)) as peer:
-        rep = protocol.upload_and_verify(peer.url, m.items,
-                                         signing=protocol.Signing.from_passphrase("uavjam test passphrase"))
+        rep = upload_and_verify(peer.url, m.items,
+                                         signing=Signing.from_passphrase("uavjam test passphrase"))
         assert rep.success, rep.message
         assert peer.state.stored == m.items
 
@@ -253,9 +256,9 @@ def test_signed_peer_is_accepted():
 def test_unsigned_peer_is_refused_while_signing_is_required():
     m = build_mission(table1_plan())
     with FakeAutopilot(PeerBehaviour()) as peer:
-        with pytest.raises(protocol.TransferError, match="unsigned") as ei:
-            protocol.upload_and_verify(peer.url, m.items, signing=protocol.Signing(KEY),
-                                       timeouts=protocol.Timeouts(heartbeat_s=1.5))
+        with pytest.raises(TransferError, match="unsigned") as ei:
+            upload_and_verify(peer.url, m.items, signing=Signing(KEY),
+                                       timeouts=Timeouts(heartbeat_s=1.5))
         assert ei.value.kind == "signing"
         assert peer.state.counts == []  # nothing was uploaded
 
@@ -263,9 +266,9 @@ def test_unsigned_peer_is_refused_while_signing_is_required():
 def test_wrong_key_is_refused():
     m = build_mission(table1_plan())
     with FakeAutopilot(PeerBehaviour(signing_key=KEY)) as peer:
-        with pytest.raises(protocol.TransferError) as ei:
-            protocol.upload_and_verify(peer.url, m.items, signing=protocol.Signing(bytes(32)),
-                                       timeouts=protocol.Timeouts(heartbeat_s=1.5))
+        with pytest.raises(TransferError) as ei:
+            upload_and_verify(peer.url, m.items, signing=Signing(bytes(32)),
+                                       timeouts=Timeouts(heartbeat_s=1.5))
         assert ei.value.kind == "signing"
 
 
@@ -291,11 +294,11 @@ def test_cli_signing_key_file(tmp_path):
 
 
 def test_signing_key_sources(tmp_path):
-    assert protocol.Signing.from_passphrase("abc").key == hashlib.sha256(b"abc").digest()
-    with pytest.raises(protocol.SigningError):
-        protocol.Signing.from_passphrase("")
-    with pytest.raises(protocol.SigningError):
-        protocol.Signing.from_key_file(tmp_path / "missing")
+    assert Signing.from_passphrase("abc").key == hashlib.sha256(b"abc").digest()
+    with pytest.raises(SigningError):
+        Signing.from_passphrase("")
+    with pytest.raises(SigningError):
+        Signing.from_key_file(tmp_path / "missing")
 
 
 # ---- bad input ------------------------------------------------------------------------
@@ -338,12 +341,12 @@ def test_cli_upload_bad_plan_exit_2(tmp_path, case):
 
 
 def test_url_parsing():
-    assert protocol.parse_url("udpout:127.0.0.1:14550") == ("udpout", "127.0.0.1", 14550)
-    assert protocol.parse_url("tcp://127.0.0.1:5760") == ("tcp", "127.0.0.1", 5760)
-    assert protocol.parse_url("udpin:0.0.0.0:14550") == ("udpin", "0.0.0.0", 14550)
+    assert parse_url("udpout:127.0.0.1:14550") == ("udpout", "127.0.0.1", 14550)
+    assert parse_url("tcp://127.0.0.1:5760") == ("tcp", "127.0.0.1", 5760)
+    assert parse_url("udpin:0.0.0.0:14550") == ("udpin", "0.0.0.0", 14550)
     for bad in ("udp:1.2.3.4", "udpout:127.0.0.1", "udpout::14550", "udpout:127.0.0.1:0", "x"):
-        with pytest.raises(protocol.LinkError):
-            protocol.parse_url(bad)
+        with pytest.raises(LinkError):
+            parse_url(bad)
 
 
 def test_cli_tcp_peer_that_accepts_then_closes_is_one_line(tmp_path):

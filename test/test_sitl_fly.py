@@ -60,7 +60,7 @@ def plans(tmp_path_factory) -> dict[str, Path]:
 def test_bundle_is_found_and_a_missing_one_is_a_clear_failure(monkeypatch, tmp_path):
     assert (bundle_dir() / "arducopter").is_file()
     monkeypatch.setenv("UAVJAM_ARDUPILOT_SITL", str(tmp_path))
-    from uavjam_ros.mavlink.sitl import SitlNotFound
+    from uavjam_ros.errors import SitlNotFound
     with pytest.raises(SitlNotFound, match="set UAVJAM_ARDUPILOT_SITL"):
         bundle_dir()
 

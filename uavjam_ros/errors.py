@@ -55,3 +55,90 @@ def exit_code(exc: BaseException) -> int:
 
 #: Exceptions the CLI turns into `uavjam: <message>` and exit status 2.
 INPUT_ERRORS: tuple[type[BaseException], ...] = (InputError,)
+
+
+# ---- mavlink/: the link, the mission and the flight ------------------------------------------
+#
+#   InputError
+#   +-- LinkError            a malformed autopilot URL or link timing
+#   +-- SigningError         a signing key or passphrase that cannot be used
+#   +-- HomeError            a home that is not a latitude, longitude, altitude
+#   +-- MissionBuildError    mission options are invalid, or the mission cannot express the plan
+#   +-- ExportError          mission files cannot be written where asked
+#   +-- FlightOptionsError   a flight setting is invalid
+#   VehicleError
+#   +-- TransferError        the autopilot did not answer, refused (NACK), or read back wrong
+#   |   +-- NoAutopilot      nobody at the URL: cannot open it, or no heartbeat
+#   +-- FlightError          the flight could not start or finish (refused, not in time)
+#   |   +-- LinkLost         no telemetry mid-flight
+#   +-- SitlError            the bundled ArduCopter SITL failed to start
+#       +-- SitlNotFound     the SITL bundle is not where we looked
+#   Interrupted              the caller's stop event: handled like Ctrl-C (exit status 130)
+
+#: Exit status of a flight stopped by Ctrl-C or by the caller's stop event.
+EXIT_INTERRUPTED = 130
+
+
+class LinkError(InputError):
+    """An autopilot URL is malformed, or the link timing is invalid; one line."""
+
+
+class SigningError(InputError):
+    """A signing key or passphrase cannot be used; one line."""
+
+
+class HomeError(InputError):
+    """A home position is not a valid latitude, longitude, altitude; one line."""
+
+
+class MissionBuildError(InputError):
+    """Mission options are invalid or the plan does not fit a mission; one line."""
+
+
+class ExportError(InputError):
+    """Mission files cannot be written where asked; one line."""
+
+
+class FlightOptionsError(InputError):
+    """A flight setting (mode, end action) is invalid; one line."""
+
+
+class TransferError(VehicleError):
+    """The autopilot stopped answering, refused (NACK), or the mission read back differs.
+    `kind` is 'timeout', 'nack', 'mismatch', 'signing' or 'protocol'."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+class NoAutopilot(TransferError):
+    """Nobody answers at the URL: it cannot be opened, or no autopilot heartbeat came."""
+
+    def __init__(self, message: str):
+        super().__init__("timeout", message)
+
+
+class FlightError(VehicleError):
+    """The flight could not start or finish; one line. `exit_code`: the flight's status."""
+
+    exit_code = EXIT_FAILURE
+
+
+class LinkLost(FlightError):
+    """No telemetry (or a closed connection) mid-flight."""
+
+
+class SitlError(VehicleError):
+    """The bundled ArduCopter SITL did not start or listen; one line."""
+
+
+class SitlNotFound(SitlError):
+    """The SITL bundle is not where we looked; the message says where and how to fix it."""
+
+
+class Interrupted(UavjamError):
+    """The caller's `stop` event was set (a node shutting down): not a failure, but a request
+    to stop, handled like Ctrl-C (end action, logs kept, exit status 130)."""
+
+    exit_code = EXIT_INTERRUPTED

@@ -425,15 +425,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_autopilot_args(args: argparse.Namespace) -> None:
-    from ..errors import UsageError
-    from ..mavlink import protocol
+    from ..errors import LinkError, UsageError
+    from ..mavlink.transport import parse_url
 
     if args.bridge is not None:
         raise UsageError("--bridge: not with --autopilot (the bridge then flies the plan)")
     if args.autopilot != "sitl":
         try:
-            protocol.parse_url(args.autopilot)
-        except protocol.LinkError as e:
+            parse_url(args.autopilot)
+        except LinkError as e:
             raise UsageError(f"--autopilot: must be sitl or a URL; {str(e).removeprefix('url: ')}"
                              ) from None
     if not 1.0 <= args.speedup <= 100.0:
@@ -444,12 +444,13 @@ def _check_autopilot_args(args: argparse.Namespace) -> None:
 
 def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
     """The bundled ArduCopter SITL, its working dir and log in DIR/sitl (stopped by PID)."""
-    from ..mavlink.sitl import Sitl, SitlNotFound, free_instance
+    from ..errors import SitlError
+    from ..mavlink.sitl import Sitl, free_instance
 
     try:
         inst = args.sitl_instance if args.sitl_instance is not None else free_instance()
         s = Sitl(instance=inst, speedup=args.speedup, workdir=out / "sitl").start()
-    except (SitlNotFound, RuntimeError) as e:
+    except SitlError as e:
         raise _Stop(str(e)) from None
     print(f"ArduCopter SITL: instance {inst} on {s.url}, speed-up {args.speedup:g}, pid "
           f"{s.proc.pid}; log {out / 'sitl' / 'sitl.log'}", flush=True)

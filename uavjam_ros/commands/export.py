@@ -5,8 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
-from ..errors import UsageError
+from ..errors import ExportError, UsageError
+from ..mavlink import files
+from ..mavlink.cliargs import add_mission_args, describe, load_mission, secrecy_lines, stem_of
+from ..mavlink.mission import Mission
+from ..mavlink.report import secrecy_figures
+from ..planfile import Plan
 
 
 #: Scoring costs slots x grid points; beyond this many slots it waits for --score (export
@@ -15,8 +21,6 @@ AUTO_SCORE_SLOTS = 20_000
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    from ..mavlink.cliargs import add_mission_args
-
     add_mission_args(parser)
     parser.add_argument("--format", default="all", choices=("waypoints", "plan", "all"),
                         help="QGC WPL 110 .waypoints, QGroundControl .plan, or both (default); "
@@ -33,9 +37,6 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..mavlink import files
-    from ..mavlink.cliargs import describe, load_mission, secrecy_lines, stem_of
-
     plan, mission = load_mission(args)
     formats = files.FORMATS if args.format == "all" else (args.format,)
     stem = args.stem or stem_of(args.plan)
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"stem: must be a plain file name, got {stem!r}")
     try:
         paths = files.export(plan, mission, args.out, formats, stem)
-    except files.ExportError as e:
+    except ExportError as e:
         raise UsageError(str(e)) from None
     want = args.score if args.score is not None else plan.n_slots <= AUTO_SCORE_SLOTS
     score = mission_score(plan, mission) if want else None
@@ -61,9 +62,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def mission_score(plan, mission) -> dict:
+def mission_score(plan: Plan, mission: Mission) -> dict[str, Any]:
     """The plan's secrecy and the mission's as flown (merged path, quantized powers), both by
     metrics.evaluate_plan on the evaluation grid."""
-    from ..mavlink.flight import secrecy_figures
-
     return {"plan": secrecy_figures(plan), "as_flown": secrecy_figures(mission.as_flown(plan))}

@@ -9,13 +9,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+from typing import Any
 
-from ..errors import UsageError
+from ..errors import FlightOptionsError, LinkError, UsageError
+from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
+from ..mavlink.flight import FlightOptions, FlightResult, fly
+from ..mavlink.transport import parse_url
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    from ..mavlink.cliargs import add_mission_args
-
     add_mission_args(parser)
     parser.add_argument("--connect", required=True, metavar="URL",
                         help="the autopilot: tcp:HOST:PORT (SITL: tcp:127.0.0.1:5760), udpin:, udpout:")
@@ -32,15 +35,9 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from ..mavlink import protocol
-    from ..mavlink.cliargs import load_mission, secrecy_lines
-    from ..mavlink.flight import FlightError, FlightOptions, fly
-
     try:
-        protocol.parse_url(args.connect)
-    except protocol.LinkError as e:
+        parse_url(args.connect)
+    except LinkError as e:
         raise UsageError(str(e).replace("url:", "connect:", 1)) from None
     for name in ("connect_timeout_s", "ready_timeout_s", "link_timeout_s"):
         v = getattr(args, name)
@@ -56,28 +53,31 @@ def run(args: argparse.Namespace) -> int:
     try:
         opts = FlightOptions(mode=args.mode, end_action=end, connect_timeout_s=args.connect_timeout_s,
                              ready_timeout_s=args.ready_timeout_s, link_timeout_s=args.link_timeout_s)
-    except FlightError as e:
+    except FlightOptionsError as e:
         raise UsageError(str(e)) from None
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"out: cannot create {out}: {e.strerror or e}") from None
     res = fly(plan, mission, args.connect, out, opts)
-    r = res.report
-    if r is not None:
-        pl, fl = r["planned"], r["flown"]
-        summary = {"exit_code": res.exit_code, "message": res.message,
-                   "planned_expected_bps_hz": pl["expected_bps_hz"],
-                   "flown_expected_bps_hz": fl["expected_bps_hz"],
-                   "max_horizontal_error_m": r["max_horizontal_error_m"],
-                   "max_lateness_s": r["max_lateness_s"], "out": str(out)}
-        if args.json:
-            print(json.dumps(summary))
-        else:
-            print(f"{res.message}: {r['rows']} rows over {r['flown_s']:.1f} s in {out}/flight.csv")
-            print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
-            print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
-                  f"largest waypoint lateness {r['max_lateness_s']} s")
+    if res.report is not None:
+        print_summary(res, res.report, out, args.json)
     if res.exit_code != 0:
         sys.stderr.write(f"uavjam fly: {res.message}\n")
     return res.exit_code
+
+
+def print_summary(res: FlightResult, r: dict[str, Any], out: Path, as_json: bool) -> None:
+    """The flight's summary on stdout: one JSON object, or three lines."""
+    pl, fl = r["planned"], r["flown"]
+    if as_json:
+        print(json.dumps({"exit_code": res.exit_code, "message": res.message,
+                          "planned_expected_bps_hz": pl["expected_bps_hz"],
+                          "flown_expected_bps_hz": fl["expected_bps_hz"],
+                          "max_horizontal_error_m": r["max_horizontal_error_m"],
+                          "max_lateness_s": r["max_lateness_s"], "out": str(out)}))
+        return
+    print(f"{res.message}: {r['rows']} rows over {r['flown_s']:.1f} s in {out}/flight.csv")
+    print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
+    print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
+          f"largest waypoint lateness {r['max_lateness_s']} s")

@@ -8,12 +8,13 @@ import argparse
 import json
 import sys
 
-from ..errors import UsageError
+from ..errors import LinkError, NoAutopilot, SigningError, TransferError, UsageError
+from ..mavlink.cliargs import add_mission_args, describe, load_mission
+from ..mavlink.mission_protocol import UploadReport, upload_and_verify
+from ..mavlink.transport import Signing, Timeouts, parse_url
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    from ..mavlink.cliargs import add_mission_args
-
     add_mission_args(parser)
     parser.add_argument("--url", required=True,
                         help="udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT")
@@ -35,31 +36,27 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..mavlink import protocol
-    from ..mavlink.cliargs import describe, load_mission
-
     try:
-        timeouts = protocol.Timeouts(response_s=args.timeout_s, retries=args.retries,
-                                     heartbeat_s=args.heartbeat_timeout_s)
-        protocol.parse_url(args.url)  # bad URL: fail before reading anything else
+        timeouts = Timeouts(response_s=args.timeout_s, retries=args.retries,
+                            heartbeat_s=args.heartbeat_timeout_s)
+        parse_url(args.url)  # bad URL: fail before reading anything else
         signing = None
         if args.signing_key_file:
-            signing = protocol.Signing.from_key_file(args.signing_key_file)
+            signing = Signing.from_key_file(args.signing_key_file)
         elif args.signing_passphrase is not None:
-            signing = protocol.Signing.from_passphrase(args.signing_passphrase)
-    except (protocol.LinkError, protocol.SigningError) as e:
+            signing = Signing.from_passphrase(args.signing_passphrase)
+    except (LinkError, SigningError) as e:
         raise UsageError(str(e)) from None
     plan, mission = load_mission(args)
     try:
-        rep = protocol.upload_and_verify(
+        rep = upload_and_verify(
             args.url, mission.items, autopilot=mission.options.autopilot, signing=signing,
             timeouts=timeouts, clear_on_failure=not args.keep_partial,
             target_system=args.target_system, target_component=args.target_component)
-    except protocol.LinkError as e:
+    except NoAutopilot as e:  # a URL that reaches nobody: exit status 2, as it always was
         raise UsageError(str(e)) from None
-    except protocol.TransferError as e:  # before any upload began (e.g. signing refused)
-        rep = protocol.UploadReport(args.url, False, str(e),
-                                    len(mission.items), 0.0, error_kind=e.kind)
+    except TransferError as e:  # before any upload began (e.g. signing refused)
+        rep = UploadReport(args.url, False, str(e), len(mission.items), 0.0, error_kind=e.kind)
     if args.json:
         print(json.dumps({**rep.to_dict(), "mission": mission.report()}))
     elif rep.success:

@@ -5,11 +5,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..errors import UsageError
+from ..errors import HomeError, MissionBuildError, UsageError
 from ..planfile import Plan, check_constraints, read_plan
 from . import settings
-from .geo import HomeError, parse_home
-from .mission import AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError, build_mission
+from .geo import parse_home
+from .mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -156,7 +156,6 @@ class FakeAutopilot:
             if 0 <= m.seq < len(self.state.stored):
                 it = self.state.stored[m.seq]
                 if self.b.corrupt_readback and self.b.corrupt_readback[0] == it.seq:
-                    from dataclasses import replace
                     it = replace(it, **{self.b.corrupt_readback[1]: self.b.corrupt_readback[2]})
                 self._send("mission_item_int_send", sender[0], sender[1], it.seq, it.frame,
                            it.command, it.current, it.autocontinue, it.param1, it.param2,

@@ -16,6 +16,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from ..errors import ExportError
 from . import mission as mm
 from .mission import Mission, MissionItem
 from ..planfile import Plan
@@ -30,10 +31,6 @@ _FILE_FRAME = {mm.MAV_FRAME_GLOBAL_INT: mm.MAV_FRAME_GLOBAL,
                mm.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mm.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                11: 10}  # GLOBAL_TERRAIN_ALT_INT -> GLOBAL_TERRAIN_ALT
 _COORD_FRAMES = {mm.MAV_FRAME_GLOBAL, mm.MAV_FRAME_GLOBAL_RELATIVE_ALT, 10}
-
-
-class ExportError(ValueError):
-    """Files cannot be written where asked; the message is one line."""
 
 
 def file_frame(frame: int) -> int:

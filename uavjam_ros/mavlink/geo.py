@@ -13,9 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-
-class HomeError(ValueError):
-    """A home position is not a valid latitude, longitude, altitude; one-line message."""
+from ..errors import HomeError
 
 
 @dataclass(frozen=True)

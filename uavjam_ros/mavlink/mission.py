@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import MissionBuildError
 from . import geo
 from .geo import Home
 from ..planfile import Plan, plan_id_of
@@ -52,10 +53,6 @@ AUTOPILOTS = ("ardupilot", "px4")
 END_ACTIONS = ("land", "rtl", "loiter")
 NAV_COMMANDS = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_RETURN_TO_LAUNCH,
                 MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF}
-
-
-class MissionBuildError(ValueError):
-    """Mission options are invalid or the plan does not fit; the message is one line."""
 
 
 def f32(v: float) -> float:
@@ -438,147 +435,190 @@ def _merge_end(q: np.ndarray, start_xy: np.ndarray, t_start_s: float, slot_s: fl
 
 def build_mission(plan: Plan, opts: MissionOptions = MissionOptions()) -> Mission:
     """Turn a plan into mission items (see the module docstring for the layout)."""
-    sc = plan.scenario
-    q = np.asarray(plan.q_xy_m, float)
-    pu = np.asarray(plan.jam_power_w, float)
-    if q.ndim != 2 or q.shape[1] != 2 or len(q) != len(pu) or len(q) < 1:
-        raise MissionBuildError("plan: q_xy_m must be (N, 2) and jam_power_w (N,), N >= 1")
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(pu))):
-        raise MissionBuildError("plan: positions and powers must be finite numbers")
-    n_slots, slot_s, alt_m = len(q), float(plan.slot_s), float(sc.altitude_m)
-    full_w = float(opts.power_full_scale_w or sc.uav_power_peak_w)
-    step_w = 0.05 * full_w if opts.power_step_w is None else float(opts.power_step_w)
-    code = PowerCode.of(opts, full_w)
-    if opts.power_encoding == "dbm" and float(np.max(pu)) > full_w * (1 + 1e-9):
-        raise MissionBuildError(
-            f"mission cannot express the plan: it jams at {float(np.max(pu)):.4g} W, above the "
-            f"power_full_scale_w of {full_w:.4g} W (pwm_max_us)")
-    px4 = opts.autopilot == "px4"
-    yaw = math.nan if px4 else 0.0  # PX4: NaN keeps the current yaw mode; ArduPilot: 0 = default
-    home = opts.home
-    q0 = np.asarray(sc.q0_m, float)
+    return MissionBuilder(plan, opts).build()
 
-    if opts.power_encoding == "dbm":
-        level_w, changes = power_levels_db(pu, code.floor_w, opts.power_step_db)
-    else:
-        level_w, changes = power_levels(pu, step_w)
-    pwm_slot = code.to_pwm(level_w)
-    power_slot = code.to_power_w(pwm_slot)
-    change_set = set(changes)
-    err_db = power_error_db(power_slot, pu, code.floor_w) if opts.power_encoding == "dbm" else math.nan
-    if err_db > MAX_POWER_ERROR_DB:
-        raise MissionBuildError(
-            f"mission cannot express the plan: the commanded jamming power is {err_db:.3g} dB "
-            f"off the plan (limit {MAX_POWER_ERROR_DB:g} dB); lower power_step_db (now "
-            f"{opts.power_step_db:g}) or power_floor_db (now {opts.power_floor_db:g}), or widen "
-            "the PWM span")
 
-    items: list[MissionItem] = []
+class MissionBuilder:
+    """Builds the Mission of one plan: the power levels first (checked against the plan),
+    then the items in order, flying the segments on a simulated clock."""
 
-    def add(frame: int, command: int, params: tuple[float, float, float, float] = (0, 0, 0, 0),
-            xy: tuple[int, int] = (0, 0), z: float = 0.0) -> int:
-        if len(items) >= opts.max_items:  # stop early: a huge plan must not build for minutes
+    def __init__(self, plan: Plan, opts: MissionOptions = MissionOptions()):
+        sc = plan.scenario
+        self.plan, self.opts = plan, opts
+        self.q = np.asarray(plan.q_xy_m, float)
+        self.pu = np.asarray(plan.jam_power_w, float)
+        q, pu = self.q, self.pu
+        if q.ndim != 2 or q.shape[1] != 2 or len(q) != len(pu) or len(q) < 1:
+            raise MissionBuildError("plan: q_xy_m must be (N, 2) and jam_power_w (N,), N >= 1")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(pu))):
+            raise MissionBuildError("plan: positions and powers must be finite numbers")
+        self.n_slots, self.slot_s, self.alt_m = len(q), float(plan.slot_s), float(sc.altitude_m)
+        self.full_w = float(opts.power_full_scale_w or sc.uav_power_peak_w)
+        self.step_w = 0.05 * self.full_w if opts.power_step_w is None else float(opts.power_step_w)
+        self.code = PowerCode.of(opts, self.full_w)
+        self.px4 = opts.autopilot == "px4"
+        # PX4: NaN keeps the current yaw mode; ArduPilot: 0 = default
+        self.yaw = math.nan if self.px4 else 0.0
+        self.home = opts.home
+        self.q0 = np.asarray(sc.q0_m, float)
+        self._power_levels()
+        self.items: list[MissionItem] = []
+
+    def _power_levels(self) -> None:
+        """The power level of each slot, its PWM and the power that stands for; refused when
+        the commanded power strays too far from the plan."""
+        opts, pu, code, full_w = self.opts, self.pu, self.code, self.full_w
+        if opts.power_encoding == "dbm" and float(np.max(pu)) > full_w * (1 + 1e-9):
+            raise MissionBuildError(
+                f"mission cannot express the plan: it jams at {float(np.max(pu)):.4g} W, above "
+                f"the power_full_scale_w of {full_w:.4g} W (pwm_max_us)")
+        if opts.power_encoding == "dbm":
+            self.level_w, self.changes = power_levels_db(pu, code.floor_w, opts.power_step_db)
+        else:
+            self.level_w, self.changes = power_levels(pu, self.step_w)
+        self.pwm_slot = code.to_pwm(self.level_w)
+        self.power_slot = code.to_power_w(self.pwm_slot)
+        self.err_db = (power_error_db(self.power_slot, pu, code.floor_w)
+                       if opts.power_encoding == "dbm" else math.nan)
+        if self.err_db > MAX_POWER_ERROR_DB:
+            raise MissionBuildError(
+                f"mission cannot express the plan: the commanded jamming power is "
+                f"{self.err_db:.3g} dB off the plan (limit {MAX_POWER_ERROR_DB:g} dB); lower "
+                f"power_step_db (now {opts.power_step_db:g}) or power_floor_db (now "
+                f"{opts.power_floor_db:g}), or widen the PWM span")
+
+    # -- items ----------------------------------------------------------------------------
+    def add(self, frame: int, command: int, params: tuple[float, float, float, float]
+            = (0, 0, 0, 0), xy: tuple[int, int] = (0, 0), z: float = 0.0) -> int:
+        """Append one item; its seq."""
+        opts = self.opts
+        if len(self.items) >= opts.max_items:  # stop early: a huge plan must not build for minutes
+            dbm = opts.power_encoding == "dbm"
             raise MissionBuildError(
                 f"mission: more than max_items = {opts.max_items} items; raise tolerance_m (now "
-                f"{opts.tolerance_m:g} m) or power_step_{'db' if opts.power_encoding == 'dbm' else 'w'} "
-                f"(now {opts.power_step_db if opts.power_encoding == 'dbm' else step_w:g})")
-        items.append(MissionItem.make(len(items), frame, command, params, xy[0], xy[1], z))
-        return len(items) - 1
+                f"{opts.tolerance_m:g} m) or power_step_{'db' if dbm else 'w'} "
+                f"(now {opts.power_step_db if dbm else self.step_w:g})")
+        self.items.append(MissionItem.make(len(self.items), frame, command, params, xy[0], xy[1], z))
+        return len(self.items) - 1
 
-    def latlon_e7(xy: np.ndarray) -> tuple[int, int]:
-        lat, lon, _ = geo.enu_to_geodetic(xy[0], xy[1], alt_m, home)
+    def latlon_e7(self, xy: np.ndarray) -> tuple[int, int]:
+        lat, lon, _ = geo.enu_to_geodetic(xy[0], xy[1], self.alt_m, self.home)
         e7 = geo.deg_to_e7([float(lat), float(lon)])
         return int(e7[0]), int(e7[1])
 
-    def servo(pwm: int) -> int:
-        return add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (opts.servo_channel, int(pwm), 0, 0))
+    def servo(self, pwm: int) -> int:
+        return self.add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO,
+                        (self.opts.servo_channel, int(pwm), 0, 0))
 
-    def speed(v_mps: float) -> int:
-        return add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE_GROUND, v_mps, -1, 0))
+    def speed(self, v_mps: float) -> int:
+        return self.add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE_GROUND, v_mps, -1, 0))
 
-    def waypoint(xy: np.ndarray, hold_s: float = 0.0) -> int:
-        return add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT, (hold_s, 0, 0, yaw),
-                   latlon_e7(xy), alt_m)
+    def waypoint(self, xy: np.ndarray, hold_s: float = 0.0) -> int:
+        return self.add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT,
+                        (hold_s, 0, 0, self.yaw), self.latlon_e7(xy), self.alt_m)
 
-    if not px4:
-        items.append(home_item(home))
-    home_e7 = tuple(int(v) for v in geo.deg_to_e7([home.lat_deg, home.lon_deg]))
-    add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, yaw), home_e7, alt_m)
-    pwm_off = int(code.to_pwm(0.0))
-    servo(pwm_off)
-    v_cur = f32(sc.max_speed_mps)
-    speed(v_cur)
-    waypoint_slots = [(waypoint(q0), -1)]
-    arrivals_s = [0.0]
-    servo_events: list[dict[str, Any]] = []
+    # -- the mission ----------------------------------------------------------------------
+    def build(self) -> Mission:
+        """Home (ArduPilot), takeoff, transit, the merged segments, the end action."""
+        if not self.px4:
+            self.items.append(home_item(self.home))
+        home_e7 = tuple(int(v) for v in geo.deg_to_e7([self.home.lat_deg, self.home.lon_deg]))
+        self.add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, self.yaw),
+                 home_e7, self.alt_m)
+        self.pwm_off = int(self.code.to_pwm(0.0))
+        self.servo(self.pwm_off)
+        self.v_cur = f32(self.plan.scenario.max_speed_mps)
+        self.speed(self.v_cur)
+        self.waypoint_slots = [(self.waypoint(self.q0), -1)]
+        self.arrivals_s = [0.0]
+        self.servo_events: list[dict[str, Any]] = []
+        self._segments()
+        self._end()
+        return self._mission()
 
-    # Fly the segments on a simulated clock, so that a rounded hold or an unchanged speed is
-    # caught up at the next waypoint instead of accumulating.
-    knots_t, knots_xy = [0.0], [q0]
-    t_sim, pos = 0.0, q0
-    i = 0
-    while i < n_slots:
-        k = bisect.bisect_right(changes, i)
-        nxt = changes[k] if k < len(changes) else n_slots
-        j = _merge_end(q, pos, t_sim, slot_s, i, nxt - 1, opts.tolerance_m)
-        if i in change_set:
-            seq = servo(int(pwm_slot[i]))
-            servo_events.append({"slot": i, "seq": seq, "power_w": float(level_w[i]),
-                                 "pwm_us": int(pwm_slot[i])})
-        end_t = (j + 1) * slot_s
-        length = float(np.linalg.norm(q[j] - pos))
-        avail = max(end_t - t_sim, 1e-9)
+    def _segments(self) -> None:
+        """The merged segments, flown on a simulated clock, so that a rounded hold or an
+        unchanged speed is caught up at the next waypoint instead of accumulating."""
+        self.knots_t, self.knots_xy = [0.0], [self.q0]
+        self.t_sim, self.pos = 0.0, self.q0
+        change_set = set(self.changes)
+        i = 0
+        while i < self.n_slots:
+            k = bisect.bisect_right(self.changes, i)
+            nxt = self.changes[k] if k < len(self.changes) else self.n_slots
+            j = _merge_end(self.q, self.pos, self.t_sim, self.slot_s, i, nxt - 1,
+                           self.opts.tolerance_m)
+            if i in change_set:
+                seq = self.servo(int(self.pwm_slot[i]))
+                self.servo_events.append({"slot": i, "seq": seq, "power_w": float(self.level_w[i]),
+                                          "pwm_us": int(self.pwm_slot[i])})
+            self._segment(i, j)
+            i = j + 1
+
+    def _segment(self, i: int, j: int) -> None:
+        """Slots i..j as one waypoint at q[j]: a speed change (or a hold, when slower than
+        min_speed_mps), then the waypoint; the simulated clock moves on."""
+        opts, q = self.opts, self.q
+        end_t = (j + 1) * self.slot_s
+        length = float(np.linalg.norm(q[j] - self.pos))
+        avail = max(end_t - self.t_sim, 1e-9)
         v_want = length / avail
         hold = 0.0
         if v_want < opts.min_speed_mps:
-            travel = length / v_cur if length > 0 else 0.0
+            travel = length / self.v_cur if length > 0 else 0.0
             hold = max(avail - travel, 0.0)
-            hold = float(round(hold)) if not px4 else f32(hold)  # ArduPilot stores whole seconds
+            hold = float(round(hold)) if not self.px4 else f32(hold)  # ArduPilot: whole seconds
         else:
             v_new = f32(v_want)
-            if abs(v_new - v_cur) > opts.speed_step_mps:
-                speed(v_new)
-                v_cur = v_new
+            if abs(v_new - self.v_cur) > opts.speed_step_mps:
+                self.speed(v_new)
+                self.v_cur = v_new
             else:
                 # Keep the speed in force only if the segment still stays within tolerance.
-                t_k = slot_s * np.arange(i + 1, j + 2)
-                kept = _track(pos, q[j], t_sim, v_cur, t_k)
+                t_k = self.slot_s * np.arange(i + 1, j + 2)
+                kept = _track(self.pos, q[j], self.t_sim, self.v_cur, t_k)
                 if np.max(np.linalg.norm(kept - q[i:j + 1], axis=1)) > opts.tolerance_m:
-                    if v_new != v_cur:
-                        speed(v_new)
-                    v_cur = v_new
-            travel = length / v_cur
-        waypoint_slots.append((waypoint(q[j], hold), j))
-        t_sim += travel
-        arrivals_s.append(t_sim)
-        knots_t.append(t_sim)
-        knots_xy.append(q[j])
+                    if v_new != self.v_cur:
+                        self.speed(v_new)
+                    self.v_cur = v_new
+            travel = length / self.v_cur
+        self.waypoint_slots.append((self.waypoint(q[j], hold), j))
+        self.t_sim += travel
+        self.arrivals_s.append(self.t_sim)
+        self.knots_t.append(self.t_sim)
+        self.knots_xy.append(q[j])
         if hold > 0:
-            t_sim += hold
-            knots_t.append(t_sim)
-            knots_xy.append(q[j])
-        pos = q[j]
-        i = j + 1
+            self.t_sim += hold
+            self.knots_t.append(self.t_sim)
+            self.knots_xy.append(q[j])
+        self.pos = q[j]
 
-    servo(pwm_off)
-    qf_e7 = latlon_e7(q[-1])
-    if opts.end_action == "land":
-        add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_LAND, (0, 0, 0, yaw), qf_e7, 0.0)
-    elif opts.end_action == "rtl":
-        add(MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH)
-    else:
-        add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_LOITER_UNLIM, (0, 0, 0, yaw), qf_e7, alt_m)
+    def _end(self) -> None:
+        """Jammer off, then the end action at qf."""
+        self.servo(self.pwm_off)
+        qf_e7, yaw, alt = self.latlon_e7(self.q[-1]), self.yaw, self.alt_m
+        rel = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        if self.opts.end_action == "land":
+            self.add(rel, MAV_CMD_NAV_LAND, (0, 0, 0, yaw), qf_e7, 0.0)
+        elif self.opts.end_action == "rtl":
+            self.add(MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        else:
+            self.add(rel, MAV_CMD_NAV_LOITER_UNLIM, (0, 0, 0, yaw), qf_e7, alt)
 
-    dev = deviation_per_slot(np.array(knots_t), np.array(knots_xy), q, slot_s)
-    worst = int(np.argmax(dev))
-    return Mission(
-        items=items, options=opts, plan_id=plan_id_of(plan), n_slots=n_slots, slot_s=slot_s,
-        waypoint_slots=waypoint_slots, servo_events=servo_events,
-        worst_deviation_m=float(dev[worst]), worst_deviation_slot=worst,
-        max_power_error_w=float(np.max(np.abs(power_slot - pu))),
-        power_full_scale_w=full_w, pwm_per_slot_us=[int(v) for v in pwm_slot],
-        power_per_slot_w=[float(v) for v in power_slot], power_code=code,
-        max_power_error_db=err_db, waypoint_arrival_s=arrivals_s, knots_t_s=np.array(knots_t), knots_xy_m=np.array(knots_xy))
+    def _mission(self) -> Mission:
+        knots_t, knots_xy = np.array(self.knots_t), np.array(self.knots_xy)
+        dev = deviation_per_slot(knots_t, knots_xy, self.q, self.slot_s)
+        worst = int(np.argmax(dev))
+        return Mission(
+            items=self.items, options=self.opts, plan_id=plan_id_of(self.plan),
+            n_slots=self.n_slots, slot_s=self.slot_s, waypoint_slots=self.waypoint_slots,
+            servo_events=self.servo_events, worst_deviation_m=float(dev[worst]),
+            worst_deviation_slot=worst,
+            max_power_error_w=float(np.max(np.abs(self.power_slot - self.pu))),
+            power_full_scale_w=self.full_w, pwm_per_slot_us=[int(v) for v in self.pwm_slot],
+            power_per_slot_w=[float(v) for v in self.power_slot], power_code=self.code,
+            max_power_error_db=self.err_db, waypoint_arrival_s=self.arrivals_s,
+            knots_t_s=knots_t, knots_xy_m=knots_xy)
 
 
 def deviation_per_slot(knots_t_s: np.ndarray, knots_xy_m: np.ndarray, q_xy_m: np.ndarray,

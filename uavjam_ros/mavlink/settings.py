@@ -6,9 +6,12 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
+import yaml
+
+from ..errors import HomeError, MissionBuildError
 from ..resources import default_file
-from .geo import CMAC, Home, HomeError
-from .mission import MissionBuildError, MissionOptions
+from .geo import CMAC, Home
+from .mission import MissionOptions
 
 #: Key -> default. Sentinels: power_full_scale_w <= 0 means the scenario's peak UAV power;
 #: power_step_w < 0 means 5 % of full scale.
@@ -75,8 +78,6 @@ def _whole(name: str, x: Any) -> int:
 
 def load_config(path: str | Path, node_name: str = "mavlink_bridge") -> dict[str, Any]:
     """The `ros__parameters` of `node_name` in a ROS parameter file, as a flat dict."""
-    import yaml
-
     p = Path(path)
     try:
         data = yaml.safe_load(p.read_text()) or {}
@@ -93,8 +94,6 @@ def load_config(path: str | Path, node_name: str = "mavlink_bridge") -> dict[str
 
 def load_encoding_config(path: str | Path) -> dict[str, Any]:
     """The `uavjam_mission` block of a parameter file (encoding keys); {} when absent."""
-    import yaml
-
     try:
         data = yaml.safe_load(Path(path).read_text()) or {}
     except (OSError, yaml.YAMLError):

@@ -16,14 +16,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import SitlError, SitlNotFound
 from .geo import CMAC, Home
 
 ENV_VAR = "UAVJAM_ARDUPILOT_SITL"
 REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-class SitlNotFound(RuntimeError):
-    """The SITL bundle is not where we looked; the message says where and how to fix it."""
 
 
 def bundle_dir() -> Path:
@@ -86,13 +83,13 @@ class Sitl:
         deadline = time.monotonic() + wait_listen_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"ArduCopter SITL exited at start (code {self.proc.returncode}); "
+                raise SitlError(f"ArduCopter SITL exited at start (code {self.proc.returncode}); "
                                    f"see {self.workdir / 'sitl.log'}")
             if _listening(self.port):
                 return self
             time.sleep(0.05)
         self.stop()
-        raise RuntimeError(f"ArduCopter SITL did not listen on {self.port} within {wait_listen_s:g} s")
+        raise SitlError(f"ArduCopter SITL did not listen on {self.port} within {wait_listen_s:g} s")
 
     def stop(self, timeout_s: float = 10.0) -> None:
         if self.proc is None or self.proc.poll() is not None:
@@ -116,7 +113,7 @@ def free_instance(first: int = 0, last: int = 49) -> int:
     for i in range(first, last + 1):
         if not any(_listening(5760 + 10 * i + k) for k in (0, 2, 3)):
             return i
-    raise RuntimeError(f"ArduCopter SITL: instances {first}..{last} are all in use")
+    raise SitlError(f"ArduCopter SITL: instances {first}..{last} are all in use")
 
 
 def _listening(port: int) -> bool:

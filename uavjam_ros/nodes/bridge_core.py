@@ -13,9 +13,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..mavlink import files, flight, geo, protocol, settings
-from ..mavlink.mission import (AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError,
-                               build_mission)
+from ..errors import (ExportError, HomeError, LinkError, MissionBuildError, SigningError,
+                      TransferError)
+from ..mavlink import files, flight, geo, settings
+from ..mavlink.mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
+from ..mavlink.mission_protocol import transfer
+from ..mavlink.report import flown_at
+from ..mavlink.transport import Link, Signing, Timeouts, parse_url
 from ..planfile import Plan, check_constraints
 from . import convert
 from .convert import StateSample
@@ -82,17 +86,17 @@ def check_values(values: dict[str, Any]) -> str | None:
     """Cross-field check of a full parameter set: None if usable, else the reason."""
     try:
         settings.mission_options({k: values[k] for k in MISSION_KEYS})
-    except (geo.HomeError, MissionBuildError) as e:
+    except (HomeError, MissionBuildError) as e:
         return str(e)
     if values["url"]:
         try:
-            protocol.parse_url(values["url"])
-        except protocol.LinkError as e:
+            parse_url(values["url"])
+        except LinkError as e:
             return str(e)
     if values["signing_key_file"]:
         try:
-            protocol.Signing.from_key_file(os.path.expanduser(values["signing_key_file"]))
-        except protocol.SigningError as e:
+            Signing.from_key_file(os.path.expanduser(values["signing_key_file"]))
+        except SigningError as e:
             return str(e)
     if values["relay_position"] and not values["url"]:
         return "relay_position: needs url (the link the autopilot's positions come in on)"
@@ -150,18 +154,18 @@ class BridgeCore:
     def export_dir(self) -> Path:
         return Path(os.path.expanduser(self.values["export_dir"] or DEFAULT_EXPORT_DIR))
 
-    def timeouts(self) -> protocol.Timeouts:
+    def timeouts(self) -> Timeouts:
         v = self.values
-        return protocol.Timeouts(response_s=float(v["response_timeout_s"]), retries=int(v["retries"]),
+        return Timeouts(response_s=float(v["response_timeout_s"]), retries=int(v["retries"]),
                                  heartbeat_s=float(v["heartbeat_timeout_s"]))
 
-    def signing(self) -> protocol.Signing | None:
+    def signing(self) -> Signing | None:
         f = self.values["signing_key_file"]
-        return protocol.Signing.from_key_file(os.path.expanduser(f)) if f else None
+        return Signing.from_key_file(os.path.expanduser(f)) if f else None
 
-    def open_link(self) -> protocol.Link:
+    def open_link(self) -> Link:
         """A connected link to `url` (LinkError / TransferError when nobody answers)."""
-        link = protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+        link = Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
         try:
             link.connect()
         except BaseException:
@@ -170,7 +174,7 @@ class BridgeCore:
         return link
 
     # ---- plans -----------------------------------------------------------------------
-    def handle_plan(self, plan: Plan, link_for: Callable[[], protocol.Link] | None = None) -> BridgeResult:
+    def handle_plan(self, plan: Plan, link_for: Callable[[], Link] | None = None) -> BridgeResult:
         """Build, export and (when a link is given) upload and verify one plan."""
         t0 = time.monotonic()
         pid = convert.plan_id_of(plan)
@@ -183,12 +187,12 @@ class BridgeCore:
         try:
             opts = settings.mission_options({k: self.values[k] for k in MISSION_KEYS})
             mission = build_mission(plan, opts)
-        except (geo.HomeError, MissionBuildError) as e:
+        except (HomeError, MissionBuildError) as e:
             return self._done(BridgeResult(pid, url, False, f"plan {pid}: {e}"), t0)
         fmts = files.FORMATS if self.values["formats"] == "all" else (self.values["formats"],)
         try:
             paths = files.export(plan, mission, self.export_dir(), fmts, f"uavjam_{pid}")
-        except files.ExportError as e:
+        except ExportError as e:
             return self._done(BridgeResult(pid, url, False, f"plan {pid}: {e}", len(mission.items),
                                            report=mission.report()), t0)
         res = BridgeResult(pid, url, True, f"exported {len(paths)} files", len(mission.items),
@@ -203,9 +207,9 @@ class BridgeCore:
             return self._done(res, t0)
         try:
             link = link_for()
-            up = protocol.transfer(link, mission.items, autopilot=mission.options.autopilot,
+            up = transfer(link, mission.items, autopilot=mission.options.autopilot,
                                    clear_on_failure=bool(self.values["clear_on_failure"]))
-        except (protocol.LinkError, protocol.TransferError) as e:
+        except (LinkError, TransferError) as e:
             res.success, res.message = False, f"{res.message}; upload failed: {e}"
             return self._done(res, t0)
         res.success = up.success
@@ -271,11 +275,11 @@ class BridgeCore:
         base = self.values["flight_dir"]
         return (Path(os.path.expanduser(base)) if base else self.export_dir()) / f"flight_{plan_id}"
 
-    def new_link(self) -> protocol.Link:
+    def new_link(self) -> Link:
         """A link to `url`, not yet connected (fly() connects it)."""
-        return protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+        return Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
 
-    def fly_plan(self, plan: Plan, link: protocol.Link,
+    def fly_plan(self, plan: Plan, link: Link,
                  emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]], None],
                  now: Callable[[], float], stop: Any = None) -> BridgeResult:
         """Fly an exported plan (handle_plan first) with flight.fly over `link` (it closes
@@ -377,7 +381,7 @@ class FlownStates:
 
     Slot n's state goes out once a sample reaches its end t = (n + 1) slot_s: the flown
     position at that time and the jamming power the autopilot output at mid-slot, exactly
-    ``flight.flown_at`` of the flight.csv rows (so the monitor's flight averages equal
+    ``report.flown_at`` of the flight.csv rows (so the monitor's flight averages equal
     flight.json's flown figures); Alice's power is the plan's ``P_a[n]``. Alice's power goes
     out at each slot's start, then 0.0 once the schedule has ended or the flight stopped.
     """
@@ -428,7 +432,7 @@ class FlownStates:
             return []
         slots = np.arange(self.next_slot, n_due)
         rows = np.array(self._rows, float)
-        q, pu = flight.flown_at(plan, rows, slots)
+        q, pu = flown_at(plan, rows, slots)
         out = [StateSample(int(k), float(plan.t_s[k]), q[i].copy(), float(plan.source_power_w[k]),
                            float(pu[i]), self.plan_id, int(k) == plan.n_slots - 1, False,
                            wall_s=wall_s) for i, k in enumerate(slots)]

@@ -28,7 +28,8 @@ import threading
 import time
 from typing import Any
 
-from ..mavlink import protocol
+from ..errors import LinkError, TransferError
+from ..mavlink.transport import Link
 from . import convert
 from .base import Diagnostics, Rejects, check_params, declare_checked, set_result
 from .bridge_core import (LINK_KEYS, NODE_NAME, STATUS_TOPIC, BridgeCore, BridgeResult,
@@ -62,7 +63,7 @@ def _make_node_class() -> type:
             self._relink = threading.Event()
             self._jobs: queue.Queue = queue.Queue(maxsize=1)
             self._stop = threading.Event()
-            self._link: protocol.Link | None = None
+            self._link: Link | None = None
             self._link_retry_s = 0.0
             self._link_error = ""
             self.rejects = Rejects(self.get_logger().warning)
@@ -124,7 +125,7 @@ def _make_node_class() -> type:
         def _now(self) -> float:
             return time.monotonic()
 
-        def _ensure_link(self) -> protocol.Link:
+        def _ensure_link(self) -> Link:
             if self._link is None:
                 self._link = self.core.open_link()
                 self._link.on_message = self._on_mavlink
@@ -169,7 +170,7 @@ def _make_node_class() -> type:
                     return
                 try:
                     self._ensure_link()
-                except (protocol.LinkError, protocol.TransferError) as e:
+                except (LinkError, TransferError) as e:
                     if str(e) != self._link_error:
                         self.get_logger().warning(f"relay: {e}; retrying")
                         self._link_error = str(e)
@@ -177,7 +178,7 @@ def _make_node_class() -> type:
                     return
             try:
                 self._link.recv((), 0.05)  # every message goes to _on_mavlink
-            except protocol.TransferError as e:
+            except TransferError as e:
                 self.get_logger().warning(f"relay: {e}")
                 self._drop_link()
 

@@ -1,0 +1,288 @@
+"""The flight report: flight.csv (written by a thread), the scoring of what was flown against
+the plan, flight.json and flight.png, and the running figures each telemetry sample carries.
+
+flight.csv rows: t_s, x_m, y_m, z_m (plan frame: ENU metres about Alice = home), jam_power_w
+(decoded from the PWM the autopilot output), source_power_w (Alice's schedule). The scoring
+is pure (the tests recompute it independently).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import queue
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..metrics import RunningSecrecy, SecrecyEvaluator, evaluate_plan
+from ..planfile import Plan, atomic_write_text
+from .mission import Mission
+from .track import along_track_s, plan_track, plan_xy_at, slot_at
+
+CSV_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "jam_power_w", "source_power_w")
+#: The lateness of a sample is searched this far (slot-clock seconds) around its time.
+LATENESS_WINDOW_S = 30.0
+
+
+def flown_at(plan: Plan, rows: np.ndarray, slots: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot n (all, or `slots`), from flight.csv rows: the flown position (x, y, z) at the
+    slot's end, (n + 1) slot_s (linear between rows), and the jamming power in force at
+    mid-slot (the last row at or before it). Rows after the slot's end do not change it, so
+    a stream can score each slot as soon as a row reaches its end (bridge_core.FlownStates)."""
+    t = rows[:, 0]
+    te = plan.t_s if slots is None else plan.t_s[np.asarray(slots, int)]
+    q = np.column_stack([np.interp(te, t, rows[:, j]) for j in (1, 2, 3)])
+    mid = te - 0.5 * plan.slot_s
+    k = np.clip(np.searchsorted(t, mid, side="right") - 1, 0, len(t) - 1)
+    return q, np.nan_to_num(rows[k, 4], nan=0.0)  # no SERVO_OUTPUT_RAW yet: counted as off
+
+
+def flown_slots(plan: Plan, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """flown_at for every slot, positions (x, y) only."""
+    q, pu = flown_at(plan, rows)
+    return q[:, :2], pu
+
+
+def secrecy_figures(plan: Plan) -> dict[str, Any]:
+    """Expected and worst secrecy over E (evaluation grid) and at each candidate."""
+    r = evaluate_plan(plan, exact=False)
+    return {k: r[k] for k in ("expected_bps_hz", "worst_bps_hz", "at_candidates", "evaluation_set")}
+
+
+def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
+                  reached_s: dict[int, float] | None = None) -> dict[str, Any]:
+    """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness."""
+    q, pu = flown_slots(plan, rows)
+    flown = replace(plan, q_xy_m=q, jam_power_w=pu, metrics={})
+    pl, fl = secrecy_figures(plan), secrecy_figures(flown)
+    T = plan.n_slots * plan.slot_s
+    inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
+    err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
+    worst = int(np.argmax(err)) if len(err) else -1
+    late = waypoint_lateness(plan, rows, mission, reached_s)
+    lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
+    return {
+        "planned": pl,
+        "flown": fl,
+        "ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]),
+        "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
+                                for f, p in zip(fl["at_candidates"], pl["at_candidates"])],
+        "max_horizontal_error_m": float(err[worst]) if worst >= 0 else None,
+        "max_horizontal_error_at_s": float(rows[inside, 0][worst]) if worst >= 0 else None,
+        "lateness": late,
+        "max_lateness_s": max(lat, key=abs) if lat else None,
+        "rows": int(len(rows)),
+        "flown_s": float(rows[-1, 0]) if len(rows) else 0.0,
+        "evaluation_set": pl["evaluation_set"],
+    }
+
+
+def waypoint_lateness(plan: Plan, rows: np.ndarray, mission: Mission,
+                      reached_s: dict[int, float] | None = None) -> list[dict[str, Any]]:
+    """Per plan waypoint of the mission: when it was planned and reached (the autopilot's
+    MISSION_ITEM_REACHED when given, else the closest approach on the first pass)."""
+    late = []
+    for (seq, slot), t_plan in zip(mission.waypoint_slots, mission.waypoint_arrival_s):
+        target = plan.scenario.q0_m if slot < 0 else plan.q_xy_m[slot]
+        if reached_s and seq in reached_s:
+            t_got, how = reached_s[seq], "MISSION_ITEM_REACHED"
+        else:
+            t_got, how = _arrival_s(rows, np.asarray(target, float), t_plan,
+                                    _speed_into(plan, slot)), "closest approach on the first pass"
+        late.append({"seq": seq, "slot": slot, "planned_s": t_plan, "reached_s": t_got,
+                     "lateness_s": None if t_got is None else t_got - t_plan, "by": how})
+    return late
+
+
+def _speed_into(plan: Plan, slot: int) -> float:
+    """The planned speed of the slot that ends at q[slot]."""
+    if slot < 0:
+        return 0.0
+    prev = plan.scenario.q0_m if slot == 0 else plan.q_xy_m[slot - 1]
+    return float(np.hypot(*(plan.q_xy_m[slot] - prev))) / plan.slot_s
+
+
+def _ratio(a: float, b: float) -> float | None:
+    return a / b if b > 0 else None
+
+
+def _arrival_s(rows: np.ndarray, xy: np.ndarray, t_plan: float, speed_mps: float,
+               window_s: float = 30.0, near_m: float = 2.0) -> float | None:
+    """When the flight reached xy, near t_plan (+- window_s): the closest approach during
+    the first pass through the near_m disc (the time a pass at speed_mps takes to cross it),
+    so that a hover there counts from its start; without a pass, the closest approach."""
+    sel = np.abs(rows[:, 0] - t_plan) <= window_s
+    if not np.any(sel):
+        return None
+    t = rows[sel, 0]
+    d = np.hypot(rows[sel, 1] - xy[0], rows[sel, 2] - xy[1])
+    near = np.flatnonzero(d <= near_m)
+    if not len(near):
+        return float(t[int(np.argmin(d))])
+    t_in = t[near[0]]
+    w = (t >= t_in) & (t <= t_in + 2 * near_m / max(speed_mps, 0.1))
+    return float(t[w][int(np.argmin(d[w]))])
+
+
+# ---- flight.csv --------------------------------------------------------------------------
+def row_text(t_s: float, xyz_m: tuple[float, float, float], jam_power_w: float,
+             source_power_w: float) -> list[str]:
+    """A flight.csv row as text (the numbers the file holds, to the digit)."""
+    return [f"{t_s:.3f}", f"{xyz_m[0]:.3f}", f"{xyz_m[1]:.3f}", f"{xyz_m[2]:.3f}",
+            f"{jam_power_w:.6e}", f"{source_power_w:.6e}"]
+
+
+def read_csv(path: str | Path) -> np.ndarray:
+    data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
+    return data.reshape(-1, len(CSV_COLUMNS))
+
+
+class CsvWriter:
+    """flight.csv written and flushed by a thread every 0.5 s, so that a disk stalled by
+    others' writes never holds up the setpoint stream; close() writes everything queued."""
+
+    def __init__(self, path: Path):
+        self._q: "queue.Queue[list[str] | None]" = queue.Queue()
+        self._f = open(path, "w", newline="")
+        self._w = csv.writer(self._f)
+        self._t = threading.Thread(target=self._run, name="flight.csv", daemon=True)
+        self._t.start()
+        self.put(list(CSV_COLUMNS))
+
+    def put(self, row: list[str]) -> None:
+        self._q.put(row)
+
+    def _run(self) -> None:
+        last = time.monotonic()
+        while True:
+            try:
+                row = self._q.get(timeout=0.5)
+            except queue.Empty:
+                row = []
+            if row is None:
+                break
+            if row:
+                self._w.writerow(row)
+            if time.monotonic() - last >= 0.5:
+                self._f.flush()
+                last = time.monotonic()
+        self._f.flush()
+        self._f.close()
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._t.join()
+
+
+# ---- flight.json and flight.png ----------------------------------------------------------
+def write_json(path: Path, report: dict[str, Any]) -> None:
+    atomic_write_text(path, json.dumps(report, indent=1, allow_nan=False,
+                                       default=_json_default) + "\n")
+
+
+def _json_default(v: Any) -> Any:
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    raise TypeError(type(v).__name__)
+
+
+def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
+                say: Callable[[str], None]) -> None:
+    """flight.json, then flight.png (a plot that fails is reported, never loses the log)."""
+    write_json(out / "flight.json", report)
+    try:
+        plot(plan, rows, out / "flight.png")
+    except Exception as e:  # noqa: BLE001 - a plot must not lose the log
+        say(f"fly: flight.png not written: {e}")
+
+
+def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
+    """flight.png: planned vs flown track, and secrecy over time (planned vs flown)."""
+    # matplotlib is heavy (0.5 s to import): only a flight that ends pays for it.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    q, pu = flown_slots(plan, rows)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    _plot_track(a, plan, rows)
+    ev = SecrecyEvaluator(plan.scenario)
+    pa = plan.source_power_w
+    for lab, qq, pp, st in (("planned", plan.q_xy_m, plan.jam_power_w, "k--"),
+                            ("flown", q, pu, "C1")):
+        rb = ev.bob_rate(qq, pa, pp)
+        re = ev.eve_rate(qq, pa, pp, ev.points_xy_m, ev.c_aw)
+        s = np.maximum(rb[:, None] - re, 0).mean(axis=1)  # per-slot secrecy, mean over E
+        b.plot(plan.t_s, np.cumsum(s) / np.arange(1, len(s) + 1), st,
+               label=f"{lab}: running mean")
+    b.set_xlabel("slot clock t [s]")
+    b.set_ylabel("expected secrecy over E [bit/s/Hz]")
+    b.legend(loc="best")
+    b.set_title("secrecy over time")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_track(a: Any, plan: Plan, rows: np.ndarray) -> None:
+    _, xy = plan_track(plan)
+    a.plot(xy[:, 0], xy[:, 1], "k--", label="planned")
+    a.plot(rows[:, 1], rows[:, 2], "C1", label="flown")
+    sc = plan.scenario
+    a.plot(*sc.alice_m[:2], "bs", label="Alice")
+    a.plot(*sc.bob_m[:2], "g^", label="Bob")
+    for c in sc.eve_candidates_m:
+        a.plot(c[0], c[1], "rx")
+    a.set_xlabel("x [m]")
+    a.set_ylabel("y [m]")
+    a.axis("equal")
+    a.legend(loc="best")
+    a.set_title("track")
+
+
+# ---- the running figures of each sample --------------------------------------------------
+class FlightProgress:
+    """Per logged row: the slot, the horizontal error and lateness against the plan, and the
+    running flown secrecy (metrics.RunningSecrecy over the slots that have ended, each scored
+    as flown_at scores it, so the last value is flight.json's flown expected_bps_hz)."""
+
+    def __init__(self, plan: Plan):
+        self.plan = plan
+        self.knots_t_s, self.knots_xy_m = plan_track(plan)
+        self.running = RunningSecrecy(SecrecyEvaluator(plan.scenario))
+        self.secrecy_bps_hz = float("nan")
+        self.slots_flown = 0
+        self._rows: list[tuple[float, ...]] = []  # from the row before the next slot's middle
+
+    def add(self, row: tuple[float, ...]) -> dict[str, Any]:
+        """Take one flight.csv row (numbers); the sample's progress figures."""
+        plan, t = self.plan, row[0]
+        self._rows.append(row)
+        self._score(min(int(np.searchsorted(plan.t_s, t, side="right")), plan.n_slots))
+        xy = np.array(row[1:3])
+        tau = along_track_s(self.knots_t_s, self.knots_xy_m, xy, t, LATENESS_WINDOW_S)
+        kt, kxy = self.knots_t_s, self.knots_xy_m
+        err = float(np.hypot(xy[0] - np.interp(t, kt, kxy[:, 0]), xy[1] - np.interp(t, kt, kxy[:, 1])))
+        return {"slot": slot_at(plan, t), "error_m": err, "lateness_s": t - tau,
+                "flown_secrecy_bps_hz": self.secrecy_bps_hz, "slots_flown": self.slots_flown}
+
+    def _score(self, n_due: int) -> None:
+        """Score the slots that have ended (t_end <= the last row's t), in order."""
+        if n_due <= self.slots_flown:
+            return
+        plan, rows = self.plan, np.array(self._rows, float)
+        slots = np.arange(self.slots_flown, n_due)
+        q, pu = flown_at(plan, rows, slots)
+        for i, n in enumerate(slots):
+            _, avg = self.running.add(q[i, :2], float(plan.source_power_w[n]), float(pu[i]))
+        self.secrecy_bps_hz = float(avg.secrecy_mean_bps_hz)
+        self.slots_flown = n_due
+        mid = (n_due + 0.5) * plan.slot_s  # the next slot needs the row at or before it
+        k = int(np.searchsorted(rows[:, 0], mid, side="right")) - 1
+        self._rows = self._rows[max(k, 0):]
