@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import queue
 import threading
 import time
@@ -18,8 +19,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..metrics import RunningSecrecy, SecrecyEvaluator, evaluate_plan
+from ..metrics import SecrecyEvaluator, evaluate_plan
 from ..planfile import Plan, atomic_write_text
+from ..risk import weighted_mean
 from .mission import Mission
 from .track import along_track_s, plan_track, plan_xy_at, slot_at
 
@@ -249,13 +251,16 @@ def _plot_track(a: Any, plan: Plan, rows: np.ndarray) -> None:
 # ---- the running figures of each sample --------------------------------------------------
 class FlightProgress:
     """Per logged row: the slot, the horizontal error and lateness against the plan, and the
-    running flown secrecy (metrics.RunningSecrecy over the slots that have ended, each scored
-    as flown_at scores it, so the last value is flight.json's flown expected_bps_hz)."""
+    running flown secrecy: the expected secrecy over E (metrics.SecrecyEvaluator's per-point
+    secrecy, averaged over the slots that have ended, under the prior) of the slots flown so
+    far, each scored as flown_at scores it, so the last value is flight.json's flown
+    expected_bps_hz. Costs one evaluation-grid pass per slot (not the monitor's full figures)."""
 
     def __init__(self, plan: Plan):
         self.plan = plan
         self.knots_t_s, self.knots_xy_m = plan_track(plan)
-        self.running = RunningSecrecy(SecrecyEvaluator(plan.scenario))
+        self.ev = SecrecyEvaluator(plan.scenario)
+        self._sum_point = np.zeros(len(self.ev.points_xy_m))
         self.secrecy_bps_hz = float("nan")
         self.slots_flown = 0
         self._rows: list[tuple[float, ...]] = []  # from the row before the next slot's middle
@@ -266,10 +271,10 @@ class FlightProgress:
         self._rows.append(row)
         self._score(min(int(np.searchsorted(plan.t_s, t, side="right")), plan.n_slots))
         xy = np.array(row[1:3])
-        tau = along_track_s(self.knots_t_s, self.knots_xy_m, xy, t, LATENESS_WINDOW_S)
         kt, kxy = self.knots_t_s, self.knots_xy_m
-        err = float(np.hypot(xy[0] - np.interp(t, kt, kxy[:, 0]), xy[1] - np.interp(t, kt, kxy[:, 1])))
-        return {"slot": slot_at(plan, t), "error_m": err, "lateness_s": t - tau,
+        tau = along_track_s(kt, kxy, xy, t, LATENESS_WINDOW_S)
+        err = math.hypot(xy[0] - np.interp(t, kt, kxy[:, 0]), xy[1] - np.interp(t, kt, kxy[:, 1]))
+        return {"slot": slot_at(plan, t), "error_m": float(err), "lateness_s": t - tau,
                 "flown_secrecy_bps_hz": self.secrecy_bps_hz, "slots_flown": self.slots_flown}
 
     def _score(self, n_due: int) -> None:
@@ -279,10 +284,10 @@ class FlightProgress:
         plan, rows = self.plan, np.array(self._rows, float)
         slots = np.arange(self.slots_flown, n_due)
         q, pu = flown_at(plan, rows, slots)
-        for i, n in enumerate(slots):
-            _, avg = self.running.add(q[i, :2], float(plan.source_power_w[n]), float(pu[i]))
-        self.secrecy_bps_hz = float(avg.secrecy_mean_bps_hz)
+        s = self.ev.secrecy_per_point(q[:, :2], plan.source_power_w[slots], pu)
+        self._sum_point += len(slots) * s
         self.slots_flown = n_due
+        self.secrecy_bps_hz = weighted_mean(self.ev.weights, self._sum_point / n_due)
         mid = (n_due + 0.5) * plan.slot_s  # the next slot needs the row at or before it
         k = int(np.searchsorted(rows[:, 0], mid, side="right")) - 1
         self._rows = self._rows[max(k, 0):]
