@@ -25,7 +25,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--format", default="all", choices=("waypoints", "plan", "all"),
                         help="QGC WPL 110 .waypoints, QGroundControl .plan, or both (default); "
                              "the .power.json sidecar is always written")
-    parser.add_argument("--out", default=".", metavar="DIR", help="folder for the files (default .)")
+    parser.add_argument("--out", default=".", metavar="DIR",
+                        help="folder for the files (default .)")
     parser.add_argument("--stem", help="file name without extension (default: the plan's)")
     score = parser.add_mutually_exclusive_group()
     score.add_argument("--score", dest="score", action="store_true", default=None,
@@ -49,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
     want = args.score if args.score is not None else plan.n_slots <= AUTO_SCORE_SLOTS
     score = mission_score(plan, mission) if want else None
     if args.score is None and not want:
-        sys.stderr.write(f"uavjam export: {plan.n_slots} slots: not scored as flown (--score to do it)\n")
+        sys.stderr.write(f"uavjam export: {plan.n_slots} slots: not scored as flown (--score to "
+                         "do it)\n")
     if args.json:
         print(json.dumps({"files": [str(p) for p in paths], **mission.report(),
                           **({"secrecy": score} if score else {})}))
@@ -58,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {p}")
         print(describe(mission))
         if score:
-            print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan", "mission as flown")))
+            print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan",
+                                          "mission as flown")))
     return 0
 
 

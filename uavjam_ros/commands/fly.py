@@ -21,10 +21,13 @@ from ..mavlink.transport import parse_url
 def register(parser: argparse.ArgumentParser) -> None:
     add_mission_args(parser)
     parser.add_argument("--connect", required=True, metavar="URL",
-                        help="the autopilot: tcp:HOST:PORT (SITL: tcp:127.0.0.1:5760), udpin:, udpout:")
+                        help="the autopilot: tcp:HOST:PORT (SITL: tcp:127.0.0.1:5760), udpin:, "
+                             "udpout:")
     parser.add_argument("--mode", choices=("offboard", "mission"), default="offboard",
-                        help="offboard: GUIDED setpoints slot by slot (default); mission: upload, AUTO")
-    parser.add_argument("--out", required=True, metavar="DIR", help="folder for flight.csv/json/png")
+                        help="offboard: GUIDED setpoints slot by slot (default); mission: "
+                             "upload, AUTO")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="folder for flight.csv/json/png")
     parser.add_argument("--connect-timeout-s", type=float, default=5.0,
                         help="wait this long for the autopilot's heartbeat (default 5 s)")
     parser.add_argument("--ready-timeout-s", type=float, default=120.0,
@@ -42,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
     for name in ("connect_timeout_s", "ready_timeout_s", "link_timeout_s"):
         v = getattr(args, name)
         if not v > 0 or v == float("inf"):
-            raise UsageError(f"{name.replace('_', '-')}: must be a positive number of seconds, got {v!r}")
+            raise UsageError(f"{name.replace('_', '-')}: must be a positive number of seconds, "
+                             f"got {v!r}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"out: {out} exists and is not a folder")
@@ -51,8 +55,10 @@ def run(args: argparse.Namespace) -> int:
     if end == "loiter":
         raise UsageError("end: fly ends with rtl or land, got loiter")
     try:
-        opts = FlightOptions(mode=args.mode, end_action=end, connect_timeout_s=args.connect_timeout_s,
-                             ready_timeout_s=args.ready_timeout_s, link_timeout_s=args.link_timeout_s)
+        opts = FlightOptions(mode=args.mode, end_action=end,
+                             connect_timeout_s=args.connect_timeout_s,
+                             ready_timeout_s=args.ready_timeout_s,
+                             link_timeout_s=args.link_timeout_s)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
     try:

@@ -20,17 +20,20 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT")
     sig = parser.add_mutually_exclusive_group()
     sig.add_argument("--signing-key-file", metavar="FILE",
-                     help="MAVLink 2 signing: 32-byte key (raw or 64 hex digits); unsigned packets are refused")
+                     help="MAVLink 2 signing: 32-byte key (raw or 64 hex digits); unsigned "
+                          "packets are refused")
     sig.add_argument("--signing-passphrase", metavar="TEXT",
                      help="MAVLink 2 signing with key = sha256(passphrase)")
     parser.add_argument("--keep-partial", action="store_true",
                         help="do not clear the vehicle's mission after a failed upload")
     parser.add_argument("--timeout-s", type=float, default=1.5,
-                        help="mission protocol response timeout (default 1.5 s, the specification's)")
+                        help="mission protocol response timeout (default 1.5 s, the "
+                             "specification's)")
     parser.add_argument("--retries", type=int, default=5, help="retries per step (default 5)")
     parser.add_argument("--heartbeat-timeout-s", type=float, default=5.0,
                         help="how long to wait for the autopilot's first heartbeat (default 5 s)")
-    parser.add_argument("--target-system", type=int, help="autopilot system id (default: first heard)")
+    parser.add_argument("--target-system", type=int,
+                        help="autopilot system id (default: first heard)")
     parser.add_argument("--target-component", type=int, help="autopilot component id")
     parser.set_defaults(func=run)
 

@@ -1,8 +1,14 @@
-"""MAVLink bridge (issue 4): mission items from a plan, mission files, upload and verify.
+"""MAVLink: mission items from a plan, mission files, upload and verify, and flying a plan.
 
-`geo` converts local metres to WGS84 about a home, `mission` builds the mission items,
-`files` writes `.waypoints`, `.plan` and the power sidecar, `protocol` speaks the MAVLink 2
-mission protocol. Nothing here imports rclpy.
+One concern per module (as MAVSDK-Python splits by capability): `geo` (local metres <->
+WGS84), `mission` (the items, pymavlink mavwp's role, and `MissionBuilder`), `files`
+(`.waypoints`, `.plan`, the power sidecar), `transport` (connect, heartbeats, send, receive,
+signing), `mission_protocol` (the upload/download/verify exchange over a transport, MAVProxy
+mission_item_protocol's role), `telemetry` (the autopilot's state), `action` (commands,
+modes, arming, take-off), `param`, `offboard` (setpoint streaming), `track` (the planned
+track on the slot clock), `report` (flight.csv/json/png and the scoring), `flight` (the
+sequence and `fly()`), `sitl` and `fakepeer` (autopilots for tests). Nothing here imports
+rclpy; the errors are in `uavjam_ros.errors`.
 """
 from __future__ import annotations
 

@@ -17,24 +17,35 @@ def add_mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("plan", help="a uavjam.plan/1 file")
     p.add_argument("--home", metavar="LAT,LON,ALT",
                    help="WGS84 home (Alice's position), degrees, degrees, metres AMSL "
-                        "(default: the config's, else ArduPilot SITL's CMAC -35.363261,149.165230,584)")
+                        "(default: the config's, else ArduPilot SITL's CMAC "
+                        "-35.363261,149.165230,584)")
     p.add_argument("--config", metavar="YAML",
-                   help=f"mission settings from a ROS parameter file (default keys: {settings.DEFAULT_CONFIG_PATH.name})")
-    p.add_argument("--autopilot", choices=AUTOPILOTS, help="item 0 is home for ardupilot; px4 has none")
-    p.add_argument("--end", dest="end_action", choices=END_ACTIONS, help="end action (default rtl)")
+                   help="mission settings from a ROS parameter file (default keys: "
+                        f"{settings.DEFAULT_CONFIG_PATH.name})")
+    p.add_argument("--autopilot", choices=AUTOPILOTS,
+                   help="item 0 is home for ardupilot; px4 has none")
+    p.add_argument("--end", dest="end_action", choices=END_ACTIONS,
+                   help="end action (default rtl)")
     p.add_argument("--tolerance-m", type=float, help="merge tolerance, metres (default 1)")
-    p.add_argument("--servo-channel", type=int, help="DO_SET_SERVO channel for the jammer (default 9)")
+    p.add_argument("--servo-channel", type=int,
+                   help="DO_SET_SERVO channel for the jammer (default 9)")
     p.add_argument("--pwm-min-us", type=int, help="PWM for 0 W (default 1000)")
     p.add_argument("--pwm-max-us", type=int, help="PWM for full scale (default 2000)")
-    p.add_argument("--power-full-scale-w", type=float, help="power at pwm-max (default: peak UAV power)")
-    p.add_argument("--power-step-w", type=float, help="emit a servo item when the power changes by "
+    p.add_argument("--power-full-scale-w", type=float,
+                   help="power at pwm-max (default: peak UAV power)")
+    p.add_argument("--power-step-w", type=float,
+                   help="emit a servo item when the power changes by "
                                                       "more than this (default 5%% of full scale)")
     p.add_argument("--power-encoding", choices=("dbm", "linear"),
-                   help="jammer power -> PWM: dbm (default; linear in dBm above a floor, plus 'off') "
+                   help="jammer power -> PWM: dbm (default; linear in dBm above a floor, plus "
+                        "'off') "
                         "or linear in watts (docs/MAVLINK.md)")
-    p.add_argument("--pwm-floor-us", type=int, help="dbm: PWM of the floor power (default pwm-min + 10%% of the span)")
-    p.add_argument("--power-floor-db", type=float, help="dbm: floor below full scale, dB (default 60)")
-    p.add_argument("--power-step-db", type=float, help="dbm: emit a servo item when the power moves "
+    p.add_argument("--pwm-floor-us", type=int,
+                   help="dbm: PWM of the floor power (default pwm-min + 10%% of the span)")
+    p.add_argument("--power-floor-db", type=float,
+                   help="dbm: floor below full scale, dB (default 60)")
+    p.add_argument("--power-step-db", type=float,
+                   help="dbm: emit a servo item when the power moves "
                                                        "more than this, dB (default 0.25)")
     p.add_argument("--max-items", type=int, help="refuse missions longer than this (default 700)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -84,7 +95,8 @@ def load_mission(args: argparse.Namespace) -> tuple[Plan, Mission]:
 def describe(mission: Mission) -> str:
     r = mission.report()
     return (f"mission: {r['items']} items ({r['autopilot']}), {r['waypoints']} waypoints for "
-            f"{r['slots']} slots, {r['servo_events']} power changes; tolerance {r['tolerance_m']:g} m, "
+            f"{r['slots']} slots, {r['servo_events']} power changes; tolerance "
+            f"{r['tolerance_m']:g} m, "
             f"worst deviation {r['worst_deviation_m']:.3g} m at slot {r['worst_deviation_slot']}")
 
 

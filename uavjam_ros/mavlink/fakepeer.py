@@ -140,7 +140,8 @@ class FakeAutopilot:
                 return
             self.state.received.append(MissionItem.from_msg(m))
             self._expected += 1
-            if self.b.silent_after_items is not None and self._expected >= self.b.silent_after_items:
+            silent = self.b.silent_after_items
+            if silent is not None and self._expected >= silent:
                 self.silent = True
                 return
             if self._expected < self._count:
@@ -149,7 +150,8 @@ class FakeAutopilot:
                 self.state.stored = list(self.state.received)
                 self.state.uploads_completed += 1
                 self._count = 0
-                self._send("mission_ack_send", sender[0], sender[1], mavlink.MAV_MISSION_ACCEPTED, 0)
+                self._send("mission_ack_send", sender[0], sender[1], mavlink.MAV_MISSION_ACCEPTED,
+                           0)
         elif t == "MISSION_REQUEST_LIST":
             self._send("mission_count_send", sender[0], sender[1], len(self.state.stored), 0)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):

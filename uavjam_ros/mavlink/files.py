@@ -73,7 +73,8 @@ def plan_document(mission: Mission) -> dict[str, Any]:
     """A QGroundControl plan: fileType Plan, version 1, mission version 2. Home goes in
     plannedHomePosition, not in the items (QGC adds it itself when uploading to ArduPilot)."""
     items = []
-    body = [it for it in mission.items if not (mission.options.autopilot == "ardupilot" and it.seq == 0)]
+    ardupilot = mission.options.autopilot == "ardupilot"
+    body = [it for it in mission.items if not (ardupilot and it.seq == 0)]
     for n, it in enumerate(body, start=1):
         frame = file_frame(it.frame)
         coord = frame in _COORD_FRAMES
@@ -128,7 +129,8 @@ def sidecar_document(plan: Plan, mission: Mission) -> dict[str, Any]:
         "autopilot": o.autopilot,
         "home": {"lat_deg": o.home.lat_deg, "lon_deg": o.home.lon_deg, "alt_m": o.home.alt_m},
         "slot_s": float(plan.slot_s),
-        "servo": {"channel": o.servo_channel, "pwm_min_us": o.pwm_min_us, "pwm_max_us": o.pwm_max_us,
+        "servo": {"channel": o.servo_channel, "pwm_min_us": o.pwm_min_us,
+                  "pwm_max_us": o.pwm_max_us,
                   "power_full_scale_w": mission.power_full_scale_w, "power_step_w": float(step),
                   "power_encoding": o.power_encoding, "pwm_floor_us": o.floor_pwm_us,
                   "power_floor_db": o.power_floor_db, "power_step_db": o.power_step_db},
@@ -205,7 +207,8 @@ def read_plan_items(path: str | Path) -> tuple[list[float], list[dict[str, Any]]
     """plannedHomePosition and items of a `.plan` file."""
     d = json.loads(Path(path).read_text())
     if d.get("fileType") != "Plan" or d.get("version") != 1 or d["mission"].get("version") != 2:
-        raise ExportError(f"{path}: not a QGroundControl plan (fileType Plan, version 1, mission 2)")
+        raise ExportError(f"{path}: not a QGroundControl plan (fileType Plan, version 1, mission "
+                          "2)")
     return d["mission"]["plannedHomePosition"], d["mission"]["items"]
 
 
@@ -215,7 +218,8 @@ def item_from_plan_entry(seq: int, e: dict[str, Any]) -> MissionItem:
     p = [math.nan if v is None else float(v) for v in e["params"]]
     frame = int(e["frame"])
     coord = frame in _COORD_FRAMES
-    return MissionItem.make(seq, inv.get(frame, frame), int(e["command"]), (p[0], p[1], p[2], p[3]),
+    return MissionItem.make(seq, inv.get(frame, frame), int(e["command"]), (p[0], p[1], p[2],
+                                                                            p[3]),
                             int(round(p[4] * 1e7)) if coord else 0,
                             int(round(p[5] * 1e7)) if coord else 0, p[6],
                             autocontinue=int(bool(e.get("autoContinue", True))))

@@ -92,7 +92,8 @@ class Flight:
         self.on_sample = on_sample
         self.out_dir = Path(out_dir)
         self.progress = progress or (lambda s: sys.stderr.write(s + "\n"))
-        self.code = mission.power_code or mm.PowerCode.of(mission.options, mission.power_full_scale_w)
+        self.code = mission.power_code or mm.PowerCode.of(mission.options,
+                                                          mission.power_full_scale_w)
         self.ch = mission.options.servo_channel
         self.rx = TelemetryReader(link, mission.home, self.ch, opts.link_timeout_s, stop,
                                   self.progress)

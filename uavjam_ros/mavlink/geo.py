@@ -33,7 +33,8 @@ class Home:
             raise HomeError(f"home lat_deg: must lie in [-90, 90] degrees, got {self.lat_deg!r}")
         if abs(self.lat_deg) > 89.0:
             # ENU about a pole is degenerate (east is undefined) and autopilots refuse it.
-            raise HomeError(f"home lat_deg: must lie within 89 degrees of the equator, got {self.lat_deg!r}")
+            raise HomeError("home lat_deg: must lie within 89 degrees of the equator, got "
+                            f"{self.lat_deg!r}")
         if not -180.0 <= self.lon_deg <= 180.0:
             raise HomeError(f"home lon_deg: must lie in [-180, 180] degrees, got {self.lon_deg!r}")
         if not -500.0 <= self.alt_m <= 10000.0:
@@ -69,7 +70,8 @@ def enu_to_geodetic(x_m: np.ndarray | float, y_m: np.ndarray | float, z_m: np.nd
 
 
 def geodetic_to_enu(lat_deg: np.ndarray | float, lon_deg: np.ndarray | float,
-                    h_m: np.ndarray | float, home: Home) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    h_m: np.ndarray | float, home: Home) -> tuple[np.ndarray, np.ndarray,
+                                                                  np.ndarray]:
     """(lat_deg, lon_deg, h_m ellipsoidal) -> local ENU metres about `home`."""
     e, n, u = pymap3d.geodetic2enu(np.asarray(lat_deg, float), np.asarray(lon_deg, float),
                                    np.asarray(h_m, float), home.lat_deg, home.lon_deg,

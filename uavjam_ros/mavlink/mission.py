@@ -121,8 +121,9 @@ class MissionItem:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: (None if isinstance(v := getattr(self, f.name), float) and math.isnan(v) else v)
-                for f in fields(self)}
+        def plain(v: Any) -> Any:
+            return None if isinstance(v, float) and math.isnan(v) else v
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
 
 
 POWER_ENCODINGS = ("dbm", "linear")
@@ -169,9 +170,11 @@ class MissionOptions:
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
-            raise MissionBuildError(f"autopilot: must be one of {', '.join(AUTOPILOTS)}, got {self.autopilot!r}")
+            raise MissionBuildError(f"autopilot: must be one of {', '.join(AUTOPILOTS)}, got "
+                                    f"{self.autopilot!r}")
         if self.end_action not in END_ACTIONS:
-            raise MissionBuildError(f"end_action: must be one of {', '.join(END_ACTIONS)}, got {self.end_action!r}")
+            raise MissionBuildError(f"end_action: must be one of {', '.join(END_ACTIONS)}, got "
+                                    f"{self.end_action!r}")
         if not isinstance(self.home, Home):
             raise MissionBuildError(f"home: must be a Home, got {self.home!r}")
         _positive("tolerance_m", self.tolerance_m)
@@ -188,18 +191,19 @@ class MissionOptions:
         if not 1 <= self.servo_channel <= 32:
             raise MissionBuildError(f"servo_channel: must lie in 1..32, got {self.servo_channel}")
         if not 500 <= self.pwm_min_us < self.pwm_max_us <= 2500:
-            raise MissionBuildError("pwm_min_us, pwm_max_us: need 500 <= pwm_min_us < pwm_max_us <= 2500 us, "
-                                    f"got {self.pwm_min_us}, {self.pwm_max_us}")
+            raise MissionBuildError("pwm_min_us, pwm_max_us: need 500 <= pwm_min_us < pwm_max_us "
+                                    f"<= 2500 us, got {self.pwm_min_us}, {self.pwm_max_us}")
         if self.max_items < 8:
             raise MissionBuildError(f"max_items: must be >= 8, got {self.max_items}")
         if self.power_encoding not in POWER_ENCODINGS:
-            raise MissionBuildError(f"power_encoding: must be one of {', '.join(POWER_ENCODINGS)}, "
-                                    f"got {self.power_encoding!r}")
+            raise MissionBuildError("power_encoding: must be one of "
+                                    f"{', '.join(POWER_ENCODINGS)}, got {self.power_encoding!r}")
         _positive("power_floor_db", self.power_floor_db)
         _positive("power_step_db", self.power_step_db, allow_zero=True)
         if self.pwm_floor_us is not None:
             v = self.pwm_floor_us
-            if isinstance(v, bool) or not isinstance(v, int) or not self.pwm_min_us < v < self.pwm_max_us:
+            if isinstance(v, bool) or not isinstance(v, int) \
+                    or not self.pwm_min_us < v < self.pwm_max_us:
                 raise MissionBuildError("pwm_floor_us: must be a whole number strictly between "
                                         f"pwm_min_us and pwm_max_us, got {v!r}")
 
@@ -216,8 +220,8 @@ class MissionOptions:
 def _positive(name: str, v: Any, allow_zero: bool = False) -> None:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
             or v < 0 or (v == 0 and not allow_zero):
-        raise MissionBuildError(f"{name}: must be a {'non-negative' if allow_zero else 'positive'} "
-                                f"finite number, got {v!r}")
+        kind = "non-negative" if allow_zero else "positive"
+        raise MissionBuildError(f"{name}: must be a {kind} finite number, got {v!r}")
 
 
 @dataclass
@@ -311,9 +315,11 @@ class PowerCode:
 
     @classmethod
     def of(cls, opts: MissionOptions, full_scale_w: float) -> "PowerCode":
-        floor = full_scale_w * 10.0 ** (-opts.power_floor_db / 10.0) if opts.power_encoding == "dbm" else 0.0
+        dbm = opts.power_encoding == "dbm"
+        floor = full_scale_w * 10.0 ** (-opts.power_floor_db / 10.0) if dbm else 0.0
         lo = opts.floor_pwm_us if opts.power_encoding == "dbm" else opts.pwm_min_us
-        return cls(opts.power_encoding, opts.pwm_min_us, lo, opts.pwm_max_us, float(full_scale_w), floor)
+        return cls(opts.power_encoding, opts.pwm_min_us, lo, opts.pwm_max_us, float(full_scale_w),
+                   floor)
 
     def to_pwm(self, power_w: np.ndarray | float) -> np.ndarray:
         """Whole microseconds; powers above full scale clip to pwm_max_us."""
@@ -323,7 +329,8 @@ class PowerCode:
             frac = np.clip(p / self.full_scale_w, 0.0, 1.0)
             return np.rint(self.pwm_off_us + frac * span).astype(int)
         on = p >= self.floor_w
-        frac = np.log10(np.maximum(p, self.floor_w) / self.floor_w) / np.log10(self.full_scale_w / self.floor_w)
+        frac = (np.log10(np.maximum(p, self.floor_w) / self.floor_w)
+                / np.log10(self.full_scale_w / self.floor_w))
         pwm = np.rint(self.pwm_floor_us + np.clip(frac, 0.0, 1.0) * span).astype(int)
         return np.where(on, pwm, self.pwm_off_us)
 
@@ -338,11 +345,13 @@ class PowerCode:
         return np.where(u >= self.pwm_floor_us - 0.5, p, 0.0)
 
 
-def power_to_pwm(power_w: np.ndarray | float, opts: MissionOptions, full_scale_w: float) -> np.ndarray:
+def power_to_pwm(power_w: np.ndarray | float, opts: MissionOptions,
+                 full_scale_w: float) -> np.ndarray:
     return PowerCode.of(opts, full_scale_w).to_pwm(power_w)
 
 
-def pwm_to_power(pwm_us: np.ndarray | int, opts: MissionOptions, full_scale_w: float) -> np.ndarray:
+def pwm_to_power(pwm_us: np.ndarray | int, opts: MissionOptions,
+                 full_scale_w: float) -> np.ndarray:
     return PowerCode.of(opts, full_scale_w).to_power_w(pwm_us)
 
 
@@ -360,7 +369,8 @@ def power_levels(jam_power_w: np.ndarray, step_w: float) -> tuple[np.ndarray, li
     return level, changes
 
 
-def power_levels_db(jam_power_w: np.ndarray, floor_w: float, step_db: float) -> tuple[np.ndarray, list[int]]:
+def power_levels_db(jam_power_w: np.ndarray, floor_w: float, step_db: float) -> tuple[np.ndarray,
+                                                                                      list[int]]:
     """Hold the power until P_u moves more than `step_db` away in dB, or crosses the floor
     (below it the jammer is off): level per slot (0 when off), change slots."""
     p = np.asarray(jam_power_w, float)
@@ -498,7 +508,8 @@ class MissionBuilder:
                 f"mission: more than max_items = {opts.max_items} items; raise tolerance_m (now "
                 f"{opts.tolerance_m:g} m) or power_step_{'db' if dbm else 'w'} "
                 f"(now {opts.power_step_db if dbm else self.step_w:g})")
-        self.items.append(MissionItem.make(len(self.items), frame, command, params, xy[0], xy[1], z))
+        self.items.append(MissionItem.make(len(self.items), frame, command, params, xy[0], xy[1],
+                                           z))
         return len(self.items) - 1
 
     def latlon_e7(self, xy: np.ndarray) -> tuple[int, int]:
@@ -511,7 +522,8 @@ class MissionBuilder:
                         (self.opts.servo_channel, int(pwm), 0, 0))
 
     def speed(self, v_mps: float) -> int:
-        return self.add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE_GROUND, v_mps, -1, 0))
+        return self.add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE_GROUND, v_mps, -1,
+                                                                     0))
 
     def waypoint(self, xy: np.ndarray, hold_s: float = 0.0) -> int:
         return self.add(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT,

@@ -13,6 +13,7 @@ MISSION_ITEM_INT (full lat/lon precision).
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -72,9 +73,11 @@ class MissionProtocol:
         tries, sent = 1, set()
         while True:
             if time.monotonic() > limit:
-                raise TransferError("timeout", f"{self.url}: upload of {n} items did not finish within "
+                raise TransferError("timeout",
+                                    f"{self.url}: upload of {n} items did not finish within "
                                     f"{t.upload_limit_s(n):.3g} s")
-            m = self.link.recv(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], t.response_s)
+            m = self.link.recv(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
+                               t.response_s)
             if m is None:
                 if tries > t.retries:
                     raise self._timeout(waiting_for, tries, t.response_s)
@@ -99,7 +102,7 @@ class MissionProtocol:
             sent.add(seq)
             if progress:
                 progress(len(sent), n)
-            resend = (lambda it=item: self._send_item(it))
+            resend = functools.partial(self._send_item, item)
             waiting_for = ("MISSION_ACK after the last item" if len(sent) == n
                            else f"MISSION_REQUEST after item {seq}")
             tries = 1
@@ -147,7 +150,8 @@ class MissionProtocol:
                     return MissionItem.from_msg(m)
         raise self._timeout(f"MISSION_ITEM_INT {seq} of {count}", t.retries + 1, t.download_item_s)
 
-    def clear(self, mission_type: int = mm.MAV_MISSION_TYPE_MISSION, retries: int | None = None) -> None:
+    def clear(self, mission_type: int = mm.MAV_MISSION_TYPE_MISSION,
+              retries: int | None = None) -> None:
         """MISSION_CLEAR_ALL until MISSION_ACK."""
         t = self.link.timeouts
         retries = t.retries if retries is None else retries
@@ -160,7 +164,8 @@ class MissionProtocol:
             if m is None:
                 continue
             if m.type != mavlink.MAV_MISSION_ACCEPTED:
-                raise TransferError("nack", f"{self.url}: autopilot refused to clear: {_result_name(m.type)}")
+                raise TransferError("nack", f"{self.url}: autopilot refused to clear: "
+                                            f"{_result_name(m.type)}")
             return
         raise self._timeout("MISSION_ACK to MISSION_CLEAR_ALL", retries + 1, t.response_s)
 
@@ -170,7 +175,8 @@ def _result_name(code: int) -> str:
     return e.name if e is not None else f"MAV_MISSION_RESULT {code}"
 
 
-def compare(sent: list[MissionItem], got: list[MissionItem], autopilot: str = "ardupilot") -> list[str]:
+def compare(sent: list[MissionItem], got: list[MissionItem],
+            autopilot: str = "ardupilot") -> list[str]:
     """Differences between the uploaded and the read-back mission ('' if they match).
 
     Not compared: `current` (the autopilot sets it to its current item), the coordinates of

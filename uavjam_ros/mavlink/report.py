@@ -53,7 +53,8 @@ def flown_slots(plan: Plan, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def secrecy_figures(plan: Plan) -> dict[str, Any]:
     """Expected and worst secrecy over E (evaluation grid) and at each candidate."""
     r = evaluate_plan(plan, exact=False)
-    return {k: r[k] for k in ("expected_bps_hz", "worst_bps_hz", "at_candidates", "evaluation_set")}
+    return {k: r[k] for k in ("expected_bps_hz", "worst_bps_hz", "at_candidates",
+                              "evaluation_set")}
 
 
 def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,

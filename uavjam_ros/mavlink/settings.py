@@ -49,7 +49,8 @@ def mission_options(values: Mapping[str, Any]) -> MissionOptions:
     known = {**DEFAULTS, **ENCODING_DEFAULTS}
     unknown = sorted(set(values) - set(known))
     if unknown:
-        raise MissionBuildError(f"{unknown[0]}: unknown mission setting (known: {', '.join(known)})")
+        raise MissionBuildError(f"{unknown[0]}: unknown mission setting (known: "
+                                f"{', '.join(known)})")
     v = {**known, **{k: x for k, x in values.items() if x is not None}}
     for k in ("home_lat_deg", "home_lon_deg", "home_alt_m", "tolerance_m", "power_full_scale_w",
               "power_step_w", "power_floor_db", "power_step_db"):
@@ -63,15 +64,18 @@ def mission_options(values: Mapping[str, Any]) -> MissionOptions:
     return MissionOptions(
         autopilot=str(v["autopilot"]), home=home, tolerance_m=float(v["tolerance_m"]),
         end_action=str(v["end_action"]), servo_channel=_whole("servo_channel", v["servo_channel"]),
-        pwm_min_us=_whole("pwm_min_us", v["pwm_min_us"]), pwm_max_us=_whole("pwm_max_us", v["pwm_max_us"]),
+        pwm_min_us=_whole("pwm_min_us", v["pwm_min_us"]), pwm_max_us=_whole("pwm_max_us",
+                                                                            v["pwm_max_us"]),
         power_full_scale_w=full if full > 0 else None, power_step_w=step if step >= 0 else None,
         max_items=_whole("max_items", v["max_items"]), power_encoding=str(v["power_encoding"]),
-        pwm_floor_us=floor_us if (floor_us := _whole("pwm_floor_us", v["pwm_floor_us"])) > 0 else None,
+        pwm_floor_us=floor_us if (floor_us := _whole("pwm_floor_us",
+                                                     v["pwm_floor_us"])) > 0 else None,
         power_floor_db=float(v["power_floor_db"]), power_step_db=float(v["power_step_db"]))
 
 
 def _whole(name: str, x: Any) -> int:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x != int(x):
+    if isinstance(x, bool) or not isinstance(x, (int,
+                                                 float)) or not math.isfinite(x) or x != int(x):
         raise MissionBuildError(f"{name}: must be a whole number, got {x!r}")
     return int(x)
 

@@ -29,7 +29,8 @@ def bundle_dir() -> Path:
     binary, parm = d / "arducopter", d / "default_params" / "copter.parm"
     if not binary.is_file() or not os.access(binary, os.X_OK):
         raise SitlNotFound(f"ArduCopter SITL: no executable {binary}; set {ENV_VAR} to the folder "
-                           "of the ArduCopter SITL bundle (arducopter, default_params/copter.parm)")
+                           "of the ArduCopter SITL bundle (arducopter, "
+                           "default_params/copter.parm)")
     if not parm.is_file():
         raise SitlNotFound(f"ArduCopter SITL: no {parm}; set {ENV_VAR} to a complete bundle")
     return d
@@ -68,7 +69,8 @@ class Sitl:
         env = dict(os.environ)
         shim = d / "tools" / "loopback_bind.so"
         if shim.is_file():
-            env["LD_PRELOAD"] = str(shim) + (":" + env["LD_PRELOAD"] if env.get("LD_PRELOAD") else "")
+            old = env.get("LD_PRELOAD")
+            env["LD_PRELOAD"] = str(shim) + (":" + old if old else "")
         h = self.home
         cmd = [str(d / "arducopter"), "--model", "+", "--speedup", f"{self.speedup:g}",
                "--defaults", str(d / "default_params" / "copter.parm"),
@@ -89,7 +91,8 @@ class Sitl:
                 return self
             time.sleep(0.05)
         self.stop()
-        raise SitlError(f"ArduCopter SITL did not listen on {self.port} within {wait_listen_s:g} s")
+        raise SitlError(f"ArduCopter SITL did not listen on {self.port} within {wait_listen_s:g} "
+                        "s")
 
     def stop(self, timeout_s: float = 10.0) -> None:
         if self.proc is None or self.proc.poll() is not None:

@@ -47,7 +47,8 @@ class Timeouts:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise LinkError(f"{name}: must be a positive number of seconds, got {v!r}")
-        if isinstance(self.retries, bool) or not isinstance(self.retries, int) or not 0 <= self.retries <= 20:
+        if isinstance(self.retries, bool) or not isinstance(self.retries,
+                                                            int) or not 0 <= self.retries <= 20:
             raise LinkError(f"retries: must be a whole number in 0..20, got {self.retries!r}")
 
     def upload_limit_s(self, n_items: int) -> float:
@@ -102,7 +103,8 @@ def parse_url(url: str) -> tuple[str, str, int]:
     text = str(url).strip()
     scheme, sep, rest = text.partition(":")
     if not sep or scheme not in SCHEMES:
-        raise LinkError(f"url: must be udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT, got {url!r}")
+        raise LinkError("url: must be udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT, got "
+                        f"{url!r}")
     rest = rest[2:] if rest.startswith("//") else rest
     host, sep, port_text = rest.rpartition(":")
     if not sep or not host:
@@ -123,7 +125,8 @@ def parse_url(url: str) -> tuple[str, str, int]:
 class Link:
     """A MAVLink 2 connection to one autopilot component, as a ground station."""
 
-    def __init__(self, url: str, *, signing: Signing | None = None, timeouts: Timeouts = Timeouts(),
+    def __init__(self, url: str, *, signing: Signing | None = None,
+                 timeouts: Timeouts = Timeouts(),
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
                  target_system: int | None = None, target_component: int | None = None):
         scheme, host, port = parse_url(url)
@@ -268,8 +271,10 @@ class Link:
                 self.target_component = m.get_srcComponent()
             return
         if self.rejected_unsigned:
-            raise TransferError("signing", f"{self.url}: refused {self.rejected_unsigned} unsigned or "
-                                "wrongly signed packets: signing is required and the peer does not sign "
+            raise TransferError("signing",
+                                f"{self.url}: refused {self.rejected_unsigned} unsigned or "
+                                "wrongly signed packets: signing is required and the peer does "
+                                "not sign "
                                 "with our key")
         raise NoAutopilot(f"url: no autopilot heartbeat from {self.url} within "
                         f"{self.timeouts.heartbeat_s:g} s (unreachable)")
