@@ -34,19 +34,18 @@ def add_mission_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--power-full-scale-w", type=float,
                    help="power at pwm-max (default: peak UAV power)")
     p.add_argument("--power-step-w", type=float,
-                   help="emit a servo item when the power changes by "
-                                                      "more than this (default 5%% of full scale)")
+                   help="emit a servo item when the power changes by more than this "
+                        "(default 5%% of full scale)")
     p.add_argument("--power-encoding", choices=("dbm", "linear"),
                    help="jammer power -> PWM: dbm (default; linear in dBm above a floor, plus "
-                        "'off') "
-                        "or linear in watts (docs/MAVLINK.md)")
+                        "'off') or linear in watts (docs/MAVLINK.md)")
     p.add_argument("--pwm-floor-us", type=int,
                    help="dbm: PWM of the floor power (default pwm-min + 10%% of the span)")
     p.add_argument("--power-floor-db", type=float,
                    help="dbm: floor below full scale, dB (default 60)")
     p.add_argument("--power-step-db", type=float,
-                   help="dbm: emit a servo item when the power moves "
-                                                       "more than this, dB (default 0.25)")
+                   help="dbm: emit a servo item when the power moves more than this, dB "
+                        "(default 0.25)")
     p.add_argument("--max-items", type=int, help="refuse missions longer than this (default 700)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
@@ -96,8 +95,8 @@ def describe(mission: Mission) -> str:
     r = mission.report()
     return (f"mission: {r['items']} items ({r['autopilot']}), {r['waypoints']} waypoints for "
             f"{r['slots']} slots, {r['servo_events']} power changes; tolerance "
-            f"{r['tolerance_m']:g} m, "
-            f"worst deviation {r['worst_deviation_m']:.3g} m at slot {r['worst_deviation_slot']}")
+            f"{r['tolerance_m']:g} m, worst deviation {r['worst_deviation_m']:.3g} m at slot "
+            f"{r['worst_deviation_slot']}")
 
 
 def stem_of(path: str) -> str:

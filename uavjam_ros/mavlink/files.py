@@ -207,8 +207,8 @@ def read_plan_items(path: str | Path) -> tuple[list[float], list[dict[str, Any]]
     """plannedHomePosition and items of a `.plan` file."""
     d = json.loads(Path(path).read_text())
     if d.get("fileType") != "Plan" or d.get("version") != 1 or d["mission"].get("version") != 2:
-        raise ExportError(f"{path}: not a QGroundControl plan (fileType Plan, version 1, mission "
-                          "2)")
+        raise ExportError(f"{path}: not a QGroundControl plan "
+                          "(fileType Plan, version 1, mission 2)")
     return d["mission"]["plannedHomePosition"], d["mission"]["items"]
 
 

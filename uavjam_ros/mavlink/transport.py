@@ -47,8 +47,8 @@ class Timeouts:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise LinkError(f"{name}: must be a positive number of seconds, got {v!r}")
-        if isinstance(self.retries, bool) or not isinstance(self.retries,
-                                                            int) or not 0 <= self.retries <= 20:
+        r = self.retries
+        if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r <= 20:
             raise LinkError(f"retries: must be a whole number in 0..20, got {self.retries!r}")
 
     def upload_limit_s(self, n_items: int) -> float:
@@ -274,7 +274,6 @@ class Link:
             raise TransferError("signing",
                                 f"{self.url}: refused {self.rejected_unsigned} unsigned or "
                                 "wrongly signed packets: signing is required and the peer does "
-                                "not sign "
-                                "with our key")
+                                "not sign with our key")
         raise NoAutopilot(f"url: no autopilot heartbeat from {self.url} within "
                         f"{self.timeouts.heartbeat_s:g} s (unreachable)")
