@@ -5,8 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
-from ..errors import UsageError
+from ..errors import ExportError, UsageError
+from ..mavlink import files
+from ..mavlink.cliargs import add_mission_args, describe, load_mission, secrecy_lines, stem_of
+from ..mavlink.mission import Mission
+from ..mavlink.report import secrecy_figures
+from ..planfile import Plan
 
 
 #: Scoring costs slots x grid points; beyond this many slots it waits for --score (export
@@ -15,13 +21,12 @@ AUTO_SCORE_SLOTS = 20_000
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    from ..mavlink.cliargs import add_mission_args
-
     add_mission_args(parser)
     parser.add_argument("--format", default="all", choices=("waypoints", "plan", "all"),
                         help="QGC WPL 110 .waypoints, QGroundControl .plan, or both (default); "
                              "the .power.json sidecar is always written")
-    parser.add_argument("--out", default=".", metavar="DIR", help="folder for the files (default .)")
+    parser.add_argument("--out", default=".", metavar="DIR",
+                        help="folder for the files (default .)")
     parser.add_argument("--stem", help="file name without extension (default: the plan's)")
     score = parser.add_mutually_exclusive_group()
     score.add_argument("--score", dest="score", action="store_true", default=None,
@@ -33,9 +38,6 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..mavlink import files
-    from ..mavlink.cliargs import describe, load_mission, secrecy_lines, stem_of
-
     plan, mission = load_mission(args)
     formats = files.FORMATS if args.format == "all" else (args.format,)
     stem = args.stem or stem_of(args.plan)
@@ -43,12 +45,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"stem: must be a plain file name, got {stem!r}")
     try:
         paths = files.export(plan, mission, args.out, formats, stem)
-    except files.ExportError as e:
+    except ExportError as e:
         raise UsageError(str(e)) from None
     want = args.score if args.score is not None else plan.n_slots <= AUTO_SCORE_SLOTS
     score = mission_score(plan, mission) if want else None
     if args.score is None and not want:
-        sys.stderr.write(f"uavjam export: {plan.n_slots} slots: not scored as flown (--score to do it)\n")
+        sys.stderr.write(f"uavjam export: {plan.n_slots} slots: not scored as flown (--score to "
+                         "do it)\n")
     if args.json:
         print(json.dumps({"files": [str(p) for p in paths], **mission.report(),
                           **({"secrecy": score} if score else {})}))
@@ -57,13 +60,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {p}")
         print(describe(mission))
         if score:
-            print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan", "mission as flown")))
+            print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan",
+                                          "mission as flown")))
     return 0
 
 
-def mission_score(plan, mission) -> dict:
+def mission_score(plan: Plan, mission: Mission) -> dict[str, Any]:
     """The plan's secrecy and the mission's as flown (merged path, quantized powers), both by
     metrics.evaluate_plan on the evaluation grid."""
-    from ..mavlink.flight import secrecy_figures
-
     return {"plan": secrecy_figures(plan), "as_flown": secrecy_figures(mission.as_flown(plan))}
