@@ -18,11 +18,14 @@ came from.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import os
 import re
+import stat
 from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +35,12 @@ if TYPE_CHECKING:
 KINDS = ("uniform", "gaussian", "mixture", "grid")
 #: Grid rows a scenario may carry inline (a Plan message must stay below its size limit).
 MAX_GRID_ROWS = 10_000
+#: Bytes a grid file may hold (MAX_GRID_ROWS rows of three numbers fit many times over); a
+#: larger file is refused before it is read, and no read takes more than this.
+MAX_GRID_FILE_BYTES = 4 * 1024 * 1024
+#: Smallest sigma of a Gaussian term [m]: above it sigma**2 is a normal float and every
+#: log-weight finite, so the weights are finite with a positive sum.
+MIN_SIGMA_M = 1e-6
 #: The scenario keys a prior consists of (`parse` sets every one of them).
 KEYS = ("eve_prior", "eve_prior_centres_m", "eve_prior_sigmas_m", "eve_prior_weights",
         "eve_prior_file", "eve_prior_grid_m")
@@ -43,33 +52,65 @@ def _error(msg: str) -> Exception:
     return ScenarioError(msg)
 
 
-@lru_cache(maxsize=8)
-def _read_grid_cached(path: str, mtime_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    rows: list[tuple[float, float, float]] = []
+def _grid_text(path: str) -> str:
+    """The text of a grid file: a regular file of at most MAX_GRID_FILE_BYTES, read with that
+    bound (a FIFO, a device or a folder is refused without blocking on it)."""
+    where = f"eve_prior_file: {path}"
     try:
-        with open(path, newline="") as fh:
-            for i, rec in enumerate(csv.reader(fh), start=1):
-                if not rec or all(not c.strip() for c in rec):
-                    continue
-                if i == 1 and rec[0].strip() == "x_m":
-                    continue  # header
-                if len(rec) != 3:
-                    raise _error(f"eve_prior_file: {path} line {i}: needs 3 columns x_m,y_m,weight, "
-                                 f"got {len(rec)}")
-                try:
-                    x, y, w = (float(c) for c in rec)
-                except ValueError:
-                    raise _error(f"eve_prior_file: {path} line {i}: not numbers: {','.join(rec)!r}") from None
-                if not all(math.isfinite(v) for v in (x, y, w)):
-                    raise _error(f"eve_prior_file: {path} line {i}: values must be finite")
-                if w < 0:
-                    raise _error(f"eve_prior_file: {path} line {i}: weight must be >= 0, got {w:g}")
-                rows.append((x, y, w))
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as e:
         raise _error(f"eve_prior_file: cannot read {path}: {e.strerror or e}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise _error(f"{where}: not a regular file")
+        if st.st_size > MAX_GRID_FILE_BYTES:
+            raise _error(f"{where}: {st.st_size} bytes; at most {MAX_GRID_FILE_BYTES}")
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read(MAX_GRID_FILE_BYTES + 1)
+    except OSError as e:
+        raise _error(f"eve_prior_file: cannot read {path}: {e.strerror or e}") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_GRID_FILE_BYTES:
+        raise _error(f"{where}: more than {MAX_GRID_FILE_BYTES} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise _error(f"{where}: not a text file (UTF-8)") from None
+
+
+@lru_cache(maxsize=8)
+def _read_grid_cached(path: str, mtime_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    where = f"eve_prior_file: {path}"
+    try:
+        rows = _grid_rows(csv.reader(io.StringIO(_grid_text(path), newline="")), where)
+    except csv.Error as e:
+        raise _error(f"{where}: not a CSV file ({e})") from None
     if not rows:
-        raise _error(f"eve_prior_file: {path} holds no rows x_m,y_m,weight")
-    return _checked_rows(rows, f"eve_prior_file: {path}")
+        raise _error(f"{where} holds no rows x_m,y_m,weight")
+    return _checked_rows(rows, where)
+
+
+def _grid_rows(records: Any, where: str) -> list[tuple[float, float, float]]:
+    rows: list[tuple[float, float, float]] = []
+    for i, rec in enumerate(records, start=1):
+        if not rec or all(not c.strip() for c in rec):
+            continue
+        if i == 1 and rec[0].strip() == "x_m":
+            continue  # header
+        if len(rec) != 3:
+            raise _error(f"{where} line {i}: needs 3 columns x_m,y_m,weight, got {len(rec)}")
+        try:
+            x, y, w = (float(c) for c in rec)
+        except ValueError:
+            raise _error(f"{where} line {i}: not numbers: {','.join(rec)[:80]!r}") from None
+        if not all(math.isfinite(v) for v in (x, y, w)):
+            raise _error(f"{where} line {i}: values must be finite")
+        if w < 0:
+            raise _error(f"{where} line {i}: weight must be >= 0, got {w:g}")
+        rows.append((x, y, w))
+    return rows
 
 
 def _checked_rows(rows: object, where: str) -> tuple[np.ndarray, np.ndarray]:
@@ -122,8 +163,11 @@ def validate(sc: "Scenario") -> None:
         if len(ss) != len(cs):
             raise _error(f"eve_prior_sigmas_m: needs one sigma per centre ({len(cs)}), got {len(ss)}")
         for i, s in enumerate(ss):
-            if s <= 0:
+            if not s > 0:
                 raise _error(f"eve_prior_sigmas_m[{i}]: must be > 0, got {s:g}")
+            if not MIN_SIGMA_M <= s < math.inf:  # smaller: the weights are not finite
+                raise _error(f"eve_prior_sigmas_m[{i}]: must be finite and >= {MIN_SIGMA_M:g} m "
+                             f"(the prior's weights), got {s:g}")
         if ws:
             if len(ws) != len(cs):
                 raise _error(f"eve_prior_weights: needs one weight per centre ({len(cs)}), got {len(ws)}")
@@ -183,7 +227,11 @@ def weights(sc: "Scenario", points_xy_m: np.ndarray) -> np.ndarray:
         logw = np.log(mix)[None] - 2.0 * np.log(ss)[None] - d2 / (2.0 * ss[None] ** 2)
     top = logw.max()
     w = np.exp(logw - top).sum(axis=1)
-    return w / w.sum()
+    total = w.sum()
+    if not (np.isfinite(top) and np.all(np.isfinite(w)) and total > 0):
+        raise _error(f"eve_prior: {spec(sc)}: the weights are not finite numbers with a "
+                     "positive sum")
+    return w / total
 
 
 def describe(sc: "Scenario") -> str:
