@@ -132,9 +132,11 @@ def grid_rows(sc: "Scenario") -> tuple[np.ndarray, np.ndarray]:
 
 def inline_grid(data: dict) -> None:
     """Copy a grid prior's file rows into `data` (a scenario mapping) unless it has rows."""
-    if data.get("eve_prior") == "grid" and data.get("eve_prior_file") and not data.get("eve_prior_grid_m"):
+    if (data.get("eve_prior") == "grid" and data.get("eve_prior_file")
+            and not data.get("eve_prior_grid_m")):
         pts, w = read_grid(data["eve_prior_file"])
-        data["eve_prior_grid_m"] = tuple((float(x), float(y), float(v)) for (x, y), v in zip(pts, w))
+        data["eve_prior_grid_m"] = tuple((float(x), float(y), float(v))
+                                         for (x, y), v in zip(pts, w))
 
 
 def read_grid(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -161,7 +163,8 @@ def validate(sc: "Scenario") -> None:
             raise _error(f"eve_prior_centres_m: the gaussian prior has one centre, got {len(cs)} "
                          "(use eve_prior: mixture)")
         if len(ss) != len(cs):
-            raise _error(f"eve_prior_sigmas_m: needs one sigma per centre ({len(cs)}), got {len(ss)}")
+            raise _error(f"eve_prior_sigmas_m: needs one sigma per centre ({len(cs)}), "
+                         f"got {len(ss)}")
         for i, s in enumerate(ss):
             if not s > 0:
                 raise _error(f"eve_prior_sigmas_m[{i}]: must be > 0, got {s:g}")
@@ -170,7 +173,8 @@ def validate(sc: "Scenario") -> None:
                              f"(the prior's weights), got {s:g}")
         if ws:
             if len(ws) != len(cs):
-                raise _error(f"eve_prior_weights: needs one weight per centre ({len(cs)}), got {len(ws)}")
+                raise _error(f"eve_prior_weights: needs one weight per centre ({len(cs)}), "
+                             f"got {len(ws)}")
             for i, w in enumerate(ws):
                 if w < 0:
                     raise _error(f"eve_prior_weights[{i}]: must be >= 0, got {w:g}")
@@ -187,7 +191,8 @@ def validate(sc: "Scenario") -> None:
         if sc.eve_prior_grid_m:
             for i, r in enumerate(sc.eve_prior_grid_m):
                 if len(r) != 3:
-                    raise _error(f"eve_prior_grid_m[{i}]: needs [x_m, y_m, weight], got {list(r)!r}")
+                    raise _error(f"eve_prior_grid_m[{i}]: needs [x_m, y_m, weight], "
+                                 f"got {list(r)!r}")
                 if r[2] < 0:
                     raise _error(f"eve_prior_grid_m[{i}]: weight must be >= 0, got {r[2]:g}")
         grid_rows(sc)
@@ -246,7 +251,8 @@ def describe(sc: "Scenario") -> str:
     if kind == "gaussian":
         return f"gaussian at {parts[0]}, truncated to E"
     ws = sc.eve_prior_weights or (1.0,) * len(parts)
-    return "mixture of " + "; ".join(f"{w:g} x {p}" for w, p in zip(ws, parts)) + ", truncated to E"
+    terms = "; ".join(f"{w:g} x {p}" for w, p in zip(ws, parts))
+    return f"mixture of {terms}, truncated to E"
 
 
 def spec(sc: "Scenario") -> str:
