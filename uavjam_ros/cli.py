@@ -38,6 +38,7 @@ NEGATIVE_VALUES = re.compile(r"^-\d*\.?\d+([eE][-+]?\d+)?(,\s*[-+]?\d*\.?\d+([eE
 
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:
+        kwargs["allow_abbrev"] = False  # `--time-scal` is an error, never `--time-scale`
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = NEGATIVE_VALUES
 
