@@ -7,6 +7,7 @@ import json
 import sys
 
 from ..errors import UsageError
+from ..outpath import claimed
 
 
 #: Scoring costs slots x grid points; beyond this many slots it waits for --score (export
@@ -42,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     if "/" in stem or stem.startswith("."):
         raise UsageError(f"stem: must be a plain file name, got {stem!r}")
     try:
-        paths = files.export(plan, mission, args.out, formats, stem)
+        with claimed(args.out, "--out"):
+            paths = files.export(plan, mission, args.out, formats, stem)
     except files.ExportError as e:
         raise UsageError(str(e)) from None
     want = args.score if args.score is not None else plan.n_slots <= AUTO_SCORE_SLOTS

@@ -11,6 +11,7 @@ import json
 import sys
 
 from ..errors import UsageError
+from ..outpath import check_output_dir, claimed
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -49,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"out: {out} exists and is not a folder")
+    if not out.exists() and not (out.parent if str(out.parent) else Path(".")).is_dir():
+        check_output_dir(out, "out")  # refuses, naming the missing folder
     plan, mission = load_mission(args)
     end = mission.options.end_action
     if end == "loiter":
@@ -58,11 +61,8 @@ def run(args: argparse.Namespace) -> int:
                              ready_timeout_s=args.ready_timeout_s, link_timeout_s=args.link_timeout_s)
     except FlightError as e:
         raise UsageError(str(e)) from None
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"out: cannot create {out}: {e.strerror or e}") from None
-    res = fly(plan, mission, args.connect, out, opts)
+    with claimed(out, "out"):
+        res = fly(plan, mission, args.connect, out, opts)
     r = res.report
     if r is not None:
         pl, fl = r["planned"], r["flown"]

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from ..outpath import check_output_dir, writing
+from ..outpath import claimed, writing
 
 DEFAULT_OUT_ROOT = Path("out") / "sweeps"
 _SCHED = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s/:]+(:\d{1,5})?/?$")
@@ -51,25 +51,31 @@ def run_from_args(args: argparse.Namespace):
 
     check_run_arguments(args)
     spec = sweep.load_sweep(args.config)
-    out = check_output_dir(args.sweep_out if args.sweep_out is not None
-                           else DEFAULT_OUT_ROOT / spec.name, "--sweep-out")
+    if args.sweep_out is None:  # the default place is ours to create, every level of it
+        DEFAULT_OUT_ROOT.mkdir(parents=True, exist_ok=True)
+    with claimed(args.sweep_out if args.sweep_out is not None
+                 else DEFAULT_OUT_ROOT / spec.name, "--sweep-out") as out:
+        res = _run_sweep(sweep, spec, out, args)
+    n_inf = sum(1 for r in res.rows if r["status"] == "infeasible")
+    _log(f"sweep {spec.name}: {len(res.computed)} computed, {len(res.cached)} from cache, "
+        f"{len(res.failed)} failed, {n_inf} infeasible by their inputs; "
+        f"{res.wall_s:.1f} s wall ({res.backend}); rows in {out / 'rows.csv'}")
+    return res
 
-    def log(msg: str) -> None:
-        sys.stderr.write(msg + "\n")
 
+def _log(msg: str) -> None:
+    sys.stderr.write(msg + "\n")
+
+
+def _run_sweep(sweep, spec, out: Path, args: argparse.Namespace):
     try:
-        res = sweep.run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
-                              progress=args.progress, recompute=args.recompute, log=log)
+        return sweep.run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                               progress=args.progress, recompute=args.recompute, log=_log)
     except OSError as e:
         if args.scheduler is not None:
             raise UsageError(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
         with writing(out, "--sweep-out"):  # a write that failed (disk full, folder removed)
             raise
-    n_inf = sum(1 for r in res.rows if r["status"] == "infeasible")
-    log(f"sweep {spec.name}: {len(res.computed)} computed, {len(res.cached)} from cache, "
-        f"{len(res.failed)} failed, {n_inf} infeasible by their inputs; "
-        f"{res.wall_s:.1f} s wall ({res.backend}); rows in {out / 'rows.csv'}")
-    return res
 
 
 def _main(args: argparse.Namespace) -> int:
