@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -232,19 +233,78 @@ def _ensure_ros_importable(args: argparse.Namespace) -> None:
     os.execve(sys.executable, [sys.executable, "-m", "uavjam_ros.cli", *sys.argv[1:]], env)
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclass
+class _Setup:
+    """What the demo runs, every part checked before anything starts (`_check_inputs`)."""
+
+    scenario_path: Path
+    sc: Any                      # the scenario with the --set overrides (sim_uav's start)
+    planner_params: dict[str, Any]
+    domain_id: int | None        # --domain-id, else ROS_DOMAIN_ID, else None: pick a free one
+
+
+@dataclass
+class _Stack:
+    """What the demo started, stopped in `_stop_stack` (in this order)."""
+
+    started: list = field(default_factory=list)
+    probe: Any = None
+    recorder: Any = None
+    sitl: Any = None
+    url: str = ""
+
+
+def _domain_of(args: argparse.Namespace) -> int | None:
+    """--domain-id, else ROS_DOMAIN_ID when set, else None; UsageError for an invalid one."""
     from ..errors import UsageError
-    from ..planfile import read_plan
+    from ..rosenv import MAX_DOMAIN_ID
+
+    if args.domain_id is not None:
+        if not 1 <= args.domain_id <= MAX_DOMAIN_ID:
+            raise UsageError(f"--domain-id: must be in 1..{MAX_DOMAIN_ID}, got {args.domain_id}")
+        return args.domain_id
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return None
+    if not text.isdigit() or not 0 <= int(text) <= MAX_DOMAIN_ID:
+        raise UsageError(f"ROS_DOMAIN_ID: must be an integer in 0..{MAX_DOMAIN_ID}, got {text!r} "
+                         "(or give --domain-id)")
+    return int(text)
+
+
+def _check_planner_params(params: dict[str, Any], scenario_path: Path) -> None:
+    """The planner's own checks of its parameters (its ParamSpec table and PlannerCore.check,
+    as its on-set callback runs them), so a bad --set fails here, before any node starts."""
+    from ..errors import UsageError
+    from ..nodes.params import by_name
+    from ..nodes.planner_core import PlannerCore, planner_specs
+    from ..scenario import load_scenario
+
+    base = load_scenario(scenario_path)
+    specs = by_name(planner_specs(base))
+    values = {s.name: s.default for s in specs.values() if s.name != "scenario_file"}
+    values.update((k, v) for k, v in params.items() if k in values)
+    why = PlannerCore(base, params["plan_store_path"], log=_quiet, warn=_quiet).check(values,
+                                                                                      specs)
+    if why:
+        raise UsageError(f"--set {why}")
+
+
+def _quiet(text: str) -> None:
+    pass
+
+
+def _check_inputs(args: argparse.Namespace) -> _Setup:
+    """Every option and --set checked: a one-line UsageError (exit 2) before the demo starts
+    any process, creates any folder or connects to anything."""
+    from ..errors import UsageError
     from ..scenario import DEFAULT_SCENARIO_PATH, load_scenario
 
     if not (0.001 <= args.time_scale <= 10000.0):
         raise UsageError(f"--time-scale: must be in 0.001..10000, got {args.time_scale:g}")
     if args.print_period <= 0:
         raise UsageError(f"--print-period: must be > 0, got {args.print_period:g}")
-    from ..rosenv import MAX_DOMAIN_ID
-
-    if args.domain_id is not None and not 1 <= args.domain_id <= MAX_DOMAIN_ID:
-        raise UsageError(f"--domain-id: must be in 1..{MAX_DOMAIN_ID}, got {args.domain_id}")
+    domain = _domain_of(args)
     if args.autopilot is not None:
         _check_autopilot_args(args)
     sets = parse_sets(args.set)
@@ -252,36 +312,44 @@ def run(args: argparse.Namespace) -> int:
     scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
     overrides = {k: v for k, v in sets.items() if k in _scenario_keys()}
     sc = load_scenario(scenario_path, overrides)  # bad input: one line, exit 2
-    if args.bag is not None:
-        from ..bag import check_new_bag
-
-        args.bag = str(check_new_bag(args.bag))  # before the re-exec and the nodes
-    _ensure_ros_importable(args)
-
-    from ..nodes import convert, procs
-    from ..nodes.probe import Probe
-
     out = Path(args.out).resolve()
-    (out / "logs").mkdir(parents=True, exist_ok=True)
-    for stale in ("plan.json", "status.csv", "summary.json"):
-        (out / stale).unlink(missing_ok=True)
-    domain = args.domain_id if args.domain_id is not None else procs.pick_domain_id()
-    env = procs.node_environment(domain)
-    env["UAVJAM_DEMO_OUT"] = str(out)  # marks the processes this demo started
-    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
-              "RMW_IMPLEMENTATION"):
-        os.environ[k] = env[k]
-
     planner_params: dict[str, Any] = {
         "objective": args.objective, "scenario_file": str(scenario_path),
         "plan_store_path": str(out / "plan.json"), "restore_plan": False,
         "replan_on_change": False}
     for k, v in sets.items():
         planner_params[k] = float(v) if isinstance(v, int) and k in _float_keys() else v
-    started: list[procs.NodeProcess] = []
-    probe = None
-    recorder = None
-    sitl = None
+    _check_planner_params(planner_params, scenario_path)
+    if args.bag is not None:
+        from ..bag import check_new_bag
+
+        args.bag = str(check_new_bag(args.bag))  # before the re-exec and the nodes
+    return _Setup(scenario_path, sc, planner_params, domain)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..outpath import claimed
+
+    setup = _check_inputs(args)
+    _ensure_ros_importable(args)
+    with claimed(Path(args.out).resolve(), "--out") as out:  # refused if another run has it
+        return _run_in(args, setup, out)
+
+
+def _run_in(args: argparse.Namespace, setup: _Setup, out: Path) -> int:
+    """The demo in its (held) output folder: start, fly, summarize, stop."""
+    from ..nodes import procs
+
+    (out / "logs").mkdir(exist_ok=True)
+    for stale in ("plan.json", "status.csv", "summary.json"):
+        (out / stale).unlink(missing_ok=True)
+    domain = setup.domain_id if setup.domain_id is not None else procs.pick_domain_id()
+    env = procs.node_environment(domain)
+    env["UAVJAM_DEMO_OUT"] = str(out)  # marks the processes this demo started
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
+              "RMW_IMPLEMENTATION"):
+        os.environ[k] = env[k]
+    stack = _Stack()
 
     def on_term(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
@@ -290,116 +358,13 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     try:
         print(f"uavjam demo: ROS domain {domain} (localhost only); logs in {out}/logs", flush=True)
-        probe = Probe(domain, "uavjam_demo")
-        probe.listen_defaults()
-        if args.bag is not None:
-            from ..bag import BagRecorder
-
-            recorder = BagRecorder(probe.node, args.bag)
-        started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
-        if args.bridge is not None or args.autopilot is not None:
-            from uavjam_msgs.msg import UploadStatus
-
-            probe.listen(convert.UPLOAD_STATUS_TOPIC, UploadStatus, convert.latched_qos())
-        if args.autopilot is not None:
-            from std_msgs.msg import Float64
-
-            probe.listen(convert.ALICE_POWER_TOPIC, Float64, convert.state_qos())
-            if args.autopilot == "sitl":
-                sitl = _start_sitl(args, out)
-            url = sitl.url if sitl is not None else args.autopilot
-            started.append(procs.start_node(
-                "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
-                params={"export_dir": str(out / "bridge"), "url": url, "fly_mode": args.fly_mode,
-                        "flight_dir": str(out)}))
-        elif args.bridge is not None:
-            started.append(procs.start_node(
-                "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
-                params={"export_dir": str(out / "bridge"), "url": args.bridge}))
-        if args.autopilot is None:
-            started.append(procs.start_node(
-                "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
-                params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
-                        "altitude_m": float(sc.altitude_m)}))
-        if recorder is not None:
-            # /uav/pose is volatile: the flight may start only once the recorder receives it
-            _wait_recording(recorder, started, convert.topic_in("", convert.POSE_TOPIC),
-                            args.solve_timeout)
-        # the planner last: the UAV and the monitor are ready before a plan can exist
-        started.append(procs.start_node("planner", env, params=planner_params,
-                                        log_path=out / "logs" / "planner.log"))
-        print(f"planning: objective {args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s "
-              f"(T = {sc.flight_time_s:g} s) ...", flush=True)
-        plan_msg = _wait_plan(probe, started, args.solve_timeout)
-        n = len(plan_msg.waypoints)
-        pace = (f"on {url} ({args.fly_mode}); the table starts when the UAV leaves q0 (after "
-                "arming, take-off and the way to q0)" if args.autopilot is not None
-                else f"at time scale {args.time_scale:g}")
-        print(f"plan {plan_msg.plan_id}: expected {plan_msg.expected_bps_hz:.6f}, worst "
-              f"{plan_msg.worst_bps_hz:.6f} bit/s/Hz (solved in {plan_msg.solve_s:.1f} s); flying "
-              f"{pace}\n", flush=True)
-        print(table_header(), flush=True)
-        t_fly = time.monotonic()
-        speed = (args.speedup if sitl is not None else 1.0) if args.autopilot is not None else args.time_scale
-        budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
-        last = _fly(probe, started, n, plan_msg.slot_s, args, budget,
-                    _flight_failed(probe, plan_msg.plan_id) if args.autopilot is not None else None)
-        flight_wall = time.monotonic() - t_fly
-        statuses = sorted({s.slot: s for s in probe.got(convert.SECRECY_TOPIC)}.values(),
-                          key=lambda s: s.slot)
-        plan = read_plan(out / "plan.json")
-        with open(out / "status.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=STATUS_FIELDS)
-            w.writeheader()
-            for s in statuses:
-                w.writerow(status_row(s))
-        m = plan.metrics
-        diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
-                   abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]),
-                   abs(last.avg_cvar_bps_hz - m["cvar_bps_hz"]))
-        summary = {
-            "plan_id": convert.plan_id_of(plan), "objective": plan.objective,
-            "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
-            "iterations": plan.iterations, "slots_flown": len(statuses),
-            "flight_time_s": last.t_s, "flight_wall_s": flight_wall,
-            "time_scale": args.time_scale, "end_xy_m": [last.uav_position.x, last.uav_position.y],
-            "plan_expected_bps_hz": m["expected_bps_hz"], "plan_worst_bps_hz": m["worst_bps_hz"],
-            "monitor_expected_bps_hz": last.avg_secrecy_mean_bps_hz,
-            "monitor_worst_bps_hz": last.avg_secrecy_worst_bps_hz,
-            "plan_cvar_bps_hz": m["cvar_bps_hz"], "plan_coverage": m["coverage"],
-            "monitor_cvar_bps_hz": last.avg_cvar_bps_hz, "monitor_coverage": last.avg_coverage,
-            "alpha": last.alpha, "s_min": last.s_min, "prior": last.prior,
-            "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),
-            "domain_id": domain, "wall_s": time.monotonic() - t_start, "out": str(out),
-        }
-        if not args.no_export:
-            summary["mission_files"] = _export(out)
-        if args.bridge is not None:
-            summary["bridge"] = _bridge_result(probe, started, plan_msg.plan_id, args.bridge_timeout)
-        if args.autopilot is not None:
-            ap = _flight_result(probe, plan_msg.plan_id, args.bridge_timeout)
-            ap.update(url=url, sitl=sitl is not None, speedup=args.speedup if sitl else None,
-                      fly_mode=args.fly_mode,
-                      monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
-            alice = [float(m.data) for m in probe.got(convert.ALICE_POWER_TOPIC)]
-            (out / "alice_power.csv").write_text(
-                "source_power_w\n" + "".join(f"{p!r}\n" for p in alice))
-            ap["alice_power_messages"] = len(alice)
-            summary["autopilot"] = ap
-            summary["time_scale"] = None
-            fl = ap.get("flown")
-            if fl is not None:  # the monitor against uavjam fly's scoring of the same flight
-                diff = max(abs(last.avg_secrecy_mean_bps_hz - fl["expected_bps_hz"]),
-                           abs(last.avg_secrecy_worst_bps_hz - fl["worst_bps_hz"]))
-                summary.update(max_abs_diff_bps_hz=diff, match=bool(diff <= 1e-6))
-            else:
-                summary.update(max_abs_diff_bps_hz=float("nan"), match=False)
-        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-        lines = autopilot_summary_lines(summary) if args.autopilot is not None else summary_lines(summary)
-        print("\n".join(lines), flush=True)
-        bridge_ok = args.bridge is None or summary["bridge"]["success"]
-        flown_ok = args.autopilot is None or summary["autopilot"]["finished"]
-        return 0 if summary["match"] and bridge_ok and flown_ok else 1
+        _start_stack(args, setup, stack, env, out)
+        plan_msg = _wait_plan(stack.probe, stack.started, args.solve_timeout, domain)
+        last, flight_wall = _fly_plan(args, stack, plan_msg, domain)
+        summary = _summary(args, stack, plan_msg, last, out)
+        summary.update(flight_wall_s=flight_wall, domain_id=domain,
+                       wall_s=time.monotonic() - t_start)
+        return _finish(args, stack, summary, plan_msg, last, out)
     except KeyboardInterrupt:
         # Ctrl-C again (now, or after the clean-up below) must not cut the clean-up or the exit
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -410,18 +375,175 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # finish the clean-up first
-        with procs.interrupts_deferred():  # a second Ctrl-C waits for it too, then exits 130
-            procs.stop_all(started)  # the bridge first commands RTL/LAND, then SITL goes
-            if sitl is not None:
-                sitl.stop()
-                print(f"uavjam demo: ArduCopter SITL (pid {sitl.proc.pid}) stopped", flush=True)
-            if recorder is not None:
-                counts = recorder.close()
-                print(f"uavjam demo: recorded {sum(counts.values())} messages on {len(counts)} "
-                      f"topics to {args.bag}", flush=True)
-            if probe is not None:
-                probe.close()
+        _stop_stack(args, stack)
         signal.signal(signal.SIGTERM, old_term)
+
+
+def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: dict,
+                 out: Path) -> None:
+    """The probe (and the bag recorder), the monitor, the UAV side, then the planner."""
+    from ..nodes import convert, procs
+    from ..nodes.probe import Probe
+
+    stack.probe = probe = Probe(int(env["ROS_DOMAIN_ID"]), "uavjam_demo")
+    probe.listen_defaults()
+    if args.bag is not None:
+        from ..bag import BagRecorder
+
+        stack.recorder = BagRecorder(probe.node, args.bag)
+    started = stack.started
+    started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
+    if args.bridge is not None or args.autopilot is not None:
+        from uavjam_msgs.msg import UploadStatus
+
+        probe.listen(convert.UPLOAD_STATUS_TOPIC, UploadStatus, convert.latched_qos())
+    if args.autopilot is not None:
+        from std_msgs.msg import Float64
+
+        probe.listen(convert.ALICE_POWER_TOPIC, Float64, convert.state_qos())
+        if args.autopilot == "sitl":
+            stack.sitl = _start_sitl(args, out)
+        stack.url = stack.sitl.url if stack.sitl is not None else args.autopilot
+        started.append(procs.start_node(
+            "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
+            params={"export_dir": str(out / "bridge"), "url": stack.url,
+                    "fly_mode": args.fly_mode, "flight_dir": str(out)}))
+    elif args.bridge is not None:
+        started.append(procs.start_node(
+            "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
+            params={"export_dir": str(out / "bridge"), "url": args.bridge}))
+    if args.autopilot is None:
+        started.append(procs.start_node(
+            "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
+            params={"time_scale": float(args.time_scale),
+                    "initial_xy_m": list(setup.sc.uav_start_m),
+                    "altitude_m": float(setup.sc.altitude_m)}))
+    if stack.recorder is not None:
+        # /uav/pose is volatile: the flight may start only once the recorder receives it
+        _wait_recording(stack.recorder, started, convert.topic_in("", convert.POSE_TOPIC),
+                        args.solve_timeout)
+    # the planner last: the UAV and the monitor are ready before a plan can exist
+    started.append(procs.start_node("planner", env, params=setup.planner_params,
+                                    log_path=out / "logs" / "planner.log"))
+    sc = setup.sc
+    print(f"planning: objective {args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s "
+          f"(T = {sc.flight_time_s:g} s) ...", flush=True)
+
+
+def _fly_plan(args: argparse.Namespace, stack: _Stack, plan_msg: Any,
+              domain: int) -> tuple[Any, float]:
+    """Fly the plan, printing the table: the monitor's last status and the wall time."""
+    n = len(plan_msg.waypoints)
+    pace = (f"on {stack.url} ({args.fly_mode}); the table starts when the UAV leaves q0 (after "
+            "arming, take-off and the way to q0)" if args.autopilot is not None
+            else f"at time scale {args.time_scale:g}")
+    print(f"plan {plan_msg.plan_id}: expected {plan_msg.expected_bps_hz:.6f}, worst "
+          f"{plan_msg.worst_bps_hz:.6f} bit/s/Hz (solved in {plan_msg.solve_s:.1f} s); flying "
+          f"{pace}\n", flush=True)
+    print(table_header(), flush=True)
+    t_fly = time.monotonic()
+    if args.autopilot is not None:
+        speed = args.speedup if stack.sitl is not None else 1.0
+    else:
+        speed = args.time_scale
+    budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
+    failed = _flight_failed(stack.probe, plan_msg.plan_id) if args.autopilot is not None else None
+    last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain)
+    return last, time.monotonic() - t_fly
+
+
+def _summary(args: argparse.Namespace, stack: _Stack, plan_msg: Any, last: Any,
+             out: Path) -> dict[str, Any]:
+    """status.csv, and the summary of the plan file against the monitor's figures."""
+    from ..nodes import convert
+    from ..planfile import read_plan
+
+    statuses = sorted({s.slot: s for s in stack.probe.got(convert.SECRECY_TOPIC)}.values(),
+                      key=lambda s: s.slot)
+    plan = read_plan(out / "plan.json")
+    with open(out / "status.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=STATUS_FIELDS)
+        w.writeheader()
+        for s in statuses:
+            w.writerow(status_row(s))
+    m = plan.metrics
+    diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
+               abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]),
+               abs(last.avg_cvar_bps_hz - m["cvar_bps_hz"]))
+    return {
+        "plan_id": convert.plan_id_of(plan), "objective": plan.objective,
+        "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
+        "iterations": plan.iterations, "slots_flown": len(statuses),
+        "flight_time_s": last.t_s, "flight_wall_s": 0.0,
+        "time_scale": args.time_scale, "end_xy_m": [last.uav_position.x, last.uav_position.y],
+        "plan_expected_bps_hz": m["expected_bps_hz"], "plan_worst_bps_hz": m["worst_bps_hz"],
+        "monitor_expected_bps_hz": last.avg_secrecy_mean_bps_hz,
+        "monitor_worst_bps_hz": last.avg_secrecy_worst_bps_hz,
+        "plan_cvar_bps_hz": m["cvar_bps_hz"], "plan_coverage": m["coverage"],
+        "monitor_cvar_bps_hz": last.avg_cvar_bps_hz, "monitor_coverage": last.avg_coverage,
+        "alpha": last.alpha, "s_min": last.s_min, "prior": last.prior,
+        "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),
+        "domain_id": None, "wall_s": 0.0, "out": str(out),
+    }
+
+
+def _autopilot_summary(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any],
+                       plan_msg: Any, last: Any, out: Path) -> None:
+    """The flight on the autopilot, against the monitor's figures, into the summary."""
+    from ..nodes import convert
+
+    ap = _flight_result(stack.probe, plan_msg.plan_id, args.bridge_timeout)
+    ap.update(url=stack.url, sitl=stack.sitl is not None,
+              speedup=args.speedup if stack.sitl else None, fly_mode=args.fly_mode,
+              monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
+    alice = [float(m.data) for m in stack.probe.got(convert.ALICE_POWER_TOPIC)]
+    (out / "alice_power.csv").write_text(
+        "source_power_w\n" + "".join(f"{p!r}\n" for p in alice))
+    ap["alice_power_messages"] = len(alice)
+    summary["autopilot"] = ap
+    summary["time_scale"] = None
+    fl = ap.get("flown")
+    if fl is not None:  # the monitor against uavjam fly's scoring of the same flight
+        diff = max(abs(last.avg_secrecy_mean_bps_hz - fl["expected_bps_hz"]),
+                   abs(last.avg_secrecy_worst_bps_hz - fl["worst_bps_hz"]))
+        summary.update(max_abs_diff_bps_hz=diff, match=bool(diff <= 1e-6))
+    else:
+        summary.update(max_abs_diff_bps_hz=float("nan"), match=False)
+
+
+def _finish(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any], plan_msg: Any,
+            last: Any, out: Path) -> int:
+    """Mission files, the bridge's and the autopilot's results; summary.json; exit status."""
+    if not args.no_export:
+        summary["mission_files"] = _export(out)
+    if args.bridge is not None:
+        summary["bridge"] = _bridge_result(stack.probe, stack.started, plan_msg.plan_id,
+                                           args.bridge_timeout)
+    if args.autopilot is not None:
+        _autopilot_summary(args, stack, summary, plan_msg, last, out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    lines = (autopilot_summary_lines(summary) if args.autopilot is not None
+             else summary_lines(summary))
+    print("\n".join(lines), flush=True)
+    bridge_ok = args.bridge is None or summary["bridge"]["success"]
+    flown_ok = args.autopilot is None or summary["autopilot"]["finished"]
+    return 0 if summary["match"] and bridge_ok and flown_ok else 1
+
+
+def _stop_stack(args: argparse.Namespace, stack: _Stack) -> None:
+    from ..nodes import procs
+
+    with procs.interrupts_deferred():  # a second Ctrl-C waits for it too, then exits 130
+        procs.stop_all(stack.started)  # the bridge first commands RTL/LAND, then SITL goes
+        if stack.sitl is not None:
+            stack.sitl.stop()
+            print(f"uavjam demo: ArduCopter SITL (pid {stack.sitl.proc.pid}) stopped", flush=True)
+        if stack.recorder is not None:
+            counts = stack.recorder.close()
+            print(f"uavjam demo: recorded {sum(counts.values())} messages on {len(counts)} "
+                  f"topics to {args.bag}", flush=True)
+        if stack.probe is not None:
+            stack.probe.close()
 
 
 def _check_autopilot_args(args: argparse.Namespace) -> None:
@@ -562,7 +684,32 @@ def _check_alive(started: list) -> None:
             raise _Stop(f"{p.name} exited with status {p.popen.returncode}:\n{tail}")
 
 
-def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
+def _other_plan_publishers(probe: Any) -> list[str]:
+    """The nodes other than this demo's planner that publish plans on our topic."""
+    from ..nodes.convert import PLAN_TOPIC
+    from ..nodes.planner_core import NODE_NAME
+
+    infos = probe.node.get_publishers_info_by_topic("/" + PLAN_TOPIC)
+    names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+    if len(names) <= 1:
+        return []
+    ours = "/" + NODE_NAME
+    return sorted(set(names) - {ours}) or names[1:]
+
+
+def _check_alone(probe: Any, domain: int | None) -> None:
+    """_Stop naming the cause when another stack publishes plans on this domain: each side's
+    nodes would refuse the other's plans and the flight would never end."""
+    if domain is None:
+        return
+    others = _other_plan_publishers(probe)
+    if others:
+        raise _Stop(f"another plan publisher ({', '.join(others)}) is on ROS domain {domain}: "
+                    "a second stack (another uavjam demo?); give --domain-id N or another "
+                    "ROS_DOMAIN_ID")
+
+
+def _wait_plan(probe: Any, started: list, timeout_s: float, domain: int | None = None) -> Any:
     from ..nodes.convert import DIAGNOSTICS_TOPIC, PLAN_TOPIC, Diag, diagnostic_name
     from ..nodes.planner_core import NODE_NAME
 
@@ -570,7 +717,11 @@ def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
     deadline = time.monotonic() + timeout_s
     last_note = ""
     next_print = time.monotonic() + 2.0
+    next_alone = time.monotonic()
     while time.monotonic() < deadline:
+        if time.monotonic() >= next_alone:
+            _check_alone(probe, domain)
+            next_alone = time.monotonic() + 0.5
         plans = probe.got(PLAN_TOPIC)
         if plans:
             return plans[-1]
@@ -596,7 +747,7 @@ def _wait_plan(probe: Any, started: list, timeout_s: float) -> Any:
 
 
 def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namespace,
-         wall_budget: float, failed: Any = None) -> Any:
+         wall_budget: float, failed: Any = None, domain: int | None = None) -> Any:
     """The monitor's last SecrecyStatus of the flight, printing the table meanwhile;
     `failed()` (the flight's end as a reason, or None) stops the wait early."""
     from ..nodes.convert import SECRECY_TOPIC
@@ -605,8 +756,12 @@ def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namesp
     printed_slot = -1
     wall_budget = max(60.0, wall_budget)
     deadline = time.monotonic() + wall_budget
+    next_alone = time.monotonic()
     while time.monotonic() < deadline:
         _check_alive(started)
+        if time.monotonic() >= next_alone:
+            _check_alone(probe, domain)
+            next_alone = time.monotonic() + 0.5
         why = failed() if failed is not None else None
         if why:
             raise _Stop(why)
