@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import PlanFileError, UsageError
+from .flown import MonitorCore, StateSample, flight_plan_from_msg, state_from_msg
 
 PLAN_TYPE = "uavjam_msgs/msg/Plan"
 STATE_TYPE = "uavjam_msgs/msg/UavState"
@@ -41,7 +42,8 @@ class BagError(UsageError):
 # ---- types -----------------------------------------------------------------------------------
 def typestore(distro: str | None = None) -> Any:
     """rosbags typestore of the ROS distribution (UAVJAM_ROS_DISTRO, default kilted), plus
-    uavjam_msgs from its installed .msg files."""
+    uavjam_msgs from the .msg files this package ships (msg_defs/): no ROS environment
+    needed."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     distro = (distro or os.environ.get("UAVJAM_ROS_DISTRO") or "kilted").lower()
@@ -56,16 +58,51 @@ def typestore(distro: str | None = None) -> Any:
     return ts
 
 
-def _uavjam_msg_dir() -> Path:
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+#: The uavjam_msgs definitions shipped with the source (msg_defs/uavjam_msgs/msg).
+MSG_DEFS_DIR = Path(__file__).resolve().parent.parent / "msg_defs" / "uavjam_msgs" / "msg"
 
+
+def _uavjam_msg_dir() -> Path:
+    """msg_defs/ of the source, else an installed uavjam_msgs' share folder."""
+    if any(MSG_DEFS_DIR.glob("*.msg")):
+        return MSG_DEFS_DIR
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+    except ImportError:  # neither the source's msg_defs/ nor a ROS environment
+        raise BagError(f"no uavjam_msgs definitions: {MSG_DEFS_DIR} is missing") from None
     try:
         d = Path(get_package_share_directory("uavjam_msgs")) / "msg"
     except PackageNotFoundError:
-        raise BagError("uavjam_msgs is not installed (no share/uavjam_msgs on AMENT_PREFIX_PATH)") from None
+        raise BagError(f"no uavjam_msgs definitions: neither {MSG_DEFS_DIR} nor "
+                       "share/uavjam_msgs on AMENT_PREFIX_PATH") from None
     if not any(d.glob("*.msg")):
         raise BagError(f"no .msg files in {d}")
     return d
+
+
+def _check_definitions(reader: Any, ours: Any, type_names: tuple[str, ...], p: Path) -> None:
+    """BagError when a bag's stored definition of one of our types (or of a topic's type)
+    is not ours: a foreign uavjam_msgs/msg/Plan would decode into something else. A field
+    ours has and the bag lacks is allowed (bags recorded before it existed); one that has
+    another type is not."""
+    for c in reader.connections:
+        if c.msgtype not in type_names:
+            continue
+        if c.msgtype not in ours.fielddefs:
+            continue
+        try:
+            theirs = dict(reader.typestore.fielddefs[c.msgtype][1])
+        except KeyError:
+            raise BagError(f"--bag: {p}: topic {c.topic}: no definition of {c.msgtype}") from None
+        mine = dict(ours.fielddefs[c.msgtype][1])
+        for name, typ in theirs.items():
+            if name not in mine:
+                raise BagError(f"--bag: {p}: topic {c.topic}: {c.msgtype} is not this suite's "
+                               f"definition (it has a field {name!r} that ours has not)")
+            if repr(typ) != repr(mine[name]):
+                raise BagError(f"--bag: {p}: topic {c.topic}: {c.msgtype} is not this suite's "
+                               f"definition (field {name!r} has another type)")
 
 
 def _msg_class(type_name: str) -> Any:
@@ -196,16 +233,17 @@ def read_messages(path: str | Path, type_names: tuple[str, ...]) -> list[tuple[s
     from rosbags.highlevel import AnyReader, AnyReaderError
 
     p = _bag_path(path)
+    ours = typestore()  # for bags without stored definitions, and to check stored ones
     try:
-        default = typestore()  # only for bags without stored definitions
-    except BagError:
-        default = None
-    try:
-        with AnyReader([p], default_typestore=default) as reader:
+        with AnyReader([p], default_typestore=ours) as reader:
+            _check_definitions(reader, ours, type_names, p)
             conns = [c for c in reader.connections if c.msgtype in type_names]
             out = [(c.msgtype, t, c.topic, reader.deserialize(raw, c.msgtype))
                    for c, t, raw in reader.messages(connections=conns)]
-    except (AnyReaderError, OSError, KeyError, ValueError) as e:
+    except BagError:
+        raise
+    except (AnyReaderError, OSError, KeyError, ValueError, TypeError, IndexError,
+            AttributeError) as e:  # a corrupt record or one that does not fit its definition
         raise BagError(f"--bag: cannot read {p}: {' '.join(str(e).split())[:300]}") from None
     out.sort(key=lambda m: m[1])
     return out
@@ -215,10 +253,6 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
     """The flown secrecy of a recorded flight, as the monitor computes it (flight averages
     over Eve's region after the last state), from the plan messages and /uav/state, or the
     poses when the bag has no states."""
-    from .nodes.convert import flight_plan_from_msg, state_from_msg
-    from .nodes.monitor_core import MonitorCore
-    from .planfile import PlanFileError
-
     msgs = read_messages(path, (PLAN_TYPE, STATE_TYPE, POSE_TYPE))
     plans = [m for m in msgs if m[0] == PLAN_TYPE]
     if not plans:
@@ -244,7 +278,7 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
             # all poses: a recorder may get the latched plan after the flight began
             for s in states_from_poses(fp, [xyz for _, xyz in poses]):
                 core.on_state(s)
-    except (PlanFileError, ValueError) as e:
+    except (PlanFileError, ValueError, TypeError, AttributeError) as e:
         if isinstance(e, BagError):
             raise
         raise BagError(f"--bag: {path}: {' '.join(str(e).split())}") from None
@@ -275,8 +309,6 @@ def states_from_poses(fp: Any, poses_xyz: list[np.ndarray]) -> list[Any]:
     """UAV states of a plan's slots from a pose track: slot n's position is the pose nearest
     q[n] at or after slot n-1's (a forward search that stops once the track moves away),
     with the plan's powers. Slots the track does not reach are left out."""
-    from .nodes.convert import StateSample
-
     if not poses_xyz:
         return []
     track = np.asarray(poses_xyz, float)

@@ -126,6 +126,11 @@ def write_plan(path: str | Path, plan: Plan) -> None:
     atomic_write_text(path, json.dumps(plan.to_dict(), indent=1, allow_nan=False) + "\n")
 
 
+def _only_numbers(values: list) -> bool:
+    """Every slot entry a JSON number (not a string, a boolean or a list)."""
+    return all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in values)
+
+
 def plan_from_dict(d: Any, source: str = "plan") -> Plan:
     """Validate a decoded plan file (ours or anyone's) and build a Plan from it."""
     if not isinstance(d, dict):
@@ -151,6 +156,8 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
             raise PlanFileError(f"{source}: slots.{k} must hold only numbers") from None
         if a.ndim != 1:
             raise PlanFileError(f"{source}: slots.{k} must be a flat list of numbers")
+        if not _only_numbers(v):  # "1.5" and true would convert: refused like "x"
+            raise PlanFileError(f"{source}: slots.{k} must hold only numbers")
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise PlanFileError(f"{source}: slots.{k}[{bad[0]}] is not a finite number ({a[bad[0]]})")
@@ -170,6 +177,8 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
             raise PlanFileError(f"{source}: scenario.{e}") from None
     z = slots.get("z_m")
     if isinstance(z, list) and len(z) == n:
+        if not _only_numbers(z):
+            raise PlanFileError(f"{source}: slots.z_m must hold only numbers")
         za = np.array(z, dtype=float)
         if not np.all(np.isfinite(za)):
             raise PlanFileError(f"{source}: slots.z_m holds a value that is not finite")

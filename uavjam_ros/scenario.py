@@ -309,10 +309,16 @@ def scenario_warnings(sc: Scenario) -> list[str]:
     """Legitimate but unusual inputs, one line each (the CLI prints them after a run)."""
     from .region import RegionGeometry
 
-    geo = RegionGeometry.of(sc)
+    def outside(s: Scenario) -> list[tuple[int, tuple[float, ...]]]:
+        geo = RegionGeometry.of(s)
+        return [(i, tuple(e[:2])) for i, e in enumerate(s.eve_candidates_m)
+                if not geo.contains(np.array(e[:2]))]
+
+    # Table I's own candidate 2 lies in Bob's guard disc: the paper's choice, no news to warn of
+    shipped = {e for _, e in outside(Scenario())}
     return [f"eve_candidates_m[{i}]: ({e[0]:g}, {e[1]:g}) lies inside a guard disc, outside "
             "Eve's region (allowed: it is still evaluated)"
-            for i, e in enumerate(sc.eve_candidates_m) if not geo.contains(np.array(e[:2]))]
+            for i, e in outside(sc) if e not in shipped]
 
 
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None

@@ -14,19 +14,25 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import math
 import time
-from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from ..planfile import (PLAN_ID_KEY, POS_TOL_M, Plan, PlanFileError, check_constraints,
-                        plan_from_dict, plan_id_of)
+# The decoders and the flight records are library code (flown.py, used by bag.py too);
+# re-exported here, the message boundary of the nodes.
+from ..flown import (MAX_ID_CHARS, MAX_SCENARIO_JSON_CHARS, OFFSET_KEY, PARENT_KEY, UINT32_MAX,
+                     FlightPlan, MessageError, StateSample, _metric, check_state_in_plan,
+                     flight_offset_of, flight_plan_from_msg, parent_of, plan_from_msg,
+                     start_xy_of, state_from_msg, stamp_to_s)
+from ..planfile import PLAN_ID_KEY, Plan, plan_id_of
 from ..prior import spec as prior_spec
-from ..scenario import Scenario
 
-__all__ = ["PLAN_ID_KEY", "plan_id_of"]  # re-exported: the one plan id
+__all__ = ["PLAN_ID_KEY", "plan_id_of",  # re-exported: the one plan id, and flown's records
+           "MAX_ID_CHARS", "MAX_SCENARIO_JSON_CHARS", "OFFSET_KEY", "PARENT_KEY", "UINT32_MAX",
+           "FlightPlan", "MessageError", "StateSample", "check_state_in_plan",
+           "flight_offset_of", "flight_plan_from_msg", "parent_of", "plan_from_msg",
+           "start_xy_of", "state_from_msg", "stamp_to_s"]
 
 FRAME_ID = "map"
 
@@ -55,16 +61,10 @@ def topic_in(namespace: str, topic: str) -> str:
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{topic}"
 
-#: Keys of ``Plan.extra`` that carry flight bookkeeping through the plan file.
-OFFSET_KEY = "flight_offset_s"
-PARENT_KEY = "parent_plan_id"
 
 #: Subscription depth of the monitor's /uav/state: a burst of this many states (a late join,
 #: a fast time scale) is kept whole in the reader until the monitor takes it.
 BURST_DEPTH = 50_000
-MAX_ID_CHARS = 128
-MAX_SCENARIO_JSON_CHARS = 1_000_000
-UINT32_MAX = 2 ** 32 - 1
 
 
 # ---- diagnostics (named "<node>: <task>" as diagnostic_updater names them) -------------------
@@ -125,144 +125,7 @@ def new_plan_id(plan: Plan, salt: str | None = None) -> str:
     return hashlib.sha256((text + "|" + salt).encode()).hexdigest()[:16]
 
 
-def flight_offset_of(plan: Plan) -> float:
-    return float(plan.extra.get(OFFSET_KEY, 0.0) or 0.0)
-
-
-def parent_of(plan: Plan) -> str:
-    return str(plan.extra.get(PARENT_KEY, "") or "")
-
-
-def start_xy_of(plan: Plan) -> np.ndarray:
-    """q0 of the plan: where the UAV is at the start of its slot 0."""
-    return plan.scenario.q0_m
-
-
-@dataclass
-class FlightPlan:
-    """What the simulator and the monitor need of a plan."""
-
-    plan_id: str
-    slot_s: float
-    start_xyz_m: np.ndarray           # (3,)
-    waypoints_xyz_m: np.ndarray       # (N, 3): q[n] at the end of slot n
-    source_power_w: np.ndarray        # (N,)
-    jam_power_w: np.ndarray           # (N,)
-    max_speed_mps: float
-    flight_offset_s: float = 0.0
-    parent_plan_id: str = ""
-    scenario: Scenario | None = None
-    expected_bps_hz: float = float("nan")
-    worst_bps_hz: float = float("nan")
-    objective: str = ""
-
-    @property
-    def n_slots(self) -> int:
-        return int(self.waypoints_xyz_m.shape[0])
-
-    @property
-    def first_flight_slot(self) -> int:
-        """Flight slot index of this plan's slot 0."""
-        return int(round(self.flight_offset_s / self.slot_s))
-
-    @classmethod
-    def of(cls, plan: Plan) -> "FlightPlan":
-        return cls(plan_id=plan_id_of(plan), slot_s=plan.slot_s,
-                   start_xyz_m=np.array([*start_xy_of(plan), plan.scenario.altitude_m]),
-                   waypoints_xyz_m=plan.q_xyz_m, source_power_w=np.asarray(plan.source_power_w, float),
-                   jam_power_w=np.asarray(plan.jam_power_w, float),
-                   max_speed_mps=plan.scenario.max_speed_mps, flight_offset_s=flight_offset_of(plan),
-                   parent_plan_id=parent_of(plan), scenario=plan.scenario,
-                   expected_bps_hz=_metric(plan, "expected_bps_hz"),
-                   worst_bps_hz=_metric(plan, "worst_bps_hz"), objective=plan.objective)
-
-
-@dataclass
-class StateSample:
-    """One uavjam_msgs/UavState, as plain numbers (the only UavState type of the suite)."""
-
-    slot: int
-    t_s: float
-    xyz_m: np.ndarray
-    source_power_w: float
-    jam_power_w: float
-    plan_id: str
-    finished: bool = False
-    holding: bool = False
-    wall_s: float = 0.0               # receipt (or, in sim_uav, slot-end) time, monotonic
-    stamp_s: float | None = None      # the publisher's header stamp (ROS time)
-
-    @property
-    def xy_m(self) -> np.ndarray:
-        return self.xyz_m[:2]
-
-
 # ---- validation ------------------------------------------------------------------------------
-class MessageError(PlanFileError):
-    """A message field is unusable; ``field`` names it, the text is one line."""
-
-    def __init__(self, field: str, why: str) -> None:
-        super().__init__(f"{field}: {why}")
-        self.field = field
-
-
-def _number(field: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise MessageError(field, f"not a number ({v!r})") from None
-    if not math.isfinite(x):
-        raise MessageError(field, f"not a finite number ({x})")
-    if not lo <= x <= hi:
-        raise MessageError(field, f"{x:g} outside [{lo:g}, {hi:g}]")
-    return x
-
-
-def _array(field: str, v: Sequence[Any], n: int, lo: float = -math.inf) -> np.ndarray:
-    a = np.asarray(v, float)
-    if a.shape != (n,):
-        raise MessageError(field, f"has {a.size} entries, expected {n}")
-    bad = np.flatnonzero(~np.isfinite(a) | (a < lo))
-    if bad.size:
-        raise MessageError(f"{field}[{bad[0]}]", f"{a[bad[0]]} is not a finite number >= {lo:g}")
-    return a
-
-
-def _points(field: str, pts: Sequence[Any]) -> np.ndarray:
-    a = np.array([(p.x, p.y, p.z) for p in pts], float).reshape(-1, 3)
-    bad = np.argwhere(~np.isfinite(a))
-    if bad.size:
-        i, j = bad[0]
-        raise MessageError(f"{field}[{i}].{'xyz'[j]}", f"not a finite number ({a[i, j]})")
-    return a
-
-
-def _point(field: str, p: Any) -> np.ndarray:
-    a = np.array([p.x, p.y, p.z], float)
-    for j in np.flatnonzero(~np.isfinite(a))[:1]:
-        raise MessageError(f"{field}.{'xyz'[j]}", f"not a finite number ({a[j]})")
-    return a
-
-
-def _ident(field: str, v: Any, required: bool = True) -> str:
-    if not isinstance(v, str):
-        raise MessageError(field, "not a string")
-    if required and not v:
-        raise MessageError(field, "empty")
-    if len(v) > MAX_ID_CHARS or not v.isprintable():
-        raise MessageError(field, f"not an id (longer than {MAX_ID_CHARS} or unprintable)")
-    return v
-
-
-def check_state_in_plan(s: StateSample, fp: FlightPlan) -> None:
-    """A flying state's slot and time must lie in its plan (MessageError otherwise)."""
-    first = fp.first_flight_slot
-    if not first <= s.slot < first + fp.n_slots:
-        raise MessageError("slot", f"{s.slot} is outside plan {fp.plan_id}'s flight slots "
-                           f"{first}..{first + fp.n_slots - 1}")
-    t = (s.slot + 1) * fp.slot_s
-    if abs(s.t_s - t) > 1e-6 * max(1.0, t):
-        raise MessageError("t_s", f"{s.t_s:g} s is not the end of flight slot {s.slot} ({t:g} s)")
 
 
 # ---- messages --------------------------------------------------------------------------------
@@ -279,11 +142,6 @@ def header(stamp: Any = None, frame_id: str = FRAME_ID) -> Any:
     if stamp is not None:
         h.stamp = stamp
     return h
-
-
-def _metric(plan: Plan, key: str) -> float:
-    v = (plan.metrics or {}).get(key)
-    return float(v) if isinstance(v, (int, float)) else float("nan")
 
 
 def plan_to_msg(plan: Plan, stamp: Any = None) -> Any:
@@ -326,86 +184,6 @@ def msg_objectives() -> tuple[str, ...]:
     return tuple(getattr(PlanMsg, k) for k in dir(type(PlanMsg)) if k.startswith("OBJECTIVE_"))
 
 
-def plan_from_msg(msg: Any) -> Plan:
-    """The one Plan decoder: every field checked (MessageError naming the field)."""
-    pid = _ident("plan_id", msg.plan_id)
-    if msg.objective not in msg_objectives():
-        raise MessageError("objective", f"{msg.objective!r} is not one of the Plan.OBJECTIVE_* values")
-    text = msg.scenario_json
-    if not isinstance(text, str) or not text or len(text) > MAX_SCENARIO_JSON_CHARS:
-        raise MessageError("scenario_json", f"must be a scenario as JSON of 1..{MAX_SCENARIO_JSON_CHARS} "
-                           "characters")
-    try:
-        scenario = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as e:
-        raise MessageError("scenario_json", f"not valid JSON ({getattr(e, 'msg', 'nested too deeply')})") from None
-    if not isinstance(scenario, dict):
-        raise MessageError("scenario_json", "not a JSON object")
-    slot_s = _number("slot_s", msg.slot_s, 1e-9, 1e6)
-    wp = _points("waypoints", msg.waypoints)
-    n = wp.shape[0]
-    if n == 0:
-        raise MessageError("waypoints", "empty")
-    t = _array("t_s", msg.t_s, n)
-    if np.max(np.abs(t - slot_s * np.arange(1, n + 1))) > 1e-6 * slot_s * n:
-        raise MessageError("t_s", "not the slot end times (n + 1) * slot_s")
-    pa = _array("source_power_w", msg.source_power_w, n, 0.0)
-    pu = _array("jam_power_w", msg.jam_power_w, n, 0.0)
-    start = _point("start", msg.start)
-    offset = _number("flight_offset_s", msg.flight_offset_s, 0.0, (UINT32_MAX - n) * slot_s)
-    if abs(offset / slot_s - round(offset / slot_s)) > 1e-6:
-        raise MessageError("flight_offset_s", f"{offset:g} s is not a whole number of slots")
-    parent = _ident("parent_plan_id", msg.parent_plan_id, required=offset > 0)
-    m = {}
-    for k in ("expected_bps_hz", "worst_bps_hz", "objective_bps_hz", "cvar_bps_hz", "coverage"):
-        v = float(getattr(msg, k, math.nan))
-        if math.isinf(v):
-            raise MessageError(k, f"not a finite number ({v})")
-        if math.isfinite(v):  # NaN: not given
-            m[k] = v
-    d = {"schema": "uavjam.plan/1", "scenario": scenario,
-         "objective": _ident("objective", msg.objective), "slot_s": slot_s,
-         "slots": {"t_s": t.tolist(), "x_m": wp[:, 0].tolist(), "y_m": wp[:, 1].tolist(),
-                   "z_m": wp[:, 2].tolist(), "source_power_w": pa.tolist(),
-                   "jam_power_w": pu.tolist()},
-         "metrics": m, "converged": bool(msg.converged), "iterations": int(msg.iterations),
-         "solve_s": _number("solve_s", msg.solve_s, 0.0),
-         PLAN_ID_KEY: pid, OFFSET_KEY: offset, PARENT_KEY: parent}
-    try:
-        plan = plan_from_dict(d, "plan message")
-    except PlanFileError as e:
-        raise MessageError("scenario_json" if "scenario" in str(e) else "plan", str(e)) from None
-    sc = plan.scenario
-    for k, own in (("alpha", sc.alpha), ("s_min", sc.s_min), ("prior", prior_spec(sc))):
-        v = getattr(msg, k, own)  # absent in a bag recorded before the field existed
-        if v != own:
-            raise MessageError(k, f"{v!r} is not scenario_json's {own!r}")
-    q0 = np.array([*plan.scenario.q0_m, plan.scenario.altitude_m])
-    if np.max(np.abs(start - q0)) > POS_TOL_M:
-        raise MessageError("start", f"({start[0]:g}, {start[1]:g}, {start[2]:g}) is not the "
-                           "scenario's uav_start_m at its altitude")
-    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
-    if not rep.ok:
-        raise MessageError("waypoints", f"plan violates constraints: {rep}")
-    return plan
-
-
-def flight_plan_from_msg(msg: Any) -> FlightPlan:
-    """The simulator's and the monitor's view of a Plan message (checked by plan_from_msg)."""
-    return FlightPlan.of(plan_from_msg(msg))
-
-
-def state_from_msg(msg: Any, wall_s: float = 0.0) -> StateSample:
-    """The one UavState decoder: every field checked (MessageError naming the field)."""
-    xyz = _point("position", msg.position)
-    return StateSample(slot=int(msg.slot), t_s=_number("t_s", msg.t_s, 0.0), xyz_m=xyz,
-                       source_power_w=_number("source_power_w", msg.source_power_w, 0.0),
-                       jam_power_w=_number("jam_power_w", msg.jam_power_w, 0.0),
-                       plan_id=_ident("plan_id", msg.plan_id, required=False),
-                       finished=bool(msg.finished), holding=bool(msg.holding), wall_s=wall_s,
-                       stamp_s=stamp_to_s(msg.header.stamp))
-
-
 def state_to_msg(s: StateSample, stamp: Any = None) -> Any:
     from uavjam_msgs.msg import UavState
 
@@ -445,5 +223,3 @@ def pose_msg(xyz: np.ndarray, stamp: Any = None, yaw_rad: float = 0.0) -> Any:
     return ps
 
 
-def stamp_to_s(stamp: Any) -> float:
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
