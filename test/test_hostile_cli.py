@@ -299,24 +299,31 @@ def test_the_table_covers_every_class():
 
 
 # ---- what must survive -------------------------------------------------------------------------
-def test_candidate_inside_a_guard_disc_warns_in_one_line_and_plans(tmp_path):
-    """Table I's candidate 2 lies inside Bob's guard disc: legitimate, so a warning only."""
+@pytest.mark.parametrize("candidates", ["table1", "own"])
+def test_candidate_inside_a_guard_disc_warns_in_one_line_and_plans(tmp_path, candidates):
+    """A candidate inside a guard disc is legitimate, so a warning only, once; none for Table
+    I's own candidate 2 (inside Bob's disc), which every run of the defaults would repeat."""
     out, small = tmp_path / "p.json", tmp_path / "small.yaml"
-    small.write_text(_scenario(**SMALL))  # Table I's candidates, coarser slots and grid
+    cands = TABLE1["eve_candidates_m"]
+    if candidates == "own":
+        cands = cands[:3] + [[300.0, 10.0, 0.0]]
+    small.write_text(_scenario(**SMALL, eve_candidates_m=cands))
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "plan", "--objective", "straight",
                         "--scenario", str(small), "--out", str(out), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     warn = [line for line in r.stderr.splitlines() if "warning" in line]
-    assert warn == ["uavjam plan: warning: eve_candidates_m[2]: (300, 20) lies inside a guard "
-                    "disc, outside Eve's region (allowed: it is still evaluated)"], r.stderr
+    assert warn == ([] if candidates == "table1" else
+                    ["uavjam plan: warning: eve_candidates_m[3]: (300, 10) lies inside a guard "
+                     "disc, outside Eve's region (allowed: it is still evaluated)"]), r.stderr
     assert "Traceback" not in r.stderr and out.exists()
     # it is evaluated: the plan reports a secrecy at all four candidates
     assert len(json.loads(out.read_text())["metrics"]["at_candidates"]) == 4
 
 
 def test_output_path_in_a_new_folder_is_created(tmp_path, capsys):
-    out, small = tmp_path / "a" / "b" / "p.json", tmp_path / "small.yaml"
+    """Its last folder level only (test_hostile_door: a deeper one is refused)."""
+    out, small = tmp_path / "a" / "p.json", tmp_path / "small.yaml"
     small.write_text(_scenario(**SMALL))
     rc, _, err = run_main(["plan", "--objective", "straight", "--scenario", str(small),
                            "--out", str(out), "--quiet"], capsys)

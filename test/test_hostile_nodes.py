@@ -105,6 +105,14 @@ PLAN_CASES = [
     ("solve_nan", _set("solve_s", NAN), "solve_s"),
     ("objective_empty", _set("objective", ""), "objective"),
     ("objective_unknown", _set("objective", "fastest"), "objective"),
+    ("prior_grid_device", _scenario(eve_prior="grid", eve_prior_file="/dev/zero",
+                                    eve_prior_grid_m=[]), "scenario_json"),
+    ("prior_grid_random", _scenario(eve_prior="grid", eve_prior_file="/dev/urandom",
+                                    eve_prior_grid_m=[]), "scenario_json"),
+    ("prior_grid_folder", _scenario(eve_prior="grid", eve_prior_file="/",
+                                    eve_prior_grid_m=[]), "scenario_json"),
+    ("prior_sigma_underflow", _scenario(eve_prior="gaussian", eve_prior_centres_m=[[150, 250]],
+                                        eve_prior_sigmas_m=[1e-300]), "scenario_json"),
 ]
 
 
@@ -455,3 +463,20 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+@pytest.mark.parametrize("text", ["grid(/dev/zero)", "grid(/dev/urandom)", "grid(/)",
+                                  "gaussian(x=150, y=250, sigma=1e-300)"])
+def test_planner_refuses_a_bad_prior_parameter_and_keeps_serving(nodes, tmp_path, text):
+    """`ros2 param set /planner prior 'grid(/dev/zero)'`: refused in one line, planner alive."""
+    probe, start = nodes
+    planner = start("planner", objective="straight", plan_store_path=str(tmp_path / "p.json"),
+                    plan_on_start=False)
+    _wait(lambda: probe.node.count_publishers("/" + convert.PLAN_TOPIC) >= 1, "the planner",
+          proc=planner)
+    res = probe.set_parameters("planner", {"prior": text})
+    assert len(res) == 1 and not res[0].successful, res
+    assert res[0].reason.startswith("prior: eve_prior_") and "\n" not in res[0].reason
+    assert _count(planner, "rejected parameters: prior: eve_prior_") == 1
+    assert probe.get_parameters("planner", ["prior"])["prior"] == "uniform"
+    assert planner.alive()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -132,6 +133,10 @@ def check_new_bag(path: str | Path) -> Path:
         raise BagError(f"--bag: {p} exists already (rosbag2 never overwrites a bag)")
     if not p.parent.is_dir():
         raise BagError(f"--bag: folder {p.parent} does not exist")
+    try:  # a folder that cannot be created in is refused now, not once the nodes run
+        os.rmdir(tempfile.mkdtemp(prefix=".uavjam-probe.", dir=p.parent))
+    except OSError as e:
+        raise BagError(f"--bag: cannot write to {p.parent}: {e.strerror or e}") from None
     return p
 
 

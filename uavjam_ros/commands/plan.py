@@ -77,7 +77,6 @@ def run(args: argparse.Namespace) -> int:
     objectives.check(args.objective, eve, eve_key="--eve")
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
         raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
-    check_output_file(args.out, "--out")  # before the solve, so a bad path costs nothing
     t0 = time.perf_counter()
 
     def progress(info) -> None:
@@ -88,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
 
     sc = with_levels(load_scenario(args.scenario, {"flight_time_s": args.flight_time}),
                      args.alpha, args.s_min)
+    # after the inputs (a bad one leaves no folder), before the solve (a bad path costs nothing)
+    check_output_file(args.out, "--out")
     out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
     plan = out.plan
     if not out.feasible:
