@@ -77,8 +77,9 @@ def test_plan_refuses_a_grid_file_that_is_not_a_small_regular_file(kind, tmp_pat
         with open(grid, "wb") as f:
             f.truncate(outpath_limit() + 1)
     out = tmp_path / "o" / "p.json"
-    r = uavjam("plan", "--objective", "straight", "--scenario", str(_grid_scenario(tmp_path, grid)),
-               "--out", str(out), "--quiet")
+    sc = _grid_scenario(tmp_path, grid)
+    r = uavjam("plan", "--objective", "straight", "--scenario", str(sc), "--out", str(out),
+               "--quiet")
     one_line_exit_2(r, "bytes; at most" if kind == "huge" else "not a regular file")
     assert not out.parent.exists()
 

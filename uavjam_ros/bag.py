@@ -121,8 +121,9 @@ def _bag_qos(profile: Any) -> Any:
 
     return Qos(QosHistory(int(profile.history)), int(profile.depth),
                QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
-               dur(profile.deadline), dur(profile.lifespan), QosLiveliness(int(profile.liveliness)),
-               dur(profile.liveliness_lease_duration), bool(profile.avoid_ros_namespace_conventions))
+               dur(profile.deadline), dur(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), dur(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
 
 
 # ---- recording -------------------------------------------------------------------------------
@@ -172,8 +173,10 @@ class BagRecorder:
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
-                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+                          reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                       else ReliabilityPolicy.BEST_EFFORT),
+                          durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                      else DurabilityPolicy.VOLATILE))
 
     def discover(self) -> None:
         """Subscribe to every topic with a publisher that is not recorded yet."""
@@ -233,7 +236,8 @@ def _bag_path(path: str | Path) -> Path:
     return p
 
 
-def read_messages(path: str | Path, type_names: tuple[str, ...]) -> list[tuple[str, int, str, Any]]:
+def read_messages(path: str | Path, type_names: tuple[str, ...]
+                  ) -> list[tuple[str, int, str, Any]]:
     """(type, log time ns, topic, decoded message) of the given types, in log-time order."""
     from rosbags.highlevel import AnyReader, AnyReaderError
 
@@ -277,7 +281,8 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
             poses = [(t, _xyz(m.pose.position)) for kind, t, _, m in msgs if kind == POSE_TYPE]
             fp = flight_plan_from_msg(plans[-1][3])
             if fp.first_flight_slot != 0:
-                raise BagError(f"--bag: {path}: without {STATE_TYPE} only a plan flown from slot 0 "
+                raise BagError(f"--bag: {path}: without {STATE_TYPE} only a plan flown from "
+                               "slot 0 "
                                "can be evaluated from poses")
             core.on_plan(fp)
             # all poses: a recorder may get the latched plan after the flight began
@@ -302,7 +307,8 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
         "bob_rate_mean_bps_hz": float(r.avg.bob_rate_bps_hz),
         "at_candidates": [{"eve_m": c[:2], "secrecy_bps_hz": float(s)} for c, s in
                           zip(r.eve_candidates, r.avg.secrecy_at_candidates_bps_hz)],
-        "plan_expected_bps_hz": float(fp.expected_bps_hz), "plan_worst_bps_hz": float(fp.worst_bps_hz),
+        "plan_expected_bps_hz": float(fp.expected_bps_hz),
+        "plan_worst_bps_hz": float(fp.worst_bps_hz),
     }
 
 
@@ -327,6 +333,7 @@ def states_from_poses(fp: Any, poses_xyz: list[np.ndarray]) -> list[Any]:
         while j + 1 < len(d) and d[j + 1] <= d[j]:
             j += 1
         i += j
-        out.append(StateSample(n, (n + 1) * fp.slot_s, track[i].copy(), float(fp.source_power_w[n]),
+        out.append(StateSample(n, (n + 1) * fp.slot_s, track[i].copy(),
+                               float(fp.source_power_w[n]),
                                float(fp.jam_power_w[n]), fp.plan_id, n == fp.n_slots - 1, False))
     return out

@@ -86,9 +86,11 @@ class FlightPlan:
     def of(cls, plan: Plan) -> "FlightPlan":
         return cls(plan_id=plan_id_of(plan), slot_s=plan.slot_s,
                    start_xyz_m=np.array([*start_xy_of(plan), plan.scenario.altitude_m]),
-                   waypoints_xyz_m=plan.q_xyz_m, source_power_w=np.asarray(plan.source_power_w, float),
+                   waypoints_xyz_m=plan.q_xyz_m,
+                   source_power_w=np.asarray(plan.source_power_w, float),
                    jam_power_w=np.asarray(plan.jam_power_w, float),
-                   max_speed_mps=plan.scenario.max_speed_mps, flight_offset_s=flight_offset_of(plan),
+                   max_speed_mps=plan.scenario.max_speed_mps,
+                   flight_offset_s=flight_offset_of(plan),
                    parent_plan_id=parent_of(plan), scenario=plan.scenario,
                    expected_bps_hz=_metric(plan, "expected_bps_hz"),
                    worst_bps_hz=_metric(plan, "worst_bps_hz"), objective=plan.objective)
@@ -190,15 +192,18 @@ def plan_from_msg(msg: Any) -> Plan:
     """The one Plan decoder: every field checked (MessageError naming the field)."""
     pid = _ident("plan_id", msg.plan_id)
     if msg.objective not in objectives.ALL:  # the Plan message's OBJECTIVE_* values
-        raise MessageError("objective", f"{msg.objective!r} is not one of the Plan.OBJECTIVE_* values")
+        raise MessageError("objective",
+                           f"{msg.objective!r} is not one of the Plan.OBJECTIVE_* values")
     text = msg.scenario_json
     if not isinstance(text, str) or not text or len(text) > MAX_SCENARIO_JSON_CHARS:
-        raise MessageError("scenario_json", f"must be a scenario as JSON of 1..{MAX_SCENARIO_JSON_CHARS} "
+        raise MessageError("scenario_json", "must be a scenario as JSON of "
+                           f"1..{MAX_SCENARIO_JSON_CHARS} "
                            "characters")
     try:
         scenario = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
-        raise MessageError("scenario_json", f"not valid JSON ({getattr(e, 'msg', 'nested too deeply')})") from None
+        why = getattr(e, "msg", "nested too deeply")
+        raise MessageError("scenario_json", f"not valid JSON ({why})") from None
     if not isinstance(scenario, dict):
         raise MessageError("scenario_json", "not a JSON object")
     slot_s = _number("slot_s", msg.slot_s, 1e-9, 1e6)

@@ -59,7 +59,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="seconds to wait for the bridge's upload status (default 120)")
     parser.add_argument("--autopilot", default=None, metavar="sitl|URL",
                         help="fly the plan on an autopilot instead of sim_uav: 'sitl' starts the "
-                             "bundled ArduCopter SITL (UAVJAM_ARDUPILOT_SITL), a URL (tcp:HOST:PORT, "
+                             "bundled ArduCopter SITL (UAVJAM_ARDUPILOT_SITL), a URL "
+                             "(tcp:HOST:PORT, "
                              "udpin:..., udpout:...) uses one already running; the mavlink_bridge "
                              "flies it, flight files in DIR/flight_<plan id>/")
     parser.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, metavar="X",
@@ -89,7 +90,8 @@ def table_header() -> str:
 def table_row(st: Any) -> str:
     """One row of the live table from a SecrecyStatus (or anything with its fields)."""
     vals = (f"{st.t_s:7.1f}", f"{st.uav_position.x:8.1f}", f"{st.uav_position.y:8.1f}",
-            f"{st.source_power_w:9.3f}", f"{1000.0 * st.jam_power_w:8.2f}", f"{st.secrecy_worst_bps_hz:8.4f}",
+            f"{st.source_power_w:9.3f}", f"{1000.0 * st.jam_power_w:8.2f}",
+            f"{st.secrecy_worst_bps_hz:8.4f}",
             f"{st.secrecy_mean_bps_hz:8.4f}", f"{st.avg_secrecy_mean_bps_hz:10.6f}",
             f"{st.avg_secrecy_worst_bps_hz:11.6f}", f"{st.avg_cvar_bps_hz:9.6f}",
             f"{st.avg_coverage:9.4f}")
@@ -112,13 +114,15 @@ def status_row(st: Any) -> dict[str, Any]:
 def summary_lines(s: dict[str, Any]) -> list[str]:
     return [
         "",
-        f"plan {s['plan_id']}: objective {s['objective']}, {s['slots']} slots of {s['slot_s']:g} s, "
-        f"solved in {s['solve_s']:.1f} s ({s['iterations']} iterations)",
-        f"flown: {s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in {s['flight_wall_s']:.1f} s "
-        f"wall (time scale {s['time_scale']:g}); ended at ({s['end_xy_m'][0]:.1f}, {s['end_xy_m'][1]:.1f})",
-        f"average secrecy over Eve's region, plan file:  expected {s['plan_expected_bps_hz']:.6f}, "
+        _plan_line(s),
+        f"flown: {s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in "
+        f"{s['flight_wall_s']:.1f} s wall (time scale {s['time_scale']:g}); ended at "
+        f"({s['end_xy_m'][0]:.1f}, {s['end_xy_m'][1]:.1f})",
+        "average secrecy over Eve's region, plan file:  expected "
+        f"{s['plan_expected_bps_hz']:.6f}, "
         f"worst {s['plan_worst_bps_hz']:.6f} bit/s/Hz",
-        f"average secrecy over Eve's region, monitored:  expected {s['monitor_expected_bps_hz']:.6f}, "
+        "average secrecy over Eve's region, monitored:  expected "
+        f"{s['monitor_expected_bps_hz']:.6f}, "
         f"worst {s['monitor_worst_bps_hz']:.6f} bit/s/Hz",
     ] + ([
         f"CVaR_{s['alpha']:g} and coverage at {s['s_min']:g} (prior {s['prior']}): plan file "
@@ -131,6 +135,11 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
     ] + _bridge_lines(s.get("bridge"))
 
 
+def _plan_line(s: dict[str, Any]) -> str:
+    return (f"plan {s['plan_id']}: objective {s['objective']}, {s['slots']} slots of "
+            f"{s['slot_s']:g} s, solved in {s['solve_s']:.1f} s ({s['iterations']} iterations)")
+
+
 def autopilot_summary_lines(s: dict[str, Any]) -> list[str]:
     """The summary of a demo flown on an autopilot: planned versus flown secrecy."""
     a = s["autopilot"]
@@ -140,10 +149,11 @@ def autopilot_summary_lines(s: dict[str, Any]) -> list[str]:
     err = a.get("max_horizontal_error_m")
     return [
         "",
-        f"plan {s['plan_id']}: objective {s['objective']}, {s['slots']} slots of {s['slot_s']:g} s, "
-        f"solved in {s['solve_s']:.1f} s ({s['iterations']} iterations)",
-        f"flown on {a['url']} ({a['fly_mode']}{', SITL at %gx' % a['speedup'] if a['sitl'] else ''}): "
-        f"{s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in {s['flight_wall_s']:.1f} s wall; "
+        _plan_line(s),
+        f"flown on {a['url']} ({a['fly_mode']}"
+        f"{', SITL at %gx' % a['speedup'] if a['sitl'] else ''}): "
+        f"{s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in "
+        f"{s['flight_wall_s']:.1f} s wall; "
         f"ended at ({s['end_xy_m'][0]:.1f}, {s['end_xy_m'][1]:.1f}); {a['message']}",
         f"secrecy over Eve's region, planned:  expected {s['plan_expected_bps_hz']:.6f}, "
         f"worst {s['plan_worst_bps_hz']:.6f} bit/s/Hz",
