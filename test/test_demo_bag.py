@@ -100,9 +100,15 @@ def test_a_second_reader_sees_the_same_messages(recorded):
         tuple(s["end_xy_m"]))
 
 
-def test_evaluate_bag_equals_the_monitor_summary(recorded):
-    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag", str(recorded["bag"]),
-                        "--json"], env=recorded["env"], capture_output=True, text=True, timeout=300)
+@pytest.mark.parametrize("ros", ["ros_env", "no_ament"])
+def test_evaluate_bag_equals_the_monitor_summary(recorded, ros):
+    """Also without ROS's environment: the definitions come from msg_defs/ and the bag."""
+    env = recorded["env"] if ros == "ros_env" else {
+        k: v for k, v in recorded["env"].items()
+        if k not in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH", "COLCON_PREFIX_PATH")}
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag",
+                        str(recorded["bag"]), "--json"], env=env, capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode == 0, r.stderr
     got, s = json.loads(r.stdout), recorded["summary"]
     assert got["source"] == "state" and got["plan_id"] == s["plan_id"]
