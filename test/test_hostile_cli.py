@@ -2,8 +2,8 @@
 stderr with exit status 2 and no traceback; the legitimate oddities survive.
 
 The cases call `uavjam_ros.cli.main` in-process (fast); a subprocess only where the real
-process matters (how a warning prints). Fault tests: corrupt stored plans read by `evaluate` (in the
-table), a corrupt sweep cache entry (below); the double Ctrl-C on the demo is
+process matters (how a warning prints). Fault tests: corrupt stored plans read by `evaluate`
+(in the table), a corrupt sweep cache entry (below); the double Ctrl-C on the demo is
 test_demo.py::test_ctrl_c_stops_every_process_the_demo_started[again-during-clean-up].
 """
 from __future__ import annotations
@@ -149,7 +149,8 @@ BAD = [
     ("unknown-option", ["--nonsense"], "unrecognized arguments"),
     ("plan-missing-out", ["plan"], "--out"),
     ("plan-bad-objective", ["plan", "--objective", "best", "--out", "x.json"], "invalid choice"),
-    ("plan-flight-time-text", ["plan", "--flight-time", "long", "--out", "x.json"], "invalid float"),
+    ("plan-flight-time-text", ["plan", "--flight-time", "long", "--out", "x.json"],
+     "invalid float"),
     ("evaluate-missing-plan", ["evaluate"], "plan"),
     ("sweep-missing-config", ["sweep"], "config"),
     ("demo-domain-text", ["demo", "--domain-id", "ten"], "invalid int"),
@@ -256,7 +257,8 @@ BAD = [
                             "--sweep-out", _p("none")], "no sweep results"),
     ("evaluate-dev-null", ["evaluate", "/dev/null"], "not valid JSON"),
     # -- demo (refused before any ROS process starts)
-    ("demo-domain-0", ["demo", "--domain-id", "0", "--out", _p("d")], "--domain-id: must be in 1..232"),
+    ("demo-domain-0", ["demo", "--domain-id", "0", "--out", _p("d")],
+     "--domain-id: must be in 1..232"),
     ("demo-domain-233", ["demo", "--domain-id", "233", "--out", _p("d")], "must be in 1..232"),
     ("demo-domain-negative", ["demo", "--domain-id", "-5", "--out", _p("d")], "must be in 1..232"),
     ("demo-set-bogus", ["demo", "--set", "bogus_key=1", "--out", _p("d")],

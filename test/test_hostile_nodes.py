@@ -223,7 +223,8 @@ def test_stored_plan_with_a_wrongly_typed_field_falls_back(tmp_path):
         d[key] = value
         bad = tmp_path / f"bad_{key}.json"
         bad.write_text(json.dumps(d))
-        core = PlannerCore(Scenario().replace(**SHORT), bad, log=lambda s: None, warn=warned.append)
+        core = PlannerCore(Scenario().replace(**SHORT), bad, log=lambda s: None,
+                           warn=warned.append)
         assert core.restore() is None, key
         assert "solving instead" in core.store_fallback and str(bad) in core.store_fallback
         level, _, kv = core.diagnostic()
@@ -244,7 +245,8 @@ def _wait(pred, what, timeout_s=60.0, proc=None):
         if proc is not None:
             assert proc.alive(), f"{proc.name} died:\n{proc.log_text()[-3000:]}"
         time.sleep(0.05)
-    raise TimeoutError(f"timed out waiting for {what}" + (f":\n{proc.log_text()[-3000:]}" if proc else ""))
+    raise TimeoutError(f"timed out waiting for {what}"
+                       + (f":\n{proc.log_text()[-3000:]}" if proc else ""))
 
 
 def _diag(probe, name):
@@ -309,7 +311,8 @@ def test_sim_uav_monitor_bridge_drop_bad_plans_and_go_on(nodes, tmp_path):
     # and each still takes a good plan
     good = convert.plan_to_msg(short_plan("fine"))
     pub.publish(good)
-    _wait(lambda: any(s.plan_id == "fine" and not s.holding for s in probe.got(convert.STATE_TOPIC)),
+    _wait(lambda: any(s.plan_id == "fine" and not s.holding
+                      for s in probe.got(convert.STATE_TOPIC)),
           "sim_uav to fly the good plan", proc=sim)
     _wait(lambda: any(s.plan_id == "fine" for s in probe.got(convert.SECRECY_TOPIC)),
           "the monitor to follow it", proc=mon)
@@ -334,7 +337,8 @@ def test_monitor_and_planner_drop_bad_states_and_go_on(nodes, tmp_path):
     probe.listen_defaults()
     mon = start("monitor")
     planner = start("planner", objective="straight", plan_store_path=str(tmp_path / "p.json"),
-                    plan_on_start=False, **{k: v for k, v in SHORT.items() if k != "eval_grid_spacing_m"})
+                    plan_on_start=False,
+                    **{k: v for k, v in SHORT.items() if k != "eval_grid_spacing_m"})
     plan_pub = probe.node.create_publisher(PlanMsg, convert.PLAN_TOPIC, convert.latched_qos())
     state_pub = probe.node.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
     _wait(lambda: state_pub.get_subscription_count() >= 2, "two state subscribers")
@@ -349,9 +353,11 @@ def test_monitor_and_planner_drop_bad_states_and_go_on(nodes, tmp_path):
         _wait(lambda: _count(mon, f"dropped a message on {convert.STATE_TOPIC}: ") >= i + 1,
               f"the monitor to drop {case}", proc=mon)
     lines = [ln for ln in mon.log_text().splitlines() if "dropped a message on" in ln]
-    assert [f"{convert.STATE_TOPIC}: {f}" in ln for (_, _, f), ln in zip(cases, lines)] == [True] * len(cases)
+    assert ([f"{convert.STATE_TOPIC}: {f}" in ln for (_, _, f), ln in zip(cases, lines)]
+            == [True] * len(cases))
     # the planner knows no plan "known": only the field checks apply to it
-    n_plain = sum(1 for c, _, _ in STATE_CASES if c not in ("slot_max", "slot_past_end", "t_mismatch"))
+    n_plain = sum(1 for c, _, _ in STATE_CASES
+                  if c not in ("slot_max", "slot_past_end", "t_mismatch"))
     _wait(lambda: _count(planner, f"dropped a message on {convert.STATE_TOPIC}: ") == n_plain,
           "the planner to drop the malformed states", proc=planner)
     state_pub.publish(_state(good, 1))
