@@ -45,6 +45,13 @@ METHOD_LABEL = {"expected": "optimized, expected over E (ours)",
                 "known": "optimized for a known Eve (JT&P)",
                 "hover": "hover above a known Eve"}
 GRID_NOTE = "consistent model, evaluation grid"
+#: Panel titles and axis labels for row columns (the risk figures plot columns by name).
+METRIC_TITLE = {"cvar_bps_hz": "CVaR_alpha: mean over the worst alpha share of E",
+                "expected_bps_hz": "expected: mean over E",
+                "worst_bps_hz": "worst case: minimum over E",
+                "coverage": "coverage: share of E with secrecy >= s_min"}
+AXIS_LABEL = {"alpha": "alpha (share of E the CVaR averages)",
+              "s_min": "s_min (bits/s/Hz a point needs to count as covered)"}
 
 
 def _mpl():
@@ -205,6 +212,21 @@ def _slot_note(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 # ---- Figure 2: convergence -------------------------------------------------------------------------
+def _iteration_log_axis(ax) -> None:
+    """Iterations on a symlog axis (linear to 10, then logarithmic) with ticks a reader can use:
+    matplotlib's default leaves only 0 and 10^1."""
+    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
+
+    ax.set_xscale("symlog", linthresh=10, linscale=1.5)
+    lo, hi = ax.get_xlim()
+    ticks = [t for t in (0, 2, 4, 6, 8, 10, 20, 50, 100, 200, 500, 1000) if t <= max(hi, 10)]
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlim(0, max(hi, 10))
+    ax.set_xlabel("iteration (linear to 10, logarithmic beyond)")
+
+
 def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
     plt = _mpl()
     rec = Recorder(["method", "flight_time_s", "slot_s", "iteration", "objective_bps_hz",
@@ -249,8 +271,7 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
     axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its final value",
                 xlabel="iteration", ylabel="objective / final objective")
     if any(r["method"] == "known" for r in hl):
-        axes[1].set_xscale("symlog", linthresh=10)
-        axes[1].set_xlabel("iteration (linear to 10, logarithmic beyond)")
+        _iteration_log_axis(axes[1])
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -272,13 +293,20 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
     plt = _mpl()
     g = "flight_time"
     rec = Recorder(["method", "eve_index", "flight_time_s", "slot_s", "metric", "secrecy_bps_hz"])
-    eves = d.eve_indices(g)
-    n_panels = 2 + len(eves)
-    ncol = 3
-    nrow = math.ceil(n_panels / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(15, 4.2 * nrow), squeeze=False)
-    axes = axes.ravel()
     rows_all = d.group(g)
+    eves = d.eve_indices(g)
+    # A panel whose every value is 0 (the worst case over E on Table I, an Eve inside a guard
+    # disc) says one number: it goes into a note under the figure, not an empty panel.
+    panels = [("expected_bps_hz", "expected over Eve's region E", None),
+              ("worst_bps_hz", "worst case over E", None)]
+    panels += [(f"secrecy_at_eve{i}_bps_hz", f"Eve at candidate {_eve_label(None, i, rows_all)}",
+                i) for i in eves]
+    zero = [p for p in panels if not any((r.get(p[0]) or 0.0) != 0.0 for r in rows_all)]
+    panels = [p for p in panels if p not in zero] or panels[:1]
+    ncol = min(3, len(panels))
+    nrow = math.ceil(len(panels) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 4.2 * nrow), squeeze=False)
+    axes = axes.ravel()
 
     def series_for(method, eve_index=None):
         return _sorted_by(d.group(g, method, eve_index), "flight_time_s")
@@ -305,22 +333,23 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
 
-    plot_metric(axes[0], "expected_bps_hz", "a")
-    axes[0].set_title("(a) expected over Eve's region E")
-    plot_metric(axes[1], "worst_bps_hz", "b")
-    axes[1].set_title("(b) worst case over E")
-    for k, i in enumerate(eves):
-        ax = axes[2 + k]
-        plot_metric(ax, f"secrecy_at_eve{i}_bps_hz", chr(ord("c") + k), only_eve=i)
-        ax.set_title(f"({chr(ord('c') + k)}) Eve at candidate {_eve_label(None, i, rows_all)}")
-    for ax in axes[n_panels:]:
+    # series keep their panel letters of the full layout (a, b, c + k), as in the CSV before
+    letter = {p[0]: chr(ord("a") + k) for k, p in enumerate(
+        [("expected_bps_hz",), ("worst_bps_hz",)] + [(f"secrecy_at_eve{i}_bps_hz",) for i in eves])}
+    for k, (metric, title, eve) in enumerate(panels):
+        plot_metric(axes[k], metric, letter[metric], only_eve=eve)
+        axes[k].set_title(f"({chr(ord('a') + k)}) {title}")
+    for ax in axes[len(panels):]:
         ax.axis("off")
+    notes = [f"{title}: 0 for every method and flight time (no panel)" for _, title, _ in zero]
+    if notes:
+        fig.text(0.5, 0.005, "; ".join(notes), ha="center", va="bottom", fontsize=8)
     fig.suptitle(f"Fig. 3: average secrecy versus flight time ({GRID_NOTE}, {_slot_note(rows_all)})")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03 if notes else 0, 1, 1))
     return rec.save(fig, out, "fig03_secrecy_vs_flight_time", "Secrecy versus flight time",
                     "Average secrecy rate of every method against Eve anywhere in E (mean and "
                     "minimum over the evaluation grid) and at each Eve candidate; `known`/`hover` "
-                    "are planned for the candidate of their panel.")
+                    "are planned for the candidate of their panel.", notes=notes)
 
 
 # ---- Figure 4: trajectory ---------------------------------------------------------------------------
@@ -352,7 +381,7 @@ def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
             rec.line(ax, f"{name} (2-D)", "x_m", xs, "y_m", ys, const={"kind": "guard"},
                      label=name, color="0.5", lw=0.8, ls="--")
     nodes = [("Alice", s.alice_m, dict(marker="^", color="tab:blue", s=90)),
-             ("Bob", s.bob_m, dict(marker="s", color="tab:green", s=80))]
+             ("Bob", s.bob_m, dict(marker="s", color="navy", s=80))]
     for i, e in enumerate(s.eve_candidates_m):
         nodes.append((f"Eve candidate {i}", e, dict(marker="X", color=EVE_COLORS[i % len(EVE_COLORS)], s=70)))
     h = s.altitude_m
@@ -492,7 +521,7 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
     if not rs:
         return None
     plt = _mpl()
-    rec = Recorder(["method", "flight_time_s", "slot_s", "t_s", "source_power_w", "jam_power_w",
+    rec = Recorder(["method", "flight_time_s", "slot_s", "t_s", "source_power_w", "jam_power_mw",
                     "uav_bob_distance_m"])
     fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
     for r in rs:
@@ -504,25 +533,28 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
         style = dict(color=METHOD_STYLE[r["method"]]["color"], lw=1, drawstyle="steps-pre")
         rec.line(axes[0], f"{r['method']}: P_a", "t_s", p.t_s, "source_power_w", p.source_power_w,
                  const=const, label=f"{r['method']}: Alice P_a", **style)
-        rec.line(axes[1], f"{r['method']}: P_u", "t_s", p.t_s, "jam_power_w", p.jam_power_w,
-                 const=const, label=f"{r['method']}: UAV P_u", **style)
+        # the optimum jams at microwatts: P_u in mW, on its own scale
+        rec.line(axes[1], f"{r['method']}: P_u", "t_s", p.t_s, "jam_power_mw",
+                 1e3 * p.jam_power_w, const=const, label=f"{r['method']}: UAV P_u", **style)
         style.pop("drawstyle")
         rec.line(axes[2], f"{r['method']}: distance UAV-Bob", "t_s", p.t_s, "uav_bob_distance_m",
                  dist, const=const, label=f"{r['method']}: |q[n] - w_b| (3-D, end of slot)", **style)
     sc = d.plan(rs[0]).scenario
     axes[0].axhline(sc.source_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
     axes[0].axhline(sc.source_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
-    axes[1].axhline(sc.uav_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
-    axes[1].axhline(sc.uav_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
+    axes[1].set_ylim(bottom=0.0)
+    axes[1].set_title(f"UAV jamming power in mW, on its own scale (peak {1e3 * sc.uav_power_peak_w:g}"
+                      f" mW, average limit {1e3 * sc.uav_power_avg_w:g} mW are far above)",
+                      fontsize=9)
     axes[0].set_ylabel("Alice's power P_a (W)")
-    axes[1].set_ylabel("UAV jamming power P_u (W)")
+    axes[1].set_ylabel("UAV jamming power P_u (mW)")
     axes[2].set_ylabel("UAV-Bob distance (m)")
     axes[2].set_xlabel("time t (s)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Fig. 9: Alice's and the UAV's power over time (Table I, T = "
-                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); dotted: peak, dashed: average limit")
+                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); P_a: dotted peak, dashed average limit")
     fig.tight_layout()
     return rec.save(fig, out, "fig09_power", "Alice's and the UAV's power over time",
                     "Per-slot powers of the optimized plans, and the UAV's distance to Bob.")
@@ -597,7 +629,7 @@ def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, x_col: st
             rec.line(ax, f"{m} {metric}", x_col, [r[col] for r in rs], y_col,
                      [r[metric] for r in rs], const={"method": m, "metric": metric}, label=m,
                      marker="o", **style)
-    ax.set(xlabel=col, ylabel=ylabel, title=metric)
+    ax.set(xlabel=AXIS_LABEL.get(col, col), ylabel=ylabel, title=METRIC_TITLE.get(metric, metric))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
 

@@ -1,0 +1,435 @@
+"""A certified upper bound on the best value any feasible plan can reach (issue 17, item 3).
+
+`expected` and `known` are (1/N) sum_n f_n, f_n = sum_w pi_w max(0, R_b[n] - R_e[n](w)) on a
+fixed point set (the evaluation grid, or the one Eve). For multipliers lam_a, lam_u >= 0 of
+the average power budgets (Lagrangian dual; every lam gives a valid bound)
+
+    bound(lam) = lam_a Pbar_a + lam_u Pbar_u + (1/N) sum_n max_{q in reach_n, P_a, P_u}
+                 [f_n(q, P_a, P_u) - lam_a P_a - lam_u P_u],
+
+where the mobility limit is relaxed to slot n's reachable set (disc of radius V delta (n+1)
+around q0, disc of radius V delta (N-n-1) around qf, the ellipse). Each slot's maximum is
+proven by branch and bound over boxes in (x, y, P_u): on a box, Bob's gain per watt is at most
+its value at the farthest corner from Bob and the lowest P_u, Eve's at least its value at the
+nearest point to her and the highest P_u; each clipped term increases with Bob's gain and
+decreases with Eve's, and for fixed gains the sum is concave in P_a, so its maximum over P_a
+is bounded by tangents. The leaves are shared by all slots. The cvar, coverage and worst
+bounds follow from the expected one and the points no plan can protect (`relaxed_bound`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import models, risk
+from .errors import InputError
+from .geometry import uav_dist_m
+from .objectives import Objective
+from .planfile import POS_TOL_M, POW_TOL_W
+
+METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed to each slot's "
+               "reachable set, per-slot branch and bound over (x, y, P_u), P_a by concavity")
+#: Bisection steps of the concave P_a maximization before the tangent bound closes it.
+_PA_STEPS = 8
+_BATCH = 24
+
+
+class BoundError(InputError):
+    """No certified bound for this objective or scenario."""
+
+
+@dataclass(frozen=True)
+class Bound:
+    """An upper bound on the objective's value over all feasible plans (bit/s/Hz)."""
+
+    objective: str
+    upper_bps_hz: float
+    method: str
+    lam_a: float = 0.0
+    lam_u: float = 0.0
+    boxes: int = 0
+    time_s: float = 0.0
+
+    def as_json(self, plan_value: float) -> dict:
+        """The `"bound"` entry of a plan's metrics."""
+        return {"objective": self.objective, "upper_bps_hz": self.upper_bps_hz,
+                "plan_share": share(plan_value, self.upper_bps_hz), "method": self.method}
+
+
+def share(value: float, upper: float) -> float:
+    """value / upper (1 when both are 0: a bound of 0 is reached by every plan)."""
+    return 1.0 if upper <= 0.0 else float(value) / upper
+
+
+def sentence(b: dict) -> str:
+    """'this plan reaches X % of a certified bound of Y' for a metrics `bound` entry."""
+    return (f"this plan reaches {100 * b['plan_share']:.1f} % of a certified bound of "
+            f"{b['upper_bps_hz']:.6f} bps/Hz ({b['objective']})")
+
+
+def _concave_max(a: np.ndarray, b: np.ndarray, pi: np.ndarray, lam: float, pmax: float):
+    """max over 0 <= P <= pmax of H(P) = sum_w pi_w [log2(1+a P) - log2(1+b_w P)]^+ - lam P,
+    row by row (a: (K,), b: (K, M)); returns (upper, lower, P at the lower).
+
+    A term with b_w >= a is 0 for every P; the others are concave and increasing, so H is
+    concave and lies below its tangents at any two points l, r: max H <= the maximum over
+    [0, pmax] of min(T_l, T_r) (at 0, pmax or the tangents' crossing). l and r come from a
+    bisection on a strided subsample of the points (cheap; only the final four sums are over
+    every point, and the bound holds whatever l and r are)."""
+    on = b < a[:, None]
+    piw = np.where(on, pi[None, :], 0.0)
+    bw = np.where(on, b, 0.0)
+    k = len(a)
+
+    def h_dh(p, pw, bb):
+        s_on = pw.sum(axis=1)
+        e = np.einsum("km,km->k", pw, np.log1p(bb * p[:, None]))
+        t = np.einsum("km,km->k", pw, bb / (1.0 + bb * p[:, None]))
+        return ((s_on * np.log1p(a * p) - e) / models.LN2 - lam * p,
+                (s_on * a / (1.0 + a * p) - t) / models.LN2 - lam)
+
+    stride = max(1, b.shape[1] // 1500)
+    pw_s, bw_s = piw[:, ::stride] * stride, bw[:, ::stride]
+    lo, hi = np.zeros(k), np.full(k, float(pmax))
+    for _ in range(_PA_STEPS):
+        mid = 0.5 * (lo + hi)
+        up = h_dh(mid, pw_s, bw_s)[1] > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    l_, r_ = lo, np.where(hi - lo < 1e-3, np.minimum(lo + 1e-3, pmax), hi)
+    h_l, d_l = h_dh(l_, piw, bw)
+    h_r, d_r = h_dh(r_, piw, bw)
+
+    def env(p):
+        return np.minimum(h_l + d_l * (p - l_), h_r + d_r * (p - r_))
+
+    den = d_l - d_r
+    ok = np.abs(den) > 1e-300
+    px = np.clip(np.where(ok, (h_r - h_l + d_l * l_ - d_r * r_) / np.where(ok, den, 1.0), 0.0),
+                 0.0, pmax)
+    upper = np.maximum(np.maximum(env(np.zeros(k)), env(np.full(k, float(pmax)))), env(px))
+    lower = np.maximum(h_l, h_r)
+    upper = np.maximum(upper, lower)
+    upper = upper + 1e-12 + 1e-9 * np.abs(upper)  # round-off of the sums
+    return upper, lower, np.where(h_l >= h_r, l_, r_)
+
+
+@dataclass
+class SlotProblem:
+    """The per-slot term f - lam_a P_a - lam_u P_u on a weighted point set, and its bounds."""
+
+    sc: object
+    points_xy_m: np.ndarray
+    weights: np.ndarray
+    lam_a: float = 0.0
+    lam_u: float = 0.0
+
+    def __post_init__(self) -> None:
+        ch = models.Channel.of(self.sc)
+        self.ch = ch
+        self.pts = np.asarray(self.points_xy_m, float).reshape(-1, 2)
+        self.c_aw = ch.c_aw(self.pts)
+        self.pi = np.asarray(self.weights, float).ravel()
+        self.h2 = float(self.sc.altitude_m) ** 2
+        self.bob = np.array(ch.bob_xy_m)
+
+    def _max_pa(self, a, b, pu_lo):
+        up, low, p = _concave_max(a, b, self.pi, self.lam_a, self.sc.source_power_peak_w)
+        return up - self.lam_u * pu_lo, low - self.lam_u * pu_lo, p
+
+    def box_upper(self, boxes: np.ndarray) -> np.ndarray:
+        """An upper bound of the term over each box [x0, x1, y0, y1, u0, u1] (K x 6) and all
+        0 <= P_a <= peak."""
+        bx = np.atleast_2d(boxes)
+        g0 = self.sc.gamma0
+        fx = np.maximum(np.abs(bx[:, 0] - self.bob[0]), np.abs(bx[:, 1] - self.bob[0]))
+        fy = np.maximum(np.abs(bx[:, 2] - self.bob[1]), np.abs(bx[:, 3] - self.bob[1]))
+        a_hi = models.bob_gain_per_w(bx[:, 4], fx ** 2 + fy ** 2 + self.h2, self.ch.c_ab, g0)
+        px, py = self.pts[None, :, 0], self.pts[None, :, 1]
+        dx = np.maximum(np.maximum(bx[:, :1] - px, px - bx[:, 1:2]), 0.0)
+        dy = np.maximum(np.maximum(bx[:, 2:3] - py, py - bx[:, 3:4]), 0.0)
+        b_lo = models.eve_gain_per_w(bx[:, 5:6], dx * dx + dy * dy + self.h2, self.c_aw[None], g0)
+        return self._max_pa(a_hi, b_lo, bx[:, 4])[0]
+
+    def state_value(self, q_xy: np.ndarray, pu: np.ndarray):
+        """The term's maximum over P_a at states (q, P_u), from below (a value some P_a
+        reaches), and that P_a."""
+        q = np.atleast_2d(q_xy)
+        pu = np.atleast_1d(np.asarray(pu, float))
+        g0 = self.sc.gamma0
+        a = models.bob_gain_per_w(pu, self.ch.d_b_m2(q), self.ch.c_ab, g0)
+        d_w = models.uav_sq_dist_m2(q[:, None, :], self.pts[None], self.sc.altitude_m)
+        b = models.eve_gain_per_w(pu[:, None], d_w, self.c_aw[None], g0)
+        _, low, p = self._max_pa(a, b, pu)
+        return low, p
+
+    def value(self, q_xy, pa, pu) -> np.ndarray:
+        """The term itself at states (q, P_a, P_u) (for tests)."""
+        q = np.atleast_2d(q_xy)
+        pa, pu = np.atleast_1d(pa), np.atleast_1d(pu)
+        g0 = self.sc.gamma0
+        rb = models.rate_bits(models.bob_sinr(pa, pu, self.ch.d_b_m2(q), self.ch.c_ab, g0))
+        d_w = models.uav_sq_dist_m2(q[:, None, :], self.pts[None], self.sc.altitude_m)
+        re = models.rate_bits(models.eve_sinr(pa[:, None], pu[:, None], d_w, self.c_aw[None], g0))
+        return models.secrecy_bits(rb[:, None], re) @ self.pi - self.lam_a * pa - self.lam_u * pu
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Slot n's reachable set: two discs (q0, r0) and (qf, rf) and the UAV's ellipse."""
+
+    r0_m: float
+    rf_m: float
+
+
+def slot_reaches(sc) -> list[Reach]:
+    """Reach of every slot: |q[n] - q0| <= V delta (n+1), |q[n] - qf| <= V delta (N-1-n)."""
+    n = sc.n_slots
+    return [Reach(sc.step_m * (i + 1) + POS_TOL_M, sc.step_m * (n - 1 - i) + POS_TOL_M)
+            for i in range(n)]
+
+
+class _Leaves:
+    """The branch-and-bound leaves over (x, y, P_u), shared by every slot."""
+
+    def __init__(self, sp: SlotProblem, cell_m: float) -> None:
+        sc = self.sc = sp.sc
+        self.sp = sp
+        self.q0, self.qf = sc.q0_m, sc.qf_m
+        self.alice, self.bob = np.array(sc.alice_m[:2], float), np.array(sc.bob_m[:2], float)
+        # the UAV's 3-D ellipse lies inside the ground ellipse's box
+        from .region import RegionGeometry
+
+        c, u, a, b, _ = RegionGeometry.of(sc).bounding_box()
+        ext = np.abs(u) * a + np.abs(u[::-1]) * b
+        lo, hi = c - ext, c + ext
+        nx = max(1, int(math.ceil((hi[0] - lo[0]) / cell_m)))
+        ny = max(1, int(math.ceil((hi[1] - lo[1]) / cell_m)))
+        xs, ys = np.linspace(lo[0], hi[0], nx + 1), np.linspace(lo[1], hi[1], ny + 1)
+        #: P_u scale: the power that makes the jamming at distance H equal to the noise.
+        self.pu_ref = self.sp.h2 / sc.gamma0
+        edges = [0.0] + [e for e in self.pu_ref * 8.0 ** np.arange(-2, 8)
+                         if e < sc.uav_power_peak_w] + [sc.uav_power_peak_w]
+        boxes = [[xs[i], xs[i + 1], ys[j], ys[j + 1], edges[k], edges[k + 1]]
+                 for i in range(nx) for j in range(ny) for k in range(len(edges) - 1)]
+        bx = np.array(boxes, float)
+        bx = bx[self._meets_ellipse(bx)]
+        self.box = np.empty((0, 6))
+        self.ub = np.empty(0)
+        self.cval = np.empty(0)
+        self.centre = np.empty((0, 2))
+        self.evaluated = 0
+        self._add(bx)
+
+    def _box_dist(self, bx, p):
+        dx = np.maximum(np.maximum(bx[:, 0] - p[0], p[0] - bx[:, 1]), 0.0)
+        dy = np.maximum(np.maximum(bx[:, 2] - p[1], p[1] - bx[:, 3]), 0.0)
+        return np.hypot(dx, dy)
+
+    def _meets_ellipse(self, bx):
+        """False only where no point of the box is in the UAV's ellipse."""
+        h = self.sc.altitude_m
+        da = np.hypot(self._box_dist(bx, self.alice), h)
+        db = np.hypot(self._box_dist(bx, self.bob), h)
+        return da + db <= 2.0 * self.sc.ellipse_a_m + POS_TOL_M
+
+    def _add(self, bx: np.ndarray) -> None:
+        ub, cv, cen = [], [], []
+        for i in range(0, len(bx), _BATCH):
+            part = bx[i:i + _BATCH]
+            ub.append(self.sp.box_upper(part))
+            c = np.column_stack([part[:, :2].mean(axis=1), part[:, 2:4].mean(axis=1)])
+            cv.append(self.sp.state_value(c, 0.5 * (part[:, 4] + part[:, 5]))[0])
+            cen.append(c)
+        if not len(bx):
+            return
+        self.box = np.vstack([self.box, bx])
+        self.ub = np.concatenate([self.ub, *ub])
+        self.cval = np.concatenate([self.cval, *cv])
+        self.centre = np.vstack([self.centre, *cen])
+        self.evaluated += len(bx)
+
+    def meets(self, r: Reach) -> np.ndarray:
+        """Leaves that may hold a point of the slot's reachable set."""
+        return ((self._box_dist(self.box, self.q0) <= r.r0_m)
+                & (self._box_dist(self.box, self.qf) <= r.rf_m))
+
+    def centre_inside(self, r: Reach) -> np.ndarray:
+        c = self.centre
+        sc = self.sc
+        ok = ((np.linalg.norm(c - self.q0, axis=1) <= r.r0_m)
+              & (np.linalg.norm(c - self.qf, axis=1) <= r.rf_m))
+        slack = 2 * sc.ellipse_a_m - (uav_dist_m(c, self.alice, sc.altitude_m)
+                                      + uav_dist_m(c, self.bob, sc.altitude_m))
+        return ok & (slack >= 0)
+
+    def split(self, idx: np.ndarray) -> None:
+        """Halve the leaves idx along their widest side (P_u measured on a log scale)."""
+        bx = self.box[idx]
+        w_pos = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) / 10.0
+        eps = self.pu_ref / 64.0
+        w_pu = np.log2((bx[:, 5] + eps) / (bx[:, 4] + eps))
+        kids = []
+        for b, wp, wu in zip(bx, w_pos, w_pu):
+            b1, b2 = b.copy(), b.copy()
+            if wu > wp:
+                m = math.sqrt((b[4] + eps) * (b[5] + eps)) - eps
+                b1[5] = b2[4] = m
+            elif b[1] - b[0] >= b[3] - b[2]:
+                b1[1] = b2[0] = 0.5 * (b[0] + b[1])
+            else:
+                b1[3] = b2[2] = 0.5 * (b[2] + b[3])
+            kids += [b1, b2]
+        keep = np.ones(len(self.box), bool)
+        keep[idx] = False
+        self.box, self.ub = self.box[keep], self.ub[keep]
+        self.cval, self.centre = self.cval[keep], self.centre[keep]
+        kb = np.array(kids)
+        self._add(kb[self._meets_ellipse(kb)])
+
+
+def _slot_max(leaves: _Leaves, r: Reach, floor: float, tol: float, max_boxes: int) -> float:
+    """A proven upper bound of the slot's maximum over its reachable set."""
+    while True:
+        meets = leaves.meets(r)
+        inside = meets & leaves.centre_inside(r)
+        lb = max(floor, float(leaves.cval[inside].max()) if inside.any() else floor)
+        open_ = np.flatnonzero(meets & (leaves.ub > lb + tol))
+        if not len(open_) or leaves.evaluated >= max_boxes:
+            return float(leaves.ub[meets].max()) if meets.any() else floor
+        top = open_[np.argsort(-leaves.ub[open_])[:_BATCH // 2]]
+        leaves.split(top)
+
+
+def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
+               tol_bps_hz: float = 2e-3, cell_m: float = 150.0, max_boxes: int = 4000,
+               groups: int = 24) -> tuple[float, int]:
+    """bound(lam) of the module docstring on a point set, and the boxes it evaluated.
+
+    Slots are taken in `groups` runs of consecutive slots, each bounded over the union of its
+    slots' reachable sets (a superset: valid, a little looser, far fewer maximizations);
+    `max_boxes` caps the work (the bound stays valid, only looser)."""
+    sp = SlotProblem(sc, points_xy_m, weights, lam_a, lam_u)
+    leaves = _Leaves(sp, cell_m)
+    # P_u = 0 is reachable in every slot and there the term does not depend on q
+    floor = float(sp.state_value(sc.q0_m, 0.0)[0][0])
+    reach = slot_reaches(sc)
+    n = len(reach)
+    cuts = np.unique(np.linspace(0, n, min(n, max(1, groups)) + 1).round().astype(int))
+    far = 4.0 * sc.ellipse_a_m + float(np.linalg.norm(sc.q0_m - sc.qf_m))
+    total = 0.0
+    for i0, i1 in zip(cuts[:-1], cuts[1:]):
+        key = Reach(min(max(r.r0_m for r in reach[i0:i1]), far),
+                    min(max(r.rf_m for r in reach[i0:i1]), far))
+        total += (i1 - i0) * _slot_max(leaves, key, floor, tol_bps_hz, max_boxes)
+    budget = (lam_a * (sc.source_power_avg_w + POW_TOL_W)
+              + lam_u * (sc.uav_power_avg_w + POW_TOL_W))
+    return budget + total / n, leaves.evaluated
+
+
+def _start_lam_a(sc, points_xy_m, weights) -> float:
+    """H'(Pbar_a) with no jamming: the multiplier that makes a slot without jamming spend
+    exactly the average power (the jamming slots want a little more)."""
+    sp = SlotProblem(sc, points_xy_m, weights)
+    p = sc.source_power_avg_w
+    a = models.bob_gain_per_w(0.0, 1.0, sp.ch.c_ab, sc.gamma0)
+    b = sp.c_aw
+    on = b < a
+    return float(np.sum(sp.pi[on] * (a / (1 + a * p) - b[on] / (1 + b[on] * p))) / models.LN2)
+
+
+#: Work cap of one dual_bound, in box x point evaluations (about a minute on a loaded core).
+MAX_WORK = 8e7
+
+
+def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
+                    **kw) -> tuple[float, float, int]:
+    """min over lam_a of dual_bound (lam_u = 0: the optimum jams far below its budget);
+    returns (bound, lam_a, boxes). On a large point set only lam_a = H'(Pbar_a) without
+    jamming is tried; on a few points (cheap boxes) a log grid of lam_a around it, refined
+    once. `kw` go to dual_bound."""
+    m = len(np.atleast_2d(points_xy_m))
+    kw.setdefault("max_boxes", int(max(2000, MAX_WORK / m)))
+    lam0 = _start_lam_a(sc, points_xy_m, weights) if lam_a is None else lam_a
+    if lam_a is not None or m > 100:
+        v, nb = dual_bound(sc, points_xy_m, weights, lam0, **kw)
+        return v, lam0, nb
+    coarse = dict(kw, max_boxes=kw["max_boxes"] // 10, tol_bps_hz=4 * kw.get("tol_bps_hz", 2e-3))
+    base = max(lam0, 1e-3)
+    tried = {}
+    for f in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
+        tried[base * f] = dual_bound(sc, points_xy_m, weights, base * f, **coarse)[0]
+    best = min(tried, key=tried.get)
+    for f in (0.7, 1.4):
+        tried[best * f] = dual_bound(sc, points_xy_m, weights, best * f, **coarse)[0]
+    best = min(tried, key=tried.get)
+    v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
+    return v, best, nb
+
+
+def _protectable(ev) -> tuple[np.ndarray, np.ndarray, float]:
+    """The grid points some plan might protect, their weights, and the unprotectable share."""
+    imp = ev.impossible()
+    return ev.points_xy_m[~imp], ev.weights[~imp], risk.weighted_mean(ev.weights, imp)
+
+
+def certify(sc, objective: str, eve_xy_m=None, **kw) -> Bound:
+    """The certified bound of `objective` on scenario `sc`, for the plan's metrics' grid."""
+    from .metrics import SecrecyEvaluator
+
+    t0 = time.perf_counter()
+    obj = Objective(objective)
+    if obj is Objective.KNOWN:
+        if eve_xy_m is None:
+            raise BoundError("bound: the known objective needs Eve's position")
+        pts, w = np.asarray(eve_xy_m, float).reshape(1, 2), np.ones(1)
+        up, lam, nb = point_set_bound(sc, pts, w, **kw)
+        return Bound(obj.value, up, METHOD_DUAL + ", at Eve's position", lam, 0.0, nb,
+                     time.perf_counter() - t0)
+    if obj not in (Objective.EXPECTED, Objective.CVAR, Objective.COVERAGE, Objective.WORST):
+        raise BoundError(f"bound: no certified bound for objective {obj.value}")
+    ev = SecrecyEvaluator(sc)
+    pts, w, z = _protectable(ev)
+    up, lam, nb = point_set_bound(sc, pts, w, **kw) if len(pts) else (0.0, 0.0, 0)
+    b = Bound(Objective.EXPECTED.value, float(up), METHOD_DUAL + ", evaluation grid", lam, 0.0,
+              nb, time.perf_counter() - t0)
+    return b if obj is Objective.EXPECTED else relaxed_bound(b, obj, sc, z)
+
+
+def relaxed_bound(expected: Bound, obj: Objective, sc, z: float) -> Bound:
+    """cvar, coverage and worst from the expected bound B and the unprotectable share z
+    (where S = 0 for every plan):
+    - coverage <= 1 - z (S >= s_min > 0 needs a protectable point);
+    - CVaR_alpha <= (alpha - z)^+ / (alpha (1 - z)) B: the worst alpha share holds the z
+      zeros and the lowest (alpha - z) of the rest, whose mean is at most the rest's mean,
+      E[S] / (1 - z) <= B / (1 - z);
+    - worst <= 0 if z > 0, else worst <= E[S] <= B."""
+    b = expected.upper_bps_hz
+    if obj is Objective.COVERAGE:
+        up, how = 1.0 - z, "the share of the grid where S can be positive (not a rate)"
+    elif obj is Objective.CVAR:
+        a = sc.alpha
+        up = max(0.0, a - z) / (a * (1.0 - z)) * b if z < 1 else 0.0
+        how = "CVaR <= (alpha - z)/(alpha (1 - z)) x the expected bound, z = unprotectable share"
+    else:
+        up = 0.0 if z > 0 else b
+        how = "0 where a grid point is unprotectable, else the expected bound"
+    return Bound(obj.value, float(up), how + "; expected bound: " + expected.method,
+                 expected.lam_a, 0.0, expected.boxes, expected.time_s)
+
+
+def plan_value(metrics: dict, objective: str, eve_xy_m=None) -> float:
+    """The plan's value of the objective on the metrics' evaluation grid."""
+    obj = Objective(objective)
+    if obj is Objective.KNOWN:
+        e = np.asarray(eve_xy_m, float).ravel()[:2]
+        for c in metrics["at_candidates"]:
+            if np.allclose(c["eve_m"][:2], e):
+                return float(c["secrecy_bps_hz"])
+        raise BoundError("bound: Eve's position is not among the plan's candidates")
+    return float(metrics[{Objective.EXPECTED: "expected_bps_hz", Objective.CVAR: "cvar_bps_hz",
+                          Objective.COVERAGE: "coverage",
+                          Objective.WORST: "worst_bps_hz"}[obj]])
+
