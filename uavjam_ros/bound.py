@@ -342,6 +342,7 @@ def _start_lam_a(sc, points_xy_m, weights) -> float:
 
 #: Work cap of one dual_bound, in box x point evaluations (about a minute on a loaded core).
 MAX_WORK = 8e7
+#: Work cap in boxes whatever the point count (Python overhead dominates on a few points).
 
 
 def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
@@ -351,7 +352,7 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
     jamming is tried; on a few points (cheap boxes) a log grid of lam_a around it, refined
     once. `kw` go to dual_bound."""
     m = len(np.atleast_2d(points_xy_m))
-    kw.setdefault("max_boxes", int(max(2000, MAX_WORK / m)))
+    kw.setdefault("max_boxes", int(min(20_000, max(2000, MAX_WORK / m))))
     lam0 = _start_lam_a(sc, points_xy_m, weights) if lam_a is None else lam_a
     if lam_a is not None or m > 100:
         v, nb = dual_bound(sc, points_xy_m, weights, lam0, **kw)
@@ -433,3 +434,16 @@ def plan_value(metrics: dict, objective: str, eve_xy_m=None) -> float:
                           Objective.COVERAGE: "coverage",
                           Objective.WORST: "worst_bps_hz"}[obj]])
 
+
+
+def attach(plan, metrics: dict) -> dict:
+    """Certify the plan's objective on its scenario and put the `"bound"` entry into
+    `metrics` (the plan file's or evaluate's); returns the entry."""
+    eve = plan.extra.get("eve_m") if plan.extra else None
+    # a baseline is scored as the objective it stands in for
+    obj = {Objective.STRAIGHT.value: Objective.EXPECTED.value,
+           Objective.HOVER.value: Objective.KNOWN.value}.get(plan.objective, plan.objective)
+    b = certify(plan.scenario, obj, eve)
+    entry = b.as_json(plan_value(metrics, obj, eve))
+    metrics["bound"] = entry
+    return entry

@@ -20,6 +20,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    "cvar figure averages (default: the plan's scenario key alpha)")
     p.add_argument("--s-min", type=float, help="secrecy in bps/Hz (> 0) a point needs to count as "
                    "covered (default: the plan's scenario key s_min)")
+    p.add_argument("--bound", action="store_true", help="also certify an upper bound on the "
+                   "plan's objective over all feasible plans (see uavjam_ros/bound.py)")
     p.set_defaults(func=run)
 
 
@@ -103,10 +105,16 @@ def run(args: argparse.Namespace) -> int:
     plan = read_plan(args.plan)
     plan.scenario = with_levels(plan.scenario, args.alpha, args.s_min)
     m = evaluate_plan(plan, exact=not args.no_exact)
+    if args.bound:
+        from ..bound import attach, sentence
+
+        line = sentence(attach(plan, m))
+        if args.json:
+            sys.stderr.write(line + "\n")
     warn_about_scenario("evaluate", plan.scenario)
     if args.json:
         json.dump(m, sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
-        sys.stdout.write(format_table(plan, m) + "\n")
+        sys.stdout.write(format_table(plan, m) + "\n" + (line + "\n" if args.bound else ""))
     return 0

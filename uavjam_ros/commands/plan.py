@@ -47,6 +47,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="start(s): straight or hover:X,Y (repeatable; default: several)")
     p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--bound", action="store_true", help="also certify an upper bound on the "
+                   "objective over all feasible plans (metrics.bound; see uavjam_ros/bound.py)")
     p.set_defaults(func=run)
 
 
@@ -93,6 +95,10 @@ def run(args: argparse.Namespace) -> int:
     if not out.feasible:
         sys.stderr.write(f"uavjam plan: {out.message}; nothing written\n")
         return 1
+    if args.bound:
+        from ..bound import attach, sentence
+
+        sys.stderr.write(sentence(attach(plan, plan.metrics)) + "\n")
     with writing(args.out, "--out"):
         write_plan(args.out, plan)
     warn_about_scenario("plan", plan.scenario)

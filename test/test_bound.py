@@ -1,0 +1,148 @@
+"""The certified upper bound (uavjam_ros/bound.py) against independent computations: values of
+random states inside a box, of random feasible plans, of a brute-force optimum on a tiny
+case, and of the solver's plans."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from uavjam_ros import bound
+from uavjam_ros.geometry import scenario_ellipse_slack_m
+from uavjam_ros.planfile import check_constraints
+from uavjam_ros.region import RegionGeometry
+from uavjam_ros.scenario import load_scenario
+
+EVE = np.array([[350.0, 0.0]])
+
+
+def tiny(n_slots: int):
+    """Table I flown in n_slots long slots (so a path has n_slots - 1 free positions)."""
+    return load_scenario(None, {"flight_time_s": 300.0, "slot_s": 300.0 / n_slots})
+
+
+def some_points(sc, m=40, seed=3):
+    pts = RegionGeometry.of(sc).optimization_sample(300)
+    idx = np.random.default_rng(seed).choice(len(pts), m, replace=False)
+    w = np.random.default_rng(seed + 1).uniform(0.5, 1.5, m)
+    return pts[idx], w / w.sum()
+
+
+def plan_value(sc, pts, w, q, pa, pu):
+    """(1/N) sum_n sum_w pi_w max(0, R_b - R_e(w)): the objective, from models directly."""
+    return float(np.mean(bound.SlotProblem(sc, pts, w).value(q, pa, pu)))
+
+
+def random_plan(sc, rng):
+    """A random feasible plan: positions by rejection inside the reachable sets, powers
+    scaled to their average limits."""
+    n, step = sc.n_slots, sc.step_m
+    q = [sc.q0_m]
+    for i in range(n - 1):
+        for _ in range(10_000):
+            r = step * np.sqrt(rng.uniform())
+            t = rng.uniform(0, 2 * np.pi)
+            c = q[-1] + r * np.array([np.cos(t), np.sin(t)])
+            if (np.linalg.norm(c - sc.qf_m) <= step * (n - 1 - i)
+                    and scenario_ellipse_slack_m(sc, c[None])[0] >= 0):
+                q.append(c)
+                break
+        else:
+            raise AssertionError("no feasible position found")
+    q = np.array(q[1:] + [sc.qf_m])
+    pa = rng.uniform(0, 1, n) * sc.source_power_peak_w
+    pa *= min(1.0, sc.source_power_avg_w / pa.mean())
+    pu = sc.uav_power_peak_w * 10.0 ** rng.uniform(-6, 0, n)
+    pu *= min(1.0, sc.uav_power_avg_w / pu.mean())
+    assert check_constraints(sc, q, pa, pu).ok
+    return q, pa, pu
+
+
+def test_box_upper_is_above_1000_random_states_in_the_box():
+    sc = tiny(3)
+    pts, w = some_points(sc)
+    sp = bound.SlotProblem(sc, pts, w, lam_a=0.08, lam_u=2.0)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        x0, y0 = rng.uniform(-100, 400), rng.uniform(-150, 250)
+        size = rng.uniform(1, 80)
+        u0 = rng.choice([0.0, 1e-6])
+        u1 = u0 + 10 ** rng.uniform(-6, -1.5)
+        box = np.array([x0, x0 + size, y0, y0 + size, u0, u1])
+        ub = sp.box_upper(box[None])[0]
+        q = np.column_stack([rng.uniform(box[0], box[1], 1000), rng.uniform(box[2], box[3], 1000)])
+        pa = rng.uniform(0, sc.source_power_peak_w, 1000)
+        pu = rng.uniform(u0, u1, 1000)
+        v = sp.value(q, pa, pu)
+        assert v.max() <= ub
+        best, p_best = sp.state_value(q[:50], pu[:50])
+        # the P_a maximization from below reaches at least every sampled P_a
+        assert np.all(best >= sp.value(q[:50], pa[:50], pu[:50]) - 1e-12)
+        assert np.allclose(best, sp.value(q[:50], p_best, pu[:50]), atol=1e-12)
+
+
+@pytest.mark.parametrize("n_slots", [3, 6])
+def test_bound_is_above_200_random_feasible_plans(n_slots):
+    sc = tiny(n_slots)
+    pts, w = some_points(sc)
+    up, _, _ = bound.point_set_bound(sc, pts, w, tol_bps_hz=5e-3, max_boxes=1500)
+    rng = np.random.default_rng(n_slots)
+    vals = [plan_value(sc, pts, w, *random_plan(sc, rng)) for _ in range(200)]
+    assert max(vals) <= up
+
+
+def test_bound_is_above_the_brute_force_optimum_on_two_slots():
+    """N = 2: q[0] free (within V delta of q0 and of qf, in the ellipse), q[1] = qf. Every
+    plan on a grid of q[0], of Alice's split and of jamming levels, at one Eve."""
+    sc = tiny(2)
+    w = np.ones(1)
+    up, _, _ = bound.point_set_bound(sc, EVE, w)
+    xs = np.arange(-300.0, 620.0, 20.0)
+    gx, gy = np.meshgrid(xs, np.arange(-400.0, 420.0, 20.0))
+    q0 = np.column_stack([gx.ravel(), gy.ravel()])
+    ok = ((np.linalg.norm(q0 - sc.q0_m, axis=1) <= sc.step_m)
+          & (np.linalg.norm(q0 - sc.qf_m, axis=1) <= sc.step_m)
+          & (scenario_ellipse_slack_m(sc, q0) >= 0))
+    q0 = q0[ok]
+    sp = bound.SlotProblem(sc, EVE, w)
+    pbar, ppk = sc.source_power_avg_w, sc.source_power_peak_w
+    best = -np.inf
+    for share, pu_a, pu_b in itertools.product(np.linspace(0, 1, 11), [0, 1e-6, 1e-5, 1e-4, 1e-3],
+                                               [0, 1e-5, 1e-3]):
+        pa0 = min(ppk, 2 * pbar * share)
+        pa1 = min(ppk, 2 * pbar - pa0)
+        v0 = sp.value(q0, np.full(len(q0), pa0), np.full(len(q0), pu_a))
+        v1 = sp.value(sc.qf_m, pa1, pu_b)[0]
+        best = max(best, float(np.max(v0 + v1) / 2))
+    assert best > 0
+    assert best <= up
+
+
+def test_bound_is_above_the_solvers_plans():
+    from uavjam_ros.planning import make_plan
+
+    for eve, slot in (((350.0, 0.0), 10.0), ((150.0, 250.0), 15.0)):
+        sc = load_scenario(None, {"slot_s": slot})
+        out = make_plan(sc, "known", eve_xy_m=eve)
+        m = out.plan.metrics
+        b = bound.attach(out.plan, m)
+        assert b["objective"] == "known" and b["upper_bps_hz"] >= bound.plan_value(m, "known", eve)
+        assert 0 < b["plan_share"] <= 1
+
+
+def test_relaxed_bounds_follow_from_the_expected_bound():
+    sc = tiny(3)
+    e = bound.Bound("expected", 0.3, "x")
+    z = 0.2
+    cov = bound.relaxed_bound(e, bound.Objective.COVERAGE, sc, z)
+    assert cov.upper_bps_hz == pytest.approx(0.8)
+    cv = bound.relaxed_bound(e, bound.Objective.CVAR, sc, z)
+    # S = 0 on a z share, and the rest at its mean B / (1 - z) is the largest CVaR
+    s = np.r_[np.zeros(200), np.full(800, 0.3 / 0.8)]
+    from uavjam_ros import risk
+
+    assert cv.upper_bps_hz == pytest.approx(risk.cvar_bits(s, np.full(1000, 1e-3), sc.alpha))
+    assert bound.relaxed_bound(e, bound.Objective.WORST, sc, z).upper_bps_hz == 0.0
+    with pytest.raises(bound.BoundError):
+        bound.certify(sc, "paper")
