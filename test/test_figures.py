@@ -54,7 +54,7 @@ def test_png_is_valid_and_csv_holds_the_plotted_series(drawn, name):
     assert Counter(r["series"] for r in rows) == Counter(f.series)
     # column names say their units, or are labels
     for c in cols:
-        assert c.endswith(("_m", "_s", "_w", "_db", "_mps", "_bps_hz", "_final")) or c in {
+        assert c.endswith(("_m", "_s", "_w", "_mw", "_db", "_mps", "_bps_hz", "_final")) or c in {
             "series", "method", "eve_index", "metric", "model", "status", "kind", "group",
             "iteration", "alpha", "coverage"}, c
 

@@ -385,7 +385,7 @@ def certify(sc, objective: str, eve_xy_m=None, **kw) -> Bound:
     if obj is Objective.KNOWN:
         if eve_xy_m is None:
             raise BoundError("bound: the known objective needs Eve's position")
-        pts, w = np.asarray(eve_xy_m, float).reshape(1, 2), np.ones(1)
+        pts, w = np.asarray(eve_xy_m, float).ravel()[:2].reshape(1, 2), np.ones(1)
         up, lam, nb = point_set_bound(sc, pts, w, **kw)
         return Bound(obj.value, up, METHOD_DUAL + ", at Eve's position", lam, 0.0, nb,
                      time.perf_counter() - t0)
