@@ -40,6 +40,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "are baselines without optimization)")
     parser.add_argument("--scenario", default="", metavar="FILE",
                         help="scenario YAML (default: Table I)")
+    parser.add_argument("--bound", action="store_true",
+                        help="certify an upper bound on the objective (uavjam_ros/bound.py)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="planner parameter override, e.g. --set flight_time_s=240.0")
     parser.add_argument("--domain-id", type=int, default=None,
@@ -127,7 +129,13 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
         f"difference: {s['max_abs_diff_bps_hz']:.2e} ({'match' if s['match'] else 'MISMATCH'})",
         f"wrote {s['out']}/plan.json, status.csv, summary.json, logs/"
         + (", mission/" if s.get("mission_files") else ""),
-    ] + _bridge_lines(s.get("bridge"))
+    ] + _bridge_lines(s.get("bridge")) + ([_bound_sentence(s["bound"])] if "bound" in s else [])
+
+
+def _bound_sentence(b: dict[str, Any]) -> str:
+    from ..bound import sentence
+
+    return sentence(b)
 
 
 def autopilot_summary_lines(s: dict[str, Any]) -> list[str]:
@@ -372,6 +380,10 @@ def run(args: argparse.Namespace) -> int:
             "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),
             "domain_id": domain, "wall_s": time.monotonic() - t_start, "out": str(out),
         }
+        if args.bound:
+            from ..bound import attach
+
+            summary["bound"] = attach(plan, dict(m))
         if not args.no_export:
             summary["mission_files"] = _export(out)
         if args.bridge is not None:
