@@ -334,8 +334,8 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
         ax.legend(fontsize=7)
 
     # series keep their panel letters of the full layout (a, b, c + k), as in the CSV before
-    letter = {p[0]: chr(ord("a") + k) for k, p in enumerate(
-        [("expected_bps_hz",), ("worst_bps_hz",)] + [(f"secrecy_at_eve{i}_bps_hz",) for i in eves])}
+    full = ["expected_bps_hz", "worst_bps_hz"] + [f"secrecy_at_eve{i}_bps_hz" for i in eves]
+    letter = {m: chr(ord("a") + k) for k, m in enumerate(full)}
     for k, (metric, title, eve) in enumerate(panels):
         plot_metric(axes[k], metric, letter[metric], only_eve=eve)
         axes[k].set_title(f"({chr(ord('a') + k)}) {title}")
@@ -543,9 +543,9 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
     axes[0].axhline(sc.source_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
     axes[0].axhline(sc.source_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
     axes[1].set_ylim(bottom=0.0)
-    axes[1].set_title(f"UAV jamming power in mW, on its own scale (peak {1e3 * sc.uav_power_peak_w:g}"
-                      f" mW, average limit {1e3 * sc.uav_power_avg_w:g} mW are far above)",
-                      fontsize=9)
+    axes[1].set_title(f"UAV jamming power in mW, on its own scale (peak "
+                      f"{1e3 * sc.uav_power_peak_w:g} mW, average limit "
+                      f"{1e3 * sc.uav_power_avg_w:g} mW are far above)", fontsize=9)
     axes[0].set_ylabel("Alice's power P_a (W)")
     axes[1].set_ylabel("UAV jamming power P_u (mW)")
     axes[2].set_ylabel("UAV-Bob distance (m)")
@@ -554,7 +554,8 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Fig. 9: Alice's and the UAV's power over time (Table I, T = "
-                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); P_a: dotted peak, dashed average limit")
+                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); P_a: dotted peak, "
+                 "dashed average limit")
     fig.tight_layout()
     return rec.save(fig, out, "fig09_power", "Alice's and the UAV's power over time",
                     "Per-slot powers of the optimized plans, and the UAV's distance to Bob.")
