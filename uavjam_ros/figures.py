@@ -30,7 +30,8 @@ AXIS_OF_GROUP = {"flight_time": ("flight_time_s", "flight time T (s)"),
                  "speed": ("max_speed_mps", "UAV maximum speed V (m/s)"),
                  "beta0": ("beta0_db", "reference SNR beta0 (dB)")}
 METHOD_STYLE = {"expected": dict(color="tab:blue", marker="o"),
-                "worst": dict(color="tab:orange", marker="s", linestyle="--", markerfacecolor="none"),
+                "worst": dict(color="tab:orange", marker="s", linestyle="--",
+                              markerfacecolor="none"),
                 "paper": dict(color="tab:purple", marker="v"),
                 "straight": dict(color="tab:gray", marker="x", linestyle="--"),
                 "known": dict(color="tab:green", marker="^"),
@@ -140,7 +141,7 @@ class Recorder:
                          dict(self.series), caption, list(notes))
 
 
-# ---- data access ---------------------------------------------------------------------------------
+# ---- data access --------------------------------------------------------------------------------
 class SweepData:
     """Rows and plans of a finished sweep directory."""
 
@@ -199,7 +200,8 @@ def _sorted_by(rows: Iterable[Mapping[str, Any]], key: str) -> list[Mapping[str,
     return sorted(rows, key=lambda r: (r[key] is None, r[key]))
 
 
-def _eve_label(sc: Mapping[str, Any] | None, i: int, rows: Sequence[Mapping[str, Any]] = ()) -> str:
+def _eve_label(sc: Mapping[str, Any] | None, i: int,
+               rows: Sequence[Mapping[str, Any]] = ()) -> str:
     for r in rows:
         if r.get("eve_index") == i and r.get("eve_x_m") is not None:
             return f"Eve {i} ({r['eve_x_m']:g}, {r['eve_y_m']:g})"
@@ -211,7 +213,7 @@ def _slot_note(rows: Sequence[Mapping[str, Any]]) -> str:
     return "slot " + "/".join(f"{s:g}" for s in slots) + " s" if slots else ""
 
 
-# ---- Figure 2: convergence -------------------------------------------------------------------------
+# ---- Figure 2: convergence ----------------------------------------------------------------------
 def _iteration_log_axis(ax) -> None:
     """Iterations on a symlog axis (linear to 10, then logarithmic) with ticks a reader can use:
     matplotlib's default leaves only 0 and 10^1."""
@@ -233,7 +235,8 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                     "objective_over_final"])
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
     drew = False
-    ft = _sorted_by(d.group("flight_time", "expected"), "flight_time_s") if d.has("flight_time") else []
+    ft = (_sorted_by(d.group("flight_time", "expected"), "flight_time_s")
+          if d.has("flight_time") else [])
     cmap = plt.get_cmap("viridis")
     for k, r in enumerate(ft):
         pd = d.plan_dict(r)
@@ -245,7 +248,8 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                  "objective_bps_hz", h,
                  const={"method": "expected", "flight_time_s": r["flight_time_s"],
                         "slot_s": r["slot_s"]},
-                 extra={"objective_over_final": list(np.array(h) / h[-1] if h[-1] else np.zeros_like(h))},
+                 extra={"objective_over_final":
+                        list(np.array(h) / h[-1] if h[-1] else np.zeros_like(h))},
                  color=cmap(k / max(1, len(ft) - 1)), marker=".", ms=3)
         drew = True
     axes[0].set(title=f"(a) `expected` objective, flight times ({_slot_note(ft)})",
@@ -268,7 +272,8 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                         "slot_s": r["slot_s"]},
                  extra={"objective_bps_hz": list(h)}, **style)
         drew = True
-    axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its final value",
+    axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its "
+                      "final value",
                 xlabel="iteration", ylabel="objective / final objective")
     if any(r["method"] == "known" for r in hl):
         _iteration_log_axis(axes[1])
@@ -286,7 +291,7 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                     "share one axis.")
 
 
-# ---- Figure 3: secrecy versus flight time -----------------------------------------------------------
+# ---- Figure 3: secrecy versus flight time -------------------------------------------------------
 def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
     if not d.has("flight_time"):
         return None
@@ -344,7 +349,8 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
     notes = [f"{title}: 0 for every method and flight time (no panel)" for _, title, _ in zero]
     if notes:
         fig.text(0.5, 0.005, "; ".join(notes), ha="center", va="bottom", fontsize=8)
-    fig.suptitle(f"Fig. 3: average secrecy versus flight time ({GRID_NOTE}, {_slot_note(rows_all)})")
+    fig.suptitle(f"Fig. 3: average secrecy versus flight time ({GRID_NOTE}, "
+                 f"{_slot_note(rows_all)})")
     fig.tight_layout(rect=(0, 0.03 if notes else 0, 1, 1))
     return rec.save(fig, out, "fig03_secrecy_vs_flight_time", "Secrecy versus flight time",
                     "Average secrecy rate of every method against Eve anywhere in E (mean and "
@@ -352,7 +358,7 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
                     "are planned for the candidate of their panel.", notes=notes)
 
 
-# ---- Figure 4: trajectory ---------------------------------------------------------------------------
+# ---- Figure 4: trajectory -----------------------------------------------------------------------
 def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
     """Ellipse, guard discs and nodes; series names end in (2-D) or (3-D)."""
     from .region import RegionGeometry
@@ -364,8 +370,8 @@ def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
     t = np.linspace(0, 2 * np.pi, 91)
     if three_d:
         z0 = np.zeros(len(ell))
-        rec.line3d(ax, "ellipse (ground) (3-D)", ell[:, 0], ell[:, 1], z0, const={"kind": "ellipse"},
-                   label="coverage ellipse (ground)", color="k", lw=1)
+        rec.line3d(ax, "ellipse (ground) (3-D)", ell[:, 0], ell[:, 1], z0,
+                   const={"kind": "ellipse"}, label="coverage ellipse (ground)", color="k", lw=1)
     else:
         rec.line(ax, "ellipse (ground) (2-D)", "x_m", ell[:, 0], "y_m", ell[:, 1],
                  const={"kind": "ellipse"}, label="coverage ellipse (ground)", color="k", lw=1)
@@ -383,7 +389,8 @@ def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
     nodes = [("Alice", s.alice_m, dict(marker="^", color="tab:blue", s=90)),
              ("Bob", s.bob_m, dict(marker="s", color="navy", s=80))]
     for i, e in enumerate(s.eve_candidates_m):
-        nodes.append((f"Eve candidate {i}", e, dict(marker="X", color=EVE_COLORS[i % len(EVE_COLORS)], s=70)))
+        nodes.append((f"Eve candidate {i}", e,
+                      dict(marker="X", color=EVE_COLORS[i % len(EVE_COLORS)], s=70)))
     h = s.altitude_m
     nodes += [("UAV start q0", (*s.uav_start_m, h), dict(marker="o", color="k", s=40)),
               ("UAV end qf", (*s.uav_end_m, h), dict(marker="*", color="k", s=90))]
@@ -403,7 +410,8 @@ def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
     if not hl:
         return None
     plt = _mpl()
-    rec = Recorder(["kind", "group", "method", "flight_time_s", "slot_s", "t_s", "x_m", "y_m", "z_m"])
+    rec = Recorder(["kind", "group", "method", "flight_time_s", "slot_s", "t_s", "x_m", "y_m",
+                    "z_m"])
     fig = plt.figure(figsize=(16, 6.4))
     ax2 = fig.add_axes([0.05, 0.1, 0.36, 0.8])
     ax3 = fig.add_axes([0.62, 0.06, 0.37, 0.86], projection="3d")
@@ -412,7 +420,8 @@ def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
     _scene_rows(rec, ax2, plan0.scenario)
     _scene_rows(rec, ax3, plan0.scenario, three_d=True)
     paths = list(hl)
-    ft = _sorted_by(d.group("flight_time", "expected"), "flight_time_s") if d.has("flight_time") else []
+    ft = (_sorted_by(d.group("flight_time", "expected"), "flight_time_s")
+          if d.has("flight_time") else [])
     paths += ft
     for r in paths:
         p = d.plan(r)
@@ -450,7 +459,7 @@ def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
                     "discs, Alice, Bob, the Eve candidates and the UAV's start and end.")
 
 
-# ---- Figures 5 to 8: secrecy versus a parameter -----------------------------------------------------
+# ---- Figures 5 to 8: secrecy versus a parameter -------------------------------------------------
 def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name: str,
                          title: str) -> FigureOut | None:
     if not d.has(group):
@@ -515,7 +524,7 @@ def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name:
                     "whose inputs are infeasible or whose solve failed (no plan).")
 
 
-# ---- Figure 9: powers over time ----------------------------------------------------------------------
+# ---- Figure 9: powers over time -----------------------------------------------------------------
 def fig_power(d: SweepData, out: Path) -> FigureOut | None:
     rs = [r for r in d.group("headline") if r["method"] in ("expected", "worst")]
     if not rs:
@@ -538,7 +547,8 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
                  1e3 * p.jam_power_w, const=const, label=f"{r['method']}: UAV P_u", **style)
         style.pop("drawstyle")
         rec.line(axes[2], f"{r['method']}: distance UAV-Bob", "t_s", p.t_s, "uav_bob_distance_m",
-                 dist, const=const, label=f"{r['method']}: |q[n] - w_b| (3-D, end of slot)", **style)
+                 dist, const=const, label=f"{r['method']}: |q[n] - w_b| (3-D, end of slot)",
+                 **style)
     sc = d.plan(rs[0]).scenario
     axes[0].axhline(sc.source_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
     axes[0].axhline(sc.source_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
@@ -561,7 +571,7 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
                     "Per-slot powers of the optimized plans, and the UAV's distance to Bob.")
 
 
-# ---- Figure 10 (new): secrecy map over Eve's region ---------------------------------------------------
+# ---- Figure 10 (new): secrecy map over Eve's region ---------------------------------------------
 def _map_cells(ax, pts: np.ndarray, values: np.ndarray, vmax: float):
     """Colour each grid cell: a triangulation of the cell centres without the long triangles
     that would bridge the guard discs or the outside of the ellipse."""
@@ -589,7 +599,8 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
     maps = []
     for r, p in plans:
         ev = SecrecyEvaluator(p.scenario)
-        maps.append((r, p, ev.points_xy_m, ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)))
+        maps.append((r, p, ev.points_xy_m,
+                     ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)))
     vmax = max(float(np.max(s)) for *_, s in maps) or 1.0
     fig, axes = plt.subplots(1, 2, figsize=(14, 5.6), sharey=True)
     art = None
@@ -607,11 +618,13 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
                         const={"kind": "node", "method": r["method"]}, marker=mk, color="lime",
                         s=60, edgecolors="k", zorder=5, label=nm)
         ax.set_aspect("equal")
-        ax.set(xlabel="x east (m)", title=f"{METHOD_LABEL[r['method']]}\nmean {float(np.mean(s)):.4g}, "
+        ax.set(xlabel="x east (m)",
+               title=f"{METHOD_LABEL[r['method']]}\nmean {float(np.mean(s)):.4g}, "
                f"min {float(np.min(s)):.3g}, max {float(np.max(s)):.3g} bits/s/Hz")
         ax.legend(fontsize=7, loc="lower left")
     axes[0].set_ylabel("y north (m)")
-    fig.colorbar(art, ax=list(axes), shrink=0.85, label="secrecy rate S(w) against Eve at w (bits/s/Hz)")
+    fig.colorbar(art, ax=list(axes), shrink=0.85,
+                 label="secrecy rate S(w) against Eve at w (bits/s/Hz)")
     fig.suptitle(f"Secrecy map over Eve's region E (new; {GRID_NOTE}, Table I, T = "
                  f"{opt['flight_time_s']:g} s, {len(maps[0][2])} points)")
     return rec.save(fig, out, "fig10_secrecy_map", "Secrecy over Eve's region (new)",
@@ -619,7 +632,7 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
                     "beside the straight baseline, on one colour scale.")
 
 
-# ---- Figures 11-13: the risk objectives and priors (issue 12, groups of config/sweeps/paper.yaml) -------------
+# ---- Figures 11-13: the risk objectives and priors (issue 12, groups of config/sweeps/paper.yaml)
 def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, x_col: str,
                 metric: str, y_col: str, methods, ylabel: str) -> None:
     """One line per method of `metric` against the row key `col` (CSV columns x_col, y_col)."""
@@ -650,8 +663,8 @@ def fig_risk_alpha(d: SweepData, out: Path) -> FigureOut | None:
     fig.tight_layout()
     return rec.save(fig, out, "fig11_risk_alpha", "Secrecy against alpha (cvar)",
                     "CVaR_alpha (the mean over the worst alpha share of E), the expected and the "
-                    "worst-case secrecy of the cvar plan solved at each alpha, and of the expected "
-                    "plan measured at the same alpha.")
+                    "worst-case secrecy of the cvar plan solved at each alpha, and of the "
+                    "expected plan measured at the same alpha.")
 
 
 def fig_risk_coverage(d: SweepData, out: Path) -> FigureOut | None:
@@ -673,8 +686,8 @@ def fig_risk_coverage(d: SweepData, out: Path) -> FigureOut | None:
     fig.suptitle("Fig. 12: coverage against s_min (Table I, evaluation grid)")
     fig.tight_layout()
     return rec.save(fig, out, "fig12_risk_coverage", "Coverage against s_min",
-                    "The true share of E with secrecy >= s_min of the coverage plan solved at each "
-                    "s_min (a smooth surrogate is maximized) and of the expected plan.")
+                    "The true share of E with secrecy >= s_min of the coverage plan solved at "
+                    "each s_min (a smooth surrogate is maximized) and of the expected plan.")
 
 
 def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
