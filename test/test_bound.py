@@ -151,3 +151,27 @@ def test_relaxed_bounds_follow_from_the_expected_bound():
     assert bound.relaxed_bound(e, bound.Objective.WORST, sc, z).upper_bps_hz == 0.0
     with pytest.raises(bound.BoundError):
         bound.certify(sc, "paper")
+
+
+def test_plan_and_evaluate_print_and_store_the_certificate(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    scen = tmp_path / "s.yaml"
+    scen.write_text("slot_s: 15.0\n")
+    out = tmp_path / "p.json"
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "plan", "--scenario", str(scen),
+                        "--objective", "hover", "--eve", "350,0", "--out", str(out), "--bound",
+                        "--quiet"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    b = json.loads(out.read_text())["metrics"]["bound"]
+    assert set(b) == {"objective", "upper_bps_hz", "plan_share", "method"}
+    assert f"this plan reaches {100 * b['plan_share']:.1f} % of a certified bound" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", str(out), "--bound",
+                        "--json", "--no-exact"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    e = json.loads(r.stdout)["bound"]
+    assert e["upper_bps_hz"] == b["upper_bps_hz"] and e["objective"] == "known"
+    assert e["plan_share"] * e["upper_bps_hz"] == pytest.approx(
+        json.loads(r.stdout)["at_candidates"][1]["secrecy_bps_hz"])
