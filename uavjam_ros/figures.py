@@ -30,7 +30,8 @@ AXIS_OF_GROUP = {"flight_time": ("flight_time_s", "flight time T (s)"),
                  "speed": ("max_speed_mps", "UAV maximum speed V (m/s)"),
                  "beta0": ("beta0_db", "reference SNR beta0 (dB)")}
 METHOD_STYLE = {"expected": dict(color="tab:blue", marker="o"),
-                "worst": dict(color="tab:orange", marker="s", linestyle="--", markerfacecolor="none"),
+                "worst": dict(color="tab:orange", marker="s", linestyle="--",
+                              markerfacecolor="none"),
                 "paper": dict(color="tab:purple", marker="v"),
                 "straight": dict(color="tab:gray", marker="x", linestyle="--"),
                 "known": dict(color="tab:green", marker="^"),
@@ -45,6 +46,13 @@ METHOD_LABEL = {"expected": "optimized, expected over E (ours)",
                 "known": "optimized for a known Eve (JT&P)",
                 "hover": "hover above a known Eve"}
 GRID_NOTE = "consistent model, evaluation grid"
+#: Panel titles and axis labels for row columns (the risk figures plot columns by name).
+METRIC_TITLE = {"cvar_bps_hz": "CVaR_alpha: mean over the worst alpha share of E",
+                "expected_bps_hz": "expected: mean over E",
+                "worst_bps_hz": "worst case: minimum over E",
+                "coverage": "coverage: share of E with secrecy >= s_min"}
+AXIS_LABEL = {"alpha": "alpha (share of E the CVaR averages)",
+              "s_min": "s_min (bits/s/Hz a point needs to count as covered)"}
 
 
 def _mpl():
@@ -133,7 +141,7 @@ class Recorder:
                          dict(self.series), caption, list(notes))
 
 
-# ---- data access ---------------------------------------------------------------------------------
+# ---- data access --------------------------------------------------------------------------------
 class SweepData:
     """Rows and plans of a finished sweep directory."""
 
@@ -192,7 +200,8 @@ def _sorted_by(rows: Iterable[Mapping[str, Any]], key: str) -> list[Mapping[str,
     return sorted(rows, key=lambda r: (r[key] is None, r[key]))
 
 
-def _eve_label(sc: Mapping[str, Any] | None, i: int, rows: Sequence[Mapping[str, Any]] = ()) -> str:
+def _eve_label(sc: Mapping[str, Any] | None, i: int,
+               rows: Sequence[Mapping[str, Any]] = ()) -> str:
     for r in rows:
         if r.get("eve_index") == i and r.get("eve_x_m") is not None:
             return f"Eve {i} ({r['eve_x_m']:g}, {r['eve_y_m']:g})"
@@ -204,14 +213,30 @@ def _slot_note(rows: Sequence[Mapping[str, Any]]) -> str:
     return "slot " + "/".join(f"{s:g}" for s in slots) + " s" if slots else ""
 
 
-# ---- Figure 2: convergence -------------------------------------------------------------------------
+# ---- Figure 2: convergence ----------------------------------------------------------------------
+def _iteration_log_axis(ax) -> None:
+    """Iterations on a symlog axis (linear to 10, then logarithmic) with ticks a reader can use:
+    matplotlib's default leaves only 0 and 10^1."""
+    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
+
+    ax.set_xscale("symlog", linthresh=10, linscale=1.5)
+    lo, hi = ax.get_xlim()
+    ticks = [t for t in (0, 2, 4, 6, 8, 10, 20, 50, 100, 200, 500, 1000) if t <= max(hi, 10)]
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlim(0, max(hi, 10))
+    ax.set_xlabel("iteration (linear to 10, logarithmic beyond)")
+
+
 def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
     plt = _mpl()
     rec = Recorder(["method", "flight_time_s", "slot_s", "iteration", "objective_bps_hz",
                     "objective_over_final"])
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
     drew = False
-    ft = _sorted_by(d.group("flight_time", "expected"), "flight_time_s") if d.has("flight_time") else []
+    ft = (_sorted_by(d.group("flight_time", "expected"), "flight_time_s")
+          if d.has("flight_time") else [])
     cmap = plt.get_cmap("viridis")
     for k, r in enumerate(ft):
         pd = d.plan_dict(r)
@@ -223,7 +248,8 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                  "objective_bps_hz", h,
                  const={"method": "expected", "flight_time_s": r["flight_time_s"],
                         "slot_s": r["slot_s"]},
-                 extra={"objective_over_final": list(np.array(h) / h[-1] if h[-1] else np.zeros_like(h))},
+                 extra={"objective_over_final":
+                        list(np.array(h) / h[-1] if h[-1] else np.zeros_like(h))},
                  color=cmap(k / max(1, len(ft) - 1)), marker=".", ms=3)
         drew = True
     axes[0].set(title=f"(a) `expected` objective, flight times ({_slot_note(ft)})",
@@ -246,11 +272,11 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                         "slot_s": r["slot_s"]},
                  extra={"objective_bps_hz": list(h)}, **style)
         drew = True
-    axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its final value",
+    axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its "
+                      "final value",
                 xlabel="iteration", ylabel="objective / final objective")
     if any(r["method"] == "known" for r in hl):
-        axes[1].set_xscale("symlog", linthresh=10)
-        axes[1].set_xlabel("iteration (linear to 10, logarithmic beyond)")
+        _iteration_log_axis(axes[1])
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -265,20 +291,27 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
                     "share one axis.")
 
 
-# ---- Figure 3: secrecy versus flight time -----------------------------------------------------------
+# ---- Figure 3: secrecy versus flight time -------------------------------------------------------
 def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
     if not d.has("flight_time"):
         return None
     plt = _mpl()
     g = "flight_time"
     rec = Recorder(["method", "eve_index", "flight_time_s", "slot_s", "metric", "secrecy_bps_hz"])
-    eves = d.eve_indices(g)
-    n_panels = 2 + len(eves)
-    ncol = 3
-    nrow = math.ceil(n_panels / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(15, 4.2 * nrow), squeeze=False)
-    axes = axes.ravel()
     rows_all = d.group(g)
+    eves = d.eve_indices(g)
+    # A panel whose every value is 0 (the worst case over E on Table I, an Eve inside a guard
+    # disc) says one number: it goes into a note under the figure, not an empty panel.
+    panels = [("expected_bps_hz", "expected over Eve's region E", None),
+              ("worst_bps_hz", "worst case over E", None)]
+    panels += [(f"secrecy_at_eve{i}_bps_hz", f"Eve at candidate {_eve_label(None, i, rows_all)}",
+                i) for i in eves]
+    zero = [p for p in panels if not any((r.get(p[0]) or 0.0) != 0.0 for r in rows_all)]
+    panels = [p for p in panels if p not in zero] or panels[:1]
+    ncol = min(3, len(panels))
+    nrow = math.ceil(len(panels) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 4.2 * nrow), squeeze=False)
+    axes = axes.ravel()
 
     def series_for(method, eve_index=None):
         return _sorted_by(d.group(g, method, eve_index), "flight_time_s")
@@ -305,25 +338,27 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
 
-    plot_metric(axes[0], "expected_bps_hz", "a")
-    axes[0].set_title("(a) expected over Eve's region E")
-    plot_metric(axes[1], "worst_bps_hz", "b")
-    axes[1].set_title("(b) worst case over E")
-    for k, i in enumerate(eves):
-        ax = axes[2 + k]
-        plot_metric(ax, f"secrecy_at_eve{i}_bps_hz", chr(ord("c") + k), only_eve=i)
-        ax.set_title(f"({chr(ord('c') + k)}) Eve at candidate {_eve_label(None, i, rows_all)}")
-    for ax in axes[n_panels:]:
+    # series keep their panel letters of the full layout (a, b, c + k), as in the CSV before
+    full = ["expected_bps_hz", "worst_bps_hz"] + [f"secrecy_at_eve{i}_bps_hz" for i in eves]
+    letter = {m: chr(ord("a") + k) for k, m in enumerate(full)}
+    for k, (metric, title, eve) in enumerate(panels):
+        plot_metric(axes[k], metric, letter[metric], only_eve=eve)
+        axes[k].set_title(f"({chr(ord('a') + k)}) {title}")
+    for ax in axes[len(panels):]:
         ax.axis("off")
-    fig.suptitle(f"Fig. 3: average secrecy versus flight time ({GRID_NOTE}, {_slot_note(rows_all)})")
-    fig.tight_layout()
+    notes = [f"{title}: 0 for every method and flight time (no panel)" for _, title, _ in zero]
+    if notes:
+        fig.text(0.5, 0.005, "; ".join(notes), ha="center", va="bottom", fontsize=8)
+    fig.suptitle(f"Fig. 3: average secrecy versus flight time ({GRID_NOTE}, "
+                 f"{_slot_note(rows_all)})")
+    fig.tight_layout(rect=(0, 0.03 if notes else 0, 1, 1))
     return rec.save(fig, out, "fig03_secrecy_vs_flight_time", "Secrecy versus flight time",
                     "Average secrecy rate of every method against Eve anywhere in E (mean and "
                     "minimum over the evaluation grid) and at each Eve candidate; `known`/`hover` "
-                    "are planned for the candidate of their panel.")
+                    "are planned for the candidate of their panel.", notes=notes)
 
 
-# ---- Figure 4: trajectory ---------------------------------------------------------------------------
+# ---- Figure 4: trajectory -----------------------------------------------------------------------
 def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
     """Ellipse, guard discs and nodes; series names end in (2-D) or (3-D)."""
     from .region import RegionGeometry
@@ -335,8 +370,8 @@ def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
     t = np.linspace(0, 2 * np.pi, 91)
     if three_d:
         z0 = np.zeros(len(ell))
-        rec.line3d(ax, "ellipse (ground) (3-D)", ell[:, 0], ell[:, 1], z0, const={"kind": "ellipse"},
-                   label="coverage ellipse (ground)", color="k", lw=1)
+        rec.line3d(ax, "ellipse (ground) (3-D)", ell[:, 0], ell[:, 1], z0,
+                   const={"kind": "ellipse"}, label="coverage ellipse (ground)", color="k", lw=1)
     else:
         rec.line(ax, "ellipse (ground) (2-D)", "x_m", ell[:, 0], "y_m", ell[:, 1],
                  const={"kind": "ellipse"}, label="coverage ellipse (ground)", color="k", lw=1)
@@ -352,9 +387,10 @@ def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
             rec.line(ax, f"{name} (2-D)", "x_m", xs, "y_m", ys, const={"kind": "guard"},
                      label=name, color="0.5", lw=0.8, ls="--")
     nodes = [("Alice", s.alice_m, dict(marker="^", color="tab:blue", s=90)),
-             ("Bob", s.bob_m, dict(marker="s", color="tab:green", s=80))]
+             ("Bob", s.bob_m, dict(marker="s", color="navy", s=80))]
     for i, e in enumerate(s.eve_candidates_m):
-        nodes.append((f"Eve candidate {i}", e, dict(marker="X", color=EVE_COLORS[i % len(EVE_COLORS)], s=70)))
+        nodes.append((f"Eve candidate {i}", e,
+                      dict(marker="X", color=EVE_COLORS[i % len(EVE_COLORS)], s=70)))
     h = s.altitude_m
     nodes += [("UAV start q0", (*s.uav_start_m, h), dict(marker="o", color="k", s=40)),
               ("UAV end qf", (*s.uav_end_m, h), dict(marker="*", color="k", s=90))]
@@ -374,7 +410,8 @@ def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
     if not hl:
         return None
     plt = _mpl()
-    rec = Recorder(["kind", "group", "method", "flight_time_s", "slot_s", "t_s", "x_m", "y_m", "z_m"])
+    rec = Recorder(["kind", "group", "method", "flight_time_s", "slot_s", "t_s", "x_m", "y_m",
+                    "z_m"])
     fig = plt.figure(figsize=(16, 6.4))
     ax2 = fig.add_axes([0.05, 0.1, 0.36, 0.8])
     ax3 = fig.add_axes([0.62, 0.06, 0.37, 0.86], projection="3d")
@@ -383,7 +420,8 @@ def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
     _scene_rows(rec, ax2, plan0.scenario)
     _scene_rows(rec, ax3, plan0.scenario, three_d=True)
     paths = list(hl)
-    ft = _sorted_by(d.group("flight_time", "expected"), "flight_time_s") if d.has("flight_time") else []
+    ft = (_sorted_by(d.group("flight_time", "expected"), "flight_time_s")
+          if d.has("flight_time") else [])
     paths += ft
     for r in paths:
         p = d.plan(r)
@@ -421,7 +459,7 @@ def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
                     "discs, Alice, Bob, the Eve candidates and the UAV's start and end.")
 
 
-# ---- Figures 5 to 8: secrecy versus a parameter -----------------------------------------------------
+# ---- Figures 5 to 8: secrecy versus a parameter -------------------------------------------------
 def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name: str,
                          title: str) -> FigureOut | None:
     if not d.has(group):
@@ -486,13 +524,13 @@ def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name:
                     "whose inputs are infeasible or whose solve failed (no plan).")
 
 
-# ---- Figure 9: powers over time ----------------------------------------------------------------------
+# ---- Figure 9: powers over time -----------------------------------------------------------------
 def fig_power(d: SweepData, out: Path) -> FigureOut | None:
     rs = [r for r in d.group("headline") if r["method"] in ("expected", "worst")]
     if not rs:
         return None
     plt = _mpl()
-    rec = Recorder(["method", "flight_time_s", "slot_s", "t_s", "source_power_w", "jam_power_w",
+    rec = Recorder(["method", "flight_time_s", "slot_s", "t_s", "source_power_w", "jam_power_mw",
                     "uav_bob_distance_m"])
     fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
     for r in rs:
@@ -504,31 +542,36 @@ def fig_power(d: SweepData, out: Path) -> FigureOut | None:
         style = dict(color=METHOD_STYLE[r["method"]]["color"], lw=1, drawstyle="steps-pre")
         rec.line(axes[0], f"{r['method']}: P_a", "t_s", p.t_s, "source_power_w", p.source_power_w,
                  const=const, label=f"{r['method']}: Alice P_a", **style)
-        rec.line(axes[1], f"{r['method']}: P_u", "t_s", p.t_s, "jam_power_w", p.jam_power_w,
-                 const=const, label=f"{r['method']}: UAV P_u", **style)
+        # the optimum jams at microwatts: P_u in mW, on its own scale
+        rec.line(axes[1], f"{r['method']}: P_u", "t_s", p.t_s, "jam_power_mw",
+                 1e3 * p.jam_power_w, const=const, label=f"{r['method']}: UAV P_u", **style)
         style.pop("drawstyle")
         rec.line(axes[2], f"{r['method']}: distance UAV-Bob", "t_s", p.t_s, "uav_bob_distance_m",
-                 dist, const=const, label=f"{r['method']}: |q[n] - w_b| (3-D, end of slot)", **style)
+                 dist, const=const, label=f"{r['method']}: |q[n] - w_b| (3-D, end of slot)",
+                 **style)
     sc = d.plan(rs[0]).scenario
     axes[0].axhline(sc.source_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
     axes[0].axhline(sc.source_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
-    axes[1].axhline(sc.uav_power_peak_w, color="k", ls=":", lw=0.8, label="peak")
-    axes[1].axhline(sc.uav_power_avg_w, color="k", ls="--", lw=0.8, label="average limit")
+    axes[1].set_ylim(bottom=0.0)
+    axes[1].set_title(f"UAV jamming power in mW, on its own scale (peak "
+                      f"{1e3 * sc.uav_power_peak_w:g} mW, average limit "
+                      f"{1e3 * sc.uav_power_avg_w:g} mW are far above)", fontsize=9)
     axes[0].set_ylabel("Alice's power P_a (W)")
-    axes[1].set_ylabel("UAV jamming power P_u (W)")
+    axes[1].set_ylabel("UAV jamming power P_u (mW)")
     axes[2].set_ylabel("UAV-Bob distance (m)")
     axes[2].set_xlabel("time t (s)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Fig. 9: Alice's and the UAV's power over time (Table I, T = "
-                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); dotted: peak, dashed: average limit")
+                 f"{rs[0]['flight_time_s']:g} s, {_slot_note(rs)}); P_a: dotted peak, "
+                 "dashed average limit")
     fig.tight_layout()
     return rec.save(fig, out, "fig09_power", "Alice's and the UAV's power over time",
                     "Per-slot powers of the optimized plans, and the UAV's distance to Bob.")
 
 
-# ---- Figure 10 (new): secrecy map over Eve's region ---------------------------------------------------
+# ---- Figure 10 (new): secrecy map over Eve's region ---------------------------------------------
 def _map_cells(ax, pts: np.ndarray, values: np.ndarray, vmax: float):
     """Colour each grid cell: a triangulation of the cell centres without the long triangles
     that would bridge the guard discs or the outside of the ellipse."""
@@ -556,7 +599,8 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
     maps = []
     for r, p in plans:
         ev = SecrecyEvaluator(p.scenario)
-        maps.append((r, p, ev.points_xy_m, ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)))
+        maps.append((r, p, ev.points_xy_m,
+                     ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)))
     vmax = max(float(np.max(s)) for *_, s in maps) or 1.0
     fig, axes = plt.subplots(1, 2, figsize=(14, 5.6), sharey=True)
     art = None
@@ -574,11 +618,13 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
                         const={"kind": "node", "method": r["method"]}, marker=mk, color="lime",
                         s=60, edgecolors="k", zorder=5, label=nm)
         ax.set_aspect("equal")
-        ax.set(xlabel="x east (m)", title=f"{METHOD_LABEL[r['method']]}\nmean {float(np.mean(s)):.4g}, "
+        ax.set(xlabel="x east (m)",
+               title=f"{METHOD_LABEL[r['method']]}\nmean {float(np.mean(s)):.4g}, "
                f"min {float(np.min(s)):.3g}, max {float(np.max(s)):.3g} bits/s/Hz")
         ax.legend(fontsize=7, loc="lower left")
     axes[0].set_ylabel("y north (m)")
-    fig.colorbar(art, ax=list(axes), shrink=0.85, label="secrecy rate S(w) against Eve at w (bits/s/Hz)")
+    fig.colorbar(art, ax=list(axes), shrink=0.85,
+                 label="secrecy rate S(w) against Eve at w (bits/s/Hz)")
     fig.suptitle(f"Secrecy map over Eve's region E (new; {GRID_NOTE}, Table I, T = "
                  f"{opt['flight_time_s']:g} s, {len(maps[0][2])} points)")
     return rec.save(fig, out, "fig10_secrecy_map", "Secrecy over Eve's region (new)",
@@ -586,7 +632,7 @@ def fig_secrecy_map(d: SweepData, out: Path) -> FigureOut | None:
                     "beside the straight baseline, on one colour scale.")
 
 
-# ---- Figures 11-13: the risk objectives and priors (issue 12, groups of config/sweeps/paper.yaml) -------------
+# ---- Figures 11-13: the risk objectives and priors (issue 12, groups of config/sweeps/paper.yaml)
 def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, x_col: str,
                 metric: str, y_col: str, methods, ylabel: str) -> None:
     """One line per method of `metric` against the row key `col` (CSV columns x_col, y_col)."""
@@ -597,7 +643,7 @@ def _risk_lines(d: SweepData, rec: Recorder, ax, group: str, col: str, x_col: st
             rec.line(ax, f"{m} {metric}", x_col, [r[col] for r in rs], y_col,
                      [r[metric] for r in rs], const={"method": m, "metric": metric}, label=m,
                      marker="o", **style)
-    ax.set(xlabel=col, ylabel=ylabel, title=metric)
+    ax.set(xlabel=AXIS_LABEL.get(col, col), ylabel=ylabel, title=METRIC_TITLE.get(metric, metric))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
 
@@ -617,8 +663,8 @@ def fig_risk_alpha(d: SweepData, out: Path) -> FigureOut | None:
     fig.tight_layout()
     return rec.save(fig, out, "fig11_risk_alpha", "Secrecy against alpha (cvar)",
                     "CVaR_alpha (the mean over the worst alpha share of E), the expected and the "
-                    "worst-case secrecy of the cvar plan solved at each alpha, and of the expected "
-                    "plan measured at the same alpha.")
+                    "worst-case secrecy of the cvar plan solved at each alpha, and of the "
+                    "expected plan measured at the same alpha.")
 
 
 def fig_risk_coverage(d: SweepData, out: Path) -> FigureOut | None:
@@ -640,8 +686,8 @@ def fig_risk_coverage(d: SweepData, out: Path) -> FigureOut | None:
     fig.suptitle("Fig. 12: coverage against s_min (Table I, evaluation grid)")
     fig.tight_layout()
     return rec.save(fig, out, "fig12_risk_coverage", "Coverage against s_min",
-                    "The true share of E with secrecy >= s_min of the coverage plan solved at each "
-                    "s_min (a smooth surrogate is maximized) and of the expected plan.")
+                    "The true share of E with secrecy >= s_min of the coverage plan solved at "
+                    "each s_min (a smooth surrogate is maximized) and of the expected plan.")
 
 
 def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
