@@ -35,6 +35,8 @@ METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed t
 #: Bisection steps of the concave P_a maximization before the tangent bound closes it.
 _PA_STEPS = 8
 _BATCH = 24
+#: Metres of box side worth one halving of P_u when choosing the side to split.
+_SPLIT_M = float(__import__("os").environ.get("SPLITM", "10"))
 
 
 class BoundError(InputError):
@@ -268,7 +270,7 @@ class _Leaves:
     def split(self, idx: np.ndarray) -> None:
         """Halve the leaves idx along their widest side (P_u measured on a log scale)."""
         bx = self.box[idx]
-        w_pos = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) / 10.0
+        w_pos = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) / _SPLIT_M
         eps = self.pu_ref / 64.0
         w_pu = np.log2((bx[:, 5] + eps) / (bx[:, 4] + eps))
         kids = []
@@ -319,6 +321,10 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
     n = len(reach)
     cuts = np.unique(np.linspace(0, n, min(n, max(1, groups)) + 1).round().astype(int))
     far = 4.0 * sc.ellipse_a_m + float(np.linalg.norm(sc.q0_m - sc.qf_m))
+    # the whole ellipse first: its maximum bounds every slot, and refining it where the best
+    # states are spends the work cap where every group gains (a group's own search below only
+    # lowers its leaves further)
+    _slot_max(leaves, Reach(far, far), floor, tol_bps_hz, max_boxes)
     total = 0.0
     for i0, i1 in zip(cuts[:-1], cuts[1:]):
         key = Reach(min(max(r.r0_m for r in reach[i0:i1]), far),
