@@ -36,7 +36,7 @@ METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed t
 _PA_STEPS = 8
 _BATCH = 24
 #: Metres of box side worth one halving of P_u when choosing the side to split.
-_SPLIT_M = float(__import__("os").environ.get("SPLITM", "10"))
+_SPLIT_M = 400.0
 
 
 class BoundError(InputError):
