@@ -37,6 +37,8 @@ _PA_STEPS = 8
 _BATCH = 24
 #: Metres of box side worth one halving of P_u when choosing the side to split.
 _SPLIT_M = 400.0
+#: Share of the work cap spent on the whole ellipse before the slot groups.
+_FULL_SHARE = 0.6
 
 
 class BoundError(InputError):
@@ -324,12 +326,15 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
     # the whole ellipse first: its maximum bounds every slot, and refining it where the best
     # states are spends the work cap where every group gains (a group's own search below only
     # lowers its leaves further)
-    _slot_max(leaves, Reach(far, far), floor, tol_bps_hz, max_boxes)
+    _slot_max(leaves, Reach(far, far), floor, tol_bps_hz, int(_FULL_SHARE * max_boxes))
     total = 0.0
-    for i0, i1 in zip(cuts[:-1], cuts[1:]):
+    runs = list(zip(cuts[:-1], cuts[1:]))
+    for k, (i0, i1) in enumerate(runs):
         key = Reach(min(max(r.r0_m for r in reach[i0:i1]), far),
                     min(max(r.rf_m for r in reach[i0:i1]), far))
-        total += (i1 - i0) * _slot_max(leaves, key, floor, tol_bps_hz, max_boxes)
+        # the rest of the work cap in equal shares over the groups still to bound
+        cap = leaves.evaluated + (max_boxes - leaves.evaluated) // (len(runs) - k)
+        total += (i1 - i0) * _slot_max(leaves, key, floor, tol_bps_hz, cap)
     budget = (lam_a * (sc.source_power_avg_w + POW_TOL_W)
               + lam_u * (sc.uav_power_avg_w + POW_TOL_W))
     return budget + total / n, leaves.evaluated
