@@ -136,6 +136,24 @@ def test_bound_is_above_the_solvers_plans():
         assert 0 < b["plan_share"] <= 1
 
 
+def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
+    """Table I in 15 s slots, the expected plan scored on 60 protectable grid points: the bound
+    is above the plan's value there and the plan reaches at least 80 % of it (85.6 % measured:
+    the bound's tightness, which a loose bound such as 3x the plan would fail)."""
+    from uavjam_ros.metrics import SecrecyEvaluator
+    from uavjam_ros.planning import make_plan
+
+    sc = load_scenario(None, {"slot_s": 15.0})
+    p = make_plan(sc, "expected").plan
+    pts, w, _ = bound._protectable(SecrecyEvaluator(sc))
+    idx = np.random.default_rng(0).choice(len(pts), 60, replace=False)
+    pts, w = pts[idx], w[idx] / w[idx].sum()
+    v = plan_value(sc, pts, w, p.q_xy_m, p.source_power_w, p.jam_power_w)
+    up, _, _ = bound.point_set_bound(sc, pts, w)
+    assert 0 < v <= up
+    assert v >= 0.80 * up
+
+
 def test_relaxed_bounds_follow_from_the_expected_bound():
     sc = tiny(3)
     e = bound.Bound("expected", 0.3, "x")

@@ -314,7 +314,9 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
 
     Slots are taken in `groups` runs of consecutive slots, each bounded over the union of its
     slots' reachable sets (a superset: valid, a little looser, far fewer maximizations);
-    `max_boxes` caps the work (the bound stays valid, only looser)."""
+    `max_boxes` caps the work (the bound stays valid, only looser): the whole ellipse is
+    refined first on `_FULL_SHARE` of it (its maximum bounds every slot), then each group on an
+    equal share of the rest."""
     sp = SlotProblem(sc, points_xy_m, weights, lam_a, lam_u)
     leaves = _Leaves(sp, cell_m)
     # P_u = 0 is reachable in every slot and there the term does not depend on q
