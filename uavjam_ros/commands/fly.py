@@ -15,6 +15,7 @@ from typing import Any
 from ..errors import FlightOptionsError, LinkError, UsageError
 from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
 from ..mavlink.flight import FlightOptions, FlightResult, fly
+from ..mavlink.sitl import SimWind
 from ..mavlink.transport import parse_url
 
 
@@ -34,6 +35,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="wait this long for the autopilot to accept arming (default 120 s)")
     parser.add_argument("--link-timeout-s", type=float, default=5.0,
                         help="mid-flight: no telemetry for this long is a lost link (default 5 s)")
+    parser.add_argument("--wind", metavar="SPEED,FROM_DEG[,TURB]",
+                        help="SITL only: set SIM_WIND_* before arming (m/s, the direction it "
+                             "comes from, turbulence m/s); refused on a real autopilot")
     parser.set_defaults(func=run)
 
 
@@ -58,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         opts = FlightOptions(mode=args.mode, end_action=end,
                              connect_timeout_s=args.connect_timeout_s,
                              ready_timeout_s=args.ready_timeout_s,
-                             link_timeout_s=args.link_timeout_s)
+                             link_timeout_s=args.link_timeout_s,
+                             wind=SimWind.parse(args.wind) if args.wind else None)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
     try:

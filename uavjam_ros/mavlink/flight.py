@@ -35,7 +35,8 @@ from .mission import Mission
 from .mission_protocol import transfer
 from .offboard import Offboard
 from .param import Param
-from .report import CsvWriter, FlightProgress, flight_report, row_text
+from .report import CsvWriter, FlightProgress, flight_report, row_text, wind_summary
+from .sitl import SimWind, set_sim_wind
 from .telemetry import SlotClock, Telemetry, TelemetryReader
 from .track import plan_limits, slot_at
 from .transport import Link, Timeouts, mavlink
@@ -64,12 +65,20 @@ class FlightOptions:
     lead_s: float = 0.1
     #: Mission mode: stop waiting for the last waypoint this long after T (autopilot time).
     overrun_s: float = 60.0
+    #: The vehicle's speed limit (WPNAV_SPEED) is this times the plan's fastest segment
+    #: (at least 10 m/s): room to catch up when late (MODEL.md section 9).
+    catch_up_margin: float = 1.5
+    #: Simulated wind set before arming (SITL only; `sitl.SimWind`), None: leave it.
+    wind: SimWind | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise FlightOptionsError(f"mode: must be offboard or mission, got {self.mode!r}")
         if self.end_action not in END_ACTIONS:
             raise FlightOptionsError(f"end: must be rtl or land, got {self.end_action!r}")
+        if not self.catch_up_margin >= 1.0 or not math.isfinite(self.catch_up_margin):
+            raise FlightOptionsError(f"catch_up_margin: must be a number >= 1, got "
+                                     f"{self.catch_up_margin!r}")
 
 
 @dataclass
@@ -104,11 +113,14 @@ class Flight:
         self.clock = SlotClock(self.rx)
         self.rows: list[tuple[float, ...]] = []
         self.reached_s: dict[int, float] = {}
+        #: (slot clock s, from_deg, speed_mps) of each WIND estimate while the clock runs.
+        self.wind_samples: list[tuple[float, float, float]] = []
         self._writer: CsvWriter | None = None
         self._last_row_ms = -1
         self._progress_of = FlightProgress(plan) if on_sample is not None else None
         self.rx.on("GLOBAL_POSITION_INT", self._on_position)
         self.rx.on("MISSION_ITEM_REACHED", self._on_reached)
+        self.rx.on("WIND", self._on_wind)
 
     @property
     def stop(self) -> threading.Event | None:
@@ -155,6 +167,10 @@ class Flight:
         if self.clock.started or int(m.seq) == self._q0_seq():
             self.reached_s.setdefault(int(m.seq), self.clock.at_s())
 
+    def _on_wind(self, m: Any) -> None:
+        if self.clock.started:
+            self.wind_samples.append((self.clock.at_s(), float(m.direction), float(m.speed)))
+
     def _q0_seq(self) -> int:
         return self.mission.waypoint_slots[0][0]
 
@@ -182,11 +198,18 @@ class Flight:
         self.end()
 
     def configure(self) -> None:
-        """Telemetry rates, the jammer channel, speed/acceleration limits the plan needs."""
+        """Simulated wind, telemetry rates, the jammer channel, speed/acceleration limits
+        the plan needs (with the catch-up margin)."""
+        if self.opts.wind is not None:
+            set_sim_wind(self.param, self.opts.wind)
+            self.progress(f"fly: SITL wind {self.opts.wind.speed_mps:g} m/s from "
+                          f"{self.opts.wind.from_deg:g} deg, turbulence "
+                          f"{self.opts.wind.turbulence_mps:g} m/s")
         for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                        mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
                        mavlink.MAVLINK_MSG_ID_MISSION_CURRENT):
             self.action.message_interval(msg_id, self.opts.telemetry_hz)
+        self.action.message_interval(mavlink.MAVLINK_MSG_ID_WIND, 2.0)  # the wind estimate
         ch, opts, p = self.ch, self.mission.options, self.param
         p.set(f"SERVO{ch}_FUNCTION", 0)  # DO_SET_SERVO works on 0 or 1 only
         # GUIDED stops the vehicle when setpoints pause this long (autopilot seconds; at most
@@ -195,7 +218,7 @@ class Flight:
         p.set(f"SERVO{ch}_MIN", min(opts.pwm_min_us, 1100))
         p.set(f"SERVO{ch}_MAX", max(opts.pwm_max_us, 1900))
         v_need, a_need = plan_limits(self.plan)
-        p.set("WPNAV_SPEED", max(1000.0, math.ceil(100 * v_need * 1.2)))
+        p.set("WPNAV_SPEED", max(1000.0, math.ceil(100 * v_need * self.opts.catch_up_margin)))
         p.set("WPNAV_ACCEL", max(250.0, math.ceil(100 * a_need * 1.2)))
         self.action.servo(ch, self.code.pwm_off_us)
 
@@ -288,7 +311,7 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     except (KeyboardInterrupt, Interrupted):
         code, msg = EXIT_INTERRUPTED, "interrupted"
         msg += fl.end_after_interrupt()
-    except FlightError as e:
+    except (FlightError, FlightOptionsError) as e:  # FlightOptionsError: --wind on no SITL
         code, msg = e.exit_code, str(e)
         fl.end_after_failure(e)
     finally:
@@ -299,6 +322,7 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
         rows = np.array(fl.rows, float)
         rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
         rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
-                   setpoint_gaps=fl.setpoint_gaps)
+                   setpoint_gaps=fl.setpoint_gaps, wind_estimate=wind_summary(fl.wind_samples),
+                   wind_set=opts.wind.as_dict() if opts.wind is not None else None)
         report.write_files(out, plan, rows, rep, say)
     return FlightResult(code, msg, rep, out)

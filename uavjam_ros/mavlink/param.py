@@ -29,3 +29,15 @@ class Param:
                                           f"asked {value:g}")
                     return
         raise FlightError(f"no PARAM_VALUE for {name} within {timeout_s:g} s")
+
+    def get(self, name: str, timeout_s: float = 2.0) -> float | None:
+        """PARAM_REQUEST_READ (two tries): the value, or None when the autopilot has no
+        such parameter (ArduPilot does not answer for unknown names)."""
+        for _ in range(2):
+            self.link.mav.param_request_read_send(self.rx.ts, self.rx.tc, name.encode(), -1)
+            deadline = time.monotonic() + timeout_s / 2
+            while time.monotonic() < deadline:
+                m = self.rx.recv(0.05)
+                if m is not None and m.get_type() == "PARAM_VALUE" and m.param_id == name:
+                    return float(m.param_value)
+        return None

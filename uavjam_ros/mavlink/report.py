@@ -66,6 +66,7 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
+    row_late = row_lateness_s(plan, rows[inside])
     worst = int(np.argmax(err)) if len(err) else -1
     late = waypoint_lateness(plan, rows, mission, reached_s)
     lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
@@ -79,10 +80,42 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
         "max_horizontal_error_at_s": float(rows[inside, 0][worst]) if worst >= 0 else None,
         "lateness": late,
         "max_lateness_s": max(lat, key=abs) if lat else None,
+        "tracking": {"error_m": stats(err), "lateness_s": stats(row_late)},
         "rows": int(len(rows)),
         "flown_s": float(rows[-1, 0]) if len(rows) else 0.0,
         "evaluation_set": pl["evaluation_set"],
     }
+
+
+def row_lateness_s(plan: Plan, rows: np.ndarray) -> np.ndarray:
+    """Per flight.csv row: t - tau, tau the slot-clock time at which the planned track
+    passes closest to the row's position (track.along_track_s; positive: behind the plan)."""
+    kt, kxy = plan_track(plan)
+    return np.array([r[0] - along_track_s(kt, kxy, r[1:3], r[0], LATENESS_WINDOW_S)
+                     for r in rows], float)
+
+
+def stats(x: np.ndarray) -> dict[str, float | None]:
+    """Mean, 95th percentile and maximum (None for no samples)."""
+    x = np.asarray(x, float)
+    if not len(x):
+        return {"mean": None, "p95": None, "max": None}
+    return {"mean": float(np.mean(x)), "p95": float(np.percentile(x, 95)),
+            "max": float(np.max(x))}
+
+
+def wind_summary(samples: list[tuple[float, float, float]]) -> dict[str, Any] | None:
+    """The autopilot's WIND estimates (t_s, from_deg, speed_mps) while the slot clock ran:
+    their count, mean speed, the direction of the mean wind vector (where it comes from) and
+    the largest speed; None without samples."""
+    if not samples:
+        return None
+    a = np.array(samples, float)
+    rad = np.radians(a[:, 1])
+    e, n = np.mean(a[:, 2] * np.sin(rad)), np.mean(a[:, 2] * np.cos(rad))
+    return {"samples": int(len(a)), "mean_speed_mps": float(np.mean(a[:, 2])),
+            "mean_from_deg": float(np.degrees(np.arctan2(e, n)) % 360.0),
+            "max_speed_mps": float(np.max(a[:, 2]))}
 
 
 def waypoint_lateness(plan: Plan, rows: np.ndarray, mission: Mission,

@@ -7,6 +7,7 @@ connects on its TCP port (5760 + 10 * instance).
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -15,8 +16,9 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from ..errors import SitlError, SitlNotFound
+from ..errors import FlightOptionsError, SitlError, SitlNotFound
 from .geo import CMAC, Home
 
 ENV_VAR = "UAVJAM_ARDUPILOT_SITL"
@@ -140,3 +142,45 @@ def _listening(port: int) -> bool:
         return False
     except OSError:
         return True
+
+
+# ---- wind on a running SITL (MODEL.md section 9) ------------------------------------------
+@dataclass(frozen=True)
+class SimWind:
+    """ArduPilot SITL's simulated wind: speed, the direction it comes FROM, turbulence."""
+
+    speed_mps: float
+    from_deg: float
+    turbulence_mps: float = 0.0
+
+    @classmethod
+    def parse(cls, text: str) -> "SimWind":
+        """SPEED,FROM_DEG[,TURB]; FlightOptionsError (one line) when malformed."""
+        parts = text.split(",")
+        try:
+            v = [float(p) for p in parts]
+        except ValueError:
+            v = []
+        if len(v) not in (2, 3) or not all(map(math.isfinite, v)) or v[0] < 0 or (
+                len(v) == 3 and v[2] < 0):
+            raise FlightOptionsError(f"wind: expected SPEED,FROM_DEG[,TURB] (m/s, degrees, m/s; "
+                                     f"speeds >= 0), got {text!r}")
+        return cls(v[0], v[1] % 360.0, v[2] if len(v) == 3 else 0.0)
+
+    def params(self) -> dict[str, float]:
+        return {"SIM_WIND_SPD": self.speed_mps, "SIM_WIND_DIR": self.from_deg,
+                "SIM_WIND_TURB": self.turbulence_mps}
+
+    def as_dict(self) -> dict[str, float]:
+        return {"speed_mps": self.speed_mps, "from_deg": self.from_deg,
+                "turbulence_mps": self.turbulence_mps}
+
+
+def set_sim_wind(param: Any, wind: SimWind) -> None:
+    """Set SIM_WIND_* through a mavlink.param.Param; an autopilot without SIM_WIND_SPD (not a
+    SITL) is refused with FlightOptionsError before anything is changed."""
+    if param.get("SIM_WIND_SPD") is None:
+        raise FlightOptionsError("wind: the autopilot has no SIM_WIND_SPD parameter (not an "
+                                 "ArduPilot SITL); --wind works only on a simulator")
+    for name, value in wind.params().items():
+        param.set(name, value)
