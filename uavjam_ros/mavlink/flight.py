@@ -26,7 +26,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import (EXIT_FAILURE, EXIT_INTERRUPTED, FlightError, FlightOptionsError,
+from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError, FlightOptionsError,
                       Interrupted, LinkError, LinkLost, TransferError)
 from . import mission as mm
 from . import report
@@ -290,7 +290,8 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     `on_sample` gets every position message (Telemetry, with the slot, error, lateness and
     running flown secrecy once the slot clock runs); `stop` set ends the flight like Ctrl-C;
     `link` (connected or not; closed at the end) replaces a new one to `url`.
-    Exit codes: 0 finished, 1 failed (no autopilot, refused, link lost), 130 interrupted."""
+    Exit codes: 0 finished, 1 failed (no autopilot, refused, link lost), 2 --wind on an
+    autopilot that is not a SITL, 130 interrupted."""
     out = Path(out_dir)
     say = progress or (lambda s: sys.stderr.write(s + "\n"))
     if link is None:
@@ -311,9 +312,11 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     except (KeyboardInterrupt, Interrupted):
         code, msg = EXIT_INTERRUPTED, "interrupted"
         msg += fl.end_after_interrupt()
-    except (FlightError, FlightOptionsError) as e:  # FlightOptionsError: --wind on no SITL
+    except FlightError as e:
         code, msg = e.exit_code, str(e)
         fl.end_after_failure(e)
+    except FlightOptionsError as e:  # --wind on an autopilot that is not a SITL: before arming
+        code, msg = EXIT_INPUT, str(e)
     finally:
         fl.close()
         link.close()
