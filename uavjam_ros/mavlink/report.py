@@ -238,7 +238,8 @@ def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
 
 
 def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
-    """flight.png: planned vs flown track, and secrecy over time (planned vs flown)."""
+    """flight.png: planned vs flown track, secrecy over time (planned vs flown), and the
+    horizontal error and lateness against time."""
     # matplotlib is heavy (0.5 s to import): only a flight that ends pays for it.
     import matplotlib
 
@@ -246,7 +247,7 @@ def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
     import matplotlib.pyplot as plt
 
     q, pu = flown_slots(plan, rows)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(17, 4.5))
     _plot_track(a, plan, rows)
     ev = SecrecyEvaluator(plan.scenario)
     pa = plan.source_power_w
@@ -261,6 +262,7 @@ def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
     b.set_ylabel("expected secrecy over E [bit/s/Hz]")
     b.legend(loc="best")
     b.set_title("secrecy over time")
+    _plot_tracking(c, plan, rows)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -273,13 +275,29 @@ def _plot_track(a: Any, plan: Plan, rows: np.ndarray) -> None:
     sc = plan.scenario
     a.plot(*sc.alice_m[:2], "bs", label="Alice")
     a.plot(*sc.bob_m[:2], "g^", label="Bob")
-    for c in sc.eve_candidates_m:
-        a.plot(c[0], c[1], "rx")
+    for i, c in enumerate(sc.eve_candidates_m):
+        a.plot(c[0], c[1], "rx", label="Eve candidates" if i == 0 else None)
+        a.annotate(f"E{i}", (c[0], c[1]), textcoords="offset points", xytext=(4, 4),
+                   color="r", fontsize=8)
     a.set_xlabel("x [m]")
     a.set_ylabel("y [m]")
     a.axis("equal")
     a.legend(loc="best")
     a.set_title("track")
+
+
+def _plot_tracking(a: Any, plan: Plan, rows: np.ndarray) -> None:
+    """Horizontal error (left axis) and lateness (right axis) of each row against t."""
+    T = plan.n_slots * plan.slot_s
+    r = rows[(rows[:, 0] >= 0) & (rows[:, 0] <= T)]
+    a.plot(r[:, 0], np.hypot(*(r[:, 1:3] - plan_xy_at(plan, r[:, 0])).T), "C3",
+           label="horizontal error")
+    a.set_xlabel("slot clock t [s]")
+    a.set_ylabel("horizontal error [m]", color="C3")
+    b = a.twinx()
+    b.plot(r[:, 0], row_lateness_s(plan, r), "C0", label="lateness")
+    b.set_ylabel("lateness [s] (> 0: behind the plan)", color="C0")
+    a.set_title("tracking")
 
 
 # ---- the running figures of each sample --------------------------------------------------
