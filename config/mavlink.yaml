@@ -39,6 +39,9 @@ mavlink_bridge:
     flight_dir: ''
     ready_timeout_s: 120.0
     link_timeout_s: 5.0
+    # WPNAV_SPEED = this x the plan's largest speed (at least 10 m/s): a late vehicle catches up
+    # at (margin - 1) x the design speed (MODEL.md section 9); 1.5 regains a lag in twice its length.
+    catch_up_margin: 1.5
 
 # Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
 # yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.

@@ -74,6 +74,8 @@ def bridge_specs() -> list[ParamSpec]:
                   "arming [s].", 1.0, 3600.0),
         ParamSpec("link_timeout_s", 5.0, "Flying: no telemetry for this long is a lost link [s].",
                   0.1, 600.0),
+        ParamSpec("catch_up_margin", 1.5, "Flying: the vehicle's speed limit (WPNAV_SPEED) over "
+                  "the plan's largest speed, room to catch up when late.", 1.0, 5.0),
     ]
 
 
@@ -269,7 +271,8 @@ class BridgeCore:
         return flight.FlightOptions(mode=v["fly_mode"], end_action=v["end_action"],
                                     connect_timeout_s=float(v["heartbeat_timeout_s"]),
                                     ready_timeout_s=float(v["ready_timeout_s"]),
-                                    link_timeout_s=float(v["link_timeout_s"]))
+                                    link_timeout_s=float(v["link_timeout_s"]),
+                                    catch_up_margin=float(v["catch_up_margin"]))
 
     def flight_out_dir(self, plan_id: str) -> Path:
         base = self.values["flight_dir"]
