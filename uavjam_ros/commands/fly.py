@@ -17,6 +17,7 @@ from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
 from ..mavlink.flight import FlightOptions, FlightResult, fly
 from ..mavlink.sitl import SimWind
 from ..mavlink.transport import parse_url
+from ..outpath import check_output_dir, claimed
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"out: {out} exists and is not a folder")
+    if not out.exists() and not (out.parent if str(out.parent) else Path(".")).is_dir():
+        check_output_dir(out, "out")  # refuses, naming the missing folder
     plan, mission = load_mission(args)
     end = mission.options.end_action
     if end == "loiter":
@@ -66,11 +69,8 @@ def run(args: argparse.Namespace) -> int:
                              wind=SimWind.parse(args.wind) if args.wind else None)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"out: cannot create {out}: {e.strerror or e}") from None
-    res = fly(plan, mission, args.connect, out, opts)
+    with claimed(out, "out"):
+        res = fly(plan, mission, args.connect, out, opts)
     if res.report is not None:
         print_summary(res, res.report, out, args.json)
     if res.exit_code != 0:

@@ -47,6 +47,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="start(s): straight or hover:X,Y (repeatable; default: several)")
     p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--bound", action="store_true", help="also certify an upper bound on the "
+                   "objective over all feasible plans (metrics.bound; see uavjam_ros/bound.py)")
     p.set_defaults(func=run)
 
 
@@ -77,7 +79,6 @@ def run(args: argparse.Namespace) -> int:
     objectives.check(args.objective, eve, eve_key="--eve")
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
         raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
-    check_output_file(args.out, "--out")  # before the solve, so a bad path costs nothing
     t0 = time.perf_counter()
 
     def progress(info) -> None:
@@ -88,11 +89,17 @@ def run(args: argparse.Namespace) -> int:
 
     sc = with_levels(load_scenario(args.scenario, {"flight_time_s": args.flight_time}),
                      args.alpha, args.s_min)
+    # after the inputs (a bad one leaves no folder), before the solve (a bad path costs nothing)
+    check_output_file(args.out, "--out")
     out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
     plan = out.plan
     if not out.feasible:
         sys.stderr.write(f"uavjam plan: {out.message}; nothing written\n")
         return 1
+    if args.bound:
+        from ..bound import attach, sentence
+
+        sys.stderr.write(sentence(attach(plan, plan.metrics)) + "\n")
     with writing(args.out, "--out"):
         write_plan(args.out, plan)
     warn_about_scenario("plan", plan.scenario)
