@@ -15,15 +15,22 @@ from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_plain, 
 
 #: Eve points in the first round and added per round; only a few are ever active.
 CUT_START, CUT_ADD, CUT_ROUNDS = 8, 8, 25
+#: A point outside W is a cut only if it lies this far (relative) below tau: 10x the conic
+#: solver's tolerance (1e-8), so points tied with the optimum up to its round-off do not
+#: start another, degenerate and much slower, round (docs/SOLVER.md, "The worst case").
+CUT_TOL = 1e-7
 
 
 def cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[np.ndarray], Any],
-                   start_scores: np.ndarray) -> Any:
+                   x_cur: Any) -> Any:
     """max_x min_w surr_w(x) with constraints for a growing set of points W.
 
     `solve_for(W)` returns (x, tau) maximizing min over W, or None; `surr_all(x)` gives every
-    point's minorant. Stops when no point outside W lies below tau (1e-9 relative).
+    point's minorant. W starts with the points lowest at the current point `x_cur` (where
+    the minorant is tight: the likely bottlenecks, so one or two rounds usually suffice).
+    Stops when no point outside W lies below tau (CUT_TOL relative).
     """
+    start_scores = surr_all(x_cur)
     m = len(start_scores)
     work = list(np.argsort(start_scores, kind="stable")[: min(CUT_START, m)])
     best = None
@@ -34,7 +41,7 @@ def cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[np
         x, tau = out
         vals = surr_all(x)
         best = x
-        viol = np.flatnonzero(vals < tau - 1e-9 * max(1.0, abs(tau)))
+        viol = np.flatnonzero(vals < tau - CUT_TOL * max(1.0, abs(tau)))
         viol = viol[~np.isin(viol, work)]
         if viol.size == 0:
             break
@@ -69,10 +76,6 @@ def solve_power_epigraph(prob: ConicProblem, n: int, itau: int, x0: np.ndarray, 
     return x, float(sol.x[itau])
 
 
-def worst_scores(d: ProblemData, st) -> np.ndarray:
-    return np.maximum(0.0, st["f"]).mean(axis=0)
-
-
 def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     """Alice's powers for the worst case: an epigraph over a growing set of points (the
     current powers when no solve succeeds)."""
@@ -103,7 +106,7 @@ def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         prob.nonneg(rows, cols, vals, rhs)
         return solve_power_epigraph(prob, n, itau, pa, d.pa_max, n * d.pa_avg)
 
-    x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
+    x = cutting_plane(surr_all, solve_for, pa)
     return pa if x is None else x
 
 
@@ -152,7 +155,7 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         prob.nonneg(rows, cols, vals, rhs)
         return solve_power_epigraph(prob, n, itau, x0, 1.0, n * d.pu_avg / scale)
 
-    x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
+    x = cutting_plane(surr_all, solve_for, x0)
     return pu if x is None else x * scale
 
 
@@ -180,8 +183,7 @@ def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
         qn[-1] = d.qf
         return qn, float(x[lay.extra + ns])
 
-    out = cutting_plane(lambda qn: q_surrogate_all(d, qn, bob, eve, act), solve_for,
-                        worst_scores(d, st))
+    out = cutting_plane(lambda qn: q_surrogate_all(d, qn, bob, eve, act), solve_for, q)
     return q if out is None else out
 
 
