@@ -119,41 +119,24 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     scale = d.pu_max
     surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const) = pu_minorant(d, st, pa, pu, act)
 
+    terms = (ub, uw, a_b, zb0, ze0, slope, const)
+    budget = n * d.pu_avg / scale
+
     def solve_for(work):
-        a_w_ = act[:, work]
-        slots = np.flatnonzero(a_w_.any(axis=1))
-        ns = len(slots)
-        pairs = [(s_, r) for r, w in enumerate(work) for s_ in np.flatnonzero(act[:, w])]
-        npairs = len(pairs)
-        iy, ie, itau = n, n + ns, n + ns + npairs
-        prob = ConicProblem(itau + 1)
-        j = np.arange(ns)
-        prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, slots]),
-                 np.concatenate([-np.ones(ns), -ub[slots] / zb0[slots]]),
-                 np.column_stack([np.zeros(ns), np.ones(ns), a_b[slots] / zb0[slots]]).ravel())
-        if npairs:
-            ps = np.array([p_[0] for p_ in pairs])
-            pw = np.array([work[p_[1]] for p_ in pairs])
-            k = np.arange(npairs)
-            prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, ps]),
-                     np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
-                     np.column_stack([np.zeros(npairs), np.ones(npairs),
-                                      1.0 / ze0[ps, pw]]).ravel())
-        power_limits(prob, n, 1.0, n * d.pu_avg / scale)
-        pos = {s_: k for k, s_ in enumerate(slots)}
-        rows, cols, vals, rhs = [], [], [], []
-        kpair = 0
-        for r, w in enumerate(work):
-            sl = np.flatnonzero(act[:, w])
-            m = len(sl)
-            rows += [r] * (1 + 3 * m)
-            cols += ([itau] + [iy + pos[s_] for s_ in sl] + list(range(ie + kpair, ie + kpair + m))
-                     + sl.tolist())
-            vals += [float(n)] + [-1.0] * m + [-1.0] * m + (-slope[sl, w]).tolist()
-            rhs.append(float(const[sl, w].sum()))
-            kpair += m
-        prob.nonneg(rows, cols, vals, rhs)
-        return solve_power_epigraph(prob, n, itau, x0, 1.0, n * d.pu_avg / scale)
+        seen = act[:, work].any(axis=1)
+        slots = np.flatnonzero(seen)
+        # Slots no point of W sees are flat for tau: with the budget slack their optimum is
+        # x0 exactly (the proximal term), so solve over the seen slots only and keep x0 in
+        # the others; an interior-point solve would let them drift within its tolerance,
+        # and the drift is what pushed points outside W below tau (extra, slow rounds).
+        rest = budget - x0[~seen].sum()
+        if slots.size < n and rest > 0:
+            out = _pu_epigraph(n, act, work, terms, slots, rest, x0)
+            if out is not None and out[0].sum() < rest - 1e-6 * budget:
+                x = x0.copy()
+                x[slots] = out[0]
+                return x, out[1]
+        return _pu_epigraph(n, act, work, terms, np.arange(n), budget, x0)
 
     x = cutting_plane(surr_all, solve_for, x0)
     return pu if x is None else x * scale
@@ -233,3 +216,42 @@ def _q_worst_fill(d: ProblemData, prob: ConicProblem, lay, q, rho: float, act, b
     prob.c[itau] = -1.0
     prob.c[: 2 * n] = -rho * (q / L).ravel()
     prob.p_diag[: 2 * n] = rho
+
+
+def _pu_epigraph(n: int, act, work, terms, var, budget: float, x0):
+    """The P_u step's epigraph over the points `work` with variables for the slots `var`
+    (every slot any point of `work` sees, or all): x_var, y per seen slot (Bob's
+    y <= ln(z_b / zb0), an exponential cone), e per active (slot, point) pair (Eve's
+    e <= ln(z_e / ze0)), tau. Returns (x_var, tau) or None."""
+    ub, uw, a_b, zb0, ze0, slope, const = terms
+    nv = len(var)
+    col = np.full(n, -1)
+    col[var] = np.arange(nv)
+    slots = np.flatnonzero(act[:, work].any(axis=1))
+    ns = len(slots)
+    ypos = np.zeros(n, np.int64)
+    ypos[slots] = np.arange(ns)
+    pr, ps = np.nonzero(act[:, work].T)           # pairs point-major, slots ascending
+    pw = np.asarray(work)[pr]
+    npairs = len(ps)
+    iy, ie, itau = nv, nv + ns, nv + ns + npairs
+    prob = ConicProblem(itau + 1)
+    j = np.arange(ns)
+    prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, col[slots]]),
+             np.concatenate([-np.ones(ns), -ub[slots] / zb0[slots]]),
+             np.column_stack([np.zeros(ns), np.ones(ns), a_b[slots] / zb0[slots]]).ravel())
+    if npairs:
+        k = np.arange(npairs)
+        prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, col[ps]]),
+                 np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
+                 np.column_stack([np.zeros(npairs), np.ones(npairs),
+                                  1.0 / ze0[ps, pw]]).ravel())
+    power_limits(prob, nv, 1.0, budget)
+    # N tau - sum_n (y_n + e_nw + slope_nw x_n) <= sum_n const_nw, one row per point
+    nw = len(work)
+    prob.nonneg(np.concatenate([np.arange(nw), pr, pr, pr]),
+                np.concatenate([np.full(nw, itau), iy + ypos[ps], ie + np.arange(npairs),
+                                col[ps]]),
+                np.concatenate([np.full(nw, float(n)), -np.ones(2 * npairs), -slope[ps, pw]]),
+                [float(const[act[:, w], w].sum()) for w in work])
+    return solve_power_epigraph(prob, nv, itau, x0[var], 1.0, budget)
