@@ -3,7 +3,7 @@
 <package format="3">
   <name>uavjam_msgs</name>
   <version>0.1.0</version>
-  <description>Messages of the uavjam_ros suite: mission plans, UAV state, live secrecy status and MAVLink upload status.</description>
+  <description>Messages of the uavjam_ros suite: mission plans, UAV state, live secrecy status and MAVLink upload status; the Replan and FlyPlan actions.</description>
   <maintainer email="uavjam@example.com">uavjam developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,6 +12,7 @@
 
   <depend>std_msgs</depend>
   <depend>geometry_msgs</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 
