@@ -233,8 +233,9 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     assert p.get_parameters("planner", ["alpha", "prior"]) == {"alpha": 0.5, "prior": "uniform"}
 
     # ... and the node keeps serving
-    r = p.trigger("/planner/replan")
+    r = p.replan()
     assert r.success, r.message
+    assert r.message.startswith(f"plan {r.plan_id}: straight")
     second = p.wait_for(lambda: [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id],
                         WAIT, "a new plan")[-1]
 
@@ -244,7 +245,7 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
                                                   "eve_y_m": 1500.0, "flight_time_s": 1000.0,
                                                   "replan_on_change": False})
     assert res.successful, res.reason
-    r = p.trigger("/planner/replan")
+    r = p.replan()
     assert not r.success and "violates constraints" in r.message
     p.wait_for(lambda: any(lvl == 1 and "last solve failed" in msg
                            for lvl, msg, _ in diag_of(p, PLANNER_DIAG)), WAIT,
@@ -252,8 +253,8 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     assert all(m.plan_id in (first.plan_id, second.plan_id) for m in p.got(convert.PLAN_TOPIC))
     assert read_plan(graph.dir / "store" / "plan.json").extra["plan_id"] == second.plan_id
     assert planner.alive() and sim.alive()
-    r = p.trigger("/planner/replan_from_current")  # the UAV finished or is not flying this plan
-    assert isinstance(r.success, bool) and r.message
+    r = p.replan(from_current=True)  # the UAV finished or is not flying this plan
+    assert isinstance(r.success, bool) and r.message and bool(r.plan_id) == r.success
 
 
 def test_killed_planner_republishes_the_persisted_plan(graph):
@@ -291,7 +292,7 @@ def test_replan_from_current_mid_flight_is_flown(graph):
     res = p.set_parameters_atomically("planner", {"objective": "hover", "eve_x_m": 200.0,
                                                   "eve_y_m": 140.0})
     assert res.successful, res.reason
-    r = p.trigger("/planner/replan_from_current")
+    r = p.replan(from_current=True)
     assert r.success, r.message + graph.logs()
     new = [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id][-1]
     assert new.parent_plan_id == first.plan_id and new.objective == "hover"
@@ -357,6 +358,62 @@ def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
     assert msg.expected_bps_hz > base["expected_bps_hz"]
 
 
+def test_replan_action_feedback_and_cancel_keeps_the_plan(graph):
+    """~/replan with the real solver: feedback per iteration; a cancel ends the solve at its
+    next iteration, and the plan published before stays the current one."""
+    from uavjam_ros.nodes import convert
+
+    p = graph.probe
+    p.listen_defaults()
+    planner = graph.start("planner", **planner_params(graph.dir, replan_on_change=False))
+    first = p.wait_for(lambda: p.got(convert.PLAN_TOPIC), WAIT, "the plan")[-1]
+    res = p.set_parameters_atomically("planner", {"objective": "known", "max_iterations": 3})
+    assert res.successful, res.reason
+    fb: list = []
+    r = p.replan(feedback=fb.append, timeout_s=600)
+    assert r.success and r.plan_id and r.plan_id != first.plan_id, r.message
+    its = [f.iteration for f in fb]
+    assert its and min(its) >= 1 and all(np.isfinite(f.objective_bps_hz) for f in fb), its
+    assert p.wait_for(lambda: p.got(convert.PLAN_TOPIC)[-1].plan_id == r.plan_id, WAIT, "plan")
+    # a long solve, cancelled at its first feedback
+    res = p.set_parameters_atomically("planner", {"objective": "expected",
+                                                  "max_iterations": 10000, "rel_tol": 1e-12})
+    assert res.successful, res.reason
+    from uavjam_msgs.action import Replan
+
+    handles: list = []
+    cancelled: list = []
+
+    def on_feedback(f):
+        if handles and not cancelled:
+            cancelled.append(f.iteration)
+            handles[0].cancel_goal_async()
+    r2 = p.send_goal(Replan, "/planner/replan", Replan.Goal(), 600, on_feedback,
+                     handles.append)
+    assert cancelled and not r2.success and "cancelled" in r2.message, r2.message
+    assert r2.plan_id == ""
+    assert p.got(convert.PLAN_TOPIC)[-1].plan_id == r.plan_id
+    assert read_plan(graph.dir / "store" / "plan.json").extra["plan_id"] == r.plan_id
+    assert planner.alive()
+
+
+def test_a_second_planner_of_the_same_name_is_refused(graph, ros_env, tmp_path):
+    """Two planners named /planner in one domain: the newcomer names the other and exits 2;
+    in another namespace it starts."""
+    first = graph.start("planner", **planner_params(graph.dir))
+    wait_log(first, "accepted plan")
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.nodes.planner_node", "--ros-args",
+                        "-p", f"plan_store_path:={tmp_path / 'other.json'}"],
+                       env=ros_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.strip().startswith("planner: a node named /planner is already running")
+    assert len(r.stderr.strip().splitlines()) == 1 and "solving" not in r.stdout + r.stderr
+    assert not (tmp_path / "other.json").exists()
+    other = graph.start("planner", namespace="other", **planner_params(tmp_path / "ns"))
+    wait_log(other, "accepted plan")
+    assert first.alive()
+
+
 def test_replan_from_current_with_the_solver(graph):
     """~/replan_from_current solving `known` (seconds) while the UAV flies at time scale 4."""
     from uavjam_ros.nodes import convert
@@ -373,7 +430,7 @@ def test_replan_from_current_with_the_solver(graph):
     res = p.set_parameters_atomically("planner", {"objective": "known", "eve_x_m": 300.0,
                                                   "eve_y_m": 70.0})
     assert res.successful
-    r = p.trigger("/planner/replan_from_current", timeout_s=600)
+    r = p.replan(from_current=True, timeout_s=600)
     assert r.success, r.message + graph.logs()
     new = [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id][-1]
     k_switch = int(round(new.flight_offset_s / new.slot_s))

@@ -1,35 +1,23 @@
-"""What every node shares: start-up and on-set-parameters validation, a counter of dropped
+"""What every node shares: start-up settings and the parameter callbacks (check, then apply), a counter of dropped
 messages, and the /diagnostics builder (statuses named "<node>: <task>" as
 diagnostic_updater names them). rclpy and the message packages are imported lazily."""
 from __future__ import annotations
 
 from typing import Any, Callable, Iterable
 
+from ..errors import InputError
 from . import convert
-from .params import ParamSpec, by_name, check_value, declare_all, plain
+from .params import ParamSpec, Settings, declare_all, plain
 
 OK, WARN, ERROR = 0, 1, 2
 
 
-def declare_checked(node: Any, specs: Iterable[ParamSpec]) -> dict[str, Any]:
-    """Declare every parameter and check its start-up value (ValueError: main() reports it)."""
-    specs = list(specs)
-    values = {k: plain(v) for k, v in declare_all(node, specs).items()}
-    for s in specs:
-        why = check_value(s, values[s.name])
-        if why:
-            raise ValueError(why)
-    return values
-
-
-def check_params(params: Iterable[Any], specs: dict[str, ParamSpec]) -> str | None:
-    """The reason a batch of rclpy Parameters is refused, or None."""
-    for p in params:
-        spec = specs.get(p.name)
-        why = check_value(spec, plain(p.value)) if spec is not None else None
-        if why:
-            return why
-    return None
+def declare_settings(node: Any, settings_cls: type, specs: Iterable[ParamSpec] | None = None,
+                     extra: dict[str, Any] | None = None) -> Settings:
+    """Declare the parameters (`specs`, default: the table of `settings_cls`) and return the
+    checked start-up settings, `extra` values added (InputError: main() reports it)."""
+    values = {k: plain(v) for k, v in declare_all(node, specs or settings_cls.SPECS).items()}
+    return settings_cls.from_params({**(extra or {}), **values})
 
 
 def set_result(why: str | None) -> Any:
@@ -38,21 +26,30 @@ def set_result(why: str | None) -> Any:
     return SetParametersResult(successful=why is None, reason=why or "")
 
 
-def param_callback(node: Any, specs: list[ParamSpec],
-                   apply: Callable[[list[Any]], str | None] | None = None) -> None:
-    """Register the on-set-parameters callback: checks every value, then `apply` (which may
-    refuse the batch by returning a reason)."""
-    table = by_name(specs)
+def watch_parameters(node: Any, current: Callable[[], Settings],
+                     apply: Callable[[Settings, set[str]], None],
+                     check: Callable[[Settings], str | None] | None = None) -> None:
+    """The one parameter style of every node (as ros2/demos): the on-set callback only checks
+    a batch, each value and, with `check`, the settings it would give, and refuses it with the
+    reason; the post-set callback applies it, `apply(new settings, names set)`."""
+    def proposed(params: list[Any]) -> Settings:
+        return current().replace({p.name: plain(p.value) for p in params})
 
-    def cb(params: list[Any]) -> Any:
-        why = check_params(params, table)
-        if why is None and apply is not None:
-            why = apply(params)
+    def on_set(params: list[Any]) -> Any:
+        try:
+            new = proposed(params)
+            why = check(new) if check is not None else None
+        except InputError as e:
+            why = str(e)
         if why:
             node.get_logger().warning(f"rejected parameters: {why}")
         return set_result(why)
 
-    node.add_on_set_parameters_callback(cb)
+    def post_set(params: list[Any]) -> None:
+        apply(proposed(params), {p.name for p in params})
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
 
 
 class Rejects:

@@ -14,20 +14,22 @@ from typing import Any, Callable
 import numpy as np
 
 from ..mavlink import files, flight, geo, protocol, settings
+from ..metrics import RunningSecrecy, SecrecyEvaluator
 from ..mavlink.mission import (AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError,
                                build_mission)
 from ..planfile import Plan, check_constraints
 from . import convert
 from .convert import StateSample
-from .params import ParamSpec
+from .params import ParamSpec, settings_type
 
 NODE_NAME = "mavlink_bridge"
 STATUS_TOPIC = convert.UPLOAD_STATUS_TOPIC
 DEFAULT_EXPORT_DIR = "~/.uavjam/missions"
 FLY_MODES = ("none",) + flight.MODES
-#: Prefix of the UploadStatus message that reports a flight's end (the second status of a
-#: flown plan; the first reports the export).
-FLIGHT_STATUS_PREFIX = "flight: "
+#: FlyPlan result status codes (uavjam_msgs/action/FlyPlan's constants, by the same names).
+FINISHED, ABORTED_BY_VEHICLE, LINK_LOST, CANCELLED, REFUSED = range(5)
+#: Plans kept ready to fly (exported, with their missions), latest last.
+READY_PLANS = 16
 
 
 def bridge_specs() -> list[ParamSpec]:
@@ -73,6 +75,8 @@ def bridge_specs() -> list[ParamSpec]:
     ]
 
 
+#: The bridge's frozen settings, one field per row of bridge_specs().
+BridgeSettings = settings_type("BridgeSettings", bridge_specs())
 MISSION_KEYS = tuple(settings.DEFAULTS)
 #: Changing these needs a new link.
 LINK_KEYS = ("url", "signing_key_file", "response_timeout_s", "retries", "heartbeat_timeout_s")
@@ -118,6 +122,33 @@ class BridgeResult:
     duration_s: float = 0.0
     exported_files: list[str] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)
+    #: a flight's end: FINISHED ... REFUSED (None: an export/upload), flight.json's report
+    status: int | None = None
+    flight_report: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FlightFeedback:
+    """After each slot of a flight: the slot, how late its state came on the flight clock
+    (the first sample at or after the slot's end), the flown position's distance from the
+    plan's q[n], and the flight-average expected secrecy of the slots flown so far."""
+
+    slot: int
+    lateness_s: float
+    horizontal_error_m: float
+    running_secrecy_bps_hz: float
+
+
+def flight_status(res: flight.FlightResult) -> int:
+    """A flight's FlyPlan status: finished, cancelled (the stop event), link lost, else
+    aborted by the vehicle (refused arming, a mode change, a timeout)."""
+    if res.exit_code == 0:
+        return FINISHED
+    if res.exit_code == 130:
+        return CANCELLED
+    if res.message.startswith("link to ") or "heartbeat" in res.message:
+        return LINK_LOST
+    return ABORTED_BY_VEHICLE
 
 
 class BridgeCore:
@@ -140,6 +171,7 @@ class BridgeCore:
         self.flying_id: str | None = None
         self.flown: FlownStates | None = None
         self.flown_ids: set[str] = set()
+        self.ready: dict[str, tuple[Plan, Mission]] = {}
         self._last_hold_s = -math.inf
 
     @property
@@ -196,7 +228,11 @@ class BridgeCore:
         self.active_plan, self.active_mission, self.flight_t0_s = plan, mission, None
         self.slots_published = 0
         if self.values["fly_mode"] != "none":
-            res.message += f"; flying it ({self.values['fly_mode']})"
+            self.ready.pop(pid, None)
+            self.ready[pid] = (plan, mission)
+            while len(self.ready) > READY_PLANS:
+                self.ready.pop(next(iter(self.ready)))
+            res.message += f"; ready to fly ({self.values['fly_mode']}, ~/fly_plan)"
             return self._done(res, t0)
         if not url or link_for is None:
             res.message += "; no url set, upload skipped"
@@ -271,20 +307,43 @@ class BridgeCore:
         base = self.values["flight_dir"]
         return (Path(os.path.expanduser(base)) if base else self.export_dir()) / f"flight_{plan_id}"
 
+    def refusal(self, plan_id: str) -> str | None:
+        """Why a FlyPlan goal for `plan_id` ('' : the latest plan) is refused, or None."""
+        if self.values["fly_mode"] == "none":
+            return "fly_mode is none: set it to offboard or mission to fly plans"
+        pid = plan_id or (next(reversed(self.ready)) if self.ready else "")
+        if not pid:
+            return "no plan received yet"
+        if self.flying_id is not None:
+            return f"plan {pid} refused: flying plan {self.flying_id}; send it after the flight"
+        if pid in self.flown_ids:
+            return f"plan {pid} refused: already flown"
+        if pid not in self.ready:
+            return f"plan {pid} refused: not a plan this bridge received and exported"
+        return None
+
+    def ready_plan(self, plan_id: str) -> Plan:
+        """The plan a goal names ('' : the latest), made the active one (refusal() first)."""
+        pid = plan_id or next(reversed(self.ready))
+        self.active_plan, self.active_mission = self.ready[pid]
+        return self.active_plan
+
     def new_link(self) -> protocol.Link:
         """A link to `url`, not yet connected (fly() connects it)."""
         return protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
 
     def fly_plan(self, plan: Plan, link: protocol.Link,
                  emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]], None],
-                 now: Callable[[], float], stop: Any = None) -> BridgeResult:
+                 now: Callable[[], float], stop: Any = None,
+                 feedback: Callable[[FlightFeedback], None] | None = None) -> BridgeResult:
         """Fly an exported plan (handle_plan first) with flight.fly over `link` (it closes
         it). `emit(pose, states, alice_powers)` gets every position message's (xyz, yaw),
         the slot states due (holding ones at 2 Hz before the slot clock and after the
         flight) and Alice's powers; at the end (pose None) the rest. Returns the flight's
-        UploadStatus."""
+        FlyPlan result; `feedback` gets a FlightFeedback after every slot."""
         pid = convert.plan_id_of(plan)
         fs = FlownStates(plan)
+        running = RunningSecrecy(SecrecyEvaluator(plan.scenario))
         self.flown, self.flying_id = fs, pid
         self.flown_ids.add(pid)
         link.on_message = None  # the flight reads every message itself
@@ -295,6 +354,12 @@ class BridgeCore:
             t = now()
             self.last_position_xyz_m = s.xyz_m
             states, alice = fs.on_sample(s, t)
+            for st in states if feedback is not None else ():
+                _, avg = running.add(st.xyz_m[:2], st.source_power_w, st.jam_power_w)
+                j = st.slot
+                feedback(FlightFeedback(
+                    st.slot, float(s.t_s) - float(plan.t_s[j]),
+                    float(np.hypot(*(st.xyz_m[:2] - plan.q_xy_m[j]))), avg.secrecy_mean_bps_hz))
             if s.t_s is None or fs.last is not None and fs.last.finished:
                 states = states + self._hold(fs.holding(t), t)
             emit((s.xyz_m, s.yaw_rad), states, alice)
@@ -325,13 +390,15 @@ class BridgeCore:
         return [s]
 
     def flight_result(self, plan_id: str, res: flight.FlightResult) -> BridgeResult:
-        """The UploadStatus of a flight's end: success when it finished; the files it wrote."""
+        """A flight's end (the FlyPlan result): its status, success when it finished, the
+        files it wrote and flight.json's figures in `report`."""
         names = ("flight.csv", "flight.json", "flight.png")
         out = [str(res.out_dir / n) for n in names if (res.out_dir / n).exists()]
         r = BridgeResult(plan_id, self.values["url"], res.exit_code == 0,
-                         f"{FLIGHT_STATUS_PREFIX}{res.message} (exit {res.exit_code})",
+                         f"{res.message} (exit {res.exit_code})",
                          self.last.item_count if self.last else 0, exported_files=out,
-                         report=self.last.report if self.last else {})
+                         report=self.last.report if self.last else {},
+                         status=flight_status(res), flight_report=res.report or {})
         self.last = r
         self.log(("" if r.success else "FAILED: ") + r.message)
         return r

@@ -13,7 +13,7 @@ from .. import prior
 from ..metrics import RunningSecrecy, SecrecyEvaluator, SlotFigures
 from ..scenario import Scenario
 from .convert import FlightPlan, MessageError, StateSample, check_state_in_plan
-from .params import ParamSpec
+from .params import ParamSpec, settings_type
 
 NODE_NAME = "monitor"
 #: Scenario fields that change the secrecy figures of a UAV state (not the timing).
@@ -33,6 +33,10 @@ def monitor_specs() -> list[ParamSpec]:
         ParamSpec("markers_rate_hz", 2.0, "Wall-clock rate of the RViz markers [Hz]; 0 = "
                   "only when the plan changes.", 0.0, 100.0),
     ]
+
+
+#: The monitor's frozen settings, one field per row of monitor_specs().
+MonitorSettings = settings_type("MonitorSettings", monitor_specs())
 
 
 @dataclass

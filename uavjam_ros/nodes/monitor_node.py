@@ -24,11 +24,18 @@ import dataclasses
 import time
 from typing import Any
 
+from geometry_msgs.msg import Pose, Quaternion
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from uavjam_msgs.msg import Plan as PlanMsg
+from uavjam_msgs.msg import SecrecyStatus, UavState
+from visualization_msgs.msg import MarkerArray
+
 from ..metrics import SlotFigures
 from . import convert
-from .base import OK, WARN, Diagnostics, Rejects, declare_checked, param_callback
+from .base import OK, WARN, Diagnostics, Rejects, declare_settings, watch_parameters
 from .convert import Diag
-from .monitor_core import NODE_NAME, MonitorCore, StatusRecord, monitor_specs
+from .monitor_core import NODE_NAME, MonitorCore, MonitorSettings, StatusRecord, monitor_specs
 from .viz import HeatGrid, build_markers
 
 __all__ = ["NODE_NAME", "MonitorCore", "monitor_specs", "main"]
@@ -39,153 +46,144 @@ STATUS_FLOATS = ("source_power_w", "jam_power_w", "alpha", "s_min") + tuple(
 STATUS_ARRAYS = ("secrecy_at_candidates_bps_hz", "avg_secrecy_at_candidates_bps_hz")
 
 
-def _make_node_class() -> type:
-    from geometry_msgs.msg import Pose, Quaternion
-    from nav_msgs.msg import OccupancyGrid
-    from rclpy.node import Node
-    from uavjam_msgs.msg import Plan as PlanMsg
-    from uavjam_msgs.msg import SecrecyStatus, UavState
-    from visualization_msgs.msg import MarkerArray
+class MonitorNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.settings = v = declare_settings(self, MonitorSettings)
+        self.core = MonitorCore()
+        self._heat: HeatGrid | None = None
+        self._rate_timers: dict[str, Any] = {}
+        self.rejects = Rejects(self.get_logger().warning)
+        watch_parameters(self, lambda: self.settings, self._apply)
+        self.status_pub = self.create_publisher(SecrecyStatus, convert.SECRECY_TOPIC,
+                                                convert.state_qos())
+        self.markers_pub = self.create_publisher(MarkerArray, convert.MARKERS_TOPIC,
+                                                 convert.latched_qos())
+        self.heat_pub = self.create_publisher(OccupancyGrid, convert.HEATMAP_TOPIC,
+                                              convert.latched_qos())
+        self.diag = Diagnostics(self, Diag.MONITOR_TASK, "uavjam_monitor", self.rejects)
+        self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
+        # deep reader history: a burst of states is processed whole, not overwritten
+        self.create_subscription(UavState, convert.STATE_TOPIC, self._on_state,
+                                 convert.state_qos(convert.BURST_DEPTH))
+        self._set_timer("markers", v.markers_rate_hz, self._publish_markers)
+        self._set_timer("heatmap", v.heatmap_rate_hz, self._publish_heatmap)
+        self._set_timer("diag", 1.0, self._publish_diagnostics)
+        self._cpu_s = 0.0
+        self.get_logger().info(f"waiting for a plan on {convert.PLAN_TOPIC}")
 
-    class MonitorNode(Node):
-        def __init__(self, **kwargs: Any) -> None:
-            super().__init__(NODE_NAME, **kwargs)
-            self.specs = monitor_specs()
-            v = declare_checked(self, self.specs)
-            self.core = MonitorCore()
-            self._heat: HeatGrid | None = None
-            self._rate_timers: dict[str, Any] = {}
-            self.rejects = Rejects(self.get_logger().warning)
-            param_callback(self, self.specs, self._apply)
-            self.status_pub = self.create_publisher(SecrecyStatus, convert.SECRECY_TOPIC,
-                                                    convert.state_qos())
-            self.markers_pub = self.create_publisher(MarkerArray, convert.MARKERS_TOPIC,
-                                                     convert.latched_qos())
-            self.heat_pub = self.create_publisher(OccupancyGrid, convert.HEATMAP_TOPIC,
-                                                  convert.latched_qos())
-            self.diag = Diagnostics(self, Diag.MONITOR_TASK, "uavjam_monitor", self.rejects)
-            self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
-            # deep reader history: a burst of states is processed whole, not overwritten
-            self.create_subscription(UavState, convert.STATE_TOPIC, self._on_state,
-                                     convert.state_qos(convert.BURST_DEPTH))
-            self._set_timer("markers", float(v["markers_rate_hz"]), self._publish_markers)
-            self._set_timer("heatmap", float(v["heatmap_rate_hz"]), self._publish_heatmap)
-            self._set_timer("diag", 1.0, self._publish_diagnostics)
-            self._cpu_s = 0.0
-            self.get_logger().info(f"waiting for a plan on {convert.PLAN_TOPIC}")
+    def _set_timer(self, name: str, rate_hz: float, cb: Any) -> None:
+        old = self._rate_timers.pop(name, None)
+        if old is not None:
+            old.cancel()
+            self.destroy_timer(old)
+        if rate_hz > 0:
+            self._rate_timers[name] = self.create_timer(1.0 / rate_hz, cb)
 
-        def _set_timer(self, name: str, rate_hz: float, cb: Any) -> None:
-            old = self._rate_timers.pop(name, None)
-            if old is not None:
-                old.cancel()
-                self.destroy_timer(old)
-            if rate_hz > 0:
-                self._rate_timers[name] = self.create_timer(1.0 / rate_hz, cb)
+    def _apply(self, v: Any, names: set[str]) -> None:
+        """Post-set: the checked settings take effect."""
+        self.settings = v
+        if "markers_rate_hz" in names:
+            self._set_timer("markers", v.markers_rate_hz, self._publish_markers)
+        if "heatmap_rate_hz" in names:
+            self._set_timer("heatmap", v.heatmap_rate_hz, self._publish_heatmap)
+        if "heatmap_resolution_m" in names:
+            self._heat = None
 
-        def _apply(self, params: list[Any]) -> None:
-            for p in params:
-                if p.name == "markers_rate_hz":
-                    self._set_timer("markers", float(p.value), self._publish_markers)
-                elif p.name == "heatmap_rate_hz":
-                    self._set_timer("heatmap", float(p.value), self._publish_heatmap)
-                elif p.name == "heatmap_resolution_m":
-                    self._heat = None
+    def _on_plan(self, msg: Any) -> None:
+        fp = self.rejects.take(convert.PLAN_TOPIC, convert.flight_plan_from_msg, msg)
+        if fp is None:
+            return
+        records = self.core.on_plan(fp)
+        for e in self.core.pending_rejected:
+            self.rejects.drop(convert.STATE_TOPIC, e)
+        self.core.pending_rejected.clear()
+        self.get_logger().info(f"plan {fp.plan_id} ({fp.objective}, {fp.n_slots} slots); "
+                               f"evaluation grid of {len(self.core.evaluator.points_xy_m)} points")
+        for r in records:
+            self._publish_status(r)
+        self._publish_markers()
 
-        def _on_plan(self, msg: Any) -> None:
-            fp = self.rejects.take(convert.PLAN_TOPIC, convert.flight_plan_from_msg, msg)
-            if fp is None:
-                return
-            records = self.core.on_plan(fp)
-            for e in self.core.pending_rejected:
-                self.rejects.drop(convert.STATE_TOPIC, e)
-            self.core.pending_rejected.clear()
-            self.get_logger().info(f"plan {fp.plan_id} ({fp.objective}, {fp.n_slots} slots); "
-                                   f"evaluation grid of {len(self.core.evaluator.points_xy_m)} points")
-            for r in records:
-                self._publish_status(r)
-            self._publish_markers()
+    def _on_state(self, msg: Any) -> None:
+        t0 = time.process_time()
+        records = self.rejects.take(convert.STATE_TOPIC, self._state_records, msg)
+        self._cpu_s += time.process_time() - t0
+        for r in records or ():
+            self._publish_status(r, msg.header.stamp)
+            if r.finished:
+                self.get_logger().info(
+                    f"flight done ({r.slots_averaged} slots): average secrecy mean "
+                    f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f} "
+                    f"bps/Hz; CVaR_{r.alpha:g} {r.avg.cvar_bps_hz:.6f} bps/Hz, coverage "
+                    f"{100 * r.avg.coverage:.1f} % at {r.s_min:g} (prior {r.prior})")
 
-        def _on_state(self, msg: Any) -> None:
-            t0 = time.process_time()
-            records = self.rejects.take(convert.STATE_TOPIC, self._state_records, msg)
-            self._cpu_s += time.process_time() - t0
-            for r in records or ():
-                self._publish_status(r, msg.header.stamp)
-                if r.finished:
-                    self.get_logger().info(
-                        f"flight done ({r.slots_averaged} slots): average secrecy mean "
-                        f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f} "
-                        f"bps/Hz; CVaR_{r.alpha:g} {r.avg.cvar_bps_hz:.6f} bps/Hz, coverage "
-                        f"{100 * r.avg.coverage:.1f} % at {r.s_min:g} (prior {r.prior})")
+    def _state_records(self, msg: Any) -> list[StatusRecord]:
+        return self.core.on_state(convert.state_from_msg(msg))
 
-        def _state_records(self, msg: Any) -> list[StatusRecord]:
-            return self.core.on_state(convert.state_from_msg(msg))
+    def _publish_status(self, r: StatusRecord, stamp: Any = None) -> None:
+        m = SecrecyStatus()
+        m.header = convert.header(stamp if stamp is not None else self.get_clock().now().to_msg())
+        m.slot, m.t_s = int(r.slot), float(r.t_s)
+        m.uav_position = convert.point(*r.uav_position)
+        d = r.to_dict()
+        for k in STATUS_FLOATS:
+            setattr(m, k, float(d[k]))
+        for k in STATUS_ARRAYS:
+            setattr(m, k, d[k])
+        m.eve_candidates = [convert.point(*c) for c in r.eve_candidates]
+        m.plan_id, m.prior = r.plan_id, r.prior
+        self.status_pub.publish(m)
 
-        def _publish_status(self, r: StatusRecord, stamp: Any = None) -> None:
-            m = SecrecyStatus()
-            m.header = convert.header(stamp if stamp is not None else self.get_clock().now().to_msg())
-            m.slot, m.t_s = int(r.slot), float(r.t_s)
-            m.uav_position = convert.point(*r.uav_position)
-            d = r.to_dict()
-            for k in STATUS_FLOATS:
-                setattr(m, k, float(d[k]))
-            for k in STATUS_ARRAYS:
-                setattr(m, k, d[k])
-            m.eve_candidates = [convert.point(*c) for c in r.eve_candidates]
-            m.plan_id, m.prior = r.plan_id, r.prior
-            self.status_pub.publish(m)
+    def _publish_markers(self) -> None:
+        if self.core.scenario is None:
+            return
+        s = self.core.last_sample
+        self.markers_pub.publish(build_markers(
+            self.core.scenario, self.core.latest_plan, None if s is None else s.xyz_m,
+            self.get_clock().now().to_msg(), None if s is None else s.jam_power_w))
 
-        def _publish_markers(self) -> None:
-            if self.core.scenario is None:
-                return
-            s = self.core.last_sample
-            self.markers_pub.publish(build_markers(
-                self.core.scenario, self.core.latest_plan, None if s is None else s.xyz_m,
-                self.get_clock().now().to_msg(), None if s is None else s.jam_power_w))
+    def _publish_heatmap(self) -> None:
+        s = self.core.last_sample
+        if self.core.scenario is None or s is None:
+            return
+        res = self.settings.heatmap_resolution_m
+        if self._heat is None or self._heat.key != HeatGrid.key_for(self.core.scenario, res):
+            self._heat = HeatGrid.of(self.core.scenario, res)
+        data, scale = self._heat.values(s, self.settings.heatmap_max_bps_hz)
+        g = OccupancyGrid()
+        g.header = convert.header(self.get_clock().now().to_msg())
+        g.info.map_load_time = g.header.stamp
+        g.info.resolution = float(self._heat.resolution_m)
+        g.info.width, g.info.height = self._heat.width, self._heat.height
+        g.info.origin = Pose(position=convert.point(*self._heat.origin_xy_m, 0.0),
+                             orientation=Quaternion(w=1.0))
+        g.data = data.tolist()
+        self.heat_pub.publish(g)
 
-        def _publish_heatmap(self) -> None:
-            s = self.core.last_sample
-            if self.core.scenario is None or s is None:
-                return
-            res = float(self.get_parameter("heatmap_resolution_m").value)
-            if self._heat is None or self._heat.key != HeatGrid.key_for(self.core.scenario, res):
-                self._heat = HeatGrid.of(self.core.scenario, res)
-            data, scale = self._heat.values(s, float(self.get_parameter("heatmap_max_bps_hz").value))
-            g = OccupancyGrid()
-            g.header = convert.header(self.get_clock().now().to_msg())
-            g.info.map_load_time = g.header.stamp
-            g.info.resolution = float(self._heat.resolution_m)
-            g.info.width, g.info.height = self._heat.width, self._heat.height
-            g.info.origin = Pose(position=convert.point(*self._heat.origin_xy_m, 0.0),
-                                 orientation=Quaternion(w=1.0))
-            g.data = data.tolist()
-            self.heat_pub.publish(g)
+    def _publish_diagnostics(self) -> None:
+        c, r = self.core, self.core.last_record
+        kv = {Diag.UPDATES: c.updates,
+              "cpu_per_update_ms": f"{1000 * self._cpu_s / max(c.updates, 1):.3f}",
+              "pending_states": len(c.pending), Diag.FILLED: c.filled}
+        if c.evaluator is not None:
+            kv["evaluation_points"] = len(c.evaluator.points_xy_m)
+        if r is not None:
+            kv.update(plan_id=r.plan_id, slot=r.slot,
+                      avg_secrecy_mean_bps_hz=f"{r.avg.secrecy_mean_bps_hz:.6g}",
+                      avg_secrecy_worst_bps_hz=f"{r.avg.secrecy_worst_bps_hz:.6g}",
+                      avg_cvar_bps_hz=f"{r.avg.cvar_bps_hz:.6g}",
+                      avg_coverage=f"{r.avg.coverage:.6g}", prior=r.prior)
+        level = OK if c.filled == 0 else WARN
+        msg = ("no plan yet" if c.scenario is None else
+               "ok" if level == OK else f"{c.filled} slots missed and taken from the plan")
+        self.diag.publish(level, msg, kv)
 
-        def _publish_diagnostics(self) -> None:
-            c, r = self.core, self.core.last_record
-            kv = {Diag.UPDATES: c.updates,
-                  "cpu_per_update_ms": f"{1000 * self._cpu_s / max(c.updates, 1):.3f}",
-                  "pending_states": len(c.pending), Diag.FILLED: c.filled}
-            if c.evaluator is not None:
-                kv["evaluation_points"] = len(c.evaluator.points_xy_m)
-            if r is not None:
-                kv.update(plan_id=r.plan_id, slot=r.slot,
-                          avg_secrecy_mean_bps_hz=f"{r.avg.secrecy_mean_bps_hz:.6g}",
-                          avg_secrecy_worst_bps_hz=f"{r.avg.secrecy_worst_bps_hz:.6g}",
-                          avg_cvar_bps_hz=f"{r.avg.cvar_bps_hz:.6g}",
-                          avg_coverage=f"{r.avg.coverage:.6g}", prior=r.prior)
-            level = OK if c.filled == 0 else WARN
-            msg = ("no plan yet" if c.scenario is None else
-                   "ok" if level == OK else f"{c.filled} slots missed and taken from the plan")
-            self.diag.publish(level, msg, kv)
-
-    return MonitorNode
 
 
 def main(args: list[str] | None = None) -> int:
     from .runner import run_node
 
-    return run_node(_make_node_class, NODE_NAME, args, threads=1)
+    return run_node(MonitorNode, NODE_NAME, args, threads=1)
 
 
 if __name__ == "__main__":

@@ -9,9 +9,12 @@ test reads the same tables.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, ClassVar, Iterable, Sequence
+
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,45 @@ def check_value(spec: ParamSpec, value: Any) -> str | None:
         if spec.max is not None and v > spec.max:
             return f"{spec.name}: every value must be <= {spec.max:g}, got {v:g}"
     return None
+
+
+class Settings:
+    """Base of a node's frozen settings (``settings_type``): one field per ParamSpec row, each
+    value checked by ``check_value``; double arrays are tuples."""
+
+    SPECS: ClassVar[tuple[ParamSpec, ...]] = ()
+
+    @classmethod
+    def from_params(cls, values: dict[str, Any]) -> Any:
+        """The settings of a full name -> value table (InputError: the first bad value)."""
+        fields = {}
+        for s in cls.SPECS:
+            v = plain(values.get(s.name, s.default))
+            why = check_value(s, v)
+            if why:
+                raise InputError(why)
+            fields[s.name] = tuple(float(x) for x in v) if s.kind is list else v
+        return cls(**fields)
+
+    def replace(self, changes: dict[str, Any]) -> Any:
+        """These settings with `changes` (names not in the table are ignored), checked."""
+        return self.from_params({**self.as_dict(), **changes})
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def changed(self, other: "Settings") -> set[str]:
+        """Names whose value differs in `other`."""
+        return {k for k, v in self.as_dict().items() if getattr(other, k) != v}
+
+
+def settings_type(name: str, specs: Iterable[ParamSpec]) -> type:
+    """A frozen dataclass `name` (a Settings) with one field per spec row, in table order."""
+    specs = tuple(specs)
+    kinds = {list: tuple}
+    return dataclasses.make_dataclass(
+        name, [(s.name, kinds.get(s.kind, s.kind)) for s in specs], bases=(Settings,),
+        frozen=True, namespace={"SPECS": specs})
 
 
 def descriptor(spec: ParamSpec) -> Any:

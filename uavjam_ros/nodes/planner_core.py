@@ -3,10 +3,11 @@ persist, restore, continuation requests, diagnostics. ``planner_node`` is its ad
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -18,7 +19,7 @@ from ..planfile import InfeasiblePlanError, Plan, PlanFileError, read_plan, requ
 from ..scenario import DEFAULT_SCENARIO_PATH, MAX_OPT_SAMPLE_POINTS, Scenario, ScenarioError
 from . import convert
 from .convert import Diag, StateSample
-from .params import ParamSpec, check_value, plain
+from .params import ParamSpec, check_value, plain, settings_type
 
 NODE_NAME = "planner"
 DEFAULT_STORE = "~/.ros/uavjam/plan.json"
@@ -102,6 +103,10 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
     return specs
 
 
+#: The planner's frozen settings, one field per row of planner_specs() (Table I defaults).
+PlannerSettings = settings_type("PlannerSettings", planner_specs())
+
+
 class SolveFailed(RuntimeError):
     """A solve did not give an acceptable plan; the message says why (one line)."""
 
@@ -125,16 +130,37 @@ class SolveOutcome:
     wall_s: float = 0.0
 
 
+@dataclass
+class PlanJob:
+    """One solve for the worker: from the mission start, or (`from_current`) for the rest of
+    the flight. `feedback(info)` gets the solver's progress; `cancelled()` true stops the
+    solve at the next iteration (the current plan stays)."""
+
+    from_current: bool
+    values: dict[str, Any]
+    feedback: Callable[[Any], None] | None = None
+    cancelled: Callable[[], bool] = lambda: False
+    done: threading.Event = field(default_factory=threading.Event)
+    outcome: SolveOutcome | None = None
+
+    @property
+    def kind(self) -> str:
+        return "from_current" if self.from_current else "replan"
+
+
 class PlannerCore:
-    """Everything the planner does except talking to ROS."""
+    """Everything the planner does except talking to ROS, the solver's worker thread too."""
 
     HISTORY = 32
+    #: Tries of a continuation whose switch slot the UAV passed while solving.
+    CONTINUATION_TRIES = 4
 
     def __init__(self, base: Scenario, store_path: str | Path,
-                 log: Callable[[str], None] = print, warn: Callable[[str], None] = print) -> None:
+                 log: Callable[[str], None] = print, warn: Callable[[str], None] = print,
+                 error: Callable[[str], None] | None = None) -> None:
         self.base = base
         self.store_path = Path(store_path).expanduser()
-        self.log, self.warn = log, warn
+        self.log, self.warn, self.error = log, warn, error or warn
         self.current: Plan | None = None
         self.plans: OrderedDict[str, Plan] = OrderedDict()
         self.uav: StateSample | None = None
@@ -147,6 +173,110 @@ class PlannerCore:
         self.solving = ""
         self.progress: dict[str, Any] = {}
         self.lock = threading.RLock()
+        self._jobs: "queue.Queue[PlanJob | None]" = queue.Queue()
+        self._stop = threading.Event()
+        self._worker: threading.Thread | None = None
+        self._publish: Callable[[Plan], None] = lambda plan: None
+        self._changed: Callable[[], None] = lambda: None
+
+    # ---- the worker thread ----------------------------------------------------------------
+    def start_worker(self, publish: Callable[[Plan], None], changed: Callable[[], None]) -> None:
+        """Solve submitted jobs on a thread of their own; `publish(plan)` each accepted plan,
+        `changed()` after each change of the diagnostics."""
+        self._publish, self._changed = publish, changed
+        self._worker = threading.Thread(target=self._work, name="planner-solver", daemon=True)
+        self._worker.start()
+
+    def submit(self, job: PlanJob) -> PlanJob:
+        self._jobs.put(job)
+        return job
+
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def stop_worker(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        self._jobs.put(None)
+        if self._worker is not None:
+            self._worker.join(timeout=timeout_s)
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            job = self._jobs.get()
+            if job is None:
+                break
+            self.run_job(job)
+
+    def run_job(self, job: PlanJob) -> SolveOutcome:
+        """Solve one job and accept its plan; a failure keeps the current plan."""
+        t0 = time.perf_counter()
+        try:
+            plan = self._plan_from_current(job) if job.from_current else self._plan_fresh(job)
+            out = SolveOutcome(True, summary_line(plan), plan, time.perf_counter() - t0)
+        except SolveFailed as e:
+            out = SolveOutcome(False, str(e), None, time.perf_counter() - t0)
+            self.error(f"solve failed ({job.kind}): {e}; keeping the last plan")
+        except Exception as e:  # noqa: BLE001 - a bug must not kill the worker
+            out = SolveOutcome(False, f"{type(e).__name__}: {e}", None, time.perf_counter() - t0)
+            self.error(f"solve crashed ({job.kind}): {out.message}")
+        with self.lock:
+            self.solving = ""
+            self.last_error = "" if out.ok else out.message
+            self.last_outcome = out
+        job.outcome = out
+        job.done.set()
+        self._changed()
+        return out
+
+    def _solve_job(self, req: SolveRequest, job: PlanJob) -> Plan:
+        with self.lock:
+            self.solving = (f"solving {req.objective} ({req.reason}, "
+                            f"{req.scenario.n_slots} slots)")
+            self.progress = {}
+        self._changed()
+        self.log(self.solving)
+
+        def progress(info: Any) -> None:
+            self.log(self.note_progress(info))
+            if job.feedback is not None:
+                job.feedback(info)
+        return self.solve(req, progress=progress,
+                          should_stop=lambda: self._stop.is_set() or job.cancelled())
+
+    def _plan_fresh(self, job: PlanJob) -> Plan:
+        try:
+            sc = self.scenario_for(job.values)
+        except ScenarioError as e:
+            raise SolveFailed(str(e)) from None
+        plan = self._solve_job(SolveRequest(sc, str(job.values["objective"]),
+                                            self.eve_of(job.values)), job)
+        self._accept_and_publish(plan)
+        return plan
+
+    def _plan_from_current(self, job: PlanJob) -> Plan:
+        """A continuation; tried again with a longer lead while the UAV passes its switch."""
+        for attempt in range(self.CONTINUATION_TRIES):
+            req = self.continuation(job.values, self.lead_for(job.values, attempt))
+            self.log(f"replan from current: UAV in flight slot "
+                     f"{self.uav.slot if self.uav else '?'}, switch after flight slot "
+                     f"{req.switch_flight_slot} at ({req.scenario.uav_start_m[0]:.2f}, "
+                     f"{req.scenario.uav_start_m[1]:.2f}), {req.scenario.n_slots} slots left")
+            plan = self._solve_job(req, job)
+            if self.still_in_time(req):
+                self._accept_and_publish(plan)
+                return plan
+            self.warn(f"the UAV passed flight slot {req.switch_flight_slot} while solving; "
+                      "trying again with a longer lead")
+        raise SolveFailed("the UAV kept passing the switch slot while solving; "
+                          "set replan_lead_slots larger")
+
+    def _accept_and_publish(self, plan: Plan) -> None:
+        try:
+            self.accept(plan)
+        except (OSError, InfeasiblePlanError) as e:
+            raise SolveFailed(f"plan not accepted: {e}") from None
+        self.log(f"accepted {summary_line(plan)}; written to {self.store_path}")
+        self._publish(plan)
 
     # ---- parameters -> scenario -----------------------------------------------------------
     def scenario_for(self, values: dict[str, Any]) -> Scenario:
@@ -303,8 +433,9 @@ class PlannerCore:
         obj = getattr(info, "objective_bps_hz", float("nan"))
         rel = getattr(info, "rel_change", float("nan"))
         start = getattr(info, "start", "")
-        self.progress = {"iteration": it, "objective_bps_hz": f"{obj:.6g}",
-                         "rel_change": f"{rel:.3g}", "start": start}
+        with self.lock:
+            self.progress = {"iteration": it, "objective_bps_hz": f"{obj:.6g}",
+                             "rel_change": f"{rel:.3g}", "start": start}
         return (f"{self.solving}: {start} iteration {it}, objective {obj:.6f} bps/Hz, "
                 f"relative change {rel:.3g}")
 

@@ -1,7 +1,7 @@
 """A listening node in a context of its own, spun on a background thread.
 
-The demo uses it to print the live table, and the integration tests to watch topics, call
-services and set parameters of node processes. Create it with the domain id the nodes use;
+The demo uses it to print the live table and send action goals, and the integration tests to
+watch topics, call services and actions and set parameters of node processes. Create it with the domain id the nodes use;
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` must already be in ``os.environ``.
 """
 from __future__ import annotations
@@ -112,10 +112,46 @@ class Probe:
         finally:
             self.node.destroy_client(client)
 
-    def trigger(self, name: str, timeout_s: float = 120.0) -> Any:
-        from std_srvs.srv import Trigger
+    # ---- actions ----------------------------------------------------------------------------
+    def send_goal(self, action_type: Any, name: str, goal: Any, timeout_s: float = 120.0,
+                  feedback: Callable[[Any], None] | None = None,
+                  on_accept: Callable[[Any], None] | None = None) -> Any:
+        """Send a goal, wait for its result (the action's Result message); `feedback` gets
+        each feedback message, `on_accept` the goal handle (e.g. to cancel it)."""
+        from rclpy.action import ActionClient
 
-        return self.call(Trigger, name, Trigger.Request(), timeout_s)
+        client = ActionClient(self.node, action_type, name)
+        try:
+            if not client.wait_for_server(timeout_sec=timeout_s):
+                raise TimeoutError(f"action {name} not available after {timeout_s:g} s")
+            cb = (lambda m: feedback(m.feedback)) if feedback is not None else None
+            handle = self._wait(client.send_goal_async(goal, feedback_callback=cb), timeout_s,
+                                f"action {name} gave no answer to the goal")
+            if not handle.accepted:
+                raise RuntimeError(f"action {name} rejected the goal")
+            if on_accept is not None:
+                on_accept(handle)
+            return self._wait(handle.get_result_async(), timeout_s,
+                              f"action {name} gave no result").result
+        finally:
+            client.destroy()
+
+    def replan(self, name: str = "/planner/replan", from_current: bool = False,
+               timeout_s: float = 120.0, feedback: Callable[[Any], None] | None = None) -> Any:
+        """The planner's ~/replan action: its Result (success, plan_id, message)."""
+        from uavjam_msgs.action import Replan
+
+        return self.send_goal(Replan, name, Replan.Goal(from_current=from_current), timeout_s,
+                              feedback)
+
+    @staticmethod
+    def _wait(fut: Any, timeout_s: float, what: str) -> Any:
+        deadline = time.monotonic() + timeout_s
+        while not fut.done():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{what} in {timeout_s:g} s")
+            time.sleep(0.02)
+        return fut.result()
 
     def set_parameters(self, node_name: str, values: dict[str, Any], timeout_s: float = 30.0
                        ) -> list[Any]:

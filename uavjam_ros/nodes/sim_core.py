@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .convert import FlightPlan, StateSample
-from .params import ParamSpec
+from .params import ParamSpec, settings_type
 
 NODE_NAME = "sim_uav"
 POS_TOL_M = 1e-6
@@ -37,6 +37,10 @@ def sim_specs() -> list[ParamSpec]:
         ParamSpec("altitude_m", 100.0, "Altitude while holding before the first plan [m].",
                   0.0, 10000.0),
     ]
+
+
+#: The sim_uav's frozen settings, one field per row of sim_specs().
+SimSettings = settings_type("SimSettings", sim_specs())
 
 
 @dataclass
