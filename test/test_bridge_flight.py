@@ -150,7 +150,7 @@ def test_fly_mode_exports_and_leaves_the_upload_to_the_flight(tmp_path):
                       log=lambda s: None)
     assert check_values(core.values) is None
     res = core.handle_plan(plan_with_id("fm"), link_for=lambda: pytest.fail("no upload when flying"))
-    assert res.success and "flying it (offboard)" in res.message and len(res.exported_files) == 3
+    assert res.success and "ready to fly (offboard, ~/fly_plan)" in res.message and len(res.exported_files) == 3
     opts = core.flight_options()
     assert opts.mode == "offboard" and opts.end_action == "rtl"
     assert core.flight_out_dir("fm") == tmp_path / "flight_fm"

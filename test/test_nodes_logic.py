@@ -524,3 +524,156 @@ def test_planner_reports_an_unsuccessful_solve(core, monkeypatch):
         core.solve(SolveRequest(sc, "expected"))
     assert core.current is None and not core.store_path.exists()
     assert dataclasses.is_dataclass(solver.SolveResult)
+
+
+# ---- settings dataclasses from the ParamSpec tables ------------------------------------------
+def _settings_types():
+    from uavjam_ros.nodes.bridge_core import BridgeSettings, bridge_specs
+    from uavjam_ros.nodes.monitor_core import MonitorSettings, monitor_specs
+    from uavjam_ros.nodes.planner_core import PlannerSettings
+    from uavjam_ros.nodes.sim_core import SimSettings, sim_specs
+
+    return [(PlannerSettings, planner_specs()), (SimSettings, sim_specs()),
+            (MonitorSettings, monitor_specs()), (BridgeSettings, bridge_specs())]
+
+
+@pytest.mark.parametrize("cls,specs", _settings_types(), ids=lambda x: getattr(x, "__name__", ""))
+def test_settings_have_one_field_per_spec_row_and_are_frozen_and_checked(cls, specs):
+    import dataclasses
+
+    from uavjam_ros.errors import InputError
+
+    assert [f.name for f in dataclasses.fields(cls)] == [s.name for s in specs]
+    d = cls.from_params({})
+    for s in specs:  # the table's defaults, double arrays as tuples
+        want = tuple(s.default) if s.kind is list else s.default
+        assert getattr(d, s.name) == want and type(getattr(d, s.name)) is type(want), s.name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(d, specs[0].name, specs[0].default)
+    # the first number row: one past its limit is refused with check_value's reason
+    row = next(s for s in specs if s.kind in (int, float) and s.max is not None)
+    bad = row.max + (1 if row.kind is int else abs(row.max) + 1.0)
+    with pytest.raises(InputError) as e:
+        d.replace({row.name: bad})
+    assert str(e.value) == check_value(row, bad)
+    ok = row.min if row.min is not None else row.max
+    new = d.replace({row.name: ok, "not_a_parameter": 1})
+    assert getattr(new, row.name) == ok and getattr(d, row.name) == row.default
+    assert d.changed(new) == ({row.name} if ok != row.default else set())
+
+
+# ---- the planner's worker: jobs, feedback, cancel --------------------------------------------
+def test_planner_jobs_run_on_the_core_worker_with_feedback_and_cancel(tmp_path):
+    from uavjam_ros.nodes.planner_core import PlanJob
+
+    sc = short_scenario()
+    core = PlannerCore(sc, tmp_path / "plan.json", log=lambda s: None, warn=lambda s: None)
+    published: list = []
+    core.start_worker(published.append, lambda: None)
+    try:
+        fb: list = []
+        job = core.submit(PlanJob(False, values_for(sc, objective="known", max_iterations=3),
+                                  fb.append))
+        assert job.done.wait(300) and job.outcome.ok, job.outcome
+        assert [convert.plan_id_of(p) for p in published] == [convert.plan_id_of(job.outcome.plan)]
+        assert fb and all(getattr(i, "iteration", 0) >= 1 for i in fb)
+        assert read_plan(tmp_path / "plan.json").extra["plan_id"] == convert.plan_id_of(published[0])
+        # cancelled before its first iteration ends: fails, nothing published, the plan stays
+        job2 = core.submit(PlanJob(False, values_for(sc, objective="expected"),
+                                   cancelled=lambda: True))
+        assert job2.done.wait(300) and not job2.outcome.ok and "cancelled" in job2.outcome.message
+        assert len(published) == 1 and core.current is published[0]
+        # from the current state without a UAV: refused with the reason, the plan stays
+        job3 = core.submit(PlanJob(True, values_for(sc, objective="straight")))
+        assert job3.done.wait(60) and not job3.outcome.ok and "no UAV state" in job3.outcome.message
+        assert core.diagnostic()[0] == 1 and len(published) == 1
+    finally:
+        core.stop_worker()
+    assert not core._worker.is_alive()
+
+
+# ---- the bridge's FlyPlan: refusals, status codes, feedback ----------------------------------
+def _bridge(tmp_path, **kw):
+    from test_mavlink_bridge import values
+
+    from uavjam_ros.nodes.bridge_core import BridgeCore
+
+    return BridgeCore(values(export_dir=str(tmp_path), url="tcp:127.0.0.1:9", **kw),
+                      log=lambda s: None)
+
+
+def test_fly_plan_goals_are_refused_with_the_reason(tmp_path):
+    from test_mavlink_bridge import plan_with_id
+
+    assert "fly_mode is none" in _bridge(tmp_path).refusal("")
+    core = _bridge(tmp_path, fly_mode="offboard")
+    assert core.refusal("") == "no plan received yet"
+    for pid in ("a", "b"):
+        res = core.handle_plan(plan_with_id(pid))
+        assert res.success and "ready to fly (offboard, ~/fly_plan)" in res.message
+    assert core.refusal("") is None and core.refusal("a") is None
+    assert "not a plan this bridge received" in core.refusal("zz")
+    assert convert.plan_id_of(core.ready_plan("")) == "b"  # empty: the latest
+    assert convert.plan_id_of(core.ready_plan("a")) == "a" and core.active_mission is not None
+    core.flying_id = "a"
+    assert "flying plan a" in core.refusal("b")
+    core.flying_id, core.flown_ids = None, {"a"}
+    assert "already flown" in core.refusal("a") and core.refusal("b") is None
+
+
+@pytest.mark.parametrize("code,message,status", [
+    (0, "flight finished", "FINISHED"), (130, "interrupted", "CANCELLED"),
+    (1, "link to tcp:127.0.0.1:9 lost: no message for 5 s", "LINK_LOST"),
+    (1, "no heartbeat from tcp:127.0.0.1:9 within 5 s", "LINK_LOST"),
+    (1, "arming refused: PreArm: GPS", "ABORTED_BY_VEHICLE")])
+def test_flight_status_codes(tmp_path, code, message, status):
+    from uavjam_ros.mavlink.flight import FlightResult
+    from uavjam_ros.nodes import bridge_core
+
+    assert bridge_core.flight_status(FlightResult(code, message, None, tmp_path)) == \
+        getattr(bridge_core, status)
+
+
+def test_fly_plan_feedback_per_slot_against_the_plan(tmp_path, monkeypatch):
+    """A fake flight on the plan's track shifted by (3, 4) m, sampled 0.01 s after each
+    quarter slot: error 5 m, lateness 0.01 s, and the running secrecy of the last slot is
+    the flight average of the flown states, computed here with metrics.evaluate_plan."""
+    from test_mavlink_bridge import plan_with_id
+
+    from uavjam_ros.mavlink import flight
+    from uavjam_ros.nodes import bridge_core
+
+    plan = plan_with_id("fb")
+    core = _bridge(tmp_path, fly_mode="offboard")
+    assert core.handle_plan(plan).success
+    core.ready_plan("fb")
+    shift = np.array([3.0, 4.0])
+    d = plan.slot_s
+
+    def fake_fly(plan, mission, url, out, opts, progress=None, on_sample=None, stop=None,
+                 link=None):
+        q = np.vstack([plan.scenario.uav_start_m, plan.q_xy_m])
+        for i in range(4 * plan.n_slots + 1):
+            t = i * d / 4 + 0.01
+            k = min(int(t // d), plan.n_slots - 1)
+            xy = q[k] + (q[k + 1] - q[k]) * min((t - k * d) / d, 1.0) + shift
+            on_sample(flight.Telemetry(i, t, np.array([*xy, 100.0]), 0.0,
+                                       float(plan.jam_power_w[k]), float(plan.source_power_w[k])))
+        return flight.FlightResult(0, "flight finished", {"planned": {}, "flown": {}}, out)
+
+    monkeypatch.setattr(flight, "fly", fake_fly)
+
+    class Link:
+        on_message = None
+    fb: list = []
+    states: list = []
+    res = core.fly_plan(plan, Link(), lambda pose, st, al: states.extend(st), lambda: 0.0,
+                        None, fb.append)
+    assert res.status == bridge_core.FINISHED and res.success
+    assert [f.slot for f in fb] == list(range(plan.n_slots))
+    assert all(f.lateness_s == pytest.approx(0.01, abs=1e-9) for f in fb)
+    assert all(abs(f.horizontal_error_m - 5.0) < 0.05 for f in fb)
+    flown = plan_with_id("fb")
+    flown.q_xy_m = np.array([s.xyz_m[:2] for s in states if not s.holding])
+    want = metrics.evaluate_plan(flown, exact=False)["expected_bps_hz"]
+    assert fb[-1].running_secrecy_bps_hz == pytest.approx(want, rel=1e-9)

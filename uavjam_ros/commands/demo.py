@@ -342,8 +342,10 @@ def run(args: argparse.Namespace) -> int:
         t_fly = time.monotonic()
         speed = (args.speedup if sitl is not None else 1.0) if args.autopilot is not None else args.time_scale
         budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
+        flight = (_start_flight(probe, started, plan_msg.plan_id, args.bridge_timeout, budget)
+                  if args.autopilot is not None else None)
         last = _fly(probe, started, n, plan_msg.slot_s, args, budget,
-                    _flight_failed(probe, plan_msg.plan_id) if args.autopilot is not None else None)
+                    _flight_failed(probe, plan_msg.plan_id, flight) if flight is not None else None)
         flight_wall = time.monotonic() - t_fly
         statuses = sorted({s.slot: s for s in probe.got(convert.SECRECY_TOPIC)}.values(),
                           key=lambda s: s.slot)
@@ -377,7 +379,7 @@ def run(args: argparse.Namespace) -> int:
         if args.bridge is not None:
             summary["bridge"] = _bridge_result(probe, started, plan_msg.plan_id, args.bridge_timeout)
         if args.autopilot is not None:
-            ap = _flight_result(probe, plan_msg.plan_id, args.bridge_timeout)
+            ap = _flight_result(flight, args.bridge_timeout)
             ap.update(url=url, sitl=sitl is not None, speedup=args.speedup if sitl else None,
                       fly_mode=args.fly_mode,
                       monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
@@ -456,30 +458,54 @@ def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
     return s
 
 
-def _latest_status(probe: Any, plan_id: str, prefix: str = "") -> Any:
-    """A check for probe.wait_for: the bridge's latest UploadStatus of plan_id whose message
-    starts with prefix, or None."""
+def _latest_status(probe: Any, plan_id: str) -> Any:
+    """A check for probe.wait_for: the bridge's latest UploadStatus of plan_id, or None."""
     from ..nodes.convert import UPLOAD_STATUS_TOPIC
 
     def latest() -> Any:
-        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC)
-               if m.plan_id == plan_id and m.message.startswith(prefix)]
+        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC) if m.plan_id == plan_id]
         return got[-1] if got else None
     return latest
 
 
-def _flight_result(probe: Any, plan_id: str, timeout_s: float) -> dict[str, Any]:
-    """The bridge's end-of-flight status for the plan, and its flight.json figures."""
-    from ..nodes.bridge_core import FLIGHT_STATUS_PREFIX
+def _start_flight(probe: Any, started: list, plan_id: str, ready_s: float,
+                  flight_s: float) -> dict[str, Any]:
+    """Once the bridge has exported plan_id, send its ~/fly_plan goal from a thread; the
+    dict gets the FlyPlan result ("result") or why there is none ("error")."""
+    import threading
+
+    from uavjam_msgs.action import FlyPlan
 
     try:
-        msg = probe.wait_for(_latest_status(probe, plan_id, FLIGHT_STATUS_PREFIX), timeout_s,
-                             "the mavlink_bridge's flight status")
+        probe.wait_for(_latest_status(probe, plan_id), ready_s, "the mavlink_bridge's export")
     except TimeoutError as e:
-        return {"finished": False, "message": f"no flight status: {e}", "flight_dir": ""}
-    files = list(msg.exported_files)
-    out: dict[str, Any] = {"finished": bool(msg.success), "message": msg.message,
-                           "flight_files": files,
+        raise _Stop(f"the mavlink_bridge did not export plan {plan_id}: {e}") from None
+    _check_alive(started)
+    box: dict[str, Any] = {}
+
+    def send() -> None:
+        try:
+            box["result"] = probe.send_goal(FlyPlan, "/mavlink_bridge/fly_plan",
+                                            FlyPlan.Goal(plan_id=plan_id), flight_s + ready_s)
+        except (TimeoutError, RuntimeError) as e:
+            box["error"] = str(e)
+    box["thread"] = threading.Thread(target=send, name="fly_plan-goal", daemon=True)
+    box["thread"].start()
+    return box
+
+
+def _flight_result(flight: dict[str, Any], timeout_s: float) -> dict[str, Any]:
+    """The FlyPlan result of the flight, and its flight.json figures."""
+    flight["thread"].join(timeout_s)
+    r = flight.get("result")
+    if r is None:
+        why = flight.get("error", f"no FlyPlan result within {timeout_s:g} s")
+        return {"finished": False, "message": f"no flight result: {why}", "flight_dir": ""}
+    from uavjam_msgs.action import FlyPlan
+
+    files = list(r.flight_files)
+    out: dict[str, Any] = {"finished": r.status == FlyPlan.Result.FINISHED,
+                           "message": r.message, "flight_files": files,
                            "flight_dir": str(Path(files[0]).parent) if files else ""}
     fj = next((f for f in files if f.endswith("flight.json")), None)
     if fj is not None:
@@ -490,12 +516,19 @@ def _flight_result(probe: Any, plan_id: str, timeout_s: float) -> dict[str, Any]
     return out
 
 
-def _flight_failed(probe: Any, plan_id: str) -> Any:
-    """A check for _fly: the bridge's reason when the flight of plan_id ended unfinished, or
-    when the bridge refused or failed to export the plan."""
+def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any]) -> Any:
+    """A check for _fly: the bridge's reason when the flight of plan_id ended unfinished (its
+    FlyPlan result), or when the bridge refused or failed to export the plan."""
+    from uavjam_msgs.action import FlyPlan
+
     from ..nodes.convert import UPLOAD_STATUS_TOPIC
 
     def why() -> str | None:
+        r = flight.get("result")
+        if r is not None and r.status != FlyPlan.Result.FINISHED:
+            return f"the mavlink_bridge: {r.message}"
+        if "error" in flight:
+            return f"the mavlink_bridge's ~/fly_plan: {flight['error']}"
         for m in probe.got(UPLOAD_STATUS_TOPIC):
             if m.plan_id == plan_id and not m.success:
                 return f"the mavlink_bridge: {m.message}"
@@ -544,7 +577,7 @@ def _scenario_keys() -> set[str]:
 
 def _planner_keys() -> set[str]:
     """What --set may name: the planner's parameters (the scenario keys among them)."""
-    from ..nodes.planner_node import planner_specs
+    from ..nodes.planner_core import planner_specs
 
     return {s.name for s in planner_specs()} | _scenario_keys()
 
