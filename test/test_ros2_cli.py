@@ -133,6 +133,17 @@ def test_ros2_interface_show_plan(shell):
         assert f in shown, f
 
 
+def test_ros2_interface_show_fly_plan(shell):
+    r = shell.run(readme("ros2 interface show uavjam_msgs/action/FlyPlan"))
+    assert r.returncode == 0, r.stderr
+    text = (REPO / "msg_defs" / "uavjam_msgs" / "action" / "FlyPlan.action").read_text()
+    fields = [line.split("#")[0].strip() for line in text.splitlines()]
+    shown = [line.strip() for line in r.stdout.splitlines()]
+    for f in filter(None, fields):
+        assert f in shown, f
+    assert "uint8 LINK_LOST=2" in shown and shown.count("---") == 2
+
+
 def test_ros2_run_planner_topics_params_and_replan(shell):
     planner, log = shell.start(readme("ros2 run uavjam_ros planner"))
     _wait_for(log, r"\[planner\]: solving expected", 300, planner)  # up: "in a second shell" now
@@ -164,10 +175,16 @@ def test_ros2_run_planner_topics_params_and_replan(shell):
     r = shell.run("ros2 param get /planner flight_time_s")
     assert "Double value is: 300.0" in r.stdout, "a refused value is not applied"
 
-    r = shell.run(readme("ros2 service call /planner/replan std_srvs/srv/Trigger"), timeout=600)
+    r = shell.run(readme("ros2 action send_goal --feedback /planner/replan "
+                         "uavjam_msgs/action/Replan '{}'"), timeout=900)
     assert r.returncode == 0, r.stderr
-    m = re.search(r"success=True, message='plan (\w+): expected, 600 slots", r.stdout)
-    assert m, r.stdout
+    assert "Goal accepted" in r.stdout and "Goal finished with status: SUCCEEDED" in r.stdout, \
+        r.stdout
+    its = [int(i) for i in re.findall(r"^Feedback:\n\s+iteration: (\d+)", r.stdout, re.M)]
+    assert its and min(its) >= 1, r.stdout[-3000:]
+    m = re.search(r"success: true\n\s*plan_id: (\w+)\n\s*message: '?plan (\w+): expected, "
+                  r"600 slots", r.stdout)
+    assert m and m.group(1) == m.group(2), r.stdout[-3000:]
     stored = json.loads((shell.home / ".ros" / "uavjam" / "plan.json").read_text())
     assert stored["plan_id"] == m.group(1) != echoed["plan_id"]
 
