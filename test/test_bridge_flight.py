@@ -149,8 +149,10 @@ def test_fly_mode_exports_and_leaves_the_upload_to_the_flight(tmp_path):
     core = BridgeCore(values(export_dir=str(tmp_path), url="tcp:127.0.0.1:9", fly_mode="offboard"),
                       log=lambda s: None)
     assert check_values(core.values) is None
-    res = core.handle_plan(plan_with_id("fm"), link_for=lambda: pytest.fail("no upload when flying"))
-    assert res.success and "ready to fly (offboard, ~/fly_plan)" in res.message and len(res.exported_files) == 3
+    res = core.handle_plan(plan_with_id("fm"),
+                           link_for=lambda: pytest.fail("no upload when flying"))
+    assert res.success and "ready to fly (offboard, ~/fly_plan)" in res.message
+    assert len(res.exported_files) == 3
     opts = core.flight_options()
     assert opts.mode == "offboard" and opts.end_action == "rtl"
     assert core.flight_out_dir("fm") == tmp_path / "flight_fm"

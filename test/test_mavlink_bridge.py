@@ -53,7 +53,8 @@ def test_specs_defaults_are_valid_and_match_the_yaml():
     v = values()
     assert all(check_value(s, s.default) is None for s in bridge_specs())
     assert check_values(v) is None
-    conf = yaml.safe_load((REPO / "config" / "mavlink.yaml").read_text())["mavlink_bridge"]["ros__parameters"]
+    conf = yaml.safe_load((REPO / "config" / "mavlink.yaml").read_text())
+    conf = conf["mavlink_bridge"]["ros__parameters"]
     names = {s.name for s in bridge_specs()}
     assert set(conf) <= names, set(conf) - names
     for k, x in conf.items():
@@ -131,6 +132,33 @@ def _wait(pred, timeout_s: float, step_s: float = 0.05) -> bool:
     return pred()
 
 
+def _assert_relayed(peer, poses, spin_until, log_path):
+    """The autopilot streams GLOBAL_POSITION_INT; /uav/pose follows, in local metres."""
+    targets = [(-100.0, 100.0, 100.0), (250.5, 99.0, 100.0), (499.0, 101.5, 95.0)]
+    for x, y, z in targets:
+        lat, lon, h = pymap3d.enu2geodetic(x, y, z, *CMAC)
+        lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
+        poses.clear()
+
+        def seen():
+            return any(abs(p.pose.position.x - x) < 0.05 and abs(p.pose.position.y - y) < 0.05
+                       for p in poses)
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and not seen():
+            peer.send_position(lat_e7, lon_e7, int(round(h * 1000)), int(round(z * 1000)))
+            spin_until(seen, 0.2)
+        assert seen(), (x, y, log_path.read_text()[-2000:])
+        p = next(p for p in poses if abs(p.pose.position.x - x) < 0.05)
+        # independent: back through pymap3d from the degE7 the autopilot sent, at the
+        # height it reports above home
+        e, n, _ = pymap3d.geodetic2enu(lat_e7 / 1e7, lon_e7 / 1e7,
+                                       CMAC[2] + round(z * 1000) / 1000, *CMAC)
+        assert p.pose.position.x == pytest.approx(e, abs=1e-6)
+        assert p.pose.position.y == pytest.approx(n, abs=1e-6)
+        assert p.pose.position.z == pytest.approx(z, abs=1e-3)
+        assert p.header.frame_id == "map"
+
+
 @pytest.mark.ros
 def test_node_uploads_each_plan_and_relays_position(ros_env, ros_domain_id, tmp_path):
     import rclpy
@@ -179,29 +207,7 @@ def test_node_uploads_each_plan_and_relays_position(ros_env, ros_domain_id, tmp_
             ["uavjam_dds1.plan", "uavjam_dds1.power.json", "uavjam_dds1.waypoints"]
         assert all(Path(f).exists() for f in st.exported_files)
 
-        # position relay: the autopilot streams GLOBAL_POSITION_INT, /uav/pose follows
-        targets = [(-100.0, 100.0, 100.0), (250.5, 99.0, 100.0), (499.0, 101.5, 95.0)]
-        for x, y, z in targets:
-            lat, lon, h = pymap3d.enu2geodetic(x, y, z, *CMAC)
-            lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
-            poses.clear()
-
-            def seen():
-                return any(abs(p.pose.position.x - x) < 0.05 and abs(p.pose.position.y - y) < 0.05
-                           for p in poses)
-            end = time.monotonic() + 20.0
-            while time.monotonic() < end and not seen():
-                peer.send_position(lat_e7, lon_e7, int(round(h * 1000)), int(round(z * 1000)))
-                spin_until(seen, 0.2)
-            assert seen(), (x, y, (tmp_path / "bridge.log").read_text()[-2000:])
-            p = next(p for p in poses if abs(p.pose.position.x - x) < 0.05)
-            # independent: back through pymap3d from the degE7 the autopilot sent, at the
-            # height it reports above home
-            e, n, _ = pymap3d.geodetic2enu(lat_e7 / 1e7, lon_e7 / 1e7, CMAC[2] + round(z * 1000) / 1000, *CMAC)
-            assert p.pose.position.x == pytest.approx(e, abs=1e-6)
-            assert p.pose.position.y == pytest.approx(n, abs=1e-6)
-            assert p.pose.position.z == pytest.approx(z, abs=1e-3)
-            assert p.header.frame_id == "map"
+        _assert_relayed(peer, poses, spin_until, tmp_path / "bridge.log")
     finally:
         if node is not None:
             node.destroy_node()

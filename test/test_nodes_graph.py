@@ -94,12 +94,13 @@ def diag_of(probe, name):
 def evaluate_cli(plan_path: Path, env) -> dict:
     """`uavjam evaluate` of a plan file, as the user would run it (JSON on stdout)."""
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", str(plan_path),
-                        "--json", "--no-exact"], env=env, capture_output=True, text=True, timeout=300)
+                        "--json", "--no-exact"], env=env, capture_output=True, text=True,
+                        timeout=300)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
 
-# ---- tests ---------------------------------------------------------------------------------------
+# ---- tests -----------------------------------------------------------------------------------
 def test_late_subscriber_gets_the_plan_and_path(graph):
     from nav_msgs.msg import Path as PathMsg
     from uavjam_msgs.msg import Plan
@@ -236,7 +237,8 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     r = p.replan()
     assert r.success, r.message
     assert r.message.startswith(f"plan {r.plan_id}: straight")
-    second = p.wait_for(lambda: [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id],
+    second = p.wait_for(lambda: [m for m in p.got(convert.PLAN_TOPIC)
+                                 if m.plan_id != first.plan_id],
                         WAIT, "a new plan")[-1]
 
     # a solve that gives an infeasible plan (hover far outside the ellipse): not published,
@@ -458,7 +460,8 @@ def test_bad_start_up_parameters_are_one_line_and_exit_2(ros_env, tmp_path, kind
     from uavjam_ros.nodes.procs import NODE_MODULES
 
     r = subprocess.run([sys.executable, "-m", NODE_MODULES[kind], "--ros-args",
-                        "-p", f"plan_store_path:={tmp_path / 'p.json'}", *args] if kind == "planner"
+                        "-p", f"plan_store_path:={tmp_path / 'p.json'}",
+                        *args] if kind == "planner"
                        else [sys.executable, "-m", NODE_MODULES[kind], "--ros-args", *args],
                        env=ros_env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stdout + r.stderr
@@ -492,7 +495,8 @@ def test_two_stacks_in_namespaces_fly_side_by_side_without_crosstalk(graph):
                                                       convert.SECRECY_TOPIC)} for ns in lanes}
     n = SHORT["flight_time_s"] / SHORT["slot_s"]
     for ns in lanes:
-        p.wait_for(lambda ns=ns: any(s.slot == n - 1 for s in p.got(topic[ns][convert.SECRECY_TOPIC])),
+        p.wait_for(lambda ns=ns: any(s.slot == n - 1
+                                     for s in p.got(topic[ns][convert.SECRECY_TOPIC])),
                    WAIT, f"{ns}'s flight to end\n{graph.logs()}")
     ids = {}
     for ns, (y0, y1) in lanes.items():
@@ -508,4 +512,5 @@ def test_two_stacks_in_namespaces_fly_side_by_side_without_crosstalk(graph):
     for t in (convert.PLAN_TOPIC, convert.STATE_TOPIC, convert.SECRECY_TOPIC):
         assert p.got(t) == [], f"a stack published on the root namespace's {t}"
     # config/nodes.yaml's "/**/<node>" sections apply in a namespace
-    assert p.get_parameters("uav1/monitor", ["heatmap_resolution_m"]) == {"heatmap_resolution_m": 7.5}
+    assert p.get_parameters("uav1/monitor",
+                            ["heatmap_resolution_m"]) == {"heatmap_resolution_m": 7.5}

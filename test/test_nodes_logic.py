@@ -135,7 +135,8 @@ def test_continuation_request_starts_where_the_uav_will_be(core):
                             start_xy_m=plan.q_xy_m[35], end_xy_m=plan.scenario.qf_m)
     assert rep.ok, rep
     # too close to the end
-    core.observe(UavObservation(plan.n_slots - 3, plan.n_slots - 2.0, plan.q_xy_m[-3], pid, False, False, 0.0))
+    core.observe(UavObservation(plan.n_slots - 3, plan.n_slots - 2.0, plan.q_xy_m[-3], pid, False,
+                                False, 0.0))
     with pytest.raises(SolveFailed, match="too close to the end"):
         core.continuation(values_for(core.base), lead_slots=1)
     core.observe(UavObservation(5, 0.0, plan.q_xy_m[5], pid, True, True, 0.0))
@@ -346,7 +347,8 @@ def test_monitor_flight_average_equals_evaluate_plan():
     for n in range(plan.n_slots):
         q, pa, pu = plan.q_xy_m[n], plan.source_power_w[n], plan.jam_power_w[n]
         d_b = float(np.sum((q - b) ** 2) + sc.altitude_m ** 2)
-        sinr_b = np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent) / (pu * g0 / d_b + 1)
+        sinr_b = (np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent)
+                  / (pu * g0 / d_b + 1))
         r_b = np.log2(1 + sinr_b)
         assert recs[n].now.bob_rate_bps_hz == pytest.approx(r_b, rel=1e-9)
         for i, e in enumerate(sc.eve_candidates_m):
@@ -375,7 +377,8 @@ def test_monitor_flight_average_equals_evaluate_plan():
     mon.on_plan(fp_of(plan, "A2"))
     again = mon.on_state(states_of(plan, "A2")[0])
     assert len(again) == 1 and again[0].slots_averaged == 1 and again[0].plan_id == "A2"
-    assert again[0].avg.secrecy_mean_bps_hz == pytest.approx(recs[0].avg.secrecy_mean_bps_hz, abs=1e-12)
+    assert again[0].avg.secrecy_mean_bps_hz == pytest.approx(recs[0].avg.secrecy_mean_bps_hz,
+                                                             abs=1e-12)
     mon.on_plan(fp_of(baselines.straight(sc), "S"))
     r0 = mon.on_state(states_of(baselines.straight(sc), "S")[0])
     assert r0[0].slots_averaged == 1
@@ -423,7 +426,8 @@ def test_heat_grid_cells():
     s = StateSample(0, 1.0, np.array([150.0, 50.0, 100.0]), 1.0, 0.01, "A")
     data, scale = hg.values(s)
     assert data.shape == (hg.width * hg.height,)
-    assert np.all(data[~hg.inside] == -1) and np.all((data[hg.inside] >= 0) & (data[hg.inside] <= 100))
+    assert np.all(data[~hg.inside] == -1)
+    assert np.all((data[hg.inside] >= 0) & (data[hg.inside] <= 100))
     # the cell nearest the guard around Bob is beaten more often than far away: data varies
     assert data[hg.inside].max() > data[hg.inside].min()
     assert scale > 0
@@ -520,7 +524,8 @@ def test_planner_reports_an_unsuccessful_solve(core, monkeypatch):
 
     monkeypatch.setattr(solver, "solve", unsuccessful)
     sc = core.scenario_for(values_for(core.base))
-    with pytest.raises(SolveFailed, match="^solver failed: stopped on request after 3 iterations$"):
+    with pytest.raises(SolveFailed,
+                       match="^solver failed: stopped on request after 3 iterations$"):
         core.solve(SolveRequest(sc, "expected"))
     assert core.current is None and not core.store_path.exists()
     assert dataclasses.is_dataclass(solver.SolveResult)
@@ -577,7 +582,8 @@ def test_planner_jobs_run_on_the_core_worker_with_feedback_and_cancel(tmp_path):
         assert job.done.wait(300) and job.outcome.ok, job.outcome
         assert [convert.plan_id_of(p) for p in published] == [convert.plan_id_of(job.outcome.plan)]
         assert fb and all(getattr(i, "iteration", 0) >= 1 for i in fb)
-        assert read_plan(tmp_path / "plan.json").extra["plan_id"] == convert.plan_id_of(published[0])
+        stored = read_plan(tmp_path / "plan.json")
+        assert stored.extra["plan_id"] == convert.plan_id_of(published[0])
         # cancelled before its first iteration ends: fails, nothing published, the plan stays
         job2 = core.submit(PlanJob(False, values_for(sc, objective="expected"),
                                    cancelled=lambda: True))
@@ -585,7 +591,8 @@ def test_planner_jobs_run_on_the_core_worker_with_feedback_and_cancel(tmp_path):
         assert len(published) == 1 and core.current is published[0]
         # from the current state without a UAV: refused with the reason, the plan stays
         job3 = core.submit(PlanJob(True, values_for(sc, objective="straight")))
-        assert job3.done.wait(60) and not job3.outcome.ok and "no UAV state" in job3.outcome.message
+        assert job3.done.wait(60) and not job3.outcome.ok
+        assert "no UAV state" in job3.outcome.message
         assert core.diagnostic()[0] == 1 and len(published) == 1
     finally:
         core.stop_worker()

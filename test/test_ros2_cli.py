@@ -28,7 +28,8 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 README = (REPO / "README.md").read_text()
 CLI_SETUP = REPO / ".ros2cli_ws" / "install" / "setup.bash"
-SKIP = shutil.ignore_patterns(".git", ".venv*", ".ros_ws*", ".ros2cli_ws", "build", "install", "log",
+SKIP = shutil.ignore_patterns(".git", ".venv*", ".ros_ws*", ".ros2cli_ws", "build", "install",
+                              "log",
                               "__pycache__", "*.egg-info", "demo_out", "out", ".pytest_cache")
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(1500)]  # the session's colcon build counts here
@@ -60,7 +61,8 @@ def colcon_ws(tmp_path_factory, ros_available) -> Path:
     print(f"colcon build of the workspace: {time.monotonic() - t0:.0f} s")
     site = next((ws / "install" / "uavjam_ros" / "lib").glob("python3.*/site-packages"))
     # a real install: the package and its default files are copies, not links into the repo
-    assert not (site / "uavjam_ros").is_symlink() and not (site / "uavjam_ros" / "config").is_symlink()
+    assert not (site / "uavjam_ros").is_symlink()
+    assert not (site / "uavjam_ros" / "config").is_symlink()
     assert (site / "uavjam_ros" / "config" / "scenarios" / "table1.yaml").is_file()
     return ws
 
@@ -110,7 +112,8 @@ def shell(colcon_ws, ros_domain_id, tmp_path):
     sh.close()
 
 
-def _wait_for(lines: list[str], pattern: str, timeout_s: float, proc: subprocess.Popen) -> re.Match:
+def _wait_for(lines: list[str], pattern: str, timeout_s: float,
+              proc: subprocess.Popen) -> re.Match:
     deadline = time.monotonic() + timeout_s
     rx = re.compile(pattern)
     while time.monotonic() < deadline:
@@ -167,10 +170,12 @@ def test_ros2_run_planner_topics_params_and_replan(shell):
 
     r = shell.run(readme("ros2 param describe /planner flight_time_s"))
     assert r.returncode == 0, r.stderr
-    assert "Type: double" in r.stdout and "Min value: 1.0" in r.stdout and "Flight time T [s]" in r.stdout
+    assert "Type: double" in r.stdout and "Min value: 1.0" in r.stdout
+    assert "Flight time T [s]" in r.stdout
     r = shell.run(readme("ros2 param set /planner flight_time_s 100.0"))
-    assert r.stderr.strip() == ("Setting parameter failed: flight_time_s: too short to fly |uav_end_m - "
-                                "uav_start_m| = 600 m at max_speed_mps = 3 (needs >= 200 s), got 100 s"), \
+    assert r.stderr.strip() == (
+        "Setting parameter failed: flight_time_s: too short to fly |uav_end_m - uav_start_m| "
+        "= 600 m at max_speed_mps = 3 (needs >= 200 s), got 100 s"), \
         r.stdout + r.stderr
     r = shell.run("ros2 param get /planner flight_time_s")
     assert "Double value is: 300.0" in r.stdout, "a refused value is not applied"
@@ -203,7 +208,8 @@ def test_ros2_launch_flies_the_mission_and_stops_cleanly_on_ctrl_c(shell):
     assert len(pids) == 3
     # the monitor's flight averages against `uavjam evaluate` of the plan the planner stored
     plan_file = shell.home / ".ros" / "uavjam" / "plan.json"
-    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", str(plan_file), "--json",
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", str(plan_file),
+                        "--json",
                         "--no-exact"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     ev = json.loads(r.stdout)

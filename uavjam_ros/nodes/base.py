@@ -1,6 +1,7 @@
-"""What every node shares: start-up settings and the parameter callbacks (check, then apply), a counter of dropped
-messages, and the /diagnostics builder (statuses named "<node>: <task>" as
-diagnostic_updater names them). rclpy and the message packages are imported lazily."""
+"""What every node shares: start-up settings and the parameter callbacks (check, then
+apply), a counter of dropped messages, and the /diagnostics builder (statuses named
+"<node>: <task>" as diagnostic_updater names them). rclpy and the message packages are
+imported lazily."""
 from __future__ import annotations
 
 from typing import Any, Callable, Iterable

@@ -35,36 +35,49 @@ READY_PLANS = 16
 def bridge_specs() -> list[ParamSpec]:
     d = settings.DEFAULTS
     return [
-        ParamSpec("home_lat_deg", float(d["home_lat_deg"]), "Home (Alice) latitude, WGS84 [deg].", -89.0, 89.0),
-        ParamSpec("home_lon_deg", float(d["home_lon_deg"]), "Home (Alice) longitude, WGS84 [deg].", -180.0, 180.0),
-        ParamSpec("home_alt_m", float(d["home_alt_m"]), "Home altitude above mean sea level [m].", -500.0, 10000.0),
-        ParamSpec("autopilot", str(d["autopilot"]), "Mission convention (ArduPilot: item 0 is home).",
+        ParamSpec("home_lat_deg", float(d["home_lat_deg"]), "Home (Alice) latitude, WGS84 [deg].",
+                  -89.0, 89.0),
+        ParamSpec("home_lon_deg", float(d["home_lon_deg"]),
+                  "Home (Alice) longitude, WGS84 [deg].", -180.0, 180.0),
+        ParamSpec("home_alt_m", float(d["home_alt_m"]), "Home altitude above mean sea level [m].",
+                  -500.0, 10000.0),
+        ParamSpec("autopilot", str(d["autopilot"]),
+                  "Mission convention (ArduPilot: item 0 is home).",
                   choices=AUTOPILOTS),
         ParamSpec("end_action", str(d["end_action"]), "What the vehicle does after the plan.",
                   choices=END_ACTIONS),
         ParamSpec("tolerance_m", float(d["tolerance_m"]), "Slot merge tolerance [m].", 1e-4, 1e4),
-        ParamSpec("servo_channel", int(d["servo_channel"]), "DO_SET_SERVO channel of the jammer.", 1, 32),
+        ParamSpec("servo_channel", int(d["servo_channel"]), "DO_SET_SERVO channel of the jammer.",
+                  1, 32),
         ParamSpec("pwm_min_us", int(d["pwm_min_us"]), "PWM for 0 W [us].", 500, 2500),
         ParamSpec("pwm_max_us", int(d["pwm_max_us"]), "PWM for full-scale power [us].", 500, 2500),
         ParamSpec("power_full_scale_w", float(d["power_full_scale_w"]),
                   "Power at pwm_max_us [W]; <= 0: the scenario's peak UAV power.", -1.0, 1e6),
         ParamSpec("power_step_w", float(d["power_step_w"]),
-                  "New servo item when the power changes by more [W]; < 0: 5 % of full scale.", -1.0, 1e6),
-        ParamSpec("max_items", int(d["max_items"]), "Refuse missions longer than this.", 8, 100000),
+                  "New servo item when the power changes by more [W]; < 0: 5 % of full scale.",
+                  -1.0, 1e6),
+        ParamSpec("max_items", int(d["max_items"]), "Refuse missions longer than this.", 8,
+                  100000),
         ParamSpec("export_dir", "", f"Folder for the mission files ('' : {DEFAULT_EXPORT_DIR})."),
         ParamSpec("formats", "all", "Mission files to write (the power sidecar always).",
                   choices=("waypoints", "plan", "all")),
-        ParamSpec("url", "", "Autopilot link: udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT; '' : no upload."),
-        ParamSpec("signing_key_file", "", "MAVLink 2 signing key file (32 bytes or 64 hex digits); '' : unsigned."),
+        ParamSpec("url", "",
+                  "Autopilot link: udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT; '' : no "
+                  "upload."),
+        ParamSpec("signing_key_file", "",
+                  "MAVLink 2 signing key file (32 bytes or 64 hex digits); '' : unsigned."),
         ParamSpec("clear_on_failure", True, "Clear the vehicle's mission after a failed upload."),
         ParamSpec("response_timeout_s", 1.5, "Mission protocol response timeout [s].", 0.01, 60.0),
         ParamSpec("retries", 5, "Mission protocol retries per step.", 0, 20),
-        ParamSpec("heartbeat_timeout_s", 5.0, "Wait for the autopilot's heartbeat [s].", 0.1, 600.0),
-        ParamSpec("relay_position", False, "Publish the autopilot's GLOBAL_POSITION_INT on /uav/pose "
+        ParamSpec("heartbeat_timeout_s", 5.0, "Wait for the autopilot's heartbeat [s].", 0.1,
+                  600.0),
+        ParamSpec("relay_position", False,
+                  "Publish the autopilot's GLOBAL_POSITION_INT on /uav/pose "
                   "(and /uav/state) in local metres."),
         ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics [s].", 0.05, 3600.0),
         ParamSpec("fly_mode", "none", "Fly each plan on the autopilot at url (uavjam fly): "
-                  "offboard (GUIDED setpoints) or mission (upload, AUTO); none: export/upload only.",
+                  "offboard (GUIDED setpoints) or mission (upload, AUTO); none: export/upload "
+                  "only.",
                   choices=FLY_MODES),
         ParamSpec("flight_dir", "", "Folder for each flight's flight.csv/json/png, in "
                   "flight_<plan id>/ ('' : export_dir)."),
@@ -184,7 +197,8 @@ class BridgeCore:
 
     def timeouts(self) -> protocol.Timeouts:
         v = self.values
-        return protocol.Timeouts(response_s=float(v["response_timeout_s"]), retries=int(v["retries"]),
+        return protocol.Timeouts(response_s=float(v["response_timeout_s"]),
+                                 retries=int(v["retries"]),
                                  heartbeat_s=float(v["heartbeat_timeout_s"]))
 
     def signing(self) -> protocol.Signing | None:
@@ -202,7 +216,8 @@ class BridgeCore:
         return link
 
     # ---- plans -----------------------------------------------------------------------
-    def handle_plan(self, plan: Plan, link_for: Callable[[], protocol.Link] | None = None) -> BridgeResult:
+    def handle_plan(self, plan: Plan,
+                    link_for: Callable[[], protocol.Link] | None = None) -> BridgeResult:
         """Build, export and (when a link is given) upload and verify one plan."""
         t0 = time.monotonic()
         pid = convert.plan_id_of(plan)
@@ -290,8 +305,10 @@ class BridgeCore:
         while self.slots_published < n_due:
             k = self.slots_published
             self.slots_published += 1
-            out.append(StateSample(k, float((k + 1) * plan.slot_s), pos, float(plan.source_power_w[k]),
-                                   float(plan.jam_power_w[k]), pid, self.slots_published == plan.n_slots,
+            out.append(StateSample(k, float((k + 1) * plan.slot_s), pos,
+                                   float(plan.source_power_w[k]),
+                                   float(plan.jam_power_w[k]), pid,
+                                   self.slots_published == plan.n_slots,
                                    False, wall_s=now_s))
         return out
 
@@ -305,7 +322,8 @@ class BridgeCore:
 
     def flight_out_dir(self, plan_id: str) -> Path:
         base = self.values["flight_dir"]
-        return (Path(os.path.expanduser(base)) if base else self.export_dir()) / f"flight_{plan_id}"
+        folder = Path(os.path.expanduser(base)) if base else self.export_dir()
+        return folder / f"flight_{plan_id}"
 
     def refusal(self, plan_id: str) -> str | None:
         """Why a FlyPlan goal for `plan_id` ('' : the latest plan) is refused, or None."""
@@ -333,7 +351,8 @@ class BridgeCore:
         return protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
 
     def fly_plan(self, plan: Plan, link: protocol.Link,
-                 emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]], None],
+                 emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]],
+                                None],
                  now: Callable[[], float], stop: Any = None,
                  feedback: Callable[[FlightFeedback], None] | None = None) -> BridgeResult:
         """Fly an exported plan (handle_plan first) with flight.fly over `link` (it closes
@@ -406,7 +425,8 @@ class BridgeCore:
     def diagnostic(self, now_s: float) -> tuple[int, str, dict[str, str]]:
         """(level 0 OK / 1 WARN / 2 ERROR, message, key values)."""
         kv = {"plans_handled": str(self.plans_handled), "url": self.values["url"] or "(none)",
-              "export_dir": str(self.export_dir()), "positions_relayed": str(self.positions_relayed)}
+              "export_dir": str(self.export_dir()),
+              "positions_relayed": str(self.positions_relayed)}
         level, msg = 0, "waiting for a plan"
         if self.values["url"]:
             age = None if self.last_heartbeat_s is None else now_s - self.last_heartbeat_s
@@ -419,11 +439,13 @@ class BridgeCore:
                       duration_s=f"{r.duration_s:.3f}", last_message=r.message)
             for k in ("worst_deviation_m", "tolerance_m", "waypoints", "servo_events"):
                 if k in r.report:
-                    kv[k] = f"{r.report[k]:.6g}" if isinstance(r.report[k], float) else str(r.report[k])
+                    kv[k] = f"{r.report[k]:.6g}" if isinstance(r.report[k],
+                                                               float) else str(r.report[k])
             if not r.success:
                 level, msg = 2, "last plan failed: " + r.message
             elif level == 0:
-                msg = "last plan " + ("uploaded and verified" if self.values["url"] else "exported")
+                msg = "last plan " + ("uploaded and verified" if self.values["url"]
+                                      else "exported")
         fs, pid = self.flown, self.flying_id
         if pid is not None and fs is not None:  # the flight reads the link, not the relay
             level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
@@ -460,7 +482,8 @@ class FlownStates:
         self.last: StateSample | None = None
         self.xyz_m: np.ndarray | None = None
 
-    def on_sample(self, s: flight.Telemetry, wall_s: float) -> tuple[list[StateSample], list[float]]:
+    def on_sample(self, s: flight.Telemetry, wall_s: float) -> tuple[list[StateSample],
+                                                                     list[float]]:
         """(states of the slots that ended, Alice's powers to publish, in order)."""
         self.xyz_m = np.asarray(s.xyz_m, float)
         if s.t_s is None or self.alice_ended and self.next_slot >= self.plan.n_slots:

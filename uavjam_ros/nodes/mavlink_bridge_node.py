@@ -102,10 +102,12 @@ class MavlinkBridgeNode(Node):
         self.diag = Diagnostics(self, Diag.BRIDGE_TASK, "uavjam_mavlink_bridge", self.rejects)
         self.pose_pub = self.create_publisher(PoseStamped, convert.POSE_TOPIC, 100)
         self.state_pub = self.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
-        self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC, convert.state_qos())
+        self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC,
+                                               convert.state_qos())
         self._last_hold_s = 0.0
         self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
-        self._diag_timer = self.create_timer(float(v["diagnostics_period_s"]), self._publish_diagnostics)
+        self._diag_timer = self.create_timer(float(v["diagnostics_period_s"]),
+                                             self._publish_diagnostics)
         self._fly_server = ActionServer(self, FlyPlan, "~/fly_plan", self._execute_fly,
                                         cancel_callback=lambda goal: CancelResponse.ACCEPT,
                                         callback_group=ReentrantCallbackGroup())
@@ -113,7 +115,8 @@ class MavlinkBridgeNode(Node):
         self._worker.start()
         self.get_logger().info(
             f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
-            f"url {v['url'] or '(none: export only)'}, relay {'on' if v['relay_position'] else 'off'}, "
+            f"url {v['url'] or '(none: export only)'}, "
+            f"relay {'on' if v['relay_position'] else 'off'}, "
             f"fly_mode {v['fly_mode']}")
 
     # ---- parameters --------------------------------------------------------------
@@ -139,7 +142,8 @@ class MavlinkBridgeNode(Node):
             self.get_logger().info(f"plan {pid} ignored: already flown")
             return
         if self.core.flying_id is not None:
-            why = f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the flight"
+            why = (f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the "
+                   "flight")
             self.get_logger().warning(why)
             self._publish_status(BridgeResult(pid, self.core.values["url"], False, why))
             return

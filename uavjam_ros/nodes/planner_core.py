@@ -15,7 +15,8 @@ import numpy as np
 
 from .. import objectives, planning, prior
 from ..errors import UsageError
-from ..planfile import InfeasiblePlanError, Plan, PlanFileError, read_plan, require_feasible, write_plan
+from ..planfile import (InfeasiblePlanError, Plan, PlanFileError, read_plan, require_feasible,
+                        write_plan)
 from ..scenario import DEFAULT_SCENARIO_PATH, MAX_OPT_SAMPLE_POINTS, Scenario, ScenarioError
 from . import convert
 from .convert import Diag, StateSample
@@ -54,7 +55,8 @@ POINT_PARAMS: tuple[tuple[str, str], ...] = (
     ("uav_end_m", "UAV end qf [x, y] in metres."),
 )
 SCENARIO_KEYS = tuple(n for n, *_ in SCENARIO_PARAMS) + tuple(n for n, _ in POINT_PARAMS)
-#: The prior over Eve's position, as one line (prior.parse); it sets the scenario's eve_prior* keys.
+#: The prior over Eve's position, as one line (prior.parse); it sets the scenario's
+#: eve_prior* keys.
 PRIOR_PARAM = "prior"
 #: Parameters whose change means the plan is out of date.
 PLAN_KEYS = SCENARIO_KEYS + ("objective", "eve_x_m", "eve_y_m", PRIOR_PARAM)
@@ -360,11 +362,13 @@ class PlannerCore:
         except (PlanFileError, InfeasiblePlanError, ValueError, TypeError, AttributeError,
                 KeyError) as e:  # any wrongly typed field: solve instead, and say so
             why = " ".join(str(e).split()).removeprefix(f"{self.store_path}: ") or type(e).__name__
-            self.store_fallback = f"stored plan not used ({self.store_path}: {why}); solving instead"
+            self.store_fallback = (f"stored plan not used ({self.store_path}: {why}); solving "
+                                   "instead")
             self.last_error = self.store_fallback
             self.warn(self.store_fallback)
             return None
-        if not isinstance(plan.extra.get(convert.PLAN_ID_KEY), str) or not plan.extra[convert.PLAN_ID_KEY]:
+        if not isinstance(plan.extra.get(convert.PLAN_ID_KEY),
+                          str) or not plan.extra[convert.PLAN_ID_KEY]:
             plan.extra[convert.PLAN_ID_KEY] = convert.new_plan_id(plan, salt="restored")
         with self.lock:
             self.current = plan
@@ -391,7 +395,8 @@ class PlannerCore:
                 return
             # stamps, not receipt times: a burst of transient-local history has the
             # simulator's own timing
-            self._rate_samples.append((obs.wall_s if obs.stamp_s is None else obs.stamp_s, obs.t_s))
+            self._rate_samples.append((obs.wall_s if obs.stamp_s is None else obs.stamp_s,
+                                       obs.t_s))
             del self._rate_samples[:-20]
 
     def flight_rate(self) -> float:
@@ -454,7 +459,8 @@ class PlannerCore:
                 raise SolveFailed("the UAV is not flying (finished or holding); use ~/replan")
             flown = self.plans.get(u.plan_id)
         if flown is None:
-            raise SolveFailed(f"the UAV flies plan {u.plan_id!r}, which this planner does not know")
+            raise SolveFailed(f"the UAV flies plan {u.plan_id!r}, which this planner does not "
+                              "know")
         slot_s = flown.slot_s
         first = int(round(convert.flight_offset_of(flown) / slot_s))
         k_switch = u.slot + max(1, int(lead_slots))
@@ -511,29 +517,34 @@ class PlannerCore:
             level = 2 if err else 1
             msg = f"no plan: {err}" if err else ("solving" if solving else "no plan yet")
         elif out is not None and not out.ok:
-            level, msg = 1, f"last solve failed, keeping plan {convert.plan_id_of(cur)}: {out.message}"
+            level = 1
+            msg = f"last solve failed, keeping plan {convert.plan_id_of(cur)}: {out.message}"
         else:
             level = 0
-            msg = f"plan {convert.plan_id_of(cur)} ({cur.objective})" + (" ; solving" if solving else "")
+            msg = (f"plan {convert.plan_id_of(cur)} ({cur.objective})"
+                   + (" ; solving" if solving else ""))
         return level, msg, kv
 
 
 def _check_stored(plan: Plan) -> None:
     """The fields a restored plan is used by, with their types (ValueError otherwise)."""
     m = plan.metrics
-    if not isinstance(m, dict) or not all(isinstance(m.get(k), (int, float)) and math.isfinite(m[k])
+    if not isinstance(m, dict) or not all(isinstance(m.get(k), (int,
+                                                                float)) and math.isfinite(m[k])
                                           for k in ("expected_bps_hz", "worst_bps_hz")):
         raise ValueError("metrics: expected_bps_hz and worst_bps_hz must be finite numbers")
     pid = plan.extra.get(convert.PLAN_ID_KEY, "")
     if not isinstance(pid, str):
         raise ValueError(f"{convert.PLAN_ID_KEY}: must be a string, got {pid!r}")
     off = plan.extra.get(convert.OFFSET_KEY, 0.0)
-    if isinstance(off, bool) or not isinstance(off, (int, float)) or not math.isfinite(off) or off < 0:
+    if isinstance(off, bool) or not isinstance(off, (int,
+                                                     float)) or not math.isfinite(off) or off < 0:
         raise ValueError(f"{convert.OFFSET_KEY}: must be a number >= 0, got {off!r}")
     if not isinstance(plan.extra.get(convert.PARENT_KEY, ""), str):
         raise ValueError(f"{convert.PARENT_KEY}: must be a string")
     if plan.objective not in objectives.ALL:
-        raise ValueError(f"objective: {plan.objective!r} is not one of {', '.join(objectives.ALL)}")
+        raise ValueError(f"objective: {plan.objective!r} is not one of "
+                         f"{', '.join(objectives.ALL)}")
     summary_line(plan)
 
 

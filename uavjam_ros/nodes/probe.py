@@ -1,8 +1,9 @@
 """A listening node in a context of its own, spun on a background thread.
 
 The demo uses it to print the live table and send action goals, and the integration tests to
-watch topics, call services and actions and set parameters of node processes. Create it with the domain id the nodes use;
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` must already be in ``os.environ``.
+watch topics, call services and actions and set parameters of node processes. Create it
+with the domain id the nodes use; ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` must already
+be in ``os.environ``.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
 
         if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
-            raise RuntimeError("set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before creating a Probe")
+            raise RuntimeError("set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before creating a "
+                               "Probe")
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(domain_id),
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -161,7 +163,8 @@ class Probe:
 
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        return list(self.call(SetParameters, f"/{node_name}/set_parameters", req, timeout_s).results)
+        return list(self.call(SetParameters, f"/{node_name}/set_parameters", req,
+                              timeout_s).results)
 
     def set_parameters_atomically(self, node_name: str, values: dict[str, Any],
                                   timeout_s: float = 30.0) -> Any:

@@ -47,7 +47,8 @@ def run_node(node_class: type, name: str, args: list[str] | None = None,
     try:
         check_name_free(name)
         node = node_class()
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor = (MultiThreadedExecutor(num_threads=threads) if threads > 1
+                    else SingleThreadedExecutor())
         executor.add_node(node)
         while rclpy.ok():  # executor.spin(), waking at least every 0.2 s for a Ctrl-C
             executor.spin_once(timeout_sec=0.2)

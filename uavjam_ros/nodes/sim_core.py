@@ -12,7 +12,6 @@ The flight's slot index (UavState.slot) counts on across plan switches.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,7 +126,8 @@ class SimCore:
             self.seen_ids.add(fp.plan_id)
             where = (f" (placed at its start, {jump:.1f} m from where it held)" if jump > POS_TOL_M
                      else "")
-            return True, f"flying plan {fp.plan_id}: {fp.n_slots} slots from flight slot {k1}{where}"
+            return True, (f"flying plan {fp.plan_id}: {fp.n_slots} slots from flight slot "
+                          f"{k1}{where}")
         # mid-flight: only a continuation at a slot that has not begun yet
         if abs(fp.slot_s - self.slot_s) > 1e-12:
             return False, f"plan {fp.plan_id} has slot_s {fp.slot_s:g}, the flight {self.slot_s:g}"
