@@ -3,6 +3,7 @@ heat map and markers. The integration tests over DDS are in test_nodes_graph.py.
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -684,3 +685,59 @@ def test_fly_plan_feedback_per_slot_against_the_plan(tmp_path, monkeypatch):
     flown.q_xy_m = np.array([s.xyz_m[:2] for s in states if not s.holding])
     want = metrics.evaluate_plan(flown, exact=False)["expected_bps_hz"]
     assert fb[-1].running_secrecy_bps_hz == pytest.approx(want, rel=1e-9)
+
+
+def test_bridge_worker_claims_flies_and_refuses_without_ros(tmp_path, monkeypatch):
+    """The worker thread: a plan is exported; a goal claims it (a second goal and a new plan
+    are refused meanwhile); the flight's result reaches the job; a crashing flight still
+    ends the job and frees the bridge."""
+    import threading
+
+    from test_mavlink_bridge import plan_with_id
+
+    from uavjam_ros.mavlink import flight
+    from uavjam_ros.nodes import bridge_core
+
+    core = _bridge(tmp_path, fly_mode="offboard")
+    got: dict = {"status": [], "errors": []}
+    gate = threading.Event()
+
+    def fake_fly(plan, mission, url, out, opts, progress=None, on_sample=None, stop=None,
+                 link=None):
+        gate.wait(30)
+        if convert.plan_id_of(plan) == "boom":
+            raise OSError("disk full")
+        return flight.FlightResult(0, "flight finished", None, out)
+
+    monkeypatch.setattr(flight, "fly", fake_fly)
+    monkeypatch.setattr(core, "new_link", lambda: type("L", (), {"on_message": None})())
+    w = bridge_core.BridgeWorker(core, bridge_core.BridgeOutputs(
+        got["status"].append, lambda xyz, yaw: None, lambda pose, st, al: None, lambda: None,
+        warn=lambda s: None, error=got["errors"].append)).start()
+    try:
+        assert w.offer_plan(plan_with_id("w1")) is None
+        deadline = time.monotonic() + 30
+        while not got["status"] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert got["status"][-1].success and got["status"][-1].plan_id == "w1"
+        plan, why = w.claim("")
+        assert why is None and convert.plan_id_of(plan) == "w1"
+        assert w.claim("w1")[1].startswith("plan w1 refused: flying plan w1")
+        refused = w.offer_plan(plan_with_id("w2"))
+        assert refused is not None and not refused.success and "flying plan w1" in refused.message
+        job = w.fly(bridge_core.FlyJob(plan))
+        gate.set()
+        assert job.done.wait(30) and job.result.status == bridge_core.FINISHED
+        assert core.flying_id is None and "already flown" in w.claim("w1")[1]
+        # a flight that raises: the job ends without a result, the bridge flies again
+        assert w.offer_plan(plan_with_id("boom")) is None
+        deadline = time.monotonic() + 30
+        while core.refusal("boom") is not None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        plan, why = w.claim("boom")
+        assert why is None
+        job = w.fly(bridge_core.FlyJob(plan))
+        assert job.done.wait(30) and job.result is None and core.flying_id is None
+        assert any("disk full" in e for e in got["errors"])
+    finally:
+        w.close()

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 import os
+import queue
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -451,6 +453,207 @@ class BridgeCore:
             level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
             kv.update(flying=pid, slots_flown=str(fs.next_slot))
         return level, msg, kv
+
+
+# ---- the worker thread: the only user of the link -------------------------------------------
+@dataclass
+class FlyJob:
+    """A FlyPlan goal for the worker: the plan, the goal's feedback and cancel."""
+
+    plan: Plan
+    feedback: Callable[[FlightFeedback], None] | None = None
+    cancel: threading.Event = field(default_factory=threading.Event)
+    done: threading.Event = field(default_factory=threading.Event)
+    result: BridgeResult | None = None
+
+
+@dataclass
+class BridgeOutputs:
+    """What the worker hands to the node, on the worker thread: an UploadStatus, a pose
+    (xyz, yaw), `emit(pose, states, alice_powers)`, a diagnostics update, log lines."""
+
+    status: Callable[[BridgeResult], None]
+    pose: Callable[[np.ndarray, float], None]
+    emit: Callable[[Any, list[StateSample], list[float]], None]
+    diagnostics: Callable[[], None]
+    warn: Callable[[str], None] = print
+    error: Callable[[str], None] = print
+
+
+class _Stop:
+    """flight.fly's stop event: the worker's stop or the goal's cancel."""
+
+    def __init__(self, *events: threading.Event) -> None:
+        self.events = events
+
+    def is_set(self) -> bool:
+        return any(e.is_set() for e in self.events)
+
+
+class BridgeWorker:
+    """The bridge's one thread on the MAVLink link: handles plans (latest first), flies
+    FlyPlan jobs and, between them, pumps the link for the relay (a lost link is retried
+    every RETRY_S). A parameter change swaps `core.values` (one reference) and sets
+    `relink` when the link must be opened anew."""
+
+    RETRY_S = 2.0
+
+    def __init__(self, core: BridgeCore, out: BridgeOutputs,
+                 now: Callable[[], float] = time.monotonic) -> None:
+        self.core, self.out, self.now = core, out, now
+        self.lock = threading.Lock()  # a goal's refusal check and claim
+        self.relink = threading.Event()
+        self.stop = threading.Event()
+        self._plans: "queue.Queue[Plan]" = queue.Queue(maxsize=1)
+        self._flights: "queue.Queue[FlyJob]" = queue.Queue()
+        self._link: protocol.Link | None = None
+        self._retry_s = 0.0
+        self._link_error = ""
+        self._last_hold_s = 0.0
+        self._thread = threading.Thread(target=self._work, name="mavlink", daemon=True)
+
+    def start(self) -> "BridgeWorker":
+        self._thread.start()
+        return self
+
+    def close(self, timeout_s: float = 15.0) -> None:
+        self.stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout_s)
+        self._drop_link()
+
+    # ---- from the node's callbacks ---------------------------------------------------------
+    def offer_plan(self, plan: Plan) -> BridgeResult | None:
+        """Queue a received plan (the latest wins); a refusal to publish, or None."""
+        pid = convert.plan_id_of(plan)
+        if pid in self.core.flown_ids:  # a repeat of a plan flown or in the air: no news
+            self.core.log(f"plan {pid} ignored: already flown")
+            return None
+        if self.core.flying_id is not None:
+            why = (f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the "
+                   "flight")
+            self.out.warn(why)
+            return BridgeResult(pid, self.core.values["url"], False, why)
+        try:  # latest plan wins: drop a queued one that has not started
+            self._plans.get_nowait()
+        except queue.Empty:
+            pass
+        self._plans.put_nowait(plan)
+        return None
+
+    def claim(self, plan_id: str) -> tuple[Plan | None, str | None]:
+        """(the plan a FlyPlan goal flies, None) or (None, why it is refused); a claimed plan
+        refuses every goal after it until its flight ends."""
+        with self.lock:
+            why = self.core.refusal(plan_id)
+            if why is not None:
+                return None, why
+            plan = self.core.ready_plan(plan_id)
+            self.core.flying_id = convert.plan_id_of(plan)
+            return plan, None
+
+    def fly(self, job: FlyJob) -> FlyJob:
+        self._flights.put(job)
+        return job
+
+    # ---- the thread -------------------------------------------------------------------------
+    def _work(self) -> None:
+        while not self.stop.is_set():
+            try:
+                plan = self._plans.get(timeout=0.02)
+            except queue.Empty:
+                plan = None
+            try:
+                job = None if plan is not None else self._flights.get_nowait()
+            except queue.Empty:
+                job = None
+            if self.relink.is_set():
+                self.relink.clear()
+                self._drop_link()
+            try:
+                self._step(plan, job)
+            except Exception as e:  # keep the node alive; report why
+                self.out.error(f"bridge worker: {type(e).__name__}: {e}")
+                self._drop_link()
+            finally:
+                if job is not None and not job.done.is_set():
+                    self.core.flying_id = None
+                    job.done.set()
+
+    def _step(self, plan: Plan | None, job: FlyJob | None) -> None:
+        v = self.core.values
+        flying = v["fly_mode"] != "none"
+        if plan is not None:
+            res = self.core.handle_plan(plan, self._ensure_link)
+            if not (v["relay_position"] or flying) or not res.success:
+                self._drop_link()  # reconnect next time: fresh ids, no stale state
+            self.out.status(res)
+        elif job is not None:
+            self._fly(job)
+        elif v["url"] and (v["relay_position"] or flying):
+            self._pump()
+        self._publish_states()
+
+    def _ensure_link(self) -> protocol.Link:
+        if self._link is None:
+            self._link = self.core.open_link()
+            self._link.on_message = self._on_mavlink
+            self._link_error = ""
+        return self._link
+
+    def _drop_link(self) -> None:
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
+    def _pump(self) -> None:
+        now = self.now()
+        if self._link is None:
+            if now < self._retry_s:
+                return
+            try:
+                self._ensure_link()
+            except (protocol.LinkError, protocol.TransferError) as e:
+                if str(e) != self._link_error:
+                    self.out.warn(f"relay: {e}; retrying")
+                    self._link_error = str(e)
+                self._retry_s = now + self.RETRY_S
+                return
+        try:
+            self._link.recv((), 0.05)  # every message goes to _on_mavlink
+        except protocol.TransferError as e:
+            self.out.warn(f"relay: {e}")
+            self._drop_link()
+
+    def _on_mavlink(self, m: Any) -> None:
+        out = self.core.on_mavlink(m, self.now())
+        if out is not None and (self.core.values["relay_position"]
+                                or self.core.values["fly_mode"] != "none"):
+            self.out.pose(*out)
+
+    def _fly(self, job: FlyJob) -> None:
+        link = self._link if self._link is not None else self.core.new_link()
+        self._link = None  # fly() owns and closes it
+        try:
+            job.result = self.core.fly_plan(job.plan, link, self.out.emit, self.now,
+                                            _Stop(self.stop, job.cancel), job.feedback)
+        finally:
+            job.done.set()
+            self.out.diagnostics()
+
+    def _publish_states(self) -> None:
+        if self.core.values["fly_mode"] != "none":
+            self.out.emit(None, self.core.hold_states(self.now()), [])
+            return
+        if not self.core.values["relay_position"]:
+            return
+        now = self.now()
+        states = self.core.due_states(now)
+        if states and states[0].holding and self._last_hold_s > now - 0.5:
+            return  # holding: 2 Hz is enough
+        self.out.emit(None, states, [])
+        if any(s.holding for s in states):
+            self._last_hold_s = now
 
 
 # ---- flying: the slot clock -> UAV states ----------------------------------------------------

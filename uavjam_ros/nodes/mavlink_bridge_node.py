@@ -20,18 +20,15 @@ flown secrecy; the result: a status code (FINISHED, ABORTED_BY_VEHICLE, LINK_LOS
 REFUSED), flown and planned secrecy, the largest error. A goal during a flight is refused; a
 cancel ends the flight with RTL/LAND, as a shutdown does (docs/MAVLINK.md, section 5).
 
-The MAVLink link lives on one worker thread: it pumps the link (relaying positions, also
-during an upload), runs one plan at a time, latest plan first, and flies it; the executor
-stays free for parameters and plans. ``bridge_core.BridgeCore`` holds the logic without
-ROS, for tests.
+The MAVLink link lives on one worker thread (``bridge_core.BridgeWorker``): it pumps the
+link (relaying positions, also during an upload), runs one plan at a time, latest plan
+first, and flies the goals' plans; the executor stays free for parameters, plans and goals.
+``bridge_core.BridgeCore`` holds the logic without ROS, for tests.
 """
 from __future__ import annotations
 
 import math
-import queue
-import threading
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped
@@ -43,40 +40,21 @@ from std_msgs.msg import Float64
 from uavjam_msgs.msg import Plan as PlanMsg
 from uavjam_msgs.msg import UavState, UploadStatus
 
-from ..mavlink import protocol
 from . import convert
 from .base import Diagnostics, Rejects, declare_settings, watch_parameters
 from .bridge_core import (LINK_KEYS, NODE_NAME, REFUSED, STATUS_TOPIC, BridgeCore,
-                          BridgeResult, BridgeSettings, FlightFeedback, bridge_specs,
-                          check_values)
+                          BridgeOutputs, BridgeResult, BridgeSettings, BridgeWorker,
+                          FlightFeedback, FlyJob, bridge_specs, check_values)
 from .convert import Diag
 
 __all__ = ["NODE_NAME", "BridgeCore", "bridge_specs", "check_values", "main"]
 
 
 # ======================================================================================
-@dataclass
-class _FlyJob:
-    """A FlyPlan goal for the worker thread."""
-
-    plan: Any
-    feedback: Any
-    cancel: threading.Event = field(default_factory=threading.Event)
-    done: threading.Event = field(default_factory=threading.Event)
-    result: BridgeResult | None = None
-
-
-class _Stop:
-    """flight.fly's stop event: the node's shutdown or the goal's cancel."""
-
-    def __init__(self, *events: threading.Event) -> None:
-        self.events = events
-
-    def is_set(self) -> bool:
-        return any(e.is_set() for e in self.events)
-
-
 class MavlinkBridgeNode(Node):
+    """Thin adapter: parameters, topics and the ~/fly_plan action around BridgeCore and its
+    BridgeWorker (the thread that owns the link)."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.settings = declare_settings(self, BridgeSettings)
@@ -84,18 +62,9 @@ class MavlinkBridgeNode(Node):
         why = check_values(v)
         if why:
             raise ValueError(why)
-        self.core = BridgeCore(v, log=self.get_logger().info)
-        # The worker thread alone touches the link; a parameter change swaps core.values
-        # (one reference assignment) and asks for a new link through this event.
-        self._relink = threading.Event()
-        self._jobs: queue.Queue = queue.Queue(maxsize=1)
-        self._fly_jobs: "queue.Queue[_FlyJob]" = queue.Queue()
-        self._goal_lock = threading.Lock()
-        self._stop = threading.Event()
-        self._link: protocol.Link | None = None
-        self._link_retry_s = 0.0
-        self._link_error = ""
-        self.rejects = Rejects(self.get_logger().warning)
+        log = self.get_logger()
+        self.core = BridgeCore(v, log=log.info)
+        self.rejects = Rejects(log.warning)
         watch_parameters(self, lambda: self.settings, self._apply,
                          lambda new: check_values(new.as_dict()))
         self.status_pub = self.create_publisher(UploadStatus, STATUS_TOPIC, convert.latched_qos())
@@ -104,29 +73,26 @@ class MavlinkBridgeNode(Node):
         self.state_pub = self.create_publisher(UavState, convert.STATE_TOPIC, convert.state_qos())
         self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC,
                                                convert.state_qos())
-        self._last_hold_s = 0.0
         self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
-        self._diag_timer = self.create_timer(float(v["diagnostics_period_s"]),
+        self._diag_timer = self.create_timer(self.settings.diagnostics_period_s,
                                              self._publish_diagnostics)
         self._fly_server = ActionServer(self, FlyPlan, "~/fly_plan", self._execute_fly,
                                         cancel_callback=lambda goal: CancelResponse.ACCEPT,
                                         callback_group=ReentrantCallbackGroup())
-        self._worker = threading.Thread(target=self._work, name="mavlink", daemon=True)
-        self._worker.start()
-        self.get_logger().info(
-            f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
-            f"url {v['url'] or '(none: export only)'}, "
-            f"relay {'on' if v['relay_position'] else 'off'}, "
-            f"fly_mode {v['fly_mode']}")
+        self.worker = BridgeWorker(self.core, BridgeOutputs(
+            self._publish_status, self._publish_pose, self._emit, self._publish_diagnostics,
+            log.warning, log.error)).start()
+        log.info(f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
+                 f"url {v['url'] or '(none: export only)'}, "
+                 f"relay {'on' if v['relay_position'] else 'off'}, fly_mode {v['fly_mode']}")
 
-    # ---- parameters --------------------------------------------------------------
+    # ---- parameters: checked on set, applied after -----------------------------------
     def _apply(self, v: Any, names: set[str]) -> None:
-        """Post-set: the checked settings take effect (the worker sees one new dict)."""
         relink = bool(set(LINK_KEYS) & self.settings.changed(v))
         self.settings = v
-        self.core.values = v.as_dict()
+        self.core.values = v.as_dict()  # the worker sees one new dict
         if relink:
-            self._relink.set()
+            self.worker.relink.set()
         if "diagnostics_period_s" in names:
             self._diag_timer.cancel()
             self._diag_timer = self.create_timer(v.diagnostics_period_s,
@@ -135,116 +101,15 @@ class MavlinkBridgeNode(Node):
     # ---- plans -------------------------------------------------------------------
     def _on_plan(self, msg: Any) -> None:
         plan = self.rejects.take(convert.PLAN_TOPIC, convert.plan_from_msg, msg)
-        if plan is None:
-            return
-        pid = convert.plan_id_of(plan)
-        if pid in self.core.flown_ids:  # a repeat of a plan flown or in the air: no news
-            self.get_logger().info(f"plan {pid} ignored: already flown")
-            return
-        if self.core.flying_id is not None:
-            why = (f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the "
-                   "flight")
-            self.get_logger().warning(why)
-            self._publish_status(BridgeResult(pid, self.core.values["url"], False, why))
-            return
-        try:  # latest plan wins: drop a queued one that has not started
-            self._jobs.get_nowait()
-        except queue.Empty:
-            pass
-        self._jobs.put_nowait(plan)
-
-    # ---- worker thread: the only user of the link ---------------------------------
-    def _now(self) -> float:
-        return time.monotonic()
-
-    def _ensure_link(self) -> protocol.Link:
-        if self._link is None:
-            self._link = self.core.open_link()
-            self._link.on_message = self._on_mavlink
-            self._link_error = ""
-        return self._link
-
-    def _drop_link(self) -> None:
-        if self._link is not None:
-            self._link.close()
-            self._link = None
-
-    def _work(self) -> None:
-        """Runs plans (latest first) and, between them, pumps the link for the relay."""
-        while not self._stop.is_set():
-            try:
-                plan = self._jobs.get(timeout=0.02)
-            except queue.Empty:
-                plan = None
-            try:
-                job = self._fly_jobs.get_nowait()
-            except queue.Empty:
-                job = None
-            if self._relink.is_set():
-                self._relink.clear()
-                self._drop_link()
-            try:
-                flying = self.core.values["fly_mode"] != "none"
-                if plan is not None:
-                    res = self.core.handle_plan(plan, self._ensure_link)
-                    if not (self.core.values["relay_position"] or flying) or not res.success:
-                        self._drop_link()  # reconnect next time: fresh ids, no stale state
-                    self._publish_status(res)
-                elif job is not None:
-                    self._fly(job)
-                elif self.core.values["url"] and (self.core.values["relay_position"] or flying):
-                    self._pump()
-                self._publish_states()
-            except Exception as e:  # keep the node alive; report why
-                self.get_logger().error(f"bridge worker: {type(e).__name__}: {e}")
-                self._drop_link()
-
-    def _pump(self) -> None:
-        now = self._now()
-        if self._link is None:
-            if now < self._link_retry_s:
-                return
-            try:
-                self._ensure_link()
-            except (protocol.LinkError, protocol.TransferError) as e:
-                if str(e) != self._link_error:
-                    self.get_logger().warning(f"relay: {e}; retrying")
-                    self._link_error = str(e)
-                self._link_retry_s = now + 2.0
-                return
-        try:
-            self._link.recv((), 0.05)  # every message goes to _on_mavlink
-        except protocol.TransferError as e:
-            self.get_logger().warning(f"relay: {e}")
-            self._drop_link()
-
-    def _on_mavlink(self, m: Any) -> None:
-        out = self.core.on_mavlink(m, self._now())
-        if out is not None and (self.core.values["relay_position"]
-                                or self.core.values["fly_mode"] != "none"):
-            xyz, yaw = out
-            self.pose_pub.publish(convert.pose_msg(xyz, self.get_clock().now().to_msg(), yaw))
-
-    # ---- flying (worker thread) ----------------------------------------------------
-    def _fly(self, job: _FlyJob) -> None:
-        link = self._link if self._link is not None else self.core.new_link()
-        self._link = None  # fly() owns and closes it
-        try:
-            job.result = self.core.fly_plan(job.plan, link, self._emit, self._now,
-                                            _Stop(self._stop, job.cancel), job.feedback)
-        finally:
-            job.done.set()
-            self._publish_diagnostics()
+        refused = self.worker.offer_plan(plan) if plan is not None else None
+        if refused is not None:
+            self._publish_status(refused)
 
     # ---- the ~/fly_plan action (an executor thread) ---------------------------------
     def _execute_fly(self, goal: Any) -> Any:
         pid = goal.request.plan_id
-        with self._goal_lock:  # one goal at a time past this point
-            why = self.core.refusal(pid)
-            if why is None:
-                plan = self.core.ready_plan(pid)
-                self.core.flying_id = convert.plan_id_of(plan)  # refuses the next goal
-        if why is not None:
+        plan, why = self.worker.claim(pid)
+        if plan is None:
             self.get_logger().warning(f"fly_plan: {why}")
             goal.abort()
             return FlyPlan.Result(status=REFUSED, plan_id=pid, message=why)
@@ -254,24 +119,25 @@ class MavlinkBridgeNode(Node):
                 slot=f.slot, lateness_s=f.lateness_s, horizontal_error_m=f.horizontal_error_m,
                 running_secrecy_bps_hz=f.running_secrecy_bps_hz))
 
-        job = _FlyJob(plan, feedback)
-        self._fly_jobs.put(job)
+        job = self.worker.fly(FlyJob(plan, feedback))
         while not job.done.wait(0.2):
             if goal.is_cancel_requested:
                 job.cancel.set()
         r = job.result
         if r is None:  # the worker failed before the flight (logged)
-            self.core.flying_id = None
             goal.abort()
             return FlyPlan.Result(status=REFUSED, plan_id=pid, message="the flight did not start")
-        res = _fly_result(r)
         if r.status == FlyPlan.Result.FINISHED:
             goal.succeed()
         elif r.status == FlyPlan.Result.CANCELLED and goal.is_cancel_requested:
             goal.canceled()
         else:
             goal.abort()
-        return res
+        return _fly_result(r)
+
+    # ---- outputs (the worker thread) ---------------------------------------------
+    def _publish_pose(self, xyz: Any, yaw: float) -> None:
+        self.pose_pub.publish(convert.pose_msg(xyz, self.get_clock().now().to_msg(), yaw))
 
     def _emit(self, pose: Any, states: list, alice: list) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -282,22 +148,6 @@ class MavlinkBridgeNode(Node):
         for p in alice:
             self.alice_pub.publish(Float64(data=float(p)))
 
-    def _publish_states(self) -> None:
-        if self.core.values["fly_mode"] != "none":
-            self._emit(None, self.core.hold_states(self._now()), [])
-            return
-        if not self.core.values["relay_position"]:
-            return
-        now = self._now()
-        states = self.core.due_states(now)
-        if states and states[0].holding and getattr(self, "_last_hold_s", 0.0) > now - 0.5:
-            return  # holding: 2 Hz is enough
-        for s in states:
-            self.state_pub.publish(convert.state_to_msg(s, self.get_clock().now().to_msg()))
-            if s.holding:
-                self._last_hold_s = now
-
-    # ---- outputs -----------------------------------------------------------------
     def _publish_status(self, r: BridgeResult) -> None:
         m = UploadStatus()
         m.header = convert.header(self.get_clock().now().to_msg())
@@ -308,15 +158,11 @@ class MavlinkBridgeNode(Node):
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        self.diag.publish(*self.core.diagnostic(self._now()))
+        self.diag.publish(*self.core.diagnostic(time.monotonic()))
 
     def destroy_node(self) -> None:
-        self._stop.set()
-        if self._worker.is_alive():
-            self._worker.join(timeout=15)
-        self._drop_link()
+        self.worker.close()
         super().destroy_node()
-
 
 
 def _fly_result(r: BridgeResult) -> Any:
