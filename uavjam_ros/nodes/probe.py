@@ -104,13 +104,8 @@ class Probe:
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
                 raise TimeoutError(f"service {name} not available after {timeout_s:g} s")
-            fut = client.call_async(request)
-            deadline = time.monotonic() + timeout_s
-            while not fut.done():
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"service {name} gave no answer in {timeout_s:g} s")
-                time.sleep(0.02)
-            return fut.result()
+            return self._wait(client.call_async(request), timeout_s,
+                              f"service {name} gave no answer")
         finally:
             self.node.destroy_client(client)
 
