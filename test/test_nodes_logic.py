@@ -642,21 +642,21 @@ def test_flight_status_codes(tmp_path, code, message, status):
         getattr(bridge_core, status)
 
 
-def test_fly_plan_feedback_per_slot_against_the_plan(tmp_path, monkeypatch):
-    """A fake flight on the plan's track shifted by (3, 4) m, sampled 0.01 s after each
-    quarter slot: error 5 m, lateness 0.01 s, and the running secrecy of the last slot is
-    the flight average of the flown states, computed here with metrics.evaluate_plan."""
+def test_fly_plan_feedback_per_slot_from_the_flight_samples(tmp_path, monkeypatch):
+    """A fake flight sampled 0.01 s after each quarter slot: one feedback per slot that ended,
+    with the progress figures of the sample that ended it."""
     from test_mavlink_bridge import plan_with_id
 
     from uavjam_ros.mavlink import flight
+    from uavjam_ros.mavlink.telemetry import Telemetry
     from uavjam_ros.nodes import bridge_core
 
     plan = plan_with_id("fb")
     core = _bridge(tmp_path, fly_mode="offboard")
     assert core.handle_plan(plan).success
     core.ready_plan("fb")
-    shift = np.array([3.0, 4.0])
     d = plan.slot_s
+    sent: dict = {}
 
     def fake_fly(plan, mission, url, out, opts, progress=None, on_sample=None, stop=None,
                  link=None):
@@ -664,9 +664,11 @@ def test_fly_plan_feedback_per_slot_against_the_plan(tmp_path, monkeypatch):
         for i in range(4 * plan.n_slots + 1):
             t = i * d / 4 + 0.01
             k = min(int(t // d), plan.n_slots - 1)
-            xy = q[k] + (q[k + 1] - q[k]) * min((t - k * d) / d, 1.0) + shift
-            on_sample(flight.Telemetry(i, t, np.array([*xy, 100.0]), 0.0,
-                                       float(plan.jam_power_w[k]), float(plan.source_power_w[k])))
+            xy = q[k] + (q[k + 1] - q[k]) * min((t - k * d) / d, 1.0)
+            sent[t] = (0.001 * i, 0.5 + i, 1e-3 * i)
+            on_sample(Telemetry(i, t, np.array([*xy, 100.0]), 0.0, float(plan.jam_power_w[k]),
+                                float(plan.source_power_w[k]), k, lateness_s=sent[t][0],
+                                error_m=sent[t][1], flown_secrecy_bps_hz=sent[t][2]))
         return flight.FlightResult(0, "flight finished", {"planned": {}, "flown": {}}, out)
 
     monkeypatch.setattr(flight, "fly", fake_fly)
@@ -674,17 +676,12 @@ def test_fly_plan_feedback_per_slot_against_the_plan(tmp_path, monkeypatch):
     class Link:
         on_message = None
     fb: list = []
-    states: list = []
-    res = core.fly_plan(plan, Link(), lambda pose, st, al: states.extend(st), lambda: 0.0,
-                        None, fb.append)
+    res = core.fly_plan(plan, Link(), lambda pose, st, al: None, lambda: 0.0, None, fb.append)
     assert res.status == bridge_core.FINISHED and res.success
     assert [f.slot for f in fb] == list(range(plan.n_slots))
-    assert all(f.lateness_s == pytest.approx(0.01, abs=1e-9) for f in fb)
-    assert all(abs(f.horizontal_error_m - 5.0) < 0.05 for f in fb)
-    flown = plan_with_id("fb")
-    flown.q_xy_m = np.array([s.xyz_m[:2] for s in states if not s.holding])
-    want = metrics.evaluate_plan(flown, exact=False)["expected_bps_hz"]
-    assert fb[-1].running_secrecy_bps_hz == pytest.approx(want, rel=1e-9)
+    for f in fb:  # the sample that ended slot n: the first at or after (n + 1) delta
+        t = min(t for t in sent if t >= (f.slot + 1) * d - 1e-12)
+        assert (f.lateness_s, f.horizontal_error_m, f.running_secrecy_bps_hz) == sent[t]
 
 
 def test_bridge_worker_claims_flies_and_refuses_without_ros(tmp_path, monkeypatch):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -140,7 +140,8 @@ class FakeAutopilot:
                 return
             self.state.received.append(MissionItem.from_msg(m))
             self._expected += 1
-            if self.b.silent_after_items is not None and self._expected >= self.b.silent_after_items:
+            silent = self.b.silent_after_items
+            if silent is not None and self._expected >= silent:
                 self.silent = True
                 return
             if self._expected < self._count:
@@ -149,14 +150,14 @@ class FakeAutopilot:
                 self.state.stored = list(self.state.received)
                 self.state.uploads_completed += 1
                 self._count = 0
-                self._send("mission_ack_send", sender[0], sender[1], mavlink.MAV_MISSION_ACCEPTED, 0)
+                self._send("mission_ack_send", sender[0], sender[1], mavlink.MAV_MISSION_ACCEPTED,
+                           0)
         elif t == "MISSION_REQUEST_LIST":
             self._send("mission_count_send", sender[0], sender[1], len(self.state.stored), 0)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if 0 <= m.seq < len(self.state.stored):
                 it = self.state.stored[m.seq]
                 if self.b.corrupt_readback and self.b.corrupt_readback[0] == it.seq:
-                    from dataclasses import replace
                     it = replace(it, **{self.b.corrupt_readback[1]: self.b.corrupt_readback[2]})
                 self._send("mission_item_int_send", sender[0], sender[1], it.seq, it.frame,
                            it.command, it.current, it.autocontinue, it.param1, it.param2,

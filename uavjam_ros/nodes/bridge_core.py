@@ -15,10 +15,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..mavlink import files, flight, geo, protocol, settings
-from ..metrics import RunningSecrecy, SecrecyEvaluator
-from ..mavlink.mission import (AUTOPILOTS, END_ACTIONS, Mission, MissionBuildError,
-                               build_mission)
+from ..errors import (ExportError, HomeError, LinkError, MissionBuildError, SigningError,
+                      TransferError)
+from ..mavlink import files, flight, geo, settings
+from ..mavlink.mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
+from ..mavlink.mission_protocol import transfer
+from ..mavlink.report import flown_at
+from ..mavlink.transport import Link, Signing, Timeouts, parse_url
 from ..planfile import Plan, check_constraints
 from . import convert
 from .convert import StateSample
@@ -101,17 +104,17 @@ def check_values(values: dict[str, Any]) -> str | None:
     """Cross-field check of a full parameter set: None if usable, else the reason."""
     try:
         settings.mission_options({k: values[k] for k in MISSION_KEYS})
-    except (geo.HomeError, MissionBuildError) as e:
+    except (HomeError, MissionBuildError) as e:
         return str(e)
     if values["url"]:
         try:
-            protocol.parse_url(values["url"])
-        except protocol.LinkError as e:
+            parse_url(values["url"])
+        except LinkError as e:
             return str(e)
     if values["signing_key_file"]:
         try:
-            protocol.Signing.from_key_file(os.path.expanduser(values["signing_key_file"]))
-        except protocol.SigningError as e:
+            Signing.from_key_file(os.path.expanduser(values["signing_key_file"]))
+        except SigningError as e:
             return str(e)
     if values["relay_position"] and not values["url"]:
         return "relay_position: needs url (the link the autopilot's positions come in on)"
@@ -144,9 +147,9 @@ class BridgeResult:
 
 @dataclass(frozen=True)
 class FlightFeedback:
-    """After each slot of a flight: the slot, how late its state came on the flight clock
-    (the first sample at or after the slot's end), the flown position's distance from the
-    plan's q[n], and the flight-average expected secrecy of the slots flown so far."""
+    """After each slot of a flight: the slot that ended and the progress figures of the
+    sample that ended it (``telemetry.Telemetry``): lateness behind the planned track, the
+    horizontal error and the running expected secrecy of the slots flown."""
 
     slot: int
     lateness_s: float
@@ -197,19 +200,18 @@ class BridgeCore:
     def export_dir(self) -> Path:
         return Path(os.path.expanduser(self.values["export_dir"] or DEFAULT_EXPORT_DIR))
 
-    def timeouts(self) -> protocol.Timeouts:
+    def timeouts(self) -> Timeouts:
         v = self.values
-        return protocol.Timeouts(response_s=float(v["response_timeout_s"]),
-                                 retries=int(v["retries"]),
+        return Timeouts(response_s=float(v["response_timeout_s"]), retries=int(v["retries"]),
                                  heartbeat_s=float(v["heartbeat_timeout_s"]))
 
-    def signing(self) -> protocol.Signing | None:
+    def signing(self) -> Signing | None:
         f = self.values["signing_key_file"]
-        return protocol.Signing.from_key_file(os.path.expanduser(f)) if f else None
+        return Signing.from_key_file(os.path.expanduser(f)) if f else None
 
-    def open_link(self) -> protocol.Link:
+    def open_link(self) -> Link:
         """A connected link to `url` (LinkError / TransferError when nobody answers)."""
-        link = protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+        link = Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
         try:
             link.connect()
         except BaseException:
@@ -218,8 +220,7 @@ class BridgeCore:
         return link
 
     # ---- plans -----------------------------------------------------------------------
-    def handle_plan(self, plan: Plan,
-                    link_for: Callable[[], protocol.Link] | None = None) -> BridgeResult:
+    def handle_plan(self, plan: Plan, link_for: Callable[[], Link] | None = None) -> BridgeResult:
         """Build, export and (when a link is given) upload and verify one plan."""
         t0 = time.monotonic()
         pid = convert.plan_id_of(plan)
@@ -232,12 +233,12 @@ class BridgeCore:
         try:
             opts = settings.mission_options({k: self.values[k] for k in MISSION_KEYS})
             mission = build_mission(plan, opts)
-        except (geo.HomeError, MissionBuildError) as e:
+        except (HomeError, MissionBuildError) as e:
             return self._done(BridgeResult(pid, url, False, f"plan {pid}: {e}"), t0)
         fmts = files.FORMATS if self.values["formats"] == "all" else (self.values["formats"],)
         try:
             paths = files.export(plan, mission, self.export_dir(), fmts, f"uavjam_{pid}")
-        except files.ExportError as e:
+        except ExportError as e:
             return self._done(BridgeResult(pid, url, False, f"plan {pid}: {e}", len(mission.items),
                                            report=mission.report()), t0)
         res = BridgeResult(pid, url, True, f"exported {len(paths)} files", len(mission.items),
@@ -256,9 +257,9 @@ class BridgeCore:
             return self._done(res, t0)
         try:
             link = link_for()
-            up = protocol.transfer(link, mission.items, autopilot=mission.options.autopilot,
+            up = transfer(link, mission.items, autopilot=mission.options.autopilot,
                                    clear_on_failure=bool(self.values["clear_on_failure"]))
-        except (protocol.LinkError, protocol.TransferError) as e:
+        except (LinkError, TransferError) as e:
             res.success, res.message = False, f"{res.message}; upload failed: {e}"
             return self._done(res, t0)
         res.success = up.success
@@ -348,11 +349,11 @@ class BridgeCore:
         self.active_plan, self.active_mission = self.ready[pid]
         return self.active_plan
 
-    def new_link(self) -> protocol.Link:
+    def new_link(self) -> Link:
         """A link to `url`, not yet connected (fly() connects it)."""
-        return protocol.Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+        return Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
 
-    def fly_plan(self, plan: Plan, link: protocol.Link,
+    def fly_plan(self, plan: Plan, link: Link,
                  emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]],
                                 None],
                  now: Callable[[], float], stop: Any = None,
@@ -364,7 +365,6 @@ class BridgeCore:
         FlyPlan result; `feedback` gets a FlightFeedback after every slot."""
         pid = convert.plan_id_of(plan)
         fs = FlownStates(plan)
-        running = RunningSecrecy(SecrecyEvaluator(plan.scenario))
         self.flown, self.flying_id = fs, pid
         self.flown_ids.add(pid)
         link.on_message = None  # the flight reads every message itself
@@ -375,12 +375,9 @@ class BridgeCore:
             t = now()
             self.last_position_xyz_m = s.xyz_m
             states, alice = fs.on_sample(s, t)
-            for st in states if feedback is not None else ():
-                _, avg = running.add(st.xyz_m[:2], st.source_power_w, st.jam_power_w)
-                j = st.slot
-                feedback(FlightFeedback(
-                    st.slot, float(s.t_s) - float(plan.t_s[j]),
-                    float(np.hypot(*(st.xyz_m[:2] - plan.q_xy_m[j]))), avg.secrecy_mean_bps_hz))
+            if feedback is not None and states:  # the flight's own progress figures
+                feedback(FlightFeedback(states[-1].slot, s.lateness_s, s.error_m,
+                                        s.flown_secrecy_bps_hz))
             if s.t_s is None or fs.last is not None and fs.last.finished:
                 states = states + self._hold(fs.holding(t), t)
             emit((s.xyz_m, s.yaw_rad), states, alice)
@@ -506,7 +503,7 @@ class BridgeWorker:
         self.stop = threading.Event()
         self._plans: "queue.Queue[Plan]" = queue.Queue(maxsize=1)
         self._flights: "queue.Queue[FlyJob]" = queue.Queue()
-        self._link: protocol.Link | None = None
+        self._link: Link | None = None
         self._retry_s = 0.0
         self._link_error = ""
         self._last_hold_s = 0.0
@@ -594,7 +591,7 @@ class BridgeWorker:
             self._pump()
         self._publish_states()
 
-    def _ensure_link(self) -> protocol.Link:
+    def _ensure_link(self) -> Link:
         if self._link is None:
             self._link = self.core.open_link()
             self._link.on_message = self._on_mavlink
@@ -613,7 +610,7 @@ class BridgeWorker:
                 return
             try:
                 self._ensure_link()
-            except (protocol.LinkError, protocol.TransferError) as e:
+            except (LinkError, TransferError) as e:
                 if str(e) != self._link_error:
                     self.out.warn(f"relay: {e}; retrying")
                     self._link_error = str(e)
@@ -621,7 +618,7 @@ class BridgeWorker:
                 return
         try:
             self._link.recv((), 0.05)  # every message goes to _on_mavlink
-        except protocol.TransferError as e:
+        except TransferError as e:
             self.out.warn(f"relay: {e}")
             self._drop_link()
 
@@ -669,7 +666,7 @@ class FlownStates:
 
     Slot n's state goes out once a sample reaches its end t = (n + 1) slot_s: the flown
     position at that time and the jamming power the autopilot output at mid-slot, exactly
-    ``flight.flown_at`` of the flight.csv rows (so the monitor's flight averages equal
+    ``report.flown_at`` of the flight.csv rows (so the monitor's flight averages equal
     flight.json's flown figures); Alice's power is the plan's ``P_a[n]``. Alice's power goes
     out at each slot's start, then 0.0 once the schedule has ended or the flight stopped.
     """
@@ -721,7 +718,7 @@ class FlownStates:
             return []
         slots = np.arange(self.next_slot, n_due)
         rows = np.array(self._rows, float)
-        q, pu = flight.flown_at(plan, rows, slots)
+        q, pu = flown_at(plan, rows, slots)
         out = [StateSample(int(k), float(plan.t_s[k]), q[i].copy(), float(plan.source_power_w[k]),
                            float(pu[i]), self.plan_id, int(k) == plan.n_slots - 1, False,
                            wall_s=wall_s) for i, k in enumerate(slots)]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import geometry, models
-from ..conic import ConicProblem, solve_with_retries
+from ..conic import ConicError, ConicProblem, solve_with_retries
 from ..planfile import POS_TOL_M
 from .problem import (ELLIPSE_MARGIN_M, ELLIPSE_WATCH_M, LENGTH_SCALE_M, STEP_MARGIN, Phase,
                       ProblemData)
@@ -147,15 +147,16 @@ def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
     qs = q_new / L
     z = bob["z_c"] + np.einsum("ij,ij->i", bob["zg"], qs)
     with np.errstate(divide="ignore", invalid="ignore"):
-        bob_val = np.where(bob["jam"], np.log(np.maximum(z, 1e-300)) + np.einsum("ij,ij->i", bob["lin"], qs)
-                           + bob["const"], bob["flat"])
+        bob_val = np.where(bob["jam"], np.log(np.maximum(z, 1e-300))
+                           + np.einsum("ij,ij->i", bob["lin"], qs) + bob["const"], bob["flat"])
     dq = ((qs[:, None, :] - d.points[None] / L) ** 2).sum(axis=2)
     eve_val = eve["const"] - eve["kappa"] * dq
     return ((bob_val[:, None] + eve_val) * act).sum(axis=0) / d.n
 
 
-def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | None:
-    """One SCA step on Q (expected, known); returns the new path or None (keep the current)."""
+def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
+    """One SCA step on Q (expected, known); returns the new path, or the current one when
+    the conic solve gives nothing acceptable."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
     L, n = LENGTH_SCALE_M, d.n
@@ -189,13 +190,13 @@ def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | 
 
     x, _ = solve_q(d, q, len(slots), fill)
     if x is None:
-        return None
+        return q
     q_new = x[: 2 * n].reshape(n, 2) * L
     q_new[-1] = d.qf
     return q_new
 
 
-def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray | None:
+def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     """Paper model: R depends on q only through D_b, increasingly. Ascend the tangent of the
     true objective in D_lin within the feasible set (a conic step), then backtrack on the
     segment to the current point (feasible by convexity) until the true objective rises."""
@@ -207,7 +208,7 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
     dr_dd = models.paper_rate_dhb(h_b, pa, d.sc.eve_mean_gain) * d.c_ab * pu * u_b / (
         d_b * (pu * u_b + 1.0) ** 2) * L ** 2
     if not np.any(dr_dd > 0):
-        return None  # the objective does not depend on the path (P_u = 0): keep it
+        return q  # the objective does not depend on the path (P_u = 0): keep it
     qs = q / L
     gb = 2.0 * (qs - d.bob / L)
 
@@ -215,14 +216,25 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
         prob.c[: 2 * n] = (-(dr_dd[:, None] * gb) - rho * qs).ravel()
         prob.p_diag[: 2 * n] = rho
 
-    x, _ = solve_q(d, q, 0, fill)
+    # The linear objective puts the solution on the speed limit, where interior-point
+    # round-off can exceed mobility_ok's tolerance: take the point as it comes and let the
+    # line search below keep only feasible trials.
+    x, _ = solve_q(d, q, 0, fill, solve_once=solve_plain)
     if x is None:
-        return None
+        return q
     cand = x[: 2 * n].reshape(n, 2) * L
     f0 = d.objective_value(q, pa, pu)
     for frac in 0.5 ** np.arange(0, 20):
         qt = q + frac * (cand - q)
         qt[-1] = d.qf
-        if d.objective_value(qt, pa, pu) > f0:
+        if mobility_ok(d, qt) and d.objective_value(qt, pa, pu) > f0:
             return qt
-    return None
+    return q
+
+
+def solve_plain(build):
+    """One conic solve, no retries; None when Clarabel gives nothing."""
+    try:
+        return build().solve().x
+    except ConicError:
+        return None
