@@ -344,8 +344,9 @@ def run(args: argparse.Namespace) -> int:
         budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
         flight = (_start_flight(probe, started, plan_msg.plan_id, args.bridge_timeout, budget)
                   if args.autopilot is not None else None)
-        last = _fly(probe, started, n, plan_msg.slot_s, args, budget,
-                    _flight_failed(probe, plan_msg.plan_id, flight) if flight is not None else None)
+        failed = (_flight_failed(probe, plan_msg.plan_id, flight) if flight is not None
+                  else None)
+        last = _fly(probe, started, n, plan_msg.slot_s, args, budget, failed)
         flight_wall = time.monotonic() - t_fly
         statuses = sorted({s.slot: s for s in probe.got(convert.SECRECY_TOPIC)}.values(),
                           key=lambda s: s.slot)
