@@ -270,6 +270,7 @@ class _Stack:
     recorder: Any = None
     sitl: Any = None
     url: str = ""
+    flight: Any = None  # the ~/fly_plan goal (_start_flight)
 
 
 def _domain_of(args: argparse.Namespace) -> int | None:
@@ -376,121 +377,6 @@ def _run_in(args: argparse.Namespace, setup: _Setup, out: Path) -> int:
     t_start = time.monotonic()
     try:
         print(f"uavjam demo: ROS domain {domain} (localhost only); logs in {out}/logs", flush=True)
-<<<<<<< HEAD
-        probe = Probe(domain, "uavjam_demo")
-        probe.listen_defaults()
-        if args.bag is not None:
-            from ..bag import BagRecorder
-
-            recorder = BagRecorder(probe.node, args.bag)
-        started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
-        if args.bridge is not None or args.autopilot is not None:
-            from uavjam_msgs.msg import UploadStatus
-
-            probe.listen(convert.UPLOAD_STATUS_TOPIC, UploadStatus, convert.latched_qos())
-        if args.autopilot is not None:
-            from std_msgs.msg import Float64
-
-            probe.listen(convert.ALICE_POWER_TOPIC, Float64, convert.state_qos())
-            if args.autopilot == "sitl":
-                sitl = _start_sitl(args, out)
-            url = sitl.url if sitl is not None else args.autopilot
-            started.append(procs.start_node(
-                "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
-                params={"export_dir": str(out / "bridge"), "url": url, "fly_mode": args.fly_mode,
-                        "flight_dir": str(out)}))
-        elif args.bridge is not None:
-            started.append(procs.start_node(
-                "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
-                params={"export_dir": str(out / "bridge"), "url": args.bridge}))
-        if args.autopilot is None:
-            started.append(procs.start_node(
-                "sim_uav", env, log_path=out / "logs" / "sim_uav.log",
-                params={"time_scale": float(args.time_scale), "initial_xy_m": list(sc.uav_start_m),
-                        "altitude_m": float(sc.altitude_m)}))
-        if recorder is not None:
-            # /uav/pose is volatile: the flight may start only once the recorder receives it
-            _wait_recording(recorder, started, convert.topic_in("", convert.POSE_TOPIC),
-                            args.solve_timeout)
-        # the planner last: the UAV and the monitor are ready before a plan can exist
-        started.append(procs.start_node("planner", env, params=planner_params,
-                                        log_path=out / "logs" / "planner.log"))
-        print(f"planning: objective {args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s "
-              f"(T = {sc.flight_time_s:g} s) ...", flush=True)
-        plan_msg = _wait_plan(probe, started, args.solve_timeout)
-        n = len(plan_msg.waypoints)
-        pace = (f"on {url} ({args.fly_mode}); the table starts when the UAV leaves q0 (after "
-                "arming, take-off and the way to q0)" if args.autopilot is not None
-                else f"at time scale {args.time_scale:g}")
-        print(f"plan {plan_msg.plan_id}: expected {plan_msg.expected_bps_hz:.6f}, worst "
-              f"{plan_msg.worst_bps_hz:.6f} bit/s/Hz (solved in {plan_msg.solve_s:.1f} s); flying "
-              f"{pace}\n", flush=True)
-        print(table_header(), flush=True)
-        t_fly = time.monotonic()
-        speed = (args.speedup if sitl is not None else 1.0) if args.autopilot is not None else args.time_scale
-        budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
-        flight = (_start_flight(probe, started, plan_msg.plan_id, args.bridge_timeout, budget)
-                  if args.autopilot is not None else None)
-        failed = (_flight_failed(probe, plan_msg.plan_id, flight) if flight is not None
-                  else None)
-        last = _fly(probe, started, n, plan_msg.slot_s, args, budget, failed)
-        flight_wall = time.monotonic() - t_fly
-        statuses = sorted({s.slot: s for s in probe.got(convert.SECRECY_TOPIC)}.values(),
-                          key=lambda s: s.slot)
-        plan = read_plan(out / "plan.json")
-        with open(out / "status.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=STATUS_FIELDS)
-            w.writeheader()
-            for s in statuses:
-                w.writerow(status_row(s))
-        m = plan.metrics
-        diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
-                   abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]),
-                   abs(last.avg_cvar_bps_hz - m["cvar_bps_hz"]))
-        summary = {
-            "plan_id": convert.plan_id_of(plan), "objective": plan.objective,
-            "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
-            "iterations": plan.iterations, "slots_flown": len(statuses),
-            "flight_time_s": last.t_s, "flight_wall_s": flight_wall,
-            "time_scale": args.time_scale, "end_xy_m": [last.uav_position.x, last.uav_position.y],
-            "plan_expected_bps_hz": m["expected_bps_hz"], "plan_worst_bps_hz": m["worst_bps_hz"],
-            "monitor_expected_bps_hz": last.avg_secrecy_mean_bps_hz,
-            "monitor_worst_bps_hz": last.avg_secrecy_worst_bps_hz,
-            "plan_cvar_bps_hz": m["cvar_bps_hz"], "plan_coverage": m["coverage"],
-            "monitor_cvar_bps_hz": last.avg_cvar_bps_hz, "monitor_coverage": last.avg_coverage,
-            "alpha": last.alpha, "s_min": last.s_min, "prior": last.prior,
-            "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),
-            "domain_id": domain, "wall_s": time.monotonic() - t_start, "out": str(out),
-        }
-        if not args.no_export:
-            summary["mission_files"] = _export(out)
-        if args.bridge is not None:
-            summary["bridge"] = _bridge_result(probe, started, plan_msg.plan_id, args.bridge_timeout)
-        if args.autopilot is not None:
-            ap = _flight_result(flight, args.bridge_timeout)
-            ap.update(url=url, sitl=sitl is not None, speedup=args.speedup if sitl else None,
-                      fly_mode=args.fly_mode,
-                      monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
-            alice = [float(m.data) for m in probe.got(convert.ALICE_POWER_TOPIC)]
-            (out / "alice_power.csv").write_text(
-                "source_power_w\n" + "".join(f"{p!r}\n" for p in alice))
-            ap["alice_power_messages"] = len(alice)
-            summary["autopilot"] = ap
-            summary["time_scale"] = None
-            fl = ap.get("flown")
-            if fl is not None:  # the monitor against uavjam fly's scoring of the same flight
-                diff = max(abs(last.avg_secrecy_mean_bps_hz - fl["expected_bps_hz"]),
-                           abs(last.avg_secrecy_worst_bps_hz - fl["worst_bps_hz"]))
-                summary.update(max_abs_diff_bps_hz=diff, match=bool(diff <= 1e-6))
-            else:
-                summary.update(max_abs_diff_bps_hz=float("nan"), match=False)
-        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-        lines = autopilot_summary_lines(summary) if args.autopilot is not None else summary_lines(summary)
-        print("\n".join(lines), flush=True)
-        bridge_ok = args.bridge is None or summary["bridge"]["success"]
-        flown_ok = args.autopilot is None or summary["autopilot"]["finished"]
-        return 0 if summary["match"] and bridge_ok and flown_ok else 1
-=======
         _start_stack(args, setup, stack, env, out)
         plan_msg = _wait_plan(stack.probe, stack.started, args.solve_timeout, domain)
         last, flight_wall = _fly_plan(args, stack, plan_msg, domain)
@@ -498,7 +384,6 @@ def _run_in(args: argparse.Namespace, setup: _Setup, out: Path) -> int:
         summary.update(flight_wall_s=flight_wall, domain_id=domain,
                        wall_s=time.monotonic() - t_start)
         return _finish(args, stack, summary, plan_msg, last, out)
->>>>>>> main
     except KeyboardInterrupt:
         # Ctrl-C again (now, or after the clean-up below) must not cut the clean-up or the exit
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -581,7 +466,11 @@ def _fly_plan(args: argparse.Namespace, stack: _Stack, plan_msg: Any,
     else:
         speed = args.time_scale
     budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
-    failed = _flight_failed(stack.probe, plan_msg.plan_id) if args.autopilot is not None else None
+    failed = None
+    if args.autopilot is not None:
+        stack.flight = _start_flight(stack.probe, stack.started, plan_msg.plan_id,
+                                     args.bridge_timeout, budget)
+        failed = _flight_failed(stack.probe, plan_msg.plan_id, stack.flight)
     last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain)
     return last, time.monotonic() - t_fly
 
@@ -626,7 +515,7 @@ def _autopilot_summary(args: argparse.Namespace, stack: _Stack, summary: dict[st
     """The flight on the autopilot, against the monitor's figures, into the summary."""
     from ..nodes import convert
 
-    ap = _flight_result(stack.probe, plan_msg.plan_id, args.bridge_timeout)
+    ap = _flight_result(stack.flight, args.bridge_timeout)
     ap.update(url=stack.url, sitl=stack.sitl is not None,
               speedup=args.speedup if stack.sitl else None, fly_mode=args.fly_mode,
               monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
