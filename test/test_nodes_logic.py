@@ -3,6 +3,7 @@ heat map and markers. The integration tests over DDS are in test_nodes_graph.py.
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -135,7 +136,8 @@ def test_continuation_request_starts_where_the_uav_will_be(core):
                             start_xy_m=plan.q_xy_m[35], end_xy_m=plan.scenario.qf_m)
     assert rep.ok, rep
     # too close to the end
-    core.observe(UavObservation(plan.n_slots - 3, plan.n_slots - 2.0, plan.q_xy_m[-3], pid, False, False, 0.0))
+    core.observe(UavObservation(plan.n_slots - 3, plan.n_slots - 2.0, plan.q_xy_m[-3], pid, False,
+                                False, 0.0))
     with pytest.raises(SolveFailed, match="too close to the end"):
         core.continuation(values_for(core.base), lead_slots=1)
     core.observe(UavObservation(5, 0.0, plan.q_xy_m[5], pid, True, True, 0.0))
@@ -346,7 +348,8 @@ def test_monitor_flight_average_equals_evaluate_plan():
     for n in range(plan.n_slots):
         q, pa, pu = plan.q_xy_m[n], plan.source_power_w[n], plan.jam_power_w[n]
         d_b = float(np.sum((q - b) ** 2) + sc.altitude_m ** 2)
-        sinr_b = np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent) / (pu * g0 / d_b + 1)
+        sinr_b = (np.exp(-0.5772156649) * pa * g0 * d_ab ** (-sc.path_loss_exponent)
+                  / (pu * g0 / d_b + 1))
         r_b = np.log2(1 + sinr_b)
         assert recs[n].now.bob_rate_bps_hz == pytest.approx(r_b, rel=1e-9)
         for i, e in enumerate(sc.eve_candidates_m):
@@ -375,7 +378,8 @@ def test_monitor_flight_average_equals_evaluate_plan():
     mon.on_plan(fp_of(plan, "A2"))
     again = mon.on_state(states_of(plan, "A2")[0])
     assert len(again) == 1 and again[0].slots_averaged == 1 and again[0].plan_id == "A2"
-    assert again[0].avg.secrecy_mean_bps_hz == pytest.approx(recs[0].avg.secrecy_mean_bps_hz, abs=1e-12)
+    assert again[0].avg.secrecy_mean_bps_hz == pytest.approx(recs[0].avg.secrecy_mean_bps_hz,
+                                                             abs=1e-12)
     mon.on_plan(fp_of(baselines.straight(sc), "S"))
     r0 = mon.on_state(states_of(baselines.straight(sc), "S")[0])
     assert r0[0].slots_averaged == 1
@@ -423,7 +427,8 @@ def test_heat_grid_cells():
     s = StateSample(0, 1.0, np.array([150.0, 50.0, 100.0]), 1.0, 0.01, "A")
     data, scale = hg.values(s)
     assert data.shape == (hg.width * hg.height,)
-    assert np.all(data[~hg.inside] == -1) and np.all((data[hg.inside] >= 0) & (data[hg.inside] <= 100))
+    assert np.all(data[~hg.inside] == -1)
+    assert np.all((data[hg.inside] >= 0) & (data[hg.inside] <= 100))
     # the cell nearest the guard around Bob is beaten more often than far away: data varies
     assert data[hg.inside].max() > data[hg.inside].min()
     assert scale > 0
@@ -520,7 +525,216 @@ def test_planner_reports_an_unsuccessful_solve(core, monkeypatch):
 
     monkeypatch.setattr(solver, "solve", unsuccessful)
     sc = core.scenario_for(values_for(core.base))
-    with pytest.raises(SolveFailed, match="^solver failed: stopped on request after 3 iterations$"):
+    with pytest.raises(SolveFailed,
+                       match="^solver failed: stopped on request after 3 iterations$"):
         core.solve(SolveRequest(sc, "expected"))
     assert core.current is None and not core.store_path.exists()
     assert dataclasses.is_dataclass(solver.SolveResult)
+
+
+# ---- settings dataclasses from the ParamSpec tables ------------------------------------------
+def _settings_types():
+    from uavjam_ros.nodes.bridge_core import BridgeSettings, bridge_specs
+    from uavjam_ros.nodes.monitor_core import MonitorSettings, monitor_specs
+    from uavjam_ros.nodes.planner_core import PlannerSettings
+    from uavjam_ros.nodes.sim_core import SimSettings, sim_specs
+
+    return [(PlannerSettings, planner_specs()), (SimSettings, sim_specs()),
+            (MonitorSettings, monitor_specs()), (BridgeSettings, bridge_specs())]
+
+
+@pytest.mark.parametrize("cls,specs", _settings_types(), ids=lambda x: getattr(x, "__name__", ""))
+def test_settings_have_one_field_per_spec_row_and_are_frozen_and_checked(cls, specs):
+    import dataclasses
+
+    from uavjam_ros.errors import InputError
+
+    assert [f.name for f in dataclasses.fields(cls)] == [s.name for s in specs]
+    d = cls.from_params({})
+    for s in specs:  # the table's defaults, double arrays as tuples
+        want = tuple(s.default) if s.kind is list else s.default
+        assert getattr(d, s.name) == want and type(getattr(d, s.name)) is type(want), s.name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(d, specs[0].name, specs[0].default)
+    # the first number row: one past its limit is refused with check_value's reason
+    row = next(s for s in specs if s.kind in (int, float) and s.max is not None)
+    bad = row.max + (1 if row.kind is int else abs(row.max) + 1.0)
+    with pytest.raises(InputError) as e:
+        d.replace({row.name: bad})
+    assert str(e.value) == check_value(row, bad)
+    ok = row.min if row.min is not None else row.max
+    new = d.replace({row.name: ok, "not_a_parameter": 1})
+    assert getattr(new, row.name) == ok and getattr(d, row.name) == row.default
+    assert d.changed(new) == ({row.name} if ok != row.default else set())
+
+
+# ---- the planner's worker: jobs, feedback, cancel --------------------------------------------
+def test_planner_jobs_run_on_the_core_worker_with_feedback_and_cancel(tmp_path):
+    from uavjam_ros.nodes.planner_core import PlanJob
+
+    sc = short_scenario()
+    core = PlannerCore(sc, tmp_path / "plan.json", log=lambda s: None, warn=lambda s: None)
+    published: list = []
+    core.start_worker(published.append, lambda: None)
+    try:
+        fb: list = []
+        job = core.submit(PlanJob(False, values_for(sc, objective="known", max_iterations=3),
+                                  fb.append))
+        assert job.done.wait(300) and job.outcome.ok, job.outcome
+        assert [convert.plan_id_of(p) for p in published] == [convert.plan_id_of(job.outcome.plan)]
+        assert fb and all(getattr(i, "iteration", 0) >= 1 for i in fb)
+        stored = read_plan(tmp_path / "plan.json")
+        assert stored.extra["plan_id"] == convert.plan_id_of(published[0])
+        # cancelled before its first iteration ends: fails, nothing published, the plan stays
+        job2 = core.submit(PlanJob(False, values_for(sc, objective="expected"),
+                                   cancelled=lambda: True))
+        assert job2.done.wait(300) and not job2.outcome.ok and "cancelled" in job2.outcome.message
+        assert len(published) == 1 and core.current is published[0]
+        # from the current state without a UAV: refused with the reason, the plan stays
+        job3 = core.submit(PlanJob(True, values_for(sc, objective="straight")))
+        assert job3.done.wait(60) and not job3.outcome.ok
+        assert "no UAV state" in job3.outcome.message
+        assert core.diagnostic()[0] == 1 and len(published) == 1
+    finally:
+        core.stop_worker()
+    assert not core._worker.is_alive()
+
+
+# ---- the bridge's FlyPlan: refusals, status codes, feedback ----------------------------------
+def _bridge(tmp_path, **kw):
+    from test_mavlink_bridge import values
+
+    from uavjam_ros.nodes.bridge_core import BridgeCore
+
+    return BridgeCore(values(export_dir=str(tmp_path), url="tcp:127.0.0.1:9", **kw),
+                      log=lambda s: None)
+
+
+def test_fly_plan_goals_are_refused_with_the_reason(tmp_path):
+    from test_mavlink_bridge import plan_with_id
+
+    assert "fly_mode is none" in _bridge(tmp_path).refusal("")
+    core = _bridge(tmp_path, fly_mode="offboard")
+    assert core.refusal("") == "no plan received yet"
+    for pid in ("a", "b"):
+        res = core.handle_plan(plan_with_id(pid))
+        assert res.success and "ready to fly (offboard, ~/fly_plan)" in res.message
+    assert core.refusal("") is None and core.refusal("a") is None
+    assert "not a plan this bridge received" in core.refusal("zz")
+    assert convert.plan_id_of(core.ready_plan("")) == "b"  # empty: the latest
+    assert convert.plan_id_of(core.ready_plan("a")) == "a" and core.active_mission is not None
+    core.flying_id = "a"
+    assert "flying plan a" in core.refusal("b")
+    core.flying_id, core.flown_ids = None, {"a"}
+    assert "already flown" in core.refusal("a") and core.refusal("b") is None
+
+
+@pytest.mark.parametrize("code,message,status", [
+    (0, "flight finished", "FINISHED"), (130, "interrupted", "CANCELLED"),
+    (1, "link to tcp:127.0.0.1:9 lost: no message for 5 s", "LINK_LOST"),
+    (1, "no heartbeat from tcp:127.0.0.1:9 within 5 s", "LINK_LOST"),
+    (1, "arming refused: PreArm: GPS", "ABORTED_BY_VEHICLE")])
+def test_flight_status_codes(tmp_path, code, message, status):
+    from uavjam_ros.mavlink.flight import FlightResult
+    from uavjam_ros.nodes import bridge_core
+
+    assert bridge_core.flight_status(FlightResult(code, message, None, tmp_path)) == \
+        getattr(bridge_core, status)
+
+
+def test_fly_plan_feedback_per_slot_from_the_flight_samples(tmp_path, monkeypatch):
+    """A fake flight sampled 0.01 s after each quarter slot: one feedback per slot that ended,
+    with the progress figures of the sample that ended it."""
+    from test_mavlink_bridge import plan_with_id
+
+    from uavjam_ros.mavlink import flight
+    from uavjam_ros.mavlink.telemetry import Telemetry
+    from uavjam_ros.nodes import bridge_core
+
+    plan = plan_with_id("fb")
+    core = _bridge(tmp_path, fly_mode="offboard")
+    assert core.handle_plan(plan).success
+    core.ready_plan("fb")
+    d = plan.slot_s
+    sent: dict = {}
+
+    def fake_fly(plan, mission, url, out, opts, progress=None, on_sample=None, stop=None,
+                 link=None):
+        q = np.vstack([plan.scenario.uav_start_m, plan.q_xy_m])
+        for i in range(4 * plan.n_slots + 1):
+            t = i * d / 4 + 0.01
+            k = min(int(t // d), plan.n_slots - 1)
+            xy = q[k] + (q[k + 1] - q[k]) * min((t - k * d) / d, 1.0)
+            sent[t] = (0.001 * i, 0.5 + i, 1e-3 * i)
+            on_sample(Telemetry(i, t, np.array([*xy, 100.0]), 0.0, float(plan.jam_power_w[k]),
+                                float(plan.source_power_w[k]), k, lateness_s=sent[t][0],
+                                error_m=sent[t][1], flown_secrecy_bps_hz=sent[t][2]))
+        return flight.FlightResult(0, "flight finished", {"planned": {}, "flown": {}}, out)
+
+    monkeypatch.setattr(flight, "fly", fake_fly)
+
+    class Link:
+        on_message = None
+    fb: list = []
+    res = core.fly_plan(plan, Link(), lambda pose, st, al: None, lambda: 0.0, None, fb.append)
+    assert res.status == bridge_core.FINISHED and res.success
+    assert [f.slot for f in fb] == list(range(plan.n_slots))
+    for f in fb:  # the sample that ended slot n: the first at or after (n + 1) delta
+        t = min(t for t in sent if t >= (f.slot + 1) * d - 1e-12)
+        assert (f.lateness_s, f.horizontal_error_m, f.running_secrecy_bps_hz) == sent[t]
+
+
+def test_bridge_worker_claims_flies_and_refuses_without_ros(tmp_path, monkeypatch):
+    """The worker thread: a plan is exported; a goal claims it (a second goal and a new plan
+    are refused meanwhile); the flight's result reaches the job; a crashing flight still
+    ends the job and frees the bridge."""
+    import threading
+
+    from test_mavlink_bridge import plan_with_id
+
+    from uavjam_ros.mavlink import flight
+    from uavjam_ros.nodes import bridge_core
+
+    core = _bridge(tmp_path, fly_mode="offboard")
+    got: dict = {"status": [], "errors": []}
+    gate = threading.Event()
+
+    def fake_fly(plan, mission, url, out, opts, progress=None, on_sample=None, stop=None,
+                 link=None):
+        gate.wait(30)
+        if convert.plan_id_of(plan) == "boom":
+            raise OSError("disk full")
+        return flight.FlightResult(0, "flight finished", None, out)
+
+    monkeypatch.setattr(flight, "fly", fake_fly)
+    monkeypatch.setattr(core, "new_link", lambda: type("L", (), {"on_message": None})())
+    w = bridge_core.BridgeWorker(core, bridge_core.BridgeOutputs(
+        got["status"].append, lambda xyz, yaw: None, lambda pose, st, al: None, lambda: None,
+        warn=lambda s: None, error=got["errors"].append)).start()
+    try:
+        assert w.offer_plan(plan_with_id("w1")) is None
+        deadline = time.monotonic() + 30
+        while not got["status"] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert got["status"][-1].success and got["status"][-1].plan_id == "w1"
+        plan, why = w.claim("")
+        assert why is None and convert.plan_id_of(plan) == "w1"
+        assert w.claim("w1")[1].startswith("plan w1 refused: flying plan w1")
+        refused = w.offer_plan(plan_with_id("w2"))
+        assert refused is not None and not refused.success and "flying plan w1" in refused.message
+        job = w.fly(bridge_core.FlyJob(plan))
+        gate.set()
+        assert job.done.wait(30) and job.result.status == bridge_core.FINISHED
+        assert core.flying_id is None and "already flown" in w.claim("w1")[1]
+        # a flight that raises: the job ends without a result, the bridge flies again
+        assert w.offer_plan(plan_with_id("boom")) is None
+        deadline = time.monotonic() + 30
+        while core.refusal("boom") is not None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        plan, why = w.claim("boom")
+        assert why is None
+        job = w.fly(bridge_core.FlyJob(plan))
+        assert job.done.wait(30) and job.result is None and core.flying_id is None
+        assert any("disk full" in e for e in got["errors"])
+    finally:
+        w.close()

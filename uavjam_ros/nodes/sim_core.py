@@ -12,13 +12,12 @@ The flight's slot index (UavState.slot) counts on across plan switches.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .convert import FlightPlan, StateSample
-from .params import ParamSpec
+from .params import ParamSpec, settings_type
 
 NODE_NAME = "sim_uav"
 POS_TOL_M = 1e-6
@@ -37,6 +36,10 @@ def sim_specs() -> list[ParamSpec]:
         ParamSpec("altitude_m", 100.0, "Altitude while holding before the first plan [m].",
                   0.0, 10000.0),
     ]
+
+
+#: The sim_uav's frozen settings, one field per row of sim_specs().
+SimSettings = settings_type("SimSettings", sim_specs())
 
 
 @dataclass
@@ -123,7 +126,8 @@ class SimCore:
             self.seen_ids.add(fp.plan_id)
             where = (f" (placed at its start, {jump:.1f} m from where it held)" if jump > POS_TOL_M
                      else "")
-            return True, f"flying plan {fp.plan_id}: {fp.n_slots} slots from flight slot {k1}{where}"
+            return True, (f"flying plan {fp.plan_id}: {fp.n_slots} slots from flight slot "
+                          f"{k1}{where}")
         # mid-flight: only a continuation at a slot that has not begun yet
         if abs(fp.slot_s - self.slot_s) > 1e-12:
             return False, f"plan {fp.plan_id} has slot_s {fp.slot_s:g}, the flight {self.slot_s:g}"
