@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from uavjam_ros import baselines, metrics
-from uavjam_ros.bag import BagError, evaluate_bag
+from uavjam_ros.bag import evaluate_bag
+from uavjam_ros.errors import BagError
 from uavjam_ros.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent

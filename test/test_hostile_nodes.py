@@ -17,7 +17,8 @@ import pytest
 
 from uavjam_ros import baselines
 from uavjam_ros.nodes import convert
-from uavjam_ros.nodes.convert import Diag, MessageError, diagnostic_name
+from uavjam_ros.errors import MessageError
+from uavjam_ros.nodes.convert import Diag, diagnostic_name
 from uavjam_ros.planfile import read_plan, write_plan
 from uavjam_ros.scenario import Scenario
 

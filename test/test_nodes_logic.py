@@ -9,10 +9,11 @@ import pytest
 
 from uavjam_ros import baselines, metrics
 from uavjam_ros.nodes import convert
-from uavjam_ros.nodes.convert import FlightPlan, MessageError, StateSample
+from uavjam_ros.errors import MessageError, SolveFailed
+from uavjam_ros.nodes.convert import FlightPlan, StateSample
 from uavjam_ros.nodes.monitor_core import MonitorCore
 from uavjam_ros.nodes.params import ParamSpec, check_value
-from uavjam_ros.nodes.planner_core import PlannerCore, SolveFailed, SolveRequest, planner_specs
+from uavjam_ros.nodes.planner_core import PlannerCore, SolveRequest, planner_specs
 from uavjam_ros.nodes.sim_core import SimCore
 from uavjam_ros.nodes.viz import HeatGrid, build_markers
 from uavjam_ros.planfile import check_constraints, read_plan

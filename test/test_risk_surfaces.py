@@ -16,7 +16,8 @@ import pytest
 
 from uavjam_ros import baselines, metrics, prior, risk
 from uavjam_ros.nodes import convert
-from uavjam_ros.nodes.convert import FlightPlan, MessageError, StateSample
+from uavjam_ros.errors import MessageError
+from uavjam_ros.nodes.convert import FlightPlan, StateSample
 from uavjam_ros.nodes.monitor_core import MonitorCore
 from uavjam_ros.nodes.planner_core import PlannerCore, planner_specs
 from uavjam_ros.nodes.viz import HeatGrid, build_markers

@@ -25,17 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import BagError
 
 PLAN_TYPE = "uavjam_msgs/msg/Plan"
 STATE_TYPE = "uavjam_msgs/msg/UavState"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 #: rosbag2 storage format version written (9: Jazzy and later).
 BAG_VERSION = 9
-
-
-class BagError(UsageError):
-    """A bag cannot be written or read; the message is one line."""
 
 
 # ---- types -----------------------------------------------------------------------------------

@@ -3,8 +3,8 @@
 Each subcommand lives in its own module under `uavjam_ros.commands` and exposes
 `register(parser)`; this file only dispatches.
 
-Exit status: 0 success, 1 a run that failed (solver, upload), 2 bad input (one line, no
-traceback), 130 interrupted.
+Exit status: 0 success, 1 a run that failed (solver, link, autopilot), 2 bad input (one line,
+no traceback), 130 interrupted; `errors.exit_code` maps an error's branch to its status.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import re
 import signal
 import sys
 
-from .errors import INPUT_ERRORS
+from .errors import UavjamError, exit_code
 
 #: (name, module) of every subcommand; modules are imported lazily so `uavjam evaluate` does
 #: not pay for cvxpy or pymavlink.
@@ -72,9 +72,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except INPUT_ERRORS as e:
+    except UavjamError as e:  # the one place a branch becomes an exit status (errors.exit_code)
         sys.stderr.write(f"uavjam {args.command}: {e}\n")
-        return 2
+        return exit_code(e)
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a further Ctrl-C must not turn 130 into -2
         sys.stderr.write(f"uavjam {args.command}: interrupted\n")

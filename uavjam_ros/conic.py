@@ -11,13 +11,11 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import ConicError
+
 OK_STATUSES = {"Solved"}
 #: Stops worth a second look: accepted only if the caller's true-objective check passes.
 SOFT_STATUSES = {"AlmostSolved", "InsufficientProgress", "MaxIterations", "MaxTime"}
-
-
-class ConicError(RuntimeError):
-    """The conic solver failed in a way that gives no usable point."""
 
 
 @dataclass

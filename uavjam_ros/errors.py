@@ -4,14 +4,22 @@
     +-- InputError              bad input (options, files, parameters, messages): exit 2
     |   +-- UsageError          a command-line argument is wrong
     |   +-- ScenarioError       a scenario value is wrong (names the key)
+    |   |   +-- ObjectiveError  an unknown objective, or one without the Eve it needs
+    |   |   +-- StartError      a solver start (`--init`) that cannot be parsed
+    |   |   +-- BagError        a bag cannot be written or read
+    |   +-- ScenarioError       a scenario value is wrong (names the key)
     |   +-- PlanFileError       a plan file (or Plan message) is malformed
+    |       +-- MessageError    a message field is unusable (names the field)
     +-- VehicleError            the link or the autopilot failed (no answer, refused, lost): 1
     +-- SolveError              the solver or a conic program failed: exit 1
+        +-- ConicError          the conic solver gave no usable point
+        +-- SolveFailed         a solve gave no acceptable plan (the planner says why)
+        +-- InfeasiblePlanError a plan failed the constraint check (never written or flown)
 
 Every message is one line. The CLI maps a branch to its exit status in one place
-(`exit_code`); modules define their own subclasses of these branches, never of bare
-`ValueError`/`RuntimeError`. This module imports nothing from the package: every other
-module may import it.
+(`exit_code`). Every error class of the package is defined here, under one of the branches
+(the MAVLink ones in the section at the end); modules import them from here. This module
+imports nothing from the package: every other module may import it.
 """
 from __future__ import annotations
 
@@ -46,6 +54,38 @@ class ScenarioError(InputError):
 
 class PlanFileError(InputError):
     """A plan file (or a Plan message) is malformed or violates the schema."""
+
+
+class ObjectiveError(UsageError):
+    """An unknown objective, or one that needs an Eve position without one."""
+
+
+class StartError(UsageError):
+    """A start (`--init`) that is not `straight` or `hover:X,Y`, with an optional suffix."""
+
+
+class BagError(UsageError):
+    """A bag cannot be written or read; the message is one line."""
+
+
+class MessageError(PlanFileError):
+    """A message field is unusable; ``field`` names it, the text is one line."""
+
+    def __init__(self, field: str, why: str) -> None:
+        super().__init__(f"{field}: {why}")
+        self.field = field
+
+
+class ConicError(SolveError):
+    """The conic solver failed in a way that gives no usable point."""
+
+
+class SolveFailed(SolveError):
+    """A solve did not give an acceptable plan; the message says why (one line)."""
+
+
+class InfeasiblePlanError(SolveError):
+    """A plan failed the constraint check; it is never returned, written or published."""
 
 
 def exit_code(exc: BaseException) -> int:

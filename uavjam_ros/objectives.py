@@ -8,7 +8,7 @@ from __future__ import annotations
 import enum
 from typing import Any, Mapping
 
-from .errors import UsageError
+from .errors import ObjectiveError
 
 
 
@@ -51,10 +51,6 @@ MEANING: dict[str, str] = {
     "straight": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
     "hover": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
 }
-
-
-class ObjectiveError(UsageError):
-    """An unknown objective, or one that needs an Eve position without one."""
 
 
 def check(name: Any, eve_xy_m: Any = None, *, eve_key: str = "eve") -> str:

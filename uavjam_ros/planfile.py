@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import PlanFileError, ScenarioError
+from .errors import InfeasiblePlanError, PlanFileError, ScenarioError
 from .geometry import scenario_ellipse_slack_m
 from .scenario import Scenario, scenario_from_mapping
 
@@ -268,10 +268,6 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
         if p.mean() > avg + POW_TOL_W:
             v.append(f"{name}: average {p.mean():.9g} W > {avg:.9g} W")
     return ConstraintReport(not v, v, max_step, excess, end_err)
-
-
-class InfeasiblePlanError(RuntimeError):
-    """A plan failed the constraint check; it is never returned, written or published."""
 
 
 def require_feasible(plan: Plan, **kw: Any) -> ConstraintReport:

@@ -13,7 +13,8 @@ from typing import Callable
 import numpy as np
 
 from . import baselines, metrics, objectives, solver
-from .planfile import InfeasiblePlanError, Plan, require_feasible
+from .errors import InfeasiblePlanError
+from .planfile import Plan, require_feasible
 from .scenario import Scenario
 from .solver import ProgressFn, SolveResult
 

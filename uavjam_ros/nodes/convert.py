@@ -21,8 +21,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..planfile import (PLAN_ID_KEY, POS_TOL_M, Plan, PlanFileError, check_constraints,
-                        plan_from_dict, plan_id_of)
+from ..errors import MessageError, PlanFileError
+from ..planfile import (PLAN_ID_KEY, POS_TOL_M, Plan, check_constraints, plan_from_dict,
+                        plan_id_of)
 from ..prior import spec as prior_spec
 from ..scenario import Scenario
 
@@ -198,14 +199,6 @@ class StateSample:
 
 
 # ---- validation ------------------------------------------------------------------------------
-class MessageError(PlanFileError):
-    """A message field is unusable; ``field`` names it, the text is one line."""
-
-    def __init__(self, field: str, why: str) -> None:
-        super().__init__(f"{field}: {why}")
-        self.field = field
-
-
 def _number(field: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
     try:
         x = float(v)

@@ -13,8 +13,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import objectives, planning, prior
-from ..errors import UsageError
-from ..planfile import InfeasiblePlanError, Plan, PlanFileError, read_plan, require_feasible, write_plan
+from ..errors import InfeasiblePlanError, PlanFileError, SolveFailed, UsageError
+from ..planfile import Plan, read_plan, require_feasible, write_plan
 from ..scenario import DEFAULT_SCENARIO_PATH, MAX_OPT_SAMPLE_POINTS, Scenario, ScenarioError
 from . import convert
 from .convert import Diag, StateSample
@@ -100,10 +100,6 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
         ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics [s].", 0.05, 3600.0),
     ]
     return specs
-
-
-class SolveFailed(RuntimeError):
-    """A solve did not give an acceptable plan; the message says why (one line)."""
 
 
 @dataclass

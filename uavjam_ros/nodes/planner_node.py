@@ -23,13 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..planfile import InfeasiblePlanError, Plan, require_feasible
+from ..errors import InfeasiblePlanError, SolveFailed
+from ..planfile import Plan, require_feasible
 from ..scenario import DEFAULT_SCENARIO_PATH, ScenarioError, load_scenario
 from . import convert
 from .base import Diagnostics, Rejects, set_result
 from .convert import Diag
 from .params import by_name, declare_all, descriptor, plain
-from .planner_core import (NODE_NAME, PLAN_KEYS, PlannerCore, SolveFailed, SolveOutcome,
+from .planner_core import (NODE_NAME, PLAN_KEYS, PlannerCore, SolveOutcome,
                            SolveRequest, planner_specs, summary_line)
 
 __all__ = ["NODE_NAME", "PlannerCore", "planner_specs", "main"]

@@ -10,11 +10,12 @@ Modules: `api` (solve, settings), `result` (SolveResult, Run, StopReason, Iterat
 `worst` (the worst case's steps), `starts` (--init forms, default starts), `ascent` (the loop
 and the multistart screen).
 """
+from ..errors import StartError
 from ..objectives import BASELINES, SOLVED as OBJECTIVES
 from .api import VERSION, settings, solve
 from .problem import Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, SolveResult, StopReason
-from .starts import Start, StartError, default_inits, initial_point, parse_start
+from .starts import Start, default_inits, initial_point, parse_start
 
 __all__ = ["BASELINES", "OBJECTIVES", "VERSION", "IterationInfo", "Phase", "ProblemData",
            "ProgressFn", "Run", "SolveResult", "Start", "StartError", "StopReason",

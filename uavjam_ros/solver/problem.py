@@ -7,7 +7,8 @@ import enum
 import numpy as np
 
 from .. import models, prior, risk
-from ..objectives import SOLVED, ObjectiveError
+from ..errors import ObjectiveError
+from ..objectives import SOLVED
 from ..region import RegionGeometry
 from ..scenario import Scenario, ScenarioError
 

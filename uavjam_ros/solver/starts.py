@@ -8,13 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import baselines, geometry, models
-from ..errors import UsageError
+from ..errors import StartError
 from ..scenario import Scenario
 from .problem import ELLIPSE_WATCH_M, ProblemData
-
-
-class StartError(UsageError):
-    """A start (`--init`) that is not `straight` or `hover:X,Y`, with an optional suffix."""
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import models
-from ..conic import ConicError, ConicProblem
+from ..conic import ConicProblem
+from ..errors import ConicError
 from .power import pa_minorant, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_q
