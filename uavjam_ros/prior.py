@@ -26,7 +26,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
+from .errors import ScenarioError
+from .region import RegionGeometry
+
+if TYPE_CHECKING:  # a type only: scenario.py imports this module (arrows point down)
     from .scenario import Scenario
 
 KINDS = ("uniform", "gaussian", "mixture", "grid")
@@ -38,8 +41,6 @@ KEYS = ("eve_prior", "eve_prior_centres_m", "eve_prior_sigmas_m", "eve_prior_wei
 
 
 def _error(msg: str) -> Exception:
-    from .scenario import ScenarioError
-
     return ScenarioError(msg)
 
 
@@ -107,8 +108,6 @@ def read_grid(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 def validate(sc: "Scenario") -> None:
     """Cross-field rules of the prior keys (called by scenario.validate)."""
-    from .region import RegionGeometry
-
     kind = sc.eve_prior
     if kind not in KINDS:
         raise _error(f"eve_prior: must be one of {', '.join(KINDS)}, got {kind!r}")

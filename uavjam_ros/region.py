@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .scenario import Scenario
+if TYPE_CHECKING:  # a type only: scenario.py imports this module (arrows point down)
+    from .scenario import Scenario
 
 #: Fixed seed: the optimization sample is part of the result, so it must be reproducible.
 SAMPLE_SEED = 20190601

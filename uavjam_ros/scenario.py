@@ -14,10 +14,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import models
+from . import models, prior
 from .errors import ScenarioError
 from .geometry import scenario_ellipse_slack_m
+from .region import MAX_LATTICE_POINTS, MIN_REGION_SHARE, RegionGeometry
 from .resources import default_file
+from .yamlfile import read_yaml
 
 #: The Table I scenario, as installed with the package.
 DEFAULT_SCENARIO_PATH = default_file("scenarios", "table1.yaml")
@@ -209,8 +211,6 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     if unknown:
         raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
     values = {key: field_value(key, v) for key, v in data.items()}
-    from . import prior
-
     prior.inline_grid(values)
     sc = Scenario(**values)
     validate(sc)
@@ -260,15 +260,11 @@ def validate(sc: Scenario) -> None:
             raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got {e[2]!r}")
     _validate_sizes(sc)
     _validate_region(sc)
-    from . import prior
-
     prior.validate(sc)
 
 
 def _validate_sizes(sc: Scenario) -> None:
     """Refuse sizes that cannot fit, naming the size they imply."""
-    from .region import MAX_LATTICE_POINTS, RegionGeometry
-
     if sc.n_slots > MAX_SLOTS:
         raise ScenarioError(
             f"slot_s: {sc.slot_s:g} s over flight_time_s = {sc.flight_time_s:g} s gives "
@@ -285,8 +281,6 @@ def _validate_sizes(sc: Scenario) -> None:
 
 def _validate_region(sc: Scenario) -> None:
     """Eve's region must be a real area, and every candidate must lie in the ellipse."""
-    from .region import MIN_REGION_SHARE, RegionGeometry
-
     geo = RegionGeometry.of(sc)
     share = geo.region_share()
     if share < MIN_REGION_SHARE:
@@ -307,8 +301,6 @@ def _validate_region(sc: Scenario) -> None:
 
 def scenario_warnings(sc: Scenario) -> list[str]:
     """Legitimate but unusual inputs, one line each (the CLI prints them after a run)."""
-    from .region import RegionGeometry
-
     geo = RegionGeometry.of(sc)
     return [f"eve_candidates_m[{i}]: ({e[0]:g}, {e[1]:g}) lies inside a guard disc, outside "
             "Eve's region (allowed: it is still evaluated)"
@@ -318,8 +310,6 @@ def scenario_warnings(sc: Scenario) -> list[str]:
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
                   ) -> Scenario:
     """Load and validate a scenario file; `None` means the Table I defaults."""
-    from .yamlfile import read_yaml
-
     data: dict[str, Any] = {}
     if path is not None:
         p = Path(path)

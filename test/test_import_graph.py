@@ -1,0 +1,150 @@
+"""The package's import graph (every import that can run, read with ast) has no cycle, and
+nothing outside uavjam_ros/nodes/ imports from it (issue 15 item 3: arrows only downward).
+
+On 438f540 the graph had scenario -> prior -> region -> scenario, hidden by function-level
+imports; `test_no_import_cycle` fails there."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parent.parent / "uavjam_ros"
+
+#: Modules outside nodes/ that still import nodes/, each until the library takes over what it
+#: uses: bag.py (the flown secrecy of a bag) and commands/demo.py (the Plan message's encoder
+#: and the node starter); both move in the door helper's change, which empties this set.
+KNOWN_NODES_USERS = {"uavjam_ros.bag", "uavjam_ros.commands.demo"}
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PKG.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _runtime_imports(tree: ast.Module) -> list[ast.Import | ast.ImportFrom]:
+    """Every import that can run: at module level and inside functions (a function-level
+    import only hides a cycle until the function runs), but not `if TYPE_CHECKING:` (a type
+    annotation only, never executed)."""
+    out: list[ast.Import | ast.ImportFrom] = []
+    todo: list[ast.AST] = list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            out.append(node)
+        elif isinstance(node, ast.If) and _is_type_checking(node.test):
+            todo += node.orelse
+        else:
+            todo += list(ast.iter_child_nodes(node))
+    return out
+
+
+def _targets(mod: str, is_pkg: bool, node: ast.Import | ast.ImportFrom, known: set[str]
+             ) -> set[str]:
+    """The package modules an import statement loads."""
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        if node.level:
+            base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+            base = base[:len(base) - (node.level - 1)]
+            root = ".".join(base + ([node.module] if node.module else []))
+        else:
+            root = node.module or ""
+        names = [root] + [f"{root}.{a.name}" for a in node.names]
+    out = set()
+    for n in names:
+        # `from . import x` loads the package and the submodule x; `import a.b.c` loads each.
+        parts = n.split(".")
+        for i in range(1, len(parts) + 1):
+            if ".".join(parts[:i]) in known:
+                out.add(".".join(parts[:i]))
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    files = {(_module_name(p)): p for p in PKG.rglob("*.py")}
+    known = set(files)
+    graph = {}
+    for mod, path in files.items():
+        tree = ast.parse(path.read_text(), str(path))
+        is_pkg = path.name == "__init__.py"
+        deps: set[str] = set()
+        for node in _runtime_imports(tree):
+            deps |= _targets(mod, is_pkg, node, known)
+        # A package's parent package is loaded first anyway; an edge to it is no arrow.
+        graph[mod] = {d for d in deps if d != mod and not mod.startswith(d + ".")}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of the graph as a list of modules (first == last), or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph.get(m, ())):
+            if state.get(d) == 1:
+                return stack[stack.index(d):] + [d]
+            if d not in state and (c := visit(d)):
+                return c
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (c := visit(m)):
+            return c
+    return None
+
+
+def test_graph_sees_the_imports():
+    """The graph is read right: edges that exist today are found (else the other tests
+    would pass on an empty graph)."""
+    g = import_graph()
+    assert "uavjam_ros.errors" in g["uavjam_ros.planfile"]
+    assert "uavjam_ros.region" in g["uavjam_ros.scenario"]
+    assert "uavjam_ros.prior" in g["uavjam_ros.scenario"]
+    assert "uavjam_ros.scenario" in g["uavjam_ros.nodes.convert"]
+    assert "uavjam_ros.nodes.convert" in g["uavjam_ros.bag"]  # a function-level import
+    assert "uavjam_ros.scenario" not in g["uavjam_ros.region"]  # under TYPE_CHECKING only
+    assert g["uavjam_ros.errors"] == set()
+
+
+def test_find_cycle_finds_one():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_no_import_cycle():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_nothing_outside_nodes_imports_nodes():
+    g = import_graph()
+    users = {m for m, deps in g.items()
+             if not m.startswith("uavjam_ros.nodes")
+             and any(d.startswith("uavjam_ros.nodes") for d in deps)}
+    assert users <= KNOWN_NODES_USERS, f"modules outside nodes/ import nodes/: {sorted(users)}"
+
+
+@pytest.mark.parametrize("mod", ["uavjam_ros.scenario", "uavjam_ros.region", "uavjam_ros.prior"])
+def test_scenario_trio_imports_at_module_level(mod):
+    """prior, region and scenario need no function-level import of the package."""
+    path = PKG / (mod.split(".")[-1] + ".py")
+    tree = ast.parse(path.read_text())
+    inner = [n for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+             for n in ast.walk(f) if isinstance(n, ast.ImportFrom) and n.level]
+    assert inner == [], f"{mod}: function-level imports at lines {[n.lineno for n in inner]}"
