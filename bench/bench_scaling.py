@@ -84,7 +84,7 @@ def main() -> int:
                   flush=True)
             if n <= args.compare_max:
                 t0 = time.perf_counter()
-                new = metrics.evaluate_plan(plan, exact=False)
+                new = metrics.evaluate_plan(plan, exact=False).to_dict()
                 t1 = time.perf_counter()
                 old = per_slot_metrics(plan)
                 t2 = time.perf_counter()

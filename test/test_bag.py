@@ -51,8 +51,7 @@ POSE_DEF = msgdef("std_msgs/Header header\ngeometry_msgs/Pose pose\n",
 def straight():
     sc = load_scenario(None)
     plan = baselines.straight(sc)
-    m = metrics.evaluate_plan(plan, exact=False)
-    plan.metrics = m
+    plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     return plan
 
 

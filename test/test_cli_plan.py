@@ -66,7 +66,7 @@ def test_evaluate_foreign_plan(tmp_path):
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
     ref = metrics.evaluate_plan(b, exact=False)
-    assert m["expected_bps_hz"] == pytest.approx(ref["expected_bps_hz"], rel=1e-12)
+    assert m["expected_bps_hz"] == pytest.approx(ref.expected_bps_hz, rel=1e-12)
     # a foreign plan with other timing: 120 slots of 2.5 s
     d2 = {"schema": "uavjam.plan/1", "slot_s": 2.5,
           "slots": {"x_m": np.linspace(-95, 500, 120).tolist(), "y_m": [100.0] * 120,

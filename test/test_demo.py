@@ -109,7 +109,7 @@ def test_demo_runs_table1_and_its_summary_matches_the_plan(ros_env, tmp_path):
     assert ev.returncode == 0, ev.stderr
     ref = json.loads(ev.stdout)
     assert ref["expected_bps_hz"] == pytest.approx(metrics.evaluate_plan(plan, exact=False)
-                                                   ["expected_bps_hz"], abs=1e-12)
+                                                   .expected_bps_hz, abs=1e-12)
     assert summary["monitor_expected_bps_hz"] == pytest.approx(ref["expected_bps_hz"], abs=1e-6)
     assert summary["monitor_worst_bps_hz"] == pytest.approx(ref["worst_bps_hz"], abs=1e-6)
     assert f"expected {ref['expected_bps_hz']:.6f}" in text

@@ -42,12 +42,12 @@ def test_grouped_states_match_slot_by_slot(kind):
     m = metrics.evaluate_plan(plan, exact=False)
     pts = RegionGeometry.of(sc).evaluation_grid(sc.eval_grid_spacing_m)
     s = brute_force_secrecy(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w, pts)
-    assert m["expected_bps_hz"] == pytest.approx(s.mean(), rel=1e-10, abs=1e-14)
-    assert m["worst_bps_hz"] == pytest.approx(s.min(), rel=1e-10, abs=1e-14)
-    assert m["positive_share"] == pytest.approx(np.mean(s > 0))
+    assert m.expected_bps_hz == pytest.approx(s.mean(), rel=1e-10, abs=1e-14)
+    assert m.worst_bps_hz == pytest.approx(s.min(), rel=1e-10, abs=1e-14)
+    assert m.positive_share == pytest.approx(np.mean(s > 0))
     cand = np.array([e[:2] for e in sc.eve_candidates_m])
     s_c = brute_force_secrecy(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w, cand)
-    got = [c["secrecy_bps_hz"] for c in m["at_candidates"]]
+    got = [c.secrecy_bps_hz for c in m.at_candidates]
     assert got == pytest.approx(list(s_c), rel=1e-10, abs=1e-14)
 
 
@@ -57,10 +57,10 @@ def test_exact_rates_grouped_match_ungrouped():
     plan = baselines.hover(sc, np.array([300.0, 70.0]))
     ev = metrics.SecrecyEvaluator(sc)
     s_all, rb_all = ev.exact_secrecy_per_point(plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
-    m = metrics.evaluate_plan(plan, exact=True)["exact_ergodic"]
-    assert m["expected_bps_hz"] == pytest.approx(s_all.mean(), rel=1e-12)
-    assert m["worst_bps_hz"] == pytest.approx(s_all.min(), rel=1e-12, abs=1e-15)
-    assert m["bob_rate_mean_bps_hz"] == pytest.approx(rb_all, rel=1e-12)
+    m = metrics.evaluate_plan(plan, exact=True).exact_ergodic
+    assert m.expected_bps_hz == pytest.approx(s_all.mean(), rel=1e-12)
+    assert m.worst_bps_hz == pytest.approx(s_all.min(), rel=1e-12, abs=1e-15)
+    assert m.bob_rate_mean_bps_hz == pytest.approx(rb_all, rel=1e-12)
 
 
 def test_distinct_states_against_numpy_unique():

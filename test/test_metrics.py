@@ -16,8 +16,8 @@ def test_reported_spacing_is_the_grid_spacing(a_m, spacing_m):
     # the spacing of the points themselves: each one's nearest neighbour
     nn, _ = cKDTree(ev.points_xy_m).query(ev.points_xy_m, k=2)
     assert np.median(nn[:, 1]) == pytest.approx(spacing_m, rel=1e-9)
-    assert m["evaluation_set"]["spacing_m"] == pytest.approx(spacing_m, rel=1e-9)
-    assert m["evaluation_set"]["points"] == len(ev.points_xy_m) >= 10_000
+    assert m.evaluation_set.spacing_m == pytest.approx(spacing_m, rel=1e-9)
+    assert m.evaluation_set.points == len(ev.points_xy_m) >= 10_000
 
 
 def test_running_secrecy_keeps_only_sums_it_uses():
@@ -31,6 +31,6 @@ def test_running_secrecy_keeps_only_sums_it_uses():
         fig, avg = run.add(q, pa, pu)
     assert np.all(run.sum_rates > 0) and len(run.sum_rates) == 3
     m = metrics.evaluate_plan(plan, exact=False)
-    assert avg.secrecy_mean_bps_hz == pytest.approx(m["expected_bps_hz"], rel=1e-12)
-    assert avg.secrecy_worst_bps_hz == pytest.approx(m["worst_bps_hz"], abs=1e-15)
-    assert avg.bob_rate_bps_hz == pytest.approx(m["bob_rate_mean_bps_hz"], rel=1e-12)
+    assert avg.secrecy_mean_bps_hz == pytest.approx(m.expected_bps_hz, rel=1e-12)
+    assert avg.secrecy_worst_bps_hz == pytest.approx(m.worst_bps_hz, abs=1e-15)
+    assert avg.bob_rate_bps_hz == pytest.approx(m.bob_rate_mean_bps_hz, rel=1e-12)

@@ -354,7 +354,7 @@ def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
     from uavjam_ros import baselines, metrics
 
     base = metrics.evaluate_plan(baselines.straight(plan.scenario), exact=False)
-    assert msg.expected_bps_hz > base["expected_bps_hz"]
+    assert msg.expected_bps_hz > base.expected_bps_hz
 
 
 def test_replan_from_current_with_the_solver(graph):

@@ -95,7 +95,7 @@ def test_planner_solve_accept_persist_restore(core, tmp_path):
     assert convert.plan_id_of(on_disk) == pid
     assert np.array_equal(on_disk.q_xy_m, plan.q_xy_m)
     m = metrics.evaluate_plan(plan, exact=False)
-    assert on_disk.metrics["expected_bps_hz"] == pytest.approx(m["expected_bps_hz"], abs=1e-12)
+    assert on_disk.metrics["expected_bps_hz"] == pytest.approx(m.expected_bps_hz, abs=1e-12)
     fresh = PlannerCore(core.base, core.store_path, log=lambda s: None, warn=lambda s: None)
     back = fresh.restore()
     assert back is not None and convert.plan_id_of(back) == pid
@@ -334,9 +334,9 @@ def test_monitor_flight_average_equals_evaluate_plan():
     last = recs[-1]
     ref = metrics.evaluate_plan(plan, exact=False)
     assert last.slots_averaged == plan.n_slots and last.finished
-    assert last.avg.secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
-    assert last.avg.secrecy_worst_bps_hz == pytest.approx(ref["worst_bps_hz"], abs=1e-9)
-    cand = [c["secrecy_bps_hz"] for c in ref["at_candidates"]]
+    assert last.avg.secrecy_mean_bps_hz == pytest.approx(ref.expected_bps_hz, abs=1e-9)
+    assert last.avg.secrecy_worst_bps_hz == pytest.approx(ref.worst_bps_hz, abs=1e-9)
+    cand = [c.secrecy_bps_hz for c in ref.at_candidates]
     assert np.allclose(last.avg.secrecy_at_candidates_bps_hz, cand, atol=1e-9)
     # per-slot Bob rate and flight-average secrecy at the candidates, against MODEL.md 3
     # written out slot by slot here (no SecrecyEvaluator)
@@ -393,7 +393,7 @@ def test_monitor_fills_a_missed_slot_from_the_plan():
             recs += mon.on_state(s)
     ref = metrics.evaluate_plan(plan, exact=False)
     assert recs[-1].filled_from_plan == 1 and recs[-1].slots_averaged == plan.n_slots
-    assert recs[-1].avg.secrecy_mean_bps_hz == pytest.approx(ref["expected_bps_hz"], abs=1e-9)
+    assert recs[-1].avg.secrecy_mean_bps_hz == pytest.approx(ref.expected_bps_hz, abs=1e-9)
 
 
 def test_monitor_averages_a_flight_across_a_replan():
@@ -455,7 +455,7 @@ def test_markers_have_every_item():
 def test_plan_message_round_trip():
     sc = short_scenario()
     plan = baselines.hover(sc, np.array([150.0, 160.0]))
-    plan.metrics = metrics.evaluate_plan(plan, exact=False)
+    plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     plan.extra.update({convert.PLAN_ID_KEY: "abc", convert.OFFSET_KEY: 12.0,
                        convert.PARENT_KEY: "zzz"})
     msg = convert.plan_to_msg(plan)

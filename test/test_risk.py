@@ -80,16 +80,16 @@ def straight():
 
 def test_plan_metrics_report_cvar_coverage_and_unprotectable(straight):
     m = evaluate_plan(straight, exact=False)
-    assert m["worst_bps_hz"] - 1e-12 <= m["cvar_bps_hz"] <= m["expected_bps_hz"] + 1e-12
-    assert m["coverage"] <= m["positive_share"] + 1e-12
-    assert 0.0 < m["unprotectable_share"] <= 1.0 - m["positive_share"] + 1e-12
-    assert m["alpha"] == 0.5 and m["s_min"] == 0.05
-    assert m["evaluation_set"]["prior"] == "uniform over E"
+    assert m.worst_bps_hz - 1e-12 <= m.cvar_bps_hz <= m.expected_bps_hz + 1e-12
+    assert m.coverage <= m.positive_share + 1e-12
+    assert 0.0 < m.unprotectable_share <= 1.0 - m.positive_share + 1e-12
+    assert m.alpha == 0.5 and m.s_min == 0.05
+    assert m.evaluation_set.prior == "uniform over E"
     # At alpha = 1 the CVaR is the expected secrecy.
     p1 = type(straight)(straight.scenario.replace(alpha=1.0), straight.objective, straight.q_xy_m,
                         straight.source_power_w, straight.jam_power_w)
     m1 = evaluate_plan(p1, exact=False)
-    assert m1["cvar_bps_hz"] == pytest.approx(m1["expected_bps_hz"], rel=1e-12)
+    assert m1.cvar_bps_hz == pytest.approx(m1.expected_bps_hz, rel=1e-12)
 
 
 def test_unprotectable_share_is_the_share_of_points_always_zero(straight):
@@ -116,8 +116,8 @@ def test_gaussian_prior_with_small_sigma_gives_known(straight):
                                  eve_prior_sigmas_m=[sigma]),
                            "straight", straight.q_xy_m, straight.source_power_w, straight.jam_power_w)
         m = evaluate_plan(p, exact=False)
-        errs.append(abs(m["expected_bps_hz"] - known))
-        assert m["evaluation_set"]["prior"].startswith("gaussian at")
+        errs.append(abs(m.expected_bps_hz - known))
+        assert m.evaluation_set.prior.startswith("gaussian at")
     assert errs[-1] <= 1e-9 * max(1.0, known)
     assert errs[0] >= errs[-1]
 
@@ -216,7 +216,7 @@ def test_coverage_plan_reports_the_true_share(solved):
     m = evaluate_plan(res.plan, exact=False)
     ev = SecrecyEvaluator(SOLVE)
     s = ev.secrecy_per_point(res.plan.q_xy_m, res.plan.source_power_w, res.plan.jam_power_w)
-    assert m["coverage"] == pytest.approx(np.count_nonzero(s >= SOLVE.s_min) / len(s), abs=1e-12)
+    assert m.coverage == pytest.approx(np.count_nonzero(s >= SOLVE.s_min) / len(s), abs=1e-12)
 
 
 # ---- the CLI, as a user runs it -----------------------------------------------------------
@@ -368,4 +368,4 @@ def test_cvar_plan_metric_is_the_lp_cvar_on_the_grid(solved):
     s = ev.secrecy_per_point(res.plan.q_xy_m, res.plan.source_power_w, res.plan.jam_power_w)
     w = np.asarray(ev.weights, float)
     m = evaluate_plan(res.plan, exact=False)
-    assert m["cvar_bps_hz"] == pytest.approx(cvar_lp(s, w / w.sum(), SOLVE.alpha), abs=1e-9)
+    assert m.cvar_bps_hz == pytest.approx(cvar_lp(s, w / w.sum(), SOLVE.alpha), abs=1e-9)

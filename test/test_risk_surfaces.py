@@ -184,7 +184,7 @@ def test_a_grid_prior_travels_with_the_plan_file(tmp_path):
     f.write_text("x_m,y_m,weight\n150,250,2\n150,-250,0\n400,0,1\n")
     sc = short_scenario(eve_prior="grid", eve_prior_file=str(f))
     plan = baselines.straight(sc)
-    plan.metrics = metrics.evaluate_plan(plan, exact=False)
+    plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     write_plan(tmp_path / "plan.json", plan)
     f.unlink()  # another machine: the CSV is not there
     back = read_plan(tmp_path / "plan.json")
@@ -192,15 +192,15 @@ def test_a_grid_prior_travels_with_the_plan_file(tmp_path):
     pts = np.array([[151.0, 249.0], [149.0, -251.0], [399.0, 1.0]])
     assert prior.weights(back.scenario, pts) == pytest.approx([2 / 3, 0.0, 1 / 3])
     again = metrics.evaluate_plan(back, exact=False)
-    assert again["expected_bps_hz"] == plan.metrics["expected_bps_hz"]
-    assert again["cvar_bps_hz"] == plan.metrics["cvar_bps_hz"]
+    assert again.expected_bps_hz == plan.metrics["expected_bps_hz"]
+    assert again.cvar_bps_hz == plan.metrics["cvar_bps_hz"]
 
 
 @pytest.mark.ros
 def test_plan_message_carries_the_levels_and_the_prior():
     sc = short_scenario(alpha=0.4, s_min=0.03, **GAUSS)
     plan = baselines.straight(sc)
-    plan.metrics = metrics.evaluate_plan(plan, exact=False)
+    plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     msg = convert.plan_to_msg(plan)
     assert (msg.alpha, msg.s_min, msg.prior) == (0.4, 0.03, "gaussian(x=300, y=90, sigma=60)")
     assert msg.cvar_bps_hz == plan.metrics["cvar_bps_hz"] and msg.coverage == plan.metrics["coverage"]
@@ -242,7 +242,7 @@ def test_heat_map_hides_cells_the_prior_rules_out():
 def plan_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("ev") / "plan.json"
     plan = baselines.straight(short_scenario())
-    plan.metrics = metrics.evaluate_plan(plan, exact=False)
+    plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     write_plan(path, plan)
     return path
 

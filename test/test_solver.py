@@ -104,8 +104,8 @@ def test_expected_and_worst_beat_straight_on_evaluation_grid(results):
     straight = metrics.evaluate_plan(baselines.straight(SC), exact=False)
     for name in ("expected", "worst"):
         m = metrics.evaluate_plan(results[name].plan, exact=False)
-        assert m["expected_bps_hz"] > 1.5 * straight["expected_bps_hz"], (name, m, straight)
-        assert m["worst_bps_hz"] >= straight["worst_bps_hz"]
+        assert m.expected_bps_hz > 1.5 * straight.expected_bps_hz, (name, m, straight)
+        assert m.worst_bps_hz >= straight.worst_bps_hz
 
 
 def test_expected_metric_against_brute_force_on_a_few_points(results):
@@ -147,7 +147,7 @@ def test_worst_reports_the_points_no_plan_can_protect(results):
     assert "can never have positive secrecy" in info
     # and metrics on the full grid agree: some points are 0 for this plan
     m = metrics.evaluate_plan(results["worst"].plan, exact=False)
-    assert m["worst_bps_hz"] == 0.0
+    assert m.worst_bps_hz == 0.0
 
 
 def test_stop_request_and_bad_objective():

@@ -6,18 +6,168 @@ points in chunks that bound memory.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from . import models, prior, risk
+from .errors import PlanFileError
 from .planfile import Plan
 from .region import RegionGeometry
 from .scenario import Scenario
 
 #: Slot chunk so an N x M block stays around 2 M doubles (16 MB).
 _CHUNK_ELEMS = 2_000_000
+
+
+def _field(d: Any, key: str, where: str) -> Any:
+    if not isinstance(d, Mapping) or key not in d:
+        raise PlanFileError(f"{where}.{key}: missing")
+    return d[key]
+
+
+def _number(d: Any, key: str, where: str) -> float:
+    v = _field(d, key, where)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise PlanFileError(f"{where}.{key}: must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _text(d: Any, key: str, where: str) -> str:
+    v = _field(d, key, where)
+    if not isinstance(v, str):
+        raise PlanFileError(f"{where}.{key}: must be a string, got {type(v).__name__}")
+    return v
+
+
+@dataclass(frozen=True)
+class CandidateSecrecy:
+    """The plan's average secrecy S at one Eve candidate of the scenario."""
+
+    eve_m: tuple[float, float, float]
+    secrecy_bps_hz: float
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "CandidateSecrecy":
+        e = _field(d, "eve_m", where)
+        if not isinstance(e, list) or len(e) != 3:
+            raise PlanFileError(f"{where}.eve_m: must be [x, y, z], got {e!r}")
+        xyz = tuple(_number(dict(enumerate(e)), i, f"{where}.eve_m") for i in range(3))
+        return cls(xyz, _number(d, "secrecy_bps_hz", where))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class EvaluationSet:
+    """The points the figures are taken over: the evaluation grid, under the prior."""
+
+    points: int
+    spacing_m: float
+    prior: str
+    name: str = "evaluation grid"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "points": self.points, "spacing_m": self.spacing_m,
+                "prior": self.prior}
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "EvaluationSet":
+        n = _field(d, "points", where)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise PlanFileError(f"{where}.points: must be a whole number >= 1, got {n!r}")
+        return cls(n, _number(d, "spacing_m", where), _text(d, "prior", where),
+                   _text(d, "name", where))
+
+
+@dataclass(frozen=True)
+class ExactErgodic:
+    """The same figures with exact ergodic rates (not bounds; not comparable with them)."""
+
+    expected_bps_hz: float
+    worst_bps_hz: float
+    cvar_bps_hz: float
+    coverage: float
+    bob_rate_mean_bps_hz: float
+    note: str = "exact ergodic rates, not bounds; not comparable with the figures above"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"note": self.note, **{k: getattr(self, k) for k in _EXACT_NUMBERS}}
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "ExactErgodic":
+        return cls(*(_number(d, k, where) for k in _EXACT_NUMBERS), note=_text(d, "note", where))
+
+
+_EXACT_NUMBERS = ("expected_bps_hz", "worst_bps_hz", "cvar_bps_hz", "coverage",
+                  "bob_rate_mean_bps_hz")
+#: The plain numbers of Metrics, in the plan file's order (after objective_bps_hz).
+_NUMBERS = ("expected_bps_hz", "worst_bps_hz", "cvar_bps_hz", "coverage", "alpha", "s_min",
+            "positive_share", "unprotectable_share", "bob_rate_mean_bps_hz",
+            "paper_model_bps_hz")
+MODEL_NOTE = "consistent (Bob: Euler lower bound, Eve: Jensen upper bound)"
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """What `evaluate_plan` returns: the plan file's `metrics` (MODEL.md section 7).
+
+    Secrecy figures of the plan's per-point average secrecy S over the evaluation grid under
+    the prior; `cvar_bps_hz` at `alpha`, `coverage` the share with S >= `s_min`;
+    `objective_bps_hz` as `objectives.objective_bps_hz` defines it (None: not known).
+    `to_dict()` is the file's JSON, key for key; `from_dict` reads it back (PlanFileError)."""
+
+    objective_bps_hz: float | None
+    expected_bps_hz: float
+    worst_bps_hz: float
+    cvar_bps_hz: float
+    coverage: float
+    alpha: float
+    s_min: float
+    positive_share: float
+    unprotectable_share: float
+    bob_rate_mean_bps_hz: float
+    paper_model_bps_hz: float
+    at_candidates: tuple[CandidateSecrecy, ...]
+    evaluation_set: EvaluationSet
+    model: str = MODEL_NOTE
+    exact_ergodic: ExactErgodic | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"objective_bps_hz": self.objective_bps_hz,
+                               **{k: getattr(self, k) for k in _NUMBERS}}
+        out["at_candidates"] = [{"eve_m": list(c.eve_m), "secrecy_bps_hz": c.secrecy_bps_hz}
+                                for c in self.at_candidates]
+        out["evaluation_set"] = self.evaluation_set.to_dict()
+        out["model"] = self.model
+        if self.exact_ergodic is not None:
+            out["exact_ergodic"] = self.exact_ergodic.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "metrics") -> "Metrics":
+        """The Metrics of a plan file's `metrics` object; PlanFileError naming the key."""
+        if not isinstance(d, Mapping):
+            raise PlanFileError(f"{where}: must be an object, got {type(d).__name__}")
+        obj = d.get("objective_bps_hz")
+        cands = _field(d, "at_candidates", where)
+        if not isinstance(cands, list):
+            raise PlanFileError(f"{where}.at_candidates: must be a list")
+        ex = d.get("exact_ergodic")
+        return cls(
+            None if obj is None else _number(d, "objective_bps_hz", where),
+            *(_number(d, k, where) for k in _NUMBERS),
+            at_candidates=tuple(CandidateSecrecy.from_dict(c, f"{where}.at_candidates[{i}]")
+                                for i, c in enumerate(cands)),
+            evaluation_set=EvaluationSet.from_dict(_field(d, "evaluation_set", where),
+                                                   f"{where}.evaluation_set"),
+            model=_text(d, "model", where),
+            exact_ergodic=None if ex is None else ExactErgodic.from_dict(
+                ex, f"{where}.exact_ergodic"))
+
+    def replace(self, **changes: Any) -> "Metrics":
+        return dataclasses.replace(self, **changes)
 
 
 @dataclass
@@ -192,7 +342,7 @@ class RunningSecrecy:
         return fig, avg
 
 
-def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
+def evaluate_plan(plan: Plan, *, exact: bool = True) -> Metrics:
     """The plan file's `metrics` (MODEL.md section 7), on the evaluation grid."""
     sc = plan.scenario
     ev = SecrecyEvaluator(sc)
@@ -204,32 +354,27 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> dict[str, Any]:
     # c_ab = gamma0 d_ab^-psi is also the paper's h_b numerator (it has no Euler factor).
     h_b = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, ev.bob_xy, sc.altitude_m),
                                 ev.c_ab, sc.gamma0)
-    out: dict[str, Any] = {
-        "objective_bps_hz": plan.metrics.get("objective_bps_hz") if plan.metrics else None,
-        "expected_bps_hz": risk.weighted_mean(ev.weights, s),
-        "worst_bps_hz": float(s.min()),
-        "cvar_bps_hz": risk.cvar_bits(s, ev.weights, sc.alpha),
-        "coverage": risk.coverage_share(s, ev.weights, sc.s_min),
-        "alpha": sc.alpha, "s_min": sc.s_min,
-        "positive_share": risk.weighted_mean(ev.weights, s > 0),
-        "unprotectable_share": risk.weighted_mean(ev.weights, ev.impossible()),
-        "bob_rate_mean_bps_hz": float(rb.mean()),
-        "paper_model_bps_hz": float(models.paper_rate_bits(h_b, pa, sc.eve_mean_gain).mean()),
-        "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0], "secrecy_bps_hz": float(v)}
-                          for c, v in zip(ev.candidates_xy_m, s_c)],
-        "evaluation_set": {"name": "evaluation grid", "points": int(len(ev.points_xy_m)),
-                           "spacing_m": float(ev.spacing_m), "prior": prior.describe(sc)},
-        "model": "consistent (Bob: Euler lower bound, Eve: Jensen upper bound)",
-    }
+    exact_ergodic = None
     if exact:
         s_x, rb_x = ev.exact_secrecy_per_point(uq, upa, upu, weights=count)
-        out["exact_ergodic"] = {
-            "note": "exact ergodic rates, not bounds; not comparable with the figures above",
-            "expected_bps_hz": risk.weighted_mean(ev.weights, s_x),
-            "worst_bps_hz": float(s_x.min()),
-            "cvar_bps_hz": risk.cvar_bits(s_x, ev.weights, sc.alpha),
-            "coverage": risk.coverage_share(s_x, ev.weights, sc.s_min),
-            "bob_rate_mean_bps_hz": rb_x,
-        }
-    return out
-
+        exact_ergodic = ExactErgodic(
+            expected_bps_hz=risk.weighted_mean(ev.weights, s_x), worst_bps_hz=float(s_x.min()),
+            cvar_bps_hz=risk.cvar_bits(s_x, ev.weights, sc.alpha),
+            coverage=risk.coverage_share(s_x, ev.weights, sc.s_min), bob_rate_mean_bps_hz=rb_x)
+    objective = plan.metrics.get("objective_bps_hz") if plan.metrics else None
+    return Metrics(
+        objective_bps_hz=objective,
+        expected_bps_hz=risk.weighted_mean(ev.weights, s),
+        worst_bps_hz=float(s.min()),
+        cvar_bps_hz=risk.cvar_bits(s, ev.weights, sc.alpha),
+        coverage=risk.coverage_share(s, ev.weights, sc.s_min),
+        alpha=sc.alpha, s_min=sc.s_min,
+        positive_share=risk.weighted_mean(ev.weights, s > 0),
+        unprotectable_share=risk.weighted_mean(ev.weights, ev.impossible()),
+        bob_rate_mean_bps_hz=float(rb.mean()),
+        paper_model_bps_hz=float(models.paper_rate_bits(h_b, pa, sc.eve_mean_gain).mean()),
+        at_candidates=tuple(CandidateSecrecy((float(c[0]), float(c[1]), 0.0), float(v))
+                            for c, v in zip(ev.candidates_xy_m, s_c)),
+        evaluation_set=EvaluationSet(points=int(len(ev.points_xy_m)),
+                                     spacing_m=float(ev.spacing_m), prior=prior.describe(sc)),
+        exact_ergodic=exact_ergodic)

@@ -6,9 +6,12 @@
 from __future__ import annotations
 
 import enum
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 from .errors import ObjectiveError
+
+if TYPE_CHECKING:  # a type only: metrics.py sits above this module
+    from .metrics import Metrics
 
 
 
@@ -77,12 +80,12 @@ def is_baseline(name: str) -> bool:
     return _known(name) in BASELINES
 
 
-def objective_bps_hz(name: str, metrics: Mapping[str, Any], solver_fun: float | None = None
+def objective_bps_hz(name: str, metrics: "Metrics", solver_fun: float | None = None
                      ) -> float:
     """The plan's `objective_bps_hz` (see MEANING): the solver's value for a solved
     objective, the evaluation grid's expected secrecy for a baseline."""
     if is_baseline(name):
-        return float(metrics["expected_bps_hz"])
+        return float(metrics.expected_bps_hz)
     if solver_fun is None:
         raise ValueError(f"objective_bps_hz: the {name} objective needs the solver's value")
     return float(solver_fun)

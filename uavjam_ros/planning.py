@@ -12,8 +12,10 @@ from typing import Callable
 
 import numpy as np
 
-from . import baselines, metrics, objectives, solver
+from . import baselines, objectives, solver
 from .errors import InfeasiblePlanError
+from .metrics import Metrics, evaluate_plan
+from .objectives import Objective
 from .planfile import Plan, require_feasible
 from .scenario import Scenario
 from .solver import ProgressFn, SolveResult
@@ -23,10 +25,12 @@ from .solver import ProgressFn, SolveResult
 class PlanOutcome:
     """A plan with its metrics, and whether it may be used (`success`, with `message`).
 
+    `metrics` are the plan's figures (`plan.metrics` holds them as the plan file does);
     `result` is the solver's result (None for a baseline); `feasible` is False when the
     plan failed the constraint check (it must then not be written or flown)."""
 
     plan: Plan
+    metrics: Metrics
     success: bool
     message: str
     result: SolveResult | None
@@ -46,9 +50,9 @@ def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
     eve = None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2]
     t0 = time.perf_counter()
     res: SolveResult | None = None
-    if objective == "straight":
+    if objective == Objective.STRAIGHT:
         plan = baselines.straight(scenario)
-    elif objective == "hover":
+    elif objective == Objective.HOVER:
         plan = baselines.hover(scenario, eve)
     else:
         res = solver.solve(scenario, objective, eve_xy_m=eve,
@@ -64,10 +68,10 @@ def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
         require_feasible(plan)
     except InfeasiblePlanError as e:
         success, message, feasible = False, str(e), False
-    m = metrics.evaluate_plan(plan, exact=exact_metrics)
-    m["objective_bps_hz"] = objectives.objective_bps_hz(objective, m,
-                                                        None if res is None else res.fun)
-    plan.metrics = m
+    m = evaluate_plan(plan, exact=exact_metrics)
+    m = m.replace(objective_bps_hz=objectives.objective_bps_hz(
+        objective, m, None if res is None else res.fun))
+    plan.metrics = m.to_dict()
     if eve is not None and objective in objectives.NEEDS_EVE:
         plan.extra.setdefault("eve_m", [float(eve[0]), float(eve[1]), 0.0])
-    return PlanOutcome(plan, success, message, res, feasible)
+    return PlanOutcome(plan, m, success, message, res, feasible)

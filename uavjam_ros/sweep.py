@@ -358,7 +358,7 @@ def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
         plan.extra.setdefault("eve_m", list(task["eve_m"]))
     info = {"iterations": int(plan.iterations), "converged": bool(plan.converged),
             "success": bool(out.success), "message": out.message,
-            "objective_bps_hz": plan.metrics["objective_bps_hz"]}
+            "objective_bps_hz": out.metrics.objective_bps_hz}
     solve_s = float(plan.solve_s)
     pd = plan.to_dict()
     pd["metrics"] = plan.metrics

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import objectives
+from ..metrics import Metrics
 
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
 DEFAULT_SPEEDUP = 10.0     # --autopilot sitl: ArduCopter SITL's --speedup
@@ -353,20 +354,20 @@ def run(args: argparse.Namespace) -> int:
             w.writeheader()
             for s in statuses:
                 w.writerow(status_row(s))
-        m = plan.metrics
-        diff = max(abs(last.avg_secrecy_mean_bps_hz - m["expected_bps_hz"]),
-                   abs(last.avg_secrecy_worst_bps_hz - m["worst_bps_hz"]),
-                   abs(last.avg_cvar_bps_hz - m["cvar_bps_hz"]))
+        m = Metrics.from_dict(plan.metrics)
+        diff = max(abs(last.avg_secrecy_mean_bps_hz - m.expected_bps_hz),
+                   abs(last.avg_secrecy_worst_bps_hz - m.worst_bps_hz),
+                   abs(last.avg_cvar_bps_hz - m.cvar_bps_hz))
         summary = {
             "plan_id": convert.plan_id_of(plan), "objective": plan.objective,
             "slots": plan.n_slots, "slot_s": plan.slot_s, "solve_s": plan.solve_s,
             "iterations": plan.iterations, "slots_flown": len(statuses),
             "flight_time_s": last.t_s, "flight_wall_s": flight_wall,
             "time_scale": args.time_scale, "end_xy_m": [last.uav_position.x, last.uav_position.y],
-            "plan_expected_bps_hz": m["expected_bps_hz"], "plan_worst_bps_hz": m["worst_bps_hz"],
+            "plan_expected_bps_hz": m.expected_bps_hz, "plan_worst_bps_hz": m.worst_bps_hz,
             "monitor_expected_bps_hz": last.avg_secrecy_mean_bps_hz,
             "monitor_worst_bps_hz": last.avg_secrecy_worst_bps_hz,
-            "plan_cvar_bps_hz": m["cvar_bps_hz"], "plan_coverage": m["coverage"],
+            "plan_cvar_bps_hz": m.cvar_bps_hz, "plan_coverage": m.coverage,
             "monitor_cvar_bps_hz": last.avg_cvar_bps_hz, "monitor_coverage": last.avg_coverage,
             "alpha": last.alpha, "s_min": last.s_min, "prior": last.prior,
             "max_abs_diff_bps_hz": diff, "match": bool(diff <= 1e-6),

@@ -9,6 +9,12 @@ import argparse
 import json
 import sys
 
+from ..bag import evaluate_bag
+from ..errors import UsageError
+from ..metrics import Metrics, evaluate_plan
+from ..planfile import Plan, check_constraints, read_plan
+from .plan import warn_about_scenario, with_levels
+
 
 def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("plan", nargs="?", help="a uavjam.plan/1 file (ours or anyone's)")
@@ -23,38 +29,38 @@ def register(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=run)
 
 
-def format_table(plan, m: dict) -> str:
-    from ..planfile import check_constraints
-
+def format_table(plan: Plan, m: Metrics) -> str:
     rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
-    ev = m["evaluation_set"]
+    ev = m.evaluation_set
+    bps = "bps/Hz"
     rows = [
         ("objective (as optimized)", plan.objective),
         ("slots", f"{plan.n_slots} x {plan.slot_s:g} s = {plan.n_slots * plan.slot_s:g} s"),
         ("constraints", str(rep)),
         ("", ""),
-        (f"secrecy over Eve's region ({ev['points']} grid points, {ev['spacing_m']:g} m)", ""),
-        ("  prior over Eve's position", ev.get("prior", "uniform over E")),
-        ("  expected (mean over region)", f"{m['expected_bps_hz']:.6f} bps/Hz"),
-        ("  worst (min over region)", f"{m['worst_bps_hz']:.6f} bps/Hz"),
-        (f"  CVaR (mean over the worst {100 * m['alpha']:g} %)", f"{m['cvar_bps_hz']:.6f} bps/Hz"),
-        (f"  coverage (share with secrecy >= {m['s_min']:g})", f"{100 * m['coverage']:.1f} %"),
-        ("  share of region with secrecy > 0", f"{100 * m['positive_share']:.1f} %"),
-        ("  share no plan can make secure", f"{100 * m['unprotectable_share']:.1f} %"),
-        ("  Bob's mean rate", f"{m['bob_rate_mean_bps_hz']:.6f} bps/Hz"),
+        (f"secrecy over Eve's region ({ev.points} grid points, {ev.spacing_m:g} m)", ""),
+        ("  prior over Eve's position", ev.prior),
+        ("  expected (mean over region)", f"{m.expected_bps_hz:.6f} {bps}"),
+        ("  worst (min over region)", f"{m.worst_bps_hz:.6f} {bps}"),
+        (f"  CVaR (mean over the worst {100 * m.alpha:g} %)", f"{m.cvar_bps_hz:.6f} {bps}"),
+        (f"  coverage (share with secrecy >= {m.s_min:g})", f"{100 * m.coverage:.1f} %"),
+        ("  share of region with secrecy > 0", f"{100 * m.positive_share:.1f} %"),
+        ("  share no plan can make secure", f"{100 * m.unprotectable_share:.1f} %"),
+        ("  Bob's mean rate", f"{m.bob_rate_mean_bps_hz:.6f} {bps}"),
     ]
-    if m.get("objective_bps_hz") is not None:
-        rows.insert(1, ("objective value (optimizer's point set)", f"{m['objective_bps_hz']:.6f} bps/Hz"))
-    for c in m["at_candidates"]:
-        e = c["eve_m"]
-        rows.append((f"  Eve at ({e[0]:g}, {e[1]:g})", f"{c['secrecy_bps_hz']:.6f} bps/Hz"))
-    rows.append(("paper model (section 5), mean R_paper", f"{m['paper_model_bps_hz']:.6f} bps/Hz"))
-    if "exact_ergodic" in m:
-        x = m["exact_ergodic"]
+    if m.objective_bps_hz is not None:
+        rows.insert(1, ("objective value (optimizer's point set)",
+                        f"{m.objective_bps_hz:.6f} {bps}"))
+    for c in m.at_candidates:
+        e = c.eve_m
+        rows.append((f"  Eve at ({e[0]:g}, {e[1]:g})", f"{c.secrecy_bps_hz:.6f} {bps}"))
+    rows.append(("paper model (section 5), mean R_paper", f"{m.paper_model_bps_hz:.6f} {bps}"))
+    if m.exact_ergodic is not None:
+        x = m.exact_ergodic
         rows += [("", ""), ("exact ergodic rates (not bounds)", ""),
-                 ("  expected", f"{x['expected_bps_hz']:.6f} bps/Hz"),
-                 ("  worst", f"{x['worst_bps_hz']:.6f} bps/Hz"),
-                 ("  Bob's mean rate", f"{x['bob_rate_mean_bps_hz']:.6f} bps/Hz")]
+                 ("  expected", f"{x.expected_bps_hz:.6f} {bps}"),
+                 ("  worst", f"{x.worst_bps_hz:.6f} {bps}"),
+                 ("  Bob's mean rate", f"{x.bob_rate_mean_bps_hz:.6f} {bps}")]
     w = max(len(r[0]) for r in rows)
     return "\n".join(f"{a:<{w}}  {b}" if a else "" for a, b in rows)
 
@@ -81,18 +87,11 @@ def format_bag_table(r: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import UsageError
-    from ..metrics import evaluate_plan
-    from ..planfile import read_plan
-    from .plan import warn_about_scenario, with_levels
-
     if (args.plan is None) == (args.bag is None):
         raise UsageError("evaluate: give a plan file or --bag DIR (one of them)")
     if args.bag is not None and (args.alpha is not None or args.s_min is not None):
         raise UsageError("--alpha, --s-min: only with a plan file (a flight is evaluated at its plan's)")
     if args.bag is not None:
-        from ..bag import evaluate_bag
-
         r = evaluate_bag(args.bag)
         if args.json:
             json.dump(r, sys.stdout, indent=1)
@@ -105,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     m = evaluate_plan(plan, exact=not args.no_exact)
     warn_about_scenario("evaluate", plan.scenario)
     if args.json:
-        json.dump(m, sys.stdout, indent=1)
+        json.dump(m.to_dict(), sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         sys.stdout.write(format_table(plan, m) + "\n")

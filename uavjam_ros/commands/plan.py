@@ -6,9 +6,12 @@ import math
 import sys
 import time
 
-from ..errors import UsageError
+from .. import objectives
+from ..errors import ScenarioError, UsageError
+from ..objectives import Objective
 from ..outpath import check_output_file, writing
-from ..scenario import DEFAULT_SCENARIO_PATH
+from ..planfile import write_plan
+from ..scenario import DEFAULT_SCENARIO_PATH, load_scenario, scenario_warnings
 
 
 def parse_xy(text: str, what: str = "--eve") -> tuple[float, float]:
@@ -25,17 +28,13 @@ def parse_xy(text: str, what: str = "--eve") -> tuple[float, float]:
 
 def warn_about_scenario(command: str, sc) -> None:
     """One line on stderr per legitimate oddity of the scenario (`scenario_warnings`)."""
-    from ..scenario import scenario_warnings
-
     for w in scenario_warnings(sc):
         sys.stderr.write(f"uavjam {command}: warning: {w}\n")
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    from .. import objectives
-
     p.add_argument("--scenario", help=f"scenario YAML (default: Table I, {DEFAULT_SCENARIO_PATH.name})")
-    p.add_argument("--objective", default="expected", choices=objectives.ALL,
+    p.add_argument("--objective", default=Objective.EXPECTED.value, choices=objectives.ALL,
                    help="what to maximize (baselines are not optimized)")
     p.add_argument("--eve", help="Eve position X,Y in metres (known objective, hover baseline)")
     p.add_argument("--flight-time", type=float, help="flight time T in seconds (overrides the scenario)")
@@ -52,8 +51,6 @@ def register(p: argparse.ArgumentParser) -> None:
 
 def with_levels(sc, alpha: float | None, s_min: float | None):
     """`sc` with --alpha / --s-min applied (UsageError naming the option)."""
-    from ..scenario import ScenarioError
-
     changes = {k: v for k, v in (("alpha", alpha), ("s_min", s_min)) if v is not None}
     if not changes:
         return sc
@@ -68,10 +65,9 @@ def with_levels(sc, alpha: float | None, s_min: float | None):
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import objectives
-    from ..planfile import write_plan
+    # Only a solve needs the solver (clarabel, scipy.sparse: ~1 s to import), and
+    # `uavjam evaluate` imports this module for its helpers.
     from ..planning import make_plan
-    from ..scenario import load_scenario
 
     eve = parse_xy(args.eve) if args.eve else None
     objectives.check(args.objective, eve, eve_key="--eve")
@@ -96,12 +92,13 @@ def run(args: argparse.Namespace) -> int:
     with writing(args.out, "--out"):
         write_plan(args.out, plan)
     warn_about_scenario("plan", plan.scenario)
-    m = plan.metrics
-    sys.stderr.write(f"wrote {args.out}: objective {m['objective_bps_hz']:.6f}, expected "
-                     f"{m['expected_bps_hz']:.6f}, worst {m['worst_bps_hz']:.6f}, "
-                     f"CVaR_{m['alpha']:g} {m['cvar_bps_hz']:.6f} bps/Hz, coverage "
-                     f"{100 * m['coverage']:.1f} % at {m['s_min']:g} "
-                     f"(evaluation grid, prior {m['evaluation_set']['prior']}), {plan.iterations} iterations, {plan.solve_s:.1f} s\n")
+    m = out.metrics
+    sys.stderr.write(f"wrote {args.out}: objective {m.objective_bps_hz:.6f}, expected "
+                     f"{m.expected_bps_hz:.6f}, worst {m.worst_bps_hz:.6f}, "
+                     f"CVaR_{m.alpha:g} {m.cvar_bps_hz:.6f} bps/Hz, coverage "
+                     f"{100 * m.coverage:.1f} % at {m.s_min:g} "
+                     f"(evaluation grid, prior {m.evaluation_set.prior}), "
+                     f"{plan.iterations} iterations, {plan.solve_s:.1f} s\n")
     if not out.success:
         sys.stderr.write(f"uavjam plan: the solve did not succeed: {out.message}\n")
         return 1

@@ -182,7 +182,7 @@ def secrecy_figures(plan: Plan) -> dict[str, Any]:
     """Expected and worst secrecy over E (evaluation grid) and at each candidate."""
     from ..metrics import evaluate_plan
 
-    r = evaluate_plan(plan, exact=False)
+    r = evaluate_plan(plan, exact=False).to_dict()  # the report's JSON form of the figures
     return {k: r[k] for k in ("expected_bps_hz", "worst_bps_hz", "at_candidates", "evaluation_set")}
 
 
