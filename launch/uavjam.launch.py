@@ -19,6 +19,8 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
+from uavjam_ros.objectives import ALL as OBJECTIVES, Objective
+
 PACKAGE = "uavjam_ros"
 
 
@@ -31,8 +33,8 @@ def generate_launch_description():
     plan_store_path = ParameterValue(LaunchConfiguration("plan_store_path"), value_type=str)
     namespace = LaunchConfiguration("namespace")
     return LaunchDescription([
-        DeclareLaunchArgument("objective", default_value="expected",
-                              description="expected | worst | known | paper | straight | hover"),
+        DeclareLaunchArgument("objective", default_value=Objective.EXPECTED.value,
+                              description=" | ".join(OBJECTIVES)),
         DeclareLaunchArgument("time_scale", default_value="1.0",
                               description="simulated seconds per wall-clock second"),
         DeclareLaunchArgument("scenario_file", default_value="",

@@ -1,0 +1,114 @@
+"""The shared words are defined once (issue 15 item 1): the Plan message's OBJECTIVE_*
+constants and the launch file's help match the Objective enum, and Metrics round-trips the
+plan file's JSON byte for byte (checked against a plan written by the code before Metrics)."""
+from __future__ import annotations
+
+import ast
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from uavjam_ros import baselines, metrics
+from uavjam_ros.errors import PlanFileError
+from uavjam_ros.metrics import Metrics
+from uavjam_ros.objectives import ALL, Objective
+from uavjam_ros.planfile import plan_from_dict, write_plan
+from uavjam_ros.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The commit before Metrics existed (evaluate_plan returned a dict): the reference writer.
+BEFORE = "438f540"
+SMALL = dict(flight_time_s=240.0, slot_s=4.0, eval_grid_spacing_m=20.0)
+
+
+def test_plan_message_constants_match_the_enum_both_ways():
+    text = (ROOT / "msg_defs" / "uavjam_msgs" / "msg" / "Plan.msg").read_text()
+    consts = dict(re.findall(r'^string OBJECTIVE_(\w+)="([^"]*)"\s*$', text, re.M))
+    assert consts, "no OBJECTIVE_* constants found in Plan.msg"
+    assert {k: Objective[k].value for k in consts} == consts  # each constant is a member
+    assert set(consts) == {o.name for o in Objective}  # and each member has a constant
+
+
+def test_launch_help_lists_every_objective():
+    tree = ast.parse((ROOT / "launch" / "uavjam.launch.py").read_text())
+    arg = next(c for c in ast.walk(tree) if isinstance(c, ast.Call)
+               and getattr(c.func, "id", None) == "DeclareLaunchArgument"
+               and ast.literal_eval(c.args[0]) == "objective")
+    kw = {k.arg: k.value for k in arg.keywords}
+    # The help is built from the enum's list: evaluate it with that list only.
+    help_text = eval(compile(ast.Expression(kw["description"]), "launch", "eval"),
+                     {"OBJECTIVES": ALL})
+    assert help_text.split(" | ") == [o.value for o in Objective]
+    assert "cvar" in help_text and "coverage" in help_text
+
+
+def _plan_json_before(tmp_path: Path, objective: str) -> bytes:
+    """The plan file the code at BEFORE writes for the small scenario."""
+    src = tmp_path / "before"
+    src.mkdir()
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "uavjam_ros"],
+                         capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(src)], input=tar, check=True)
+    out = tmp_path / f"{objective}-before.json"
+    code = ("import sys; from uavjam_ros.planning import make_plan; "
+            "from uavjam_ros.planfile import write_plan; from uavjam_ros.scenario import Scenario; "
+            f"o = make_plan(Scenario().replace(**{SMALL!r}), {objective!r}, "
+            "eve_xy_m=(150.0, 250.0) if sys.argv[2] == 'hover' else None); "
+            "o.plan.solve_s = 0.0; write_plan(sys.argv[1], o.plan)")
+    subprocess.run([sys.executable, "-c", code, str(out), objective], cwd=src, check=True,
+                   env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"})
+    return out.read_bytes()
+
+
+@pytest.mark.parametrize("objective", [Objective.STRAIGHT.value, Objective.HOVER.value])
+def test_plan_file_bytes_unchanged_by_metrics(tmp_path, objective):
+    from uavjam_ros.planning import make_plan
+
+    out = make_plan(Scenario().replace(**SMALL), objective,
+                    eve_xy_m=(150.0, 250.0) if objective == Objective.HOVER else None)
+    out.plan.solve_s = 0.0  # the one wall-clock field
+    write_plan(tmp_path / "after.json", out.plan)
+    assert (tmp_path / "after.json").read_bytes() == _plan_json_before(tmp_path, objective)
+
+
+def test_metrics_round_trip_and_types():
+    sc = Scenario().replace(**SMALL)
+    m = metrics.evaluate_plan(baselines.straight(sc), exact=True)
+    assert isinstance(m, Metrics) and m.exact_ergodic is not None
+    d = json.loads(json.dumps(m.to_dict()))
+    back = Metrics.from_dict(d)
+    assert back == m
+    assert back.to_dict() == d
+    assert [c.eve_m[:2] for c in m.at_candidates] == [tuple(e[:2]) for e in sc.eve_candidates_m]
+    with pytest.raises(AttributeError):  # frozen
+        m.expected_bps_hz = 1.0  # type: ignore[misc]
+    no_exact = metrics.evaluate_plan(baselines.straight(sc), exact=False)
+    assert "exact_ergodic" not in no_exact.to_dict()
+
+
+@pytest.mark.parametrize("change, where", [
+    (lambda d: d.pop("worst_bps_hz"), "metrics.worst_bps_hz: missing"),
+    (lambda d: d.update(coverage="x"), "metrics.coverage: must be a finite number"),
+    (lambda d: d["at_candidates"][0].update(eve_m=[1, 2]), "metrics.at_candidates[0].eve_m"),
+    (lambda d: d["evaluation_set"].update(points=0), "metrics.evaluation_set.points"),
+])
+def test_metrics_from_dict_names_the_bad_key(change, where):
+    d = metrics.evaluate_plan(baselines.straight(Scenario().replace(**SMALL)),
+                              exact=False).to_dict()
+    change(d)
+    with pytest.raises(PlanFileError, match=re.escape(where)):
+        Metrics.from_dict(d)
+
+
+def test_plan_file_metrics_read_back_typed(tmp_path):
+    from uavjam_ros.planning import make_plan
+
+    out = make_plan(Scenario().replace(**SMALL), Objective.STRAIGHT, exact_metrics=False)
+    write_plan(tmp_path / "p.json", out.plan)
+    plan = plan_from_dict(json.loads((tmp_path / "p.json").read_text()))
+    assert Metrics.from_dict(plan.metrics) == out.metrics
+    assert out.metrics.objective_bps_hz == out.metrics.expected_bps_hz  # a baseline's
