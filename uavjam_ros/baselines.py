@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .objectives import Objective
 from .planfile import Plan
 from .scenario import Scenario
 
@@ -64,10 +65,10 @@ def constant_powers(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
 
 def straight(sc: Scenario) -> Plan:
     pa, pu = constant_powers(sc)
-    return Plan(sc, "straight", straight_path(sc), pa, pu)
+    return Plan(sc, Objective.STRAIGHT.value, straight_path(sc), pa, pu)
 
 
 def hover(sc: Scenario, eve_xy_m: np.ndarray) -> Plan:
     pa, pu = constant_powers(sc)
-    return Plan(sc, "hover", hover_path(sc, eve_xy_m), pa, pu,
+    return Plan(sc, Objective.HOVER.value, hover_path(sc, eve_xy_m), pa, pu,
                 extra={"eve_m": [float(eve_xy_m[0]), float(eve_xy_m[1]), 0.0]})

@@ -183,7 +183,7 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
                            ("iterations", int, "a whole number"),
                            ("solve_s", (int, float), "a number")):
         v = d.get(k)
-        if v is not None and (not isinstance(v, types) or (isinstance(v, bool) and types != bool)):
+        if v is not None and (not isinstance(v, types) or (isinstance(v, bool) and types is not bool)):
             raise PlanFileError(f"{source}: {k} must be {what}, got {type(v).__name__}")
     return Plan(
         scenario=sc,

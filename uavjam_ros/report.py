@@ -16,6 +16,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import geometry, models
+from .objectives import Objective
 from .figures import FigureOut, SweepData, _eve_label
 
 CONFIRMED, CONTRADICTED, UNTESTABLE = "confirmed", "contradicted", "not testable"
@@ -77,11 +78,11 @@ def _pairs(xs, ys, unit: str, digits: int = 4) -> str:
 def _own_metric(r: Mapping[str, Any]) -> tuple[str, str]:
     """The measure a plan was optimized for: (row column, what it is)."""
     m = r["method"]
-    if m in ("known", "hover"):
+    if m in (Objective.KNOWN, Objective.HOVER):
         return f"secrecy_at_eve{r['eve_index']}_bps_hz", f"at Eve {r['eve_index']}"
-    if m == "worst":
+    if m == Objective.WORST:
         return "worst_bps_hz", "worst case over E"
-    if m == "paper":
+    if m == Objective.PAPER:
         return "paper_model_bps_hz", "paper model"
     return "expected_bps_hz", "expected over E"
 
@@ -97,17 +98,17 @@ def claim_beats_straight(d: SweepData) -> Claim:
            "point and every flight time of the `flight_time` group.")
     parts, wins, total, ties = [], 0, 0, 0
     for grp, axis in (("headline", None), ("flight_time", "flight_time_s")):
-        st_rows = {r[axis] if axis else None: r for r in d.group(grp, "straight")}
-        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r for r in d.group(grp, "hover")}
+        st_rows = {r[axis] if axis else None: r for r in d.group(grp, Objective.STRAIGHT)}
+        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r for r in d.group(grp, Objective.HOVER)}
         for r in d.group(grp):
-            if r["method"] not in ("expected", "worst", "known", "paper"):
+            if r["method"] not in (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER):
                 continue
             col, what = _own_metric(r)
             x = r[axis] if axis else None
             bases = []
             if x in st_rows:
                 bases.append(("straight", st_rows[x]))
-            if r["method"] == "known" and (x, r["eve_index"]) in hv_rows:
+            if r["method"] == Objective.KNOWN and (x, r["eve_index"]) in hv_rows:
                 bases.append((f"hover Eve {r['eve_index']}", hv_rows[(x, r["eve_index"])]))
             for bname, b in bases:
                 if r[col] is None or b[col] is None:
@@ -124,8 +125,8 @@ def claim_beats_straight(d: SweepData) -> Claim:
     if total == 0:
         return Claim("beats-straight", "abstract, Fig. 3", text, UNTESTABLE,
                      "the sweep has no optimized and baseline plans at the same inputs", how, "fig03")
-    ex = d.one("headline", "expected")
-    st = d.one("headline", "straight")
+    ex = d.one("headline", Objective.EXPECTED)
+    st = d.one("headline", Objective.STRAIGHT)
     head = ""
     if ex and st:
         head = (f"Headline: `expected` {g(ex['expected_bps_hz'])} vs straight "
@@ -145,8 +146,8 @@ def claim_comparable_known(d: SweepData) -> Claim:
            "unknown-Eve plan (`expected`, and `worst` if present) versus the plan optimized "
            "for a known Eve at i (`known`), both with the " + GRID.split(",")[0] + " at that "
            "single point. 'Comparable' is read as a ratio of at least 0.5.")
-    exp = d.one("headline", "expected")
-    ks = [r for r in d.group("headline", "known")]
+    exp = d.one("headline", Objective.EXPECTED)
+    ks = [r for r in d.group("headline", Objective.KNOWN)]
     if not exp or not ks:
         return Claim("comparable-known", "abstract, Fig. 3", text, UNTESTABLE,
                      "no headline `expected` and `known` plans", how, "fig03")
@@ -162,7 +163,7 @@ def claim_comparable_known(d: SweepData) -> Claim:
         ratio = (a / b) if b else math.inf
         ratios.append(ratio)
         loose.append(f"Eve {i}: known {g(b)}")
-        w = d.one("headline", "worst")
+        w = d.one("headline", Objective.WORST)
         wtxt = f", worst-case plan {g(w[col])}" if w and w[col] is not None else ""
         conv = "" if k["converged"] else f" (known solve not converged: {k['message']})"
         parts.append(f"Eve {i} ({g(k['eve_x_m'])}, {g(k['eve_y_m'])}): expected plan {g(a)}"
@@ -183,7 +184,7 @@ def claim_proximity_alice(d: SweepData) -> Claim:
     how = ("S(w) of the headline `expected` plan at every point w of the evaluation grid "
            "(" + GRID + "), against |w - w_a|: Spearman rank correlation and the mean of S "
            "in distance bands.")
-    r = d.one("headline", "expected")
+    r = d.one("headline", Objective.EXPECTED)
     if not r:
         return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` plan",
                      how, "fig10")
@@ -217,14 +218,14 @@ def claim_ye_stabilizes(d: SweepData) -> Claim:
            "value. (In absolute terms any rate that tends to 0 has steps that become small; "
            "both numbers are given.) The consistent model has no y_e (Eve's gain follows from "
            "her position), so there it cannot be tested.")
-    xs, ys = _series(d, "eve_gain", "paper", "eve_mean_gain_db", "paper_model_bps_hz")
+    xs, ys = _series(d, "eve_gain", Objective.PAPER, "eve_mean_gain_db", "paper_model_bps_hz")
     if len(xs) < 3:
         return Claim("ye-stabilizes", "abstract, Fig. 5", text, UNTESTABLE,
                      "fewer than three y_e values with a `paper` plan", how, "fig05")
     steps = np.diff(ys)
     rel_last = abs(steps[-1]) / ys[-2] if ys[-2] else None
     floor = rel_last is not None and rel_last < 0.1
-    pu = [r["jam_power_max_w"] for r in d.group("eve_gain", "paper")]
+    pu = [r["jam_power_max_w"] for r in d.group("eve_gain", Objective.PAPER)]
     slope = None
     if np.all(ys > 0) and len(xs) >= 2:
         slope = float(np.polyfit(xs / 10.0, np.log10(ys), 1)[0])
@@ -243,7 +244,7 @@ def claim_flight_time(d: SweepData) -> Claim:
     text = ("The secrecy rate improves with a longer UAV flight time (Figs. 3 and 5; the "
             "conclusion names flight duration among the main parameters).")
     how = "`flight_time` group: `expected_bps_hz` (" + GRID + ") of the `expected` plans versus T."
-    xs, ys = _series(d, "flight_time", "expected", "flight_time_s")
+    xs, ys = _series(d, "flight_time", Objective.EXPECTED, "flight_time_s")
     if len(xs) < 2:
         return Claim("flight-time", "Section V", text, UNTESTABLE, "fewer than two flight times",
                      how, "fig03")
@@ -266,8 +267,8 @@ def claim_altitude_vs_time(d: SweepData) -> Claim:
     how = ("Relative spread (max - min) / mean of `expected_bps_hz` (" + GRID + ") of the "
            "`expected` plans over the feasible altitudes of the `altitude` group and over the "
            "flight times of the `flight_time` group (each group at its own slot length).")
-    xa, ya = _series(d, "altitude", "expected", "altitude_m")
-    xt, yt = _series(d, "flight_time", "expected", "flight_time_s")
+    xa, ya = _series(d, "altitude", Objective.EXPECTED, "altitude_m")
+    xt, yt = _series(d, "flight_time", Objective.EXPECTED, "flight_time_s")
     if len(ya) < 2 or len(yt) < 2:
         return Claim("altitude-vs-time", "Section V, Fig. 6", text, UNTESTABLE,
                      "altitude or flight-time group missing", how, "fig06")
@@ -281,7 +282,7 @@ def claim_altitude_vs_time(d: SweepData) -> Claim:
 def claim_altitude_increases(d: SweepData) -> Claim:
     text = "The average secrecy rate increases with the UAV altitude (Fig. 6)."
     how = "`altitude` group: `expected_bps_hz` (" + GRID + ") of the `expected` plans versus H."
-    xs, ys = _series(d, "altitude", "expected", "altitude_m")
+    xs, ys = _series(d, "altitude", Objective.EXPECTED, "altitude_m")
     if len(xs) < 2:
         return Claim("altitude-increases", "Section V, Fig. 6", text, UNTESTABLE,
                      "fewer than two feasible altitudes", how, "fig06")
@@ -330,8 +331,8 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
              "a + b ln(x) with R^2 of a straight line a + b x (x = V in m/s; x = beta0 in dB, "
              "the unit the paper plots); the rate of increase by the relative gain over each "
              "swept range and per doubling of V (or per 3 dB of beta0).")
-    xv, yv = _series(d, "speed", "expected", "max_speed_mps")
-    xb, yb = _series(d, "beta0", "expected", "beta0_db")
+    xv, yv = _series(d, "speed", Objective.EXPECTED, "max_speed_mps")
+    xb, yb = _series(d, "beta0", Objective.EXPECTED, "beta0_db")
     out = []
     text1 = "Increasing the UAV speed increases the average secrecy rate, along a logarithmic path (Fig. 7)."
     text2 = "Increasing the ground nodes' SNR increases the average secrecy rate, along a logarithmic path (Fig. 8)."
@@ -378,7 +379,7 @@ def claim_power(d: SweepData) -> Claim:
            "nearest quarter and the rest; mean P_a (as a share of the peak) and mean P_u in "
            "each, the share of near slots with P_a within 1 % of the peak, and rank "
            "correlations over all slots.")
-    r = d.one("headline", "expected")
+    r = d.one("headline", Objective.EXPECTED)
     if not r:
         return Claim("power", "Section V, Fig. 9", text, UNTESTABLE, "no headline `expected` plan",
                      how, "fig09")
@@ -409,8 +410,8 @@ def claim_convergence(d: SweepData) -> Claim:
            "true objective first came within 1 % of its final value, for the `expected` "
            "solves of the `flight_time` group and every solve of the headline point; the "
            "history is the true objective after each iteration (non-decreasing).")
-    rows = [r for r in d.group("flight_time", "expected")] + [
-        r for r in d.group("headline") if r["method"] in ("expected", "worst", "known", "paper")]
+    rows = [r for r in d.group("flight_time", Objective.EXPECTED)] + [
+        r for r in d.group("headline") if r["method"] in (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER)]
     if not rows:
         return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how, "fig02")
     parts, exp_ok, mono = [], True, True
@@ -425,7 +426,7 @@ def claim_convergence(d: SweepData) -> Claim:
         parts.append(f"{name}: {r['iterations']} iterations"
                      f"{'' if r['converged'] else ' (not converged: ' + str(r['message']) + ')'}, "
                      f"within 1 % after {within}")
-        if r["method"] == "expected" and not r["converged"]:
+        if r["method"] == Objective.EXPECTED and not r["converged"]:
             exp_ok = False
     verdict = CONFIRMED if exp_ok else CONTRADICTED
     ev = "; ".join(parts) + f". Histories non-decreasing: {'yes' if mono else 'NO'}."
@@ -437,7 +438,7 @@ def claim_known_bob(d: SweepData) -> Claim:
             "location and increases as Eve moves away from Bob (Fig. 3).")
     how = ("Headline `known` plans: secrecy at their own candidate (" + GRID.split(",")[0] +
            ") against the candidate's distance to Bob.")
-    ks = d.group("headline", "known")
+    ks = d.group("headline", Objective.KNOWN)
     if len(ks) < 2:
         return Claim("known-bob", "Section V, Fig. 3", text, UNTESTABLE,
                      "fewer than two known-Eve plans", how, "fig03")
@@ -472,7 +473,7 @@ def claim_trajectory(d: SweepData) -> Claim:
            "P_u = 0 as the reference). Confirmed when the plan is inside the ellipse, farther "
            "from Bob on average than the straight line, and its jamming raises S(w) somewhere "
            "in every quarter of E (by angle around the ellipse centre).")
-    r, st = d.one("headline", "expected"), d.one("headline", "straight")
+    r, st = d.one("headline", Objective.EXPECTED), d.one("headline", Objective.STRAIGHT)
     if not r or not st:
         return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans", how, "fig04")
     from .metrics import SecrecyEvaluator
@@ -512,7 +513,7 @@ def finding_paper_model(d: SweepData) -> Claim:
     how = ("Headline `paper` plan: its largest P_u; its paper-model rate; the same powers on "
            "the straight path (trajectory changed); the same P_a with P_u at the average limit "
            "in every slot (jamming added); and its rate in the consistent model.")
-    r = d.one("headline", "paper")
+    r = d.one("headline", Objective.PAPER)
     if not r:
         return Claim("model-5", "MODEL.md section 5", text, UNTESTABLE, "no headline `paper` plan",
                      how, "fig05")
@@ -530,7 +531,7 @@ def finding_paper_model(d: SweepData) -> Claim:
     r0 = rate(p.q_xy_m, pa, pu)
     r_path = rate(straight_path(sc), pa, pu)
     r_jam = rate(p.q_xy_m, pa, np.full_like(pu, sc.uav_power_avg_w))
-    st = d.one("headline", "straight")
+    st = d.one("headline", Objective.STRAIGHT)
     ok = pu.max() <= 1e-9 and abs(r_path - r0) <= 1e-12 * max(1.0, abs(r0)) and r_jam < r0
     ev = (f"max P_u of the `paper` plan {g(pu.max())} W; paper-model rate {g(r0, 6)} bits/s/Hz; "
           f"same powers on the straight path {g(r_path, 6)} (difference {g(r_path - r0)}); with "
@@ -538,7 +539,7 @@ def finding_paper_model(d: SweepData) -> Claim:
           + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}" if st else "")
           + f". In the consistent model the same `paper` plan gives {g(r['expected_bps_hz'])} "
           f"bits/s/Hz expected over E (worst {g(r['worst_bps_hz'])}), against "
-          f"{g((d.one('headline', 'expected') or {}).get('expected_bps_hz'))} for the `expected` plan.")
+          f"{g((d.one('headline', Objective.EXPECTED) or {}).get('expected_bps_hz'))} for the `expected` plan.")
     return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig05")
 
 
@@ -548,7 +549,7 @@ def claim_jamming_helps(d: SweepData) -> Claim:
     how = ("Headline scenario, " + GRID + ": the `expected` plan as optimized, the same plan "
            "with its jamming switched off (P_u = 0, same path and P_a), and a no-jamming "
            "reference (straight path, P_a at its average, P_u = 0).")
-    r = d.one("headline", "expected")
+    r = d.one("headline", Objective.EXPECTED)
     if not r:
         return Claim("jamming-helps", "abstract, Section V", text, UNTESTABLE,
                      "no headline `expected` plan", how, "fig10")
@@ -666,7 +667,7 @@ def _pct(x: Any) -> str:
 def _prior_ratio(d: SweepData, gname: str) -> float | None:
     """S at candidate i of the expected plan under the prior around i, over the known plan's."""
     i = int(gname[len("prior_eve"):])
-    e, k = d.one(gname, "expected"), d.one(gname, "known", i)
+    e, k = d.one(gname, Objective.EXPECTED), d.one(gname, Objective.KNOWN, i)
     se = e and e.get(f"secrecy_at_eve{i}_bps_hz")
     sk = k and k.get(f"secrecy_at_eve{i}_bps_hz")
     return se / sk if se is not None and sk else None
@@ -698,13 +699,13 @@ def risk_section(d: SweepData) -> list[str]:
                  "expected plan: S > 0 |")
         L.append("|---|---|---|---|---|---|---|---|")
         for a in alphas:
-            c, e = al.get(("cvar", a)), al.get(("expected", a))
+            c, e = al.get((Objective.CVAR, a)), al.get((Objective.EXPECTED, a))
             L.append(f"| {a:g} | {g(c and c['cvar_bps_hz'])} | {g(e and e['cvar_bps_hz'])} | "
                      f"{g(c and c['expected_bps_hz'])} | {g(e and e['expected_bps_hz'])} | "
                      f"{g(c and c['worst_bps_hz'])} | {_pct(c and c['positive_share'])} | "
                      f"{_pct(e and e['positive_share'])} |")
         L.append("")
-        c, e = al.get(("cvar", 0.5)), al.get(("expected", 0.5))
+        c, e = al.get((Objective.CVAR, 0.5)), al.get((Objective.EXPECTED, 0.5))
         if c and e:
             loss = 1.0 - c["expected_bps_hz"] / e["expected_bps_hz"] if e["expected_bps_hz"] else None
             L.append(f"**The worst half (alpha = 0.5).** The expected plan's CVaR_0.5 is "
@@ -717,7 +718,7 @@ def risk_section(d: SweepData) -> list[str]:
                      f"case stays {g(c['worst_bps_hz'])}: the unprotectable share is at 0 under "
                      "every plan.")
             L.append("")
-        zero = [a for a in alphas if (r := al.get(("cvar", a))) and r["cvar_bps_hz"] == 0.0]
+        zero = [a for a in alphas if (r := al.get((Objective.CVAR, a))) and r["cvar_bps_hz"] == 0.0]
         if zero:
             L.append(f"At alpha = {', '.join(f'{a:g}' for a in zero)} the cvar plan's CVaR is 0: "
                      f"at alpha <= {_pct(unprot)} every plan has CVaR 0, and above it a plan "
@@ -730,12 +731,12 @@ def risk_section(d: SweepData) -> list[str]:
                  "coverage plan: expected | expected plan: expected | coverage plan: CVaR_0.5 |")
         L.append("|---|---|---|---|---|---|")
         for s_ in smins:
-            c, e = cv.get(("coverage", s_)), cv.get(("expected", s_))
+            c, e = cv.get((Objective.COVERAGE, s_)), cv.get((Objective.EXPECTED, s_))
             L.append(f"| {s_:g} | {_pct(c and c['coverage'])} | {_pct(e and e['coverage'])} | "
                      f"{g(c and c['expected_bps_hz'])} | {g(e and e['expected_bps_hz'])} | "
                      f"{g(c and c['cvar_bps_hz'])} |")
         L.append("")
-        c, e = cv.get(("coverage", 0.05)), cv.get(("expected", 0.05))
+        c, e = cv.get((Objective.COVERAGE, 0.05)), cv.get((Objective.EXPECTED, 0.05))
         if c and e:
             L.append(f"**Coverage at s_min = 0.05.** The coverage plan covers "
                      f"{_pct(c['coverage'])} of E against {_pct(e['coverage'])} for the expected "
@@ -750,7 +751,7 @@ def risk_section(d: SweepData) -> list[str]:
         L.append("|---|---|---|---|---|")
         for gname in pri:
             i = int(gname[len("prior_eve"):])
-            e, k = d.one(gname, "expected"), d.one(gname, "known", i)
+            e, k = d.one(gname, Objective.EXPECTED), d.one(gname, Objective.KNOWN, i)
             r = _prior_ratio(d, gname)
             L.append(f"| {_eve_label(None, i, d.rows)} | "
                      f"{g(e and e.get(f'secrecy_at_eve{i}_bps_hz'))} | "
@@ -811,7 +812,7 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
             best[(r["backend"], r.get("workers") or 0)] = r
         parts = [f"{r.get('workers') or 'cluster'} worker{'s' if (r.get('workers') or 2) > 1 else ''} "
                  f"({b}): {r['wall_s']:.1f} s" for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
-        L.append(f" With every point computed (none from the cache), the sweep took: "
+        L.append(" With every point computed (none from the cache), the sweep took: "
                  + "; ".join(parts) + ".")
         one = [r for r in cold if r.get("workers") == 1]
         two = [r for r in cold if r.get("workers") == 2]

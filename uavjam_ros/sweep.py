@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from . import objectives
+from .objectives import Objective
 from .errors import UsageError
 from .planfile import atomic_write_text
 from .resources import default_file
@@ -195,7 +196,7 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         vary_raw = _mapping(f"{gk}.vary", g.get("vary"))
         vary = {k: _as_list(f"{gk}.vary.{k}", v) for k, v in vary_raw.items()}
         _check_values(f"{gk}.vary", vary, listed=True)
-        methods = g.get("methods", ["expected"])
+        methods = g.get("methods", [Objective.EXPECTED.value])
         if isinstance(methods, str):
             methods = [methods]
         if not isinstance(methods, list) or not methods:
@@ -537,8 +538,8 @@ class SweepResult:
         return self.plans[key]
 
 
-_METHOD_COST = {"worst": 8.0, "expected": 3.0, "known": 2.0, "paper": 0.1, "straight": 0.05,
-                "hover": 0.05}
+_METHOD_COST = {Objective.WORST: 8.0, Objective.EXPECTED: 3.0, Objective.KNOWN: 2.0,
+                Objective.PAPER: 0.1, Objective.STRAIGHT: 0.05, Objective.HOVER: 0.05}
 
 
 def _cost_estimate(p: Point) -> float:
