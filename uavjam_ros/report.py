@@ -16,8 +16,11 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import geometry, models
-from .objectives import Objective
 from .figures import FigureOut, SweepData, _eve_label
+from .objectives import Objective
+
+#: The solved methods of the headline group that the report compares with the baselines.
+_HEADLINE_SOLVED = (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER)
 
 CONFIRMED, CONTRADICTED, UNTESTABLE = "confirmed", "contradicted", "not testable"
 GRID = "consistent model, evaluation grid"
@@ -99,9 +102,10 @@ def claim_beats_straight(d: SweepData) -> Claim:
     parts, wins, total, ties = [], 0, 0, 0
     for grp, axis in (("headline", None), ("flight_time", "flight_time_s")):
         st_rows = {r[axis] if axis else None: r for r in d.group(grp, Objective.STRAIGHT)}
-        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r for r in d.group(grp, Objective.HOVER)}
+        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r
+                   for r in d.group(grp, Objective.HOVER)}
         for r in d.group(grp):
-            if r["method"] not in (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER):
+            if r["method"] not in _HEADLINE_SOLVED:
                 continue
             col, what = _own_metric(r)
             x = r[axis] if axis else None
@@ -411,7 +415,7 @@ def claim_convergence(d: SweepData) -> Claim:
            "solves of the `flight_time` group and every solve of the headline point; the "
            "history is the true objective after each iteration (non-decreasing).")
     rows = [r for r in d.group("flight_time", Objective.EXPECTED)] + [
-        r for r in d.group("headline") if r["method"] in (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER)]
+        r for r in d.group("headline") if r["method"] in _HEADLINE_SOLVED]
     if not rows:
         return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how, "fig02")
     parts, exp_ok, mono = [], True, True
@@ -539,7 +543,8 @@ def finding_paper_model(d: SweepData) -> Claim:
           + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}" if st else "")
           + f". In the consistent model the same `paper` plan gives {g(r['expected_bps_hz'])} "
           f"bits/s/Hz expected over E (worst {g(r['worst_bps_hz'])}), against "
-          f"{g((d.one('headline', Objective.EXPECTED) or {}).get('expected_bps_hz'))} for the `expected` plan.")
+          f"{g((d.one('headline', Objective.EXPECTED) or {}).get('expected_bps_hz'))} "
+          "for the `expected` plan.")
     return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig05")
 
 
@@ -718,7 +723,8 @@ def risk_section(d: SweepData) -> list[str]:
                      f"case stays {g(c['worst_bps_hz'])}: the unprotectable share is at 0 under "
                      "every plan.")
             L.append("")
-        zero = [a for a in alphas if (r := al.get((Objective.CVAR, a))) and r["cvar_bps_hz"] == 0.0]
+        zero = [a for a in alphas
+                if (r := al.get((Objective.CVAR, a))) and r["cvar_bps_hz"] == 0.0]
         if zero:
             L.append(f"At alpha = {', '.join(f'{a:g}' for a in zero)} the cvar plan's CVaR is 0: "
                      f"at alpha <= {_pct(unprot)} every plan has CVaR 0, and above it a plan "
