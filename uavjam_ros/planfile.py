@@ -3,6 +3,7 @@ constraint check every plan passes before it is returned, written or published.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -286,8 +287,6 @@ def plan_id_of(plan: Plan) -> str:
     pid = plan.extra.get(PLAN_ID_KEY) if isinstance(plan.extra, dict) else None
     if isinstance(pid, str) and pid:
         return pid
-    import hashlib
-
     h = hashlib.sha256()
     for a in (plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
         h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())

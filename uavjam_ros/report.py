@@ -16,8 +16,14 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import geometry, models
+from .baselines import straight_path
 from .figures import FigureOut, SweepData, _eve_label
+from .metrics import SecrecyEvaluator
 from .objectives import Objective
+from .planfile import atomic_write_text, check_constraints
+from .prior import describe
+from .region import RegionGeometry
+from .sweep import read_runs
 
 #: The solved methods of the headline group that the report compares with the baselines.
 _HEADLINE_SOLVED = (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER)
@@ -192,8 +198,6 @@ def claim_proximity_alice(d: SweepData) -> Claim:
     if not r:
         return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` plan",
                      how, "fig10")
-    from .metrics import SecrecyEvaluator
-
     p = d.plan(r)
     ev = SecrecyEvaluator(p.scenario)
     s = ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)
@@ -480,9 +484,6 @@ def claim_trajectory(d: SweepData) -> Claim:
     r, st = d.one("headline", Objective.EXPECTED), d.one("headline", Objective.STRAIGHT)
     if not r or not st:
         return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans", how, "fig04")
-    from .metrics import SecrecyEvaluator
-    from .planfile import check_constraints
-
     p, q = d.plan(r), d.plan(st)
     sc = p.scenario
     rep = check_constraints(sc, p.q_xy_m, p.source_power_w, p.jam_power_w)
@@ -521,8 +522,6 @@ def finding_paper_model(d: SweepData) -> Claim:
     if not r:
         return Claim("model-5", "MODEL.md section 5", text, UNTESTABLE, "no headline `paper` plan",
                      how, "fig05")
-    from .baselines import straight_path
-
     p = d.plan(r)
     sc = p.scenario
     ch = models.Channel.of(sc)
@@ -558,9 +557,6 @@ def claim_jamming_helps(d: SweepData) -> Claim:
     if not r:
         return Claim("jamming-helps", "abstract, Section V", text, UNTESTABLE,
                      "no headline `expected` plan", how, "fig10")
-    from .baselines import straight_path
-    from .metrics import SecrecyEvaluator
-
     p = d.plan(r)
     sc = p.scenario
     ev = SecrecyEvaluator(sc)
@@ -619,16 +615,12 @@ def region_prose(d: SweepData) -> str:
 
 def prior_prose(d: SweepData) -> str:
     """The prior over Eve's position the headline scenario weights E by (MODEL.md 4.1)."""
-    from .prior import describe
-
     sc = _headline_scenario(d)
     return describe(sc) if sc is not None else "uniform over E"
 
 
 def candidates_prose(d: SweepData) -> str:
     """Which Eve candidates of the headline scenario lie outside E, and why."""
-    from .region import RegionGeometry
-
     sc = _headline_scenario(d)
     if sc is None:
         return ""
@@ -697,6 +689,16 @@ def risk_section(d: SweepData) -> list[str]:
     unprot = next((r["unprotectable_share"] for r in d.rows
                    if r["group"] in ("risk_alpha", "risk_coverage")
                    and r["status"] == "ok" and r["unprotectable_share"] is not None), None)
+    L += _alpha_lines(al, unprot)
+    L += _coverage_lines(cv, unprot)
+    L += _prior_lines(d, pri)
+    return L
+
+
+def _alpha_lines(al: Mapping[tuple[str, float], Mapping[str, Any]], unprot: float | None
+                 ) -> list[str]:
+    """The risk_alpha table and its reading (cvar against expected plans, per alpha)."""
+    L: list[str] = []
     if al:
         alphas = sorted({a for _, a in al})
         L.append("| alpha | cvar plan: CVaR_alpha | expected plan: CVaR_alpha | cvar plan: expected "
@@ -731,6 +733,13 @@ def risk_section(d: SweepData) -> list[str]:
                      "needs S > 0 on every protectable point of the worst share, which no plan "
                      "found has (the first phase climbs a lower bound of S and stops there).")
             L.append("")
+    return L
+
+
+def _coverage_lines(cv: Mapping[tuple[str, float], Mapping[str, Any]], unprot: float | None
+                    ) -> list[str]:
+    """The risk_coverage table and its reading (coverage against expected plans, per s_min)."""
+    L: list[str] = []
     if cv:
         smins = sorted({s_ for _, s_ in cv})
         L.append("| s_min (bit/s/Hz) | coverage plan: covered | expected plan: covered | "
@@ -750,6 +759,12 @@ def risk_section(d: SweepData) -> list[str]:
                      "covered (where some plan makes S > 0). It climbs a smooth surrogate of the "
                      "share, and the ascent is local.")
             L.append("")
+    return L
+
+
+def _prior_lines(d: SweepData, pri: Sequence[str]) -> list[str]:
+    """The prior_eve* table: a Gaussian prior on a candidate against the known plan there."""
+    L: list[str] = []
     if pri:
         L.append("| Eve candidate | expected plan, Gaussian prior (sigma 30 m) there: S at the "
                  "candidate | known plan: S at the candidate | prior plan / known | prior plan: "
@@ -938,9 +953,6 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
                  command: str, figures_wall_s: float, total_wall_s: float,
                  skipped: Sequence[str] = ()) -> list[Claim]:
     """Write the report; return its claims."""
-    from .planfile import atomic_write_text
-    from .sweep import read_runs
-
     d = SweepData(sweep_dir)
     out_md = Path(out_md)
     claims = all_claims(d)

@@ -22,6 +22,7 @@ sweep gives byte-identical rows whether it ran serially, on a process pool or on
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import dataclasses
 import hashlib
@@ -29,6 +30,7 @@ import io
 import itertools
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import time
@@ -36,13 +38,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from . import objectives
-from .objectives import Objective
+import numpy as np
+from tqdm import tqdm
+
+from . import __version__, objectives
 from .errors import UsageError
-from .planfile import atomic_write_text
+from .objectives import Objective
+from .planfile import atomic_write_text, plan_from_dict, write_plan
 from .resources import default_file
 from .scenario import (DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, field_value,
-                       load_scenario)
+                       load_scenario, scenario_from_mapping)
+from .yamlfile import read_yaml
 
 SWEEP_SCHEMA = "uavjam.sweep/1"
 POINT_SCHEMA = "uavjam.sweep-point/1"
@@ -226,8 +232,6 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
     base = _mapping(f"{where}: base", data.get("base"))
     _check_values(f"{where}: base", base, listed=False)
     if scenario_path is not None:  # missing or unreadable: an error, not rows of 'infeasible'
-        from .yamlfile import read_yaml
-
         scen_data = read_yaml(scenario_path, UsageError, f"{where}: scenario")
         if scen_data is not None and not isinstance(scen_data, dict):
             raise UsageError(f"{where}: scenario: {scenario_path} must hold a mapping of keys")
@@ -237,8 +241,6 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep YAML file (a bare name means `config/sweeps/<name>.yaml`)."""
-    from .yamlfile import read_yaml
-
     p = Path(path)
     if not p.exists() and not p.suffix and (SWEEPS_DIR / f"{p}.yaml").exists():
         p = SWEEPS_DIR / f"{p}.yaml"
@@ -302,8 +304,6 @@ def canonical_json(obj: Any) -> str:
 
 def code_version() -> str:
     """The package version and a digest of every source file that shapes a point's numbers."""
-    from . import __version__
-
     h = hashlib.sha256()
     for path in sorted(PACKAGE_DIR.rglob("*.py")):
         rel = path.relative_to(PACKAGE_DIR)
@@ -315,7 +315,7 @@ def code_version() -> str:
 
 def solver_config() -> dict[str, Any]:
     """The solver's version and fixed settings (solver.settings), as plain JSON values."""
-    from . import solver
+    from . import solver  # the solver (clarabel, scipy.sparse) only when points are keyed
 
     return json.loads(json.dumps(solver.settings(), sort_keys=True))
 
@@ -335,11 +335,7 @@ def point_key(p: Point, fp: Mapping[str, Any] | None = None) -> str:
 # ---- one point (runs in a worker: pure function of the task) --------------------------------------
 def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
     """Make the plan (planning.make_plan), return the plan dict, metrics and timings."""
-    import numpy as np
-
-    from .planning import make_plan
-    from .scenario import scenario_from_mapping
-
+    from .planning import make_plan  # the solver only in a worker that computes points
     t0 = time.perf_counter()
     sc = scenario_from_mapping(task["scenario"])
     method = task["method"]
@@ -499,8 +495,6 @@ def load_cached(out: Path, p: Point, warn: Callable[[str], None] | None = None
 
 def store_result(out: Path, p: Point, res: Mapping[str, Any]) -> str | None:
     """Write the plan (atomically, constraints checked) and then the point file."""
-    from .planfile import plan_from_dict, write_plan
-
     if res.get("status") != "ok" or res.get("plan") is None:
         return None
     rel = _plan_rel(p.key)
@@ -550,9 +544,6 @@ def _cost_estimate(p: Point) -> float:
 
 
 def _iter_pool(tasks: list[dict[str, Any]], workers: int):
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     ctx = mp.get_context("spawn")  # a clean interpreter: no inherited locks or threads
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     finished = False
@@ -575,7 +566,7 @@ def _iter_pool(tasks: list[dict[str, Any]], workers: int):
 
 
 def _iter_dask(tasks: list[dict[str, Any]], scheduler: Any):
-    from distributed import Client, as_completed
+    from distributed import Client, as_completed  # dask: only for a --scheduler run
 
     client = scheduler if hasattr(scheduler, "submit") else Client(scheduler, timeout="30s")
     try:
@@ -590,6 +581,39 @@ def _iter_dask(tasks: list[dict[str, Any]], scheduler: Any):
     finally:
         if client is not scheduler:
             client.close()
+
+
+def _split_cached(points: list[Point], out: Path, recompute: bool,
+                  only: Callable[[Point], bool] | None, log: Callable[[str], None] | None
+                  ) -> tuple[dict[str, list[Point]], dict[str, dict[str, Any]], list[str],
+                             list[Point]]:
+    """The points by run key, the cached results, their keys, and one point per run to do."""
+    by_key: dict[str, list[Point]] = {}
+    for p in points:
+        if p.infeasible is None:
+            by_key.setdefault(p.key, []).append(p)
+    results: dict[str, dict[str, Any]] = {}
+    cached: list[str] = []
+    todo: list[Point] = []
+    for key, ps in by_key.items():
+        hit = None if recompute else load_cached(out, ps[0], log)
+        if hit is not None:
+            results[key] = hit
+            cached.append(key)
+        elif only is None or any(only(p) for p in ps):
+            todo.append(ps[0])
+    return by_key, results, cached, todo
+
+
+def _backend(spec: SweepSpec, scheduler: Any, workers: int | None, n_todo: int
+             ) -> tuple[str, int]:
+    """(backend, workers): dask with a scheduler, else serial for one worker or one task."""
+    if scheduler is not None:
+        return "dask", 0
+    nw = int(workers or spec.workers_hint or os.cpu_count() or 1)
+    if nw <= 1 or n_todo <= 1:
+        return "serial", 1
+    return "pool", nw
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
@@ -608,27 +632,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     t_start = time.perf_counter()
     points = expand(spec)
-    by_key: dict[str, list[Point]] = {}
-    for p in points:
-        if p.infeasible is None:
-            by_key.setdefault(p.key, []).append(p)
-    results: dict[str, dict[str, Any]] = {}
-    cached: list[str] = []
-    todo: list[Point] = []
-    for key, ps in by_key.items():
-        hit = None if recompute else load_cached(out, ps[0], log)
-        if hit is not None:
-            results[key] = hit
-            cached.append(key)
-        elif only is None or any(only(p) for p in ps):
-            todo.append(ps[0])
-    if scheduler is not None:
-        backend, nw = "dask", 0
-    else:
-        nw = int(workers or spec.workers_hint or os.cpu_count() or 1)
-        backend = "serial" if nw <= 1 or len(todo) <= 1 else "pool"
-        if backend == "serial":
-            nw = 1
+    by_key, results, cached, todo = _split_cached(points, out, recompute, only, log)
+    backend, nw = _backend(spec, scheduler, workers, len(todo))
     # Longest first (a better finish on a pool); the rows keep grid order whatever the order.
     todo.sort(key=lambda p: -_cost_estimate(p))
     tasks = [p.task() for p in todo]
@@ -637,8 +642,6 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     failed: list[str] = []
     bar = None
     if progress and todo:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(todo), file=sys.stderr, desc=f"sweep {spec.name} ({backend})",
                    unit="pt", dynamic_ncols=True)
     if log:

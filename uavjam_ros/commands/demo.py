@@ -24,6 +24,7 @@ from typing import Any
 
 from .. import objectives
 from ..metrics import Metrics
+from ..objectives import Objective
 
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
 DEFAULT_SPEEDUP = 10.0     # --autopilot sitl: ArduCopter SITL's --speedup
@@ -36,7 +37,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo_out", metavar="DIR",
                         help="folder for plan.json, status.csv, summary.json and logs/ "
                              "(default ./demo_out)")
-    parser.add_argument("--objective", default="expected", choices=objectives.ALL,
+    parser.add_argument("--objective", default=Objective.EXPECTED.value, choices=objectives.ALL,
                         help="what the planner maximizes (default expected; straight and hover "
                              "are baselines without optimization)")
     parser.add_argument("--scenario", default="", metavar="FILE",

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from .. import figures, report, sweep
 from ..outpath import check_output_dir, check_output_file
 from .sweep import DEFAULT_OUT_ROOT, add_run_arguments, run_from_args
 
@@ -30,8 +31,6 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from .. import figures, report, sweep
-
     t0 = time.perf_counter()
     out = check_output_dir(args.out, "--out")
     if args.report is not None:

@@ -14,6 +14,7 @@ import re
 import sys
 from pathlib import Path
 
+from .. import sweep
 from ..errors import UsageError
 from ..outpath import check_output_dir, writing
 
@@ -47,8 +48,6 @@ def check_run_arguments(args: argparse.Namespace) -> None:
 
 
 def run_from_args(args: argparse.Namespace):
-    from .. import sweep
-
     check_run_arguments(args)
     spec = sweep.load_sweep(args.config)
     out = check_output_dir(args.sweep_out if args.sweep_out is not None
