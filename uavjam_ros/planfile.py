@@ -154,7 +154,8 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
             raise PlanFileError(f"{source}: slots.{k} must be a flat list of numbers")
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise PlanFileError(f"{source}: slots.{k}[{bad[0]}] is not a finite number ({a[bad[0]]})")
+            raise PlanFileError(f"{source}: slots.{k}[{bad[0]}] is not a finite number "
+                                f"({a[bad[0]]})")
         arrays[k] = a
     n = len(arrays["x_m"])
     for k, a in arrays.items():

@@ -85,7 +85,8 @@ class RegionGeometry:
     def _lattice(self, spacing_m: float, jitter: np.random.Generator | None) -> np.ndarray:
         size = self.lattice_size(spacing_m)
         if not size <= MAX_LATTICE_POINTS:
-            raise ValueError(f"a {spacing_m:g} m lattice over Eve's region needs {size:.3g} points "
+            raise ValueError(f"a {spacing_m:g} m lattice over Eve's region needs {size:.3g} "
+                             "points "
                              f"(at most {MAX_LATTICE_POINTS} fit)")
         c, u, a, b, _ = self.bounding_box()
         v = np.array([-u[1], u[0]])

@@ -83,7 +83,7 @@ def _pairs(xs, ys, unit: str, digits: int = 4) -> str:
     return ", ".join(f"{g(x)} {unit}: {g(y, digits)}" for x, y in zip(xs, ys))
 
 
-# ---- the claims ------------------------------------------------------------------------------------
+# ---- the claims ---------------------------------------------------------------------------------
 def _own_metric(r: Mapping[str, Any]) -> tuple[str, str]:
     """The measure a plan was optimized for: (row column, what it is)."""
     m = r["method"]
@@ -196,7 +196,8 @@ def claim_proximity_alice(d: SweepData) -> Claim:
            "in distance bands.")
     r = d.one("headline", Objective.EXPECTED)
     if not r:
-        return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` plan",
+        return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` "
+                     "plan",
                      how, "fig10")
     p = d.plan(r)
     ev = SecrecyEvaluator(p.scenario)
@@ -315,10 +316,12 @@ def claim_altitude_infeasible(d: SweepData) -> Claim:
     bad = sorted({r["altitude_m"] for r in rows if r["status"] != "ok"})
     if not bad:
         return Claim("altitude-infeasible", "Section V, Fig. 6", text, CONTRADICTED,
-                     f"every altitude swept ({', '.join(g(a) for a in ok)} m) gave a feasible plan",
+                     f"every altitude swept ({', '.join(g(a) for a in ok)} m) gave a feasible "
+                     "plan",
                      how, "fig06")
     msgs = sorted({r["message"] for r in rows if r["status"] != "ok"})
-    ev = (f"feasible: {', '.join(g(a) for a in ok)} m; infeasible: {', '.join(g(a) for a in bad)} m"
+    ev = (f"feasible: {', '.join(g(a) for a in ok)} m; infeasible: "
+          f"{', '.join(g(a) for a in bad)} m"
           f" ({'; '.join(m[:160] for m in msgs[:2])}). The reason is geometric: with 3-D "
           f"distances in the ellipse constraint, the fixed start/end points at altitude H leave "
           f"the ellipse |q - w_a| + |q - w_b| <= 2a once H is large enough, so no trajectory "
@@ -407,7 +410,8 @@ def claim_power(d: SweepData) -> Claim:
           f"{g(pu_far)} W. Over the flight: P_u = 0 in {g(100 * float(np.mean(pu <= 1e-9)), 3)} % "
           f"of slots, max P_u {g(pu.max())} W (peak {g(sc.uav_power_peak_w)} W); max P_a "
           f"{g(pa.max())} W (peak {g(sc.source_power_peak_w)} W). Spearman over slots with the "
-          f"UAV-Bob distance: P_a {g(rho_a, 3)}, P_u {g(rho_u, 3)}. Read as: more P_a and less P_u "
+          f"UAV-Bob distance: P_a {g(rho_a, 3)}, P_u {g(rho_u, 3)}. Read as: more P_a and less "
+          "P_u "
           f"near Bob than elsewhere; 'maximum' as the peak limit is reported, not required.")
     return Claim("power", "Section V, Fig. 9", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig09")
 
@@ -589,7 +593,7 @@ def all_claims(d: SweepData) -> list[Claim]:
     return out
 
 
-# ---- the document ----------------------------------------------------------------------------------
+# ---- the document -------------------------------------------------------------------------------
 def _headline_scenario(d: SweepData):
     """The scenario of the headline group (else of any plan), or None."""
     for r in d.group("headline") or d.rows:
@@ -646,7 +650,8 @@ def _md_escape(s: str) -> str:
 
 
 def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
-    lines = ["| finished (UTC) | backend | workers | points computed | from cache | failed | wall (s) | compute summed over points (s) | load avg at end | rows.csv sha256 |",
+    lines = ["| finished (UTC) | backend | workers | points computed | from cache | failed | "
+             "wall (s) | compute summed over points (s) | load avg at end | rows.csv sha256 |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         t = time.strftime("%Y-%m-%d %H:%M", time.gmtime(r.get("finished_unix", 0)))
@@ -701,7 +706,8 @@ def _alpha_lines(al: Mapping[tuple[str, float], Mapping[str, Any]], unprot: floa
     L: list[str] = []
     if al:
         alphas = sorted({a for _, a in al})
-        L.append("| alpha | cvar plan: CVaR_alpha | expected plan: CVaR_alpha | cvar plan: expected "
+        L.append("| alpha | cvar plan: CVaR_alpha | expected plan: CVaR_alpha | cvar plan: "
+                 "expected "
                  "| expected plan: expected | cvar plan: worst | cvar plan: S > 0 | "
                  "expected plan: S > 0 |")
         L.append("|---|---|---|---|---|---|---|---|")
@@ -782,7 +788,8 @@ def _prior_lines(d: SweepData, pri: Sequence[str]) -> list[str]:
         ratios = [r for gname in pri if (r := _prior_ratio(d, gname)) is not None]
         if ratios:
             L.append(f"A Gaussian prior centred on a candidate gives {min(ratios):.2f} to "
-                     f"{max(ratios):.2f} times the known plan's secrecy there, without betting the "
+                     f"{max(ratios):.2f} times the known plan's secrecy there, without betting "
+                     "the "
                      "plan on one point. Candidates without a row lie outside E (a prior's centre "
                      "must be in E; (300, 20) is inside Bob's guard disc).")
             L.append("")
@@ -809,15 +816,18 @@ def _runtime_lines(meta: Mapping[str, Any], runs: list[Mapping[str, Any]],
         best: dict[tuple[str, int], Mapping[str, Any]] = {}
         for r in cold:
             best[(r["backend"], r.get("workers") or 0)] = r
-        parts = [f"{r.get('workers') or 'cluster'} worker{'s' if (r.get('workers') or 2) > 1 else ''} "
+        parts = [f"{r.get('workers') or 'cluster'} "
+                 f"worker{'s' if (r.get('workers') or 2) > 1 else ''} "
                  f"({b}): {r['wall_s']:.1f} s" for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
         L.append(" With every point computed (none from the cache), the sweep took: "
                  + "; ".join(parts) + ".")
         one = [r for r in cold if r.get("workers") == 1]
         two = [r for r in cold if r.get("workers") == 2]
         if one and two:
-            L.append(f" Two workers ran {one[-1]['wall_s'] / two[-1]['wall_s']:.2f}x as fast as one "
-                     f"(the sum of per-point compute times was {one[-1]['compute_s_this_run']:.0f} s "
+            L.append(f" Two workers ran {one[-1]['wall_s'] / two[-1]['wall_s']:.2f}x as fast as "
+                     "one "
+                     "(the sum of per-point compute times was "
+                     f"{one[-1]['compute_s_this_run']:.0f} s "
                      f"and {two[-1]['compute_s_this_run']:.0f} s).")
         shas = {r.get("rows_sha256") for r in cold}
         if len(shas) == 1:
@@ -868,7 +878,8 @@ def _method_lines(d: SweepData) -> list[str]:
     L.append("")
     bad = [r for r in rows if r["status"] not in ("ok",)]
     if bad:
-        L.append("Points without a plan (they appear as red crosses where a figure's axis has them):")
+        L.append("Points without a plan (they appear as red crosses where a figure's axis has "
+                 "them):")
         L.append("")
         for r in bad:
             L.append(f"- `{r['point_id']}`: {r['status']}: {_md_escape(str(r['message']))[:300]}")
@@ -979,7 +990,8 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     f5 = next(c for c in claims if c.ident == "model-5")
     L.append("In the seed's model, dR_paper/dh_b = P(1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 "
              "and jamming only lowers Bob's gain h_b, so any jamming lowers the secrecy rate: the "
-             "optimum is P_u = 0 in every slot and the UAV's path has no effect. A figure in which "
+             "optimum is P_u = 0 in every slot and the UAV's path has no effect. A figure in "
+             "which "
              "the UAV's path or jamming changes the secrecy rate therefore cannot show optima of "
              "that model; the consistent model is where the UAV can matter. Measured "
              f"({f5.verdict}): {f5.evidence}")

@@ -206,7 +206,8 @@ def field_value(key: str, v: Any) -> Any:
 def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     """Validate a flat mapping of scenario keys (missing keys take Table I defaults)."""
     if not isinstance(data, Mapping):
-        raise ScenarioError(f"scenario: must be a mapping of keys to values, got {type(data).__name__}")
+        raise ScenarioError("scenario: must be a mapping of keys to values, got "
+                            f"{type(data).__name__}")
     unknown = sorted(set(data) - set(FIELD_NAMES))
     if unknown:
         raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
@@ -222,7 +223,8 @@ def validate(sc: Scenario) -> None:
     wa, wb = np.array(sc.alice_m), np.array(sc.bob_m)
     for key in ("alice_m", "bob_m"):
         if getattr(sc, key)[2] != 0.0:
-            raise ScenarioError(f"{key}: ground nodes must have z = 0, got {getattr(sc, key)[2]!r}")
+            raise ScenarioError(f"{key}: ground nodes must have z = 0, got "
+                                f"{getattr(sc, key)[2]!r}")
     focal = float(np.linalg.norm(wb - wa))
     if 2.0 * sc.ellipse_a_m <= focal:
         raise ScenarioError(
@@ -257,7 +259,8 @@ def validate(sc: Scenario) -> None:
             f"got {sc.flight_time_s:g} s")
     for i, e in enumerate(sc.eve_candidates_m):
         if e[2] != 0.0:
-            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got {e[2]!r}")
+            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got "
+                                f"{e[2]!r}")
     _validate_sizes(sc)
     _validate_region(sc)
     prior.validate(sc)
@@ -317,7 +320,8 @@ def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] |
         if loaded is None:
             loaded = {}
         if not isinstance(loaded, dict):
-            raise ScenarioError(f"scenario: {p} must hold a mapping of keys, got {type(loaded).__name__}")
+            raise ScenarioError(f"scenario: {p} must hold a mapping of keys, got "
+                                f"{type(loaded).__name__}")
         data.update(loaded)
     if overrides:
         data.update({k: v for k, v in overrides.items() if v is not None})

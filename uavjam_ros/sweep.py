@@ -209,14 +209,16 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
             raise UsageError(f"{gk}.methods: must be a non-empty list of {', '.join(METHODS)}")
         for m in methods:
             if m not in METHODS:
-                raise UsageError(f"{gk}.methods: unknown method {m!r} (known: {', '.join(METHODS)})")
+                raise UsageError(f"{gk}.methods: unknown method {m!r} (known: "
+                                 f"{', '.join(METHODS)})")
         eve = g.get("eve", "all")
         if eve == "all" or eve is None:
             eve_t = None
         else:
             eve_l = _as_list(f"{gk}.eve", eve)
             if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in eve_l):
-                raise UsageError(f"{gk}.eve: must be 'all' or a list of candidate indices, got {eve!r}")
+                raise UsageError(f"{gk}.eve: must be 'all' or a list of candidate indices, got "
+                                 f"{eve!r}")
             eve_t = tuple(eve_l)
         exact = g.get("exact", False)
         if not isinstance(exact, bool):
@@ -280,7 +282,8 @@ def expand(spec: SweepSpec) -> list[Point]:
                     idx = list(range(len(cands))) if g.eve is None else list(g.eve)
                     for i in idx:
                         if i >= len(cands) and scen is not None:
-                            raise UsageError(f"{spec.source or 'sweep'}: group {g.name}: eve index "
+                            raise UsageError(f"{spec.source or 'sweep'}: group {g.name}: eve "
+                                             "index "
                                              f"{i} but the scenario has {len(cands)} candidates")
                         eve_m = cands[i] if i < len(cands) else None
                         pid = f"{g.name}/{m}-eve{i}" + (f"/{label}" if label else "")
@@ -332,7 +335,7 @@ def point_key(p: Point, fp: Mapping[str, Any] | None = None) -> str:
     return hashlib.sha256(canonical_json(ident).encode()).hexdigest()
 
 
-# ---- one point (runs in a worker: pure function of the task) --------------------------------------
+# ---- one point (runs in a worker: pure function of the task) ------------------------------------
 def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
     """Make the plan (planning.make_plan), return the plan dict, metrics and timings."""
     from .planning import make_plan  # the solver only in a worker that computes points
@@ -417,7 +420,7 @@ def make_row(p: Point, result: Mapping[str, Any] | None, plan_file: str | None) 
     return row
 
 
-# ---- files ----------------------------------------------------------------------------------------
+# ---- files --------------------------------------------------------------------------------------
 def fmt_cell(v: Any) -> str:
     """One CSV cell: floats as repr (round trip), booleans true/false, None empty."""
     if v is None:
@@ -510,7 +513,7 @@ def store_result(out: Path, p: Point, res: Mapping[str, Any]) -> str | None:
     return rel
 
 
-# ---- running ---------------------------------------------------------------------------------------
+# ---- running ------------------------------------------------------------------------------------
 @dataclass
 class SweepResult:
     spec: SweepSpec
@@ -729,7 +732,8 @@ def read_rows(out: str | Path) -> list[dict[str, Any]]:
     try:
         return json.loads(p.read_text())
     except FileNotFoundError:
-        raise UsageError(f"no sweep results in {out} (rows.json missing): run `uavjam sweep` first") from None
+        raise UsageError(f"no sweep results in {out} (rows.json missing): run `uavjam sweep` "
+                         "first") from None
 
 
 def read_runs(out: str | Path) -> list[dict[str, Any]]:

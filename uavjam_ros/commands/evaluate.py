@@ -19,7 +19,8 @@ from .plan import warn_about_scenario, with_levels
 def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("plan", nargs="?", help="a uavjam.plan/1 file (ours or anyone's)")
     p.add_argument("--bag", metavar="DIR",
-                   help="instead of a plan file: a recorded flight (rosbag2 folder, .mcap or .db3)")
+                   help="instead of a plan file: a recorded flight (rosbag2 folder, .mcap or "
+                        ".db3)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--no-exact", action="store_true", help="skip the exact ergodic rates (faster)")
     p.add_argument("--alpha", type=float, help="CVaR level in (0, 1]: the worst share of E the "
@@ -74,7 +75,8 @@ def format_bag_table(r: dict) -> str:
             ("", ""), ("average secrecy over Eve's region, flown", ""),
             ("  expected (mean over region)", f"{r['expected_bps_hz']:.6f} bps/Hz"),
             ("  worst (min over region)", f"{r['worst_bps_hz']:.6f} bps/Hz"),
-            (f"  CVaR (mean over the worst {100 * r['alpha']:g} %)", f"{r['cvar_bps_hz']:.6f} bps/Hz"),
+            (f"  CVaR (mean over the worst {100 * r['alpha']:g} %)", f"{r['cvar_bps_hz']:.6f} "
+             "bps/Hz"),
             (f"  coverage (share with secrecy >= {r['s_min']:g})", f"{100 * r['coverage']:.1f} %"),
             ("  prior over Eve's position", r["prior"]),
             ("  Bob's mean rate", f"{r['bob_rate_mean_bps_hz']:.6f} bps/Hz")]
@@ -90,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
     if (args.plan is None) == (args.bag is None):
         raise UsageError("evaluate: give a plan file or --bag DIR (one of them)")
     if args.bag is not None and (args.alpha is not None or args.s_min is not None):
-        raise UsageError("--alpha, --s-min: only with a plan file (a flight is evaluated at its plan's)")
+        raise UsageError("--alpha, --s-min: only with a plan file (a flight is evaluated at its "
+                         "plan's)")
     if args.bag is not None:
         r = evaluate_bag(args.bag)
         if args.json:

@@ -64,12 +64,14 @@ def _main(args: argparse.Namespace) -> int:
     if failed:
         sys.stderr.write(f"warning: {failed} sweep points failed (listed in the report and in "
                          f"{sweep_dir / 'rows.csv'}); the figures leave them out\n")
-    sys.stderr.write(f"figures: {len(done)} drawn in {out} ({time.perf_counter() - t0:.1f} s in all)\n")
+    sys.stderr.write(f"figures: {len(done)} drawn in {out} ({time.perf_counter() - t0:.1f} s in "
+                     "all)\n")
     return 0
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="directory for the PNG and CSV files")
+    parser.add_argument("--out", required=True, metavar="DIR", help="directory for the PNG and "
+                        "CSV files")
     parser.add_argument("--report", metavar="FILE.md", default=None,
                         help="also write the results report (e.g. docs/RESULTS.md)")
     parser.add_argument("--config", default="paper",

@@ -33,13 +33,16 @@ def warn_about_scenario(command: str, sc) -> None:
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", help=f"scenario YAML (default: Table I, {DEFAULT_SCENARIO_PATH.name})")
+    p.add_argument("--scenario", help="scenario YAML (default: Table I, "
+                   f"{DEFAULT_SCENARIO_PATH.name})")
     p.add_argument("--objective", default=Objective.EXPECTED.value, choices=objectives.ALL,
                    help="what to maximize (baselines are not optimized)")
     p.add_argument("--eve", help="Eve position X,Y in metres (known objective, hover baseline)")
-    p.add_argument("--flight-time", type=float, help="flight time T in seconds (overrides the scenario)")
+    p.add_argument("--flight-time", type=float, help="flight time T in seconds (overrides the "
+                   "scenario)")
     p.add_argument("--alpha", type=float,
-                   help="CVaR level: the worst share of E the cvar figures average (scenario key alpha)")
+                   help="CVaR level: the worst share of E the cvar figures average (scenario key "
+                        "alpha)")
     p.add_argument("--s-min", type=float,
                    help="secrecy in bps/Hz a point needs to count as covered (scenario key s_min)")
     p.add_argument("--init", action="append",
@@ -72,14 +75,17 @@ def run(args: argparse.Namespace) -> int:
     eve = parse_xy(args.eve) if args.eve else None
     objectives.check(args.objective, eve, eve_key="--eve")
     if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
-        raise UsageError(f"--flight-time: must be a positive number of seconds, got {args.flight_time}")
+        raise UsageError("--flight-time: must be a positive number of seconds, got "
+                         f"{args.flight_time}")
     check_output_file(args.out, "--out")  # before the solve, so a bad path costs nothing
     t0 = time.perf_counter()
 
     def progress(info) -> None:
         if not args.quiet:
-            sys.stderr.write(f"{info.start}  iter {info.iteration:4d}  objective {info.objective_bps_hz:.6f} bps/Hz"
-                             f"  change {info.rel_change:.2e}  ({time.perf_counter() - t0:6.1f} s)\n")
+            sys.stderr.write(f"{info.start}  iter {info.iteration:4d}  objective "
+                             f"{info.objective_bps_hz:.6f} bps/Hz"
+                             f"  change {info.rel_change:.2e}  ({time.perf_counter() - t0:6.1f} "
+                             "s)\n")
             sys.stderr.flush()
 
     sc = with_levels(load_scenario(args.scenario, {"flight_time_s": args.flight_time}),

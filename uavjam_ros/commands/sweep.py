@@ -42,9 +42,11 @@ def check_run_arguments(args: argparse.Namespace) -> None:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
     if args.scheduler is not None:
         if not _SCHED.match(args.scheduler):
-            raise UsageError(f"--scheduler: must look like tcp://HOST:PORT, got {args.scheduler!r}")
+            raise UsageError("--scheduler: must look like tcp://HOST:PORT, got "
+                             f"{args.scheduler!r}")
         if args.workers is not None:
-            raise UsageError("--workers and --scheduler exclude each other (the cluster has its workers)")
+            raise UsageError("--workers and --scheduler exclude each other (the cluster has its "
+                             "workers)")
 
 
 def run_from_args(args: argparse.Namespace):
@@ -77,7 +79,8 @@ def _main(args: argparse.Namespace) -> int:
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("config", help="sweep YAML file, or a name in config/sweeps/ (paper, small)")
+    parser.add_argument("config", help="sweep YAML file, or a name in config/sweeps/ (paper, "
+                        "small)")
     add_run_arguments(parser)
     parser.add_argument("--out", dest="sweep_out", metavar="DIR", default=argparse.SUPPRESS,
                         help="same as --sweep-out")

@@ -65,8 +65,9 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
     specs = [
         ParamSpec("scenario_file", "", "Scenario YAML file; empty means Table I "
                   f"({DEFAULT_SCENARIO_PATH.name}). Read at start-up only.", read_only=True),
-        ParamSpec("objective", objectives.Objective.EXPECTED.value, "What to maximize: the solver's objectives or a "
-                  "baseline (no optimization).", choices=tuple(objectives.ALL)),
+        ParamSpec("objective", objectives.Objective.EXPECTED.value,
+                  "What to maximize: the solver's objectives or a baseline (no optimization).",
+                  choices=tuple(objectives.ALL)),
         ParamSpec("eve_x_m", 150.0, "Eve's x for the `known` and `hover` objectives [m].",
                   -100000.0, 100000.0),
         ParamSpec("eve_y_m", 250.0, "Eve's y for the `known` and `hover` objectives [m].",
