@@ -29,7 +29,8 @@ def hover_path(sc: Scenario, target_xy_m: np.ndarray) -> np.ndarray:
     if d1 + d2 > budget:
         # Shrink the detour: move p toward the q0-qf segment until the path fits.
         lo, hi = 0.0, 1.0
-        base = q0 + np.clip(np.dot(p - q0, qf - q0) / max(np.dot(qf - q0, qf - q0), 1e-12), 0, 1) * (qf - q0)
+        t = np.clip(np.dot(p - q0, qf - q0) / max(np.dot(qf - q0, qf - q0), 1e-12), 0, 1)
+        base = q0 + t * (qf - q0)
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             pm = base + mid * (p - base)

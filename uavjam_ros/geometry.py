@@ -24,10 +24,12 @@ def ground_dist_m(p_xy: np.ndarray, w_xy: np.ndarray) -> np.ndarray:
 def ellipse_slack_m(q_xy: np.ndarray, alice_xy: np.ndarray, bob_xy: np.ndarray, a_m: float,
                     altitude_m: float) -> np.ndarray:
     """2a - (|(q, H) - w_a| + |(q, H) - w_b|): >= 0 where the UAV may fly (the 3-D ellipse)."""
-    return 2.0 * a_m - (uav_dist_m(q_xy, alice_xy, altitude_m) + uav_dist_m(q_xy, bob_xy, altitude_m))
+    return 2.0 * a_m - (uav_dist_m(q_xy, alice_xy, altitude_m)
+                        + uav_dist_m(q_xy, bob_xy, altitude_m))
 
 
 def scenario_ellipse_slack_m(sc, q_xy: np.ndarray) -> np.ndarray:
     """ellipse_slack_m with the scenario's Alice, Bob, a and altitude."""
-    return ellipse_slack_m(q_xy, np.asarray(sc.alice_m[:2], float), np.asarray(sc.bob_m[:2], float),
+    return ellipse_slack_m(q_xy, np.asarray(sc.alice_m[:2], float),
+                           np.asarray(sc.bob_m[:2], float),
                            sc.ellipse_a_m, sc.altitude_m)

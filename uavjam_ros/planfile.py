@@ -185,7 +185,8 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
                            ("iterations", int, "a whole number"),
                            ("solve_s", (int, float), "a number")):
         v = d.get(k)
-        if v is not None and (not isinstance(v, types) or (isinstance(v, bool) and types is not bool)):
+        if v is not None and (not isinstance(v, types)
+                              or (isinstance(v, bool) and types is not bool)):
             raise PlanFileError(f"{source}: {k} must be {what}, got {type(v).__name__}")
     return Plan(
         scenario=sc,
@@ -220,7 +221,8 @@ def read_plan(path: str | Path) -> Plan:
     except RecursionError:
         raise PlanFileError(f"{p}: JSON nested too deeply") from None
     except json.JSONDecodeError as e:
-        raise PlanFileError(f"{p}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+        raise PlanFileError(f"{p}: not valid JSON (line {e.lineno}, column {e.colno}: "
+                            f"{e.msg})") from None
     return plan_from_dict(d, str(p))
 
 
@@ -248,7 +250,8 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
     qf = sc.qf_m if end_xy_m is None else np.asarray(end_xy_m, float)
     v: list[str] = []
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(pa)) and np.all(np.isfinite(pu))):
-        return ConstraintReport(False, ["plan holds non-finite values"], math.inf, math.inf, math.inf)
+        return ConstraintReport(False, ["plan holds non-finite values"], math.inf, math.inf,
+                                math.inf)
     steps = np.linalg.norm(np.diff(np.vstack([q0, q]), axis=0), axis=1)
     max_step = float(steps.max()) if steps.size else 0.0
     if max_step > sc.step_m + POS_TOL_M:
@@ -261,7 +264,8 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
     excess = float(np.max(-slack))
     if excess > POS_TOL_M:
         v.append(f"ellipse: slot {int(np.argmin(slack))} is {excess:.3g} m outside 2a")
-    for name, p, peak, avg in (("source_power_w", pa, sc.source_power_peak_w, sc.source_power_avg_w),
+    for name, p, peak, avg in (("source_power_w", pa, sc.source_power_peak_w,
+                                sc.source_power_avg_w),
                                ("jam_power_w", pu, sc.uav_power_peak_w, sc.uav_power_avg_w)):
         if p.min() < -POW_TOL_W:
             v.append(f"{name}: negative power {p.min():.3g} W")
@@ -273,7 +277,8 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
 
 
 def require_feasible(plan: Plan, **kw: Any) -> ConstraintReport:
-    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w, **kw)
+    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
+                            **kw)
     if not rep.ok:
         raise InfeasiblePlanError(f"plan violates constraints: {rep}")
     return rep

@@ -130,21 +130,25 @@ def claim_beats_straight(d: SweepData) -> Claim:
                 wins += r[col] > b[col]
                 if r[col] <= b[col]:
                     where = "headline" if axis is None else f"T = {g(x)} s"
-                    parts.append(f"{where}: {r['method']}{'' if r['eve_index'] is None else ' Eve ' + str(r['eve_index'])} "
+                    eve = '' if r['eve_index'] is None else ' Eve ' + str(r['eve_index'])
+                    parts.append(f"{where}: {r['method']}{eve} "
                                  f"{g(r[col])} <= {bname} {g(b[col])} ({what})")
     if total == 0:
         return Claim("beats-straight", "abstract, Fig. 3", text, UNTESTABLE,
-                     "the sweep has no optimized and baseline plans at the same inputs", how, "fig03")
+                     "the sweep has no optimized and baseline plans at the same inputs", how,
+                     "fig03")
     ex = d.one("headline", Objective.EXPECTED)
     st = d.one("headline", Objective.STRAIGHT)
     head = ""
     if ex and st:
+        ratio = (g(ex['expected_bps_hz'] / st['expected_bps_hz'], 3) if st['expected_bps_hz']
+                 else 'inf')
         head = (f"Headline: `expected` {g(ex['expected_bps_hz'])} vs straight "
-                f"{g(st['expected_bps_hz'])} bits/s/Hz expected over E "
-                f"({g(ex['expected_bps_hz'] / st['expected_bps_hz'], 3) if st['expected_bps_hz'] else 'inf'}x). ")
+                f"{g(st['expected_bps_hz'])} bits/s/Hz expected over E ({ratio}x). ")
     verdict = CONFIRMED if wins == total else CONTRADICTED
     ev = (head + f"Optimized above the baseline in {wins} of {total} comparisons"
-          + (f"; {ties} more where both are exactly 0 are not counted" if ties else "") + (": exceptions: " + "; ".join(parts) if parts else "")
+          + (f"; {ties} more where both are exactly 0 are not counted" if ties else "")
+          + (": exceptions: " + "; ".join(parts) if parts else "")
           + ".")
     return Claim("beats-straight", "abstract, Fig. 3", text, verdict, ev, how, "fig03")
 
@@ -242,7 +246,8 @@ def claim_ye_stabilizes(d: SweepData) -> Claim:
     ev = (f"paper model, `paper` plans: {_pairs(xs, ys, 'dB')} bits/s/Hz; first step "
           f"{g(steps[0])}, last step {g(steps[-1])} (absolute steps shrink), but the last step "
           f"is {g(None if rel_last is None else 100 * rel_last, 3)} % of the rate"
-          + (f", and the rate falls by a factor 10^{g(-slope, 3)} per 10 dB of y_e" if slope is not None else "")
+          + (f", and the rate falls by a factor 10^{g(-slope, 3)} per 10 dB of y_e"
+             if slope is not None else "")
           + ": it tends to 0 and does not level off. These plans jam with at most "
           f"{g(max(pu) if pu else None)} W, so nothing here is due to jamming (see the MODEL.md "
           "section 5 finding below).")
@@ -345,12 +350,15 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
     xv, yv = _series(d, "speed", Objective.EXPECTED, "max_speed_mps")
     xb, yb = _series(d, "beta0", Objective.EXPECTED, "beta0_db")
     out = []
-    text1 = "Increasing the UAV speed increases the average secrecy rate, along a logarithmic path (Fig. 7)."
-    text2 = "Increasing the ground nodes' SNR increases the average secrecy rate, along a logarithmic path (Fig. 8)."
+    text1 = ("Increasing the UAV speed increases the average secrecy rate, along a logarithmic "
+             "path (Fig. 7).")
+    text2 = ("Increasing the ground nodes' SNR increases the average secrecy rate, along a "
+             "logarithmic path (Fig. 8).")
     for ident, text, xs, ys, unit, fig in (("speed", text1, xv, yv, "m/s", "fig07"),
                                            ("snr", text2, xb, yb, "dB", "fig08")):
         if len(xs) < 3:
-            out.append(Claim(ident, "Section V", text, UNTESTABLE, "fewer than three values", how_s, fig))
+            out.append(Claim(ident, "Section V", text, UNTESTABLE, "fewer than three values",
+                             how_s, fig))
             continue
         inc = bool(np.all(np.diff(ys) > 0))
         r2log, r2lin = _log_fit(xs, ys)
@@ -361,7 +369,8 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
         ev = (f"expected plans: {_pairs(xs, ys, unit)} bits/s/Hz; "
               f"{'increasing' if inc else 'not increasing'} at every step; {shape}. "
               f"The increase is {'confirmed' if inc else 'not confirmed'}; the logarithmic "
-              f"shape is {'confirmed (the log fit is at least as good)' if logish else 'not (a straight line fits better over this range)'}.")
+              "shape is " + ("confirmed (the log fit is at least as good)" if logish
+                             else "not (a straight line fits better over this range)") + ".")
         out.append(Claim(ident, "Section V, " + ("Fig. 7" if ident == "speed" else "Fig. 8"), text,
                          verdict, ev, how_s, fig))
     text3 = "The rate of increase is higher with the UAV speed than with the SNR."
@@ -370,13 +379,15 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
         gb = (yb[-1] - yb[0]) / yb[0]
         per_dbl = gv / math.log2(xv[-1] / xv[0]) if xv[-1] > xv[0] > 0 else None
         per_3db = gb / ((xb[-1] - xb[0]) / 3.0) if xb[-1] > xb[0] else None
-        verdict = CONFIRMED if per_dbl is not None and per_3db is not None and per_dbl > per_3db else CONTRADICTED
+        verdict = (CONFIRMED if per_dbl is not None and per_3db is not None and per_dbl > per_3db
+                   else CONTRADICTED)
         ev = (f"speed {g(xv[0])}-{g(xv[-1])} m/s: {g(100 * gv, 3)} % in all, "
               f"{g(None if per_dbl is None else 100 * per_dbl, 3)} % per doubling of V; beta0 "
               f"{g(xb[0])}-{g(xb[-1])} dB: {g(100 * gb, 3)} % in all, "
               f"{g(None if per_3db is None else 100 * per_3db, 3)} % per 3 dB (a doubling of "
               f"gamma0). Compared per doubling of the physical quantity.")
-        out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, verdict, ev, how_s, "fig07"))
+        out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, verdict, ev, how_s,
+                         "fig07"))
     else:
         out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, UNTESTABLE,
                          "speed or beta0 group missing", how_s, "fig07"))
@@ -399,7 +410,8 @@ def claim_power(d: SweepData) -> Claim:
     dist = np.sqrt(np.sum((p.q_xy_m - np.array(sc.bob_m[:2])) ** 2, axis=1) + sc.altitude_m ** 2)
     near = dist <= np.quantile(dist, 0.25)
     pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
-    pa_near, pa_far = pa[near].mean() / sc.source_power_peak_w, pa[~near].mean() / sc.source_power_peak_w
+    pa_near = pa[near].mean() / sc.source_power_peak_w
+    pa_far = pa[~near].mean() / sc.source_power_peak_w
     pu_near, pu_far = pu[near].mean(), pu[~near].mean()
     at_peak = float(np.mean(pa[near] >= 0.99 * sc.source_power_peak_w))
     ok = pa_near > pa_far and pu_near < pu_far
@@ -413,7 +425,8 @@ def claim_power(d: SweepData) -> Claim:
           f"UAV-Bob distance: P_a {g(rho_a, 3)}, P_u {g(rho_u, 3)}. Read as: more P_a and less "
           "P_u "
           f"near Bob than elsewhere; 'maximum' as the peak limit is reported, not required.")
-    return Claim("power", "Section V, Fig. 9", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig09")
+    return Claim("power", "Section V, Fig. 9", text, CONFIRMED if ok else CONTRADICTED, ev, how,
+                 "fig09")
 
 
 def claim_convergence(d: SweepData) -> Claim:
@@ -425,7 +438,8 @@ def claim_convergence(d: SweepData) -> Claim:
     rows = [r for r in d.group("flight_time", Objective.EXPECTED)] + [
         r for r in d.group("headline") if r["method"] in _HEADLINE_SOLVED]
     if not rows:
-        return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how, "fig02")
+        return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how,
+                     "fig02")
     parts, exp_ok, mono = [], True, True
     for r in rows:
         h = np.array([x["objective_bps_hz"] for x in (d.plan_dict(r).get("history") or [])], float)
@@ -434,7 +448,8 @@ def claim_convergence(d: SweepData) -> Claim:
         within = int(np.argmax(h >= h[-1] - 0.01 * abs(h[-1]))) if h[-1] else 0
         drops = float(np.min(np.diff(h))) if h.size > 1 else 0.0
         mono &= drops >= -1e-9 * max(1.0, abs(h[-1]))
-        name = r["point_id"].split("/")[1] + (f" T={g(r['flight_time_s'])} s" if r["group"] == "flight_time" else " (headline)")
+        name = r["point_id"].split("/")[1] + (f" T={g(r['flight_time_s'])} s"
+                                              if r["group"] == "flight_time" else " (headline)")
         parts.append(f"{name}: {r['iterations']} iterations"
                      f"{'' if r['converged'] else ' (not converged: ' + str(r['message']) + ')'}, "
                      f"within 1 % after {within}")
@@ -487,7 +502,8 @@ def claim_trajectory(d: SweepData) -> Claim:
            "in every quarter of E (by angle around the ellipse centre).")
     r, st = d.one("headline", Objective.EXPECTED), d.one("headline", Objective.STRAIGHT)
     if not r or not st:
-        return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans", how, "fig04")
+        return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans",
+                     how, "fig04")
     p, q = d.plan(r), d.plan(st)
     sc = p.scenario
     rep = check_constraints(sc, p.q_xy_m, p.source_power_w, p.jam_power_w)
@@ -503,7 +519,8 @@ def claim_trajectory(d: SweepData) -> Claim:
     centre = 0.5 * (np.asarray(sc.alice_m[:2]) + np.asarray(sc.bob_m[:2]))
     rel = ev.points_xy_m - centre
     quarter = ((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) // (np.pi / 2)).astype(int) % 4
-    shares = [float(helped[quarter == k].mean()) if np.any(quarter == k) else 0.0 for k in range(4)]
+    shares = [float(helped[quarter == k].mean()) if np.any(quarter == k) else 0.0
+              for k in range(4)]
     farther = mean_db(p) > mean_db(q)
     ok = rep.ok and farther and min(shares) > 0.0
     ev_txt = (f"constraints of the expected plan: {rep}; largest ellipse excess "
@@ -543,12 +560,14 @@ def finding_paper_model(d: SweepData) -> Claim:
     ev = (f"max P_u of the `paper` plan {g(pu.max())} W; paper-model rate {g(r0, 6)} bits/s/Hz; "
           f"same powers on the straight path {g(r_path, 6)} (difference {g(r_path - r0)}); with "
           f"P_u = {g(sc.uav_power_avg_w)} W in every slot {g(r_jam, 6)}"
-          + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}" if st else "")
+          + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}"
+             if st else "")
           + f". In the consistent model the same `paper` plan gives {g(r['expected_bps_hz'])} "
           f"bits/s/Hz expected over E (worst {g(r['worst_bps_hz'])}), against "
           f"{g((d.one('headline', Objective.EXPECTED) or {}).get('expected_bps_hz'))} "
           "for the `expected` plan.")
-    return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig05")
+    return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev,
+                 how, "fig05")
 
 
 def claim_jamming_helps(d: SweepData) -> Claim:
@@ -641,7 +660,8 @@ def candidates_prose(d: SweepData) -> str:
         notes.append(f"candidate {i} at ({g(e[0])}, {g(e[1])}) lies {why}")
     if not notes:
         return " (every candidate lies in E)"
-    return " (" + "; ".join(notes) + (", so it is" if len(notes) == 1 else ", so they are") + " outside E)"
+    so = ", so it is" if len(notes) == 1 else ", so they are"
+    return " (" + "; ".join(notes) + so + " outside E)"
 
 
 
@@ -720,7 +740,8 @@ def _alpha_lines(al: Mapping[tuple[str, float], Mapping[str, Any]], unprot: floa
         L.append("")
         c, e = al.get((Objective.CVAR, 0.5)), al.get((Objective.EXPECTED, 0.5))
         if c and e:
-            loss = 1.0 - c["expected_bps_hz"] / e["expected_bps_hz"] if e["expected_bps_hz"] else None
+            loss = (1.0 - c["expected_bps_hz"] / e["expected_bps_hz"] if e["expected_bps_hz"]
+                    else None)
             L.append(f"**The worst half (alpha = 0.5).** The expected plan's CVaR_0.5 is "
                      f"{g(e['cvar_bps_hz'])} bit/s/Hz ({_pct(1 - e['positive_share'])} of E at "
                      f"S = 0, {_pct(unprot)} unprotectable); the cvar plan lifts it to "
@@ -818,7 +839,8 @@ def _runtime_lines(meta: Mapping[str, Any], runs: list[Mapping[str, Any]],
             best[(r["backend"], r.get("workers") or 0)] = r
         parts = [f"{r.get('workers') or 'cluster'} "
                  f"worker{'s' if (r.get('workers') or 2) > 1 else ''} "
-                 f"({b}): {r['wall_s']:.1f} s" for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
+                 f"({b}): {r['wall_s']:.1f} s"
+                 for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
         L.append(" With every point computed (none from the cache), the sweep took: "
                  + "; ".join(parts) + ".")
         one = [r for r in cold if r.get("workers") == 1]
@@ -872,7 +894,8 @@ def _method_lines(d: SweepData) -> list[str]:
     L.append("|---|---|---|---|")
     for gr in meta.get("groups", []):
         vary = ", ".join(f"{k} = {', '.join(map(str, v))}" for k, v in gr["vary"].items()) or "-"
-        sets = ", ".join(f"{k} = {v}" for k, v in {**meta.get("base", {}), **gr["set"]}.items()) or "Table I"
+        sets = ", ".join(f"{k} = {v}" for k, v in {**meta.get("base", {}), **gr["set"]}.items()
+                         ) or "Table I"
         L.append(f"| `{gr['name']}` | {_md_escape(vary)} | {_md_escape(sets)} | "
                  f"{', '.join(gr['methods'])} |")
     L.append("")
@@ -973,8 +996,9 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     L: list[str] = []
     L.append("# Results: the paper's Section V, remeasured")
     L.append("")
+    source = os.path.relpath(meta.get('source', ''), Path.cwd()) if meta.get('source') else ''
     L.append(f"Generated by `uavjam_ros/report.py` from the sweep `{meta.get('name')}` "
-             f"(`{os.path.relpath(meta.get('source', ''), Path.cwd()) if meta.get('source') else ''}`), "
+             f"(`{source}`), "
              f"{len(rows)} points ({n_ok} with a plan). **Do not edit by hand**: regenerate with")
     L.append("")
     L.append("```")

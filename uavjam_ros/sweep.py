@@ -273,7 +273,8 @@ def expand(spec: SweepSpec) -> list[Point]:
             except ScenarioError as e:
                 scen, infeasible, cands = None, str(e), []
                 try:  # still name the candidates when only the geometry is infeasible
-                    cands = [list(map(float, e)) for e in load_scenario(base_path).eve_candidates_m]
+                    cands = [list(map(float, e))
+                             for e in load_scenario(base_path).eve_candidates_m]
                 except ScenarioError:
                     pass
             label = ",".join(f"{k}={_fmt_axis(v)}" for k, v in axes.items())
@@ -310,7 +311,8 @@ def code_version() -> str:
     h = hashlib.sha256()
     for path in sorted(PACKAGE_DIR.rglob("*.py")):
         rel = path.relative_to(PACKAGE_DIR)
-        if rel.parts[0] in _NOT_NUMERICS_DIRS or (len(rel.parts) == 1 and rel.name in _NOT_NUMERICS):
+        if rel.parts[0] in _NOT_NUMERICS_DIRS or (len(rel.parts) == 1
+                                                  and rel.name in _NOT_NUMERICS):
             continue
         h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return f"uavjam_ros {__version__} src:{h.hexdigest()[:20]}"
@@ -715,8 +717,8 @@ def _write_outputs(spec, out, points, results, timings, cached, computed, failed
            "failed": len(failed),
            "missing": sum(1 for r in rows if r["status"] == "missing"),
            "wall_s": round(wall, 3),
-           "compute_s_this_run": round(sum(float(timings[k].get("solve_s", 0)) +
-                                           float(timings[k].get("eval_s", 0)) for k in timings), 3),
+           "compute_s_this_run": round(sum(float(t.get("solve_s", 0)) + float(t.get("eval_s", 0))
+                                           for t in timings.values()), 3),
            "cores": os.cpu_count(),
            "load_avg_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
            "rows_sha256": hashlib.sha256(rows_text.encode()).hexdigest()[:16],

@@ -70,7 +70,8 @@ def format_bag_table(r: dict) -> str:
     rows = [("recorded flight", r["bag"]),
             ("plan", f"{r['plan_id']} ({r['objective']}; {r['plans']} plan message(s))"),
             ("slots flown", f"{r['slots_flown']} (from {r['source']} messages"
-                            + (f", {r['filled_from_plan']} filled from the plan" if r["filled_from_plan"] else "")
+                            + (f", {r['filled_from_plan']} filled from the plan"
+                               if r["filled_from_plan"] else "")
                             + (")" if r["finished"] else "; the flight did not finish)")),
             ("", ""), ("average secrecy over Eve's region, flown", ""),
             ("  expected (mean over region)", f"{r['expected_bps_hz']:.6f} bps/Hz"),
@@ -81,7 +82,8 @@ def format_bag_table(r: dict) -> str:
             ("  prior over Eve's position", r["prior"]),
             ("  Bob's mean rate", f"{r['bob_rate_mean_bps_hz']:.6f} bps/Hz")]
     for c in r["at_candidates"]:
-        rows.append((f"  Eve at ({c['eve_m'][0]:g}, {c['eve_m'][1]:g})", f"{c['secrecy_bps_hz']:.6f} bps/Hz"))
+        rows.append((f"  Eve at ({c['eve_m'][0]:g}, {c['eve_m'][1]:g})",
+                     f"{c['secrecy_bps_hz']:.6f} bps/Hz"))
     rows += [("", ""), ("the plan message says", f"expected {r['plan_expected_bps_hz']:.6f}, "
                                                   f"worst {r['plan_worst_bps_hz']:.6f} bps/Hz")]
     w = max(len(a) for a, _ in rows)

@@ -42,7 +42,8 @@ def _main(args: argparse.Namespace) -> int:
         failed = len(res.failed)
     else:
         spec = sweep.load_sweep(args.config)
-        sweep_dir = Path(args.sweep_out) if args.sweep_out is not None else DEFAULT_OUT_ROOT / spec.name
+        sweep_dir = (Path(args.sweep_out) if args.sweep_out is not None
+                     else DEFAULT_OUT_ROOT / spec.name)
     t1 = time.perf_counter()
     done, skipped = figures.draw_all(sweep_dir, out)
     for f in done:
@@ -59,7 +60,8 @@ def _main(args: argparse.Namespace) -> int:
         verdicts = {}
         for c in claims:
             verdicts[c.verdict] = verdicts.get(c.verdict, 0) + 1
-        sys.stderr.write(f"report {args.report}: " + ", ".join(f"{n} {v}" for v, n in verdicts.items())
+        sys.stderr.write(f"report {args.report}: "
+                         + ", ".join(f"{n} {v}" for v, n in verdicts.items())
                          + "\n")
     if failed:
         sys.stderr.write(f"warning: {failed} sweep points failed (listed in the report and in "

@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
 
     eve = parse_xy(args.eve) if args.eve else None
     objectives.check(args.objective, eve, eve_key="--eve")
-    if args.flight_time is not None and not (math.isfinite(args.flight_time) and args.flight_time > 0):
+    ft = args.flight_time
+    if ft is not None and not (math.isfinite(ft) and ft > 0):
         raise UsageError("--flight-time: must be a positive number of seconds, got "
                          f"{args.flight_time}")
     check_output_file(args.out, "--out")  # before the solve, so a bad path costs nothing
