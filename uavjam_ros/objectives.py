@@ -40,19 +40,20 @@ ALL = SOLVED + BASELINES
 NEEDS_EVE = (Objective.KNOWN.value, Objective.HOVER.value)
 
 #: What `metrics.objective_bps_hz` means, per objective (docs and `--help` quote these).
-MEANING: dict[str, str] = {
-    "expected": "the solver's objective: mean secrecy over the optimization sample of E",
-    "worst": "the solver's objective: minimum secrecy over the optimization sample of E "
-             "(points no plan can protect left out)",
-    "known": "the solver's objective: secrecy at the given Eve position",
-    "paper": "the solver's objective: the seed paper's rate model (MODEL.md section 5)",
-    "cvar": "the solver's objective: mean secrecy over the worst alpha share of the "
-            "optimization sample of E under the prior (CVaR_alpha)",
-    "coverage": "the solver's objective: a smooth (logistic) surrogate of the share of the "
-                "optimization sample of E with secrecy >= s_min under the prior "
-                "(metrics.coverage holds the true share)",
-    "straight": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
-    "hover": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
+MEANING: dict[Objective, str] = {
+    Objective.EXPECTED: "the solver's objective: mean secrecy over the optimization sample of E",
+    Objective.WORST: "the solver's objective: minimum secrecy over the optimization sample of "
+                     "E (points no plan can protect left out)",
+    Objective.KNOWN: "the solver's objective: secrecy at the given Eve position",
+    Objective.PAPER: "the solver's objective: the seed paper's rate model (MODEL.md section 5)",
+    Objective.CVAR: "the solver's objective: mean secrecy over the worst alpha share of the "
+                    "optimization sample of E under the prior (CVaR_alpha)",
+    Objective.COVERAGE: "the solver's objective: a smooth (logistic) surrogate of the share of "
+                        "the optimization sample of E with secrecy >= s_min under the prior "
+                        "(metrics.coverage holds the true share)",
+    Objective.STRAIGHT: "the expected secrecy on the evaluation grid (a baseline is not "
+                        "optimized)",
+    Objective.HOVER: "the expected secrecy on the evaluation grid (a baseline is not optimized)",
 }
 
 

@@ -117,7 +117,7 @@ def claim_beats_straight(d: SweepData) -> Claim:
             x = r[axis] if axis else None
             bases = []
             if x in st_rows:
-                bases.append(("straight", st_rows[x]))
+                bases.append((Objective.STRAIGHT.value, st_rows[x]))
             if r["method"] == Objective.KNOWN and (x, r["eve_index"]) in hv_rows:
                 bases.append((f"hover Eve {r['eve_index']}", hv_rows[(x, r["eve_index"])]))
             for bname, b in bases:
