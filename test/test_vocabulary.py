@@ -55,7 +55,8 @@ def _plan_json_before(tmp_path: Path, objective: str) -> bytes:
     subprocess.run(["tar", "-x", "-C", str(src)], input=tar, check=True)
     out = tmp_path / f"{objective}-before.json"
     code = ("import sys; from uavjam_ros.planning import make_plan; "
-            "from uavjam_ros.planfile import write_plan; from uavjam_ros.scenario import Scenario; "
+            "from uavjam_ros.planfile import write_plan; "
+            "from uavjam_ros.scenario import Scenario; "
             f"o = make_plan(Scenario().replace(**{SMALL!r}), {objective!r}, "
             "eve_xy_m=(150.0, 250.0) if sys.argv[2] == 'hover' else None); "
             "o.plan.solve_s = 0.0; write_plan(sys.argv[1], o.plan)")
@@ -112,3 +113,45 @@ def test_plan_file_metrics_read_back_typed(tmp_path):
     plan = plan_from_dict(json.loads((tmp_path / "p.json").read_text()))
     assert Metrics.from_dict(plan.metrics) == out.metrics
     assert out.metrics.objective_bps_hz == out.metrics.expected_bps_hz  # a baseline's
+
+
+def _error_classes_outside_errors_py() -> list[str]:
+    """Public exception classes defined outside errors.py (mavlink/ has its own section)."""
+    pkg = ROOT / "uavjam_ros"
+    found = []
+    for path in pkg.rglob("*.py"):
+        rel = path.relative_to(pkg)
+        if rel.parts[0] == "mavlink" or rel.name == "errors.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                bases = [getattr(b, "id", getattr(b, "attr", "")) for b in node.bases]
+                if any(b.endswith(("Error", "Exception", "Failed")) for b in bases):
+                    found.append(f"{rel}:{node.name}")
+    return found
+
+
+def test_every_error_class_is_in_errors_py():
+    assert _error_classes_outside_errors_py() == []
+
+
+@pytest.mark.parametrize("name, status", [
+    ("UsageError", 2), ("ScenarioError", 2), ("PlanFileError", 2), ("ObjectiveError", 2),
+    ("StartError", 2), ("BagError", 2), ("MessageError", 2), ("VehicleError", 1),
+    ("SolveError", 1), ("ConicError", 1), ("SolveFailed", 1), ("InfeasiblePlanError", 1),
+])
+def test_cli_maps_each_branch_to_its_exit_status(monkeypatch, capsys, name, status):
+    """cli.main turns any UavjamError into one line and errors.exit_code's status."""
+    from uavjam_ros import cli, errors
+    from uavjam_ros.commands import evaluate
+
+    cls = getattr(errors, name)
+    exc = cls("field", "why") if cls is errors.MessageError else cls("what went wrong")
+
+    def fail(args):
+        raise exc
+
+    monkeypatch.setattr(evaluate, "run", fail)
+    assert cli.main(["evaluate", "x.json"]) == status == errors.exit_code(exc)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("uavjam evaluate: ")
