@@ -39,6 +39,8 @@ class Plan:
     q_xy_m: np.ndarray            # (N, 2); q[n] at the end of slot n
     source_power_w: np.ndarray    # (N,) P_a[n]
     jam_power_w: np.ndarray       # (N,) P_u[n]
+    # The file's `metrics` object as it is stored: `Metrics.to_dict()` for a plan made here,
+    # possibly partial in a foreign file; `metrics.Metrics.from_dict` reads it typed.
     metrics: dict[str, Any] = field(default_factory=dict)
     history: list[dict[str, Any]] = field(default_factory=list)
     converged: bool = True
