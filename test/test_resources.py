@@ -125,5 +125,6 @@ def test_wheel_install_plans_and_a_missing_default_file_is_named(wheel_target, t
     r = _run_installed(broken, "-c", "from uavjam_ros.scenario import DEFAULT_SCENARIO_PATH as p, "
                        "load_scenario\nload_scenario(p)", cwd=tmp_path)
     last = r.stderr.strip().splitlines()[-1]
-    assert r.returncode == 1 and last.startswith("uavjam_ros.scenario.ScenarioError: scenario: file not found")
+    assert r.returncode == 1 and last.startswith(
+        "uavjam_ros.errors.ScenarioError: scenario: file not found")
     assert str(broken / "uavjam_ros" / "config" / "scenarios" / "table1.yaml") in last
