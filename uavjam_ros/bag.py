@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -25,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BagError
+from .errors import BagError, PlanFileError
+from .flown import MonitorCore, StateSample, flight_plan_from_msg, state_from_msg
 
 PLAN_TYPE = "uavjam_msgs/msg/Plan"
 STATE_TYPE = "uavjam_msgs/msg/UavState"
@@ -37,7 +39,8 @@ BAG_VERSION = 9
 # ---- types -----------------------------------------------------------------------------------
 def typestore(distro: str | None = None) -> Any:
     """rosbags typestore of the ROS distribution (UAVJAM_ROS_DISTRO, default kilted), plus
-    uavjam_msgs from its installed .msg files."""
+    uavjam_msgs from the .msg files this package ships (msg_defs/): no ROS environment
+    needed."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     distro = (distro or os.environ.get("UAVJAM_ROS_DISTRO") or "kilted").lower()
@@ -52,16 +55,51 @@ def typestore(distro: str | None = None) -> Any:
     return ts
 
 
-def _uavjam_msg_dir() -> Path:
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+#: The uavjam_msgs definitions shipped with the source (msg_defs/uavjam_msgs/msg).
+MSG_DEFS_DIR = Path(__file__).resolve().parent.parent / "msg_defs" / "uavjam_msgs" / "msg"
 
+
+def _uavjam_msg_dir() -> Path:
+    """msg_defs/ of the source, else an installed uavjam_msgs' share folder."""
+    if any(MSG_DEFS_DIR.glob("*.msg")):
+        return MSG_DEFS_DIR
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+    except ImportError:  # neither the source's msg_defs/ nor a ROS environment
+        raise BagError(f"no uavjam_msgs definitions: {MSG_DEFS_DIR} is missing") from None
     try:
         d = Path(get_package_share_directory("uavjam_msgs")) / "msg"
     except PackageNotFoundError:
-        raise BagError("uavjam_msgs is not installed (no share/uavjam_msgs on AMENT_PREFIX_PATH)") from None
+        raise BagError(f"no uavjam_msgs definitions: neither {MSG_DEFS_DIR} nor "
+                       "share/uavjam_msgs on AMENT_PREFIX_PATH") from None
     if not any(d.glob("*.msg")):
         raise BagError(f"no .msg files in {d}")
     return d
+
+
+def _check_definitions(reader: Any, ours: Any, type_names: tuple[str, ...], p: Path) -> None:
+    """BagError when a bag's stored definition of one of our types (or of a topic's type)
+    is not ours: a foreign uavjam_msgs/msg/Plan would decode into something else. A field
+    ours has and the bag lacks is allowed (bags recorded before it existed); one that has
+    another type is not."""
+    for c in reader.connections:
+        if c.msgtype not in type_names:
+            continue
+        if c.msgtype not in ours.fielddefs:
+            continue
+        try:
+            theirs = dict(reader.typestore.fielddefs[c.msgtype][1])
+        except KeyError:
+            raise BagError(f"--bag: {p}: topic {c.topic}: no definition of {c.msgtype}") from None
+        mine = dict(ours.fielddefs[c.msgtype][1])
+        for name, typ in theirs.items():
+            if name not in mine:
+                raise BagError(f"--bag: {p}: topic {c.topic}: {c.msgtype} is not this suite's "
+                               f"definition (it has a field {name!r} that ours has not)")
+            if repr(typ) != repr(mine[name]):
+                raise BagError(f"--bag: {p}: topic {c.topic}: {c.msgtype} is not this suite's "
+                               f"definition (field {name!r} has another type)")
 
 
 def _msg_class(type_name: str) -> Any:
@@ -79,8 +117,9 @@ def _bag_qos(profile: Any) -> Any:
 
     return Qos(QosHistory(int(profile.history)), int(profile.depth),
                QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
-               dur(profile.deadline), dur(profile.lifespan), QosLiveliness(int(profile.liveliness)),
-               dur(profile.liveliness_lease_duration), bool(profile.avoid_ros_namespace_conventions))
+               dur(profile.deadline), dur(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), dur(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
 
 
 # ---- recording -------------------------------------------------------------------------------
@@ -91,6 +130,10 @@ def check_new_bag(path: str | Path) -> Path:
         raise BagError(f"--bag: {p} exists already (rosbag2 never overwrites a bag)")
     if not p.parent.is_dir():
         raise BagError(f"--bag: folder {p.parent} does not exist")
+    try:  # a folder that cannot be created in is refused now, not once the nodes run
+        os.rmdir(tempfile.mkdtemp(prefix=".uavjam-probe.", dir=p.parent))
+    except OSError as e:
+        raise BagError(f"--bag: cannot write to {p.parent}: {e.strerror or e}") from None
     return p
 
 
@@ -126,8 +169,10 @@ class BagRecorder:
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
-                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+                          reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                       else ReliabilityPolicy.BEST_EFFORT),
+                          durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                      else DurabilityPolicy.VOLATILE))
 
     def discover(self) -> None:
         """Subscribe to every topic with a publisher that is not recorded yet."""
@@ -187,21 +232,23 @@ def _bag_path(path: str | Path) -> Path:
     return p
 
 
-def read_messages(path: str | Path, type_names: tuple[str, ...]) -> list[tuple[str, int, str, Any]]:
+def read_messages(path: str | Path, type_names: tuple[str, ...]
+                  ) -> list[tuple[str, int, str, Any]]:
     """(type, log time ns, topic, decoded message) of the given types, in log-time order."""
     from rosbags.highlevel import AnyReader, AnyReaderError
 
     p = _bag_path(path)
+    ours = typestore()  # for bags without stored definitions, and to check stored ones
     try:
-        default = typestore()  # only for bags without stored definitions
-    except BagError:
-        default = None
-    try:
-        with AnyReader([p], default_typestore=default) as reader:
+        with AnyReader([p], default_typestore=ours) as reader:
+            _check_definitions(reader, ours, type_names, p)
             conns = [c for c in reader.connections if c.msgtype in type_names]
             out = [(c.msgtype, t, c.topic, reader.deserialize(raw, c.msgtype))
                    for c, t, raw in reader.messages(connections=conns)]
-    except (AnyReaderError, OSError, KeyError, ValueError) as e:
+    except BagError:
+        raise
+    except (AnyReaderError, OSError, KeyError, ValueError, TypeError, IndexError,
+            AttributeError) as e:  # a corrupt record or one that does not fit its definition
         raise BagError(f"--bag: cannot read {p}: {' '.join(str(e).split())[:300]}") from None
     out.sort(key=lambda m: m[1])
     return out
@@ -211,10 +258,6 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
     """The flown secrecy of a recorded flight, as the monitor computes it (flight averages
     over Eve's region after the last state), from the plan messages and /uav/state, or the
     poses when the bag has no states."""
-    from .nodes.convert import flight_plan_from_msg, state_from_msg
-    from .nodes.monitor_core import MonitorCore
-    from .planfile import PlanFileError
-
     msgs = read_messages(path, (PLAN_TYPE, STATE_TYPE, POSE_TYPE))
     plans = [m for m in msgs if m[0] == PLAN_TYPE]
     if not plans:
@@ -234,13 +277,14 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
             poses = [(t, _xyz(m.pose.position)) for kind, t, _, m in msgs if kind == POSE_TYPE]
             fp = flight_plan_from_msg(plans[-1][3])
             if fp.first_flight_slot != 0:
-                raise BagError(f"--bag: {path}: without {STATE_TYPE} only a plan flown from slot 0 "
+                raise BagError(f"--bag: {path}: without {STATE_TYPE} only a plan flown from "
+                               "slot 0 "
                                "can be evaluated from poses")
             core.on_plan(fp)
             # all poses: a recorder may get the latched plan after the flight began
             for s in states_from_poses(fp, [xyz for _, xyz in poses]):
                 core.on_state(s)
-    except (PlanFileError, ValueError) as e:
+    except (PlanFileError, ValueError, TypeError, AttributeError) as e:
         if isinstance(e, BagError):
             raise
         raise BagError(f"--bag: {path}: {' '.join(str(e).split())}") from None
@@ -259,7 +303,8 @@ def evaluate_bag(path: str | Path) -> dict[str, Any]:
         "bob_rate_mean_bps_hz": float(r.avg.bob_rate_bps_hz),
         "at_candidates": [{"eve_m": c[:2], "secrecy_bps_hz": float(s)} for c, s in
                           zip(r.eve_candidates, r.avg.secrecy_at_candidates_bps_hz)],
-        "plan_expected_bps_hz": float(fp.expected_bps_hz), "plan_worst_bps_hz": float(fp.worst_bps_hz),
+        "plan_expected_bps_hz": float(fp.expected_bps_hz),
+        "plan_worst_bps_hz": float(fp.worst_bps_hz),
     }
 
 
@@ -271,8 +316,6 @@ def states_from_poses(fp: Any, poses_xyz: list[np.ndarray]) -> list[Any]:
     """UAV states of a plan's slots from a pose track: slot n's position is the pose nearest
     q[n] at or after slot n-1's (a forward search that stops once the track moves away),
     with the plan's powers. Slots the track does not reach are left out."""
-    from .nodes.convert import StateSample
-
     if not poses_xyz:
         return []
     track = np.asarray(poses_xyz, float)
@@ -286,6 +329,7 @@ def states_from_poses(fp: Any, poses_xyz: list[np.ndarray]) -> list[Any]:
         while j + 1 < len(d) and d[j + 1] <= d[j]:
             j += 1
         i += j
-        out.append(StateSample(n, (n + 1) * fp.slot_s, track[i].copy(), float(fp.source_power_w[n]),
+        out.append(StateSample(n, (n + 1) * fp.slot_s, track[i].copy(),
+                               float(fp.source_power_w[n]),
                                float(fp.jam_power_w[n]), fp.plan_id, n == fp.n_slots - 1, False))
     return out

@@ -232,7 +232,8 @@ class SecrecyEvaluator:
                            s_cand)
 
     def impossible(self) -> np.ndarray:
-        """True at the grid points where no plan can make S positive (models.secrecy_impossible)."""
+        """True at the grid points where no plan can make S positive
+        (models.secrecy_impossible)."""
         return models.secrecy_impossible(self.c_aw, self.c_ab,
                                          models.ground_dist_m(self.points_xy_m, self.bob_xy),
                                          self.sc.altitude_m)
@@ -258,8 +259,10 @@ class SecrecyEvaluator:
         rb = float(self.bob_rate(q, pa, pu)[0])
         re = self.eve_rate(q, pa, pu, self.points_xy_m, self.c_aw)[0]
         s = models.secrecy_bits(rb, re)
-        sc_c = models.secrecy_bits(rb, self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0])
-        return self.figures((rb, float(re.max()), risk.weighted_mean(self.weights, re)), s, sc_c), s
+        re_c = self.eve_rate(q, pa, pu, self.candidates_xy_m, self.c_ac)[0]
+        sc_c = models.secrecy_bits(rb, re_c)
+        rates = (rb, float(re.max()), risk.weighted_mean(self.weights, re))
+        return self.figures(rates, s, sc_c), s
 
     def secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
                           points_xy: np.ndarray | None = None, c_aw: np.ndarray | None = None,
@@ -271,12 +274,7 @@ class SecrecyEvaluator:
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
-        acc = np.zeros(len(pts))
-        step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
-        for i in range(0, len(q), step):
-            sl = slice(i, i + step)
-            re = self.eve_rate(q[sl], pa[sl], pu[sl], pts, caw)
-            acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
+        acc = self._secure_sum(q, pa, pu, w, rb, pts, caw, models.rate_bits)
         return acc / w.sum()
 
     def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
@@ -284,17 +282,22 @@ class SecrecyEvaluator:
         """Same average with exact ergodic rates (not a bound); also Bob's mean exact rate."""
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
-        g0 = self.sc.gamma0
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
-        rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, g0)
-        acc = np.zeros(len(self.points_xy_m))
-        step = max(1, _CHUNK_ELEMS // max(1, len(self.points_xy_m)))
+        rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, self.sc.gamma0)
+        acc = self._secure_sum(q, pa, pu, w, rb, self.points_xy_m, self.c_aw,
+                               models.ergodic_rate_bits)
+        return acc / w.sum(), float(w @ rb / w.sum())
+
+    def _secure_sum(self, q, pa, pu, w, rb, pts, caw, rate) -> np.ndarray:
+        """sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w))) for every point w, in slot chunks."""
+        acc = np.zeros(len(pts))
+        step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
         for i in range(0, len(q), step):
             sl = slice(i, i + step)
-            d_w = models.uav_sq_dist_m2(q[sl, None, :], self.points_xy_m[None], self.sc.altitude_m)
-            re = models.exact_eve_rate_bits(pa[sl, None], pu[sl, None], d_w, self.c_aw[None], g0)
+            d_w = models.uav_sq_dist_m2(q[sl, None, :], pts[None], self.sc.altitude_m)
+            re = rate(models.eve_sinr(pa[sl, None], pu[sl, None], d_w, caw[None], self.sc.gamma0))
             acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
-        return acc / w.sum(), float(w @ rb / w.sum())
+        return acc
 
 
 def distinct_states(q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray
@@ -336,7 +339,8 @@ class RunningSecrecy:
         self.n += 1
         self.sum_point += s
         self.sum_cand += fig.secrecy_at_candidates_bps_hz
-        self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz, fig.eve_rate_mean_bps_hz]
+        self.sum_rates += [fig.bob_rate_bps_hz, fig.eve_rate_worst_bps_hz,
+                           fig.eve_rate_mean_bps_hz]
         avg = self.ev.figures(tuple(self.sum_rates / self.n), self.sum_point / self.n,
                               self.sum_cand / self.n)
         return fig, avg

@@ -6,12 +6,12 @@ functions are vectorized with numpy broadcasting; rates are in bits/s/Hz unless 
 """
 from __future__ import annotations
 
+import functools
 import math
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
 
 from .geometry import ground_dist_m, uav_sq_dist_m2  # noqa: F401  (uav_sq_dist_m2 re-exported)
 
@@ -107,33 +107,92 @@ def secrecy_bits(r_b, r_e) -> np.ndarray:
     return np.maximum(0.0, r_b - r_e)
 
 
-def scaled_exp1(z) -> np.ndarray:
-    """exp(z) * E1(z) for z > 0, without overflow (z up to 1e300) or NaN.
+#: exp(z) E1(z) is tabulated on t = ln z in [_EXP1_T_LO, ln _EXP1_CF_Z) with this step
+#: (cubic Hermite pieces; relative error below 1e-13, test_models checks 1e-12 against scipy).
+_EXP1_T_STEP = 1.0 / 512
+_EXP1_T_LO = -40.0
+#: From here on the continued fraction of depth _EXP1_CF_DEPTH is exact to rounding.
+_EXP1_CF_Z = 50.0
+_EXP1_CF_DEPTH = 8
 
-    Below 50 the product of scipy's E1 and exp is exact to rounding; above it the
-    asymptotic series (1/z) sum_k (-1)^k k! / z^k, truncated at 12 terms, is accurate to
-    ~1e-14 relative.
-    """
+
+def _scaled_exp1_cf(z: np.ndarray, depth: int) -> np.ndarray:
+    """exp(z) E1(z) = 1/(z+1- 1/(z+3- 4/(z+5- ...))) (even contraction), to `depth`."""
+    t = np.zeros_like(z)
+    for k in range(depth, 0, -1):
+        t = k * k / (z + (2 * k + 1) - t)
+    return 1.0 / (z + 1.0 - t)
+
+
+def scaled_exp1_exact(z) -> np.ndarray:
+    """exp(z) E1(z) for z > 0 to rounding, at ~15x the cost of `scaled_exp1`: the series
+    E1 = -gamma - ln z - sum_k (-z)^k / (k k!) below 1 (no cancellation there), the
+    continued fraction of depth 120 above (converged to 1e-16 from z = 1 on). For the
+    table's knots, and for the paper model, whose difference of two values cancels."""
     z = np.asarray(z, float)
     out = np.empty_like(z)
-    small = z < 50.0
-    zs = z[small]
-    out[small] = np.exp(zs) * special.exp1(zs)
-    zl = z[~small]
-    if zl.size:
-        inv = 1.0 / zl
-        term = np.ones_like(zl)
-        acc = np.ones_like(zl)
-        for k in range(1, 12):
-            term = term * (-k) * inv
-            acc = acc + term
-        out[~small] = acc * inv
+    lo = z < 1.0
+    zs = z[lo]
+    acc, term = np.zeros_like(zs), np.ones_like(zs)
+    for k in range(1, 30):
+        term = term * (-zs) / k
+        acc += term / k
+    out[lo] = np.exp(zs) * (-EULER_GAMMA - np.log(zs) - acc)
+    out[~lo] = _scaled_exp1_cf(z[~lo], 120)
+    return out
+
+
+@functools.cache
+def _scaled_exp1_table() -> np.ndarray:
+    """Per-interval cubic coefficients (a, b, c, d) in the local variable s in [0, 1):
+    Hermite through f = exp(z)E1(z) and df/dt = z f - 1 at the knots (no scipy: importing
+    scipy.special costs more than a whole evaluation)."""
+    n = int(math.ceil((math.log(_EXP1_CF_Z) - _EXP1_T_LO) / _EXP1_T_STEP))
+    z = np.exp(_EXP1_T_LO + _EXP1_T_STEP * np.arange(n + 1))
+    f = scaled_exp1_exact(z)
+    d = (z * f - 1.0) * _EXP1_T_STEP
+    f0, f1, d0, d1 = f[:-1], f[1:], d[:-1], d[1:]
+    return np.ascontiguousarray(np.column_stack(
+        [f0, d0, 3.0 * (f1 - f0) - 2.0 * d0 - d1, 2.0 * (f0 - f1) + d0 + d1]))
+
+
+def scaled_exp1(z) -> np.ndarray:
+    """exp(z) * E1(z) for z > 0, without overflow (z up to 1e300) or NaN, vectorised.
+
+    ln z in [-40, ln 50): a cubic Hermite table (5x faster than scipy's E1 and exp);
+    z >= 50: a continued fraction; z < e^-40: -gamma - ln z (the rest is below 1e-16 relative).
+    """
+    z = np.asarray(z, float)
+    table = _scaled_exp1_table()
+    u = np.asarray(np.log(z))  # an array even for a 0-d z: the steps below work in place
+    u -= _EXP1_T_LO
+    u *= 1.0 / _EXP1_T_STEP
+    np.clip(u, 0.0, np.nextafter(len(table), 0.0), out=u)  # z >= 50 and tiny z: fixed below
+    i = u.astype(np.intp)
+    u -= i
+    c = np.take(table, i, axis=0)
+    out = c[..., 3] * u
+    out += c[..., 2]
+    out *= u
+    out += c[..., 1]
+    out *= u
+    out += c[..., 0]
+    if z.size and z.max() >= _EXP1_CF_Z:
+        big = z >= _EXP1_CF_Z
+        out[big] = _scaled_exp1_cf(z[big], _EXP1_CF_DEPTH)
+    if z.size and z.min() < math.exp(_EXP1_T_LO):
+        tiny = z < math.exp(_EXP1_T_LO)
+        out[tiny] = -EULER_GAMMA - np.log(z[tiny])
     return out
 
 
 def ergodic_rate_bits(c) -> np.ndarray:
     """Exact E[log2(1 + c*zeta)], zeta ~ Exp(1): exp(1/c) E1(1/c) / ln 2 (0 for c = 0)."""
     c = np.asarray(c, float)
+    if c.size and c.min() > 0:  # the common case: no masks
+        out = scaled_exp1(1.0 / c)
+        out *= 1.0 / LN2
+        return out
     out = np.zeros_like(c)
     pos = c > 0
     out[pos] = scaled_exp1(1.0 / c[pos]) / LN2
@@ -160,7 +219,8 @@ def paper_rate_bits(h_b, p_a_w, y_e) -> np.ndarray:
     """R_paper per slot: E[(log2(1+h_b P) - log2(1+h_e P))^+], h_e ~ Exp(mean y_e).
 
     = (1/ln2) [ ln(1+h_b P) - exp(z) (E1(z) - E1(z + h_b/y_e)) ],  z = 1/(y_e P).
-    exp(z) E1(z + c) is computed as exp(-c) * scaled_exp1(z + c), so nothing overflows.
+    exp(z) E1(z + c) is computed as exp(-c) * scaled_exp1_exact(z + c), so nothing overflows
+    (the exact form: the difference cancels, up to 1e5-fold for small h_b / y_e).
     """
     h_b, p = np.broadcast_arrays(np.asarray(h_b, float), np.asarray(p_a_w, float))
     out = np.zeros(h_b.shape)
@@ -168,7 +228,7 @@ def paper_rate_bits(h_b, p_a_w, y_e) -> np.ndarray:
     hb, pp = h_b[pos], p[pos]
     z = 1.0 / (y_e * pp)
     c = hb / y_e
-    eve_nats = scaled_exp1(z) - np.exp(-c) * scaled_exp1(z + c)
+    eve_nats = scaled_exp1_exact(z) - np.exp(-c) * scaled_exp1_exact(z + c)
     out[pos] = np.maximum(0.0, np.log1p(hb * pp) - eve_nats) / LN2
     return out
 
@@ -201,7 +261,7 @@ def paper_rate_dp(h_b, p_a_w, y_e) -> np.ndarray:
         hbb, pb, Fb = hb[big], pp[big], F[big]
         z = 1.0 / (y_e * pb)
         c = hbb / y_e
-        bracket = Fb - z * (scaled_exp1(z) - np.exp(-c) * scaled_exp1(z + c))
+        bracket = Fb - z * (scaled_exp1_exact(z) - np.exp(-c) * scaled_exp1_exact(z + c))
         res[big] = Fb * hbb / (1.0 + hbb * pb) - bracket / pb
     out[pos] = np.maximum(res, 0.0) / LN2
     return out
