@@ -12,10 +12,9 @@ import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "uavjam_ros"
 
-#: Modules outside nodes/ that still import nodes/, each until the library takes over what it
-#: uses: bag.py (the flown secrecy of a bag) and commands/demo.py (the Plan message's encoder
-#: and the node starter); both move in the door helper's change, which empties this set.
-KNOWN_NODES_USERS = {"uavjam_ros.bag", "uavjam_ros.commands.demo"}
+#: Modules outside nodes/ that still import nodes/: commands/demo.py starts the nodes and
+#: probes their topics (it is the ROS front end of the CLI), the one known exception.
+KNOWN_NODES_USERS = {"uavjam_ros.commands.demo"}
 
 
 def _module_name(path: Path) -> str:
@@ -116,8 +115,8 @@ def test_graph_sees_the_imports():
     assert "uavjam_ros.errors" in g["uavjam_ros.planfile"]
     assert "uavjam_ros.region" in g["uavjam_ros.scenario"]
     assert "uavjam_ros.prior" in g["uavjam_ros.scenario"]
-    assert "uavjam_ros.scenario" in g["uavjam_ros.nodes.convert"]
-    assert "uavjam_ros.nodes.convert" in g["uavjam_ros.bag"]  # a function-level import
+    assert "uavjam_ros.flown" in g["uavjam_ros.nodes.convert"]
+    assert "uavjam_ros.planning" in g["uavjam_ros.commands.plan"]  # a function-level import
     assert "uavjam_ros.scenario" not in g["uavjam_ros.region"]  # under TYPE_CHECKING only
     assert g["uavjam_ros.errors"] == set()
 

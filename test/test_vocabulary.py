@@ -20,8 +20,9 @@ from uavjam_ros.planfile import plan_from_dict, write_plan
 from uavjam_ros.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The commit before Metrics existed (evaluate_plan returned a dict): the reference writer.
-BEFORE = "438f540"
+#: main just before Metrics was merged (evaluate_plan returned a dict): the reference writer.
+#: A later deliberate change of the numbers (not of the format) moves this commit forward.
+BEFORE = "f67968e"
 SMALL = dict(flight_time_s=240.0, slot_s=4.0, eval_grid_spacing_m=20.0)
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import models, risk
-from .errors import InputError
+from .errors import BoundError
 from .geometry import uav_dist_m
 from .objectives import Objective
 from .planfile import POS_TOL_M, POW_TOL_W
@@ -35,10 +35,6 @@ METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed t
 #: Bisection steps of the concave P_a maximization before the tangent bound closes it.
 _PA_STEPS = 8
 _BATCH = 24
-
-
-class BoundError(InputError):
-    """No certified bound for this objective or scenario."""
 
 
 @dataclass(frozen=True)

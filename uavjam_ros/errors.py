@@ -3,13 +3,13 @@
     UavjamError                 root: everything the package raises on purpose
     +-- InputError              bad input (options, files, parameters, messages): exit 2
     |   +-- UsageError          a command-line argument is wrong
-    |   +-- ScenarioError       a scenario value is wrong (names the key)
     |   |   +-- ObjectiveError  an unknown objective, or one without the Eve it needs
     |   |   +-- StartError      a solver start (`--init`) that cannot be parsed
     |   |   +-- BagError        a bag cannot be written or read
     |   +-- ScenarioError       a scenario value is wrong (names the key)
     |   +-- PlanFileError       a plan file (or Plan message) is malformed
-    |       +-- MessageError    a message field is unusable (names the field)
+    |   |   +-- MessageError    a message field is unusable (names the field)
+    |   +-- BoundError          no certified bound for this objective or scenario
     +-- VehicleError            the link or the autopilot failed (no answer, refused, lost): 1
     +-- SolveError              the solver or a conic program failed: exit 1
         +-- ConicError          the conic solver gave no usable point
@@ -55,6 +55,10 @@ class ScenarioError(InputError):
 
 class PlanFileError(InputError):
     """A plan file (or a Plan message) is malformed or violates the schema."""
+
+
+class BoundError(InputError):
+    """No certified bound for this objective or scenario."""
 
 
 class ObjectiveError(UsageError):
