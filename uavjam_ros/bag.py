@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import PlanFileError, UsageError
+from .errors import BagError, PlanFileError
 from .flown import MonitorCore, StateSample, flight_plan_from_msg, state_from_msg
 
 PLAN_TYPE = "uavjam_msgs/msg/Plan"
@@ -34,10 +34,6 @@ STATE_TYPE = "uavjam_msgs/msg/UavState"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 #: rosbag2 storage format version written (9: Jazzy and later).
 BAG_VERSION = 9
-
-
-class BagError(UsageError):
-    """A bag cannot be written or read; the message is one line."""
 
 
 # ---- types -----------------------------------------------------------------------------------

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .objectives import Objective
 from .planfile import Plan
 from .scenario import Scenario
 
@@ -28,7 +29,8 @@ def hover_path(sc: Scenario, target_xy_m: np.ndarray) -> np.ndarray:
     if d1 + d2 > budget:
         # Shrink the detour: move p toward the q0-qf segment until the path fits.
         lo, hi = 0.0, 1.0
-        base = q0 + np.clip(np.dot(p - q0, qf - q0) / max(np.dot(qf - q0, qf - q0), 1e-12), 0, 1) * (qf - q0)
+        t = np.clip(np.dot(p - q0, qf - q0) / max(np.dot(qf - q0, qf - q0), 1e-12), 0, 1)
+        base = q0 + t * (qf - q0)
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             pm = base + mid * (p - base)
@@ -64,10 +66,10 @@ def constant_powers(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
 
 def straight(sc: Scenario) -> Plan:
     pa, pu = constant_powers(sc)
-    return Plan(sc, "straight", straight_path(sc), pa, pu)
+    return Plan(sc, Objective.STRAIGHT.value, straight_path(sc), pa, pu)
 
 
 def hover(sc: Scenario, eve_xy_m: np.ndarray) -> Plan:
     pa, pu = constant_powers(sc)
-    return Plan(sc, "hover", hover_path(sc, eve_xy_m), pa, pu,
+    return Plan(sc, Objective.HOVER.value, hover_path(sc, eve_xy_m), pa, pu,
                 extra={"eve_m": [float(eve_xy_m[0]), float(eve_xy_m[1]), 0.0]})

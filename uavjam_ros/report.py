@@ -16,7 +16,17 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import geometry, models
+from .baselines import straight_path
 from .figures import FigureOut, SweepData, _eve_label
+from .metrics import SecrecyEvaluator
+from .objectives import Objective
+from .planfile import atomic_write_text, check_constraints
+from .prior import describe
+from .region import RegionGeometry
+from .sweep import read_runs
+
+#: The solved methods of the headline group that the report compares with the baselines.
+_HEADLINE_SOLVED = (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER)
 
 CONFIRMED, CONTRADICTED, UNTESTABLE = "confirmed", "contradicted", "not testable"
 GRID = "consistent model, evaluation grid"
@@ -73,15 +83,15 @@ def _pairs(xs, ys, unit: str, digits: int = 4) -> str:
     return ", ".join(f"{g(x)} {unit}: {g(y, digits)}" for x, y in zip(xs, ys))
 
 
-# ---- the claims ------------------------------------------------------------------------------------
+# ---- the claims ---------------------------------------------------------------------------------
 def _own_metric(r: Mapping[str, Any]) -> tuple[str, str]:
     """The measure a plan was optimized for: (row column, what it is)."""
     m = r["method"]
-    if m in ("known", "hover"):
+    if m in (Objective.KNOWN, Objective.HOVER):
         return f"secrecy_at_eve{r['eve_index']}_bps_hz", f"at Eve {r['eve_index']}"
-    if m == "worst":
+    if m == Objective.WORST:
         return "worst_bps_hz", "worst case over E"
-    if m == "paper":
+    if m == Objective.PAPER:
         return "paper_model_bps_hz", "paper model"
     return "expected_bps_hz", "expected over E"
 
@@ -97,17 +107,18 @@ def claim_beats_straight(d: SweepData) -> Claim:
            "point and every flight time of the `flight_time` group.")
     parts, wins, total, ties = [], 0, 0, 0
     for grp, axis in (("headline", None), ("flight_time", "flight_time_s")):
-        st_rows = {r[axis] if axis else None: r for r in d.group(grp, "straight")}
-        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r for r in d.group(grp, "hover")}
+        st_rows = {r[axis] if axis else None: r for r in d.group(grp, Objective.STRAIGHT)}
+        hv_rows = {(r[axis] if axis else None, r["eve_index"]): r
+                   for r in d.group(grp, Objective.HOVER)}
         for r in d.group(grp):
-            if r["method"] not in ("expected", "worst", "known", "paper"):
+            if r["method"] not in _HEADLINE_SOLVED:
                 continue
             col, what = _own_metric(r)
             x = r[axis] if axis else None
             bases = []
             if x in st_rows:
-                bases.append(("straight", st_rows[x]))
-            if r["method"] == "known" and (x, r["eve_index"]) in hv_rows:
+                bases.append((Objective.STRAIGHT.value, st_rows[x]))
+            if r["method"] == Objective.KNOWN and (x, r["eve_index"]) in hv_rows:
                 bases.append((f"hover Eve {r['eve_index']}", hv_rows[(x, r["eve_index"])]))
             for bname, b in bases:
                 if r[col] is None or b[col] is None:
@@ -119,21 +130,25 @@ def claim_beats_straight(d: SweepData) -> Claim:
                 wins += r[col] > b[col]
                 if r[col] <= b[col]:
                     where = "headline" if axis is None else f"T = {g(x)} s"
-                    parts.append(f"{where}: {r['method']}{'' if r['eve_index'] is None else ' Eve ' + str(r['eve_index'])} "
+                    eve = '' if r['eve_index'] is None else ' Eve ' + str(r['eve_index'])
+                    parts.append(f"{where}: {r['method']}{eve} "
                                  f"{g(r[col])} <= {bname} {g(b[col])} ({what})")
     if total == 0:
         return Claim("beats-straight", "abstract, Fig. 3", text, UNTESTABLE,
-                     "the sweep has no optimized and baseline plans at the same inputs", how, "fig03")
-    ex = d.one("headline", "expected")
-    st = d.one("headline", "straight")
+                     "the sweep has no optimized and baseline plans at the same inputs", how,
+                     "fig03")
+    ex = d.one("headline", Objective.EXPECTED)
+    st = d.one("headline", Objective.STRAIGHT)
     head = ""
     if ex and st:
+        ratio = (g(ex['expected_bps_hz'] / st['expected_bps_hz'], 3) if st['expected_bps_hz']
+                 else 'inf')
         head = (f"Headline: `expected` {g(ex['expected_bps_hz'])} vs straight "
-                f"{g(st['expected_bps_hz'])} bits/s/Hz expected over E "
-                f"({g(ex['expected_bps_hz'] / st['expected_bps_hz'], 3) if st['expected_bps_hz'] else 'inf'}x). ")
+                f"{g(st['expected_bps_hz'])} bits/s/Hz expected over E ({ratio}x). ")
     verdict = CONFIRMED if wins == total else CONTRADICTED
     ev = (head + f"Optimized above the baseline in {wins} of {total} comparisons"
-          + (f"; {ties} more where both are exactly 0 are not counted" if ties else "") + (": exceptions: " + "; ".join(parts) if parts else "")
+          + (f"; {ties} more where both are exactly 0 are not counted" if ties else "")
+          + (": exceptions: " + "; ".join(parts) if parts else "")
           + ".")
     return Claim("beats-straight", "abstract, Fig. 3", text, verdict, ev, how, "fig03")
 
@@ -145,8 +160,8 @@ def claim_comparable_known(d: SweepData) -> Claim:
            "unknown-Eve plan (`expected`, and `worst` if present) versus the plan optimized "
            "for a known Eve at i (`known`), both with the " + GRID.split(",")[0] + " at that "
            "single point. 'Comparable' is read as a ratio of at least 0.5.")
-    exp = d.one("headline", "expected")
-    ks = [r for r in d.group("headline", "known")]
+    exp = d.one("headline", Objective.EXPECTED)
+    ks = [r for r in d.group("headline", Objective.KNOWN)]
     if not exp or not ks:
         return Claim("comparable-known", "abstract, Fig. 3", text, UNTESTABLE,
                      "no headline `expected` and `known` plans", how, "fig03")
@@ -162,7 +177,7 @@ def claim_comparable_known(d: SweepData) -> Claim:
         ratio = (a / b) if b else math.inf
         ratios.append(ratio)
         loose.append(f"Eve {i}: known {g(b)}")
-        w = d.one("headline", "worst")
+        w = d.one("headline", Objective.WORST)
         wtxt = f", worst-case plan {g(w[col])}" if w and w[col] is not None else ""
         conv = "" if k["converged"] else f" (known solve not converged: {k['message']})"
         parts.append(f"Eve {i} ({g(k['eve_x_m'])}, {g(k['eve_y_m'])}): expected plan {g(a)}"
@@ -183,12 +198,11 @@ def claim_proximity_alice(d: SweepData) -> Claim:
     how = ("S(w) of the headline `expected` plan at every point w of the evaluation grid "
            "(" + GRID + "), against |w - w_a|: Spearman rank correlation and the mean of S "
            "in distance bands.")
-    r = d.one("headline", "expected")
+    r = d.one("headline", Objective.EXPECTED)
     if not r:
-        return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` plan",
+        return Claim("proximity-alice", "abstract", text, UNTESTABLE, "no headline `expected` "
+                     "plan",
                      how, "fig10")
-    from .metrics import SecrecyEvaluator
-
     p = d.plan(r)
     ev = SecrecyEvaluator(p.scenario)
     s = ev.secrecy_per_point(p.q_xy_m, p.source_power_w, p.jam_power_w)
@@ -217,14 +231,14 @@ def claim_ye_stabilizes(d: SweepData) -> Claim:
            "value. (In absolute terms any rate that tends to 0 has steps that become small; "
            "both numbers are given.) The consistent model has no y_e (Eve's gain follows from "
            "her position), so there it cannot be tested.")
-    xs, ys = _series(d, "eve_gain", "paper", "eve_mean_gain_db", "paper_model_bps_hz")
+    xs, ys = _series(d, "eve_gain", Objective.PAPER, "eve_mean_gain_db", "paper_model_bps_hz")
     if len(xs) < 3:
         return Claim("ye-stabilizes", "abstract, Fig. 5", text, UNTESTABLE,
                      "fewer than three y_e values with a `paper` plan", how, "fig05")
     steps = np.diff(ys)
     rel_last = abs(steps[-1]) / ys[-2] if ys[-2] else None
     floor = rel_last is not None and rel_last < 0.1
-    pu = [r["jam_power_max_w"] for r in d.group("eve_gain", "paper")]
+    pu = [r["jam_power_max_w"] for r in d.group("eve_gain", Objective.PAPER)]
     slope = None
     if np.all(ys > 0) and len(xs) >= 2:
         slope = float(np.polyfit(xs / 10.0, np.log10(ys), 1)[0])
@@ -232,7 +246,8 @@ def claim_ye_stabilizes(d: SweepData) -> Claim:
     ev = (f"paper model, `paper` plans: {_pairs(xs, ys, 'dB')} bits/s/Hz; first step "
           f"{g(steps[0])}, last step {g(steps[-1])} (absolute steps shrink), but the last step "
           f"is {g(None if rel_last is None else 100 * rel_last, 3)} % of the rate"
-          + (f", and the rate falls by a factor 10^{g(-slope, 3)} per 10 dB of y_e" if slope is not None else "")
+          + (f", and the rate falls by a factor 10^{g(-slope, 3)} per 10 dB of y_e"
+             if slope is not None else "")
           + ": it tends to 0 and does not level off. These plans jam with at most "
           f"{g(max(pu) if pu else None)} W, so nothing here is due to jamming (see the MODEL.md "
           "section 5 finding below).")
@@ -243,7 +258,7 @@ def claim_flight_time(d: SweepData) -> Claim:
     text = ("The secrecy rate improves with a longer UAV flight time (Figs. 3 and 5; the "
             "conclusion names flight duration among the main parameters).")
     how = "`flight_time` group: `expected_bps_hz` (" + GRID + ") of the `expected` plans versus T."
-    xs, ys = _series(d, "flight_time", "expected", "flight_time_s")
+    xs, ys = _series(d, "flight_time", Objective.EXPECTED, "flight_time_s")
     if len(xs) < 2:
         return Claim("flight-time", "Section V", text, UNTESTABLE, "fewer than two flight times",
                      how, "fig03")
@@ -266,8 +281,8 @@ def claim_altitude_vs_time(d: SweepData) -> Claim:
     how = ("Relative spread (max - min) / mean of `expected_bps_hz` (" + GRID + ") of the "
            "`expected` plans over the feasible altitudes of the `altitude` group and over the "
            "flight times of the `flight_time` group (each group at its own slot length).")
-    xa, ya = _series(d, "altitude", "expected", "altitude_m")
-    xt, yt = _series(d, "flight_time", "expected", "flight_time_s")
+    xa, ya = _series(d, "altitude", Objective.EXPECTED, "altitude_m")
+    xt, yt = _series(d, "flight_time", Objective.EXPECTED, "flight_time_s")
     if len(ya) < 2 or len(yt) < 2:
         return Claim("altitude-vs-time", "Section V, Fig. 6", text, UNTESTABLE,
                      "altitude or flight-time group missing", how, "fig06")
@@ -281,7 +296,7 @@ def claim_altitude_vs_time(d: SweepData) -> Claim:
 def claim_altitude_increases(d: SweepData) -> Claim:
     text = "The average secrecy rate increases with the UAV altitude (Fig. 6)."
     how = "`altitude` group: `expected_bps_hz` (" + GRID + ") of the `expected` plans versus H."
-    xs, ys = _series(d, "altitude", "expected", "altitude_m")
+    xs, ys = _series(d, "altitude", Objective.EXPECTED, "altitude_m")
     if len(xs) < 2:
         return Claim("altitude-increases", "Section V, Fig. 6", text, UNTESTABLE,
                      "fewer than two feasible altitudes", how, "fig06")
@@ -306,10 +321,12 @@ def claim_altitude_infeasible(d: SweepData) -> Claim:
     bad = sorted({r["altitude_m"] for r in rows if r["status"] != "ok"})
     if not bad:
         return Claim("altitude-infeasible", "Section V, Fig. 6", text, CONTRADICTED,
-                     f"every altitude swept ({', '.join(g(a) for a in ok)} m) gave a feasible plan",
+                     f"every altitude swept ({', '.join(g(a) for a in ok)} m) gave a feasible "
+                     "plan",
                      how, "fig06")
     msgs = sorted({r["message"] for r in rows if r["status"] != "ok"})
-    ev = (f"feasible: {', '.join(g(a) for a in ok)} m; infeasible: {', '.join(g(a) for a in bad)} m"
+    ev = (f"feasible: {', '.join(g(a) for a in ok)} m; infeasible: "
+          f"{', '.join(g(a) for a in bad)} m"
           f" ({'; '.join(m[:160] for m in msgs[:2])}). The reason is geometric: with 3-D "
           f"distances in the ellipse constraint, the fixed start/end points at altitude H leave "
           f"the ellipse |q - w_a| + |q - w_b| <= 2a once H is large enough, so no trajectory "
@@ -330,15 +347,18 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
              "a + b ln(x) with R^2 of a straight line a + b x (x = V in m/s; x = beta0 in dB, "
              "the unit the paper plots); the rate of increase by the relative gain over each "
              "swept range and per doubling of V (or per 3 dB of beta0).")
-    xv, yv = _series(d, "speed", "expected", "max_speed_mps")
-    xb, yb = _series(d, "beta0", "expected", "beta0_db")
+    xv, yv = _series(d, "speed", Objective.EXPECTED, "max_speed_mps")
+    xb, yb = _series(d, "beta0", Objective.EXPECTED, "beta0_db")
     out = []
-    text1 = "Increasing the UAV speed increases the average secrecy rate, along a logarithmic path (Fig. 7)."
-    text2 = "Increasing the ground nodes' SNR increases the average secrecy rate, along a logarithmic path (Fig. 8)."
+    text1 = ("Increasing the UAV speed increases the average secrecy rate, along a logarithmic "
+             "path (Fig. 7).")
+    text2 = ("Increasing the ground nodes' SNR increases the average secrecy rate, along a "
+             "logarithmic path (Fig. 8).")
     for ident, text, xs, ys, unit, fig in (("speed", text1, xv, yv, "m/s", "fig07"),
                                            ("snr", text2, xb, yb, "dB", "fig08")):
         if len(xs) < 3:
-            out.append(Claim(ident, "Section V", text, UNTESTABLE, "fewer than three values", how_s, fig))
+            out.append(Claim(ident, "Section V", text, UNTESTABLE, "fewer than three values",
+                             how_s, fig))
             continue
         inc = bool(np.all(np.diff(ys) > 0))
         r2log, r2lin = _log_fit(xs, ys)
@@ -349,7 +369,8 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
         ev = (f"expected plans: {_pairs(xs, ys, unit)} bits/s/Hz; "
               f"{'increasing' if inc else 'not increasing'} at every step; {shape}. "
               f"The increase is {'confirmed' if inc else 'not confirmed'}; the logarithmic "
-              f"shape is {'confirmed (the log fit is at least as good)' if logish else 'not (a straight line fits better over this range)'}.")
+              "shape is " + ("confirmed (the log fit is at least as good)" if logish
+                             else "not (a straight line fits better over this range)") + ".")
         out.append(Claim(ident, "Section V, " + ("Fig. 7" if ident == "speed" else "Fig. 8"), text,
                          verdict, ev, how_s, fig))
     text3 = "The rate of increase is higher with the UAV speed than with the SNR."
@@ -358,13 +379,15 @@ def claim_speed_snr(d: SweepData) -> list[Claim]:
         gb = (yb[-1] - yb[0]) / yb[0]
         per_dbl = gv / math.log2(xv[-1] / xv[0]) if xv[-1] > xv[0] > 0 else None
         per_3db = gb / ((xb[-1] - xb[0]) / 3.0) if xb[-1] > xb[0] else None
-        verdict = CONFIRMED if per_dbl is not None and per_3db is not None and per_dbl > per_3db else CONTRADICTED
+        verdict = (CONFIRMED if per_dbl is not None and per_3db is not None and per_dbl > per_3db
+                   else CONTRADICTED)
         ev = (f"speed {g(xv[0])}-{g(xv[-1])} m/s: {g(100 * gv, 3)} % in all, "
               f"{g(None if per_dbl is None else 100 * per_dbl, 3)} % per doubling of V; beta0 "
               f"{g(xb[0])}-{g(xb[-1])} dB: {g(100 * gb, 3)} % in all, "
               f"{g(None if per_3db is None else 100 * per_3db, 3)} % per 3 dB (a doubling of "
               f"gamma0). Compared per doubling of the physical quantity.")
-        out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, verdict, ev, how_s, "fig07"))
+        out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, verdict, ev, how_s,
+                         "fig07"))
     else:
         out.append(Claim("speed-vs-snr", "Section V, Figs. 7-8", text3, UNTESTABLE,
                          "speed or beta0 group missing", how_s, "fig07"))
@@ -378,7 +401,7 @@ def claim_power(d: SweepData) -> Claim:
            "nearest quarter and the rest; mean P_a (as a share of the peak) and mean P_u in "
            "each, the share of near slots with P_a within 1 % of the peak, and rank "
            "correlations over all slots.")
-    r = d.one("headline", "expected")
+    r = d.one("headline", Objective.EXPECTED)
     if not r:
         return Claim("power", "Section V, Fig. 9", text, UNTESTABLE, "no headline `expected` plan",
                      how, "fig09")
@@ -387,7 +410,8 @@ def claim_power(d: SweepData) -> Claim:
     dist = np.sqrt(np.sum((p.q_xy_m - np.array(sc.bob_m[:2])) ** 2, axis=1) + sc.altitude_m ** 2)
     near = dist <= np.quantile(dist, 0.25)
     pa, pu = np.asarray(p.source_power_w), np.asarray(p.jam_power_w)
-    pa_near, pa_far = pa[near].mean() / sc.source_power_peak_w, pa[~near].mean() / sc.source_power_peak_w
+    pa_near = pa[near].mean() / sc.source_power_peak_w
+    pa_far = pa[~near].mean() / sc.source_power_peak_w
     pu_near, pu_far = pu[near].mean(), pu[~near].mean()
     at_peak = float(np.mean(pa[near] >= 0.99 * sc.source_power_peak_w))
     ok = pa_near > pa_far and pu_near < pu_far
@@ -398,9 +422,11 @@ def claim_power(d: SweepData) -> Claim:
           f"{g(pu_far)} W. Over the flight: P_u = 0 in {g(100 * float(np.mean(pu <= 1e-9)), 3)} % "
           f"of slots, max P_u {g(pu.max())} W (peak {g(sc.uav_power_peak_w)} W); max P_a "
           f"{g(pa.max())} W (peak {g(sc.source_power_peak_w)} W). Spearman over slots with the "
-          f"UAV-Bob distance: P_a {g(rho_a, 3)}, P_u {g(rho_u, 3)}. Read as: more P_a and less P_u "
+          f"UAV-Bob distance: P_a {g(rho_a, 3)}, P_u {g(rho_u, 3)}. Read as: more P_a and less "
+          "P_u "
           f"near Bob than elsewhere; 'maximum' as the peak limit is reported, not required.")
-    return Claim("power", "Section V, Fig. 9", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig09")
+    return Claim("power", "Section V, Fig. 9", text, CONFIRMED if ok else CONTRADICTED, ev, how,
+                 "fig09")
 
 
 def claim_convergence(d: SweepData) -> Claim:
@@ -409,10 +435,11 @@ def claim_convergence(d: SweepData) -> Claim:
            "true objective first came within 1 % of its final value, for the `expected` "
            "solves of the `flight_time` group and every solve of the headline point; the "
            "history is the true objective after each iteration (non-decreasing).")
-    rows = [r for r in d.group("flight_time", "expected")] + [
-        r for r in d.group("headline") if r["method"] in ("expected", "worst", "known", "paper")]
+    rows = [r for r in d.group("flight_time", Objective.EXPECTED)] + [
+        r for r in d.group("headline") if r["method"] in _HEADLINE_SOLVED]
     if not rows:
-        return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how, "fig02")
+        return Claim("convergence", "Section V, Fig. 2", text, UNTESTABLE, "no solver runs", how,
+                     "fig02")
     parts, exp_ok, mono = [], True, True
     for r in rows:
         h = np.array([x["objective_bps_hz"] for x in (d.plan_dict(r).get("history") or [])], float)
@@ -421,11 +448,12 @@ def claim_convergence(d: SweepData) -> Claim:
         within = int(np.argmax(h >= h[-1] - 0.01 * abs(h[-1]))) if h[-1] else 0
         drops = float(np.min(np.diff(h))) if h.size > 1 else 0.0
         mono &= drops >= -1e-9 * max(1.0, abs(h[-1]))
-        name = r["point_id"].split("/")[1] + (f" T={g(r['flight_time_s'])} s" if r["group"] == "flight_time" else " (headline)")
+        name = r["point_id"].split("/")[1] + (f" T={g(r['flight_time_s'])} s"
+                                              if r["group"] == "flight_time" else " (headline)")
         parts.append(f"{name}: {r['iterations']} iterations"
                      f"{'' if r['converged'] else ' (not converged: ' + str(r['message']) + ')'}, "
                      f"within 1 % after {within}")
-        if r["method"] == "expected" and not r["converged"]:
+        if r["method"] == Objective.EXPECTED and not r["converged"]:
             exp_ok = False
     verdict = CONFIRMED if exp_ok else CONTRADICTED
     ev = "; ".join(parts) + f". Histories non-decreasing: {'yes' if mono else 'NO'}."
@@ -437,7 +465,7 @@ def claim_known_bob(d: SweepData) -> Claim:
             "location and increases as Eve moves away from Bob (Fig. 3).")
     how = ("Headline `known` plans: secrecy at their own candidate (" + GRID.split(",")[0] +
            ") against the candidate's distance to Bob.")
-    ks = d.group("headline", "known")
+    ks = d.group("headline", Objective.KNOWN)
     if len(ks) < 2:
         return Claim("known-bob", "Section V, Fig. 3", text, UNTESTABLE,
                      "fewer than two known-Eve plans", how, "fig03")
@@ -472,12 +500,10 @@ def claim_trajectory(d: SweepData) -> Claim:
            "P_u = 0 as the reference). Confirmed when the plan is inside the ellipse, farther "
            "from Bob on average than the straight line, and its jamming raises S(w) somewhere "
            "in every quarter of E (by angle around the ellipse centre).")
-    r, st = d.one("headline", "expected"), d.one("headline", "straight")
+    r, st = d.one("headline", Objective.EXPECTED), d.one("headline", Objective.STRAIGHT)
     if not r or not st:
-        return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans", how, "fig04")
-    from .metrics import SecrecyEvaluator
-    from .planfile import check_constraints
-
+        return Claim("trajectory", "Section V, Fig. 4", text, UNTESTABLE, "no headline plans",
+                     how, "fig04")
     p, q = d.plan(r), d.plan(st)
     sc = p.scenario
     rep = check_constraints(sc, p.q_xy_m, p.source_power_w, p.jam_power_w)
@@ -493,7 +519,8 @@ def claim_trajectory(d: SweepData) -> Claim:
     centre = 0.5 * (np.asarray(sc.alice_m[:2]) + np.asarray(sc.bob_m[:2]))
     rel = ev.points_xy_m - centre
     quarter = ((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) // (np.pi / 2)).astype(int) % 4
-    shares = [float(helped[quarter == k].mean()) if np.any(quarter == k) else 0.0 for k in range(4)]
+    shares = [float(helped[quarter == k].mean()) if np.any(quarter == k) else 0.0
+              for k in range(4)]
     farther = mean_db(p) > mean_db(q)
     ok = rep.ok and farther and min(shares) > 0.0
     ev_txt = (f"constraints of the expected plan: {rep}; largest ellipse excess "
@@ -512,12 +539,10 @@ def finding_paper_model(d: SweepData) -> Claim:
     how = ("Headline `paper` plan: its largest P_u; its paper-model rate; the same powers on "
            "the straight path (trajectory changed); the same P_a with P_u at the average limit "
            "in every slot (jamming added); and its rate in the consistent model.")
-    r = d.one("headline", "paper")
+    r = d.one("headline", Objective.PAPER)
     if not r:
         return Claim("model-5", "MODEL.md section 5", text, UNTESTABLE, "no headline `paper` plan",
                      how, "fig05")
-    from .baselines import straight_path
-
     p = d.plan(r)
     sc = p.scenario
     ch = models.Channel.of(sc)
@@ -530,16 +555,19 @@ def finding_paper_model(d: SweepData) -> Claim:
     r0 = rate(p.q_xy_m, pa, pu)
     r_path = rate(straight_path(sc), pa, pu)
     r_jam = rate(p.q_xy_m, pa, np.full_like(pu, sc.uav_power_avg_w))
-    st = d.one("headline", "straight")
+    st = d.one("headline", Objective.STRAIGHT)
     ok = pu.max() <= 1e-9 and abs(r_path - r0) <= 1e-12 * max(1.0, abs(r0)) and r_jam < r0
     ev = (f"max P_u of the `paper` plan {g(pu.max())} W; paper-model rate {g(r0, 6)} bits/s/Hz; "
           f"same powers on the straight path {g(r_path, 6)} (difference {g(r_path - r0)}); with "
           f"P_u = {g(sc.uav_power_avg_w)} W in every slot {g(r_jam, 6)}"
-          + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}" if st else "")
+          + (f"; straight baseline (P_u at average) {g(st['paper_model_bps_hz'], 6)}"
+             if st else "")
           + f". In the consistent model the same `paper` plan gives {g(r['expected_bps_hz'])} "
           f"bits/s/Hz expected over E (worst {g(r['worst_bps_hz'])}), against "
-          f"{g((d.one('headline', 'expected') or {}).get('expected_bps_hz'))} for the `expected` plan.")
-    return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev, how, "fig05")
+          f"{g((d.one('headline', Objective.EXPECTED) or {}).get('expected_bps_hz'))} "
+          "for the `expected` plan.")
+    return Claim("model-5", "MODEL.md section 5", text, CONFIRMED if ok else CONTRADICTED, ev,
+                 how, "fig05")
 
 
 def claim_jamming_helps(d: SweepData) -> Claim:
@@ -548,13 +576,10 @@ def claim_jamming_helps(d: SweepData) -> Claim:
     how = ("Headline scenario, " + GRID + ": the `expected` plan as optimized, the same plan "
            "with its jamming switched off (P_u = 0, same path and P_a), and a no-jamming "
            "reference (straight path, P_a at its average, P_u = 0).")
-    r = d.one("headline", "expected")
+    r = d.one("headline", Objective.EXPECTED)
     if not r:
         return Claim("jamming-helps", "abstract, Section V", text, UNTESTABLE,
                      "no headline `expected` plan", how, "fig10")
-    from .baselines import straight_path
-    from .metrics import SecrecyEvaluator
-
     p = d.plan(r)
     sc = p.scenario
     ev = SecrecyEvaluator(sc)
@@ -587,7 +612,7 @@ def all_claims(d: SweepData) -> list[Claim]:
     return out
 
 
-# ---- the document ----------------------------------------------------------------------------------
+# ---- the document -------------------------------------------------------------------------------
 def _headline_scenario(d: SweepData):
     """The scenario of the headline group (else of any plan), or None."""
     for r in d.group("headline") or d.rows:
@@ -613,16 +638,12 @@ def region_prose(d: SweepData) -> str:
 
 def prior_prose(d: SweepData) -> str:
     """The prior over Eve's position the headline scenario weights E by (MODEL.md 4.1)."""
-    from .prior import describe
-
     sc = _headline_scenario(d)
     return describe(sc) if sc is not None else "uniform over E"
 
 
 def candidates_prose(d: SweepData) -> str:
     """Which Eve candidates of the headline scenario lie outside E, and why."""
-    from .region import RegionGeometry
-
     sc = _headline_scenario(d)
     if sc is None:
         return ""
@@ -639,7 +660,8 @@ def candidates_prose(d: SweepData) -> str:
         notes.append(f"candidate {i} at ({g(e[0])}, {g(e[1])}) lies {why}")
     if not notes:
         return " (every candidate lies in E)"
-    return " (" + "; ".join(notes) + (", so it is" if len(notes) == 1 else ", so they are") + " outside E)"
+    so = ", so it is" if len(notes) == 1 else ", so they are"
+    return " (" + "; ".join(notes) + so + " outside E)"
 
 
 
@@ -648,7 +670,8 @@ def _md_escape(s: str) -> str:
 
 
 def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
-    lines = ["| finished (UTC) | backend | workers | points computed | from cache | failed | wall (s) | compute summed over points (s) | load avg at end | rows.csv sha256 |",
+    lines = ["| finished (UTC) | backend | workers | points computed | from cache | failed | "
+             "wall (s) | compute summed over points (s) | load avg at end | rows.csv sha256 |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         t = time.strftime("%Y-%m-%d %H:%M", time.gmtime(r.get("finished_unix", 0)))
@@ -666,7 +689,7 @@ def _pct(x: Any) -> str:
 def _prior_ratio(d: SweepData, gname: str) -> float | None:
     """S at candidate i of the expected plan under the prior around i, over the known plan's."""
     i = int(gname[len("prior_eve"):])
-    e, k = d.one(gname, "expected"), d.one(gname, "known", i)
+    e, k = d.one(gname, Objective.EXPECTED), d.one(gname, Objective.KNOWN, i)
     se = e and e.get(f"secrecy_at_eve{i}_bps_hz")
     sk = k and k.get(f"secrecy_at_eve{i}_bps_hz")
     return se / sk if se is not None and sk else None
@@ -691,22 +714,34 @@ def risk_section(d: SweepData) -> list[str]:
     unprot = next((r["unprotectable_share"] for r in d.rows
                    if r["group"] in ("risk_alpha", "risk_coverage")
                    and r["status"] == "ok" and r["unprotectable_share"] is not None), None)
+    L += _alpha_lines(al, unprot)
+    L += _coverage_lines(cv, unprot)
+    L += _prior_lines(d, pri)
+    return L
+
+
+def _alpha_lines(al: Mapping[tuple[str, float], Mapping[str, Any]], unprot: float | None
+                 ) -> list[str]:
+    """The risk_alpha table and its reading (cvar against expected plans, per alpha)."""
+    L: list[str] = []
     if al:
         alphas = sorted({a for _, a in al})
-        L.append("| alpha | cvar plan: CVaR_alpha | expected plan: CVaR_alpha | cvar plan: expected "
+        L.append("| alpha | cvar plan: CVaR_alpha | expected plan: CVaR_alpha | cvar plan: "
+                 "expected "
                  "| expected plan: expected | cvar plan: worst | cvar plan: S > 0 | "
                  "expected plan: S > 0 |")
         L.append("|---|---|---|---|---|---|---|---|")
         for a in alphas:
-            c, e = al.get(("cvar", a)), al.get(("expected", a))
+            c, e = al.get((Objective.CVAR, a)), al.get((Objective.EXPECTED, a))
             L.append(f"| {a:g} | {g(c and c['cvar_bps_hz'])} | {g(e and e['cvar_bps_hz'])} | "
                      f"{g(c and c['expected_bps_hz'])} | {g(e and e['expected_bps_hz'])} | "
                      f"{g(c and c['worst_bps_hz'])} | {_pct(c and c['positive_share'])} | "
                      f"{_pct(e and e['positive_share'])} |")
         L.append("")
-        c, e = al.get(("cvar", 0.5)), al.get(("expected", 0.5))
+        c, e = al.get((Objective.CVAR, 0.5)), al.get((Objective.EXPECTED, 0.5))
         if c and e:
-            loss = 1.0 - c["expected_bps_hz"] / e["expected_bps_hz"] if e["expected_bps_hz"] else None
+            loss = (1.0 - c["expected_bps_hz"] / e["expected_bps_hz"] if e["expected_bps_hz"]
+                    else None)
             L.append(f"**The worst half (alpha = 0.5).** The expected plan's CVaR_0.5 is "
                      f"{g(e['cvar_bps_hz'])} bit/s/Hz ({_pct(1 - e['positive_share'])} of E at "
                      f"S = 0, {_pct(unprot)} unprotectable); the cvar plan lifts it to "
@@ -717,25 +752,33 @@ def risk_section(d: SweepData) -> list[str]:
                      f"case stays {g(c['worst_bps_hz'])}: the unprotectable share is at 0 under "
                      "every plan.")
             L.append("")
-        zero = [a for a in alphas if (r := al.get(("cvar", a))) and r["cvar_bps_hz"] == 0.0]
+        zero = [a for a in alphas
+                if (r := al.get((Objective.CVAR, a))) and r["cvar_bps_hz"] == 0.0]
         if zero:
             L.append(f"At alpha = {', '.join(f'{a:g}' for a in zero)} the cvar plan's CVaR is 0: "
                      f"at alpha <= {_pct(unprot)} every plan has CVaR 0, and above it a plan "
                      "needs S > 0 on every protectable point of the worst share, which no plan "
                      "found has (the first phase climbs a lower bound of S and stops there).")
             L.append("")
+    return L
+
+
+def _coverage_lines(cv: Mapping[tuple[str, float], Mapping[str, Any]], unprot: float | None
+                    ) -> list[str]:
+    """The risk_coverage table and its reading (coverage against expected plans, per s_min)."""
+    L: list[str] = []
     if cv:
         smins = sorted({s_ for _, s_ in cv})
         L.append("| s_min (bit/s/Hz) | coverage plan: covered | expected plan: covered | "
                  "coverage plan: expected | expected plan: expected | coverage plan: CVaR_0.5 |")
         L.append("|---|---|---|---|---|---|")
         for s_ in smins:
-            c, e = cv.get(("coverage", s_)), cv.get(("expected", s_))
+            c, e = cv.get((Objective.COVERAGE, s_)), cv.get((Objective.EXPECTED, s_))
             L.append(f"| {s_:g} | {_pct(c and c['coverage'])} | {_pct(e and e['coverage'])} | "
                      f"{g(c and c['expected_bps_hz'])} | {g(e and e['expected_bps_hz'])} | "
                      f"{g(c and c['cvar_bps_hz'])} |")
         L.append("")
-        c, e = cv.get(("coverage", 0.05)), cv.get(("expected", 0.05))
+        c, e = cv.get((Objective.COVERAGE, 0.05)), cv.get((Objective.EXPECTED, 0.05))
         if c and e:
             L.append(f"**Coverage at s_min = 0.05.** The coverage plan covers "
                      f"{_pct(c['coverage'])} of E against {_pct(e['coverage'])} for the expected "
@@ -743,6 +786,12 @@ def risk_section(d: SweepData) -> list[str]:
                      "covered (where some plan makes S > 0). It climbs a smooth surrogate of the "
                      "share, and the ascent is local.")
             L.append("")
+    return L
+
+
+def _prior_lines(d: SweepData, pri: Sequence[str]) -> list[str]:
+    """The prior_eve* table: a Gaussian prior on a candidate against the known plan there."""
+    L: list[str] = []
     if pri:
         L.append("| Eve candidate | expected plan, Gaussian prior (sigma 30 m) there: S at the "
                  "candidate | known plan: S at the candidate | prior plan / known | prior plan: "
@@ -750,7 +799,7 @@ def risk_section(d: SweepData) -> list[str]:
         L.append("|---|---|---|---|---|")
         for gname in pri:
             i = int(gname[len("prior_eve"):])
-            e, k = d.one(gname, "expected"), d.one(gname, "known", i)
+            e, k = d.one(gname, Objective.EXPECTED), d.one(gname, Objective.KNOWN, i)
             r = _prior_ratio(d, gname)
             L.append(f"| {_eve_label(None, i, d.rows)} | "
                      f"{g(e and e.get(f'secrecy_at_eve{i}_bps_hz'))} | "
@@ -760,39 +809,18 @@ def risk_section(d: SweepData) -> list[str]:
         ratios = [r for gname in pri if (r := _prior_ratio(d, gname)) is not None]
         if ratios:
             L.append(f"A Gaussian prior centred on a candidate gives {min(ratios):.2f} to "
-                     f"{max(ratios):.2f} times the known plan's secrecy there, without betting the "
+                     f"{max(ratios):.2f} times the known plan's secrecy there, without betting "
+                     "the "
                      "plan on one point. Candidates without a row lie outside E (a prior's centre "
                      "must be in E; (300, 20) is inside Bob's guard disc).")
             L.append("")
     return L
 
 
-def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: str | Path, *,
-                 command: str, figures_wall_s: float, total_wall_s: float,
-                 skipped: Sequence[str] = ()) -> list[Claim]:
-    """Write the report; return its claims."""
-    from .planfile import atomic_write_text
-    from .sweep import read_runs
-
-    d = SweepData(sweep_dir)
-    out_md = Path(out_md)
-    claims = all_claims(d)
-    runs = read_runs(sweep_dir)
-    meta = d.meta
-    rows = d.rows
-    n_ok = sum(r["status"] == "ok" for r in rows)
-    counts = {v: sum(c.verdict == v for c in claims) for v in (CONFIRMED, CONTRADICTED, UNTESTABLE)}
+def _runtime_lines(meta: Mapping[str, Any], runs: list[Mapping[str, Any]],
+                   total_wall_s: float, figures_wall_s: float) -> list[str]:
+    """The report's run-time paragraph and its table of runs (this code version only)."""
     L: list[str] = []
-    L.append("# Results: the paper's Section V, remeasured")
-    L.append("")
-    L.append(f"Generated by `uavjam_ros/report.py` from the sweep `{meta.get('name')}` "
-             f"(`{os.path.relpath(meta.get('source', ''), Path.cwd()) if meta.get('source') else ''}`), "
-             f"{len(rows)} points ({n_ok} with a plan). **Do not edit by hand**: regenerate with")
-    L.append("")
-    L.append("```")
-    L.append(command)
-    L.append("```")
-    L.append("")
     code = (meta.get("fingerprint") or {}).get("code")
     # A run record without a code version is from before versions were recorded: older.
     older = [r for r in runs if r.get("code") != code]
@@ -809,15 +837,19 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
         best: dict[tuple[str, int], Mapping[str, Any]] = {}
         for r in cold:
             best[(r["backend"], r.get("workers") or 0)] = r
-        parts = [f"{r.get('workers') or 'cluster'} worker{'s' if (r.get('workers') or 2) > 1 else ''} "
-                 f"({b}): {r['wall_s']:.1f} s" for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
-        L.append(f" With every point computed (none from the cache), the sweep took: "
+        parts = [f"{r.get('workers') or 'cluster'} "
+                 f"worker{'s' if (r.get('workers') or 2) > 1 else ''} "
+                 f"({b}): {r['wall_s']:.1f} s"
+                 for (b, _), r in sorted(best.items(), key=lambda kv: kv[0][1])]
+        L.append(" With every point computed (none from the cache), the sweep took: "
                  + "; ".join(parts) + ".")
         one = [r for r in cold if r.get("workers") == 1]
         two = [r for r in cold if r.get("workers") == 2]
         if one and two:
-            L.append(f" Two workers ran {one[-1]['wall_s'] / two[-1]['wall_s']:.2f}x as fast as one "
-                     f"(the sum of per-point compute times was {one[-1]['compute_s_this_run']:.0f} s "
+            L.append(f" Two workers ran {one[-1]['wall_s'] / two[-1]['wall_s']:.2f}x as fast as "
+                     "one "
+                     "(the sum of per-point compute times was "
+                     f"{one[-1]['compute_s_this_run']:.0f} s "
                      f"and {two[-1]['compute_s_this_run']:.0f} s).")
         shas = {r.get("rows_sha256") for r in cold}
         if len(shas) == 1:
@@ -833,6 +865,13 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
              "figure run; the rows it produces are identical whatever the backend or the "
              "number of workers (tested: serial, process pool, Dask LocalCluster).")
     L.append("")
+    return L
+
+
+def _method_lines(d: SweepData) -> list[str]:
+    """How the numbers are measured, the grid table and the points without a plan."""
+    meta, rows = d.meta, d.rows
+    L: list[str] = []
     L.append("## How the numbers are measured")
     L.append("")
     L.append("- **Model.** Unless a line says otherwise, secrecy is the *consistent* model of "
@@ -855,13 +894,15 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     L.append("|---|---|---|---|")
     for gr in meta.get("groups", []):
         vary = ", ".join(f"{k} = {', '.join(map(str, v))}" for k, v in gr["vary"].items()) or "-"
-        sets = ", ".join(f"{k} = {v}" for k, v in {**meta.get("base", {}), **gr["set"]}.items()) or "Table I"
+        sets = ", ".join(f"{k} = {v}" for k, v in {**meta.get("base", {}), **gr["set"]}.items()
+                         ) or "Table I"
         L.append(f"| `{gr['name']}` | {_md_escape(vary)} | {_md_escape(sets)} | "
                  f"{', '.join(gr['methods'])} |")
     L.append("")
     bad = [r for r in rows if r["status"] not in ("ok",)]
     if bad:
-        L.append("Points without a plan (they appear as red crosses where a figure's axis has them):")
+        L.append("Points without a plan (they appear as red crosses where a figure's axis has "
+                 "them):")
         L.append("")
         for r in bad:
             L.append(f"- `{r['point_id']}`: {r['status']}: {_md_escape(str(r['message']))[:300]}")
@@ -872,6 +913,14 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
                  "(their plans are feasible and are used as they are): " +
                  ", ".join(f"`{r['point_id']}` ({r['iterations']})" for r in nc) + ".")
         L.append("")
+    return L
+
+
+def _claim_lines(claims: Sequence[Claim]) -> list[str]:
+    """Read this first, the verdict table and each claim."""
+    counts = {v: sum(c.verdict == v for c in claims)
+              for v in (CONFIRMED, CONTRADICTED, UNTESTABLE)}
+    L: list[str] = []
     L.append("## Read this first")
     L.append("")
     by = {c.ident: c for c in claims}
@@ -904,17 +953,13 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
         if c.figure:
             L.append(f"- Figure: [{c.figure}](#{c.figure})")
         L.append("")
-    L.extend(risk_section(d))
-    L.append("## The finding of MODEL.md section 5")
-    L.append("")
-    f5 = by["model-5"]
-    L.append("In the seed's model, dR_paper/dh_b = P(1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 "
-             "and jamming only lowers Bob's gain h_b, so any jamming lowers the secrecy rate: the "
-             "optimum is P_u = 0 in every slot and the UAV's path has no effect. A figure in which "
-             "the UAV's path or jamming changes the secrecy rate therefore cannot show optima of "
-             "that model; the consistent model is where the UAV can matter. Measured "
-             f"({f5.verdict}): {f5.evidence}")
-    L.append("")
+    return L
+
+
+def _figure_lines(figures: Sequence[FigureOut], out_md: Path, skipped: Sequence[str]
+                  ) -> list[str]:
+    """The figures section: each PNG with its CSV."""
+    L: list[str] = []
     L.append("## Figures")
     L.append("")
     L.append("Each PNG has a CSV of exactly its plotted series beside it (long format: one row "
@@ -935,6 +980,47 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     if skipped:
         L.append("Not drawn (their sweep group is missing): " + ", ".join(skipped) + ".")
         L.append("")
+    return L
+
+
+def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: str | Path, *,
+                 command: str, figures_wall_s: float, total_wall_s: float,
+                 skipped: Sequence[str] = ()) -> list[Claim]:
+    """Write the report; return its claims."""
+    d = SweepData(sweep_dir)
+    out_md = Path(out_md)
+    claims = all_claims(d)
+    meta = d.meta
+    rows = d.rows
+    n_ok = sum(r["status"] == "ok" for r in rows)
+    L: list[str] = []
+    L.append("# Results: the paper's Section V, remeasured")
+    L.append("")
+    source = os.path.relpath(meta.get('source', ''), Path.cwd()) if meta.get('source') else ''
+    L.append(f"Generated by `uavjam_ros/report.py` from the sweep `{meta.get('name')}` "
+             f"(`{source}`), "
+             f"{len(rows)} points ({n_ok} with a plan). **Do not edit by hand**: regenerate with")
+    L.append("")
+    L.append("```")
+    L.append(command)
+    L.append("```")
+    L.append("")
+    L += _runtime_lines(meta, read_runs(sweep_dir), total_wall_s, figures_wall_s)
+    L += _method_lines(d)
+    L += _claim_lines(claims)
+    L.extend(risk_section(d))
+    L.append("## The finding of MODEL.md section 5")
+    L.append("")
+    f5 = next(c for c in claims if c.ident == "model-5")
+    L.append("In the seed's model, dR_paper/dh_b = P(1 - exp(-h_b/y_e)) / ((1 + h_b P) ln 2) >= 0 "
+             "and jamming only lowers Bob's gain h_b, so any jamming lowers the secrecy rate: the "
+             "optimum is P_u = 0 in every slot and the UAV's path has no effect. A figure in "
+             "which "
+             "the UAV's path or jamming changes the secrecy rate therefore cannot show optima of "
+             "that model; the consistent model is where the UAV can matter. Measured "
+             f"({f5.verdict}): {f5.evidence}")
+    L.append("")
+    L += _figure_lines(figures, out_md, skipped)
     L.append("## What this does not show")
     L.append("")
     L.append("- The optimum is local: Algorithm 1 is a block ascent from a fixed start "

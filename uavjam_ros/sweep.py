@@ -22,6 +22,7 @@ sweep gives byte-identical rows whether it ran serially, on a process pool or on
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import dataclasses
 import hashlib
@@ -29,6 +30,7 @@ import io
 import itertools
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import time
@@ -36,12 +38,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from . import objectives
+import numpy as np
+from tqdm import tqdm
+
+from . import __version__, objectives
 from .errors import UsageError
-from .planfile import atomic_write_text
+from .objectives import Objective
+from .planfile import atomic_write_text, plan_from_dict, write_plan
 from .resources import default_file
 from .scenario import (DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, field_value,
-                       load_scenario)
+                       load_scenario, scenario_from_mapping)
+from .yamlfile import read_yaml
 
 SWEEP_SCHEMA = "uavjam.sweep/1"
 POINT_SCHEMA = "uavjam.sweep-point/1"
@@ -195,21 +202,23 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         vary_raw = _mapping(f"{gk}.vary", g.get("vary"))
         vary = {k: _as_list(f"{gk}.vary.{k}", v) for k, v in vary_raw.items()}
         _check_values(f"{gk}.vary", vary, listed=True)
-        methods = g.get("methods", ["expected"])
+        methods = g.get("methods", [Objective.EXPECTED.value])
         if isinstance(methods, str):
             methods = [methods]
         if not isinstance(methods, list) or not methods:
             raise UsageError(f"{gk}.methods: must be a non-empty list of {', '.join(METHODS)}")
         for m in methods:
             if m not in METHODS:
-                raise UsageError(f"{gk}.methods: unknown method {m!r} (known: {', '.join(METHODS)})")
+                raise UsageError(f"{gk}.methods: unknown method {m!r} (known: "
+                                 f"{', '.join(METHODS)})")
         eve = g.get("eve", "all")
         if eve == "all" or eve is None:
             eve_t = None
         else:
             eve_l = _as_list(f"{gk}.eve", eve)
             if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in eve_l):
-                raise UsageError(f"{gk}.eve: must be 'all' or a list of candidate indices, got {eve!r}")
+                raise UsageError(f"{gk}.eve: must be 'all' or a list of candidate indices, got "
+                                 f"{eve!r}")
             eve_t = tuple(eve_l)
         exact = g.get("exact", False)
         if not isinstance(exact, bool):
@@ -225,8 +234,6 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
     base = _mapping(f"{where}: base", data.get("base"))
     _check_values(f"{where}: base", base, listed=False)
     if scenario_path is not None:  # missing or unreadable: an error, not rows of 'infeasible'
-        from .yamlfile import read_yaml
-
         scen_data = read_yaml(scenario_path, UsageError, f"{where}: scenario")
         if scen_data is not None and not isinstance(scen_data, dict):
             raise UsageError(f"{where}: scenario: {scenario_path} must hold a mapping of keys")
@@ -236,8 +243,6 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep YAML file (a bare name means `config/sweeps/<name>.yaml`)."""
-    from .yamlfile import read_yaml
-
     p = Path(path)
     if not p.exists() and not p.suffix and (SWEEPS_DIR / f"{p}.yaml").exists():
         p = SWEEPS_DIR / f"{p}.yaml"
@@ -268,7 +273,8 @@ def expand(spec: SweepSpec) -> list[Point]:
             except ScenarioError as e:
                 scen, infeasible, cands = None, str(e), []
                 try:  # still name the candidates when only the geometry is infeasible
-                    cands = [list(map(float, e)) for e in load_scenario(base_path).eve_candidates_m]
+                    cands = [list(map(float, e))
+                             for e in load_scenario(base_path).eve_candidates_m]
                 except ScenarioError:
                     pass
             label = ",".join(f"{k}={_fmt_axis(v)}" for k, v in axes.items())
@@ -277,7 +283,8 @@ def expand(spec: SweepSpec) -> list[Point]:
                     idx = list(range(len(cands))) if g.eve is None else list(g.eve)
                     for i in idx:
                         if i >= len(cands) and scen is not None:
-                            raise UsageError(f"{spec.source or 'sweep'}: group {g.name}: eve index "
+                            raise UsageError(f"{spec.source or 'sweep'}: group {g.name}: eve "
+                                             "index "
                                              f"{i} but the scenario has {len(cands)} candidates")
                         eve_m = cands[i] if i < len(cands) else None
                         pid = f"{g.name}/{m}-eve{i}" + (f"/{label}" if label else "")
@@ -301,12 +308,11 @@ def canonical_json(obj: Any) -> str:
 
 def code_version() -> str:
     """The package version and a digest of every source file that shapes a point's numbers."""
-    from . import __version__
-
     h = hashlib.sha256()
     for path in sorted(PACKAGE_DIR.rglob("*.py")):
         rel = path.relative_to(PACKAGE_DIR)
-        if rel.parts[0] in _NOT_NUMERICS_DIRS or (len(rel.parts) == 1 and rel.name in _NOT_NUMERICS):
+        if rel.parts[0] in _NOT_NUMERICS_DIRS or (len(rel.parts) == 1
+                                                  and rel.name in _NOT_NUMERICS):
             continue
         h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return f"uavjam_ros {__version__} src:{h.hexdigest()[:20]}"
@@ -314,7 +320,7 @@ def code_version() -> str:
 
 def solver_config() -> dict[str, Any]:
     """The solver's version and fixed settings (solver.settings), as plain JSON values."""
-    from . import solver
+    from . import solver  # the solver (clarabel, scipy.sparse) only when points are keyed
 
     return json.loads(json.dumps(solver.settings(), sort_keys=True))
 
@@ -331,14 +337,10 @@ def point_key(p: Point, fp: Mapping[str, Any] | None = None) -> str:
     return hashlib.sha256(canonical_json(ident).encode()).hexdigest()
 
 
-# ---- one point (runs in a worker: pure function of the task) --------------------------------------
+# ---- one point (runs in a worker: pure function of the task) ------------------------------------
 def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
     """Make the plan (planning.make_plan), return the plan dict, metrics and timings."""
-    import numpy as np
-
-    from .planning import make_plan
-    from .scenario import scenario_from_mapping
-
+    from .planning import make_plan  # the solver only in a worker that computes points
     t0 = time.perf_counter()
     sc = scenario_from_mapping(task["scenario"])
     method = task["method"]
@@ -358,7 +360,7 @@ def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
         plan.extra.setdefault("eve_m", list(task["eve_m"]))
     info = {"iterations": int(plan.iterations), "converged": bool(plan.converged),
             "success": bool(out.success), "message": out.message,
-            "objective_bps_hz": plan.metrics["objective_bps_hz"]}
+            "objective_bps_hz": out.metrics.objective_bps_hz}
     solve_s = float(plan.solve_s)
     pd = plan.to_dict()
     pd["metrics"] = plan.metrics
@@ -420,7 +422,7 @@ def make_row(p: Point, result: Mapping[str, Any] | None, plan_file: str | None) 
     return row
 
 
-# ---- files ----------------------------------------------------------------------------------------
+# ---- files --------------------------------------------------------------------------------------
 def fmt_cell(v: Any) -> str:
     """One CSV cell: floats as repr (round trip), booleans true/false, None empty."""
     if v is None:
@@ -498,8 +500,6 @@ def load_cached(out: Path, p: Point, warn: Callable[[str], None] | None = None
 
 def store_result(out: Path, p: Point, res: Mapping[str, Any]) -> str | None:
     """Write the plan (atomically, constraints checked) and then the point file."""
-    from .planfile import plan_from_dict, write_plan
-
     if res.get("status") != "ok" or res.get("plan") is None:
         return None
     rel = _plan_rel(p.key)
@@ -515,7 +515,7 @@ def store_result(out: Path, p: Point, res: Mapping[str, Any]) -> str | None:
     return rel
 
 
-# ---- running ---------------------------------------------------------------------------------------
+# ---- running ------------------------------------------------------------------------------------
 @dataclass
 class SweepResult:
     spec: SweepSpec
@@ -537,8 +537,8 @@ class SweepResult:
         return self.plans[key]
 
 
-_METHOD_COST = {"worst": 8.0, "expected": 3.0, "known": 2.0, "paper": 0.1, "straight": 0.05,
-                "hover": 0.05}
+_METHOD_COST = {Objective.WORST: 8.0, Objective.EXPECTED: 3.0, Objective.KNOWN: 2.0,
+                Objective.PAPER: 0.1, Objective.STRAIGHT: 0.05, Objective.HOVER: 0.05}
 
 
 def _cost_estimate(p: Point) -> float:
@@ -549,9 +549,6 @@ def _cost_estimate(p: Point) -> float:
 
 
 def _iter_pool(tasks: list[dict[str, Any]], workers: int):
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     ctx = mp.get_context("spawn")  # a clean interpreter: no inherited locks or threads
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     finished = False
@@ -574,7 +571,7 @@ def _iter_pool(tasks: list[dict[str, Any]], workers: int):
 
 
 def _iter_dask(tasks: list[dict[str, Any]], scheduler: Any):
-    from distributed import Client, as_completed
+    from distributed import Client, as_completed  # dask: only for a --scheduler run
 
     client = scheduler if hasattr(scheduler, "submit") else Client(scheduler, timeout="30s")
     try:
@@ -589,6 +586,39 @@ def _iter_dask(tasks: list[dict[str, Any]], scheduler: Any):
     finally:
         if client is not scheduler:
             client.close()
+
+
+def _split_cached(points: list[Point], out: Path, recompute: bool,
+                  only: Callable[[Point], bool] | None, log: Callable[[str], None] | None
+                  ) -> tuple[dict[str, list[Point]], dict[str, dict[str, Any]], list[str],
+                             list[Point]]:
+    """The points by run key, the cached results, their keys, and one point per run to do."""
+    by_key: dict[str, list[Point]] = {}
+    for p in points:
+        if p.infeasible is None:
+            by_key.setdefault(p.key, []).append(p)
+    results: dict[str, dict[str, Any]] = {}
+    cached: list[str] = []
+    todo: list[Point] = []
+    for key, ps in by_key.items():
+        hit = None if recompute else load_cached(out, ps[0], log)
+        if hit is not None:
+            results[key] = hit
+            cached.append(key)
+        elif only is None or any(only(p) for p in ps):
+            todo.append(ps[0])
+    return by_key, results, cached, todo
+
+
+def _backend(spec: SweepSpec, scheduler: Any, workers: int | None, n_todo: int
+             ) -> tuple[str, int]:
+    """(backend, workers): dask with a scheduler, else serial for one worker or one task."""
+    if scheduler is not None:
+        return "dask", 0
+    nw = int(workers or spec.workers_hint or os.cpu_count() or 1)
+    if nw <= 1 or n_todo <= 1:
+        return "serial", 1
+    return "pool", nw
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
@@ -607,27 +637,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     t_start = time.perf_counter()
     points = expand(spec)
-    by_key: dict[str, list[Point]] = {}
-    for p in points:
-        if p.infeasible is None:
-            by_key.setdefault(p.key, []).append(p)
-    results: dict[str, dict[str, Any]] = {}
-    cached: list[str] = []
-    todo: list[Point] = []
-    for key, ps in by_key.items():
-        hit = None if recompute else load_cached(out, ps[0], log)
-        if hit is not None:
-            results[key] = hit
-            cached.append(key)
-        elif only is None or any(only(p) for p in ps):
-            todo.append(ps[0])
-    if scheduler is not None:
-        backend, nw = "dask", 0
-    else:
-        nw = int(workers or spec.workers_hint or os.cpu_count() or 1)
-        backend = "serial" if nw <= 1 or len(todo) <= 1 else "pool"
-        if backend == "serial":
-            nw = 1
+    by_key, results, cached, todo = _split_cached(points, out, recompute, only, log)
+    backend, nw = _backend(spec, scheduler, workers, len(todo))
     # Longest first (a better finish on a pool); the rows keep grid order whatever the order.
     todo.sort(key=lambda p: -_cost_estimate(p))
     tasks = [p.task() for p in todo]
@@ -636,8 +647,6 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     failed: list[str] = []
     bar = None
     if progress and todo:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(todo), file=sys.stderr, desc=f"sweep {spec.name} ({backend})",
                    unit="pt", dynamic_ncols=True)
     if log:
@@ -708,8 +717,8 @@ def _write_outputs(spec, out, points, results, timings, cached, computed, failed
            "failed": len(failed),
            "missing": sum(1 for r in rows if r["status"] == "missing"),
            "wall_s": round(wall, 3),
-           "compute_s_this_run": round(sum(float(timings[k].get("solve_s", 0)) +
-                                           float(timings[k].get("eval_s", 0)) for k in timings), 3),
+           "compute_s_this_run": round(sum(float(t.get("solve_s", 0)) + float(t.get("eval_s", 0))
+                                           for t in timings.values()), 3),
            "cores": os.cpu_count(),
            "load_avg_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
            "rows_sha256": hashlib.sha256(rows_text.encode()).hexdigest()[:16],
@@ -725,7 +734,8 @@ def read_rows(out: str | Path) -> list[dict[str, Any]]:
     try:
         return json.loads(p.read_text())
     except FileNotFoundError:
-        raise UsageError(f"no sweep results in {out} (rows.json missing): run `uavjam sweep` first") from None
+        raise UsageError(f"no sweep results in {out} (rows.json missing): run `uavjam sweep` "
+                         "first") from None
 
 
 def read_runs(out: str | Path) -> list[dict[str, Any]]:

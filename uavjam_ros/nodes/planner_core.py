@@ -14,9 +14,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import objectives, planning, prior
-from ..errors import UsageError
-from ..planfile import (InfeasiblePlanError, Plan, PlanFileError, read_plan, require_feasible,
-                        write_plan)
+from ..errors import InfeasiblePlanError, PlanFileError, SolveFailed, UsageError
+from ..planfile import Plan, read_plan, require_feasible, write_plan
 from ..scenario import DEFAULT_SCENARIO_PATH, MAX_OPT_SAMPLE_POINTS, Scenario, ScenarioError
 from . import convert
 from .convert import Diag, StateSample
@@ -68,8 +67,9 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
     specs = [
         ParamSpec("scenario_file", "", "Scenario YAML file; empty means Table I "
                   f"({DEFAULT_SCENARIO_PATH.name}). Read at start-up only.", read_only=True),
-        ParamSpec("objective", "expected", "What to maximize: the solver's objectives or a "
-                  "baseline (no optimization).", choices=tuple(objectives.ALL)),
+        ParamSpec("objective", objectives.Objective.EXPECTED.value,
+                  "What to maximize: the solver's objectives or a baseline (no optimization).",
+                  choices=tuple(objectives.ALL)),
         ParamSpec("eve_x_m", 150.0, "Eve's x for the `known` and `hover` objectives [m].",
                   -100000.0, 100000.0),
         ParamSpec("eve_y_m", 250.0, "Eve's y for the `known` and `hover` objectives [m].",
@@ -107,10 +107,6 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
 
 #: The planner's frozen settings, one field per row of planner_specs() (Table I defaults).
 PlannerSettings = settings_type("PlannerSettings", planner_specs())
-
-
-class SolveFailed(RuntimeError):
-    """A solve did not give an acceptable plan; the message says why (one line)."""
 
 
 @dataclass

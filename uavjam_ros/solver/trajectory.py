@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import geometry, models
-from ..conic import ConicError, ConicProblem, solve_with_retries
+from ..conic import ConicProblem, solve_with_retries
+from ..errors import ConicError
 from ..planfile import POS_TOL_M
 from .problem import (ELLIPSE_MARGIN_M, ELLIPSE_WATCH_M, LENGTH_SCALE_M, STEP_MARGIN, Phase,
                       ProblemData)
