@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from uavjam_ros import baselines, metrics
-from uavjam_ros.bag import BagError, evaluate_bag
+from uavjam_ros.bag import evaluate_bag
+from uavjam_ros.errors import BagError
 from uavjam_ros.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -50,8 +51,7 @@ POSE_DEF = msgdef("std_msgs/Header header\ngeometry_msgs/Pose pose\n",
 def straight():
     sc = load_scenario(None)
     plan = baselines.straight(sc)
-    m = metrics.evaluate_plan(plan, exact=False)
-    plan.metrics = m
+    plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     return plan
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import models, risk
-from .errors import InputError
+from .errors import BoundError
 from .geometry import uav_dist_m
 from .objectives import Objective
 from .planfile import POS_TOL_M, POW_TOL_W
@@ -39,10 +39,6 @@ _BATCH = 24
 _SPLIT_M = 400.0
 #: Share of the work cap spent on the whole ellipse before the slot groups.
 _FULL_SHARE = 0.6
-
-
-class BoundError(InputError):
-    """No certified bound for this objective or scenario."""
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import objectives, prior
+from .errors import MessageError
 from .metrics import RunningSecrecy, SecrecyEvaluator, SlotFigures
 from .planfile import (PLAN_ID_KEY, POS_TOL_M, Plan, PlanFileError, check_constraints,
                        plan_from_dict, plan_id_of)
@@ -114,14 +115,6 @@ class StateSample:
     @property
     def xy_m(self) -> np.ndarray:
         return self.xyz_m[:2]
-
-
-class MessageError(PlanFileError):
-    """A message field is unusable; ``field`` names it, the text is one line."""
-
-    def __init__(self, field: str, why: str) -> None:
-        super().__init__(f"{field}: {why}")
-        self.field = field
 
 
 def _number(field: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 import os
+import queue
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,50 +25,64 @@ from ..mavlink.transport import Link, Signing, Timeouts, parse_url
 from ..planfile import Plan, check_constraints
 from . import convert
 from .convert import StateSample
-from .params import ParamSpec
+from .params import ParamSpec, settings_type
 
 NODE_NAME = "mavlink_bridge"
 STATUS_TOPIC = convert.UPLOAD_STATUS_TOPIC
 DEFAULT_EXPORT_DIR = "~/.uavjam/missions"
 FLY_MODES = ("none",) + flight.MODES
-#: Prefix of the UploadStatus message that reports a flight's end (the second status of a
-#: flown plan; the first reports the export).
-FLIGHT_STATUS_PREFIX = "flight: "
+#: FlyPlan result status codes (uavjam_msgs/action/FlyPlan's constants, by the same names).
+FINISHED, ABORTED_BY_VEHICLE, LINK_LOST, CANCELLED, REFUSED = range(5)
+#: Plans kept ready to fly (exported, with their missions), latest last.
+READY_PLANS = 16
 
 
 def bridge_specs() -> list[ParamSpec]:
     d = settings.DEFAULTS
     return [
-        ParamSpec("home_lat_deg", float(d["home_lat_deg"]), "Home (Alice) latitude, WGS84 [deg].", -89.0, 89.0),
-        ParamSpec("home_lon_deg", float(d["home_lon_deg"]), "Home (Alice) longitude, WGS84 [deg].", -180.0, 180.0),
-        ParamSpec("home_alt_m", float(d["home_alt_m"]), "Home altitude above mean sea level [m].", -500.0, 10000.0),
-        ParamSpec("autopilot", str(d["autopilot"]), "Mission convention (ArduPilot: item 0 is home).",
+        ParamSpec("home_lat_deg", float(d["home_lat_deg"]), "Home (Alice) latitude, WGS84 [deg].",
+                  -89.0, 89.0),
+        ParamSpec("home_lon_deg", float(d["home_lon_deg"]),
+                  "Home (Alice) longitude, WGS84 [deg].", -180.0, 180.0),
+        ParamSpec("home_alt_m", float(d["home_alt_m"]), "Home altitude above mean sea level [m].",
+                  -500.0, 10000.0),
+        ParamSpec("autopilot", str(d["autopilot"]),
+                  "Mission convention (ArduPilot: item 0 is home).",
                   choices=AUTOPILOTS),
         ParamSpec("end_action", str(d["end_action"]), "What the vehicle does after the plan.",
                   choices=END_ACTIONS),
         ParamSpec("tolerance_m", float(d["tolerance_m"]), "Slot merge tolerance [m].", 1e-4, 1e4),
-        ParamSpec("servo_channel", int(d["servo_channel"]), "DO_SET_SERVO channel of the jammer.", 1, 32),
+        ParamSpec("servo_channel", int(d["servo_channel"]), "DO_SET_SERVO channel of the jammer.",
+                  1, 32),
         ParamSpec("pwm_min_us", int(d["pwm_min_us"]), "PWM for 0 W [us].", 500, 2500),
         ParamSpec("pwm_max_us", int(d["pwm_max_us"]), "PWM for full-scale power [us].", 500, 2500),
         ParamSpec("power_full_scale_w", float(d["power_full_scale_w"]),
                   "Power at pwm_max_us [W]; <= 0: the scenario's peak UAV power.", -1.0, 1e6),
         ParamSpec("power_step_w", float(d["power_step_w"]),
-                  "New servo item when the power changes by more [W]; < 0: 5 % of full scale.", -1.0, 1e6),
-        ParamSpec("max_items", int(d["max_items"]), "Refuse missions longer than this.", 8, 100000),
+                  "New servo item when the power changes by more [W]; < 0: 5 % of full scale.",
+                  -1.0, 1e6),
+        ParamSpec("max_items", int(d["max_items"]), "Refuse missions longer than this.", 8,
+                  100000),
         ParamSpec("export_dir", "", f"Folder for the mission files ('' : {DEFAULT_EXPORT_DIR})."),
         ParamSpec("formats", "all", "Mission files to write (the power sidecar always).",
                   choices=("waypoints", "plan", "all")),
-        ParamSpec("url", "", "Autopilot link: udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT; '' : no upload."),
-        ParamSpec("signing_key_file", "", "MAVLink 2 signing key file (32 bytes or 64 hex digits); '' : unsigned."),
+        ParamSpec("url", "",
+                  "Autopilot link: udpout:HOST:PORT, udpin:HOST:PORT or tcp:HOST:PORT; '' : no "
+                  "upload."),
+        ParamSpec("signing_key_file", "",
+                  "MAVLink 2 signing key file (32 bytes or 64 hex digits); '' : unsigned."),
         ParamSpec("clear_on_failure", True, "Clear the vehicle's mission after a failed upload."),
         ParamSpec("response_timeout_s", 1.5, "Mission protocol response timeout [s].", 0.01, 60.0),
         ParamSpec("retries", 5, "Mission protocol retries per step.", 0, 20),
-        ParamSpec("heartbeat_timeout_s", 5.0, "Wait for the autopilot's heartbeat [s].", 0.1, 600.0),
-        ParamSpec("relay_position", False, "Publish the autopilot's GLOBAL_POSITION_INT on /uav/pose "
+        ParamSpec("heartbeat_timeout_s", 5.0, "Wait for the autopilot's heartbeat [s].", 0.1,
+                  600.0),
+        ParamSpec("relay_position", False,
+                  "Publish the autopilot's GLOBAL_POSITION_INT on /uav/pose "
                   "(and /uav/state) in local metres."),
         ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics [s].", 0.05, 3600.0),
         ParamSpec("fly_mode", "none", "Fly each plan on the autopilot at url (uavjam fly): "
-                  "offboard (GUIDED setpoints) or mission (upload, AUTO); none: export/upload only.",
+                  "offboard (GUIDED setpoints) or mission (upload, AUTO); none: export/upload "
+                  "only.",
                   choices=FLY_MODES),
         ParamSpec("flight_dir", "", "Folder for each flight's flight.csv/json/png, in "
                   "flight_<plan id>/ ('' : export_dir)."),
@@ -74,9 +90,13 @@ def bridge_specs() -> list[ParamSpec]:
                   "arming [s].", 1.0, 3600.0),
         ParamSpec("link_timeout_s", 5.0, "Flying: no telemetry for this long is a lost link [s].",
                   0.1, 600.0),
+        ParamSpec("catch_up_margin", 1.5, "Flying: the vehicle's speed limit (WPNAV_SPEED) over "
+                  "the plan's largest speed, room to catch up when late.", 1.0, 5.0),
     ]
 
 
+#: The bridge's frozen settings, one field per row of bridge_specs().
+BridgeSettings = settings_type("BridgeSettings", bridge_specs())
 MISSION_KEYS = tuple(settings.DEFAULTS)
 #: Changing these needs a new link.
 LINK_KEYS = ("url", "signing_key_file", "response_timeout_s", "retries", "heartbeat_timeout_s")
@@ -122,6 +142,33 @@ class BridgeResult:
     duration_s: float = 0.0
     exported_files: list[str] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)
+    #: a flight's end: FINISHED ... REFUSED (None: an export/upload), flight.json's report
+    status: int | None = None
+    flight_report: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FlightFeedback:
+    """After each slot of a flight: the slot that ended and the progress figures of the
+    sample that ended it (``telemetry.Telemetry``): lateness behind the planned track, the
+    horizontal error and the running expected secrecy of the slots flown."""
+
+    slot: int
+    lateness_s: float
+    horizontal_error_m: float
+    running_secrecy_bps_hz: float
+
+
+def flight_status(res: flight.FlightResult) -> int:
+    """A flight's FlyPlan status: finished, cancelled (the stop event), link lost, else
+    aborted by the vehicle (refused arming, a mode change, a timeout)."""
+    if res.exit_code == 0:
+        return FINISHED
+    if res.exit_code == 130:
+        return CANCELLED
+    if res.message.startswith("link to ") or "heartbeat" in res.message:
+        return LINK_LOST
+    return ABORTED_BY_VEHICLE
 
 
 class BridgeCore:
@@ -144,6 +191,7 @@ class BridgeCore:
         self.flying_id: str | None = None
         self.flown: FlownStates | None = None
         self.flown_ids: set[str] = set()
+        self.ready: dict[str, tuple[Plan, Mission]] = {}
         self._last_hold_s = -math.inf
 
     @property
@@ -200,7 +248,11 @@ class BridgeCore:
         self.active_plan, self.active_mission, self.flight_t0_s = plan, mission, None
         self.slots_published = 0
         if self.values["fly_mode"] != "none":
-            res.message += f"; flying it ({self.values['fly_mode']})"
+            self.ready.pop(pid, None)
+            self.ready[pid] = (plan, mission)
+            while len(self.ready) > READY_PLANS:
+                self.ready.pop(next(iter(self.ready)))
+            res.message += f"; ready to fly ({self.values['fly_mode']}, ~/fly_plan)"
             return self._done(res, t0)
         if not url or link_for is None:
             res.message += "; no url set, upload skipped"
@@ -258,8 +310,10 @@ class BridgeCore:
         while self.slots_published < n_due:
             k = self.slots_published
             self.slots_published += 1
-            out.append(StateSample(k, float((k + 1) * plan.slot_s), pos, float(plan.source_power_w[k]),
-                                   float(plan.jam_power_w[k]), pid, self.slots_published == plan.n_slots,
+            out.append(StateSample(k, float((k + 1) * plan.slot_s), pos,
+                                   float(plan.source_power_w[k]),
+                                   float(plan.jam_power_w[k]), pid,
+                                   self.slots_published == plan.n_slots,
                                    False, wall_s=now_s))
         return out
 
@@ -269,24 +323,49 @@ class BridgeCore:
         return flight.FlightOptions(mode=v["fly_mode"], end_action=v["end_action"],
                                     connect_timeout_s=float(v["heartbeat_timeout_s"]),
                                     ready_timeout_s=float(v["ready_timeout_s"]),
-                                    link_timeout_s=float(v["link_timeout_s"]))
+                                    link_timeout_s=float(v["link_timeout_s"]),
+                                    catch_up_margin=float(v["catch_up_margin"]))
 
     def flight_out_dir(self, plan_id: str) -> Path:
         base = self.values["flight_dir"]
-        return (Path(os.path.expanduser(base)) if base else self.export_dir()) / f"flight_{plan_id}"
+        folder = Path(os.path.expanduser(base)) if base else self.export_dir()
+        return folder / f"flight_{plan_id}"
+
+    def refusal(self, plan_id: str) -> str | None:
+        """Why a FlyPlan goal for `plan_id` ('' : the latest plan) is refused, or None."""
+        if self.values["fly_mode"] == "none":
+            return "fly_mode is none: set it to offboard or mission to fly plans"
+        pid = plan_id or (next(reversed(self.ready)) if self.ready else "")
+        if not pid:
+            return "no plan received yet"
+        if self.flying_id is not None:
+            return f"plan {pid} refused: flying plan {self.flying_id}; send it after the flight"
+        if pid in self.flown_ids:
+            return f"plan {pid} refused: already flown"
+        if pid not in self.ready:
+            return f"plan {pid} refused: not a plan this bridge received and exported"
+        return None
+
+    def ready_plan(self, plan_id: str) -> Plan:
+        """The plan a goal names ('' : the latest), made the active one (refusal() first)."""
+        pid = plan_id or next(reversed(self.ready))
+        self.active_plan, self.active_mission = self.ready[pid]
+        return self.active_plan
 
     def new_link(self) -> Link:
         """A link to `url`, not yet connected (fly() connects it)."""
         return Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
 
     def fly_plan(self, plan: Plan, link: Link,
-                 emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]], None],
-                 now: Callable[[], float], stop: Any = None) -> BridgeResult:
+                 emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]],
+                                None],
+                 now: Callable[[], float], stop: Any = None,
+                 feedback: Callable[[FlightFeedback], None] | None = None) -> BridgeResult:
         """Fly an exported plan (handle_plan first) with flight.fly over `link` (it closes
         it). `emit(pose, states, alice_powers)` gets every position message's (xyz, yaw),
         the slot states due (holding ones at 2 Hz before the slot clock and after the
         flight) and Alice's powers; at the end (pose None) the rest. Returns the flight's
-        UploadStatus."""
+        FlyPlan result; `feedback` gets a FlightFeedback after every slot."""
         pid = convert.plan_id_of(plan)
         fs = FlownStates(plan)
         self.flown, self.flying_id = fs, pid
@@ -299,6 +378,9 @@ class BridgeCore:
             t = now()
             self.last_position_xyz_m = s.xyz_m
             states, alice = fs.on_sample(s, t)
+            if feedback is not None and states:  # the flight's own progress figures
+                feedback(FlightFeedback(states[-1].slot, s.lateness_s, s.error_m,
+                                        s.flown_secrecy_bps_hz))
             if s.t_s is None or fs.last is not None and fs.last.finished:
                 states = states + self._hold(fs.holding(t), t)
             emit((s.xyz_m, s.yaw_rad), states, alice)
@@ -329,13 +411,15 @@ class BridgeCore:
         return [s]
 
     def flight_result(self, plan_id: str, res: flight.FlightResult) -> BridgeResult:
-        """The UploadStatus of a flight's end: success when it finished; the files it wrote."""
+        """A flight's end (the FlyPlan result): its status, success when it finished, the
+        files it wrote and flight.json's figures in `report`."""
         names = ("flight.csv", "flight.json", "flight.png")
         out = [str(res.out_dir / n) for n in names if (res.out_dir / n).exists()]
         r = BridgeResult(plan_id, self.values["url"], res.exit_code == 0,
-                         f"{FLIGHT_STATUS_PREFIX}{res.message} (exit {res.exit_code})",
+                         f"{res.message} (exit {res.exit_code})",
                          self.last.item_count if self.last else 0, exported_files=out,
-                         report=self.last.report if self.last else {})
+                         report=self.last.report if self.last else {},
+                         status=flight_status(res), flight_report=res.report or {})
         self.last = r
         self.log(("" if r.success else "FAILED: ") + r.message)
         return r
@@ -343,7 +427,8 @@ class BridgeCore:
     def diagnostic(self, now_s: float) -> tuple[int, str, dict[str, str]]:
         """(level 0 OK / 1 WARN / 2 ERROR, message, key values)."""
         kv = {"plans_handled": str(self.plans_handled), "url": self.values["url"] or "(none)",
-              "export_dir": str(self.export_dir()), "positions_relayed": str(self.positions_relayed)}
+              "export_dir": str(self.export_dir()),
+              "positions_relayed": str(self.positions_relayed)}
         level, msg = 0, "waiting for a plan"
         if self.values["url"]:
             age = None if self.last_heartbeat_s is None else now_s - self.last_heartbeat_s
@@ -356,16 +441,219 @@ class BridgeCore:
                       duration_s=f"{r.duration_s:.3f}", last_message=r.message)
             for k in ("worst_deviation_m", "tolerance_m", "waypoints", "servo_events"):
                 if k in r.report:
-                    kv[k] = f"{r.report[k]:.6g}" if isinstance(r.report[k], float) else str(r.report[k])
+                    kv[k] = f"{r.report[k]:.6g}" if isinstance(r.report[k],
+                                                               float) else str(r.report[k])
             if not r.success:
                 level, msg = 2, "last plan failed: " + r.message
             elif level == 0:
-                msg = "last plan " + ("uploaded and verified" if self.values["url"] else "exported")
+                msg = "last plan " + ("uploaded and verified" if self.values["url"]
+                                      else "exported")
         fs, pid = self.flown, self.flying_id
         if pid is not None and fs is not None:  # the flight reads the link, not the relay
             level, msg = 0, f"flying plan {pid}: {fs.next_slot}/{fs.plan.n_slots} slots"
             kv.update(flying=pid, slots_flown=str(fs.next_slot))
         return level, msg, kv
+
+
+# ---- the worker thread: the only user of the link -------------------------------------------
+@dataclass
+class FlyJob:
+    """A FlyPlan goal for the worker: the plan, the goal's feedback and cancel."""
+
+    plan: Plan
+    feedback: Callable[[FlightFeedback], None] | None = None
+    cancel: threading.Event = field(default_factory=threading.Event)
+    done: threading.Event = field(default_factory=threading.Event)
+    result: BridgeResult | None = None
+
+
+@dataclass
+class BridgeOutputs:
+    """What the worker hands to the node, on the worker thread: an UploadStatus, a pose
+    (xyz, yaw), `emit(pose, states, alice_powers)`, a diagnostics update, log lines."""
+
+    status: Callable[[BridgeResult], None]
+    pose: Callable[[np.ndarray, float], None]
+    emit: Callable[[Any, list[StateSample], list[float]], None]
+    diagnostics: Callable[[], None]
+    warn: Callable[[str], None] = print
+    error: Callable[[str], None] = print
+
+
+class _Stop:
+    """flight.fly's stop event: the worker's stop or the goal's cancel."""
+
+    def __init__(self, *events: threading.Event) -> None:
+        self.events = events
+
+    def is_set(self) -> bool:
+        return any(e.is_set() for e in self.events)
+
+
+class BridgeWorker:
+    """The bridge's one thread on the MAVLink link: handles plans (latest first), flies
+    FlyPlan jobs and, between them, pumps the link for the relay (a lost link is retried
+    every RETRY_S). A parameter change swaps `core.values` (one reference) and sets
+    `relink` when the link must be opened anew."""
+
+    RETRY_S = 2.0
+
+    def __init__(self, core: BridgeCore, out: BridgeOutputs,
+                 now: Callable[[], float] = time.monotonic) -> None:
+        self.core, self.out, self.now = core, out, now
+        self.lock = threading.Lock()  # a goal's refusal check and claim
+        self.relink = threading.Event()
+        self.stop = threading.Event()
+        self._plans: "queue.Queue[Plan]" = queue.Queue(maxsize=1)
+        self._flights: "queue.Queue[FlyJob]" = queue.Queue()
+        self._link: Link | None = None
+        self._retry_s = 0.0
+        self._link_error = ""
+        self._last_hold_s = 0.0
+        self._thread = threading.Thread(target=self._work, name="mavlink", daemon=True)
+
+    def start(self) -> "BridgeWorker":
+        self._thread.start()
+        return self
+
+    def close(self, timeout_s: float = 15.0) -> None:
+        self.stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout_s)
+        self._drop_link()
+
+    # ---- from the node's callbacks ---------------------------------------------------------
+    def offer_plan(self, plan: Plan) -> BridgeResult | None:
+        """Queue a received plan (the latest wins); a refusal to publish, or None."""
+        pid = convert.plan_id_of(plan)
+        if pid in self.core.flown_ids:  # a repeat of a plan flown or in the air: no news
+            self.core.log(f"plan {pid} ignored: already flown")
+            return None
+        if self.core.flying_id is not None:
+            why = (f"plan {pid} refused: flying plan {self.core.flying_id}; send it after the "
+                   "flight")
+            self.out.warn(why)
+            return BridgeResult(pid, self.core.values["url"], False, why)
+        try:  # latest plan wins: drop a queued one that has not started
+            self._plans.get_nowait()
+        except queue.Empty:
+            pass
+        self._plans.put_nowait(plan)
+        return None
+
+    def claim(self, plan_id: str) -> tuple[Plan | None, str | None]:
+        """(the plan a FlyPlan goal flies, None) or (None, why it is refused); a claimed plan
+        refuses every goal after it until its flight ends."""
+        with self.lock:
+            why = self.core.refusal(plan_id)
+            if why is not None:
+                return None, why
+            plan = self.core.ready_plan(plan_id)
+            self.core.flying_id = convert.plan_id_of(plan)
+            return plan, None
+
+    def fly(self, job: FlyJob) -> FlyJob:
+        self._flights.put(job)
+        return job
+
+    # ---- the thread -------------------------------------------------------------------------
+    def _work(self) -> None:
+        while not self.stop.is_set():
+            try:
+                plan = self._plans.get(timeout=0.02)
+            except queue.Empty:
+                plan = None
+            try:
+                job = None if plan is not None else self._flights.get_nowait()
+            except queue.Empty:
+                job = None
+            if self.relink.is_set():
+                self.relink.clear()
+                self._drop_link()
+            try:
+                self._step(plan, job)
+            except Exception as e:  # keep the node alive; report why
+                self.out.error(f"bridge worker: {type(e).__name__}: {e}")
+                self._drop_link()
+            finally:
+                if job is not None and not job.done.is_set():
+                    self.core.flying_id = None
+                    job.done.set()
+
+    def _step(self, plan: Plan | None, job: FlyJob | None) -> None:
+        v = self.core.values
+        flying = v["fly_mode"] != "none"
+        if plan is not None:
+            res = self.core.handle_plan(plan, self._ensure_link)
+            if not (v["relay_position"] or flying) or not res.success:
+                self._drop_link()  # reconnect next time: fresh ids, no stale state
+            self.out.status(res)
+        elif job is not None:
+            self._fly(job)
+        elif v["url"] and (v["relay_position"] or flying):
+            self._pump()
+        self._publish_states()
+
+    def _ensure_link(self) -> Link:
+        if self._link is None:
+            self._link = self.core.open_link()
+            self._link.on_message = self._on_mavlink
+            self._link_error = ""
+        return self._link
+
+    def _drop_link(self) -> None:
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
+    def _pump(self) -> None:
+        now = self.now()
+        if self._link is None:
+            if now < self._retry_s:
+                return
+            try:
+                self._ensure_link()
+            except (LinkError, TransferError) as e:
+                if str(e) != self._link_error:
+                    self.out.warn(f"relay: {e}; retrying")
+                    self._link_error = str(e)
+                self._retry_s = now + self.RETRY_S
+                return
+        try:
+            self._link.recv((), 0.05)  # every message goes to _on_mavlink
+        except TransferError as e:
+            self.out.warn(f"relay: {e}")
+            self._drop_link()
+
+    def _on_mavlink(self, m: Any) -> None:
+        out = self.core.on_mavlink(m, self.now())
+        if out is not None and (self.core.values["relay_position"]
+                                or self.core.values["fly_mode"] != "none"):
+            self.out.pose(*out)
+
+    def _fly(self, job: FlyJob) -> None:
+        link = self._link if self._link is not None else self.core.new_link()
+        self._link = None  # fly() owns and closes it
+        try:
+            job.result = self.core.fly_plan(job.plan, link, self.out.emit, self.now,
+                                            _Stop(self.stop, job.cancel), job.feedback)
+        finally:
+            job.done.set()
+            self.out.diagnostics()
+
+    def _publish_states(self) -> None:
+        if self.core.values["fly_mode"] != "none":
+            self.out.emit(None, self.core.hold_states(self.now()), [])
+            return
+        if not self.core.values["relay_position"]:
+            return
+        now = self.now()
+        states = self.core.due_states(now)
+        if states and states[0].holding and self._last_hold_s > now - 0.5:
+            return  # holding: 2 Hz is enough
+        self.out.emit(None, states, [])
+        if any(s.holding for s in states):
+            self._last_hold_s = now
 
 
 # ---- flying: the slot clock -> UAV states ----------------------------------------------------
@@ -397,7 +685,8 @@ class FlownStates:
         self.last: StateSample | None = None
         self.xyz_m: np.ndarray | None = None
 
-    def on_sample(self, s: flight.Telemetry, wall_s: float) -> tuple[list[StateSample], list[float]]:
+    def on_sample(self, s: flight.Telemetry, wall_s: float) -> tuple[list[StateSample],
+                                                                     list[float]]:
         """(states of the slots that ended, Alice's powers to publish, in order)."""
         self.xyz_m = np.asarray(s.xyz_m, float)
         if s.t_s is None or self.alice_ended and self.next_slot >= self.plan.n_slots:

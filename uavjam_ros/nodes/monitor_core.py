@@ -4,10 +4,10 @@ of UAV states, ``MonitorCore``) are library code in ``uavjam_ros.flown``, re-exp
 from __future__ import annotations
 
 from ..flown import PHYSICS_KEYS, MonitorCore, StatusRecord, physics_key
-from .params import ParamSpec
+from .params import ParamSpec, settings_type
 
-__all__ = ["NODE_NAME", "PHYSICS_KEYS", "MonitorCore", "StatusRecord", "physics_key",
-           "monitor_specs"]
+__all__ = ["NODE_NAME", "PHYSICS_KEYS", "MonitorCore", "MonitorSettings", "StatusRecord",
+           "physics_key", "monitor_specs"]
 
 NODE_NAME = "monitor"
 
@@ -23,3 +23,7 @@ def monitor_specs() -> list[ParamSpec]:
         ParamSpec("markers_rate_hz", 2.0, "Wall-clock rate of the RViz markers [Hz]; 0 = "
                   "only when the plan changes.", 0.0, 100.0),
     ]
+
+
+#: The monitor's frozen settings, one field per row of monitor_specs().
+MonitorSettings = settings_type("MonitorSettings", monitor_specs())

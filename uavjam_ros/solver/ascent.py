@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import SolveError
+from ..errors import BlockStepError
 from ..objectives import Objective
 from ..planfile import check_constraints
 from .power import pa_step, pu_step
@@ -31,10 +31,6 @@ Iterate = tuple[np.ndarray, np.ndarray, np.ndarray]
 #: A block step returns the new iterate, or the current one (the same values) when it cannot
 #: improve; None means the step is missing or broken and is an error (BlockStepError).
 BlockStep = Callable[[ProblemData, np.ndarray, np.ndarray, np.ndarray, Phase], Iterate]
-
-
-class BlockStepError(SolveError):
-    """A block step returned no point: a bug (not implemented), never "no improvement"."""
 
 
 def _need(x, block: str, d: ProblemData):
