@@ -138,7 +138,7 @@ def test_bound_is_above_the_solvers_plans():
 
 def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
     """Table I in 15 s slots, the expected plan scored on 60 protectable grid points: the bound
-    is above the plan's value there and the plan reaches at least 80 % of it (85.6 % measured:
+    is above the plan's value there and the plan reaches at least 88 % of it (92.5 % measured:
     the bound's tightness, which a loose bound such as 3x the plan would fail)."""
     from uavjam_ros.metrics import SecrecyEvaluator
     from uavjam_ros.planning import make_plan
@@ -151,7 +151,7 @@ def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
     v = plan_value(sc, pts, w, p.q_xy_m, p.source_power_w, p.jam_power_w)
     up, _, _ = bound.point_set_bound(sc, pts, w)
     assert 0 < v <= up
-    assert v >= 0.80 * up
+    assert v >= 0.88 * up
 
 
 def test_relaxed_bounds_follow_from_the_expected_bound():

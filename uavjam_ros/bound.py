@@ -431,8 +431,11 @@ def relaxed_bound(expected: Bound, obj: Objective, sc, z: float) -> Bound:
 
 
 def plan_value(metrics: dict, objective: str, eve_xy_m=None) -> float:
-    """The plan's value of the objective on the metrics' evaluation grid."""
+    """The plan's value of the objective on the metrics' evaluation grid (`metrics`: the plan
+    file's dict or a `metrics.Metrics`)."""
     obj = Objective(objective)
+    if not isinstance(metrics, dict):
+        metrics = metrics.to_dict()
     if obj is Objective.KNOWN:
         e = np.asarray(eve_xy_m, float).ravel()[:2]
         for c in metrics["at_candidates"]:
@@ -447,12 +450,13 @@ def plan_value(metrics: dict, objective: str, eve_xy_m=None) -> float:
 
 def attach(plan, metrics: dict) -> dict:
     """Certify the plan's objective on its scenario and put the `"bound"` entry into
-    `metrics` (the plan file's or evaluate's); returns the entry."""
+    `metrics` when it is the plan file's dict; returns the entry."""
     eve = plan.extra.get("eve_m") if plan.extra else None
     # a baseline is scored as the objective it stands in for
     obj = {Objective.STRAIGHT.value: Objective.EXPECTED.value,
            Objective.HOVER.value: Objective.KNOWN.value}.get(plan.objective, plan.objective)
     b = certify(plan.scenario, obj, eve)
     entry = b.as_json(plan_value(metrics, obj, eve))
-    metrics["bound"] = entry
+    if isinstance(metrics, dict):  # a frozen Metrics carries no bound: the caller adds it
+        metrics["bound"] = entry
     return entry

@@ -112,12 +112,14 @@ def run(args: argparse.Namespace) -> int:
     if args.bound:
         from ..bound import attach, sentence
 
-        line = sentence(attach(plan, m))
+        entry = attach(plan, m)
+        line = sentence(entry)
         if args.json:
             sys.stderr.write(line + "\n")
     warn_about_scenario("evaluate", plan.scenario)
     if args.json:
-        json.dump(m.to_dict(), sys.stdout, indent=1)
+        json.dump(dict(m.to_dict(), **({"bound": entry} if args.bound else {})), sys.stdout,
+                  indent=1)
         sys.stdout.write("\n")
     else:
         sys.stdout.write(format_table(plan, m) + "\n" + (line + "\n" if args.bound else ""))
