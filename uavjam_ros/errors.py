@@ -66,14 +66,18 @@ INPUT_ERRORS: tuple[type[BaseException], ...] = (InputError,)
 #   +-- MissionBuildError    mission options are invalid, or the mission cannot express the plan
 #   +-- ExportError          mission files cannot be written where asked
 #   +-- FlightOptionsError   a flight setting is invalid
+#   +-- OutputError          the flight's --out folder cannot take the logs
+#   +-- HomeTooFar           the plan's home is too far from the vehicle's position
 #   VehicleError
 #   +-- TransferError        the autopilot did not answer, refused (NACK), or read back wrong
 #   |   +-- NoAutopilot      nobody at the URL: cannot open it, or no heartbeat
 #   +-- FlightError          the flight could not start or finish (refused, not in time)
 #   |   +-- LinkLost         no telemetry mid-flight
+#   |   +-- VehicleAborted   the vehicle changed mode on its own (fence, battery, RC, EKF)
 #   +-- SitlError            the bundled ArduCopter SITL failed to start
 #       +-- SitlNotFound     the SITL bundle is not where we looked
 #   Interrupted              the caller's stop event: handled like Ctrl-C (exit status 130)
+#   Terminated               SIGTERM or SIGHUP (a KeyboardInterrupt): like Ctrl-C, 128 + signal
 
 #: Exit status of a flight stopped by Ctrl-C or by the caller's stop event.
 EXIT_INTERRUPTED = 130
@@ -103,6 +107,14 @@ class FlightOptionsError(InputError):
     """A flight setting (mode, end action) is invalid; one line."""
 
 
+class OutputError(InputError):
+    """The flight's output folder cannot be created or written, or has no space; one line."""
+
+
+class HomeTooFar(InputError):
+    """The plan's home is further from the vehicle's reported position than the limit."""
+
+
 class TransferError(VehicleError):
     """The autopilot stopped answering, refused (NACK), or the mission read back differs.
     `kind` is 'timeout', 'nack', 'mismatch', 'signing' or 'protocol'."""
@@ -129,6 +141,11 @@ class LinkLost(FlightError):
     """No telemetry (or a closed connection) mid-flight."""
 
 
+class VehicleAborted(FlightError):
+    """The vehicle left the mode the flight commanded on its own (a failsafe): the flight is
+    over and the vehicle is not commanded again."""
+
+
 class SitlError(VehicleError):
     """The bundled ArduCopter SITL did not start or listen; one line."""
 
@@ -142,3 +159,11 @@ class Interrupted(UavjamError):
     to stop, handled like Ctrl-C (end action, logs kept, exit status 130)."""
 
     exit_code = EXIT_INTERRUPTED
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread: handled like Ctrl-C, exit 128 + signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"signal {signum}")
+        self.exit_code = 128 + int(signum)

@@ -2,17 +2,21 @@
 ArduPilot autopilot (no ROS) and write flight.csv, flight.json and flight.png.
 
 Exit status: 0 the flight finished; 1 it failed (no autopilot, arming refused, link lost),
-with everything flown so far kept; 2 bad input, including a plan the mission cannot
-express; 130 Ctrl-C (after commanding the end action)."""
+with everything flown so far kept, or the vehicle aborted the flight itself (a failsafe
+changed its mode); 2 bad input, including a plan the mission cannot express, an --out
+folder that cannot take the logs, or a home too far from the vehicle; 130 Ctrl-C, 143
+SIGTERM, 129 SIGHUP (after commanding the end action)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
-from ..errors import FlightOptionsError, LinkError, UsageError
+from ..errors import FlightOptionsError, LinkError, Terminated, UsageError
 from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
 from ..mavlink.flight import FlightOptions, FlightResult, fly
 from ..mavlink.transport import parse_url
@@ -34,6 +38,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="wait this long for the autopilot to accept arming (default 120 s)")
     parser.add_argument("--link-timeout-s", type=float, default=5.0,
                         help="mid-flight: no telemetry for this long is a lost link (default 5 s)")
+    parser.add_argument("--home-limit-m", type=float, default=1000.0,
+                        help="refuse to arm when the vehicle is further than this from the "
+                             "plan's home (default 1000 m)")
     parser.set_defaults(func=run)
 
 
@@ -42,14 +49,13 @@ def run(args: argparse.Namespace) -> int:
         parse_url(args.connect)
     except LinkError as e:
         raise UsageError(str(e).replace("url:", "connect:", 1)) from None
-    for name in ("connect_timeout_s", "ready_timeout_s", "link_timeout_s"):
+    for name in ("connect_timeout_s", "ready_timeout_s", "link_timeout_s", "home_limit_m"):
         v = getattr(args, name)
         if not v > 0 or v == float("inf"):
-            raise UsageError(f"{name.replace('_', '-')}: must be a positive number of seconds, "
+            unit = "metres" if name.endswith("_m") else "seconds"
+            raise UsageError(f"{name.replace('_', '-')}: must be a positive number of {unit}, "
                              f"got {v!r}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"out: {out} exists and is not a folder")
     plan, mission = load_mission(args)
     end = mission.options.end_action
     if end == "loiter":
@@ -58,19 +64,35 @@ def run(args: argparse.Namespace) -> int:
         opts = FlightOptions(mode=args.mode, end_action=end,
                              connect_timeout_s=args.connect_timeout_s,
                              ready_timeout_s=args.ready_timeout_s,
-                             link_timeout_s=args.link_timeout_s)
+                             link_timeout_s=args.link_timeout_s,
+                             home_limit_m=args.home_limit_m)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"out: cannot create {out}: {e.strerror or e}") from None
-    res = fly(plan, mission, args.connect, out, opts)
+    with terminated_like_ctrl_c():
+        res = fly(plan, mission, args.connect, out, opts)
     if res.report is not None:
         print_summary(res, res.report, out, args.json)
     if res.exit_code != 0:
         sys.stderr.write(f"uavjam fly: {res.message}\n")
     return res.exit_code
+
+
+@contextlib.contextmanager
+def terminated_like_ctrl_c() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise errors.Terminated (a KeyboardInterrupt) once; later ones are
+    ignored while the end action and the logs are done."""
+    sigs = (signal.SIGTERM, signal.SIGHUP)
+
+    def handler(signum: int, _frame: Any) -> None:
+        for s in sigs:
+            signal.signal(s, signal.SIG_IGN)
+        raise Terminated(signum)
+    old = {s: signal.signal(s, handler) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def print_summary(res: FlightResult, r: dict[str, Any], out: Path, as_json: bool) -> None:

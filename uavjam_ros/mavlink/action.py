@@ -36,6 +36,7 @@ class Action:
         raise FlightError(f"no COMMAND_ACK for command {cmd} within {timeout_s:g} s")
 
     def set_mode(self, name: str, check: bool = True) -> None:
+        self.rx.commanded_mode = COPTER_MODES[name]
         self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                      COPTER_MODES[name], check=check)
 

@@ -108,8 +108,9 @@ class FakeAutopilot:
             now = time.monotonic()
             if now - last_hb >= self.b.heartbeat_period_s and self.conn.clients:
                 last_hb = now
-                self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR,
-                           mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mavlink.MAV_STATE_STANDBY)
+                self._heartbeat()
+            if self.conn.clients:
+                self._tick(now)
             try:
                 m = self.conn.recv_msg()
             except OSError:
@@ -118,6 +119,13 @@ class FakeAutopilot:
                 self.conn.select(0.02)
                 continue
             self._handle(m)
+
+    def _heartbeat(self) -> None:
+        self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR,
+                   mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mavlink.MAV_STATE_STANDBY)
+
+    def _tick(self, now: float) -> None:
+        """Called every loop once a client is seen (FakeVehicle streams telemetry here)."""
 
     def _request(self, seq: int, sender: Any) -> None:
         fn = "mission_request_int_send" if self.b.request_int else "mission_request_send"
@@ -166,3 +174,83 @@ class FakeAutopilot:
             self.state.stored = []
             self.state.clears += 1
             self._send("mission_ack_send", sender[0], sender[1], mavlink.MAV_MISSION_ACCEPTED, 0)
+
+
+@dataclass
+class VehicleBehaviour:
+    """A FakeVehicle's flight: where it stands, how fast its clock runs, what it does alone."""
+
+    lat_e7: int = -353632620  # CMAC, the default home
+    lon_e7: int = 1491652370
+    #: Autopilot seconds per wall second (time_boot_ms), like a SITL speed-up.
+    speedup: float = 20.0
+    position_hz: float = 25.0
+    #: Switch to this custom mode on its own this many autopilot seconds after arming.
+    own_mode: int | None = None
+    own_mode_after_s: float = 0.0
+    own_mode_text: str = "Fence Breach"
+
+
+class FakeVehicle(FakeAutopilot):
+    """A copter reduced to what `fly` needs, for fault tests without SITL: COMMAND_LONG is
+    acknowledged (DO_SET_MODE sets the mode, arming arms, NAV_TAKEOFF climbs at once),
+    PARAM_SET is echoed, a position setpoint is reached at once, and GLOBAL_POSITION_INT
+    streams on a clock `speedup` times the wall's. `modes` lists every DO_SET_MODE heard."""
+
+    def __init__(self, vehicle: VehicleBehaviour | None = None, port: int = 0):
+        super().__init__(PeerBehaviour(heartbeat_period_s=0.05), port)
+        self.v = vehicle or VehicleBehaviour()
+        self.lat_e7, self.lon_e7, self.rel_alt_mm = self.v.lat_e7, self.v.lon_e7, 0
+        self.custom_mode, self.armed = 0, False  # STABILIZE, disarmed
+        self.modes: list[int] = []
+        self._t0 = time.monotonic()
+        self._armed_ms: int | None = None
+        self._last_pos = 0.0
+
+    def boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000 * self.v.speedup)
+
+    def _heartbeat(self) -> None:
+        flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR,
+                   mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, flags, self.custom_mode,
+                   mavlink.MAV_STATE_ACTIVE)
+
+    def _tick(self, now: float) -> None:
+        ms, v = self.boot_ms(), self.v
+        if (v.own_mode is not None and self._armed_ms is not None
+                and ms - self._armed_ms >= 1000 * v.own_mode_after_s
+                and self.custom_mode != v.own_mode):
+            self.custom_mode, self._armed_ms = v.own_mode, None
+            self._send("statustext_send", mavlink.MAV_SEVERITY_CRITICAL, v.own_mode_text.encode())
+        if now - self._last_pos >= 1.0 / v.position_hz:
+            self._last_pos = now
+            self._send("global_position_int_send", ms, self.lat_e7, self.lon_e7,
+                       self.rel_alt_mm, self.rel_alt_mm, 0, 0, 0, 65535)
+
+    def _handle(self, m: Any) -> None:
+        t = m.get_type()
+        if t == "COMMAND_LONG":
+            self._command(m)
+        elif t == "PARAM_SET":
+            self._send("param_value_send", m.param_id.encode(), m.param_value, m.param_type, 1, 0)
+        elif t == "SET_POSITION_TARGET_GLOBAL_INT":
+            self.lat_e7, self.lon_e7 = int(m.lat_int), int(m.lon_int)
+        else:
+            super()._handle(m)
+
+    def _command(self, m: Any) -> None:
+        c = int(m.command)
+        if c == mavlink.MAV_CMD_DO_SET_MODE:
+            self.custom_mode = int(m.param2)
+            self.modes.append(self.custom_mode)
+        elif c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = m.param1 == 1
+            self._armed_ms = self.boot_ms() if self.armed else None
+        elif c == mavlink.MAV_CMD_NAV_TAKEOFF:
+            self.rel_alt_mm = int(m.param7 * 1000)
+        if c != mavlink.MAV_CMD_DO_SET_SERVO:
+            self._send("command_ack_send", c, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
+                       m.get_srcSystem(), m.get_srcComponent())

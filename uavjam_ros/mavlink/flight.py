@@ -17,7 +17,9 @@ the autopilot's `time_boot_ms`, so a SITL speed-up changes nothing. Telemetry
 from __future__ import annotations
 
 import math
+import shutil
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -26,8 +28,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import (EXIT_FAILURE, EXIT_INTERRUPTED, FlightError, FlightOptionsError,
-                      Interrupted, LinkError, LinkLost, TransferError)
+from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError,
+                      FlightOptionsError, HomeTooFar, InputError, Interrupted, LinkError,
+                      LinkLost, OutputError, TransferError, VehicleAborted)
 from . import mission as mm
 from . import report
 from .action import Action
@@ -64,6 +67,10 @@ class FlightOptions:
     lead_s: float = 0.1
     #: Mission mode: stop waiting for the last waypoint this long after T (autopilot time).
     overrun_s: float = 60.0
+    #: The plan's home must be within this of the vehicle's reported position (metres).
+    home_limit_m: float = 1000.0
+    #: The --out folder needs this much free space before arming (bytes).
+    out_min_free_bytes: int = 50_000_000
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -173,7 +180,9 @@ class Flight:
     # -- the sequence ---------------------------------------------------------------------
     def run(self) -> None:
         self.configure()
+        self.check_home()
         self.action.arm(self.opts.ready_timeout_s)
+        self.rx.watch_mode = True  # from now on a mode we did not command ends the flight
         self.action.takeoff(float(self.plan.scenario.altitude_m))
         if self.opts.mode == "offboard":
             self.fly_offboard()
@@ -198,6 +207,16 @@ class Flight:
         p.set("WPNAV_SPEED", max(1000.0, math.ceil(100 * v_need * 1.2)))
         p.set("WPNAV_ACCEL", max(250.0, math.ceil(100 * a_need * 1.2)))
         self.action.servo(ch, self.code.pwm_off_us)
+
+    def check_home(self) -> None:
+        """HomeTooFar when the vehicle is further from the plan's home than the limit (the
+        plan would send it there)."""
+        self.rx.wait(lambda: self.st.time_boot_ms >= 0, self.opts.link_timeout_s,
+                     "a position from the autopilot")
+        d = float(np.hypot(*self.st.xy_m))
+        if d > self.opts.home_limit_m:
+            raise HomeTooFar(f"home: the vehicle is {d:.0f} m from the plan's home (limit "
+                             f"{self.opts.home_limit_m:g} m): check --home")
 
     def fly_offboard(self) -> None:
         plan, o = self.plan, self.opts
@@ -236,13 +255,14 @@ class Flight:
             self.rx.recv(0.5)
 
     def end(self) -> None:
+        self.rx.watch_mode = False
         self.action.servo(self.ch, self.code.pwm_off_us)
         self.action.set_mode(self.opts.end_action)
         self.progress(f"fly: {self.opts.end_action.upper()} commanded")
 
     def end_after_failure(self, e: FlightError) -> None:
         """The end action after a failure, when the vehicle is armed and still answers."""
-        if self.st.armed and not isinstance(e, LinkLost):
+        if self.st.armed and not isinstance(e, (LinkLost, VehicleAborted)):
             self.stop = None
             try:
                 self.end()
@@ -252,6 +272,8 @@ class Flight:
     def end_after_interrupt(self) -> str:
         """The end action after Ctrl-C or the caller's stop; '' or why it is unconfirmed."""
         self.stop = None  # the end action still needs the link
+        if self.st.last_heartbeat is None:
+            return ""  # never connected: nothing to command
         try:
             self.end()
         except (FlightError, KeyboardInterrupt) as e:
@@ -259,23 +281,84 @@ class Flight:
         return ""
 
 
+def prepare_out(out: Path, min_free_bytes: int) -> list[Path]:
+    """Create `out` (and missing parents) and prove it takes a file and has min_free_bytes
+    free, before anything is commanded; returns the folders created (for `remove_created`).
+    OutputError (one line) otherwise, with nothing left behind."""
+    created = [p for p in (out, *out.parents) if not p.exists()][::-1]
+    try:
+        if out.exists() and not out.is_dir():
+            raise OutputError(f"out: {out} exists and is not a folder")
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".uavjam-probe-") as f:
+            f.write(b"probe")
+            f.flush()
+        free = shutil.disk_usage(out).free
+        if free < min_free_bytes:
+            raise OutputError(f"out: {out} has {free / 1e6:.1f} MB free, the flight needs "
+                              f"{min_free_bytes / 1e6:g} MB")
+    except OSError as e:
+        remove_created(created)
+        raise OutputError(f"out: cannot write in {out}: {e.strerror or e}") from None
+    except OutputError:
+        remove_created(created)
+        raise
+    return created
+
+
+def remove_created(created: list[Path]) -> None:
+    """Remove the folders prepare_out created, innermost first, if they are still empty."""
+    for p in reversed(created):
+        try:
+            p.rmdir()
+        except OSError:
+            return
+
+
 def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: FlightOptions,
         progress: Callable[[str], None] | None = None,
         on_sample: Callable[[Telemetry], None] | None = None,
         stop: threading.Event | None = None, link: Link | None = None) -> FlightResult:
-    """Connect, configure, arm, take off, fly, end; write flight.csv/json/png.
+    """Check the output folder, connect, configure, arm, take off, fly, end; write
+    flight.csv/json/png (nothing at all when nothing was flown).
     `on_sample` gets every position message (Telemetry, with the slot, error, lateness and
     running flown secrecy once the slot clock runs); `stop` set ends the flight like Ctrl-C;
     `link` (connected or not; closed at the end) replaces a new one to `url`.
-    Exit codes: 0 finished, 1 failed (no autopilot, refused, link lost), 130 interrupted."""
+    Exit codes: 0 finished, 1 failed (no autopilot, refused, link lost, aborted by the
+    vehicle), 2 refused before arming (output folder, home), 130 interrupted, 128 + signal
+    for errors.Terminated (SIGTERM 143, SIGHUP 129)."""
     out = Path(out_dir)
     say = progress or (lambda s: sys.stderr.write(s + "\n"))
+    try:
+        created = prepare_out(out, opts.out_min_free_bytes)
+    except OutputError as e:
+        return FlightResult(EXIT_INPUT, str(e), None, out)
     if link is None:
         try:
             link = Link(url, timeouts=Timeouts(heartbeat_s=opts.connect_timeout_s, response_s=1.5))
         except (LinkError, TransferError) as e:
+            remove_created(created)
             return FlightResult(EXIT_FAILURE, str(e), None, out)
     fl = Flight(plan, mission, link, out, opts, say, on_sample, stop)
+    code, msg = _fly_connected(fl, link, say)
+    rep = None
+    if fl.rows:
+        rows = np.array(fl.rows, float)
+        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
+        aborted = code == EXIT_FAILURE and msg.startswith("aborted by the vehicle")
+        rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
+                   setpoint_gaps=fl.setpoint_gaps,
+                   status="finished" if code == 0 else "aborted" if aborted else
+                   "interrupted" if code > 128 else "failed",  # 130, or 128 + signal
+                   aborted=msg if aborted else None)
+        report.write_files(out, plan, rows, rep, say)
+    else:
+        remove_created(created)
+    return FlightResult(code, msg, rep, out)
+
+
+def _fly_connected(fl: Flight, link: Link, say: Callable[[str], None]) -> tuple[int, str]:
+    """Connect and run the flight, ending it on every way out; (exit code, message)."""
     code, msg = 0, "flight finished"
     try:
         try:
@@ -285,20 +368,16 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
         fl.st.last_rx = time.monotonic()
         say(f"fly: connected to system {link.target_system} at {link.url}")
         fl.run()
-    except (KeyboardInterrupt, Interrupted):
-        code, msg = EXIT_INTERRUPTED, "interrupted"
+    except (KeyboardInterrupt, Interrupted) as e:
+        code = int(getattr(e, "exit_code", EXIT_INTERRUPTED))
+        msg = "interrupted" + ("" if code == EXIT_INTERRUPTED else f" by signal {code - 128}")
         msg += fl.end_after_interrupt()
     except FlightError as e:
         code, msg = e.exit_code, str(e)
         fl.end_after_failure(e)
+    except InputError as e:  # refused before arming (HomeTooFar)
+        code, msg = EXIT_INPUT, str(e)
     finally:
         fl.close()
         link.close()
-    rep = None
-    if fl.rows:
-        rows = np.array(fl.rows, float)
-        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
-        rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
-                   setpoint_gaps=fl.setpoint_gaps)
-        report.write_files(out, plan, rows, rep, say)
-    return FlightResult(code, msg, rep, out)
+    return code, msg

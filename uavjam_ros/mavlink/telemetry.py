@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import FlightError, Interrupted, LinkLost, TransferError
+from ..errors import FlightError, Interrupted, LinkLost, TransferError, VehicleAborted
 from . import geo
 from .geo import Home
 from .transport import Link, mavlink
@@ -115,6 +115,10 @@ class TelemetryReader:
         #: Wall clock of the last position message, and autopilot seconds per wall second.
         self.rx_wall = time.monotonic()
         self.speed_ratio: float | None = None
+        #: The mode last commanded (Action.set_mode); with watch_mode, a HEARTBEAT that
+        #: changes to any other mode is the vehicle's own decision: VehicleAborted.
+        self.commanded_mode: int | None = None
+        self.watch_mode = False
 
     @property
     def ts(self) -> int:
@@ -199,9 +203,16 @@ class TelemetryReader:
 
     def _heartbeat(self, m: Any) -> None:
         if m.get_srcComponent() == self.tc:
-            self.st.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.st.custom_mode = int(m.custom_mode)
-            self.st.last_heartbeat = self.st.last_rx
+            before, st = self.st.custom_mode, self.st
+            st.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            st.custom_mode = int(m.custom_mode)
+            st.last_heartbeat = st.last_rx
+            # A change to the mode just commanded is ours; the old mode lingering for a
+            # heartbeat or two after a command is no change at all.
+            if self.watch_mode and st.custom_mode not in (before, self.commanded_mode):
+                self.watch_mode = False
+                raise VehicleAborted(f"aborted by the vehicle: it switched to {st.mode.upper()}"
+                                     f"{st.reason()}")
 
     def _statustext(self, m: Any) -> None:
         self.st.statustext = (self.st.statustext + [str(m.text)])[-20:]

@@ -1,0 +1,146 @@
+"""`fly` keeps the vehicle commanded whatever happens (issue 16 item 3), without SITL.
+
+The autopilot is fakepeer.FakeVehicle: it acknowledges commands, reaches every setpoint at
+once and runs its clock 20x the wall's, so the 80 s short flight takes about 4 s. What it
+heard (the modes commanded, arming) is read from the fake itself, not from fly's report."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from uavjam_ros.baselines import straight
+from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour
+from uavjam_ros.mavlink.flight import FlightOptions, fly
+from uavjam_ros.mavlink.mission import MissionOptions, build_mission
+from uavjam_ros.planfile import write_plan
+from uavjam_ros.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
+GUIDED, RTL = 4, 6
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return straight(load_scenario(SHORT))
+
+
+@pytest.fixture(scope="module")
+def plan_file(plan, tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("plan") / "straight.json"
+    write_plan(p, plan)
+    return p
+
+
+def fly_on(plan, fake: FakeVehicle, out: Path, **kw):
+    mission = build_mission(plan, MissionOptions())
+    return fly(plan, mission, fake.url, out, FlightOptions(**kw), progress=lambda s: None)
+
+
+def cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_calm_flight_on_the_fake_vehicle_finishes_and_ends_with_rtl(plan, tmp_path):
+    with FakeVehicle() as fake:
+        res = fly_on(plan, fake, tmp_path / "out")
+        assert res.exit_code == 0, res.message
+        assert fake.modes[-1] == RTL
+    rep = json.loads((tmp_path / "out" / "flight.json").read_text())
+    assert rep["status"] == "finished" and rep["finished"] and rep["aborted"] is None
+
+
+def test_a_mode_the_vehicle_chose_itself_aborts_the_flight_and_is_not_commanded_again(
+        plan, tmp_path):
+    """A geofence RTL 20 s (autopilot time) after arming: before, fly called it a success."""
+    with FakeVehicle(VehicleBehaviour(own_mode=RTL, own_mode_after_s=20.0)) as fake:
+        res = fly_on(plan, fake, tmp_path / "out")
+        time.sleep(0.3)
+        commanded = list(fake.modes)
+    assert res.exit_code == 1
+    assert res.message.startswith("aborted by the vehicle") and "Fence Breach" in res.message
+    assert commanded[-1] == GUIDED  # no RTL/LAND of ours after the vehicle took over
+    rep = json.loads((tmp_path / "out" / "flight.json").read_text())
+    assert rep["status"] == "aborted" and not rep["finished"]
+    assert "Fence Breach" in rep["aborted"]
+
+
+def test_a_home_far_from_the_vehicle_is_refused_before_arming(plan, tmp_path):
+    """The vehicle stands 0.02 deg (about 2.2 km) north of the plan's home."""
+    with FakeVehicle(VehicleBehaviour(lat_e7=-353632620 + 200000)) as fake:
+        res = fly_on(plan, fake, tmp_path / "out")
+        assert not fake.armed and GUIDED not in fake.modes
+    assert res.exit_code == 2 and "limit 1000 m" in res.message
+    assert "\n" not in res.message
+    assert not (tmp_path / "out").exists()  # nothing left behind
+
+
+def test_an_out_folder_without_space_is_refused_before_connecting(plan, tmp_path):
+    with FakeVehicle() as fake:
+        res = fly_on(plan, fake, tmp_path / "a" / "out", out_min_free_bytes=10 ** 18)
+        assert fake.modes == [] and not fake.conn.clients  # never even connected
+    assert res.exit_code == 2 and "MB free" in res.message
+    assert not (tmp_path / "a").exists()
+
+
+def test_cli_refuses_an_out_folder_it_cannot_write_in_with_one_line(plan_file):
+    """/proc takes no new folder and no file, even for root (chmod would not stop root)."""
+    for out in ("/proc/uavjam-fly-test", "/proc/self"):
+        r = cli("fly", str(plan_file), "--connect", f"tcp:127.0.0.1:{closed_port()}",
+                "--out", out)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "out: cannot write in" in lines[0], r.stderr
+
+
+def test_cli_with_no_autopilot_answering_leaves_no_out_folder(plan_file, tmp_path):
+    out = tmp_path / "new" / "out"
+    r = cli("fly", str(plan_file), "--connect", f"tcp:127.0.0.1:{closed_port()}", "--out",
+            str(out), "--connect-timeout-s", "1")
+    assert r.returncode == 1, r.stderr
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_cli_ends_on_sigterm_and_sighup_like_ctrl_c(plan_file, tmp_path, sig, code):
+    """Mid-flight: RTL commanded, the logs kept, exit 128 + signal."""
+    out = tmp_path / "out"
+    with FakeVehicle(VehicleBehaviour(speedup=4.0)) as fake:
+        p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "fly", str(plan_file),
+                              "--connect", fake.url, "--out", str(out)], cwd=REPO,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        try:
+            seen = []
+            for line in p.stderr:
+                seen.append(line)
+                if "slot clock started" in line:
+                    break
+            time.sleep(1.0)
+            assert p.poll() is None, "".join(seen)
+            n_before = len(fake.modes)
+            p.send_signal(sig)
+            _, err = p.communicate(timeout=30)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        assert p.returncode == code, err
+        assert RTL in fake.modes[n_before:], fake.modes
+    rep = json.loads((out / "flight.json").read_text())
+    assert rep["status"] == "interrupted" and not rep["finished"]
+    assert (out / "flight.csv").read_text().count("\n") > 2
