@@ -5,6 +5,7 @@ once and runs its clock 20x the wall's, so the 80 s short flight takes about 4 s
 heard (the modes commanded, arming) is read from the fake itself, not from fly's report."""
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -17,9 +18,11 @@ from pathlib import Path
 import pytest
 
 from uavjam_ros.baselines import straight
+from uavjam_ros.mavlink import flight
 from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour
 from uavjam_ros.mavlink.flight import FlightOptions, fly
 from uavjam_ros.mavlink.mission import MissionOptions, build_mission
+from uavjam_ros.mavlink.report import CsvWriter
 from uavjam_ros.planfile import write_plan
 from uavjam_ros.scenario import load_scenario
 
@@ -144,3 +147,28 @@ def test_cli_ends_on_sigterm_and_sighup_like_ctrl_c(plan_file, tmp_path, sig, co
     rep = json.loads((out / "flight.json").read_text())
     assert rep["status"] == "interrupted" and not rep["finished"]
     assert (out / "flight.csv").read_text().count("\n") > 2
+
+
+class FullDiskWriter(CsvWriter):
+    """flight.csv's writer on a disk that fills after 30 rows."""
+
+    def _write(self, row):
+        self.n = getattr(self, "n", 0) + 1
+        if self.n > 30:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        super()._write(row)
+
+
+def test_a_disk_that_fills_mid_flight_ends_it_with_rtl_and_leaves_no_partial_file(
+        plan, tmp_path, monkeypatch):
+    monkeypatch.setattr(flight, "CsvWriter", FullDiskWriter)
+    out = tmp_path / "out"
+    with FakeVehicle() as fake:
+        res = fly_on(plan, fake, out)
+        assert fake.modes[-1] == RTL
+    assert res.exit_code == 1 and "No space left on device" in res.message
+    assert not (out / "flight.csv").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["flight.json", "flight.png"]
+    rep = json.loads((out / "flight.json").read_text())
+    assert rep["status"] == "failed" and "No space left" in rep["message"]
+    assert rep["flown_s"] < 0.5 * plan.n_slots * plan.slot_s

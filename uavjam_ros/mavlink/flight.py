@@ -155,6 +155,10 @@ class Flight:
         text = row_text(t, (st.xy_m[0], st.xy_m[1], st.z_m), jam, pa)
         row = tuple(float(v) for v in text)  # what the file holds, to the digit
         self.rows.append(row)
+        if self._writer.error is not None:  # a full disk: end the flight now, with RTL
+            e = self._writer.error
+            raise FlightError(f"flight.csv: cannot write in {self.out_dir}: {e.strerror or e}; "
+                              "flight ended")
         self._writer.put(text)
         return row
 

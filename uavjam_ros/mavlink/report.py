@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import queue
 import threading
 import time
@@ -147,11 +148,16 @@ def read_csv(path: str | Path) -> np.ndarray:
 
 class CsvWriter:
     """flight.csv written and flushed by a thread every 0.5 s, so that a disk stalled by
-    others' writes never holds up the setpoint stream; close() writes everything queued."""
+    others' writes never holds up the setpoint stream; close() writes everything queued.
+    (issue 16, failsafe) The rows go to a hidden `.flight.csv.part` renamed at close(): the
+    file is whole or absent. A write that fails (a full disk) sets `error` and drops the
+    part; the flight checks `error` and ends."""
 
     def __init__(self, path: Path):
+        self.path, self.part = path, path.with_name(f".{path.name}.part")
+        self.error: OSError | None = None
         self._q: "queue.Queue[list[str] | None]" = queue.Queue()
-        self._f = open(path, "w", newline="")
+        self._f = open(self.part, "w", newline="")
         self._w = csv.writer(self._f)
         self._t = threading.Thread(target=self._run, name="flight.csv", daemon=True)
         self._t.start()
@@ -159,6 +165,9 @@ class CsvWriter:
 
     def put(self, row: list[str]) -> None:
         self._q.put(row)
+
+    def _write(self, row: list[str]) -> None:
+        self._w.writerow(row)
 
     def _run(self) -> None:
         last = time.monotonic()
@@ -169,13 +178,24 @@ class CsvWriter:
                 row = []
             if row is None:
                 break
-            if row:
-                self._w.writerow(row)
-            if time.monotonic() - last >= 0.5:
-                self._f.flush()
-                last = time.monotonic()
-        self._f.flush()
-        self._f.close()
+            if self.error is not None:
+                continue  # drain: the file is lost, the flight is ending
+            try:
+                if row:
+                    self._write(row)
+                if time.monotonic() - last >= 0.5:
+                    self._f.flush()
+                    last = time.monotonic()
+            except OSError as e:
+                self.error = e
+        try:
+            self._f.close()
+            if self.error is None:
+                os.replace(self.part, self.path)
+        except OSError as e:
+            self.error = self.error or e
+        if self.error is not None:
+            self.part.unlink(missing_ok=True)
 
     def close(self) -> None:
         self._q.put(None)
@@ -196,11 +216,18 @@ def _json_default(v: Any) -> Any:
 
 def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
                 say: Callable[[str], None]) -> None:
-    """flight.json, then flight.png (a plot that fails is reported, never loses the log)."""
-    write_json(out / "flight.json", report)
+    """flight.json, then flight.png (a plot that fails is reported, never loses the log);
+    each whole or not at all (a full disk leaves neither a partial file)."""
     try:
-        plot(plan, rows, out / "flight.png")
+        write_json(out / "flight.json", report)
+    except OSError as e:
+        say(f"fly: flight.json not written: {e.strerror or e}")
+    part = out / ".flight.part.png"  # matplotlib reads the format off the name
+    try:
+        plot(plan, rows, part)
+        os.replace(part, out / "flight.png")
     except Exception as e:  # noqa: BLE001 - a plot must not lose the log
+        part.unlink(missing_ok=True)
         say(f"fly: flight.png not written: {e}")
 
 
