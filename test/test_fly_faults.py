@@ -87,7 +87,7 @@ def test_a_home_far_from_the_vehicle_is_refused_before_arming(plan, tmp_path):
     """The vehicle stands 0.02 deg (about 2.2 km) north of the plan's home."""
     with FakeVehicle(VehicleBehaviour(lat_e7=-353632620 + 200000)) as fake:
         res = fly_on(plan, fake, tmp_path / "out")
-        assert not fake.armed and GUIDED not in fake.modes
+        assert not fake.armed
     assert res.exit_code == 2 and "limit 1000 m" in res.message
     assert "\n" not in res.message
     assert not (tmp_path / "out").exists()  # nothing left behind

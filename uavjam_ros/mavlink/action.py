@@ -48,9 +48,10 @@ class Action:
         self.link.mav.command_long_send(self.rx.ts, self.rx.tc, mavlink.MAV_CMD_DO_SET_SERVO, 0,
                                         channel, int(pwm), 0, 0, 0, 0, 0)
 
-    def arm(self, ready_timeout_s: float) -> None:
+    def arm(self, ready_timeout_s: float, before_arm: Callable[[], None] | None = None) -> None:
         """GUIDED (refused until there is a position estimate), then arm, retrying until the
-        autopilot accepts both, with progress."""
+        autopilot accepts both, with progress. `before_arm` runs once GUIDED is in, with a
+        position to check, before the first arming command."""
         deadline = time.monotonic() + ready_timeout_s
         t_start, last_msg = time.monotonic(), ""
         guided = COPTER_MODES["guided"]
@@ -60,6 +61,9 @@ class Action:
                 self.set_mode("guided", check=False)
                 self.rx.wait_for(lambda: self.st.custom_mode == guided, 1.5)
             if self.st.custom_mode == guided:
+                if before_arm is not None:
+                    before_arm()
+                    before_arm = None
                 res = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, check=False)
                 if res == mavlink.MAV_RESULT_ACCEPTED and self.rx.wait_for(lambda: self.st.armed,
                                                                            5.0):

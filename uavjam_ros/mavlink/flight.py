@@ -184,8 +184,7 @@ class Flight:
     # -- the sequence ---------------------------------------------------------------------
     def run(self) -> None:
         self.configure()
-        self.check_home()
-        self.action.arm(self.opts.ready_timeout_s)
+        self.action.arm(self.opts.ready_timeout_s, before_arm=self.check_home)
         self.rx.watch_mode = True  # from now on a mode we did not command ends the flight
         self.action.takeoff(float(self.plan.scenario.altitude_m))
         if self.opts.mode == "offboard":
@@ -214,9 +213,8 @@ class Flight:
 
     def check_home(self) -> None:
         """HomeTooFar when the vehicle is further from the plan's home than the limit (the
-        plan would send it there)."""
-        self.rx.wait(lambda: self.st.time_boot_ms >= 0, self.opts.link_timeout_s,
-                     "a position from the autopilot")
+        plan would send it there). Called in GUIDED, which ArduCopter refuses until it has a
+        position: before that, GLOBAL_POSITION_INT says 0 N 0 E."""
         d = float(np.hypot(*self.st.xy_m))
         if d > self.opts.home_limit_m:
             raise HomeTooFar(f"home: the vehicle is {d:.0f} m from the plan's home (limit "
