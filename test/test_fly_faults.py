@@ -95,10 +95,10 @@ def test_a_home_far_from_the_vehicle_is_refused_before_arming(plan, tmp_path):
 
 def test_an_out_folder_without_space_is_refused_before_connecting(plan, tmp_path):
     with FakeVehicle() as fake:
-        res = fly_on(plan, fake, tmp_path / "a" / "out", out_min_free_bytes=10 ** 18)
+        res = fly_on(plan, fake, tmp_path / "out", out_min_free_bytes=10 ** 18)
         assert fake.modes == [] and not fake.conn.clients  # never even connected
     assert res.exit_code == 2 and "MB free" in res.message
-    assert not (tmp_path / "a").exists()
+    assert not (tmp_path / "out").exists()
 
 
 def test_cli_refuses_an_out_folder_it_cannot_write_in_with_one_line(plan_file):
@@ -108,15 +108,15 @@ def test_cli_refuses_an_out_folder_it_cannot_write_in_with_one_line(plan_file):
                 "--out", out)
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
-        assert len(lines) == 1 and "out: cannot write in" in lines[0], r.stderr
+        assert len(lines) == 1 and "out: cannot write to" in lines[0], r.stderr
 
 
 def test_cli_with_no_autopilot_answering_leaves_no_out_folder(plan_file, tmp_path):
-    out = tmp_path / "new" / "out"
+    out = tmp_path / "out"
     r = cli("fly", str(plan_file), "--connect", f"tcp:127.0.0.1:{closed_port()}", "--out",
             str(out), "--connect-timeout-s", "1")
     assert r.returncode == 1, r.stderr
-    assert not (tmp_path / "new").exists()
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])

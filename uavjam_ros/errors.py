@@ -66,7 +66,6 @@ INPUT_ERRORS: tuple[type[BaseException], ...] = (InputError,)
 #   +-- MissionBuildError    mission options are invalid, or the mission cannot express the plan
 #   +-- ExportError          mission files cannot be written where asked
 #   +-- FlightOptionsError   a flight setting is invalid
-#   +-- OutputError          the flight's --out folder cannot take the logs
 #   +-- HomeTooFar           the plan's home is too far from the vehicle's position
 #   VehicleError
 #   +-- TransferError        the autopilot did not answer, refused (NACK), or read back wrong
@@ -105,10 +104,6 @@ class ExportError(InputError):
 
 class FlightOptionsError(InputError):
     """A flight setting (mode, end action) is invalid; one line."""
-
-
-class OutputError(InputError):
-    """The flight's output folder cannot be created or written, or has no space; one line."""
 
 
 class HomeTooFar(InputError):

@@ -18,8 +18,9 @@ from typing import Any, Iterator
 
 from ..errors import FlightOptionsError, LinkError, Terminated, UsageError
 from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
-from ..mavlink.flight import FlightOptions, FlightResult, fly
+from ..mavlink.flight import FlightOptions, FlightResult, fly, remove_created
 from ..mavlink.transport import parse_url
+from ..outpath import check_output_dir, claimed
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -56,6 +57,10 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{name.replace('_', '-')}: must be a positive number of {unit}, "
                              f"got {v!r}")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"out: {out} exists and is not a folder")
+    if not out.exists() and not (out.parent if str(out.parent) else Path(".")).is_dir():
+        check_output_dir(out, "out")  # refuses, naming the missing folder
     plan, mission = load_mission(args)
     end = mission.options.end_action
     if end == "loiter":
@@ -68,8 +73,11 @@ def run(args: argparse.Namespace) -> int:
                              home_limit_m=args.home_limit_m)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
-    with terminated_like_ctrl_c():
+    fresh = not out.exists()
+    with claimed(out, "out"), terminated_like_ctrl_c():
         res = fly(plan, mission, args.connect, out, opts)
+    if fresh and res.report is None:
+        remove_created([out])  # refused or nothing flown: no empty folder left behind
     if res.report is not None:
         print_summary(res, res.report, out, args.json)
     if res.exit_code != 0:

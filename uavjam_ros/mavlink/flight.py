@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import shutil
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ import numpy as np
 
 from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError,
                       FlightOptionsError, HomeTooFar, InputError, Interrupted, LinkError,
-                      LinkLost, OutputError, TransferError, VehicleAborted)
+                      LinkLost, TransferError, UsageError, VehicleAborted)
 from . import mission as mm
 from . import report
 from .action import Action
@@ -42,6 +41,7 @@ from .report import CsvWriter, FlightProgress, flight_report, row_text
 from .telemetry import SlotClock, Telemetry, TelemetryReader
 from .track import plan_limits, slot_at
 from .transport import Link, Timeouts, mavlink
+from ..outpath import check_output_dir
 from ..planfile import Plan
 
 MODES = ("offboard", "mission")
@@ -284,25 +284,17 @@ class Flight:
 
 
 def prepare_out(out: Path, min_free_bytes: int) -> list[Path]:
-    """Create `out` (and missing parents) and prove it takes a file and has min_free_bytes
+    """`out` checked (outpath.check_output_dir: created, a file fits) with min_free_bytes
     free, before anything is commanded; returns the folders created (for `remove_created`).
-    OutputError (one line) otherwise, with nothing left behind."""
-    created = [p for p in (out, *out.parents) if not p.exists()][::-1]
+    A one-line UsageError otherwise, with nothing left behind."""
+    created = [] if out.exists() else [out]
     try:
-        if out.exists() and not out.is_dir():
-            raise OutputError(f"out: {out} exists and is not a folder")
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out, prefix=".uavjam-probe-") as f:
-            f.write(b"probe")
-            f.flush()
+        check_output_dir(out, "out")
         free = shutil.disk_usage(out).free
         if free < min_free_bytes:
-            raise OutputError(f"out: {out} has {free / 1e6:.1f} MB free, the flight needs "
-                              f"{min_free_bytes / 1e6:g} MB")
-    except OSError as e:
-        remove_created(created)
-        raise OutputError(f"out: cannot write in {out}: {e.strerror or e}") from None
-    except OutputError:
+            raise UsageError(f"out: {out} has {free / 1e6:.1f} MB free, the flight needs "
+                             f"{min_free_bytes / 1e6:g} MB")
+    except UsageError:
         remove_created(created)
         raise
     return created
@@ -333,7 +325,7 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     say = progress or (lambda s: sys.stderr.write(s + "\n"))
     try:
         created = prepare_out(out, opts.out_min_free_bytes)
-    except OutputError as e:
+    except UsageError as e:
         return FlightResult(EXIT_INPUT, str(e), None, out)
     if link is None:
         try:
