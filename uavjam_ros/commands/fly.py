@@ -19,6 +19,7 @@ from typing import Any, Iterator
 from ..errors import FlightOptionsError, LinkError, Terminated, UsageError
 from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
 from ..mavlink.flight import FlightOptions, FlightResult, fly, remove_created
+from ..mavlink.sitl import SimWind
 from ..mavlink.transport import parse_url
 from ..outpath import check_output_dir, claimed
 
@@ -42,6 +43,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--home-limit-m", type=float, default=1000.0,
                         help="refuse to arm when the vehicle is further than this from the "
                              "plan's home (default 1000 m)")
+    parser.add_argument("--wind", metavar="SPEED,FROM_DEG[,TURB]",
+                        help="SITL only: set SIM_WIND_* before arming (m/s, the direction it "
+                             "comes from, turbulence m/s); refused on a real autopilot")
     parser.set_defaults(func=run)
 
 
@@ -70,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
                              connect_timeout_s=args.connect_timeout_s,
                              ready_timeout_s=args.ready_timeout_s,
                              link_timeout_s=args.link_timeout_s,
-                             home_limit_m=args.home_limit_m)
+                             home_limit_m=args.home_limit_m,
+                             wind=SimWind.parse(args.wind) if args.wind else None)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
     fresh = not out.exists()

@@ -67,6 +67,7 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
+    row_late = row_lateness_s(plan, rows[inside])
     worst = int(np.argmax(err)) if len(err) else -1
     late = waypoint_lateness(plan, rows, mission, reached_s)
     lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
@@ -80,10 +81,42 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
         "max_horizontal_error_at_s": float(rows[inside, 0][worst]) if worst >= 0 else None,
         "lateness": late,
         "max_lateness_s": max(lat, key=abs) if lat else None,
+        "tracking": {"error_m": stats(err), "lateness_s": stats(row_late)},
         "rows": int(len(rows)),
         "flown_s": float(rows[-1, 0]) if len(rows) else 0.0,
         "evaluation_set": pl["evaluation_set"],
     }
+
+
+def row_lateness_s(plan: Plan, rows: np.ndarray) -> np.ndarray:
+    """Per flight.csv row: t - tau, tau the slot-clock time at which the planned track
+    passes closest to the row's position (track.along_track_s; positive: behind the plan)."""
+    kt, kxy = plan_track(plan)
+    return np.array([r[0] - along_track_s(kt, kxy, r[1:3], r[0], LATENESS_WINDOW_S)
+                     for r in rows], float)
+
+
+def stats(x: np.ndarray) -> dict[str, float | None]:
+    """Mean, 95th percentile and maximum (None for no samples)."""
+    x = np.asarray(x, float)
+    if not len(x):
+        return {"mean": None, "p95": None, "max": None}
+    return {"mean": float(np.mean(x)), "p95": float(np.percentile(x, 95)),
+            "max": float(np.max(x))}
+
+
+def wind_summary(samples: list[tuple[float, float, float]]) -> dict[str, Any] | None:
+    """The autopilot's WIND estimates (t_s, from_deg, speed_mps) while the slot clock ran:
+    their count, mean speed, the direction of the mean wind vector (where it comes from) and
+    the largest speed; None without samples."""
+    if not samples:
+        return None
+    a = np.array(samples, float)
+    rad = np.radians(a[:, 1])
+    e, n = np.mean(a[:, 2] * np.sin(rad)), np.mean(a[:, 2] * np.cos(rad))
+    return {"samples": int(len(a)), "mean_speed_mps": float(np.mean(a[:, 2])),
+            "mean_from_deg": float(np.degrees(np.arctan2(e, n)) % 360.0),
+            "max_speed_mps": float(np.max(a[:, 2]))}
 
 
 def waypoint_lateness(plan: Plan, rows: np.ndarray, mission: Mission,
@@ -232,7 +265,8 @@ def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
 
 
 def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
-    """flight.png: planned vs flown track, and secrecy over time (planned vs flown)."""
+    """flight.png: planned vs flown track, secrecy over time (planned vs flown), and the
+    horizontal error and lateness against time."""
     # matplotlib is heavy (0.5 s to import): only a flight that ends pays for it.
     import matplotlib
 
@@ -240,7 +274,7 @@ def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
     import matplotlib.pyplot as plt
 
     q, pu = flown_slots(plan, rows)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(17, 4.5))
     _plot_track(a, plan, rows)
     ev = SecrecyEvaluator(plan.scenario)
     pa = plan.source_power_w
@@ -255,6 +289,7 @@ def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
     b.set_ylabel("expected secrecy over E [bit/s/Hz]")
     b.legend(loc="best")
     b.set_title("secrecy over time")
+    _plot_tracking(c, plan, rows)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -267,13 +302,29 @@ def _plot_track(a: Any, plan: Plan, rows: np.ndarray) -> None:
     sc = plan.scenario
     a.plot(*sc.alice_m[:2], "bs", label="Alice")
     a.plot(*sc.bob_m[:2], "g^", label="Bob")
-    for c in sc.eve_candidates_m:
-        a.plot(c[0], c[1], "rx")
+    for i, c in enumerate(sc.eve_candidates_m):
+        a.plot(c[0], c[1], "rx", label="Eve candidates" if i == 0 else None)
+        a.annotate(f"E{i}", (c[0], c[1]), textcoords="offset points", xytext=(4, 4),
+                   color="r", fontsize=8)
     a.set_xlabel("x [m]")
     a.set_ylabel("y [m]")
     a.axis("equal")
     a.legend(loc="best")
     a.set_title("track")
+
+
+def _plot_tracking(a: Any, plan: Plan, rows: np.ndarray) -> None:
+    """Horizontal error (left axis) and lateness (right axis) of each row against t."""
+    T = plan.n_slots * plan.slot_s
+    r = rows[(rows[:, 0] >= 0) & (rows[:, 0] <= T)]
+    a.plot(r[:, 0], np.hypot(*(r[:, 1:3] - plan_xy_at(plan, r[:, 0])).T), "C3",
+           label="horizontal error")
+    a.set_xlabel("slot clock t [s]")
+    a.set_ylabel("horizontal error [m]", color="C3")
+    b = a.twinx()
+    b.plot(r[:, 0], row_lateness_s(plan, r), "C0", label="lateness")
+    b.set_ylabel("lateness [s] (> 0: behind the plan)", color="C0")
+    a.set_title("tracking")
 
 
 # ---- the running figures of each sample --------------------------------------------------
