@@ -94,12 +94,13 @@ def diag_of(probe, name):
 def evaluate_cli(plan_path: Path, env) -> dict:
     """`uavjam evaluate` of a plan file, as the user would run it (JSON on stdout)."""
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", str(plan_path),
-                        "--json", "--no-exact"], env=env, capture_output=True, text=True, timeout=300)
+                        "--json", "--no-exact"], env=env, capture_output=True, text=True,
+                        timeout=300)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
 
-# ---- tests ---------------------------------------------------------------------------------------
+# ---- tests -----------------------------------------------------------------------------------
 def test_late_subscriber_gets_the_plan_and_path(graph):
     from nav_msgs.msg import Path as PathMsg
     from uavjam_msgs.msg import Plan
@@ -233,9 +234,11 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     assert p.get_parameters("planner", ["alpha", "prior"]) == {"alpha": 0.5, "prior": "uniform"}
 
     # ... and the node keeps serving
-    r = p.trigger("/planner/replan")
+    r = p.replan()
     assert r.success, r.message
-    second = p.wait_for(lambda: [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id],
+    assert r.message.startswith(f"plan {r.plan_id}: straight")
+    second = p.wait_for(lambda: [m for m in p.got(convert.PLAN_TOPIC)
+                                 if m.plan_id != first.plan_id],
                         WAIT, "a new plan")[-1]
 
     # a solve that gives an infeasible plan (hover far outside the ellipse): not published,
@@ -244,7 +247,7 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
                                                   "eve_y_m": 1500.0, "flight_time_s": 1000.0,
                                                   "replan_on_change": False})
     assert res.successful, res.reason
-    r = p.trigger("/planner/replan")
+    r = p.replan()
     assert not r.success and "violates constraints" in r.message
     p.wait_for(lambda: any(lvl == 1 and "last solve failed" in msg
                            for lvl, msg, _ in diag_of(p, PLANNER_DIAG)), WAIT,
@@ -252,8 +255,8 @@ def test_invalid_parameters_rejected_and_failed_solve_keeps_plan(graph):
     assert all(m.plan_id in (first.plan_id, second.plan_id) for m in p.got(convert.PLAN_TOPIC))
     assert read_plan(graph.dir / "store" / "plan.json").extra["plan_id"] == second.plan_id
     assert planner.alive() and sim.alive()
-    r = p.trigger("/planner/replan_from_current")  # the UAV finished or is not flying this plan
-    assert isinstance(r.success, bool) and r.message
+    r = p.replan(from_current=True)  # the UAV finished or is not flying this plan
+    assert isinstance(r.success, bool) and r.message and bool(r.plan_id) == r.success
 
 
 def test_killed_planner_republishes_the_persisted_plan(graph):
@@ -291,7 +294,7 @@ def test_replan_from_current_mid_flight_is_flown(graph):
     res = p.set_parameters_atomically("planner", {"objective": "hover", "eve_x_m": 200.0,
                                                   "eve_y_m": 140.0})
     assert res.successful, res.reason
-    r = p.trigger("/planner/replan_from_current")
+    r = p.replan(from_current=True)
     assert r.success, r.message + graph.logs()
     new = [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id][-1]
     assert new.parent_plan_id == first.plan_id and new.objective == "hover"
@@ -354,7 +357,63 @@ def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
     from uavjam_ros import baselines, metrics
 
     base = metrics.evaluate_plan(baselines.straight(plan.scenario), exact=False)
-    assert msg.expected_bps_hz > base["expected_bps_hz"]
+    assert msg.expected_bps_hz > base.expected_bps_hz
+
+
+def test_replan_action_feedback_and_cancel_keeps_the_plan(graph):
+    """~/replan with the real solver: feedback per iteration; a cancel ends the solve at its
+    next iteration, and the plan published before stays the current one."""
+    from uavjam_ros.nodes import convert
+
+    p = graph.probe
+    p.listen_defaults()
+    planner = graph.start("planner", **planner_params(graph.dir, replan_on_change=False))
+    first = p.wait_for(lambda: p.got(convert.PLAN_TOPIC), WAIT, "the plan")[-1]
+    res = p.set_parameters_atomically("planner", {"objective": "known", "max_iterations": 3})
+    assert res.successful, res.reason
+    fb: list = []
+    r = p.replan(feedback=fb.append, timeout_s=600)
+    assert r.success and r.plan_id and r.plan_id != first.plan_id, r.message
+    its = [f.iteration for f in fb]
+    assert its and min(its) >= 1 and all(np.isfinite(f.objective_bps_hz) for f in fb), its
+    assert p.wait_for(lambda: p.got(convert.PLAN_TOPIC)[-1].plan_id == r.plan_id, WAIT, "plan")
+    # a long solve, cancelled at its first feedback
+    res = p.set_parameters_atomically("planner", {"objective": "expected",
+                                                  "max_iterations": 10000, "rel_tol": 1e-12})
+    assert res.successful, res.reason
+    from uavjam_msgs.action import Replan
+
+    handles: list = []
+    cancelled: list = []
+
+    def on_feedback(f):
+        if handles and not cancelled:
+            cancelled.append(f.iteration)
+            handles[0].cancel_goal_async()
+    r2 = p.send_goal(Replan, "/planner/replan", Replan.Goal(), 600, on_feedback,
+                     handles.append)
+    assert cancelled and not r2.success and "cancelled" in r2.message, r2.message
+    assert r2.plan_id == ""
+    assert p.got(convert.PLAN_TOPIC)[-1].plan_id == r.plan_id
+    assert read_plan(graph.dir / "store" / "plan.json").extra["plan_id"] == r.plan_id
+    assert planner.alive()
+
+
+def test_a_second_planner_of_the_same_name_is_refused(graph, ros_env, tmp_path):
+    """Two planners named /planner in one domain: the newcomer names the other and exits 2;
+    in another namespace it starts."""
+    first = graph.start("planner", **planner_params(graph.dir))
+    wait_log(first, "accepted plan")
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.nodes.planner_node", "--ros-args",
+                        "-p", f"plan_store_path:={tmp_path / 'other.json'}"],
+                       env=ros_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.strip().startswith("planner: a node named /planner is already running")
+    assert len(r.stderr.strip().splitlines()) == 1 and "solving" not in r.stdout + r.stderr
+    assert not (tmp_path / "other.json").exists()
+    other = graph.start("planner", namespace="other", **planner_params(tmp_path / "ns"))
+    wait_log(other, "accepted plan")
+    assert first.alive()
 
 
 def test_replan_from_current_with_the_solver(graph):
@@ -373,7 +432,7 @@ def test_replan_from_current_with_the_solver(graph):
     res = p.set_parameters_atomically("planner", {"objective": "known", "eve_x_m": 300.0,
                                                   "eve_y_m": 70.0})
     assert res.successful
-    r = p.trigger("/planner/replan_from_current", timeout_s=600)
+    r = p.replan(from_current=True, timeout_s=600)
     assert r.success, r.message + graph.logs()
     new = [m for m in p.got(convert.PLAN_TOPIC) if m.plan_id != first.plan_id][-1]
     k_switch = int(round(new.flight_offset_s / new.slot_s))
@@ -401,7 +460,8 @@ def test_bad_start_up_parameters_are_one_line_and_exit_2(ros_env, tmp_path, kind
     from uavjam_ros.nodes.procs import NODE_MODULES
 
     r = subprocess.run([sys.executable, "-m", NODE_MODULES[kind], "--ros-args",
-                        "-p", f"plan_store_path:={tmp_path / 'p.json'}", *args] if kind == "planner"
+                        "-p", f"plan_store_path:={tmp_path / 'p.json'}",
+                        *args] if kind == "planner"
                        else [sys.executable, "-m", NODE_MODULES[kind], "--ros-args", *args],
                        env=ros_env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stdout + r.stderr
@@ -435,7 +495,8 @@ def test_two_stacks_in_namespaces_fly_side_by_side_without_crosstalk(graph):
                                                       convert.SECRECY_TOPIC)} for ns in lanes}
     n = SHORT["flight_time_s"] / SHORT["slot_s"]
     for ns in lanes:
-        p.wait_for(lambda ns=ns: any(s.slot == n - 1 for s in p.got(topic[ns][convert.SECRECY_TOPIC])),
+        p.wait_for(lambda ns=ns: any(s.slot == n - 1
+                                     for s in p.got(topic[ns][convert.SECRECY_TOPIC])),
                    WAIT, f"{ns}'s flight to end\n{graph.logs()}")
     ids = {}
     for ns, (y0, y1) in lanes.items():
@@ -451,4 +512,5 @@ def test_two_stacks_in_namespaces_fly_side_by_side_without_crosstalk(graph):
     for t in (convert.PLAN_TOPIC, convert.STATE_TOPIC, convert.SECRECY_TOPIC):
         assert p.got(t) == [], f"a stack published on the root namespace's {t}"
     # config/nodes.yaml's "/**/<node>" sections apply in a namespace
-    assert p.get_parameters("uav1/monitor", ["heatmap_resolution_m"]) == {"heatmap_resolution_m": 7.5}
+    assert p.get_parameters("uav1/monitor",
+                            ["heatmap_resolution_m"]) == {"heatmap_resolution_m": 7.5}

@@ -6,9 +6,12 @@
 from __future__ import annotations
 
 import enum
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any
 
-from .errors import UsageError
+from .errors import ObjectiveError
+
+if TYPE_CHECKING:  # a type only: metrics.py sits above this module
+    from .metrics import Metrics
 
 
 
@@ -37,24 +40,21 @@ ALL = SOLVED + BASELINES
 NEEDS_EVE = (Objective.KNOWN.value, Objective.HOVER.value)
 
 #: What `metrics.objective_bps_hz` means, per objective (docs and `--help` quote these).
-MEANING: dict[str, str] = {
-    "expected": "the solver's objective: mean secrecy over the optimization sample of E",
-    "worst": "the solver's objective: minimum secrecy over the optimization sample of E "
-             "(points no plan can protect left out)",
-    "known": "the solver's objective: secrecy at the given Eve position",
-    "paper": "the solver's objective: the seed paper's rate model (MODEL.md section 5)",
-    "cvar": "the solver's objective: mean secrecy over the worst alpha share of the "
-            "optimization sample of E under the prior (CVaR_alpha)",
-    "coverage": "the solver's objective: a smooth (logistic) surrogate of the share of the "
-                "optimization sample of E with secrecy >= s_min under the prior "
-                "(metrics.coverage holds the true share)",
-    "straight": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
-    "hover": "the expected secrecy on the evaluation grid (a baseline is not optimized)",
+MEANING: dict[Objective, str] = {
+    Objective.EXPECTED: "the solver's objective: mean secrecy over the optimization sample of E",
+    Objective.WORST: "the solver's objective: minimum secrecy over the optimization sample of "
+                     "E (points no plan can protect left out)",
+    Objective.KNOWN: "the solver's objective: secrecy at the given Eve position",
+    Objective.PAPER: "the solver's objective: the seed paper's rate model (MODEL.md section 5)",
+    Objective.CVAR: "the solver's objective: mean secrecy over the worst alpha share of the "
+                    "optimization sample of E under the prior (CVaR_alpha)",
+    Objective.COVERAGE: "the solver's objective: a smooth (logistic) surrogate of the share of "
+                        "the optimization sample of E with secrecy >= s_min under the prior "
+                        "(metrics.coverage holds the true share)",
+    Objective.STRAIGHT: "the expected secrecy on the evaluation grid (a baseline is not "
+                        "optimized)",
+    Objective.HOVER: "the expected secrecy on the evaluation grid (a baseline is not optimized)",
 }
-
-
-class ObjectiveError(UsageError):
-    """An unknown objective, or one that needs an Eve position without one."""
 
 
 def check(name: Any, eve_xy_m: Any = None, *, eve_key: str = "eve") -> str:
@@ -81,12 +81,12 @@ def is_baseline(name: str) -> bool:
     return _known(name) in BASELINES
 
 
-def objective_bps_hz(name: str, metrics: Mapping[str, Any], solver_fun: float | None = None
+def objective_bps_hz(name: str, metrics: "Metrics", solver_fun: float | None = None
                      ) -> float:
     """The plan's `objective_bps_hz` (see MEANING): the solver's value for a solved
     objective, the evaluation grid's expected secrecy for a baseline."""
     if is_baseline(name):
-        return float(metrics["expected_bps_hz"])
+        return float(metrics.expected_bps_hz)
     if solver_fun is None:
         raise ValueError(f"objective_bps_hz: the {name} objective needs the solver's value")
     return float(solver_fun)

@@ -3,6 +3,7 @@ constraint check every plan passes before it is returned, written or published.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -13,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import PlanFileError, ScenarioError
+from .errors import InfeasiblePlanError, PlanFileError, ScenarioError
 from .geometry import scenario_ellipse_slack_m
 from .scenario import Scenario, scenario_from_mapping
 
@@ -38,6 +39,8 @@ class Plan:
     q_xy_m: np.ndarray            # (N, 2); q[n] at the end of slot n
     source_power_w: np.ndarray    # (N,) P_a[n]
     jam_power_w: np.ndarray       # (N,) P_u[n]
+    # The file's `metrics` object as it is stored: `Metrics.to_dict()` for a plan made here,
+    # possibly partial in a foreign file; `metrics.Metrics.from_dict` reads it typed.
     metrics: dict[str, Any] = field(default_factory=dict)
     history: list[dict[str, Any]] = field(default_factory=list)
     converged: bool = True
@@ -160,7 +163,8 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
             raise PlanFileError(f"{source}: slots.{k} must hold only numbers")
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise PlanFileError(f"{source}: slots.{k}[{bad[0]}] is not a finite number ({a[bad[0]]})")
+            raise PlanFileError(f"{source}: slots.{k}[{bad[0]}] is not a finite number "
+                                f"({a[bad[0]]})")
         arrays[k] = a
     n = len(arrays["x_m"])
     for k, a in arrays.items():
@@ -192,7 +196,8 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
                            ("iterations", int, "a whole number"),
                            ("solve_s", (int, float), "a number")):
         v = d.get(k)
-        if v is not None and (not isinstance(v, types) or (isinstance(v, bool) and types != bool)):
+        if v is not None and (not isinstance(v, types)
+                              or (isinstance(v, bool) and types is not bool)):
             raise PlanFileError(f"{source}: {k} must be {what}, got {type(v).__name__}")
     return Plan(
         scenario=sc,
@@ -227,7 +232,8 @@ def read_plan(path: str | Path) -> Plan:
     except RecursionError:
         raise PlanFileError(f"{p}: JSON nested too deeply") from None
     except json.JSONDecodeError as e:
-        raise PlanFileError(f"{p}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+        raise PlanFileError(f"{p}: not valid JSON (line {e.lineno}, column {e.colno}: "
+                            f"{e.msg})") from None
     return plan_from_dict(d, str(p))
 
 
@@ -255,7 +261,8 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
     qf = sc.qf_m if end_xy_m is None else np.asarray(end_xy_m, float)
     v: list[str] = []
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(pa)) and np.all(np.isfinite(pu))):
-        return ConstraintReport(False, ["plan holds non-finite values"], math.inf, math.inf, math.inf)
+        return ConstraintReport(False, ["plan holds non-finite values"], math.inf, math.inf,
+                                math.inf)
     steps = np.linalg.norm(np.diff(np.vstack([q0, q]), axis=0), axis=1)
     max_step = float(steps.max()) if steps.size else 0.0
     if max_step > sc.step_m + POS_TOL_M:
@@ -268,7 +275,8 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
     excess = float(np.max(-slack))
     if excess > POS_TOL_M:
         v.append(f"ellipse: slot {int(np.argmin(slack))} is {excess:.3g} m outside 2a")
-    for name, p, peak, avg in (("source_power_w", pa, sc.source_power_peak_w, sc.source_power_avg_w),
+    for name, p, peak, avg in (("source_power_w", pa, sc.source_power_peak_w,
+                                sc.source_power_avg_w),
                                ("jam_power_w", pu, sc.uav_power_peak_w, sc.uav_power_avg_w)):
         if p.min() < -POW_TOL_W:
             v.append(f"{name}: negative power {p.min():.3g} W")
@@ -279,12 +287,9 @@ def check_constraints(sc: Scenario, q_xy_m: np.ndarray, source_power_w: np.ndarr
     return ConstraintReport(not v, v, max_step, excess, end_err)
 
 
-class InfeasiblePlanError(RuntimeError):
-    """A plan failed the constraint check; it is never returned, written or published."""
-
-
 def require_feasible(plan: Plan, **kw: Any) -> ConstraintReport:
-    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w, **kw)
+    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
+                            **kw)
     if not rep.ok:
         raise InfeasiblePlanError(f"plan violates constraints: {rep}")
     return rep
@@ -299,8 +304,6 @@ def plan_id_of(plan: Plan) -> str:
     pid = plan.extra.get(PLAN_ID_KEY) if isinstance(plan.extra, dict) else None
     if isinstance(pid, str) and pid:
         return pid
-    import hashlib
-
     h = hashlib.sha256()
     for a in (plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
         h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())

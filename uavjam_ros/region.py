@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .scenario import Scenario
+if TYPE_CHECKING:  # a type only: scenario.py imports this module (arrows point down)
+    from .scenario import Scenario
 
 #: Fixed seed: the optimization sample is part of the result, so it must be reproducible.
 SAMPLE_SEED = 20190601
@@ -83,7 +85,8 @@ class RegionGeometry:
     def _lattice(self, spacing_m: float, jitter: np.random.Generator | None) -> np.ndarray:
         size = self.lattice_size(spacing_m)
         if not size <= MAX_LATTICE_POINTS:
-            raise ValueError(f"a {spacing_m:g} m lattice over Eve's region needs {size:.3g} points "
+            raise ValueError(f"a {spacing_m:g} m lattice over Eve's region needs {size:.3g} "
+                             "points "
                              f"(at most {MAX_LATTICE_POINTS} fit)")
         c, u, a, b, _ = self.bounding_box()
         v = np.array([-u[1], u[0]])

@@ -8,16 +8,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from . import models
+from . import models, prior
 from .errors import ScenarioError
 from .geometry import scenario_ellipse_slack_m
+from .region import MAX_LATTICE_POINTS, MIN_REGION_SHARE, RegionGeometry
 from .resources import default_file
+from .yamlfile import read_yaml
 
 #: The Table I scenario, as installed with the package.
 DEFAULT_SCENARIO_PATH = default_file("scenarios", "table1.yaml")
@@ -204,13 +206,12 @@ def field_value(key: str, v: Any) -> Any:
 def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     """Validate a flat mapping of scenario keys (missing keys take Table I defaults)."""
     if not isinstance(data, Mapping):
-        raise ScenarioError(f"scenario: must be a mapping of keys to values, got {type(data).__name__}")
+        raise ScenarioError("scenario: must be a mapping of keys to values, got "
+                            f"{type(data).__name__}")
     unknown = sorted(set(data) - set(FIELD_NAMES))
     if unknown:
         raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
     values = {key: field_value(key, v) for key, v in data.items()}
-    from . import prior
-
     prior.inline_grid(values)
     sc = Scenario(**values)
     validate(sc)
@@ -222,7 +223,8 @@ def validate(sc: Scenario) -> None:
     wa, wb = np.array(sc.alice_m), np.array(sc.bob_m)
     for key in ("alice_m", "bob_m"):
         if getattr(sc, key)[2] != 0.0:
-            raise ScenarioError(f"{key}: ground nodes must have z = 0, got {getattr(sc, key)[2]!r}")
+            raise ScenarioError(f"{key}: ground nodes must have z = 0, got "
+                                f"{getattr(sc, key)[2]!r}")
     focal = float(np.linalg.norm(wb - wa))
     if 2.0 * sc.ellipse_a_m <= focal:
         raise ScenarioError(
@@ -257,18 +259,15 @@ def validate(sc: Scenario) -> None:
             f"got {sc.flight_time_s:g} s")
     for i, e in enumerate(sc.eve_candidates_m):
         if e[2] != 0.0:
-            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got {e[2]!r}")
+            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got "
+                                f"{e[2]!r}")
     _validate_sizes(sc)
     _validate_region(sc)
-    from . import prior
-
     prior.validate(sc)
 
 
 def _validate_sizes(sc: Scenario) -> None:
     """Refuse sizes that cannot fit, naming the size they imply."""
-    from .region import MAX_LATTICE_POINTS, RegionGeometry
-
     if sc.n_slots > MAX_SLOTS:
         raise ScenarioError(
             f"slot_s: {sc.slot_s:g} s over flight_time_s = {sc.flight_time_s:g} s gives "
@@ -285,8 +284,6 @@ def _validate_sizes(sc: Scenario) -> None:
 
 def _validate_region(sc: Scenario) -> None:
     """Eve's region must be a real area, and every candidate must lie in the ellipse."""
-    from .region import MIN_REGION_SHARE, RegionGeometry
-
     geo = RegionGeometry.of(sc)
     share = geo.region_share()
     if share < MIN_REGION_SHARE:
@@ -307,8 +304,6 @@ def _validate_region(sc: Scenario) -> None:
 
 def scenario_warnings(sc: Scenario) -> list[str]:
     """Legitimate but unusual inputs, one line each (the CLI prints them after a run)."""
-    from .region import RegionGeometry
-
     def outside(s: Scenario) -> list[tuple[int, tuple[float, ...]]]:
         geo = RegionGeometry.of(s)
         return [(i, tuple(e[:2])) for i, e in enumerate(s.eve_candidates_m)
@@ -324,8 +319,6 @@ def scenario_warnings(sc: Scenario) -> list[str]:
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
                   ) -> Scenario:
     """Load and validate a scenario file; `None` means the Table I defaults."""
-    from .yamlfile import read_yaml
-
     data: dict[str, Any] = {}
     if path is not None:
         p = Path(path)
@@ -333,7 +326,8 @@ def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] |
         if loaded is None:
             loaded = {}
         if not isinstance(loaded, dict):
-            raise ScenarioError(f"scenario: {p} must hold a mapping of keys, got {type(loaded).__name__}")
+            raise ScenarioError(f"scenario: {p} must hold a mapping of keys, got "
+                                f"{type(loaded).__name__}")
         data.update(loaded)
     if overrides:
         data.update({k: v for k, v in overrides.items() if v is not None})

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from .. import figures, report, sweep
 from ..outpath import check_output_dir, check_output_file
 from .sweep import DEFAULT_OUT_ROOT, add_run_arguments, run_from_args
 
@@ -30,8 +31,6 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from .. import figures, report, sweep
-
     t0 = time.perf_counter()
     out = check_output_dir(args.out, "--out")
     if args.report is not None:
@@ -43,7 +42,8 @@ def _main(args: argparse.Namespace) -> int:
         failed = len(res.failed)
     else:
         spec = sweep.load_sweep(args.config)
-        sweep_dir = Path(args.sweep_out) if args.sweep_out is not None else DEFAULT_OUT_ROOT / spec.name
+        sweep_dir = (Path(args.sweep_out) if args.sweep_out is not None
+                     else DEFAULT_OUT_ROOT / spec.name)
     t1 = time.perf_counter()
     done, skipped = figures.draw_all(sweep_dir, out)
     for f in done:
@@ -60,17 +60,20 @@ def _main(args: argparse.Namespace) -> int:
         verdicts = {}
         for c in claims:
             verdicts[c.verdict] = verdicts.get(c.verdict, 0) + 1
-        sys.stderr.write(f"report {args.report}: " + ", ".join(f"{n} {v}" for v, n in verdicts.items())
+        sys.stderr.write(f"report {args.report}: "
+                         + ", ".join(f"{n} {v}" for v, n in verdicts.items())
                          + "\n")
     if failed:
         sys.stderr.write(f"warning: {failed} sweep points failed (listed in the report and in "
                          f"{sweep_dir / 'rows.csv'}); the figures leave them out\n")
-    sys.stderr.write(f"figures: {len(done)} drawn in {out} ({time.perf_counter() - t0:.1f} s in all)\n")
+    sys.stderr.write(f"figures: {len(done)} drawn in {out} ({time.perf_counter() - t0:.1f} s in "
+                     "all)\n")
     return 0
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="directory for the PNG and CSV files")
+    parser.add_argument("--out", required=True, metavar="DIR", help="directory for the PNG and "
+                        "CSV files")
     parser.add_argument("--report", metavar="FILE.md", default=None,
                         help="also write the results report (e.g. docs/RESULTS.md)")
     parser.add_argument("--config", default="paper",

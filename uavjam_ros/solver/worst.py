@@ -7,7 +7,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..conic import ConicError, ConicProblem
+from ..conic import ConicProblem
+from ..errors import ConicError
 from .power import pa_minorant, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_plain, solve_q
@@ -15,15 +16,22 @@ from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_plain, 
 
 #: Eve points in the first round and added per round; only a few are ever active.
 CUT_START, CUT_ADD, CUT_ROUNDS = 8, 8, 25
+#: A point outside W is a cut only if it lies this far (relative) below tau: 10x the conic
+#: solver's tolerance (1e-8), so points tied with the optimum up to its round-off do not
+#: start another, degenerate and much slower, round (docs/SOLVER.md, "The worst case").
+CUT_TOL = 1e-7
 
 
 def cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[np.ndarray], Any],
-                   start_scores: np.ndarray) -> Any:
+                   x_cur: Any) -> Any:
     """max_x min_w surr_w(x) with constraints for a growing set of points W.
 
     `solve_for(W)` returns (x, tau) maximizing min over W, or None; `surr_all(x)` gives every
-    point's minorant. Stops when no point outside W lies below tau (1e-9 relative).
+    point's minorant. W starts with the points lowest at the current point `x_cur` (where
+    the minorant is tight: the likely bottlenecks, so one or two rounds usually suffice).
+    Stops when no point outside W lies below tau (CUT_TOL relative).
     """
+    start_scores = surr_all(x_cur)
     m = len(start_scores)
     work = list(np.argsort(start_scores, kind="stable")[: min(CUT_START, m)])
     best = None
@@ -34,7 +42,7 @@ def cutting_plane(surr_all: Callable[[Any], np.ndarray], solve_for: Callable[[np
         x, tau = out
         vals = surr_all(x)
         best = x
-        viol = np.flatnonzero(vals < tau - 1e-9 * max(1.0, abs(tau)))
+        viol = np.flatnonzero(vals < tau - CUT_TOL * max(1.0, abs(tau)))
         viol = viol[~np.isin(viol, work)]
         if viol.size == 0:
             break
@@ -69,10 +77,6 @@ def solve_power_epigraph(prob: ConicProblem, n: int, itau: int, x0: np.ndarray, 
     return x, float(sol.x[itau])
 
 
-def worst_scores(d: ProblemData, st) -> np.ndarray:
-    return np.maximum(0.0, st["f"]).mean(axis=0)
-
-
 def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     """Alice's powers for the worst case: an epigraph over a growing set of points (the
     current powers when no solve succeeds)."""
@@ -103,7 +107,7 @@ def pa_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         prob.nonneg(rows, cols, vals, rhs)
         return solve_power_epigraph(prob, n, itau, pa, d.pa_max, n * d.pa_avg)
 
-    x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
+    x = cutting_plane(surr_all, solve_for, pa)
     return pa if x is None else x
 
 
@@ -116,43 +120,26 @@ def pu_step_worst(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     scale = d.pu_max
     surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const) = pu_minorant(d, st, pa, pu, act)
 
-    def solve_for(work):
-        a_w_ = act[:, work]
-        slots = np.flatnonzero(a_w_.any(axis=1))
-        ns = len(slots)
-        pairs = [(s_, r) for r, w in enumerate(work) for s_ in np.flatnonzero(act[:, w])]
-        npairs = len(pairs)
-        iy, ie, itau = n, n + ns, n + ns + npairs
-        prob = ConicProblem(itau + 1)
-        j = np.arange(ns)
-        prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, slots]),
-                 np.concatenate([-np.ones(ns), -ub[slots] / zb0[slots]]),
-                 np.column_stack([np.zeros(ns), np.ones(ns), a_b[slots] / zb0[slots]]).ravel())
-        if npairs:
-            ps = np.array([p_[0] for p_ in pairs])
-            pw = np.array([work[p_[1]] for p_ in pairs])
-            k = np.arange(npairs)
-            prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, ps]),
-                     np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
-                     np.column_stack([np.zeros(npairs), np.ones(npairs),
-                                      1.0 / ze0[ps, pw]]).ravel())
-        power_limits(prob, n, 1.0, n * d.pu_avg / scale)
-        pos = {s_: k for k, s_ in enumerate(slots)}
-        rows, cols, vals, rhs = [], [], [], []
-        kpair = 0
-        for r, w in enumerate(work):
-            sl = np.flatnonzero(act[:, w])
-            m = len(sl)
-            rows += [r] * (1 + 3 * m)
-            cols += ([itau] + [iy + pos[s_] for s_ in sl] + list(range(ie + kpair, ie + kpair + m))
-                     + sl.tolist())
-            vals += [float(n)] + [-1.0] * m + [-1.0] * m + (-slope[sl, w]).tolist()
-            rhs.append(float(const[sl, w].sum()))
-            kpair += m
-        prob.nonneg(rows, cols, vals, rhs)
-        return solve_power_epigraph(prob, n, itau, x0, 1.0, n * d.pu_avg / scale)
+    terms = (ub, uw, a_b, zb0, ze0, slope, const)
+    budget = n * d.pu_avg / scale
 
-    x = cutting_plane(surr_all, solve_for, worst_scores(d, st))
+    def solve_for(work):
+        seen = act[:, work].any(axis=1)
+        slots = np.flatnonzero(seen)
+        # Slots no point of W sees are flat for tau: with the budget slack their optimum is
+        # x0 exactly (the proximal term), so solve over the seen slots only and keep x0 in
+        # the others; an interior-point solve would let them drift within its tolerance,
+        # and the drift is what pushed points outside W below tau (extra, slow rounds).
+        rest = budget - x0[~seen].sum()
+        if slots.size < n and rest > 0:
+            out = _pu_epigraph(n, act, work, terms, slots, rest, x0)
+            if out is not None and out[0].sum() < rest - 1e-6 * budget:
+                x = x0.copy()
+                x[slots] = out[0]
+                return x, out[1]
+        return _pu_epigraph(n, act, work, terms, np.arange(n), budget, x0)
+
+    x = cutting_plane(surr_all, solve_for, x0)
     return pu if x is None else x * scale
 
 
@@ -180,8 +167,7 @@ def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
         qn[-1] = d.qf
         return qn, float(x[lay.extra + ns])
 
-    out = cutting_plane(lambda qn: q_surrogate_all(d, qn, bob, eve, act), solve_for,
-                        worst_scores(d, st))
+    out = cutting_plane(lambda qn: q_surrogate_all(d, qn, bob, eve, act), solve_for, q)
     return q if out is None else out
 
 
@@ -231,3 +217,42 @@ def _q_worst_fill(d: ProblemData, prob: ConicProblem, lay, q, rho: float, act, b
     prob.c[itau] = -1.0
     prob.c[: 2 * n] = -rho * (q / L).ravel()
     prob.p_diag[: 2 * n] = rho
+
+
+def _pu_epigraph(n: int, act, work, terms, var, budget: float, x0):
+    """The P_u step's epigraph over the points `work` with variables for the slots `var`
+    (every slot any point of `work` sees, or all): x_var, y per seen slot (Bob's
+    y <= ln(z_b / zb0), an exponential cone), e per active (slot, point) pair (Eve's
+    e <= ln(z_e / ze0)), tau. Returns (x_var, tau) or None."""
+    ub, uw, a_b, zb0, ze0, slope, const = terms
+    nv = len(var)
+    col = np.full(n, -1)
+    col[var] = np.arange(nv)
+    slots = np.flatnonzero(act[:, work].any(axis=1))
+    ns = len(slots)
+    ypos = np.zeros(n, np.int64)
+    ypos[slots] = np.arange(ns)
+    pr, ps = np.nonzero(act[:, work].T)           # pairs point-major, slots ascending
+    pw = np.asarray(work)[pr]
+    npairs = len(ps)
+    iy, ie, itau = nv, nv + ns, nv + ns + npairs
+    prob = ConicProblem(itau + 1)
+    j = np.arange(ns)
+    prob.exp(ns, np.concatenate([3 * j, 3 * j + 2]), np.concatenate([iy + j, col[slots]]),
+             np.concatenate([-np.ones(ns), -ub[slots] / zb0[slots]]),
+             np.column_stack([np.zeros(ns), np.ones(ns), a_b[slots] / zb0[slots]]).ravel())
+    if npairs:
+        k = np.arange(npairs)
+        prob.exp(npairs, np.concatenate([3 * k, 3 * k + 2]), np.concatenate([ie + k, col[ps]]),
+                 np.concatenate([-np.ones(npairs), -uw[ps, pw] / ze0[ps, pw]]),
+                 np.column_stack([np.zeros(npairs), np.ones(npairs),
+                                  1.0 / ze0[ps, pw]]).ravel())
+    power_limits(prob, nv, 1.0, budget)
+    # N tau - sum_n (y_n + e_nw + slope_nw x_n) <= sum_n const_nw, one row per point
+    nw = len(work)
+    prob.nonneg(np.concatenate([np.arange(nw), pr, pr, pr]),
+                np.concatenate([np.full(nw, itau), iy + ypos[ps], ie + np.arange(npairs),
+                                col[ps]]),
+                np.concatenate([np.full(nw, float(n)), -np.ones(2 * npairs), -slope[ps, pw]]),
+                [float(const[act[:, w], w].sum()) for w in work])
+    return solve_power_epigraph(prob, nv, itau, x0[var], 1.0, budget)
