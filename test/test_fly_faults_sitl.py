@@ -6,21 +6,9 @@ called that flight a success. Run under `flock /tmp/uavjam-sitl.lock` (one SITL 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
+from test_sitl_fly import INSTANCE_BASE, SHORT, cli
 from uavjam_ros.mavlink.sitl import Sitl
-
-REPO = Path(__file__).resolve().parent.parent
-SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
-INSTANCE_BASE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0"))
-
-
-def cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=REPO,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 def test_a_geofence_rtl_mid_flight_is_an_abort_by_the_vehicle(tmp_path):
