@@ -34,9 +34,13 @@ INSTANCE = 20 + (os.getpid() % 5)
 @pytest.mark.ros
 def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_domain_id, tmp_path):
     out = tmp_path / "demo"
+    # `known` (Eve at the planner's default 150,250): on sitl_short its plan jams while Alice
+    # speaks, so the quantized jamming output below has something to show; the `expected`
+    # plan there jams nowhere (its only jamming was in silent slots, now zeroed).
     r = subprocess.run(
         [sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl", "--speedup", "10",
-         "--sitl-instance", str(INSTANCE), "--scenario", str(SHORT), "--domain-id",
+         "--sitl-instance", str(INSTANCE), "--scenario", str(SHORT), "--objective", "known",
+         "--domain-id",
          str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1"],
         cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in (out / "logs").glob("*.log"))
@@ -66,6 +70,7 @@ def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_dom
     assert np.array_equal(np.array([float(x["source_power_w"]) for x in st]), plan.source_power_w)
     # jamming actually flown, not the plan copied: the output is quantized (dBm PWM)
     on = plan.jam_power_w > 0
+    assert on.sum() >= 10, "the plan must jam for this check to mean anything"
     assert np.any(pu_f[on] != plan.jam_power_w[on])
 
     # the monitor's flown secrecy, recomputed here
