@@ -43,7 +43,8 @@ def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_dom
          "--domain-id",
          str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1"],
         cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
-    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in (out / "logs").glob("*.log"))
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}"
+                     for p in (out / "logs").glob("*.log"))
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:], logs)
     s = json.loads((out / "summary.json").read_text())
     ap = s["autopilot"]
