@@ -20,6 +20,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from . import geometry
+from .objectives import NEEDS_EVE, Objective
 from .planfile import atomic_write_text
 from .sweep import csv_text
 
@@ -254,7 +255,8 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
         drew = True
     axes[0].set(title=f"(a) `expected` objective, flight times ({_slot_note(ft)})",
                 xlabel="iteration", ylabel="objective: mean secrecy over the sample (bits/s/Hz)")
-    hl = [r for r in d.group("headline") if r["method"] in ("expected", "worst", "known", "paper")]
+    solved = (Objective.EXPECTED, Objective.WORST, Objective.KNOWN, Objective.PAPER)
+    hl = [r for r in d.group("headline") if r["method"] in solved]
     for r in hl:
         pd = d.plan_dict(r)
         h = np.array([float(x["objective_bps_hz"]) for x in pd.get("history", [])])
@@ -275,7 +277,7 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
     axes[1].set(title=f"(b) every objective, Table I ({_slot_note(hl)}), relative to its "
                       "final value",
                 xlabel="iteration", ylabel="objective / final objective")
-    if any(r["method"] == "known" for r in hl):
+    if any(r["method"] == Objective.KNOWN for r in hl):
         _iteration_log_axis(axes[1])
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -318,9 +320,9 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
 
     def plot_metric(ax, metric, panel, only_eve=None):
         for m in d.methods(g):
-            idxs = eves if m in ("known", "hover") else [None]
+            idxs = eves if m in NEEDS_EVE else [None]
             for i in idxs:
-                if only_eve is not None and m in ("known", "hover") and i != only_eve:
+                if only_eve is not None and m in NEEDS_EVE and i != only_eve:
                     continue
                 rs = [r for r in series_for(m, i) if r[metric] is not None]
                 if not rs:
@@ -406,7 +408,8 @@ def _scene_rows(rec: Recorder, ax, sc, *, three_d: bool = False) -> None:
 
 
 def fig_trajectory(d: SweepData, out: Path) -> FigureOut | None:
-    hl = [r for r in d.group("headline") if r["method"] in ("expected", "worst", "straight")]
+    shown = (Objective.EXPECTED, Objective.WORST, Objective.STRAIGHT)
+    hl = [r for r in d.group("headline") if r["method"] in shown]
     if not hl:
         return None
     plt = _mpl()
@@ -478,7 +481,7 @@ def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name:
     all_rows = d.group(group, status=None)
     for ax, (metric, ptitle, model) in zip(axes, panels):
         for m in d.methods(group):
-            for i in (d.eve_indices(group) if m in ("known", "hover") else [None]):
+            for i in (d.eve_indices(group) if m in NEEDS_EVE else [None]):
                 rs = [r for r in _sorted_by(d.group(group, m, i), col) if r[metric] is not None]
                 if not rs:
                     continue
@@ -526,7 +529,7 @@ def fig_secrecy_vs_param(d: SweepData, out: Path, group: str, number: int, name:
 
 # ---- Figure 9: powers over time -----------------------------------------------------------------
 def fig_power(d: SweepData, out: Path) -> FigureOut | None:
-    rs = [r for r in d.group("headline") if r["method"] in ("expected", "worst")]
+    rs = [r for r in d.group("headline") if r["method"] in (Objective.EXPECTED, Objective.WORST)]
     if not rs:
         return None
     plt = _mpl()
@@ -704,7 +707,7 @@ def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
         i = int(g[len("prior_eve"):])
         for k, (m, lab) in enumerate((("expected", "expected, Gaussian prior (30 m)"),
                                       ("known", "known Eve"))):
-            r = d.one(g, m, i if m == "known" else None)
+            r = d.one(g, m, i if m == Objective.KNOWN else None)
             v = None if r is None else r.get(f"secrecy_at_eve{i}_bps_hz")
             if v is None:
                 continue

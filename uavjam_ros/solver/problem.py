@@ -8,7 +8,7 @@ import numpy as np
 
 from .. import models, prior, risk
 from ..errors import ObjectiveError
-from ..objectives import SOLVED
+from ..objectives import SOLVED, Objective
 from ..region import RegionGeometry
 from ..scenario import Scenario, ScenarioError
 
@@ -65,7 +65,7 @@ class ProblemData:
         self.bob = np.array(ch.bob_xy_m)
         self.q0 = sc.q0_m
         self.qf = sc.qf_m
-        if objective == "known":
+        if objective == Objective.KNOWN:
             if eve_xy_m is None:
                 raise ObjectiveError("eve: the known objective needs an Eve position X,Y")
             self.points = np.asarray(eve_xy_m, float).reshape(1, 2)[:, :2]
@@ -81,7 +81,7 @@ class ProblemData:
         self.n_impossible = int(impossible.sum())
         self.impossible = impossible
         self.n_sample = len(self.points)
-        if objective == "worst" and self.n_impossible:
+        if objective == Objective.WORST and self.n_impossible:
             # min over E is then 0 for every plan: every plan is optimal, and we break the
             # tie by the worst case over the points that can be protected.
             keep = ~impossible
@@ -93,8 +93,9 @@ class ProblemData:
                                f"secrecy (kept out: the optimized worst case is over the other "
                                f"{keep.sum()})")
         #: The prior's weights on the point set (MODEL.md section 4.1); one point for `known`.
-        self.weights = (np.ones(1) if objective == "known" else prior.weights(sc, self.points))
-        if objective != "known" and sc.eve_prior != "uniform":
+        self.weights = (np.ones(1) if objective == Objective.KNOWN
+                        else prior.weights(sc, self.points))
+        if objective != Objective.KNOWN and sc.eve_prior != "uniform":
             self.point_set += f", weighted by the prior: {prior.describe(sc)}"
         #: The prior's weights; `weights` are what the block steps use, which `coverage` sets
         #: before each step (`set_step_weights`) and `cvar` to its master's duals (cvar.py).
@@ -148,7 +149,7 @@ class ProblemData:
     def objective_value(self, q, pa, pu, phase: Phase = Phase.TRUE) -> float:
         """The objective in bits/s/Hz: the true one (Phase.TRUE, with the per-slot
         max(0, .)), or the lower bound that Phase.LOWER_BOUND climbs."""
-        if self.objective == "paper":
+        if self.objective == Objective.PAPER:
             d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
             h_b = models.paper_bob_gain(pu, d_b, self.c_ab, self.g0)
             return float(models.paper_rate_bits(h_b, pa, self.sc.eve_mean_gain).mean())
@@ -157,7 +158,7 @@ class ProblemData:
             s_w = np.maximum(0.0, f).mean(axis=0) / models.LN2
         else:
             s_w = np.where(self.phase1_active(f), f, 0.0).sum(axis=0) / (self.n * models.LN2)
-        if self.objective == "worst":
+        if self.objective == Objective.WORST:
             return float(s_w.min())
         if self.objective in RISK:
             return self.risk_value(s_w, phase)
@@ -169,7 +170,7 @@ class ProblemData:
         if phase is Phase.LOWER_BOUND:
             # Unprotectable points have S = 0 under every plan: 0 is their tight lower bound.
             s_w = np.where(self.impossible, 0.0, s_w)
-        if self.objective == "cvar":
+        if self.objective == Objective.CVAR:
             return risk.cvar_bits(s_w, self.prior_weights, self.sc.alpha)
         return float(self.prior_weights @ risk.coverage_surrogate(s_w, self.sc.s_min))
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import baselines, geometry, models
 from ..errors import StartError
+from ..objectives import Objective
 from ..scenario import Scenario
 from .problem import ELLIPSE_WATCH_M, ProblemData
 
@@ -108,7 +109,7 @@ def best_hover_start(d: ProblemData, grid_m: float = HOVER_GRID_M, levels: int =
     for pu_w in np.concatenate([[0.0], np.geomspace(1e-4 * d.pu_avg, d.pu_max, levels)]):
         pu = np.full(len(q), pu_w)
         s = np.maximum(0.0, d.rates(q, pa, pu)["f"])
-        val = s.min(axis=1) if d.objective == "worst" else s @ d.weights
+        val = s.min(axis=1) if d.objective == Objective.WORST else s @ d.weights
         i = int(np.argmax(val))
         if val[i] > best[0]:
             best = (float(val[i]), q[i], float(min(pu_w, d.pu_avg)))
@@ -120,11 +121,11 @@ def default_inits(d: ProblemData) -> list[str]:
     """Several feasible starts (the start decides a lot; MODEL.md section 6): the paper's
     straight line at average powers, and starts that hover where jamming helps most with
     little jamming (the optimum jams very sparingly: it reaches Bob too)."""
-    if d.objective == "paper":
+    if d.objective == Objective.PAPER:
         return ["straight"]
     low = f"/jam={0.005 * d.pu_avg:.6g}"
     hover, _ = best_hover_start(d)
-    if d.objective == "known":
+    if d.objective == Objective.KNOWN:
         e = d.points[0]
         return [hover, f"hover:{e[0]:.6g},{e[1]:.6g}", "straight"]
     return [hover, "straight" + low, "straight"]
