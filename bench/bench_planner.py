@@ -52,7 +52,8 @@ def _peak_rss_bytes() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024  # Linux: KiB
 
 
-def measure(kind: str, n_slots: int, iterations: int, objective: str = "expected") -> dict[str, Any]:
+def measure(kind: str, n_slots: int, iterations: int,
+            objective: str = "expected") -> dict[str, Any]:
     """Run one solve in this process and return its times (call it in a fresh process)."""
     import numpy as np
 
@@ -81,7 +82,8 @@ def measure(kind: str, n_slots: int, iterations: int, objective: str = "expected
         raise ValueError(kind)
     step_s = {k: float(np.sum(times[k])) for k in STEPS}
     iter_s = sum(step_s.values())
-    return {"kind": kind, "n_slots": sc.n_slots, "slot_s": sc.slot_s, "points": sc.opt_sample_points,
+    return {"kind": kind, "n_slots": sc.n_slots, "slot_s": sc.slot_s,
+            "points": sc.opt_sample_points,
             "objective": objective, "iterations": nit, "wall_s": wall, "steps_s": step_s,
             "per_iteration_s": iter_s / max(nit, 1),
             "per_step_per_iteration_s": {k: v / max(nit, 1) for k, v in step_s.items()},
@@ -103,7 +105,8 @@ def run_child(kind: str, n_slots: int, iterations: int, objective: str = "expect
         return {"kind": kind, "n_slots": n_slots, "error": f"timed out after {timeout_s:g} s"}
     if p.returncode != 0:
         tail = (p.stderr or p.stdout).strip().splitlines()[-3:]
-        return {"kind": kind, "n_slots": n_slots, "error": " | ".join(tail) or f"exit {p.returncode}"}
+        return {"kind": kind, "n_slots": n_slots,
+                "error": " | ".join(tail) or f"exit {p.returncode}"}
     rec = json.loads(p.stdout.strip().splitlines()[-1])
     rec["process_s"] = time.perf_counter() - t0
     return rec
@@ -142,7 +145,8 @@ def compare(iterations: int) -> dict[str, Any]:
         nit = naive["iterations"]
         _say(f"    {k:<14}{a:14.3f}{b:12.3f}{b / a:9.1f}x{bd['build_s'] / nit:12.3f}"
              f"{bd['compile_s'] / nit:15.3f}{bd['solve_s'] / nit:10.3f}")
-    _say(f"    {'total':<14}{fast['per_iteration_s']:14.3f}{naive['per_iteration_s']:12.3f}{ratio:9.1f}x")
+    _say(f"    {'total':<14}{fast['per_iteration_s']:14.3f}"
+         f"{naive['per_iteration_s']:12.3f}{ratio:9.1f}x")
     hf, hn = fast["history"], naive["history"]
     rel = max(abs(a - b) / max(abs(a), 1e-12) for a, b in zip(hf, hn))
     _say(f"    objective after {iterations} iterations: planner {hf[-1]:.6f}, naive {hn[-1]:.6f} "
@@ -191,7 +195,8 @@ def scaling(ns: tuple[int, ...], iterations: int, naive_n: int | None, naive_ite
         out.update(growth=growth, peak_rss_bytes=peak, goal_memory_met=peak < GOAL_PEAK_BYTES)
         if first["n_slots"] == 600 and last["n_slots"] == 6000:
             out["goal_scaling_met"] = growth <= GOAL_SCALING
-            verdict = f" (goal <= {GOAL_SCALING:g}x: {'MET' if out['goal_scaling_met'] else 'MISSED'})"
+            verdict = (f" (goal <= {GOAL_SCALING:g}x: "
+                       f"{'MET' if out['goal_scaling_met'] else 'MISSED'})")
         else:
             verdict = " (the goal is stated for 6000 vs 600)"
         _say(f"    N = {last['n_slots']} costs {growth:.1f}x N = {first['n_slots']} per iteration"
@@ -207,7 +212,8 @@ def scaling(ns: tuple[int, ...], iterations: int, naive_n: int | None, naive_ite
             extra = (f", {r['per_iteration_s'] / ref['per_iteration_s']:.1f}x the planner"
                      if ref else "")
             _say(f"    naive reference at N = {naive_n}: {r['per_iteration_s']:.3f} s/iteration "
-                 f"({naive_iterations} iterations{extra}), peak {_mib(r['peak_rss_bytes']).strip()}")
+                 f"({naive_iterations} iterations{extra}), "
+                 f"peak {_mib(r['peak_rss_bytes']).strip()}")
     return out
 
 
@@ -233,7 +239,8 @@ def risk_compare(iterations: int) -> dict[str, Any]:
         e, c = exp["per_step_per_iteration_s"][name], cvar["per_step_per_iteration_s"][name]
         _say(f"    {name:>12}: expected {e * 1e3:7.1f} ms, cvar {c * 1e3:7.1f} ms per iteration"
              + (f" ({c / e:.2f}x)" if e > 0 else ""))
-    _say(f"    expected: {exp['per_iteration_s']:.3f} s/iteration, cvar: {cvar['per_iteration_s']:.3f} "
+    _say(f"    expected: {exp['per_iteration_s']:.3f} s/iteration, "
+         f"cvar: {cvar['per_iteration_s']:.3f} "
          f"s/iteration -> {ratio:.2f}x (goal <= {RISK_GOAL_RATIO:g}x: {verdict}); cvar's steps "
          f"run up to {RU_COLUMNS} weighted expected steps each (solver/cvar.py)")
     return {"expected": exp, "cvar": cvar, "ratio_per_iteration": ratio,
@@ -263,7 +270,8 @@ def run_benchmark(*, iterations: int = 5, scaling_iterations: int = 5,
     if "compare" in result:
         c = result["compare"]
         _say(f"  N = 600: planner {c['planner']['per_iteration_s']:.3f} s/iteration, naive cvxpy "
-             f"reference {c['naive']['per_iteration_s']:.3f} s/iteration -> {c['ratio_per_iteration']:.1f}x")
+             f"reference {c['naive']['per_iteration_s']:.3f} s/iteration -> "
+             f"{c['ratio_per_iteration']:.1f}x")
     for r in result["scaling"]["rows"]:
         if "error" not in r:
             _say(f"  N = {r['n_slots']:>5}: planner {r['per_iteration_s']:.3f} s/iteration, "
@@ -284,7 +292,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scaling-iterations", type=int, default=5, metavar="K",
                         help="planner iterations per N in the scaling table (default 5)")
     parser.add_argument("--ns", default=",".join(str(n) for n in SCALING_N), metavar="N,N,...",
-                        help="slot counts of the scaling table (T = 300 s; default 600,1200,3000,6000)")
+                        help="slot counts of the scaling table "
+                             "(T = 300 s; default 600,1200,3000,6000)")
     parser.add_argument("--naive-scaling", action="store_true",
                         help="also time the naive reference at N = 1200 (slow)")
     parser.add_argument("--skip-compare", action="store_true",
@@ -294,14 +303,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "the machine may be shared)")
     parser.add_argument("--quick", action="store_true",
                         help="smoke run: 2 iterations, N = 600, 1200 only")
-    parser.add_argument("--json", default=None, metavar="FILE", help="also save every number as JSON")
+    parser.add_argument("--json", default=None, metavar="FILE",
+                        help="also save every number as JSON")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
     ns = tuple(int(x) for x in str(args.ns).split(",") if x.strip())
     iters, s_iters = args.iterations, args.scaling_iterations
     if args.quick:
-        iters, s_iters, ns = min(iters, 2), min(s_iters, 2), tuple(n for n in ns if n <= 1200) or (600,)
+        iters, s_iters, ns = (min(iters, 2), min(s_iters, 2),
+                              tuple(n for n in ns if n <= 1200) or (600,))
     for n in ns:
         if n < 2 or abs(T_S / n * n - T_S) > 1e-9:
             raise ValueError(f"--ns: {n} is not a usable slot count")

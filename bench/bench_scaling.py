@@ -93,7 +93,8 @@ def main() -> int:
                       f"{t1 - t0:.2f} s (ratio {(t2 - t1) / max(t1 - t0, 1e-9):.1f}), largest "
                       f"difference {diff:.2e} bps/Hz", flush=True)
     print(f"\n{args.kind} plans, evaluate{' (exact too)' if args.exact else ' --no-exact'}:")
-    print(f"{'N':>8}  {'distinct':>8}  {'evaluate':>22}  {'ratio':>6}  {'export':>22}  {'ratio':>6}")
+    print(f"{'N':>8}  {'distinct':>8}  {'evaluate':>22}  {'ratio':>6}  "
+          f"{'export':>22}  {'ratio':>6}")
     prev = None
     for r in rows:
         def ratio(i):

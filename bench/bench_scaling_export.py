@@ -61,7 +61,8 @@ def main() -> int:
         total = r["build_s"] + r.get("files_s", 0.0)
         per = total / n
         base = base or per
-        print(f"{n:>9} {r['items']:>6} {r['build_s']:>9.3f} {r.get('files_s', float('nan')):>9.3f} "
+        print(f"{n:>9} {r['items']:>6} {r['build_s']:>9.3f} "
+              f"{r.get('files_s', float('nan')):>9.3f} "
               f"{per / base:>18.2f}", flush=True)
     return 0
 

@@ -5,8 +5,8 @@
 Without --plan the mission is the Table I straight line with piecewise jamming power (no
 solver run); with --plan any uavjam.plan/1 file (e.g. a solved Table I plan).
 
-Times one `mission_protocol.transfer` (upload, download, compare) over an already connected link, so
-the autopilot's 1 Hz heartbeat wait is not counted; the connect time is printed separately.
+Times one `mission_protocol.transfer` (upload, download, compare) over an already connected link,
+so the autopilot's 1 Hz heartbeat wait is not counted; the connect time is printed separately.
 """
 from __future__ import annotations
 
@@ -35,7 +35,8 @@ def table1_plan():
     sc = Scenario()
     p = straight(sc)
     k = np.arange(sc.n_slots)
-    p.jam_power_w = np.where(k < 100, sc.uav_power_peak_w, np.where(k < 300, 0.0, 0.5 * sc.uav_power_avg_w))
+    p.jam_power_w = np.where(k < 100, sc.uav_power_peak_w,
+                             np.where(k < 300, 0.0, 0.5 * sc.uav_power_avg_w))
     return p
 
 
@@ -85,10 +86,12 @@ def main() -> int:
         if a.json:
             print(json.dumps(out))
         else:
-            print(f"{'plan ' + a.plan if a.plan else 'Table I straight-line'} mission: {out['items']} items from {out['slots']} slots "
+            print(f"{'plan ' + a.plan if a.plan else 'Table I straight-line'} mission: "
+                  f"{out['items']} items from {out['slots']} slots "
                   f"(build {build_s * 1e3:.1f} ms, connect {connect_s:.3f} s)")
             print(f"upload + read-back + compare over {a.repeat} runs: median "
-                  f"{out['upload_verify_median_s'] * 1e3:.1f} ms, min {out['upload_verify_min_s'] * 1e3:.1f} ms, "
+                  f"{out['upload_verify_median_s'] * 1e3:.1f} ms, "
+                  f"min {out['upload_verify_min_s'] * 1e3:.1f} ms, "
                   f"max {out['upload_verify_max_s'] * 1e3:.1f} ms")
     finally:
         del server

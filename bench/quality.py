@@ -47,13 +47,15 @@ def main() -> int:
                 base[name] = float(ev.secrecy_per_point(plan.q_xy_m, plan.source_power_w,
                                                         plan.jam_power_w).mean())
             else:
-                base[name] = float(ev.secrecy_per_point(plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
-                                                        ev.candidates_xy_m, ev.c_ac)[0])
+                base[name] = float(ev.secrecy_per_point(plan.q_xy_m, plan.source_power_w,
+                                                        plan.jam_power_w, ev.candidates_xy_m,
+                                                        ev.c_ac)[0])
         vals = {}
         for init in starts_for(sc, objective, eve):
             t0 = time.perf_counter()
             r = solver.solve(sc, objective, eve_xy_m=eve, init=init)
-            vals[init] = {"objective_bps_hz": r.fun, "iterations": r.nit, "seconds": time.perf_counter() - t0}
+            vals[init] = {"objective_bps_hz": r.fun, "iterations": r.nit,
+                          "seconds": time.perf_counter() - t0}
             print(f"{objective:8s} eve={eve} init={init:18s} objective={r.fun:.6f} it={r.nit:3d} "
                   f"{vals[init]['seconds']:6.1f} s", flush=True)
         f = np.array([v["objective_bps_hz"] for v in vals.values()])
