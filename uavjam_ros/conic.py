@@ -86,7 +86,8 @@ class ConicProblem:
         sol = solver.solve()
         status = str(sol.status).split(".")[-1]
         x = np.array(sol.x, float)
-        if status not in OK_STATUSES | SOFT_STATUSES or not np.all(np.isfinite(x)) or x.size != self.n:
+        if (status not in OK_STATUSES | SOFT_STATUSES or not np.all(np.isfinite(x))
+                or x.size != self.n):
             raise ConicError(f"Clarabel stopped with {status}")
         return ConicSolution(x, status, int(sol.iterations), float(sol.solve_time))
 

@@ -1,1 +1,4 @@
-"""`uavjam` subcommands: each module has `register(parser)`, which sets `func(args) -> exit code`."""
+"""`uavjam` subcommands.
+
+Each module has `register(parser)`, which sets `func(args) -> exit code`.
+"""

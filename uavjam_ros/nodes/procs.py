@@ -73,11 +73,13 @@ class NodeProcess:
     def log_text(self) -> str:
         if self._log is not None:
             self._log.flush()
-        return self.log_path.read_text(errors="replace") if self.log_path and self.log_path.exists() else ""
+        return (self.log_path.read_text(errors="replace")
+                if self.log_path and self.log_path.exists() else "")
 
     def stop(self, timeout_s: float = 10.0) -> int | None:
         """SIGINT the process group, then SIGTERM, then SIGKILL; return the exit code."""
-        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0),
+                          (signal.SIGKILL, 3.0)):
             if self.popen.poll() is not None:
                 break
             try:

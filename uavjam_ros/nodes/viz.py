@@ -87,7 +87,8 @@ def build_markers(sc: Scenario, plan: FlightPlan | None, uav_xyz: np.ndarray | N
     from std_msgs.msg import ColorRGBA
     from visualization_msgs.msg import Marker, MarkerArray
 
-    def mk(ns: str, mid: int, mtype: int, rgba: tuple, scale: tuple, xyz=(0.0, 0.0, 0.0)) -> Marker:
+    def mk(ns: str, mid: int, mtype: int, rgba: tuple, scale: tuple,
+           xyz=(0.0, 0.0, 0.0)) -> Marker:
         m = Marker()
         m.header = convert.header(stamp)
         m.ns, m.id, m.type, m.action = ns, mid, mtype, Marker.ADD
@@ -124,13 +125,14 @@ def build_markers(sc: Scenario, plan: FlightPlan | None, uav_xyz: np.ndarray | N
     top = ell_xy[ell_xy[:, 1].argmax()]  # the prior's name above the ellipse
     out.markers.append(text("prior", 0, f"prior: {prior.spec(sc)}", (top[0], top[1] + 20.0, 0.0)))
     for i, (c, sig) in enumerate(zip(sc.eve_prior_centres_m, sc.eve_prior_sigmas_m)):
-        out.markers.append(mk("prior_centres", 3 * i, Marker.SPHERE, (1.0, 0.6, 0.9, 1.0), (8, 8, 8),
-                              (c[0], c[1], 0.0)))
+        out.markers.append(mk("prior_centres", 3 * i, Marker.SPHERE, (1.0, 0.6, 0.9, 1.0),
+                              (8, 8, 8), (c[0], c[1], 0.0)))
         for k in (1, 2):
             ring = mk("prior_centres", 3 * i + k, Marker.LINE_STRIP, (1.0, 0.6, 0.9, 0.8 / k),
                       (1.0, 0, 0))
             ang = np.linspace(0.0, 2 * np.pi, 73)
-            ring.points = [convert.point(c[0] + k * sig * np.cos(a), c[1] + k * sig * np.sin(a), 0.0)
+            ring.points = [convert.point(c[0] + k * sig * np.cos(a), c[1] + k * sig * np.sin(a),
+                                         0.0)
                            for a in ang]
             out.markers.append(ring)
     if plan is not None:
