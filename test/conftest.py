@@ -72,7 +72,8 @@ def _check_ros() -> str | None:
             problems.append(f"cannot import {mod}: {type(exc).__name__}: {exc}")
     if not problems:
         return None
-    return "ROS 2 is not usable in this test process:\n  " + "\n  ".join(problems) + f"\n{_ROS_HINT}"
+    return ("ROS 2 is not usable in this test process:\n  " + "\n  ".join(problems)
+            + f"\n{_ROS_HINT}")
 
 
 @pytest.fixture(scope="session")
@@ -91,7 +92,10 @@ def _ros_marker_check(request: pytest.FixtureRequest) -> None:
 
 @pytest.fixture
 def ros_domain_id(ros_available: None, monkeypatch: pytest.MonkeyPatch) -> int:
-    """A ROS_DOMAIN_ID of this test's own (in 1..101 unless UAVJAM_TEST_DOMAINS says); also set in os.environ for the test."""
+    """A ROS_DOMAIN_ID of this test's own (in 1..101 unless UAVJAM_TEST_DOMAINS says).
+
+    Also set in os.environ for the test.
+    """
     domain_id = _next_domain_id()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     return domain_id

@@ -90,9 +90,12 @@ def write_flight(path: Path, plan, *, states: bool, poses: bool, plan_id: str = 
             "waypoints": [_pt(*p) for p in q], "t_s": [float(x) for x in plan.t_s],
             "source_power_w": [float(x) for x in plan.source_power_w],
             "jam_power_w": [float(x) for x in plan.jam_power_w],
-            "expected_bps_hz": plan.metrics["expected_bps_hz"], "worst_bps_hz": plan.metrics["worst_bps_hz"],
-            "objective_bps_hz": plan.metrics["expected_bps_hz"], "cvar_bps_hz": plan.metrics["cvar_bps_hz"],
-            "coverage": plan.metrics["coverage"], "alpha": sc.alpha, "s_min": sc.s_min, "prior": "uniform",
+            "expected_bps_hz": plan.metrics["expected_bps_hz"],
+            "worst_bps_hz": plan.metrics["worst_bps_hz"],
+            "objective_bps_hz": plan.metrics["expected_bps_hz"],
+            "cvar_bps_hz": plan.metrics["cvar_bps_hz"],
+            "coverage": plan.metrics["coverage"], "alpha": sc.alpha, "s_min": sc.s_min,
+            "prior": "uniform",
             "converged": True, "iterations": 0,
             "solve_s": 0.0, "start": _pt(*q0), "plan_id": plan_id,
             "scenario_json": json.dumps(sc.to_dict(), sort_keys=True), "flight_offset_s": 0.0,
@@ -105,10 +108,12 @@ def write_flight(path: Path, plan, *, states: bool, poses: bool, plan_id: str = 
                         "position": _pt(*(prev + a * (q[n] - prev))),
                         "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}})
                 put("/uav/pose", s_pose, {"header": _hdr(t), "pose": {
-                    "position": _pt(*q[n]), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}})
+                    "position": _pt(*q[n]),
+                    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}})
             if states:
                 put("/uav/state", s_state, {
-                    "header": _hdr(t), "slot": n, "t_s": float(plan.t_s[n]), "position": _pt(*q[n]),
+                    "header": _hdr(t), "slot": n, "t_s": float(plan.t_s[n]),
+                    "position": _pt(*q[n]),
                     "source_power_w": float(plan.source_power_w[n]),
                     "jam_power_w": float(plan.jam_power_w[n]), "plan_id": plan_id,
                     "finished": n == plan.n_slots - 1, "holding": False})
@@ -116,13 +121,15 @@ def write_flight(path: Path, plan, *, states: bool, poses: bool, plan_id: str = 
         if poses:  # holding at the end
             for _ in range(5):
                 put("/uav/pose", s_pose, {"header": _hdr(t), "pose": {
-                    "position": _pt(*q[-1]), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}})
+                    "position": _pt(*q[-1]),
+                    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}})
         w.finish()
     return counts
 
 
 @pytest.mark.parametrize("states,poses", [(True, True), (True, False), (False, True)])
-def test_evaluate_bag_of_an_independent_writer_equals_the_plan_metrics(tmp_path, straight, states, poses):
+def test_evaluate_bag_of_an_independent_writer_equals_the_plan_metrics(tmp_path, straight, states,
+                                                                       poses):
     f = tmp_path / "flight.mcap"
     write_flight(f, straight, states=states, poses=poses)
     r = evaluate_bag(f)
@@ -143,7 +150,8 @@ def test_evaluate_bag_cli_reads_a_folder_without_metadata(tmp_path, straight):
     d = tmp_path / "flight"
     d.mkdir()
     write_flight(d / "flight_0.mcap", straight, states=True, poses=False)
-    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag", str(d), "--json"],
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag", str(d),
+                        "--json"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
@@ -151,13 +159,16 @@ def test_evaluate_bag_cli_reads_a_folder_without_metadata(tmp_path, straight):
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag", str(d)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "flown" in r.stdout and f"{got['worst_bps_hz']:.6f}" in r.stdout
-    assert f"{got['cvar_bps_hz']:.6f}" in r.stdout and "CVaR (mean over the worst 50 %)" in r.stdout
+    assert (f"{got['cvar_bps_hz']:.6f}" in r.stdout
+            and "CVaR (mean over the worst 50 %)" in r.stdout)
 
 
 def test_evaluate_bag_errors_are_one_line(tmp_path, straight):
-    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag", str(tmp_path / "nope")],
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", "--bag",
+                        str(tmp_path / "nope")],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "not found" in r.stderr
+    assert (r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+            and "not found" in r.stderr)
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
@@ -168,8 +179,9 @@ def test_evaluate_bag_errors_are_one_line(tmp_path, straight):
         w = Writer(fh)
         s = w.register_msgdef("uavjam_msgs/msg/UavState", STATE_DEF)
         w.write_message(topic="/uav/state", schema=s, message={
-            "header": _hdr(0), "slot": 0, "t_s": 0.5, "position": _pt(0, 0, 100), "source_power_w": 1.0,
-            "jam_power_w": 0.0, "plan_id": "x", "finished": False, "holding": False}, log_time=1, publish_time=1)
+            "header": _hdr(0), "slot": 0, "t_s": 0.5, "position": _pt(0, 0, 100),
+            "source_power_w": 1.0, "jam_power_w": 0.0, "plan_id": "x", "finished": False,
+            "holding": False}, log_time=1, publish_time=1)
         w.finish()
     with pytest.raises(BagError, match="no uavjam_msgs/msg/Plan"):
         evaluate_bag(f)
