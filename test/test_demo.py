@@ -25,7 +25,8 @@ REPO = Path(__file__).resolve().parent.parent
 
 def fake_status(**kw):
     d = dict(t_s=12.5, uav_position=SimpleNamespace(x=-62.5, y=100.0, z=100.0),
-             source_power_w=0.5, jam_power_w=0.0123, secrecy_worst_bps_hz=0.0, secrecy_mean_bps_hz=0.25,
+             source_power_w=0.5, jam_power_w=0.0123, secrecy_worst_bps_hz=0.0,
+             secrecy_mean_bps_hz=0.25,
              avg_secrecy_mean_bps_hz=0.123456, avg_secrecy_worst_bps_hz=0.001,
              avg_cvar_bps_hz=0.0625, avg_coverage=0.4375)
     d.update(kw)
@@ -103,9 +104,9 @@ def test_demo_runs_table1_and_its_summary_matches_the_plan(ros_env, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["plan_id"] == plan.extra["plan_id"] and summary["match"]
     # `uavjam evaluate` of the plan file the demo wrote (independent of the monitor)
-    ev = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate", str(out / "plan.json"),
-                         "--json", "--no-exact"], env=ros_env, capture_output=True, text=True,
-                        timeout=300)
+    ev = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate",
+                         str(out / "plan.json"), "--json", "--no-exact"], env=ros_env,
+                        capture_output=True, text=True, timeout=300)
     assert ev.returncode == 0, ev.stderr
     ref = json.loads(ev.stdout)
     assert ref["expected_bps_hz"] == pytest.approx(metrics.evaluate_plan(plan, exact=False)
@@ -129,7 +130,8 @@ def test_demo_runs_table1_and_its_summary_matches_the_plan(ros_env, tmp_path):
         log = list(csv.DictReader(f))
     assert [int(x["slot"]) for x in log] == list(range(600))
     assert np.allclose([[float(x["x_m"]), float(x["y_m"])] for x in log], plan.q_xy_m)
-    assert float(log[-1]["avg_secrecy_mean_bps_hz"]) == pytest.approx(ref["expected_bps_hz"], abs=1e-6)
+    assert float(log[-1]["avg_secrecy_mean_bps_hz"]) == pytest.approx(ref["expected_bps_hz"],
+                                                                      abs=1e-6)
     for node in ("planner", "sim_uav", "monitor"):
         assert (out / "logs" / f"{node}.log").stat().st_size > 0
     assert _demo_processes(out) == []
@@ -182,8 +184,9 @@ def test_demo_with_bridge_uploads_to_an_autopilot(ros_env, tmp_path):
     peer = MavsdkPeer()
     try:
         out = tmp_path / "demo"
-        r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--objective", "straight",
-                            "--time-scale", "200", "--print-period", "1", "--no-export",
+        r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo",
+                            "--objective", "straight", "--time-scale", "200",
+                            "--print-period", "1", "--no-export",
                             "--bridge", peer.url, "--out", str(out)],
                            env=ros_env, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

@@ -17,8 +17,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(900)]  # the recorded demo co
 TYPES = {
     "/uavjam/plan": "uavjam_msgs/msg/Plan", "/uavjam/path": "nav_msgs/msg/Path",
     "/uav/state": "uavjam_msgs/msg/UavState", "/uav/pose": "geometry_msgs/msg/PoseStamped",
-    "/uavjam/secrecy": "uavjam_msgs/msg/SecrecyStatus", "/uavjam/markers": "visualization_msgs/msg/MarkerArray",
-    "/uavjam/secrecy_map": "nav_msgs/msg/OccupancyGrid", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/uavjam/secrecy": "uavjam_msgs/msg/SecrecyStatus",
+    "/uavjam/markers": "visualization_msgs/msg/MarkerArray",
+    "/uavjam/secrecy_map": "nav_msgs/msg/OccupancyGrid",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/rosout": "rcl_interfaces/msg/Log", "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 
@@ -41,7 +43,8 @@ def recorded(tmp_path_factory, ros_available):
     m = re.search(r"recorded (\d+) messages on (\d+) topics to (\S+)", r.stdout)
     assert m and Path(m.group(3)) == bag, r.stdout[-2000:]
     assert os.path.isfile(bag / "metadata.yaml")
-    return {"out": out, "bag": bag, "env": env, "messages": int(m.group(1)), "topics": int(m.group(2)),
+    return {"out": out, "bag": bag, "env": env, "messages": int(m.group(1)),
+            "topics": int(m.group(2)),
             "summary": json.loads((out / "summary.json").read_text())}
 
 
@@ -51,7 +54,8 @@ def _mcap_messages(path: Path, topics=None):
     from mcap_ros2.decoder import DecoderFactory
 
     with open(path, "rb") as f:
-        yield from make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=topics)
+        yield from make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=topics)
 
 
 def _rosbags_counts(bag: Path) -> dict[str, tuple[str, int]]:
@@ -92,7 +96,8 @@ def test_a_second_reader_sees_the_same_messages(recorded):
     # (a topic discovered without messages, e.g. /parameter_events, has a channel but no message)
     assert counts == {t: n for t, (_, n) in _rosbags_counts(recorded["bag"]).items() if n}
     s = recorded["summary"]
-    assert plan.plan_id == s["plan_id"] and plan.objective == "straight" and len(plan.waypoints) == 600
+    assert (plan.plan_id == s["plan_id"] and plan.objective == "straight"
+            and len(plan.waypoints) == 600)
     assert [st.slot for st in flying] == list(range(600))
     # the volatile pose stream was recorded from before the plan existed: no flown pose is lost
     assert first_log_ns["/uav/pose"] < first_log_ns["/uavjam/plan"]
@@ -128,7 +133,8 @@ def test_evaluate_bag_from_poses_only_equals_the_monitor_summary(recorded, tmp_p
     with open(f, "wb") as fh:
         w = Writer(fh)
         schemas = {}
-        for schema, channel, message, msg in _mcap_messages(src, topics=["/uavjam/plan", "/uav/pose"]):
+        for schema, channel, message, msg in _mcap_messages(src,
+                                                            topics=["/uavjam/plan", "/uav/pose"]):
             if schema.name not in schemas:
                 schemas[schema.name] = w.register_msgdef(schema.name, schema.data.decode())
             w.write_message(topic=channel.topic, schema=schemas[schema.name], message=msg,
@@ -141,7 +147,8 @@ def test_evaluate_bag_from_poses_only_equals_the_monitor_summary(recorded, tmp_p
 
 
 def test_demo_refuses_an_existing_bag_in_one_line(recorded):
-    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--bag", str(recorded["bag"]),
-                        "--out", str(recorded["out"])], env=recorded["env"], capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "exists already" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo",
+                        "--bag", str(recorded["bag"]), "--out", str(recorded["out"])],
+                       env=recorded["env"], capture_output=True, text=True, timeout=120)
+    assert (r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+            and "exists already" in r.stderr)

@@ -16,7 +16,8 @@ def brute_force_secrecy(sc, q, pa, pu, pts):
     h2 = sc.altitude_m ** 2
     ab = math.dist(sc.alice_m[:2], sc.bob_m[:2])
     c_ab = g0 * ab ** (-sc.path_loss_exponent)
-    c_aw = g0 * np.hypot(pts[:, 0] - sc.alice_m[0], pts[:, 1] - sc.alice_m[1]) ** (-sc.path_loss_exponent)
+    c_aw = g0 * np.hypot(pts[:, 0] - sc.alice_m[0],
+                         pts[:, 1] - sc.alice_m[1]) ** (-sc.path_loss_exponent)
     acc = np.zeros(len(pts))
     for (x, y), a, u in zip(q, pa, pu):
         d_b = (x - sc.bob_m[0]) ** 2 + (y - sc.bob_m[1]) ** 2 + h2
@@ -35,7 +36,8 @@ def test_grouped_states_match_slot_by_slot(kind):
     # a jamming pattern that repeats, so equal states are spread over the flight
     k = np.arange(plan.n_slots)
     plan.jam_power_w = np.where(k % 3 == 0, sc.uav_power_avg_w, 0.5 * sc.uav_power_avg_w)
-    uq, upa, upu, count = metrics.distinct_states(plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    uq, upa, upu, count = metrics.distinct_states(plan.q_xy_m, plan.source_power_w,
+                                                  plan.jam_power_w)
     assert count.sum() == plan.n_slots
     if kind == "hover":
         assert len(uq) < plan.n_slots  # the hover slots collapse

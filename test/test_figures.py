@@ -70,7 +70,8 @@ def test_figure_data_matches_the_sweep(drawn):
     # Fig. 6: the infeasible altitude is in the data as a point without a plan
     _, f6 = read_csv(figs["fig06_secrecy_vs_altitude"].csv)
     nop = [r for r in f6 if r["series"].endswith("no plan")]
-    assert {r["altitude_m"] for r in nop} == {"300.0"} and all(r["secrecy_bps_hz"] == "" for r in nop)
+    assert ({r["altitude_m"] for r in nop} == {"300.0"}
+            and all(r["secrecy_bps_hz"] == "" for r in nop))
     assert all(r["status"] == "infeasible" for r in nop)
     # Fig. 9: one row per slot of the headline expected plan
     head = next(r for r in rows if r["point_id"] == "headline/expected")
@@ -85,7 +86,8 @@ def test_figure_data_matches_the_sweep(drawn):
     assert sum(m) / len(m) == pytest.approx(head["expected_bps_hz"], rel=1e-9)
     # Fig. 4: paths include q0 and end at qf
     _, f4 = read_csv(figs["fig04_trajectory"].csv)
-    path = [r for r in f4 if r["series"].startswith("expected") and r["series"].endswith("(headline) (2-D)")]
+    path = [r for r in f4 if r["series"].startswith("expected")
+            and r["series"].endswith("(headline) (2-D)")]
     assert len(path) == head["n_slots"] + 1
     assert (float(path[0]["x_m"]), float(path[-1]["x_m"])) == (-100.0, 500.0)
     assert {r["series"] for r in f4} >= {"ellipse (ground) (2-D)", "guard disc Bob (2-D)",
@@ -135,8 +137,8 @@ def test_cli_figures_no_run_and_errors(drawn, tmp_path, capsys):
     text = (tmp_path / "R.md").read_text()
     assert "uavjam figures --config small" in text
     capsys.readouterr()
-    rc = cli.main(["figures", "--config", "small", "--no-run", "--sweep-out", str(tmp_path / "none"),
-                   "--out", str(out)])
+    rc = cli.main(["figures", "--config", "small", "--no-run",
+                   "--sweep-out", str(tmp_path / "none"), "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "no sweep results" in err and err.count("\n") == 1
 
@@ -182,9 +184,10 @@ def test_report_prose_comes_from_the_scenario():
     from uavjam_ros.scenario import Scenario
 
     table1 = FakeSweep({"straight": baselines.straight(Scenario(slot_s=5.0))})
-    assert report.region_prose(table1) == "the ellipse (a = 450 m) minus 50 m guard discs around Alice and Bob"
-    assert report.candidates_prose(table1) == (" (candidate 2 at (300, 20) lies inside Bob's guard "
-                                               "disc, so it is outside E)")
+    assert report.region_prose(table1) == ("the ellipse (a = 450 m) minus 50 m guard discs "
+                                           "around Alice and Bob")
+    assert report.candidates_prose(table1) == (" (candidate 2 at (300, 20) lies inside Bob's "
+                                               "guard disc, so it is outside E)")
     other = Scenario(slot_s=5.0, guard_alice_m=60.0, guard_bob_m=10.0,
                      eve_candidates_m=((150.0, 250.0, 0.0), (300.0, 20.0, 0.0), (20.0, 30.0, 0.0)))
     d = FakeSweep({"straight": baselines.straight(other)})
@@ -202,6 +205,7 @@ def test_report_picks_findings_by_key_not_position(drawn, monkeypatch):
     claims = report.write_report(root / "sweep", list(figs.values()), md, command="x",
                                  figures_wall_s=1.0, total_wall_s=2.0)
     f5 = next(c for c in claims if c.ident == "model-5")
-    section = md.read_text().split("## The finding of MODEL.md section 5")[1].split("## Figures")[0]
+    section = (md.read_text().split("## The finding of MODEL.md section 5")[1]
+               .split("## Figures")[0])
     assert f5.evidence in section
     assert "50 m guard discs" in md.read_text() and "candidate 2 at (300, 20)" in md.read_text()
