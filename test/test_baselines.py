@@ -29,7 +29,8 @@ def test_hover_is_feasible_for_random_targets_and_tight_times(seed):
     slot = float(rng.choice([0.5, 1.0, 2.0]))
     n_min = int(np.ceil(dist / (3.0 * slot))) + 1
     n = n_min + int(rng.integers(0, 40))
-    sc = Scenario(uav_start_m=tuple(start), uav_end_m=tuple(end), slot_s=slot, flight_time_s=n * slot)
+    sc = Scenario(uav_start_m=tuple(start), uav_end_m=tuple(end), slot_s=slot,
+                  flight_time_s=n * slot)
     target = rng.uniform(-150, 450, 2)
     q = baselines.hover_path(sc, target)
     assert len(q) == sc.n_slots

@@ -69,7 +69,8 @@ def test_the_two_objectives_agree_on_any_plan(runs):
     pa[::4], pu[1::3] = 0.0, 0.0
     for plan in ((p.q_xy_m, p.source_power_w, p.jam_power_w), (p.q_xy_m, pa, pu)):
         assert ref.objective(*plan) == pytest.approx(mine.objective_value(*plan), rel=1e-12)
-    assert ref.objective(p.q_xy_m, p.source_power_w, p.jam_power_w) == pytest.approx(fast.fun, rel=1e-12)
+    assert ref.objective(p.q_xy_m, p.source_power_w, p.jam_power_w) == pytest.approx(fast.fun,
+                                                                                      rel=1e-12)
 
 
 def test_the_two_active_sets_agree(runs):

@@ -36,8 +36,10 @@ def test_plan_then_evaluate(tmp_path, small_scenario):
     assert d["schema"] == "uavjam.plan/1"
     for k in ("t_s", "x_m", "y_m", "z_m", "source_power_w", "jam_power_w"):
         assert len(d["slots"][k]) == 60
-    assert d["slots"]["t_s"][0] == pytest.approx(5.0) and d["slots"]["t_s"][-1] == pytest.approx(300.0)
-    assert set(d["metrics"]) >= {"objective_bps_hz", "expected_bps_hz", "worst_bps_hz", "at_candidates"}
+    assert (d["slots"]["t_s"][0] == pytest.approx(5.0)
+            and d["slots"]["t_s"][-1] == pytest.approx(300.0))
+    assert set(d["metrics"]) >= {"objective_bps_hz", "expected_bps_hz", "worst_bps_hz",
+                                 "at_candidates"}
     assert [h["iteration"] for h in d["history"]] == list(range(len(d["history"])))
     assert d["iterations"] == len(d["history"]) - 1 and isinstance(d["converged"], bool)
     # the known objective is the secrecy at the given Eve, on the evaluation grid's candidate list
@@ -50,7 +52,8 @@ def test_plan_then_evaluate(tmp_path, small_scenario):
     for k in ("expected_bps_hz", "worst_bps_hz"):
         assert m[k] == pytest.approx(d["metrics"][k], rel=1e-12, abs=1e-15)
     r = cli("evaluate", str(out))
-    assert r.returncode == 0 and "expected (mean over region)" in r.stdout and "all constraints hold" in r.stdout
+    assert (r.returncode == 0 and "expected (mean over region)" in r.stdout
+            and "all constraints hold" in r.stdout)
 
 
 def test_evaluate_foreign_plan(tmp_path):
@@ -79,8 +82,10 @@ def test_evaluate_foreign_plan(tmp_path):
 @pytest.mark.parametrize("content,needle", [
     ("{not json", "not valid JSON"),
     ('{"schema": "uavjam.plan/2"}', "schema"),
-    ('{"schema": "uavjam.plan/1", "slots": {"x_m": [NaN], "y_m": [1], "source_power_w": [1], "jam_power_w": [0]}}', "NaN"),
-    ('{"schema": "uavjam.plan/1", "slots": {"x_m": [1, 2], "y_m": [1], "source_power_w": [1], "jam_power_w": [0]}}', "entries"),
+    ('{"schema": "uavjam.plan/1", "slots": {"x_m": [NaN], "y_m": [1], '
+     '"source_power_w": [1], "jam_power_w": [0]}}', "NaN"),
+    ('{"schema": "uavjam.plan/1", "slots": {"x_m": [1, 2], "y_m": [1], '
+     '"source_power_w": [1], "jam_power_w": [0]}}', "entries"),
 ])
 def test_evaluate_bad_plan_files(tmp_path, content, needle):
     f = tmp_path / "bad.json"
@@ -92,7 +97,8 @@ def test_evaluate_bad_plan_files(tmp_path, content, needle):
 
 def test_written_plan_roundtrips(tmp_path, small_scenario):
     out = tmp_path / "s.json"
-    assert cli("plan", "--scenario", str(small_scenario), "--objective", "straight", "--out", str(out)).returncode == 0
+    assert cli("plan", "--scenario", str(small_scenario), "--objective", "straight",
+               "--out", str(out)).returncode == 0
     p = read_plan(out)
     b = baselines.straight(p.scenario)
     assert np.array_equal(p.q_xy_m, b.q_xy_m) and np.array_equal(p.jam_power_w, b.jam_power_w)
@@ -125,13 +131,16 @@ def test_bad_init_is_one_line_exit_2(init, small_scenario, tmp_path, capsys):
 
 
 def test_bad_init_has_no_traceback(small_scenario, tmp_path):
-    r = cli("plan", "--scenario", str(small_scenario), "--init", "bogus", "--out", str(tmp_path / "p.json"))
+    r = cli("plan", "--scenario", str(small_scenario), "--init", "bogus",
+            "--out", str(tmp_path / "p.json"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert r.stderr.strip().splitlines() == ["uavjam plan: init: must be 'straight' or 'hover:X,Y' "
-                                             "(optionally /jam=W or /nojam), got 'bogus'"]
+    assert r.stderr.strip().splitlines() == ["uavjam plan: init: must be 'straight' or "
+                                             "'hover:X,Y' (optionally /jam=W or /nojam), "
+                                             "got 'bogus'"]
 
 
-@pytest.mark.parametrize("eve_args", [["--eve", "-25,-74"], ["--eve=-25,-74"], ["--eve", "-25.5,-7.4e1"]])
+@pytest.mark.parametrize("eve_args", [["--eve", "-25,-74"], ["--eve=-25,-74"],
+                                      ["--eve", "-25.5,-7.4e1"]])
 def test_negative_coordinates_as_typed(eve_args, small_scenario, tmp_path):
     from uavjam_ros import cli as uavjam
 

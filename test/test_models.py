@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate, special
+from scipy import integrate
 
 from uavjam_ros import models
 
@@ -25,7 +25,9 @@ def test_scaled_exp1_matches_integral(z):
                                        (50.0, 0.5, 0.1)])
 def test_paper_rate_matches_numerical_integration(h_b, p, y_e):
     # E[(log2(1 + h_b P) - log2(1 + h_e P))^+], h_e ~ Exp(mean y_e), integrated directly.
-    f = lambda h: (math.log2(1 + h_b * p) - math.log2(1 + h * p)) * math.exp(-h / y_e) / y_e
+    def f(h):
+        return (math.log2(1 + h_b * p) - math.log2(1 + h * p)) * math.exp(-h / y_e) / y_e
+
     ref = _quad(f, 0, h_b)
     got = models.paper_rate_bits(np.array([h_b]), np.array([p]), y_e)[0]
     assert got == pytest.approx(ref, rel=1e-7, abs=1e-15)
@@ -35,11 +37,13 @@ def test_paper_rate_derivatives_match_finite_differences():
     y_e = 100.0
     for h_b, p in [(3.77, 1.0), (0.5, 2.0), (10.0, 0.05)]:
         eps = 1e-6 * h_b
-        fd = (models.paper_rate_bits(h_b + eps, p, y_e) - models.paper_rate_bits(h_b - eps, p, y_e)) / (2 * eps)
+        fd = (models.paper_rate_bits(h_b + eps, p, y_e)
+              - models.paper_rate_bits(h_b - eps, p, y_e)) / (2 * eps)
         assert models.paper_rate_dhb(h_b, p, y_e) == pytest.approx(float(fd), rel=1e-5)
         assert models.paper_rate_dhb(h_b, p, y_e) >= 0
         e2 = 1e-6 * p
-        fd = (models.paper_rate_bits(h_b, p + e2, y_e) - models.paper_rate_bits(h_b, p - e2, y_e)) / (2 * e2)
+        fd = (models.paper_rate_bits(h_b, p + e2, y_e)
+              - models.paper_rate_bits(h_b, p - e2, y_e)) / (2 * e2)
         assert float(models.paper_rate_dp(h_b, p, y_e)) == pytest.approx(float(fd), rel=1e-5)
 
 
