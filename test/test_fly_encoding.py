@@ -72,7 +72,8 @@ def test_every_power_the_plan_uses_survives_within_half_a_db():
         on = pu > 0
         assert np.all(got[~on] == 0.0)
         err_db = np.abs(10 * np.log10(got[on] / pu[on]))
-        assert err_db.max() <= 0.5 and m.max_power_error_db == pytest.approx(err_db.max(), abs=1e-9)
+        assert (err_db.max() <= 0.5
+                and m.max_power_error_db == pytest.approx(err_db.max(), abs=1e-9))
         # one servo item per 20-slot block at most (the blocks are constant)
         assert len(m.servo_events) <= plan.n_slots // 20 + 1
 
@@ -129,18 +130,21 @@ def test_cli_export_reports_the_secrecy_as_flown_and_refuses_what_it_cannot_expr
     # merge tolerance and the powers within 0.5 dB, so the candidates' secrecy barely moves
     for p, f in zip(sec["plan"]["at_candidates"], sec["as_flown"]["at_candidates"]):
         assert f["secrecy_bps_hz"] == pytest.approx(p["secrecy_bps_hz"], rel=0.05, abs=1e-4)
-    assert sec["as_flown"]["expected_bps_hz"] == pytest.approx(sec["plan"]["expected_bps_hz"], rel=0.05)
+    assert sec["as_flown"]["expected_bps_hz"] == pytest.approx(sec["plan"]["expected_bps_hz"],
+                                                               rel=0.05)
     assert rep["power_encoding"] == "dbm" and rep["max_power_error_db"] <= 0.5
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "export", str(pf), "--out",
                         str(tmp_path / "o2"), "--power-step-db", "2"], cwd=REPO,
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cannot express the plan" in r.stderr
+    assert (r.returncode == 2 and r.stderr.count("\n") == 1
+            and "cannot express the plan" in r.stderr)
 
 
 def test_encoding_is_configurable_from_the_yaml(tmp_path):
     conf = tmp_path / "m.yaml"
     conf.write_text("mavlink_bridge:\n  ros__parameters:\n    servo_channel: 10\n"
-                    "uavjam_mission:\n  ros__parameters:\n    power_floor_db: 40.0\n    power_step_db: 0.1\n")
+                    "uavjam_mission:\n  ros__parameters:\n    power_floor_db: 40.0\n"
+                    "    power_step_db: 0.1\n")
     plan = weak_jamming_plan()
     pf = tmp_path / "p.json"
     write_plan(pf, plan)

@@ -54,17 +54,21 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 # ---- geo ------------------------------------------------------------------------------
 def test_geo_matches_pymap3d_and_round_trips():
     home = geo.Home(*CMAC)
-    lat, lon, h = geo.enu_to_geodetic(np.array([500.0, -100.0]), np.array([100.0, 100.0]), 100.0, home)
+    lat, lon, h = geo.enu_to_geodetic(np.array([500.0, -100.0]), np.array([100.0, 100.0]), 100.0,
+                                      home)
     ref = pymap3d.enu2geodetic(500.0, 100.0, 100.0, *CMAC)
-    assert lat[0] == pytest.approx(ref[0], abs=1e-12) and lon[0] == pytest.approx(ref[1], abs=1e-12)
+    assert (lat[0] == pytest.approx(ref[0], abs=1e-12)
+            and lon[0] == pytest.approx(ref[1], abs=1e-12))
     # 500 m east at -35.36 deg is about 0.0055 deg of longitude: a sanity check of the axis order
-    assert lon[0] - CMAC[1] == pytest.approx(500.0 / (111320.0 * math.cos(math.radians(CMAC[0]))), rel=5e-3)
+    assert lon[0] - CMAC[1] == pytest.approx(500.0 / (111320.0 * math.cos(math.radians(CMAC[0]))),
+                                             rel=5e-3)
     e, n, u = geo.geodetic_to_enu(lat, lon, h, home)
     np.testing.assert_allclose(e, [500.0, -100.0], atol=1e-6)
     np.testing.assert_allclose(n, [100.0, 100.0], atol=1e-6)
 
 
-@pytest.mark.parametrize("text", ["91,0,0", "-35,181,0", "nan,0,0", "1,2", "a,b,c", "0,0,inf", "90,0,0"])
+@pytest.mark.parametrize("text", ["91,0,0", "-35,181,0", "nan,0,0", "1,2", "a,b,c", "0,0,inf",
+                                  "90,0,0"])
 def test_bad_home_is_refused(text):
     with pytest.raises(HomeError):
         geo.parse_home(text)
@@ -86,7 +90,8 @@ def test_table1_mission_layout_ardupilot():
     assert it[1].command == mm.MAV_CMD_NAV_TAKEOFF and it[1].z == pytest.approx(100.0)
     assert it[-1].command == mm.MAV_CMD_NAV_RETURN_TO_LAUNCH
     # a straight constant-speed line with three power levels: q0 + one waypoint per level
-    wps = [i for i in it if i.command == mm.MAV_CMD_NAV_WAYPOINT and i.frame == mm.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT]
+    wps = [i for i in it if i.command == mm.MAV_CMD_NAV_WAYPOINT
+           and i.frame == mm.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT]
     assert len(wps) == 4 and len(it) < 20
     assert all(w.z == pytest.approx(100.0) for w in wps)
     speeds = [i.param2 for i in it if i.command == mm.MAV_CMD_DO_CHANGE_SPEED]
@@ -126,7 +131,8 @@ def test_merge_reports_worst_deviation_within_tolerance_and_independent_check():
         for it in m.items:
             if it.command == mm.MAV_CMD_DO_CHANGE_SPEED:
                 v = it.param2
-            if it.command == mm.MAV_CMD_NAV_WAYPOINT and it.frame == mm.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+            if (it.command == mm.MAV_CMD_NAV_WAYPOINT
+                    and it.frame == mm.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
                 e, n, _ = pymap3d.geodetic2enu(it.x / 1e7, it.y / 1e7, home.alt_m + it.z,
                                                home.lat_deg, home.lon_deg, home.alt_m)
                 p = np.array([e, n])
@@ -165,7 +171,8 @@ def test_px4_convention():
     m = build_mission(table1_plan(), MissionOptions(autopilot="px4", end_action="land"))
     assert m.items[0].command == mm.MAV_CMD_NAV_TAKEOFF  # no home item
     assert all(math.isnan(i.param4) for i in m.items
-               if i.command in (mm.MAV_CMD_NAV_WAYPOINT, mm.MAV_CMD_NAV_TAKEOFF, mm.MAV_CMD_NAV_LAND))
+               if i.command in (mm.MAV_CMD_NAV_WAYPOINT, mm.MAV_CMD_NAV_TAKEOFF,
+                                mm.MAV_CMD_NAV_LAND))
     land = m.items[-1]
     assert land.command == mm.MAV_CMD_NAV_LAND and land.z == 0.0
     e, n, _ = pymap3d.geodetic2enu(land.x / 1e7, land.y / 1e7, CMAC[2], *CMAC)
@@ -187,7 +194,8 @@ def test_power_mapping_and_step():
     sc = plan.scenario
     ramp = np.linspace(0, sc.uav_power_avg_w, sc.n_slots)
     plan.jam_power_w = ramp
-    fine = build_mission(plan, MissionOptions(power_step_w=0.0005, tolerance_m=1.0, power_encoding="linear"))
+    fine = build_mission(plan, MissionOptions(power_step_w=0.0005, tolerance_m=1.0,
+                                              power_encoding="linear"))
     coarse = build_mission(plan, MissionOptions(power_step_w=0.004, power_encoding="linear"))
     assert len(fine.servo_events) > len(coarse.servo_events) >= 2
     for m, step in ((fine, 0.0005), (coarse, 0.004)):
@@ -200,8 +208,9 @@ def test_power_mapping_and_step():
     assert all(i.param1 == 11 for i in m.items if i.command == mm.MAV_CMD_DO_SET_SERVO)
 
 
-@pytest.mark.parametrize("kw", [dict(autopilot="inav"), dict(end_action="crash"), dict(tolerance_m=0),
-                                dict(tolerance_m=float("nan")), dict(servo_channel=0),
+@pytest.mark.parametrize("kw", [dict(autopilot="inav"), dict(end_action="crash"),
+                                dict(tolerance_m=0), dict(tolerance_m=float("nan")),
+                                dict(servo_channel=0),
                                 dict(pwm_min_us=2000, pwm_max_us=1000), dict(power_step_w=-1.0),
                                 dict(max_items=3)])
 def test_bad_options(kw):
@@ -259,7 +268,8 @@ def test_waypoints_file_through_mavwp_gives_the_plan_coordinates(tmp_path, make)
     a, b = poly[:-1], poly[1:]
     for q in plan.q_xy_m:
         ab = b - a
-        tt = np.clip(np.einsum("ij,ij->i", q - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
+        tt = np.clip(np.einsum("ij,ij->i", q - a, ab)
+                     / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
         d = np.min(np.linalg.norm(a + tt[:, None] * ab - q, axis=1))
         assert d <= m.options.tolerance_m + 0.02
 
@@ -321,7 +331,8 @@ def test_cli_export_all(tmp_path):
     pf = tmp_path / "p.json"
     write_plan(pf, table1_plan())
     out = tmp_path / "out"
-    r = run_cli("export", str(pf), "--format", "all", "--home", "-35.363261,149.165230,584", "--out", str(out))
+    r = run_cli("export", str(pf), "--format", "all", "--home", "-35.363261,149.165230,584",
+                "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["p.plan", "p.power.json", "p.waypoints"]
     assert "worst deviation" in r.stdout and "tolerance 1 m" in r.stdout
@@ -350,7 +361,8 @@ def test_cli_export_out_is_a_file_exit_2(tmp_path):
     blocker.write_text("x")
     r = run_cli("export", str(pf), "--out", str(blocker))
     assert r.returncode == 2 and "not a folder" in r.stderr
-    assert blocker.read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["out", "p.json"]
+    assert (blocker.read_text() == "x"
+            and sorted(p.name for p in tmp_path.iterdir()) == ["out", "p.json"])
 
 
 def test_cli_export_refuses_an_infeasible_plan(tmp_path):

@@ -73,7 +73,8 @@ def mavsdk_peer():
 
 
 def same(a: float, b: float) -> bool:
-    return (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)) or a == b
+    return ((isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+            or a == b)
 
 
 def assert_received_exactly(sent: list[MissionItem], got: list) -> None:
@@ -200,7 +201,8 @@ def test_cli_silent_peer_exit_1_one_line_no_success(tmp_path):
     assert r.returncode == 1
     assert r.stdout == ""  # no success line
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("uavjam upload: ") and "stopped answering" in lines[0]
+    assert (len(lines) == 1 and lines[0].startswith("uavjam upload: ")
+            and "stopped answering" in lines[0])
 
 
 def test_nack_is_an_error_and_the_partial_mission_is_cleared():
@@ -286,7 +288,8 @@ def test_cli_signing_key_file(tmp_path):
     with FakeAutopilot(PeerBehaviour()) as peer:
         r = run_cli("upload", str(pf), "--url", peer.url, "--signing-key-file", str(raw),
                     "--heartbeat-timeout-s", "1.5")
-        assert r.returncode == 1 and "unsigned" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert (r.returncode == 1 and "unsigned" in r.stderr
+                and len(r.stderr.strip().splitlines()) == 1)
     bad = tmp_path / "short.key"
     bad.write_bytes(b"123")
     r = run_cli("upload", str(pf), "--url", "udpout:127.0.0.1:9", "--signing-key-file", str(bad))
@@ -382,5 +385,6 @@ def test_cli_tcp_peer_that_accepts_then_closes_is_one_line(tmp_path):
     assert r.stdout == "" and "EOF on TCP socket" not in r.stderr
     lines = r.stderr.strip().splitlines()
     # EOF ("closed the connection") or, after our first heartbeat, a reset: one line either way
-    assert len(lines) == 1 and lines[0].startswith("uavjam upload: ") and " lost: " in lines[0], lines[:3]
+    assert (len(lines) == 1 and lines[0].startswith("uavjam upload: ")
+            and " lost: " in lines[0]), lines[:3]
     assert took < 30
