@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-PACKAGES = {"uavjam_ros": REPO / "package.xml", "uavjam_msgs": REPO / "msg_defs" / "uavjam_msgs" / "package.xml"}
+PACKAGES = {"uavjam_ros": REPO / "package.xml",
+            "uavjam_msgs": REPO / "msg_defs" / "uavjam_msgs" / "package.xml"}
 
 #: top-level import name -> rosdep key (None: there is none; the README says how to install it)
 ROSDEP_KEY = {
@@ -63,7 +64,8 @@ def test_every_import_has_a_declared_rosdep_key():
     imports = _third_party_imports()
     unknown = sorted(set(imports) - set(ROSDEP_KEY))
     assert not unknown, f"imports without a known rosdep key: {[(u, imports[u]) for u in unknown]}"
-    missing = sorted((n, ROSDEP_KEY[n]) for n in imports if ROSDEP_KEY[n] and ROSDEP_KEY[n] not in deps)
+    missing = sorted((n, ROSDEP_KEY[n]) for n in imports
+                     if ROSDEP_KEY[n] and ROSDEP_KEY[n] not in deps)
     assert not missing, f"package.xml lacks exec_depend for {missing}"
     unused = deps - {ROSDEP_KEY[n] for n in imports}
     assert not unused, f"package.xml declares keys nothing imports: {sorted(unused)}"
@@ -72,7 +74,8 @@ def test_every_import_has_a_declared_rosdep_key():
 def test_readme_full_install_runs_rosdep_and_names_the_pip_only_packages():
     readme = (REPO / "README.md").read_text()
     section = readme.split("## Full ROS 2 install", 1)[1].split("\n## ", 1)[0]
-    assert "rosdep install --from-paths src/uavjam_ros/msg_defs src/uavjam_ros --ignore-src" in section
+    assert ("rosdep install --from-paths src/uavjam_ros/msg_defs src/uavjam_ros --ignore-src"
+            in section)
     pip_only = [n for n, key in ROSDEP_KEY.items() if key is None]
     pip_line = next(line for line in section.splitlines() if "pip install clarabel" in line)
     for name in pip_only:

@@ -23,8 +23,9 @@ REPO = Path(__file__).resolve().parent.parent
 DEFAULT_FILES = ("scenarios/table1.yaml", "scenarios/sitl_short.yaml", "sweeps/paper.yaml",
                  "sweeps/small.yaml", "nodes.yaml", "mavlink.yaml")
 #: what to leave out of a copy of the source tree
-SKIP = shutil.ignore_patterns(".git", ".venv*", ".ros_ws*", ".ros2cli_ws", "build", "install", "log",
-                              "__pycache__", "*.egg-info", "demo_out", "out", ".pytest_cache")
+SKIP = shutil.ignore_patterns(".git", ".venv*", ".ros_ws*", ".ros2cli_ws", "build", "install",
+                              "log", "__pycache__", "*.egg-info", "demo_out", "out",
+                              ".pytest_cache")
 
 
 def source_copy(dest: Path) -> Path:
@@ -34,7 +35,8 @@ def source_copy(dest: Path) -> Path:
 
 
 def test_config_files_match_the_source_tree():
-    assert sorted(str(p.relative_to(REPO / "config")) for p in (REPO / "config").rglob("*.yaml")) == \
+    assert sorted(str(p.relative_to(REPO / "config"))
+                  for p in (REPO / "config").rglob("*.yaml")) == \
         sorted(DEFAULT_FILES), "a new config file: add it here and check setup.py's package_data"
     for rel in DEFAULT_FILES:
         p = resources.default_file(*rel.split("/"))
@@ -83,7 +85,8 @@ def wheel_target(tmp_path_factory) -> Path:
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     wheels = list((base / "dist").glob("uavjam_ros-*.whl"))
     assert len(wheels) == 1
-    r = subprocess.run(pip + ["install", "--no-deps", "--target", str(base / "site"), str(wheels[0])],
+    r = subprocess.run(pip + ["install", "--no-deps", "--target", str(base / "site"),
+                              str(wheels[0])],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     return base / "site"

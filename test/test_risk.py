@@ -114,7 +114,8 @@ def test_gaussian_prior_with_small_sigma_gives_known(straight):
     for sigma in (80.0, 20.0, 0.5):
         p = type(straight)(_with(sc, eve_prior="gaussian", eve_prior_centres_m=[list(pt)],
                                  eve_prior_sigmas_m=[sigma]),
-                           "straight", straight.q_xy_m, straight.source_power_w, straight.jam_power_w)
+                           "straight", straight.q_xy_m, straight.source_power_w,
+                           straight.jam_power_w)
         m = evaluate_plan(p, exact=False)
         errs.append(abs(m.expected_bps_hz - known))
         assert m.evaluation_set.prior.startswith("gaussian at")
@@ -204,7 +205,8 @@ def test_cvar_plan_lifts_the_worst_share_above_the_expected_plan(solved):
     res = solved["cvar"]
     d = ProblemData(SOLVE, "expected", None)
     p = res.plan
-    s = np.maximum(0.0, d.rates(p.q_xy_m, p.source_power_w, p.jam_power_w)["f"]).mean(0) / np.log(2)
+    s = (np.maximum(0.0, d.rates(p.q_xy_m, p.source_power_w, p.jam_power_w)["f"]).mean(0)
+         / np.log(2))
     assert res.fun == pytest.approx(cvar_lp(s, d.weights, SOLVE.alpha), abs=1e-9)
     assert res.fun >= _on_sample(solved["expected"], "cvar") - 1e-12
     assert res.success
@@ -312,7 +314,8 @@ def _pa_minorant_cvxpy(d, q, pa, pu, alpha):
     cons = [p <= d.pa_max, cp.sum(p) <= d.n * d.pa_avg]
     for i in range(d.n_sample):
         sl = np.flatnonzero(act[:, i])
-        eve = np.log1p(b[sl, i] * pa[sl]) + cp.multiply(b[sl, i] / (1 + b[sl, i] * pa[sl]), p[sl] - pa[sl])
+        eve = np.log1p(b[sl, i] * pa[sl]) + cp.multiply(b[sl, i] / (1 + b[sl, i] * pa[sl]),
+                                                        p[sl] - pa[sl])
         s_i = (cp.sum(bob[sl]) - cp.sum(eve)) / (d.n * np.log(2)) if len(sl) else 0.0
         cons.append(u[i] >= t - s_i)
     w = d.prior_weights / d.prior_weights.sum()
@@ -325,8 +328,8 @@ def _pa_minorant_cvxpy(d, q, pa, pu, alpha):
 def test_cvar_power_step_is_the_ru_optimum_of_its_minorant(alpha):
     """The P_a step's RU value: (a) what it reports equals the RU LP (t, u written out) on its
     own per-point minorant values, (b) those values are the minorant recomputed in cvxpy's
-    terms, (c) with enough columns it comes within 0.5 % of the cvxpy optimum of the same RU program, and
-    with the default two it never falls below the current CVaR."""
+    terms, (c) with enough columns it comes within 0.5 % of the cvxpy optimum of the same RU
+    program, and with the default two it never falls below the current CVaR."""
     from uavjam_ros.solver import cvar
     from uavjam_ros.solver.power import pa_minorant, pa_step
     from uavjam_ros.solver.problem import Phase
@@ -349,7 +352,8 @@ def test_cvar_power_step_is_the_ru_optimum_of_its_minorant(alpha):
     # (0.28 % measured: 0.0049734 against cvxpy's 0.0049872 at alpha 0.7)
     assert value >= best * (1 - 5e-3)
     # at the iterate the minorant is tight: its CVaR is the objective
-    assert risk.cvar_bits(np.where(d.impossible, 0, surr(pa) / np.log(2)), w, alpha) == pytest.approx(f0, abs=1e-12)
+    assert risk.cvar_bits(np.where(d.impossible, 0, surr(pa) / np.log(2)), w,
+                          alpha) == pytest.approx(f0, abs=1e-12)
 
 
 def test_cvar_at_alpha_one_is_the_expected_plan():

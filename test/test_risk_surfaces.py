@@ -86,7 +86,8 @@ def test_monitor_cvar_and_coverage_of_the_flight_average_secrecy():
     s_avg = s_n.mean(axis=0)
     last = recs[-1]
     assert last.slots_averaged == plan.n_slots and last.alpha == 0.8 and last.s_min == 0.001
-    assert last.avg.cvar_bps_hz == pytest.approx(risk.cvar_bits(s_avg, w, 0.8), rel=1e-9, abs=1e-12)
+    assert last.avg.cvar_bps_hz == pytest.approx(risk.cvar_bits(s_avg, w, 0.8), rel=1e-9,
+                                                 abs=1e-12)
     assert last.avg.coverage == risk.coverage_share(s_avg, w, 0.001)
     assert 0.0 < last.avg.coverage < 1.0 and last.avg.cvar_bps_hz > 0  # not trivial cases
     # the flight figures are of the per-point average, not averages of per-slot figures
@@ -144,7 +145,8 @@ def core(tmp_path) -> PlannerCore:
     ("s_min", 0.0, "s_min: must be > 0"),
     ("prior", "beta(2, 3)", "prior: 'beta(2, 3)' is not a prior"),
     ("prior", "gaussian(x=150, y=250, sigma=0)", "prior: eve_prior_sigmas_m[0]: must be > 0"),
-    ("prior", "gaussian(x=0, y=0, sigma=30)", "prior: eve_prior_centres_m[0]: (0, 0) lies outside"),
+    ("prior", "gaussian(x=0, y=0, sigma=30)",
+     "prior: eve_prior_centres_m[0]: (0, 0) lies outside"),
     ("prior", "mixture(1*gaussian(x=150, y=250, sigma=30) + -1*gaussian(x=300, y=70, sigma=9))",
      "prior: eve_prior_weights[1]: must be >= 0"),
     ("prior", "grid(/nonexistent/prior.csv)", "prior: eve_prior_file: cannot read"),
@@ -161,7 +163,8 @@ def test_planner_parameters_set_alpha_s_min_and_the_prior(core, tmp_path):
     specs = planner_specs(core.base)
     by = {s.name: s for s in specs}
     assert by["alpha"].default == 0.5 and by["s_min"].default == 0.05
-    assert by["prior"].default == "uniform" and "gaussian(x=X, y=Y, sigma=S)" in by["prior"].description
+    assert (by["prior"].default == "uniform"
+            and "gaussian(x=X, y=Y, sigma=S)" in by["prior"].description)
     assert (by["alpha"].min, by["alpha"].max) == (0.0, 1.0)
     values = {s.name: s.default for s in specs}
     sc = core.scenario_for({**values, "alpha": 0.25, "s_min": 0.1,
@@ -188,7 +191,8 @@ def test_a_grid_prior_travels_with_the_plan_file(tmp_path):
     write_plan(tmp_path / "plan.json", plan)
     f.unlink()  # another machine: the CSV is not there
     back = read_plan(tmp_path / "plan.json")
-    assert back.scenario.eve_prior_grid_m == ((150.0, 250.0, 2.0), (150.0, -250.0, 0.0), (400.0, 0.0, 1.0))
+    assert back.scenario.eve_prior_grid_m == ((150.0, 250.0, 2.0), (150.0, -250.0, 0.0),
+                                              (400.0, 0.0, 1.0))
     pts = np.array([[151.0, 249.0], [149.0, -251.0], [399.0, 1.0]])
     assert prior.weights(back.scenario, pts) == pytest.approx([2 / 3, 0.0, 1 / 3])
     again = metrics.evaluate_plan(back, exact=False)
@@ -203,7 +207,8 @@ def test_plan_message_carries_the_levels_and_the_prior():
     plan.metrics = metrics.evaluate_plan(plan, exact=False).to_dict()
     msg = convert.plan_to_msg(plan)
     assert (msg.alpha, msg.s_min, msg.prior) == (0.4, 0.03, "gaussian(x=300, y=90, sigma=60)")
-    assert msg.cvar_bps_hz == plan.metrics["cvar_bps_hz"] and msg.coverage == plan.metrics["coverage"]
+    assert (msg.cvar_bps_hz == plan.metrics["cvar_bps_hz"]
+            and msg.coverage == plan.metrics["coverage"])
     back = convert.plan_from_msg(msg)
     assert back.scenario == sc and back.metrics["cvar_bps_hz"] == plan.metrics["cvar_bps_hz"]
     for field, bad in (("alpha", 0.5), ("s_min", 0.05), ("prior", "uniform")):
@@ -222,10 +227,12 @@ def test_heat_map_hides_cells_the_prior_rules_out():
     d_uni, _ = uni.values(s)
     d_gau, _ = gau.values(s)
     assert np.all(d_uni[uni.inside] >= 0)          # uniform: every cell of E is drawn
-    cells = np.column_stack([uni.origin_xy_m[0] + (np.arange(uni.width * uni.height) % uni.width + 0.5) * 20.0,
-                             uni.origin_xy_m[1] + (np.arange(uni.width * uni.height) // uni.width + 0.5) * 20.0])
+    cells = np.column_stack([
+        uni.origin_xy_m[0] + (np.arange(uni.width * uni.height) % uni.width + 0.5) * 20.0,
+        uni.origin_xy_m[1] + (np.arange(uni.width * uni.height) // uni.width + 0.5) * 20.0])
     r2 = np.sum((cells - [300.0, 90.0]) ** 2, axis=1)
-    # density below 1e-3 of the peak <=> r^2 > 2 sigma^2 ln(1000) (the peak cell is near the centre)
+    # density below 1e-3 of the peak <=> r^2 > 2 sigma^2 ln(1000)
+    # (the peak cell is near the centre)
     far = uni.inside & (r2 > 2 * 60.0 ** 2 * np.log(1000.0) + 2000.0)
     near = uni.inside & (r2 < 2 * 60.0 ** 2 * np.log(1000.0) - 2000.0)
     assert far.any() and near.any()
@@ -252,8 +259,10 @@ def _evaluate(*args):
                           capture_output=True, text=True, timeout=300)
 
 
-@pytest.mark.parametrize("args, opt", [(["--alpha", "0"], "--alpha"), (["--alpha", "1.5"], "--alpha"),
-                                       (["--alpha", "nan"], "--alpha"), (["--s-min", "-1"], "--s-min"),
+@pytest.mark.parametrize("args, opt", [(["--alpha", "0"], "--alpha"),
+                                       (["--alpha", "1.5"], "--alpha"),
+                                       (["--alpha", "nan"], "--alpha"),
+                                       (["--s-min", "-1"], "--s-min"),
                                        (["--s-min", "0"], "--s-min")])
 def test_evaluate_refuses_bad_levels_in_one_line(plan_file, args, opt):
     r = _evaluate(plan_file, "--no-exact", *args)

@@ -70,11 +70,13 @@ def test_cli_bad_scenario_exit_2_one_line(tmp_path, override, key, rule):
 
 def test_cli_missing_and_malformed_files(tmp_path):
     r = _cli("plan", "--scenario", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "p.json"))
-    assert r.returncode == 2 and "file not found" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert (r.returncode == 2 and "file not found" in r.stderr
+            and len(r.stderr.strip().splitlines()) == 1)
     bad = tmp_path / "bad.yaml"
     bad.write_text("altitude_m: [1, 2\nslot_s: 0.5\n")
     r = _cli("plan", "--scenario", str(bad), "--out", str(tmp_path / "p.json"))
-    assert r.returncode == 2 and "malformed YAML" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert (r.returncode == 2 and "malformed YAML" in r.stderr
+            and len(r.stderr.strip().splitlines()) == 1)
     assert "Traceback" not in r.stderr
 
 

@@ -129,7 +129,8 @@ def test_fly_plan_in_sitl_and_score_it_independently(plans, tmp_path, objective,
     out = tmp_path / "out"
     with start(instance) as s:
         t0 = time.monotonic()
-        r = cli("fly", str(plans[objective]), "--connect", s.url, "--mode", mode, "--out", str(out))
+        r = cli("fly", str(plans[objective]), "--connect", s.url, "--mode", mode,
+                "--out", str(out))
         wall = time.monotonic() - t0
     assert r.returncode == 0, r.stderr[-2000:]
     assert "ready to arm" in r.stderr  # progress while the autopilot boots
@@ -174,7 +175,8 @@ def test_fly_plan_in_sitl_and_score_it_independently(plans, tmp_path, objective,
     inside = rows[:, 0] <= T
     ex = np.interp(rows[inside, 0], tk, qk[:, 0]) - rows[inside, 1]
     ey = np.interp(rows[inside, 0], tk, qk[:, 1]) - rows[inside, 2]
-    assert rep["max_horizontal_error_m"] == pytest.approx(float(np.max(np.hypot(ex, ey))), abs=1e-3)
+    assert rep["max_horizontal_error_m"] == pytest.approx(float(np.max(np.hypot(ex, ey))),
+                                                          abs=1e-3)
     if mode == "offboard":
         # <= 5 m wherever the ground station kept streaming: on a machine so loaded that fly
         # was starved for over 2.5 s of autopilot time (0.25 s of wall time at 10x), the
@@ -212,8 +214,10 @@ def test_fly_plan_in_sitl_and_score_it_independently(plans, tmp_path, objective,
         for v in seen:
             assert v == 0 or min(abs(10 * np.log10(v / x)) for x in on_levels) <= 0.07, v
         assert len(seen) >= 0.8 * len(side["servo_events"])
-    print(f"{objective}/{mode}: wall {wall:.1f} s, flown/planned at Eve {s_flown[0] / max(s_plan[0], 1e-12):.3f}, "
-          f"expected {e_flown / max(e_plan, 1e-12):.3f}, max err {rep['max_horizontal_error_m']:.2f} m")
+    print(f"{objective}/{mode}: wall {wall:.1f} s, "
+          f"flown/planned at Eve {s_flown[0] / max(s_plan[0], 1e-12):.3f}, "
+          f"expected {e_flown / max(e_plan, 1e-12):.3f}, "
+          f"max err {rep['max_horizontal_error_m']:.2f} m")
 
 
 def _export_sidecar(plan_path: Path, tmp: Path) -> Path:
@@ -239,15 +243,17 @@ def test_no_autopilot_is_a_clear_error_within_15_s(plans, tmp_path, scheme):
     took = time.monotonic() - t0
     assert r.returncode == 1 and took < 15, (r.returncode, took, r.stderr)
     lines = r.stderr.strip().splitlines()
-    assert lines[-1].startswith("uavjam fly: ") and ("no autopilot" in lines[-1] or "cannot open" in lines[-1])
+    assert lines[-1].startswith("uavjam fly: ") and ("no autopilot" in lines[-1]
+                                                     or "cannot open" in lines[-1])
     assert not (tmp_path / "o" / "flight.csv").exists()
 
 
 def test_inexpressible_plan_exit_2_with_the_reason(plans, tmp_path):
-    r = cli("fly", str(plans["known"]), "--connect", "tcp:127.0.0.1:9", "--out", str(tmp_path / "o"),
-            "--power-full-scale-w", "1e-6")
+    r = cli("fly", str(plans["known"]), "--connect", "tcp:127.0.0.1:9",
+            "--out", str(tmp_path / "o"), "--power-full-scale-w", "1e-6")
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "cannot express the plan" in r.stderr and "above" in r.stderr
+    assert (r.stderr.count("\n") == 1 and "cannot express the plan" in r.stderr
+            and "above" in r.stderr)
 
 
 def test_arming_refused_quotes_the_autopilots_reason(plans, tmp_path):
@@ -264,8 +270,9 @@ def test_arming_refused_quotes_the_autopilots_reason(plans, tmp_path):
 
 
 def _start_fly(plan: Path, url: str, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "fly", str(plan), "--connect", url,
-                             "--out", str(out), "--link-timeout-s", "3"], cwd=REPO,
+    return subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "fly", str(plan),
+                             "--connect", url, "--out", str(out), "--link-timeout-s", "3"],
+                            cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

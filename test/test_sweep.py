@@ -47,7 +47,8 @@ def _untimed(d):
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref")
     res = sweep.run_sweep(tiny_spec(), out, workers=1, progress=False)
-    bad = [(r["point_id"], r["message"]) for r in res.rows if r["status"] not in ("ok", "infeasible")]
+    bad = [(r["point_id"], r["message"]) for r in res.rows
+           if r["status"] not in ("ok", "infeasible")]
     assert not bad, f"reference sweep has failed points: {bad}"
     return res, (out / "rows.csv").read_text()
 
@@ -61,13 +62,15 @@ def test_grid_expansion_dedupes_and_marks_infeasible(reference):
     # beta0 = 90 dB is the headline point: one run, two rows.
     by_id = {r["point_id"]: r for r in res.rows}
     assert by_id["beta0/expected/beta0_db=90"]["key"] == by_id["headline/expected"]["key"]
-    assert by_id["beta0/expected/beta0_db=90"]["expected_bps_hz"] == by_id["headline/expected"]["expected_bps_hz"]
+    assert (by_id["beta0/expected/beta0_db=90"]["expected_bps_hz"]
+            == by_id["headline/expected"]["expected_bps_hz"])
     # headline 5 + beta0=85 (expected, straight); the rest are shared or infeasible
     assert n_distinct(res.spec) == 7 == len(res.computed)
     bad = by_id["altitude/straight/altitude_m=300"]
     assert bad["status"] == "infeasible" and "uav_end_m" in bad["message"]
     assert by_id["headline/expected"]["status"] == "ok"
-    assert by_id["headline/expected"]["expected_bps_hz"] > by_id["headline/straight"]["expected_bps_hz"]
+    assert (by_id["headline/expected"]["expected_bps_hz"]
+            > by_id["headline/straight"]["expected_bps_hz"])
     # every ok row has its plan file, which is a valid uavjam.plan/1 file
     from uavjam_ros.planfile import read_plan
 
@@ -213,7 +216,8 @@ def test_changed_inputs_are_never_served_from_cache(reference, tmp_path, monkeyp
     after = {p.key for p in sweep.expand(after_spec) if p.infeasible is None}
     res = sweep.run_sweep(after_spec, out, workers=1, progress=False)
     assert len(after - before) >= 5 and sorted(calls) == sorted(after - before)
-    assert all(r["beta0_db"] == 89.0 for r in res.rows if r["group"] != "beta0" and r["status"] == "ok")
+    assert all(r["beta0_db"] == 89.0 for r in res.rows
+               if r["group"] != "beta0" and r["status"] == "ok")
     # A new code version (e.g. the solver changed) invalidates everything as well.
     calls.clear()
     monkeypatch.setattr(sweep, "code_version", lambda: "something else")
@@ -254,7 +258,8 @@ def test_failed_points_are_rows_and_not_cached(tmp_path, monkeypatch):
 
     monkeypatch.setattr(solver, "solve", broken)
     spec = sweep.parse_sweep({"name": "f", "base": TINY["base"],
-                              "groups": [{"name": "headline", "methods": ["expected", "straight"]}]})
+                              "groups": [{"name": "headline",
+                                          "methods": ["expected", "straight"]}]})
     res = sweep.run_sweep(spec, tmp_path, workers=1, progress=False)
     by = {r["method"]: r for r in res.rows}
     assert by["expected"]["status"] == "error"
@@ -287,7 +292,8 @@ def test_cli_sweep(tmp_path, capsys):
     cfg = tmp_path / "mini.yaml"
     cfg.write_text("name: mini\nbase: {flight_time_s: 220.0, slot_s: 22.0}\n"
                    "groups:\n  - name: headline\n    methods: [straight, hover]\n    eve: [1]\n")
-    rc = cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "1", "--no-progress"])
+    rc = cli.main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "1",
+                   "--no-progress"])
     assert rc == 0
     err = capsys.readouterr().err
     assert "2 computed, 0 from cache" in err
