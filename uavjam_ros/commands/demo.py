@@ -14,18 +14,38 @@ from __future__ import annotations
 
 import argparse
 import csv
+import difflib
 import json
 import os
 import signal
+import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from .. import objectives
+from ..bag import BagRecorder, check_new_bag
+from ..bound import attach, sentence
+from ..errors import LinkError, SitlError, UsageError
+from ..mavlink.sitl import Sitl, free_instance
+from ..mavlink.transport import parse_url
 from ..metrics import Metrics
+from ..nodes import convert, procs
+from ..nodes.convert import (DIAGNOSTICS_TOPIC, Diag, PLAN_TOPIC, SECRECY_TOPIC,
+                             UPLOAD_STATUS_TOPIC, diagnostic_name)
+from ..nodes.params import by_name
+from ..nodes.planner_core import NODE_NAME, PlannerCore, planner_specs
+from ..nodes.probe import Probe
 from ..objectives import Objective
+from ..outpath import claimed
+from ..planfile import read_plan
+from ..rosenv import MAX_DOMAIN_ID, ros_environment
+from ..scenario import DEFAULT_SCENARIO_PATH, FIELD_NAMES, load_scenario
 
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
 DEFAULT_SPEEDUP = 10.0     # --autopilot sitl: ArduCopter SITL's --speedup
@@ -140,7 +160,6 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
 
 
 def _bound_sentence(b: dict[str, Any]) -> str:
-    from ..bound import sentence
 
     return sentence(b)
 
@@ -187,7 +206,6 @@ def _bridge_lines(b: dict[str, Any] | None) -> list[str]:
 
 
 def _literal(text: str) -> Any:
-    import yaml
 
     try:
         return yaml.safe_load(text)
@@ -196,7 +214,6 @@ def _literal(text: str) -> Any:
 
 
 def parse_sets(items: list[str]) -> dict[str, Any]:
-    from ..errors import UsageError
 
     out: dict[str, Any] = {}
     for it in items:
@@ -209,9 +226,7 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
 
 def check_set_keys(sets: dict[str, Any], valid: set[str]) -> None:
     """Refuse an unknown --set key, naming the closest valid ones."""
-    import difflib
 
-    from ..errors import UsageError
 
     for k in sets:
         if k not in valid:
@@ -238,14 +253,13 @@ def _wait_recording(recorder: Any, started: list, topic: str, timeout_s: float) 
 
 def _ensure_ros_importable(args: argparse.Namespace) -> None:
     """Re-exec under the ROS environment (rosenv) when the messages are not importable."""
-    try:
+    try:  # the messages need the ROS environment, which this function may still have to set
         import rclpy  # noqa: F401
         import uavjam_msgs.msg  # noqa: F401
         return
     except ImportError:
         if os.environ.get("UAVJAM_DEMO_REEXEC"):
             raise
-    from ..rosenv import ros_environment
 
     env = ros_environment(None)
     env["UAVJAM_DEMO_REEXEC"] = "1"
@@ -277,8 +291,6 @@ class _Stack:
 
 def _domain_of(args: argparse.Namespace) -> int | None:
     """--domain-id, else ROS_DOMAIN_ID when set, else None; UsageError for an invalid one."""
-    from ..errors import UsageError
-    from ..rosenv import MAX_DOMAIN_ID
 
     if args.domain_id is not None:
         if not 1 <= args.domain_id <= MAX_DOMAIN_ID:
@@ -296,10 +308,6 @@ def _domain_of(args: argparse.Namespace) -> int | None:
 def _check_planner_params(params: dict[str, Any], scenario_path: Path) -> None:
     """The planner's own checks of its parameters (its ParamSpec table and PlannerCore.check,
     as its on-set callback runs them), so a bad --set fails here, before any node starts."""
-    from ..errors import UsageError
-    from ..nodes.params import by_name
-    from ..nodes.planner_core import PlannerCore, planner_specs
-    from ..scenario import load_scenario
 
     base = load_scenario(scenario_path)
     specs = by_name(planner_specs(base))
@@ -318,8 +326,6 @@ def _quiet(text: str) -> None:
 def _check_inputs(args: argparse.Namespace) -> _Setup:
     """Every option and --set checked: a one-line UsageError (exit 2) before the demo starts
     any process, creates any folder or connects to anything."""
-    from ..errors import UsageError
-    from ..scenario import DEFAULT_SCENARIO_PATH, load_scenario
 
     if not (0.001 <= args.time_scale <= 10000.0):
         raise UsageError(f"--time-scale: must be in 0.001..10000, got {args.time_scale:g}")
@@ -342,14 +348,12 @@ def _check_inputs(args: argparse.Namespace) -> _Setup:
         planner_params[k] = float(v) if isinstance(v, int) and k in _float_keys() else v
     _check_planner_params(planner_params, scenario_path)
     if args.bag is not None:
-        from ..bag import check_new_bag
 
         args.bag = str(check_new_bag(args.bag))  # before the re-exec and the nodes
     return _Setup(scenario_path, sc, planner_params, domain)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..outpath import claimed
 
     setup = _check_inputs(args)
     _ensure_ros_importable(args)
@@ -359,7 +363,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_in(args: argparse.Namespace, setup: _Setup, out: Path) -> int:
     """The demo in its (held) output folder: start, fly, summarize, stop."""
-    from ..nodes import procs
 
     (out / "logs").mkdir(exist_ok=True)
     for stale in ("plan.json", "status.csv", "summary.json"):
@@ -403,23 +406,20 @@ def _run_in(args: argparse.Namespace, setup: _Setup, out: Path) -> int:
 def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: dict,
                  out: Path) -> None:
     """The probe (and the bag recorder), the monitor, the UAV side, then the planner."""
-    from ..nodes import convert, procs
-    from ..nodes.probe import Probe
 
     stack.probe = probe = Probe(int(env["ROS_DOMAIN_ID"]), "uavjam_demo")
     probe.listen_defaults()
     if args.bag is not None:
-        from ..bag import BagRecorder
 
         stack.recorder = BagRecorder(probe.node, args.bag)
     started = stack.started
     started.append(procs.start_node("monitor", env, log_path=out / "logs" / "monitor.log"))
     if args.bridge is not None or args.autopilot is not None:
-        from uavjam_msgs.msg import UploadStatus
+        from uavjam_msgs.msg import UploadStatus  # ROS messages: only once ROS is set up
 
         probe.listen(convert.UPLOAD_STATUS_TOPIC, UploadStatus, convert.latched_qos())
     if args.autopilot is not None:
-        from std_msgs.msg import Float64
+        from std_msgs.msg import Float64  # ROS messages: only once ROS is set up
 
         probe.listen(convert.ALICE_POWER_TOPIC, Float64, convert.state_qos())
         if args.autopilot == "sitl":
@@ -480,8 +480,6 @@ def _fly_plan(args: argparse.Namespace, stack: _Stack, plan_msg: Any,
 def _summary(args: argparse.Namespace, stack: _Stack, plan_msg: Any, last: Any,
              out: Path) -> dict[str, Any]:
     """status.csv, and the summary of the plan file against the monitor's figures."""
-    from ..nodes import convert
-    from ..planfile import read_plan
 
     statuses = sorted({s.slot: s for s in stack.probe.got(convert.SECRECY_TOPIC)}.values(),
                       key=lambda s: s.slot)
@@ -515,7 +513,6 @@ def _summary(args: argparse.Namespace, stack: _Stack, plan_msg: Any, last: Any,
 def _autopilot_summary(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any],
                        plan_msg: Any, last: Any, out: Path) -> None:
     """The flight on the autopilot, against the monitor's figures, into the summary."""
-    from ..nodes import convert
 
     ap = _flight_result(stack.flight, args.bridge_timeout)
     ap.update(url=stack.url, sitl=stack.sitl is not None,
@@ -540,8 +537,6 @@ def _finish(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any], pl
             last: Any, out: Path) -> int:
     """Mission files, the bridge's and the autopilot's results; summary.json; exit status."""
     if args.bound:
-        from ..bound import attach
-        from ..planfile import read_plan
 
         plan = read_plan(out / "plan.json")
         summary["bound"] = attach(plan, dict(plan.metrics))
@@ -562,7 +557,6 @@ def _finish(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any], pl
 
 
 def _stop_stack(args: argparse.Namespace, stack: _Stack) -> None:
-    from ..nodes import procs
 
     with procs.interrupts_deferred():  # a second Ctrl-C waits for it too, then exits 130
         procs.stop_all(stack.started)  # the bridge first commands RTL/LAND, then SITL goes
@@ -578,8 +572,6 @@ def _stop_stack(args: argparse.Namespace, stack: _Stack) -> None:
 
 
 def _check_autopilot_args(args: argparse.Namespace) -> None:
-    from ..errors import LinkError, UsageError
-    from ..mavlink.transport import parse_url
 
     if args.bridge is not None:
         raise UsageError("--bridge: not with --autopilot (the bridge then flies the plan)")
@@ -597,8 +589,6 @@ def _check_autopilot_args(args: argparse.Namespace) -> None:
 
 def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
     """The bundled ArduCopter SITL, its working dir and log in DIR/sitl (stopped by PID)."""
-    from ..errors import SitlError
-    from ..mavlink.sitl import Sitl, free_instance
 
     try:
         inst = args.sitl_instance if args.sitl_instance is not None else free_instance()
@@ -612,7 +602,6 @@ def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
 
 def _latest_status(probe: Any, plan_id: str) -> Any:
     """A check for probe.wait_for: the bridge's latest UploadStatus of plan_id, or None."""
-    from ..nodes.convert import UPLOAD_STATUS_TOPIC
 
     def latest() -> Any:
         got = [m for m in probe.got(UPLOAD_STATUS_TOPIC) if m.plan_id == plan_id]
@@ -624,9 +613,7 @@ def _start_flight(probe: Any, started: list, plan_id: str, ready_s: float,
                   flight_s: float) -> dict[str, Any]:
     """Once the bridge has exported plan_id, send its ~/fly_plan goal from a thread; the
     dict gets the FlyPlan result ("result") or why there is none ("error")."""
-    import threading
-
-    from uavjam_msgs.action import FlyPlan
+    from uavjam_msgs.action import FlyPlan  # ROS messages: only once ROS is set up
 
     try:
         probe.wait_for(_latest_status(probe, plan_id), ready_s, "the mavlink_bridge's export")
@@ -653,7 +640,7 @@ def _flight_result(flight: dict[str, Any], timeout_s: float) -> dict[str, Any]:
     if r is None:
         why = flight.get("error", f"no FlyPlan result within {timeout_s:g} s")
         return {"finished": False, "message": f"no flight result: {why}", "flight_dir": ""}
-    from uavjam_msgs.action import FlyPlan
+    from uavjam_msgs.action import FlyPlan  # ROS messages: only once ROS is set up
 
     files = list(r.flight_files)
     out: dict[str, Any] = {"finished": r.status == FlyPlan.Result.FINISHED,
@@ -671,9 +658,8 @@ def _flight_result(flight: dict[str, Any], timeout_s: float) -> dict[str, Any]:
 def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any]) -> Any:
     """A check for _fly: the bridge's reason when the flight of plan_id ended unfinished (its
     FlyPlan result), or when the bridge refused or failed to export the plan."""
-    from uavjam_msgs.action import FlyPlan
+    from uavjam_msgs.action import FlyPlan  # ROS messages: only once ROS is set up
 
-    from ..nodes.convert import UPLOAD_STATUS_TOPIC
 
     def why() -> str | None:
         r = flight.get("result")
@@ -707,7 +693,6 @@ def _bridge_result(probe: Any, started: list, plan_id: str, timeout_s: float) ->
 
 def _export(out: Path) -> list[str]:
     """Mission files of the flown plan (`uavjam export`, default settings); [] on failure."""
-    import subprocess
 
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "export", str(out / "plan.json"),
                         "--out", str(out / "mission"), "--json"], capture_output=True, text=True,
@@ -722,20 +707,17 @@ def _export(out: Path) -> list[str]:
 
 
 def _scenario_keys() -> set[str]:
-    from ..scenario import FIELD_NAMES
 
     return set(FIELD_NAMES)
 
 
 def _planner_keys() -> set[str]:
     """What --set may name: the planner's parameters (the scenario keys among them)."""
-    from ..nodes.planner_core import planner_specs
 
     return {s.name for s in planner_specs()} | _scenario_keys()
 
 
 def _float_keys() -> set[str]:
-    from ..nodes.planner_core import planner_specs
 
     return {s.name for s in planner_specs() if s.kind is float}
 
@@ -749,8 +731,6 @@ def _check_alive(started: list) -> None:
 
 def _other_plan_publishers(probe: Any) -> list[str]:
     """The nodes other than this demo's planner that publish plans on our topic."""
-    from ..nodes.convert import PLAN_TOPIC
-    from ..nodes.planner_core import NODE_NAME
 
     infos = probe.node.get_publishers_info_by_topic("/" + PLAN_TOPIC)
     names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
@@ -773,8 +753,6 @@ def _check_alone(probe: Any, domain: int | None) -> None:
 
 
 def _wait_plan(probe: Any, started: list, timeout_s: float, domain: int | None = None) -> Any:
-    from ..nodes.convert import DIAGNOSTICS_TOPIC, PLAN_TOPIC, Diag, diagnostic_name
-    from ..nodes.planner_core import NODE_NAME
 
     planner = diagnostic_name(NODE_NAME, Diag.PLANNER_TASK)
     deadline = time.monotonic() + timeout_s
@@ -813,7 +791,6 @@ def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namesp
          wall_budget: float, failed: Any = None, domain: int | None = None) -> Any:
     """The monitor's last SecrecyStatus of the flight, printing the table meanwhile;
     `failed()` (the flight's end as a reason, or None) stops the wait early."""
-    from ..nodes.convert import SECRECY_TOPIC
 
     next_print = time.monotonic()
     printed_slot = -1
