@@ -89,10 +89,10 @@ def test_exact_evaluation_against_slot_by_slot_scipy():
     ev = metrics.SecrecyEvaluator(sc)
     s, rb = brute_force_exact(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w,
                               ev.points_xy_m)
-    x = m["exact_ergodic"]
-    assert x["expected_bps_hz"] == pytest.approx(float(ev.weights @ s), rel=1e-10)
-    assert x["worst_bps_hz"] == pytest.approx(float(s.min()), rel=1e-10, abs=1e-15)
-    assert x["bob_rate_mean_bps_hz"] == pytest.approx(rb, rel=1e-10)
+    x = m.exact_ergodic
+    assert x.expected_bps_hz == pytest.approx(float(ev.weights @ s), rel=1e-10)
+    assert x.worst_bps_hz == pytest.approx(float(s.min()), rel=1e-10, abs=1e-15)
+    assert x.bob_rate_mean_bps_hz == pytest.approx(rb, rel=1e-10)
 
 
 def test_problem_distances_follow_the_path():
