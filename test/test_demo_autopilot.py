@@ -121,7 +121,8 @@ def test_ctrl_c_mid_flight_commands_rtl_keeps_the_log_and_stops_sitl(ros_env, ro
         rows = 0
         while time.monotonic() < deadline and rows < 20:
             assert proc.poll() is None, proc.communicate()
-            f = glob.glob(str(out / "flight_*" / "flight.csv"))
+            # in flight the rows go to a hidden part file, renamed flight.csv at the end
+            f = glob.glob(str(out / "flight_*" / ".flight.csv.part"))
             rows = len(Path(f[0]).read_text().splitlines()) - 1 if f else 0
             time.sleep(0.05)
         assert rows >= 20, "the flight never started"

@@ -280,7 +280,7 @@ def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout_s: float = 120
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()[1][-1000:]
-        f = out / "flight.csv"
+        f = out / ".flight.csv.part"  # in flight the rows go here; flight.csv at the end
         if f.exists():
             k = len(f.read_text().splitlines()) - 1
             if k >= n:

@@ -660,7 +660,6 @@ def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any]) -> Any:
     FlyPlan result), or when the bridge refused or failed to export the plan."""
     from uavjam_msgs.action import FlyPlan  # ROS messages: only once ROS is set up
 
-
     def why() -> str | None:
         r = flight.get("result")
         if r is not None and r.status != FlyPlan.Result.FINISHED:
@@ -730,14 +729,13 @@ def _check_alive(started: list) -> None:
 
 
 def _other_plan_publishers(probe: Any) -> list[str]:
-    """The nodes other than this demo's planner that publish plans on our topic."""
-
+    """A second planner publishing plans on our topic (another stack on this domain), as a
+    one-name list, or []. Other publishers (a plan sent by hand, which the UAV side refuses
+    mid-flight) are no conflict."""
     infos = probe.node.get_publishers_info_by_topic("/" + PLAN_TOPIC)
-    names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
-    if len(names) <= 1:
-        return []
     ours = "/" + NODE_NAME
-    return sorted(set(names) - {ours}) or names[1:]
+    planners = [i for i in infos if f"{i.node_namespace.rstrip('/')}/{i.node_name}" == ours]
+    return [ours] if len(planners) > 1 else []
 
 
 def _check_alone(probe: Any, domain: int | None) -> None:

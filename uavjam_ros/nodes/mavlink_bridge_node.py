@@ -186,7 +186,9 @@ def _fly_result(r: BridgeResult) -> Any:
 def main(args: list[str] | None = None) -> int:
     from .runner import run_node
 
-    return run_node(MavlinkBridgeNode, NODE_NAME, args, threads=1)
+    # several threads: a FlyPlan goal blocks its executor thread for the whole flight, and
+    # the plan subscription must still run (a plan sent mid-flight is refused at once)
+    return run_node(MavlinkBridgeNode, NODE_NAME, args, threads=4)
 
 
 if __name__ == "__main__":
