@@ -387,10 +387,10 @@ def test_replan_action_feedback_and_cancel_keeps_the_plan(graph):
     cancelled: list = []
 
     def on_feedback(f):
-        if handles and not cancelled:
+        if handles:  # asked again at every feedback until it ends: a cancel is idempotent
             cancelled.append(f.iteration)
             handles[0].cancel_goal_async()
-    r2 = p.send_goal(Replan, "/planner/replan", Replan.Goal(), 600, on_feedback,
+    r2 = p.send_goal(Replan, "/planner/replan", Replan.Goal(), 240, on_feedback,
                      handles.append)
     assert cancelled and not r2.success and "cancelled" in r2.message, r2.message
     assert r2.plan_id == ""
