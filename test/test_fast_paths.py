@@ -130,3 +130,30 @@ def test_pair_sums_against_dense():
         g2, _ = sums(x + 0.5, idx)  # a new point is recomputed, not served from the cache
         r2 = u_w[idx] / (1.0 + u_w[idx] * (x + 0.5)[:, None])
         np.testing.assert_allclose(g2, (wmat[idx] * r2).sum(1), rtol=1e-13, atol=1e-300)
+
+
+def test_one_pass_evaluation_against_slot_by_slot(monkeypatch):
+    """evaluate_plan's single pass over distances and SINRs (both rates from one block)
+    against the slot-by-slot references, over several chunks."""
+    monkeypatch.setattr(metrics, "_CHUNK_ELEMS", 5_000)
+    sc = Scenario().replace(slot_s=5.0, eval_grid_spacing_m=10.0)
+    plan = baselines.hover(sc, np.array([350.0, 0.0]))
+    k = np.arange(plan.n_slots)
+    plan.jam_power_w = sc.uav_power_avg_w * (1 + np.sin(k)) / 2
+    ev = metrics.SecrecyEvaluator(sc)
+    q, pa, pu = plan.q_xy_m, plan.source_power_w, plan.jam_power_w
+    s_x, rb_x, s_b = ev.both_secrecy_per_point(q, pa, pu)
+    ref_x, ref_rb = brute_force_exact(sc, q, pa, pu, ev.points_xy_m)
+    np.testing.assert_allclose(s_x, ref_x, rtol=1e-10, atol=1e-14)
+    assert rb_x == pytest.approx(ref_rb, rel=1e-10)
+    h2, g0, pts = sc.altitude_m ** 2, 10 ** (sc.beta0_db / 10), ev.points_xy_m
+    ref_b = np.zeros(len(pts))
+    for (x, y), a, u in zip(q, pa, pu):  # Euler's bound for Bob, Jensen's for Eve, by slot
+        d_b = (x - sc.bob_m[0]) ** 2 + (y - sc.bob_m[1]) ** 2 + h2
+        d_w = (x - pts[:, 0]) ** 2 + (y - pts[:, 1]) ** 2 + h2
+        r_b = math.log2(1 + math.exp(-np.euler_gamma) * a * ev.c_ab / (u * g0 / d_b + 1))
+        ref_b += np.maximum(0.0, r_b - np.log2(1 + a * ev.c_aw / (u * g0 / d_w + 1)))
+    np.testing.assert_allclose(s_b, ref_b / len(q), rtol=1e-12, atol=1e-15)
+    m = metrics.evaluate_plan(plan, exact=True)
+    assert m.expected_bps_hz == pytest.approx(float(ev.weights @ ref_b / len(q)), rel=1e-12)
+    assert m.exact_ergodic.expected_bps_hz == pytest.approx(float(ev.weights @ ref_x), rel=1e-10)

@@ -274,30 +274,43 @@ class SecrecyEvaluator:
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
-        acc = self._secure_sum(q, pa, pu, w, rb, pts, caw, models.rate_bits)
+        (acc,) = self._secure_sum(q, pa, pu, w, pts, caw, ((rb, models.rate_bits),))
         return acc / w.sum()
 
     def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
                                 weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Same average with exact ergodic rates (not a bound); also Bob's mean exact rate."""
+        s_x, rb_x, _ = self.both_secrecy_per_point(q_xy, p_a, p_u, weights, bound=False)
+        return s_x, rb_x
+
+    def both_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
+                               weights: np.ndarray | None = None, bound: bool = True
+                               ) -> tuple[np.ndarray, float, np.ndarray | None]:
+        """`exact_secrecy_per_point` and (with `bound`) `secrecy_per_point` on the grid in
+        one pass: the distances and SINRs are computed once for both rates.
+        Returns (exact S(w), Bob's mean exact rate, bound S(w) or None)."""
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
-        rb = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, self.sc.gamma0)
-        acc = self._secure_sum(q, pa, pu, w, rb, self.points_xy_m, self.c_aw,
-                               models.ergodic_rate_bits)
-        return acc / w.sum(), float(w @ rb / w.sum())
+        rb_x = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, self.sc.gamma0)
+        rates = ((rb_x, models.ergodic_rate_bits),) + (
+            ((self.bob_rate(q, pa, pu), models.rate_bits),) if bound else ())
+        accs = self._secure_sum(q, pa, pu, w, self.points_xy_m, self.c_aw, rates)
+        return (accs[0] / w.sum(), float(w @ rb_x / w.sum()),
+                accs[1] / w.sum() if bound else None)
 
-    def _secure_sum(self, q, pa, pu, w, rb, pts, caw, rate) -> np.ndarray:
-        """sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w))) for every point w, in slot chunks."""
-        acc = np.zeros(len(pts))
+    def _secure_sum(self, q, pa, pu, w, pts, caw, rates) -> list[np.ndarray]:
+        """For each (rb, rate) of `rates`: sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w))) for
+        every point w, in slot chunks (one distance and SINR block per chunk for all)."""
+        accs = [np.zeros(len(pts)) for _ in rates]
         step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
         for i in range(0, len(q), step):
             sl = slice(i, i + step)
             d_w = models.uav_sq_dist_m2(q[sl, None, :], pts[None], self.sc.altitude_m)
-            re = rate(models.eve_sinr(pa[sl, None], pu[sl, None], d_w, caw[None], self.sc.gamma0))
-            acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
-        return acc
+            sinr = models.eve_sinr(pa[sl, None], pu[sl, None], d_w, caw[None], self.sc.gamma0)
+            for acc, (rb, rate) in zip(accs, rates):
+                acc += w[sl] @ models.secrecy_bits(rb[sl, None], rate(sinr))
+        return accs
 
 
 def distinct_states(q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray
@@ -352,7 +365,10 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> Metrics:
     ev = SecrecyEvaluator(sc)
     q, pa, pu = plan.q_xy_m, plan.source_power_w, plan.jam_power_w
     uq, upa, upu, count = distinct_states(q, pa, pu)
-    s = ev.secrecy_per_point(uq, upa, upu, weights=count)
+    if exact:  # one pass for both rates
+        s_x, rb_x, s = ev.both_secrecy_per_point(uq, upa, upu, weights=count)
+    else:
+        s = ev.secrecy_per_point(uq, upa, upu, weights=count)
     s_c = ev.secrecy_per_point(uq, upa, upu, ev.candidates_xy_m, ev.c_ac, weights=count)
     rb = ev.bob_rate(q, pa, pu)
     # c_ab = gamma0 d_ab^-psi is also the paper's h_b numerator (it has no Euler factor).
@@ -360,7 +376,6 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> Metrics:
                                 ev.c_ab, sc.gamma0)
     exact_ergodic = None
     if exact:
-        s_x, rb_x = ev.exact_secrecy_per_point(uq, upa, upu, weights=count)
         exact_ergodic = ExactErgodic(
             expected_bps_hz=risk.weighted_mean(ev.weights, s_x), worst_bps_hz=float(s_x.min()),
             cvar_bps_hz=risk.cvar_bits(s_x, ev.weights, sc.alpha),
