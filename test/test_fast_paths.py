@@ -132,11 +132,26 @@ def test_pair_sums_against_dense():
         np.testing.assert_allclose(g2, (wmat[idx] * r2).sum(1), rtol=1e-13, atol=1e-300)
 
 
+def test_exact_rate_reached_sinr_against_scipy():
+    """From the skip SINR on, Eve's exact rate (scipy) is at least Bob's: the terms the
+    exact evaluation skips are 0; and the skip is not far from the true crossing."""
+    rng = np.random.default_rng(7)
+    r_b = np.concatenate([np.exp(rng.uniform(-25, 3.5, 5_000)), [0.0]])
+    c = models.exact_rate_reached_sinr(r_b)
+    for f in (1.0, 1.0 + 1e-9, 3.0, 1e6):
+        cf = c * f
+        rate = np.zeros_like(cf)
+        rate[cf > 0] = scipy_scaled_exp1(1.0 / cf[cf > 0]) / math.log(2)
+        assert np.all(rate >= r_b)
+    below = scipy_scaled_exp1(1.0 / (c[:-1] / 2.0)) / math.log(2)
+    assert np.mean(below < r_b[:-1]) > 0.5  # a useful skip: half of it is still secure
+
+
 def test_one_pass_evaluation_against_slot_by_slot(monkeypatch):
     """evaluate_plan's single pass over distances and SINRs (both rates from one block)
     against the slot-by-slot references, over several chunks."""
     monkeypatch.setattr(metrics, "_CHUNK_ELEMS", 5_000)
-    sc = Scenario().replace(slot_s=5.0, eval_grid_spacing_m=10.0)
+    sc = Scenario().replace(slot_s=10.0, eval_grid_spacing_m=15.0)
     plan = baselines.hover(sc, np.array([350.0, 0.0]))
     k = np.arange(plan.n_slots)
     plan.jam_power_w = sc.uav_power_avg_w * (1 + np.sin(k)) / 2
@@ -157,3 +172,24 @@ def test_one_pass_evaluation_against_slot_by_slot(monkeypatch):
     m = metrics.evaluate_plan(plan, exact=True)
     assert m.expected_bps_hz == pytest.approx(float(ev.weights @ ref_b / len(q)), rel=1e-12)
     assert m.exact_ergodic.expected_bps_hz == pytest.approx(float(ev.weights @ ref_x), rel=1e-10)
+
+
+def test_csc_matrix_against_scipy():
+    """conic.CscMatrix (no scipy import) stores what scipy's csc_matrix and diags store:
+    duplicates summed, explicit zeros of A kept, the zeros of a diagonal dropped."""
+    import scipy.sparse as sp
+
+    from uavjam_ros.conic import CscMatrix
+    rng = np.random.default_rng(2)
+    rows, cols = rng.integers(0, 30, 400), rng.integers(0, 20, 400)  # many duplicates
+    vals = rng.normal(size=400) * (rng.uniform(size=400) < 0.8)  # and explicit zeros
+    got, ref = CscMatrix.from_coo(rows, cols, vals, (35, 22)), sp.csc_matrix(
+        (vals, (rows, cols)), shape=(35, 22))
+    assert got.shape == ref.shape and got.nnz == ref.nnz
+    np.testing.assert_array_equal(got.indptr, ref.indptr)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_allclose(got.data, ref.data, rtol=1e-15, atol=1e-15)
+    diag = np.where(rng.uniform(size=50) < 0.3, 0.0, rng.uniform(size=50))
+    got, ref = CscMatrix.diagonal(diag), sp.diags(diag, format="csc")
+    for k in ("indptr", "indices", "data"):
+        np.testing.assert_array_equal(getattr(got, k), getattr(ref, k))

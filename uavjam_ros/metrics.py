@@ -274,7 +274,7 @@ class SecrecyEvaluator:
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
-        (acc,) = self._secure_sum(q, pa, pu, w, pts, caw, ((rb, models.rate_bits),))
+        (acc,) = self._secure_sum(q, pa, pu, w, pts, caw, ((rb, models.rate_bits, None),))
         return acc / w.sum()
 
     def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
@@ -293,23 +293,32 @@ class SecrecyEvaluator:
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
         rb_x = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, self.sc.gamma0)
-        rates = ((rb_x, models.ergodic_rate_bits),) + (
-            ((self.bob_rate(q, pa, pu), models.rate_bits),) if bound else ())
+        rates = ((rb_x, models.ergodic_rate_bits, models.exact_rate_reached_sinr(rb_x)),) + (
+            ((self.bob_rate(q, pa, pu), models.rate_bits, None),) if bound else ())
         accs = self._secure_sum(q, pa, pu, w, self.points_xy_m, self.c_aw, rates)
         return (accs[0] / w.sum(), float(w @ rb_x / w.sum()),
                 accs[1] / w.sum() if bound else None)
 
     def _secure_sum(self, q, pa, pu, w, pts, caw, rates) -> list[np.ndarray]:
-        """For each (rb, rate) of `rates`: sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w))) for
-        every point w, in slot chunks (one distance and SINR block per chunk for all)."""
+        """For each (rb, rate, skip) of `rates`: sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w)))
+        for every point w, in slot chunks (one distance and SINR block per chunk for all).
+        Where SINR_e[n](w) >= skip[n] (if given) the rate is not computed: its term is 0."""
         accs = [np.zeros(len(pts)) for _ in rates]
         step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
         for i in range(0, len(q), step):
             sl = slice(i, i + step)
             d_w = models.uav_sq_dist_m2(q[sl, None, :], pts[None], self.sc.altitude_m)
             sinr = models.eve_sinr(pa[sl, None], pu[sl, None], d_w, caw[None], self.sc.gamma0)
-            for acc, (rb, rate) in zip(accs, rates):
-                acc += w[sl] @ models.secrecy_bits(rb[sl, None], rate(sinr))
+            for acc, (rb, rate, skip) in zip(accs, rates):
+                if skip is None:
+                    acc += w[sl] @ models.secrecy_bits(rb[sl, None], rate(sinr))
+                    continue
+                # the exact rate costs ~10 bound rates: only where it may be below Bob's
+                low = sinr < skip[sl, None]
+                s = np.zeros_like(sinr)
+                s[low] = models.secrecy_bits(np.broadcast_to(rb[sl, None], sinr.shape)[low],
+                                             rate(sinr[low]))
+                acc += w[sl] @ s
         return accs
 
 

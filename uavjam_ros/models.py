@@ -204,6 +204,13 @@ def exact_bob_rate_bits(p_a_w, p_u_w, d_b_m2, c_ab, gamma0):
     return ergodic_rate_bits(np.asarray(p_a_w * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0), float))
 
 
+def exact_rate_reached_sinr(rate_bits) -> np.ndarray:
+    """A SINR from which the exact ergodic rate is at least `rate_bits`: Euler's lower bound
+    log2(1 + e^-gamma c) reaches it at c = (2^R - 1) e^gamma. An Eve at or above it has no
+    secrecy against a Bob at `rate_bits`, so `evaluate_plan` skips her exact rate."""
+    return np.expm1(np.asarray(rate_bits, float) * LN2) / BOB_BOUND_FACTOR
+
+
 def exact_eve_rate_bits(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):
     """Eve's exact ergodic rate; eve_sinr is its Jensen upper bound."""
     return ergodic_rate_bits(np.asarray(eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0), float))
