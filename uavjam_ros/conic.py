@@ -9,13 +9,44 @@ from dataclasses import dataclass
 
 import clarabel
 import numpy as np
-import scipy.sparse as sp
 
 from .errors import ConicError
 
 OK_STATUSES = {"Solved"}
 #: Stops worth a second look: accepted only if the caller's true-objective check passes.
 SOFT_STATUSES = {"AlmostSolved", "InsufficientProgress", "MaxIterations", "MaxTime"}
+
+
+class CscMatrix:
+    """The compressed-column arrays Clarabel reads from a matrix (any object with these
+    attributes will do): built here, since importing scipy.sparse for them costs more than
+    all the solves of a small plan."""
+
+    has_canonical_format = True  # sorted rows in each column, no duplicates
+
+    def __init__(self, shape: tuple[int, int], indptr, indices, data) -> None:
+        self.shape, self.indptr, self.indices, self.data = shape, indptr, indices, data
+
+    @property
+    def nnz(self) -> int:
+        return len(self.data)
+
+    @classmethod
+    def from_coo(cls, rows, cols, vals, shape: tuple[int, int]) -> CscMatrix:
+        """scipy's csc_matrix((vals, (rows, cols))): duplicates summed, explicit zeros kept."""
+        order = np.lexsort((rows, cols))  # by column, then row
+        r, c, v = rows[order], cols[order], vals[order]
+        first = np.flatnonzero(np.r_[True, (r[1:] != r[:-1]) | (c[1:] != c[:-1])])
+        if len(first) < len(r):
+            r, c, v = r[first], c[first], np.add.reduceat(v, first)
+        indptr = np.r_[0, np.cumsum(np.bincount(c, minlength=shape[1]))]
+        return cls(shape, indptr, r, v)
+
+    @classmethod
+    def diagonal(cls, diag: np.ndarray) -> CscMatrix:
+        """scipy's diags(diag, format="csc"): the zeros are not stored."""
+        nz = np.flatnonzero(diag)
+        return cls((len(diag), len(diag)), np.r_[0, np.cumsum(diag != 0)], nz, diag[nz])
 
 
 @dataclass
@@ -70,10 +101,9 @@ class ConicProblem:
 
     def solve(self, *, tol: float = 1e-8, max_iter: int = 200, regularization: float = 1e-8
               ) -> ConicSolution:
-        a = sp.csc_matrix((np.concatenate(self._vals),
-                           (np.concatenate(self._rows), np.concatenate(self._cols))),
-                          shape=(self._m, self.n))
-        p = sp.diags(self.p_diag, format="csc")
+        a = CscMatrix.from_coo(np.concatenate(self._rows), np.concatenate(self._cols),
+                               np.concatenate(self._vals), (self._m, self.n))
+        p = CscMatrix.diagonal(self.p_diag)
         st = clarabel.DefaultSettings()
         st.verbose = False
         st.max_iter = max_iter
