@@ -193,3 +193,35 @@ def test_csc_matrix_against_scipy():
     got, ref = CscMatrix.diagonal(diag), sp.diags(diag, format="csc")
     for k in ("indptr", "indices", "data"):
         np.testing.assert_array_equal(getattr(got, k), getattr(ref, k))
+
+
+def test_screen_drop_keeps_the_lead(monkeypatch):
+    """The multistart with hopeless starts dropped early returns the plan of the full
+    screen (every start SCREEN_ITERATIONS), to the bit, and did drop starts."""
+    from uavjam_ros.solver import ascent, solve
+    sc = Scenario().replace(slot_s=15.0)
+    fast = solve(sc, "known", eve_xy_m=(350.0, 0.0))
+    monkeypatch.setattr(ascent, "SCREEN_DROP_FACTOR", math.inf)
+    full = solve(sc, "known", eve_xy_m=(350.0, 0.0))
+    for k in ("q_xy_m", "source_power_w", "jam_power_w"):
+        np.testing.assert_array_equal(getattr(fast.plan, k), getattr(full.plan, k))
+    assert fast.fun == full.fun and fast.history == full.history
+    runs = fast.plan.extra["solver"]["starts"]
+    full_runs = full.plan.extra["solver"]["starts"]
+    assert [r["init"] for r in runs] == [r["init"] for r in full_runs]
+    assert all(r["iterations"] == ascent.SCREEN_ITERATIONS for r in full_runs[1:])
+    assert all(r["iterations"] < ascent.SCREEN_ITERATIONS for r in runs[1:])
+    assert all(r["objective_bps_hz"] < runs[0]["objective_bps_hz"] for r in runs[1:])
+
+
+def test_hopeless_projection():
+    """A start is dropped only when its larger recent gain, doubled, cannot close the gap;
+    never during a lower-bound phase (zeros in the last three values)."""
+    from uavjam_ros.solver.ascent import SCREEN_DROP_FACTOR, hopeless
+    h = [0.10, 0.15, 0.17]  # gains 0.05, 0.02: projection 0.17 + f * left * 0.05
+    for left in (1, 4, 10):
+        reach = 0.17 + SCREEN_DROP_FACTOR * left * 0.05
+        assert hopeless(h, left, reach + 1e-9) and not hopeless(h, left, reach - 1e-9)
+    assert not hopeless([0.0, 0.0, 0.01], 1, 1.0)
+    assert not hopeless([0.2, 0.2], 1, 1.0)
+    assert hopeless([0.3, 0.2, 0.2], 2, 0.2 + 1e-12)  # no gain (a fall is no gain either)

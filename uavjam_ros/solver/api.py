@@ -26,7 +26,9 @@ def settings() -> dict[str, Any]:
             "ellipse_margin_m": problem.ELLIPSE_MARGIN_M, "monotone_tol": problem.MONOTONE_TOL,
             "phase1_max_iterations": problem.PHASE1_MAX_ITERATIONS,
             "ellipse_watch_m": problem.ELLIPSE_WATCH_M,
-            "screen_iterations": ascent_mod.SCREEN_ITERATIONS, "q_proximal": ascent_mod.Q_PROXIMAL,
+            "screen_iterations": ascent_mod.SCREEN_ITERATIONS,
+            "screen_drop_factor": ascent_mod.SCREEN_DROP_FACTOR,
+            "q_proximal": ascent_mod.Q_PROXIMAL,
             "cut_start": worst.CUT_START, "cut_add": worst.CUT_ADD, "cut_rounds": worst.CUT_ROUNDS,
             "hover_start_grid_m": starts.HOVER_GRID_M, "hover_start_levels": starts.HOVER_LEVELS}
 

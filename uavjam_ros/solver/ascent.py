@@ -22,6 +22,10 @@ from .worst import pa_step_worst, pu_step_worst, q_step_worst
 #: Iterations each start gets before only the best one goes on (the ranking after this many
 #: iterations matched the final ranking in every Table I run we made; see docs/SOLVER.md).
 SCREEN_ITERATIONS = 12
+#: A screened start stops early once even this multiple of its recent gain per iteration,
+#: kept up to SCREEN_ITERATIONS, leaves it below the best screened start (its gains shrink:
+#: the measured ones never grew by half over a screen; see docs/SOLVER.md, "Speed").
+SCREEN_DROP_FACTOR = 2.0
 #: Halvings of a re-weighted objective's step towards the current iterate before it is dropped.
 RISK_BACKTRACKS = 6
 #: Proximal weight of the Q step (keeps a step near the iterate where the minorant is tight).
@@ -72,9 +76,10 @@ BLOCKS: tuple[tuple[str, BlockStep], ...] = (
 
 def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn | None,
            should_stop: Callable[[], bool] | None, label: str,
-           max_iterations: int | None = None) -> Run:
+           max_iterations: int | None = None, beat_bps_hz: float | None = None) -> Run:
     """Run the block steps from `init` (a start's text, or a name and an iterate) until the
-    relative change of the true objective is below rel_tol, or the iteration limit."""
+    relative change of the true objective is below rel_tol, or the iteration limit; or, with
+    `beat_bps_hz`, until the run cannot reach that objective by the limit (`hopeless`)."""
     if isinstance(init, tuple):
         init_name, (q, pa, pu) = init
     else:
@@ -117,11 +122,26 @@ def ascent(d: ProblemData, init: str | tuple[str, Iterate], progress: ProgressFn
             stop = StopReason.CONVERGED
             message = f"relative change {rel:.2e} < rel_tol {sc.rel_tol:g}"
             break
+        if beat_bps_hz is not None and it < max_it and hopeless(history, max_it - it,
+                                                                beat_bps_hz):
+            message = (f"dropped from the screen after {it} iterations: it cannot reach "
+                       f"{beat_bps_hz:.6g} bps/Hz by iteration {max_it}")
+            break
         f_prev = f
     else:
         message = f"reached max_iterations = {max_it}"
     return Run(q, pa, pu, d.objective_value(q, pa, pu), history, times, stop, message, it,
                init_name, moves=moves)
+
+
+def hopeless(history: list[float], left: int, beat: float) -> bool:
+    """Whether a run whose true objective went through `history` stays below `beat` in
+    `left` more iterations, gaining SCREEN_DROP_FACTOR times its larger last gain in each.
+    Only once its last three values are positive: a lower-bound phase's jumps say nothing."""
+    if len(history) < 3 or min(history[-3:]) <= 0.0:
+        return False
+    gain = max(history[-1] - history[-2], history[-2] - history[-3], 0.0)
+    return history[-1] + SCREEN_DROP_FACTOR * left * gain < beat
 
 
 def iteration(d: ProblemData, x: Iterate, f: float, phase: Phase,
@@ -171,6 +191,8 @@ def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Pha
 def multistart(d: ProblemData, inits: list[str], progress: ProgressFn | None,
                should_stop: Callable[[], bool] | None) -> list[Run]:
     """Screen every start for SCREEN_ITERATIONS, then continue the best to convergence.
+    A start that cannot beat the best one screened before it by then stops early
+    (`hopeless`): the same start leads as with every start screened in full.
 
     The first start always runs (a stop request then returns it at once), so there is
     always a plan; the best run comes first."""
@@ -180,8 +202,9 @@ def multistart(d: ProblemData, inits: list[str], progress: ProgressFn | None,
     for i, ini in enumerate(inits):
         if i and should_stop is not None and should_stop():
             break
+        best = max((r.f for r in screened), default=None)
         screened.append(ascent(d, ini, progress, should_stop,
-                               f"screen {i + 1}/{len(inits)} ({ini})", SCREEN_ITERATIONS))
+                               f"screen {i + 1}/{len(inits)} ({ini})", SCREEN_ITERATIONS, best))
     lead = max(screened, key=lambda r: r.f)
     if lead.converged or lead.stop is StopReason.STOPPED:
         return screened
