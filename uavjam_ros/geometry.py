@@ -39,3 +39,16 @@ def scenario_ellipse_slack_m(sc, q_xy: np.ndarray) -> np.ndarray:
     """ellipse_slack_m with the scenario's Alice, Bob, a and altitude."""
     return ellipse_slack_m(q_xy, np.asarray(sc.alice_m[:2], float),
                            np.asarray(sc.bob_m[:2], float), sc.ellipse_a_m, sc.altitude_m)
+
+
+def fleet_separation_m(q_xy: np.ndarray, altitudes_m) -> np.ndarray:
+    """min over pairs k != j of |q_k[n] - q_j[n]| (3-D) per slot n (MODEL.md section 8);
+    q_xy is (K, N, 2), altitudes_m (K,); +inf per slot for one vehicle."""
+    q = np.asarray(q_xy, float)
+    h = np.asarray(altitudes_m, float)
+    out = np.full(q.shape[1], np.inf)
+    for k in range(q.shape[0]):
+        for j in range(k):
+            d = q[k] - q[j]
+            out = np.minimum(out, np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (h[k] - h[j]) ** 2))
+    return out

@@ -69,6 +69,13 @@ class Scenario:
     eve_prior_grid_m: tuple[tuple[float, float, float], ...] = ()
     alpha: float = 0.5
     s_min: float = 0.05
+    # ---- fleet (MODEL.md section 8; issue 18) -------------------------------------------
+    #: One resolved entry per UAV; () is one UAV described by the top-level keys. With a list,
+    #: the top-level per-UAV keys are vehicle 0's after loading (they default the entries).
+    uavs: tuple["UavSpec", ...] = ()
+    #: Smallest 3-D distance between two vehicles in every slot.
+    separation_m: float = 20.0
+    # ---- end fleet ----------------------------------------------------------------------
 
     # ---- derived quantities -------------------------------------------------------------
     @property
@@ -112,12 +119,42 @@ class Scenario:
     def qf_m(self) -> np.ndarray:
         return np.array(self.uav_end_m, dtype=float)
 
+    # ---- fleet (MODEL.md section 8) -----------------------------------------------------
+    @property
+    def k(self) -> int:
+        """The number of UAVs, K."""
+        return max(1, len(self.uavs))
+
+    @property
+    def fleet(self) -> tuple["UavSpec", ...]:
+        """Every vehicle, resolved (one from the top-level keys without `uavs:`)."""
+        if self.uavs:
+            return self.uavs
+        return (UavSpec("uav0", **{key: getattr(self, key) for key in UAV_KEYS}),)
+
+    @property
+    def vehicle_ids(self) -> tuple[str, ...]:
+        return tuple(u.id for u in self.fleet)
+
+    def vehicle(self, k: int) -> "Scenario":
+        """Vehicle k alone: a one-UAV scenario with its per-UAV keys (the others' absent)."""
+        if not self.uavs:
+            if k != 0:
+                raise IndexError(f"vehicle {k}: the scenario has one UAV")
+            return self
+        u = self.uavs[k]
+        return dataclasses.replace(self, uavs=(), separation_m=Scenario.separation_m,
+                                   **{key: getattr(u, key) for key in UAV_KEYS})
+    # ---- end fleet ----------------------------------------------------------------------
+
     def to_dict(self) -> dict[str, Any]:
         """Every input, resolved, as plain JSON-able values (the plan file's `scenario`)."""
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             out[f.name] = _plain(v)
+        if not self.uavs:  # one UAV: today's keys only (files stay bit-identical)
+            del out["uavs"], out["separation_m"]
         return out
 
     def replace(self, **changes: Any) -> "Scenario":
@@ -129,7 +166,35 @@ class Scenario:
         return scenario_from_mapping(data)
 
 
+@dataclass(frozen=True)
+class UavSpec:
+    """One vehicle of the fleet: its id and today's per-UAV keys, resolved."""
+
+    id: str
+    uav_start_m: tuple[float, float]
+    uav_end_m: tuple[float, float]
+    altitude_m: float
+    max_speed_mps: float
+    uav_power_avg_dbm: float
+    uav_power_peak_dbm: float
+
+    @property
+    def uav_power_avg_w(self) -> float:
+        return models.dbm_to_w(self.uav_power_avg_dbm)
+
+    @property
+    def uav_power_peak_w(self) -> float:
+        return models.dbm_to_w(self.uav_power_peak_dbm)
+
+
+#: The keys each `uavs:` entry may set (besides `id`); a key left out takes the top level's.
+UAV_KEYS = ("uav_start_m", "uav_end_m", "altitude_m", "max_speed_mps", "uav_power_avg_dbm",
+            "uav_power_peak_dbm")
+
+
 def _plain(v: Any) -> Any:
+    if isinstance(v, UavSpec):
+        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
     if isinstance(v, (tuple, list)):
         return [_plain(x) for x in v]
     if isinstance(v, (np.floating, np.integer)):
@@ -144,7 +209,7 @@ _POINT_FIELDS = {"alice_m": 3, "bob_m": 3, "uav_start_m": 2, "uav_end_m": 2}
 _POSITIVE = {"altitude_m", "max_speed_mps", "slot_s", "flight_time_s", "path_loss_exponent",
              "ellipse_a_m", "rel_tol", "max_iterations", "opt_sample_points",
              "eval_grid_spacing_m", "s_min"}
-_NON_NEGATIVE = {"guard_bob_m", "guard_alice_m"}
+_NON_NEGATIVE = {"guard_bob_m", "guard_alice_m", "separation_m"}
 
 
 def _finite_number(key: str, v: Any) -> float:
@@ -185,6 +250,8 @@ def field_value(key: str, v: Any) -> Any:
         if not isinstance(v, (list, tuple)):
             raise ScenarioError(f"{key}: must be a list of [x_m, y_m, weight] rows, got {v!r}")
         return tuple(_point(f"{key}[{i}]", p, 3) for i, p in enumerate(v))
+    if key == "uavs":
+        return _uav_entries(v)
     if key == "eve_candidates_m":
         if not isinstance(v, (list, tuple)):
             raise ScenarioError(f"{key}: must be a list of [x, y, 0] points, got {v!r}")
@@ -213,9 +280,121 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
         raise ScenarioError(f"{unknown[0]}: unknown key (known keys: {', '.join(FIELD_NAMES)})")
     values = {key: field_value(key, v) for key, v in data.items()}
     prior.inline_grid(values)
+    _resolve_uavs(values)
     sc = Scenario(**values)
     validate(sc)
     return sc
+
+
+# ---- fleet (MODEL.md section 8) -------------------------------------------------------------
+def _uav_entries(v: Any) -> tuple[dict[str, Any], ...]:
+    """The `uavs:` list checked entry by entry (keys left out are filled in later)."""
+    if not isinstance(v, (list, tuple)) or not v:
+        raise ScenarioError(f"uavs: must be a non-empty list of vehicle mappings, got {v!r}")
+    out = []
+    for i, e in enumerate(v):
+        if isinstance(e, UavSpec):
+            e = _plain(e)
+        if not isinstance(e, Mapping):
+            raise ScenarioError(f"uavs[{i}]: must be a mapping of per-UAV keys, got {e!r}")
+        entry: dict[str, Any] = {}
+        for key, x in e.items():
+            if key == "id":
+                if not isinstance(x, str) or not x or not all(
+                        c.isascii() and (c.isalnum() or c == "_") for c in x):
+                    raise ScenarioError(f"uavs[{i}].id: must be a non-empty name of letters, "
+                                        f"digits and _, got {x!r}")
+                entry["id"] = x
+            elif key in UAV_KEYS:
+                try:
+                    entry[key] = field_value(key, x)
+                except ScenarioError as err:
+                    raise ScenarioError(f"uavs[{i}].{err}") from None
+            else:
+                raise ScenarioError(f"uavs[{i}].{key}: unknown key (known keys: id, "
+                                    f"{', '.join(UAV_KEYS)})")
+        out.append(entry)
+    return tuple(out)
+
+
+def _resolve_uavs(values: dict[str, Any]) -> None:
+    """Fill every entry's missing keys from the top level; top-level keys become vehicle 0's."""
+    entries = values.get("uavs") or ()
+    if not entries:
+        values["uavs"] = ()
+        return
+    top = {key: values.get(key, getattr(Scenario, key)) for key in UAV_KEYS}
+    specs = [UavSpec(**{"id": f"uav{i}", **top, **e}) for i, e in enumerate(entries)]
+    ids = [u.id for u in specs]
+    for i, u in enumerate(ids):
+        if u in ids[:i]:
+            raise ScenarioError(f"uavs[{i}].id: {u!r} is already vehicle {ids.index(u)}'s id")
+    values["uavs"] = tuple(specs)
+    values.update({key: getattr(specs[0], key) for key in UAV_KEYS})
+
+
+def _validate_fleet(sc: Scenario) -> None:
+    """Each vehicle as a one-UAV scenario, then the separation (starts, ends, reach)."""
+    if not sc.uavs:
+        return
+    for i in range(1, sc.k):  # vehicle 0 is the top level, validated already
+        try:
+            _validate_vehicle(sc.vehicle(i))
+        except ScenarioError as err:
+            raise ScenarioError(f"uavs[{i}].{err}") from None
+    for i in range(sc.k):
+        for j in range(i):
+            _validate_pair(sc, j, i)
+
+
+def _reach_discs(u: UavSpec, n_slots: int, slot_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot n, a disc (centre, radius) that holds every position vehicle u can have then:
+    it lies within (n + 1) V delta of its start and within (N - 1 - n) V delta of its end, so
+    in the lens of those two discs; this is the smallest disc about the lens's chord when the
+    chord lies between the centres, else the smaller of the two discs."""
+    n = np.arange(n_slots)
+    step = u.max_speed_mps * slot_s
+    r0, rf = (n + 1) * step, (n_slots - 1 - n) * step
+    q0, qf = np.array(u.uav_start_m, float), np.array(u.uav_end_m, float)
+    centre = np.where((r0 <= rf)[:, None], q0, qf)
+    radius = np.minimum(r0, rf)
+    length = float(np.linalg.norm(qf - q0))
+    if length > 0.0:
+        a = (length ** 2 + r0 ** 2 - rf ** 2) / (2.0 * length)
+        lens = (a >= 0.0) & (a <= length)
+        h = np.sqrt(np.maximum(r0 ** 2 - a ** 2, 0.0))
+        chord = q0 + np.clip(a, 0.0, length)[:, None] * ((qf - q0) / length)
+        centre = np.where(lens[:, None], chord, centre)
+        radius = np.where(lens, np.minimum(h, radius), radius)
+    return centre, radius
+
+
+def _validate_pair(sc: Scenario, j: int, i: int) -> None:
+    """Refuse a pair closer than separation_m at its starts or ends, or one that must cross:
+    in some slot even the farthest points of the two reach discs (_reach_discs) are closer
+    than d_sep, so every plan violates the separation then (sound: a scenario that has a
+    separated plan is never refused; a crossing with time to go round is left to the solver)."""
+    a, b = sc.uavs[j], sc.uavs[i]
+    dz2 = (a.altitude_m - b.altitude_m) ** 2
+    for key, pa, pb in (("uav_start_m", a.uav_start_m, b.uav_start_m),
+                        ("uav_end_m", a.uav_end_m, b.uav_end_m)):
+        d = math.sqrt(math.dist(pa, pb) ** 2 + dz2)
+        if d < sc.separation_m:
+            raise ScenarioError(
+                f"uavs[{i}].{key}: vehicle {b.id} is {d:.6g} m from vehicle {a.id}, closer than "
+                f"separation_m = {sc.separation_m:g} m")
+    need_m = math.sqrt(max(sc.separation_m ** 2 - dz2, 0.0))  # horizontal distance needed
+    if need_m <= 0.0:
+        return
+    (ca, ra), (cb, rb) = (_reach_discs(u, sc.n_slots, sc.slot_s) for u in (a, b))
+    farthest = np.linalg.norm(ca - cb, axis=1) + ra + rb
+    bad = np.flatnonzero(farthest < need_m - 1e-9)
+    if bad.size:
+        raise ScenarioError(
+            f"separation_m: vehicles {a.id} and {b.id} must cross: at slot {bad[0]} they are "
+            f"at most {farthest[bad[0]]:.6g} m apart (horizontally), closer than separation_m "
+            f"= {sc.separation_m:g} m allows")
+# ---- end fleet ------------------------------------------------------------------------------
 
 
 def validate(sc: Scenario) -> None:
@@ -230,10 +409,7 @@ def validate(sc: Scenario) -> None:
         raise ScenarioError(
             f"ellipse_a_m: the coverage ellipse needs 2a > |bob_m - alice_m| = {focal:g} m, "
             f"got 2a = {2 * sc.ellipse_a_m:g} m")
-    if sc.uav_power_peak_dbm < sc.uav_power_avg_dbm:
-        raise ScenarioError(
-            f"uav_power_peak_dbm: peak power must be >= average power "
-            f"({sc.uav_power_avg_dbm:g} dBm), got {sc.uav_power_peak_dbm:g} dBm")
+    _validate_uav_power(sc)
     if sc.source_power_peak_dbm < sc.source_power_avg_dbm:
         raise ScenarioError(
             f"source_power_peak_dbm: peak power must be >= average power "
@@ -243,6 +419,26 @@ def validate(sc: Scenario) -> None:
         raise ScenarioError(
             f"flight_time_s: must be a whole number (>= 2) of slots of slot_s = {sc.slot_s:g} s, "
             f"got {sc.flight_time_s:g} s")
+    _validate_uav_path(sc)
+    for i, e in enumerate(sc.eve_candidates_m):
+        if e[2] != 0.0:
+            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got "
+                                f"{e[2]!r}")
+    _validate_sizes(sc)
+    _validate_region(sc)
+    prior.validate(sc)
+    _validate_fleet(sc)
+
+
+def _validate_uav_power(sc: Scenario) -> None:
+    if sc.uav_power_peak_dbm < sc.uav_power_avg_dbm:
+        raise ScenarioError(
+            f"uav_power_peak_dbm: peak power must be >= average power "
+            f"({sc.uav_power_avg_dbm:g} dBm), got {sc.uav_power_peak_dbm:g} dBm")
+
+
+def _validate_uav_path(sc: Scenario) -> None:
+    """Start and end inside the coverage ellipse, and the end in reach in time."""
     for key in ("uav_start_m", "uav_end_m"):
         slack = float(scenario_ellipse_slack_m(sc, np.array(getattr(sc, key), float)))
         s = 2.0 * sc.ellipse_a_m - slack
@@ -257,13 +453,12 @@ def validate(sc: Scenario) -> None:
             f"flight_time_s: too short to fly |uav_end_m - uav_start_m| = {dist:g} m at "
             f"max_speed_mps = {sc.max_speed_mps:g} (needs >= {dist / sc.max_speed_mps:g} s), "
             f"got {sc.flight_time_s:g} s")
-    for i, e in enumerate(sc.eve_candidates_m):
-        if e[2] != 0.0:
-            raise ScenarioError(f"eve_candidates_m[{i}]: Eve is on the ground, z must be 0, got "
-                                f"{e[2]!r}")
-    _validate_sizes(sc)
-    _validate_region(sc)
-    prior.validate(sc)
+
+
+def _validate_vehicle(sc: Scenario) -> None:
+    """The per-UAV rules of one vehicle's own scenario."""
+    _validate_uav_power(sc)
+    _validate_uav_path(sc)
 
 
 def _validate_sizes(sc: Scenario) -> None:
