@@ -65,11 +65,30 @@ def constant_powers(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
 
 
 def straight(sc: Scenario) -> Plan:
+    """Every vehicle straight from its start to its end, at its average powers."""
+    if sc.k > 1:
+        return _fleet(sc, Objective.STRAIGHT.value, [straight_path(sc.vehicle(k))
+                                                     for k in range(sc.k)])
     pa, pu = constant_powers(sc)
     return Plan(sc, Objective.STRAIGHT.value, straight_path(sc), pa, pu)
 
 
 def hover(sc: Scenario, eve_xy_m: np.ndarray) -> Plan:
+    """Every vehicle hovers above Eve as long as its time allows (one UAV: as before). For
+    K > 1, vehicle k aims at a point offset from Eve by k * separation_m along y, so the
+    hover points are separated."""
+    extra = {"eve_m": [float(eve_xy_m[0]), float(eve_xy_m[1]), 0.0]}
+    if sc.k > 1:
+        eve = np.asarray(eve_xy_m, float)[:2]
+        paths = [hover_path(sc.vehicle(k), eve + np.array([0.0, k * sc.separation_m]))
+                 for k in range(sc.k)]
+        return _fleet(sc, Objective.HOVER.value, paths, extra)
     pa, pu = constant_powers(sc)
-    return Plan(sc, Objective.HOVER.value, hover_path(sc, eve_xy_m), pa, pu,
-                extra={"eve_m": [float(eve_xy_m[0]), float(eve_xy_m[1]), 0.0]})
+    return Plan(sc, Objective.HOVER.value, hover_path(sc, eve_xy_m), pa, pu, extra=extra)
+
+
+def _fleet(sc: Scenario, objective: str, paths: list, extra: dict | None = None) -> Plan:
+    """A fleet baseline: the given paths, P_a and each vehicle's P_u at their averages."""
+    pa = constant_powers(sc)[0]
+    pu = np.stack([constant_powers(sc.vehicle(k))[1] for k in range(sc.k)])
+    return Plan(sc, objective, np.stack(paths), pa, pu, extra=extra or {})

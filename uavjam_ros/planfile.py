@@ -309,7 +309,7 @@ def plan_from_dict(d: Any, source: str = "plan") -> Plan:
     except ScenarioError as e:
         raise PlanFileError(f"{source}: scenario.{e}") from None
     fleet = schema == SCHEMA_FLEET
-    if not fleet and sc.uavs:
+    if not fleet and sc.k > 1:
         raise PlanFileError(f"{source}: scenario.uavs: a {SCHEMA} file holds one UAV; a fleet "
                             f"is a {SCHEMA_FLEET} file")
     slots = d.get("slots")
