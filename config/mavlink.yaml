@@ -42,6 +42,14 @@ mavlink_bridge:
     # WPNAV_SPEED = this x the plan's largest speed (at least 10 m/s): a late vehicle catches up
     # at (margin - 1) x the design speed (MODEL.md section 9); 1.5 regains a lag in twice its length.
     catch_up_margin: 1.5
+    # Mission mode: later than this at the next waypoint, DO_CHANGE_SPEED to arrive on time
+    # (at most the speed limit); 0: off.
+    mission_late_s: 1.0
+    # Closed loop: replan the rest of the flight from the current state (energy left) when the
+    # error or the lateness passes these; 0: off. replan_solve_s: the solve's wall-clock limit.
+    replan_error_m: 0.0
+    replan_late_s: 0.0
+    replan_solve_s: 60.0
 
 # Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
 # yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.

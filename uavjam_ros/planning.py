@@ -7,12 +7,12 @@ and fills the plan's metrics on the evaluation grid, with `objective_bps_hz` as
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
-from . import baselines, objectives, solver
+from . import baselines, models, objectives, solver
 from .errors import InfeasiblePlanError
 from .metrics import Metrics, evaluate_plan
 from .objectives import Objective
@@ -75,3 +75,38 @@ def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
     if eve is not None and objective in objectives.NEEDS_EVE:
         plan.extra.setdefault("eve_m", [float(eve[0]), float(eve[1]), 0.0])
     return PlanOutcome(plan, m, success, message, res, feasible)
+
+
+def remainder_scenario(scenario: Scenario, start_xy_m, slots_left: int,
+                       energy_used_j: tuple[float, float] | None = None,
+                       slot_s: float | None = None) -> Scenario:
+    """The scenario of the rest of a flight (a replan from the current state, MODEL.md
+    section 9): from start_xy_m, the slots_left slots that remain (of slot_s, default the
+    scenario's).
+
+    With energy_used_j = (jammer, Alice) joules spent so far, the average powers are what is
+    left of the flight's budgets (P_avg T - E) over the rest, at most the peaks and at least
+    1e-12 W; None keeps the averages (the planner node's continuation)."""
+    slot_s = scenario.slot_s if slot_s is None else float(slot_s)
+    changes: dict = {"slot_s": slot_s, "flight_time_s": slots_left * slot_s,
+                     "uav_start_m": [float(start_xy_m[0]), float(start_xy_m[1])]}
+    if energy_used_j is not None:
+        t_all, t_left = scenario.flight_time_s, slots_left * slot_s
+        for key, avg_w, peak_w, used in (
+                ("uav_power_avg_dbm", scenario.uav_power_avg_w, scenario.uav_power_peak_w,
+                 energy_used_j[0]),
+                ("source_power_avg_dbm", scenario.source_power_avg_w,
+                 scenario.source_power_peak_w, energy_used_j[1])):
+            left_w = min(max((avg_w * t_all - used) / t_left, 1e-12), peak_w)
+            changes[key] = float(models.w_to_dbm(left_w))
+    return scenario.replace(**changes)
+
+
+def predicted_bps_hz(plan: Plan, eve_xy_m=None) -> float:
+    """The figure a replan compares: the plan's secrecy at Eve when the objective needs her,
+    else its expected secrecy over E (evaluation grid)."""
+    if eve_xy_m is not None and plan.objective in objectives.NEEDS_EVE:
+        m = evaluate_plan(replace(plan, scenario=plan.scenario.replace(
+            eve_candidates_m=[[float(eve_xy_m[0]), float(eve_xy_m[1]), 0.0]])), exact=False)
+        return float(m.at_candidates[0].secrecy_bps_hz)
+    return float(evaluate_plan(plan, exact=False).expected_bps_hz)

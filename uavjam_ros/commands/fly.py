@@ -46,6 +46,13 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wind", metavar="SPEED,FROM_DEG[,TURB]",
                         help="SITL only: set SIM_WIND_* before arming (m/s, the direction it "
                              "comes from, turbulence m/s); refused on a real autopilot")
+    parser.add_argument("--replan-error-m", type=float, default=0.0, metavar="M",
+                        help="closed loop: replan the rest of the flight from the current "
+                             "state when the error passes this (default 0: off)")
+    parser.add_argument("--replan-late-s", type=float, default=0.0, metavar="S",
+                        help="closed loop: replan when the vehicle is this late (default 0: off)")
+    parser.add_argument("--replan-solve-s", type=float, default=60.0, metavar="S",
+                        help="closed loop: a replan's solve time limit (wall; default 60 s)")
     parser.set_defaults(func=run)
 
 
@@ -75,7 +82,10 @@ def run(args: argparse.Namespace) -> int:
                              ready_timeout_s=args.ready_timeout_s,
                              link_timeout_s=args.link_timeout_s,
                              home_limit_m=args.home_limit_m,
-                             wind=SimWind.parse(args.wind) if args.wind else None)
+                             wind=SimWind.parse(args.wind) if args.wind else None,
+                             replan_error_m=args.replan_error_m,
+                             replan_late_s=args.replan_late_s,
+                             replan_solve_s=args.replan_solve_s)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
     fresh = not out.exists()

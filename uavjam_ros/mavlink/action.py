@@ -48,6 +48,12 @@ class Action:
         self.link.mav.command_long_send(self.rx.ts, self.rx.tc, mavlink.MAV_CMD_DO_SET_SERVO, 0,
                                         channel, int(pwm), 0, 0, 0, 0, 0)
 
+    def change_speed(self, speed_mps: float) -> None:
+        """DO_CHANGE_SPEED (ground speed) without waiting for the ACK: the mission's speed
+        from now on, until its next speed item (or ours)."""
+        self.link.mav.command_long_send(self.rx.ts, self.rx.tc, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                                        0, 1, float(speed_mps), -1, 0, 0, 0, 0)
+
     def arm(self, ready_timeout_s: float, before_arm: Callable[[], None] | None = None) -> None:
         """GUIDED (refused until there is a position estimate), then arm, retrying until the
         autopilot accepts both, with progress. `before_arm` runs once GUIDED is in, with a

@@ -33,6 +33,7 @@ from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError,
 from . import mission as mm
 from . import report
 from .action import Action
+from .closedloop import ClosedLoop, LoopSettings
 from .mission import Mission
 from .mission_protocol import transfer
 from .offboard import Offboard
@@ -77,6 +78,19 @@ class FlightOptions:
     catch_up_margin: float = 1.5
     #: Simulated wind set before arming (SITL only; `sitl.SimWind`), None: leave it.
     wind: SimWind | None = None
+    #: Gusts that never allow arrive_m: q0 counts as reached after arrive_near_s autopilot
+    #: seconds within arrive_near_m (best effort, with a one-line note).
+    arrive_near_m: float = 5.0
+    arrive_near_s: float = 10.0
+    #: Mission mode: later than this (s) at the next waypoint's schedule, DO_CHANGE_SPEED to
+    #: the speed that arrives on time (at most the speed limit); 0: off.
+    mission_late_s: float = 1.0
+    #: The closed loop (closedloop.LoopSettings): replan past these (0: off), the solve's
+    #: wall-clock limit, at most this many replans.
+    replan_error_m: float = 0.0
+    replan_late_s: float = 0.0
+    replan_solve_s: float = 60.0
+    max_replans: int = 2
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -86,6 +100,20 @@ class FlightOptions:
         if not self.catch_up_margin >= 1.0 or not math.isfinite(self.catch_up_margin):
             raise FlightOptionsError(f"catch_up_margin: must be a number >= 1, got "
                                      f"{self.catch_up_margin!r}")
+        for k in ("arrive_near_m", "arrive_near_s", "mission_late_s", "replan_error_m",
+                  "replan_late_s", "replan_solve_s"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < math.inf:
+                raise FlightOptionsError(f"{k}: must be a finite number >= 0, got {v!r}")
+        if isinstance(self.max_replans, bool) or not isinstance(self.max_replans, int) \
+                or self.max_replans < 0:
+            raise FlightOptionsError(f"max_replans: must be a whole number >= 0, got "
+                                     f"{self.max_replans!r}")
+
+    @property
+    def loop(self) -> LoopSettings:
+        return LoopSettings(self.replan_error_m, self.replan_late_s, self.replan_solve_s,
+                            self.max_replans)
 
 
 @dataclass
@@ -118,6 +146,12 @@ class Flight:
         self.param = Param(self.rx)
         self.offboard = Offboard(self.rx, self.action, mission.home, self.progress)
         self.clock = SlotClock(self.rx)
+        #: The closed loop; its schedule is the plan in force (the plan, or a replanned one).
+        self.loop = ClosedLoop(plan, opts.loop, self.progress)
+        self.v_limit_mps = 0.0
+        self.notes: list[str] = []
+        #: (slot clock s, ground speed m/s) of each catch-up DO_CHANGE_SPEED (mission mode).
+        self.speed_commands: list[tuple[float, float]] = []
         self.rows: list[tuple[float, ...]] = []
         self.reached_s: dict[int, float] = {}
         #: (slot clock s, from_deg, speed_mps) of each WIND estimate while the clock runs.
@@ -163,7 +197,7 @@ class Flight:
         self._last_row_ms = st.time_boot_ms
         t = self.clock.at_s()
         jam = float(self.code.to_power_w(st.pwm_us)) if st.pwm_us is not None else math.nan
-        pa = float(self.plan.source_power_w[slot_at(self.plan, t)])
+        pa = float(self.loop.schedule.source_power_w[slot_at(self.plan, t)])
         text = row_text(t, (st.xy_m[0], st.xy_m[1], st.z_m), jam, pa)
         row = tuple(float(v) for v in text)  # what the file holds, to the digit
         self.rows.append(row)
@@ -230,7 +264,9 @@ class Flight:
         p.set(f"SERVO{ch}_MIN", min(opts.pwm_min_us, 1100))
         p.set(f"SERVO{ch}_MAX", max(opts.pwm_max_us, 1900))
         v_need, a_need = plan_limits(self.plan)
-        p.set("WPNAV_SPEED", max(1000.0, math.ceil(100 * v_need * self.opts.catch_up_margin)))
+        wpnav_cm_s = max(1000.0, math.ceil(100 * v_need * self.opts.catch_up_margin))
+        p.set("WPNAV_SPEED", wpnav_cm_s)
+        self.v_limit_mps = wpnav_cm_s / 100.0
         p.set("WPNAV_ACCEL", max(250.0, math.ceil(100 * a_need * 1.2)))
         self.action.servo(ch, self.code.pwm_off_us)
 
@@ -247,11 +283,21 @@ class Flight:
         plan, o = self.plan, self.opts
         q0 = np.asarray(plan.scenario.q0_m, float)
         self.progress(f"fly: GUIDED to q0 ({q0[0]:g}, {q0[1]:g})")
-        self.offboard.goto(q0, float(plan.scenario.altitude_m), o.arrive_m, o.arrive_speed_mps)
+        note = self.offboard.goto(q0, float(plan.scenario.altitude_m), o.arrive_m,
+                                  o.arrive_speed_mps, near_m=o.arrive_near_m,
+                                  near_for_s=o.arrive_near_s)
+        if note:
+            self.notes.append(note)
+            self.progress(f"fly: {note}")
         pwm = self.code.to_pwm(plan.jam_power_w)  # per slot, no merging
         self._start_clock(f"; flying {plan.n_slots} slots")
-        self.offboard.follow(plan, self.clock, pwm, self.ch, o.lead_s)
+        self.offboard.follow(plan, self.clock, pwm, self.ch, o.lead_s, on_tick=self._loop_tick)
         self.action.servo(self.ch, self.code.pwm_off_us)
+
+    def _loop_tick(self, t_s: float) -> tuple[Plan, np.ndarray] | None:
+        """The closed loop's new schedule and its PWM per slot, at its switch; else None."""
+        new = self.loop.tick(t_s, self.st.xy_m, self.rx.speed_ratio)
+        return None if new is None else (new, self.code.to_pwm(new.jam_power_w))
 
     def fly_mission(self) -> None:
         self.progress(f"fly: uploading {len(self.mission.items)} mission items")
@@ -265,10 +311,13 @@ class Flight:
         self.reached_s[q0_seq] = 0.0
         self._start_clock(" (q0 reached)")
         T = self.plan.n_slots * self.plan.slot_s
-        last_p = 0
+        last_p, t_speed = 0, 0.0
         while last_seq not in self.reached_s:
             self.rx.recv(0.5)
             t = self.clock.at_s()
+            if self.opts.mission_late_s > 0 and t - t_speed >= 1.0:
+                t_speed = t
+                self._keep_schedule(t)
             if t > T + self.opts.overrun_s:
                 raise FlightError(f"mission: last waypoint not reached {self.opts.overrun_s:g} s "
                                   "after T")
@@ -278,6 +327,33 @@ class Flight:
         # Keep logging until the slot clock has covered the schedule.
         while self.clock.at_s() < T:
             self.rx.recv(0.5)
+
+    def _keep_schedule(self, t_s: float) -> None:
+        """Mission mode: when the vehicle is later than mission_late_s at the waypoint it flies
+        to, DO_CHANGE_SPEED to the speed that arrives when it is due (mm.catch_up_speed_mps);
+        back on time, the ideal mission's speed again (once)."""
+        ms = self.mission
+        i = next((i for i, (seq, _) in enumerate(ms.waypoint_slots)
+                  if seq >= self.st.mission_seq), None)
+        if i is None or i == 0 or self.st.mission_seq < 0:
+            return
+        slot = ms.waypoint_slots[i][1]
+        wp = np.asarray(self.plan.q_xy_m[slot], float)
+        due_s = ms.waypoint_arrival_s[i]
+        v_plan = mm.segment_speed_mps(ms, due_s)
+        dist = float(np.hypot(*(self.st.xy_m - wp)))
+        late_s = t_s + dist / max(v_plan, 1e-6) - due_s
+        catching = bool(self.speed_commands) and self.speed_commands[-1][1] != v_plan
+        if late_s > self.opts.mission_late_s:
+            v = mm.catch_up_speed_mps(dist, due_s - t_s, v_plan, self.v_limit_mps)
+        elif catching and late_s <= 0.5 * self.opts.mission_late_s:
+            v = v_plan
+        else:
+            return
+        if self.speed_commands and abs(self.speed_commands[-1][1] - v) < 0.05:
+            return
+        self.action.change_speed(v)
+        self.speed_commands.append((round(t_s, 3), round(v, 3)))
 
     def end(self) -> None:
         self.rx.watch_mode = False
@@ -362,14 +438,16 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     rep = None
     if fl.rows:
         rows = np.array(fl.rows, float)
-        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
+        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None,
+                            schedule=fl.loop.schedule)
         aborted = code == EXIT_FAILURE and msg.startswith("aborted by the vehicle")
         rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
                    setpoint_gaps=fl.setpoint_gaps, wind_estimate=wind_summary(fl.wind_samples),
                    wind_set=opts.wind.as_dict() if opts.wind is not None else None,
                    status="finished" if code == 0 else "aborted" if aborted else
                    "interrupted" if code > 128 else "failed",  # 130, or 128 + signal
-                   aborted=msg if aborted else None)
+                   aborted=msg if aborted else None, notes=fl.notes, replans=fl.loop.replans,
+                   speed_commands=fl.speed_commands)
         report.write_files(out, plan, rows, rep, say)
     else:
         remove_created(created)
@@ -397,6 +475,7 @@ def _fly_connected(fl: Flight, link: Link, say: Callable[[str], None]) -> tuple[
     except InputError as e:  # refused before arming (HomeTooFar, --wind on a non-SITL)
         code, msg = EXIT_INPUT, str(e)
     finally:
+        fl.loop.close()
         fl.close()
         link.close()
     return code, msg

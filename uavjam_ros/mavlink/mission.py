@@ -633,6 +633,23 @@ class MissionBuilder:
             knots_t_s=knots_t, knots_xy_m=knots_xy)
 
 
+def catch_up_speed_mps(dist_m: float, due_in_s: float, v_plan_mps: float,
+                       v_max_mps: float) -> float:
+    """The ground speed that covers dist_m when the waypoint is due in due_in_s: at least
+    the planned speed, at most v_max_mps (also when it is already due)."""
+    if due_in_s <= 0:
+        return float(v_max_mps)
+    return float(min(max(dist_m / due_in_s, v_plan_mps), v_max_mps))
+
+
+def segment_speed_mps(mission: Mission, t_s: float) -> float:
+    """The ideal mission flight's speed on the segment that arrives at slot-clock t_s."""
+    t, xy = mission.knots_t_s, mission.knots_xy_m
+    k = min(max(int(np.searchsorted(t, t_s, side="left")), 1), len(t) - 1)
+    dt = t[k] - t[k - 1]
+    return float(np.hypot(*(xy[k] - xy[k - 1])) / dt) if dt > 0 else 0.0
+
+
 def deviation_per_slot(knots_t_s: np.ndarray, knots_xy_m: np.ndarray, q_xy_m: np.ndarray,
                        slot_s: float) -> np.ndarray:
     """|trajectory(t_k) - q[k]| for t_k = (k+1) slot_s, trajectory piecewise linear in time

@@ -42,26 +42,42 @@ class Offboard:
             float(alt_m), float(v_xy[1]), float(v_xy[0]), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def goto(self, xy: np.ndarray, alt_m: float, arrive_m: float, arrive_speed_mps: float,
-             timeout_s: float = 600.0) -> None:
+             timeout_s: float = 600.0, near_m: float = 5.0, near_for_s: float = 10.0) -> str:
         """Hold a setpoint at xy (resent at 5 Hz) until the vehicle is within arrive_m and
-        slower than arrive_speed_mps."""
-        t_send = [-1e9]
+        slower than arrive_speed_mps, or (gusts that never allow that) has stayed within
+        near_m for near_for_s autopilot seconds: then '' or a one-line note saying so.
+        FlightError after timeout_s (wall) either way."""
+        t_send, near_since = [-1e9], [None]
 
         def arrived() -> bool:
             if time.monotonic() - t_send[0] > 0.2:
                 self.setpoint(xy, np.zeros(2), alt_m)
                 t_send[0] = time.monotonic()
-            return (np.hypot(*(self.st.xy_m - xy)) <= arrive_m
-                    and self.st.speed_mps <= arrive_speed_mps)
+            d = float(np.hypot(*(self.st.xy_m - xy)))
+            if d <= arrive_m and self.st.speed_mps <= arrive_speed_mps:
+                return True
+            if d > near_m:
+                near_since[0] = None
+            elif near_since[0] is None:
+                near_since[0] = self.st.time_boot_ms
+            return (near_since[0] is not None
+                    and self.st.time_boot_ms - near_since[0] >= 1000 * near_for_s)
         self.rx.wait(arrived, timeout_s, "reaching q0")
+        d = float(np.hypot(*(self.st.xy_m - xy)))
+        if d <= arrive_m and self.st.speed_mps <= arrive_speed_mps:
+            return ""
+        return (f"q0 best effort: {d:.1f} m off and {self.st.speed_mps:.1f} m/s after "
+                f"{near_for_s:g} s within {near_m:g} m (tolerance {arrive_m:g} m)")
 
     def follow(self, plan: Plan, clock: SlotClock, pwm_per_slot: np.ndarray, servo_channel: int,
-               lead_s: float) -> None:
+               lead_s: float, on_tick: Callable[[float], tuple[Plan, np.ndarray] | None]
+               | None = None) -> None:
         """Stream the plan from the slot clock's start to T: per new position message, the
-        setpoint lead_s ahead with its segment's velocity, and the slot's jammer PWM."""
+        setpoint lead_s ahead with its segment's velocity (feed-forward), and the slot's
+        jammer PWM. on_tick(t) may return a new (plan, PWM per slot) to follow from then on
+        (the closed loop's replanned schedule, same slots)."""
         alt = float(plan.scenario.altitude_m)
-        knots_t, knots_xy = plan_track(plan)
-        vel = np.diff(knots_xy, axis=0) / np.diff(knots_t)[:, None]
+        knots_t, knots_xy, vel = _knots(plan)
         T = plan.n_slots * plan.slot_s
         last_slot, last_ms, t_last_sp = -1, -1, 0.0
         while True:
@@ -74,6 +90,11 @@ class Offboard:
             t = clock.now_s()
             if t >= T:
                 break
+            new = on_tick(t) if on_tick is not None else None
+            if new is not None:
+                plan, pwm_per_slot = new
+                knots_t, knots_xy, vel = _knots(plan)
+                last_slot = -1  # the new schedule's PWM now
             n = slot_at(plan, t)
             if n != last_slot:
                 self.act.servo(servo_channel, int(pwm_per_slot[n]))
@@ -89,3 +110,8 @@ class Offboard:
                 self.setpoint_gaps.append((round(t_last_sp, 3), round(t, 3)))
             t_last_sp = t
 
+
+def _knots(plan: Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The planned track's knots (t, xy) and each segment's velocity (m/s)."""
+    knots_t, knots_xy = plan_track(plan)
+    return knots_t, knots_xy, np.diff(knots_xy, axis=0) / np.diff(knots_t)[:, None]

@@ -59,10 +59,14 @@ def secrecy_figures(plan: Plan) -> dict[str, Any]:
 
 
 def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
-                  reached_s: dict[int, float] | None = None) -> dict[str, Any]:
-    """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness."""
+                  reached_s: dict[int, float] | None = None,
+                  schedule: Plan | None = None) -> dict[str, Any]:
+    """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness.
+    `schedule`: the plan in force at the end (a closed-loop replan), whose Alice powers the
+    flown figures use."""
     q, pu = flown_slots(plan, rows)
-    flown = replace(plan, q_xy_m=q, jam_power_w=pu, metrics={})
+    flown = replace(plan, q_xy_m=q, jam_power_w=pu, metrics={},
+                    source_power_w=(plan if schedule is None else schedule).source_power_w)
     pl, fl = secrecy_figures(plan), secrecy_figures(flown)
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)

@@ -92,6 +92,15 @@ def bridge_specs() -> list[ParamSpec]:
                   0.1, 600.0),
         ParamSpec("catch_up_margin", 1.5, "Flying: the vehicle's speed limit (WPNAV_SPEED) over "
                   "the plan's largest speed, room to catch up when late.", 1.0, 5.0),
+        # issue 16 closed loop (flight.FlightOptions; 0 = off)
+        ParamSpec("mission_late_s", 1.0, "Flying a mission: later than this at the next "
+                  "waypoint, DO_CHANGE_SPEED to arrive on time [s]; 0: off.", 0.0, 600.0),
+        ParamSpec("replan_error_m", 0.0, "Flying: replan the rest from the current state when "
+                  "the error passes this [m]; 0: off.", 0.0, 10000.0),
+        ParamSpec("replan_late_s", 0.0, "Flying: replan the rest when this late [s]; 0: off.",
+                  0.0, 3600.0),
+        ParamSpec("replan_solve_s", 60.0, "Flying: a replan's solve time limit [s].", 1.0,
+                  3600.0),
     ]
 
 
@@ -324,7 +333,11 @@ class BridgeCore:
                                     connect_timeout_s=float(v["heartbeat_timeout_s"]),
                                     ready_timeout_s=float(v["ready_timeout_s"]),
                                     link_timeout_s=float(v["link_timeout_s"]),
-                                    catch_up_margin=float(v["catch_up_margin"]))
+                                    catch_up_margin=float(v["catch_up_margin"]),
+                                    mission_late_s=float(v["mission_late_s"]),
+                                    replan_error_m=float(v["replan_error_m"]),
+                                    replan_late_s=float(v["replan_late_s"]),
+                                    replan_solve_s=float(v["replan_solve_s"]))
 
     def flight_out_dir(self, plan_id: str) -> Path:
         base = self.values["flight_dir"]

@@ -465,11 +465,9 @@ class PlannerCore:
         if remaining < 2:
             raise SolveFailed(f"too close to the end of the flight to replan (switch at flight "
                               f"slot {k_switch}, {max(remaining, 0)} slots would remain)")
-        start = flown.q_xy_m[j]
         try:
-            sc = self.scenario_for(values).replace(
-                slot_s=slot_s, flight_time_s=remaining * slot_s,
-                uav_start_m=[float(start[0]), float(start[1])])
+            sc = planning.remainder_scenario(self.scenario_for(values), flown.q_xy_m[j],
+                                             remaining, slot_s=slot_s)
         except ScenarioError as e:
             raise SolveFailed(f"cannot replan from the current state: {e}") from None
         return SolveRequest(sc, str(values["objective"]), self.eve_of(values),
