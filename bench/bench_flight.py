@@ -10,8 +10,8 @@ Plans are made with `uavjam plan` when not given (known: Eve at 150,250). Each f
 its own SITL (-I instance) and stops it. Prints, per target, the measured value, the target,
 and by how much it falls short. With --wind (issue 16 item 5): offboard flights of both plans
 in SITL wind (`uavjam fly --wind`; turbulence speed/4, at most 3 m/s) from each direction,
-plus the known plan in mission mode at 8 m/s; prints the table (flown/planned, largest error,
-lateness) and issue 16's targets.
+and the known plan in mission mode; prints the table (flown/planned, largest error,
+lateness) and issue 16's targets. --angle-max-deg 45 flies with a 45 deg lean limit.
 """
 from __future__ import annotations
 
@@ -64,12 +64,12 @@ def ensure_plan(path: str | None, objective: str, out: Path, scenario: str | Non
 
 
 def fly(plan: Path, mode: str, out: Path, instance: int, speedup: float,
-        wind: str | None = None) -> dict:
+        wind: str | None = None, extra: tuple[str, ...] = ()) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with Sitl(instance=instance, speedup=speedup) as s:
         r = cli("fly", str(plan), "--connect", s.url, "--mode", mode, "--out", str(out),
-                *(["--wind", wind] if wind else []))
+                *(["--wind", wind] if wind else []), *extra)
     wall = time.monotonic() - t0
     if r.returncode != 0:
         sys.exit(f"bench_flight: fly {plan.name} {mode} failed ({r.returncode}): "
@@ -80,13 +80,14 @@ def fly(plan: Path, mode: str, out: Path, instance: int, speedup: float,
 
 
 def wind_cells(speeds: list[float], dirs: list[float]) -> list[tuple[str, str, float, float]]:
-    """(plan, mode, speed, from) to fly: both plans offboard at every speed and direction (calm
-    once), and the known plan in mission mode at 8 m/s from the first direction."""
+    """(plan, mode, speed, from) to fly: both plans offboard and the known plan in mission
+    mode, at every speed and direction (calm once)."""
     cells = []
     for v in speeds:
         for d in (dirs[:1] if v == 0 else dirs):
-            cells += [("known", "offboard", v, d), ("expected", "offboard", v, d)]
-    return cells + [("known", "mission", 8.0, dirs[0])]
+            cells += [("known", "offboard", v, d), ("expected", "offboard", v, d),
+                      ("known", "mission", v, d)]
+    return cells
 
 
 def wind_bench(a: argparse.Namespace, out: Path) -> int:
@@ -98,8 +99,9 @@ def wind_bench(a: argparse.Namespace, out: Path) -> int:
         turb = min(v / 4, 3.0)
         print(f"flying {plan} {mode} in wind {v:g} m/s from {d:g} deg, turbulence {turb:g} ...",
               flush=True)
+        extra = ("--angle-max-deg", f"{a.angle_max_deg:g}") if a.angle_max_deg else ()
         r = fly(plans[plan], mode, out / f"{plan}_{mode}_w{v:g}_{d:g}", a.instance, a.speedup,
-                f"{v:g},{d:g},{turb:g}")
+                f"{v:g},{d:g},{turb:g}", extra)
         ratio = r["ratio_at_candidates"][0] if plan == "known" else r["ratio_expected"]
         tr = r["tracking"]
         res.append({"plan": plan, "mode": mode, "wind_mps": v, "from_deg": d, "turb_mps": turb,
@@ -140,6 +142,9 @@ def main() -> int:
     ap.add_argument("--speeds", default="0,4,8,12", help="--wind: wind speeds, m/s")
     ap.add_argument("--dirs", default="0,90,180,270", help="--wind: where it comes from, deg")
     ap.add_argument("--scenario", help="plan on this scenario instead of Table I")
+    ap.add_argument("--angle-max-deg", type=float, default=0.0,
+                    help="--wind: fly with this lean-angle limit (uavjam fly --angle-max-deg; "
+                         "default 0: the vehicle's, 30 deg)")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

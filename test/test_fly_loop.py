@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -23,6 +25,7 @@ from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour, mavlink
 from uavjam_ros.mavlink.flight import FlightOptions, fly
 from uavjam_ros.mavlink.mission import (MissionOptions, build_mission, catch_up_speed_mps)
 from uavjam_ros.mavlink.report import read_csv
+from uavjam_ros.planfile import read_plan
 from uavjam_ros.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -182,7 +185,7 @@ class Holds(Recorder):
     setpoints at once again."""
 
     def __init__(self):
-        super().__init__(VehicleBehaviour(speedup=4.0))
+        super().__init__(VehicleBehaviour(speedup=8.0))
         self.t_leave: int | None = None
 
     def place(self, lat_e7, lon_e7):
@@ -198,7 +201,7 @@ def test_a_forced_lag_replans_once_and_the_new_schedule_is_flown(plan, tmp_path)
     out = tmp_path / "out"
     with Holds() as fake:
         res = fly(plan, build_mission(plan), fake.url, out,
-                  FlightOptions(replan_late_s=3.0, replan_solve_s=3.0),
+                  FlightOptions(replan_late_s=3.0, replan_solve_s=2.0),
                   progress=lambda s: None)
     assert res.exit_code == 0, res.message
     rep = json.loads((out / "flight.json").read_text())
@@ -237,3 +240,28 @@ def test_splice_keeps_the_flown_slots_and_the_slot_count(plan):
     assert np.array_equal(s.q_xy_m[50], [90.0, 100.0])
     assert np.array_equal(s.q_xy_m[51:], rest.q_xy_m)
     assert np.array_equal(s.jam_power_w[:51], plan.jam_power_w[:51])
+
+
+def test_a_speed_margin_plans_at_the_design_speed_and_zero_changes_nothing(tmp_path):
+    sc = load_scenario(SHORT)
+    assert planning.with_speed_margin(sc, 0.0) is sc
+    for m in (0.2,):  # m = 0 is the scenario itself (above)
+        out = tmp_path / f"m{m}.json"
+        r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "plan", "--scenario",
+                            str(SHORT), "--objective", "hover", "--eve", "150,250",
+                            "--speed-margin", str(m),
+                            "--out", str(out), "--quiet"], cwd=REPO, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        p = read_plan(out)
+        q = np.vstack([sc.q0_m, p.q_xy_m])
+        step = float(np.max(np.hypot(*np.diff(q, axis=0).T)))
+        # the hover baseline flies at full design speed, hovers, flies on: its largest step is
+        # exactly V / (1 + m) per slot
+        assert step == pytest.approx(sc.max_speed_mps / (1 + m) * sc.slot_s, rel=1e-9)
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "plan", "--scenario", str(SHORT),
+                        "--objective", "straight", "--speed-margin", "nan", "--out",
+                        str(tmp_path / "bad.json")], cwd=REPO, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().endswith("got nan")
+    assert "Traceback" not in r.stderr and not (tmp_path / "bad.json").exists()

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from . import baselines, models, objectives, solver
-from .errors import InfeasiblePlanError
+from .errors import InfeasiblePlanError, ScenarioError
 from .metrics import Metrics, evaluate_plan
 from .objectives import Objective
 from .planfile import Plan, require_feasible
@@ -77,16 +77,31 @@ def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
     return PlanOutcome(plan, m, success, message, res, feasible)
 
 
+def with_speed_margin(scenario: Scenario, speed_margin: float) -> Scenario:
+    """The scenario a plan with a speed margin m is made on: design speed V / (1 + m), so the
+    vehicle keeps m V / (1 + m) in hand to catch up (MODEL.md section 9). m = 0: scenario
+    itself, unchanged to the bit. ScenarioError for m < 0 or not finite."""
+    m = speed_margin
+    if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 <= m < float("inf"):
+        raise ScenarioError(f"speed_margin: must be a finite number >= 0, got {m!r}")
+    if m == 0:
+        return scenario
+    return scenario.replace(max_speed_mps=scenario.max_speed_mps / (1.0 + m))
+
+
 def remainder_scenario(scenario: Scenario, start_xy_m, slots_left: int,
                        energy_used_j: tuple[float, float] | None = None,
-                       slot_s: float | None = None) -> Scenario:
+                       slot_s: float | None = None,
+                       speed_limit_mps: float | None = None) -> Scenario:
     """The scenario of the rest of a flight (a replan from the current state, MODEL.md
     section 9): from start_xy_m, the slots_left slots that remain (of slot_s, default the
     scenario's).
 
     With energy_used_j = (jammer, Alice) joules spent so far, the average powers are what is
     left of the flight's budgets (P_avg T - E) over the rest, at most the peaks and at least
-    1e-12 W; None keeps the averages (the planner node's continuation)."""
+    1e-12 W; None keeps the averages (the planner node's continuation). With speed_limit_mps
+    (the vehicle's), a start too far behind to reach the end at max_speed_mps in the time left
+    gets the least speed that can (2 % over), at most that limit."""
     slot_s = scenario.slot_s if slot_s is None else float(slot_s)
     changes: dict = {"slot_s": slot_s, "flight_time_s": slots_left * slot_s,
                      "uav_start_m": [float(start_xy_m[0]), float(start_xy_m[1])]}
@@ -99,6 +114,11 @@ def remainder_scenario(scenario: Scenario, start_xy_m, slots_left: int,
                  scenario.source_power_peak_w, energy_used_j[1])):
             left_w = min(max((avg_w * t_all - used) / t_left, 1e-12), peak_w)
             changes[key] = float(models.w_to_dbm(left_w))
+    if speed_limit_mps is not None:
+        need = float(np.hypot(*(scenario.qf_m - np.asarray(start_xy_m, float)[:2]))) / (
+            slots_left * slot_s)
+        if need > scenario.max_speed_mps:
+            changes["max_speed_mps"] = min(1.02 * need, float(speed_limit_mps))
     return scenario.replace(**changes)
 
 

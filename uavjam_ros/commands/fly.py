@@ -46,6 +46,12 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wind", metavar="SPEED,FROM_DEG[,TURB]",
                         help="SITL only: set SIM_WIND_* before arming (m/s, the direction it "
                              "comes from, turbulence m/s); refused on a real autopilot")
+    parser.add_argument("--angle-max-deg", type=float, default=0.0, metavar="DEG",
+                        help="set the vehicle's lean-angle limit (ANGLE_MAX) for the flight, "
+                             "room to fly into strong wind (default 0: leave it)")
+    parser.add_argument("--hold", metavar="START_S,DURATION_S",
+                        help="offboard: hold the vehicle where it is for DURATION_S from "
+                             "slot-clock START_S (rehearse a lag for the closed loop)")
     parser.add_argument("--replan-error-m", type=float, default=0.0, metavar="M",
                         help="closed loop: replan the rest of the flight from the current "
                              "state when the error passes this (default 0: off)")
@@ -83,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
                              link_timeout_s=args.link_timeout_s,
                              home_limit_m=args.home_limit_m,
                              wind=SimWind.parse(args.wind) if args.wind else None,
+                             angle_max_deg=args.angle_max_deg, hold=parse_hold(args.hold),
                              replan_error_m=args.replan_error_m,
                              replan_late_s=args.replan_late_s,
                              replan_solve_s=args.replan_solve_s)
@@ -98,6 +105,16 @@ def run(args: argparse.Namespace) -> int:
     if res.exit_code != 0:
         sys.stderr.write(f"uavjam fly: {res.message}\n")
     return res.exit_code
+
+
+def parse_hold(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"hold: expected START_S,DURATION_S, got {text!r}") from None
+    return a, b
 
 
 @contextlib.contextmanager

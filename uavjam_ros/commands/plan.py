@@ -45,6 +45,9 @@ def register(p: argparse.ArgumentParser) -> None:
                         "alpha)")
     p.add_argument("--s-min", type=float,
                    help="secrecy in bps/Hz a point needs to count as covered (scenario key s_min)")
+    p.add_argument("--speed-margin", type=float, default=0.0, metavar="M",
+                   help="plan at the design speed V/(1+M), leaving the vehicle room to catch "
+                        "up in wind (default 0)")
     p.add_argument("--init", action="append",
                    help="start(s): straight or hover:X,Y (repeatable; default: several)")
     p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
@@ -72,7 +75,7 @@ def with_levels(sc, alpha: float | None, s_min: float | None):
 def run(args: argparse.Namespace) -> int:
     # Only a solve needs the solver (clarabel, scipy.sparse: ~1 s to import), and
     # `uavjam evaluate` imports this module for its helpers.
-    from ..planning import make_plan
+    from ..planning import make_plan, with_speed_margin
 
     eve = parse_xy(args.eve) if args.eve else None
     objectives.check(args.objective, eve, eve_key="--eve")
@@ -92,10 +95,17 @@ def run(args: argparse.Namespace) -> int:
 
     sc = with_levels(load_scenario(args.scenario, {"flight_time_s": args.flight_time}),
                      args.alpha, args.s_min)
+    try:
+        sc = with_speed_margin(sc, args.speed_margin)
+    except ScenarioError as e:
+        why = str(e).removeprefix("speed_margin: ")
+        raise UsageError(f"--speed-margin: {why}") from None
     # after the inputs (a bad one leaves no folder), before the solve (a bad path costs nothing)
     check_output_file(args.out, "--out")
     out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
     plan = out.plan
+    if args.speed_margin:
+        plan.extra["speed_margin"] = float(args.speed_margin)
     if not out.feasible:
         sys.stderr.write(f"uavjam plan: {out.message}; nothing written\n")
         return 1

@@ -76,6 +76,9 @@ class ClosedLoop:
         self._thread: threading.Thread | None = None
         self._cancel = threading.Event()
         self._track = plan_track(plan)
+        #: The vehicle's speed limit (the flight sets it): a replan too far behind to reach
+        #: qf at the design speed may use up to it (planning.remainder_scenario).
+        self.speed_limit_mps: float | None = None
 
     def figures(self, t_s: float, xy_m: np.ndarray) -> tuple[float, float]:
         """(error m, lateness s) of a vehicle at xy_m at t_s against the schedule."""
@@ -137,7 +140,9 @@ class ClosedLoop:
         deadline = t0 + self.s.replan_solve_s
         try:
             sc = planning.remainder_scenario(sch.scenario, job["start"], sch.n_slots - 1 - k,
-                                             used)
+                                             used, speed_limit_mps=self.speed_limit_mps)
+            if sc.max_speed_mps != sch.scenario.max_speed_mps:
+                rec["max_speed_mps"] = round(sc.max_speed_mps, 3)
             rec["objective_before"] = planning.predicted_bps_hz(tail(sch, sc, k), self.eve)
             out = planning.make_plan(sc, self.objective, eve_xy_m=self.eve, exact_metrics=False,
                                      should_stop=lambda: (self._cancel.is_set()

@@ -78,6 +78,9 @@ class FlightOptions:
     catch_up_margin: float = 1.5
     #: Simulated wind set before arming (SITL only; `sitl.SimWind`), None: leave it.
     wind: SimWind | None = None
+    #: The vehicle's lean-angle limit (ANGLE_MAX), degrees, set for the flight as an operator
+    #: sets it for wind; 0: leave the vehicle's (ArduCopter: 30 deg).
+    angle_max_deg: float = 0.0
     #: Gusts that never allow arrive_m: q0 counts as reached after arrive_near_s autopilot
     #: seconds within arrive_near_m (best effort, with a one-line note).
     arrive_near_m: float = 5.0
@@ -87,6 +90,9 @@ class FlightOptions:
     mission_late_s: float = 1.0
     #: The closed loop (closedloop.LoopSettings): replan past these (0: off), the solve's
     #: wall-clock limit, at most this many replans.
+    #: Rehearse a lag: (slot-clock start s, duration s) during which offboard holds the
+    #: vehicle where it is (a 10 s brake, to try the closed loop); None: no hold.
+    hold: tuple[float, float] | None = None
     replan_error_m: float = 0.0
     replan_late_s: float = 0.0
     replan_solve_s: float = 60.0
@@ -100,11 +106,17 @@ class FlightOptions:
         if not self.catch_up_margin >= 1.0 or not math.isfinite(self.catch_up_margin):
             raise FlightOptionsError(f"catch_up_margin: must be a number >= 1, got "
                                      f"{self.catch_up_margin!r}")
+        if not (self.angle_max_deg == 0 or 10 <= self.angle_max_deg <= 80):
+            raise FlightOptionsError(f"angle_max_deg: must be 0 (leave it) or 10..80, got "
+                                     f"{self.angle_max_deg!r}")
         for k in ("arrive_near_m", "arrive_near_s", "mission_late_s", "replan_error_m",
                   "replan_late_s", "replan_solve_s"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < math.inf:
                 raise FlightOptionsError(f"{k}: must be a finite number >= 0, got {v!r}")
+        if self.hold is not None and not (len(self.hold) == 2 and all(
+                math.isfinite(x) and x >= 0 for x in self.hold)):
+            raise FlightOptionsError(f"hold: expected START_S,DURATION_S >= 0, got {self.hold!r}")
         if isinstance(self.max_replans, bool) or not isinstance(self.max_replans, int) \
                 or self.max_replans < 0:
             raise FlightOptionsError(f"max_replans: must be a whole number >= 0, got "
@@ -266,8 +278,10 @@ class Flight:
         v_need, a_need = plan_limits(self.plan)
         wpnav_cm_s = max(1000.0, math.ceil(100 * v_need * self.opts.catch_up_margin))
         p.set("WPNAV_SPEED", wpnav_cm_s)
-        self.v_limit_mps = wpnav_cm_s / 100.0
+        self.v_limit_mps = self.loop.speed_limit_mps = wpnav_cm_s / 100.0
         p.set("WPNAV_ACCEL", max(250.0, math.ceil(100 * a_need * 1.2)))
+        if self.opts.angle_max_deg > 0:
+            p.set("ANGLE_MAX", round(100 * self.opts.angle_max_deg))
         self.action.servo(ch, self.code.pwm_off_us)
 
     def check_home(self) -> None:
@@ -291,7 +305,8 @@ class Flight:
             self.progress(f"fly: {note}")
         pwm = self.code.to_pwm(plan.jam_power_w)  # per slot, no merging
         self._start_clock(f"; flying {plan.n_slots} slots")
-        self.offboard.follow(plan, self.clock, pwm, self.ch, o.lead_s, on_tick=self._loop_tick)
+        self.offboard.follow(plan, self.clock, pwm, self.ch, o.lead_s, on_tick=self._loop_tick,
+                             hold=o.hold)
         self.action.servo(self.ch, self.code.pwm_off_us)
 
     def _loop_tick(self, t_s: float) -> tuple[Plan, np.ndarray] | None:

@@ -71,15 +71,17 @@ class Offboard:
 
     def follow(self, plan: Plan, clock: SlotClock, pwm_per_slot: np.ndarray, servo_channel: int,
                lead_s: float, on_tick: Callable[[float], tuple[Plan, np.ndarray] | None]
-               | None = None) -> None:
+               | None = None, hold: tuple[float, float] | None = None) -> None:
         """Stream the plan from the slot clock's start to T: per new position message, the
         setpoint lead_s ahead with its segment's velocity (feed-forward), and the slot's
         jammer PWM. on_tick(t) may return a new (plan, PWM per slot) to follow from then on
-        (the closed loop's replanned schedule, same slots)."""
+        (the closed loop's replanned schedule, same slots). hold = (start, duration): hold
+        the vehicle where it is then (a rehearsed lag)."""
         alt = float(plan.scenario.altitude_m)
         knots_t, knots_xy, vel = _knots(plan)
         T = plan.n_slots * plan.slot_s
         last_slot, last_ms, t_last_sp = -1, -1, 0.0
+        held: np.ndarray | None = None
         while True:
             m = self.rx.recv(0.5)
             while m is not None:  # drain first: a setpoint for a stale message is worse than none
@@ -101,11 +103,15 @@ class Offboard:
                 last_slot = n
                 if n % max(1, plan.n_slots // 10) == 0:
                     self.progress(f"fly: slot {n}/{plan.n_slots} t={t:.1f} s")
-            tl = min(t + lead_s, T)
-            k = min(int(np.searchsorted(knots_t, tl, side="right")) - 1, len(vel) - 1)
-            xy = np.array([np.interp(tl, knots_t, knots_xy[:, 0]),
-                           np.interp(tl, knots_t, knots_xy[:, 1])])
-            self.setpoint(xy, vel[k], alt)
+            if hold is not None and hold[0] <= t < hold[0] + hold[1]:
+                held = np.array(self.st.xy_m) if held is None else held
+                self.setpoint(held, np.zeros(2), alt)
+            else:
+                tl = min(t + lead_s, T)
+                k = min(int(np.searchsorted(knots_t, tl, side="right")) - 1, len(vel) - 1)
+                xy = np.array([np.interp(tl, knots_t, knots_xy[:, 0]),
+                               np.interp(tl, knots_t, knots_xy[:, 1])])
+                self.setpoint(xy, vel[k], alt)
             if t - t_last_sp > GAP_S:
                 self.setpoint_gaps.append((round(t_last_sp, 3), round(t, 3)))
             t_last_sp = t
