@@ -155,3 +155,30 @@ def test_sitl_flight_in_wind_8_from_45_turbulence_2(known_plan, tmp_path):
     assert err.max() <= WIND_ERROR_MAX_M
     assert rep["ratio_at_candidates"][0] >= WIND_RATIO_MIN
     assert math.isfinite(rep["tracking"]["lateness_s"]["p95"])
+
+
+# ---- the closed loop on SITL (issue 16 item 6, second bullet) -----------------------------
+#: Measured on this SITL at 2x (docs/MAVLINK.md, "The closed loop"): a 10 s hold from t = 20 s
+#: leaves flown/planned 0.841 at Eve without a replan; with one, 0.861.
+HOLD_RATIO_WITHOUT = 0.841
+HOLD_RATIO_MIN = 0.85
+
+
+def test_sitl_forced_lag_replans_and_recovers_part_of_the_secrecy(known_plan, tmp_path):
+    out = tmp_path / "fly"
+    # 2x: a replan's solve (about 2 s of wall time) must fit before its switch slot
+    with Sitl(instance=INSTANCE_BASE + 4, speedup=2.0) as s:
+        r = cli("fly", str(known_plan), "--connect", s.url, "--out", str(out), "--hold", "20,10",
+                "--replan-late-s", "3", "--replan-solve-s", "4", timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rep = json.loads((out / "flight.json").read_text())
+    flown = [x for x in rep["replans"] if x["status"] == "flown"]
+    assert len(flown) == 1, rep["replans"]
+    x = flown[0]
+    assert x["reason"].startswith("late") and 20.0 < x["t_s"] < 30.0
+    assert x["objective_after"] > 0 and x["switch_t_s"] > x["t_s"]
+    # flown / planned at Eve, recomputed from flight.json's figures
+    got = rep["flown"]["at_candidates"][0]["secrecy_bps_hz"] / rep["planned"]["at_candidates"][
+        0]["secrecy_bps_hz"]
+    assert got == pytest.approx(rep["ratio_at_candidates"][0], rel=1e-12)
+    assert got >= HOLD_RATIO_MIN > HOLD_RATIO_WITHOUT
