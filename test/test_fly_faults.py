@@ -12,17 +12,20 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from uavjam_ros.baselines import straight
-from uavjam_ros.mavlink import flight
+from uavjam_ros.baselines import hover, straight
+from uavjam_ros.mavlink import flight, report
 from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour
 from uavjam_ros.mavlink.flight import FlightOptions, fly
 from uavjam_ros.mavlink.mission import MissionOptions, build_mission
 from uavjam_ros.mavlink.report import CsvWriter
+from uavjam_ros.metrics import SecrecyEvaluator, evaluate_plan
 from uavjam_ros.planfile import write_plan
 from uavjam_ros.scenario import load_scenario
 
@@ -172,3 +175,85 @@ def test_a_disk_that_fills_mid_flight_ends_it_with_rtl_and_leaves_no_partial_fil
     rep = json.loads((out / "flight.json").read_text())
     assert rep["status"] == "failed" and "No space left" in rep["message"]
     assert rep["flown_s"] < 0.5 * plan.n_slots * plan.slot_s
+
+
+def _secrecy_over(ev, q, pa, pu, n):
+    """Expected secrecy over E (prior weights) and at each candidate of the first n slots,
+    from the per-slot rates (models' formulas through the evaluator, no evaluate_plan)."""
+    rb = ev.bob_rate(q[:n], pa[:n], pu[:n])
+    s_e = np.maximum(rb[:, None] - ev.eve_rate(q[:n], pa[:n], pu[:n], ev.points_xy_m,
+                                               ev.c_aw), 0).mean(axis=0)
+    s_c = np.maximum(rb[:, None] - ev.eve_rate(q[:n], pa[:n], pu[:n], ev.candidates_xy_m,
+                                               ev.c_ac), 0).mean(axis=0)
+    return float(ev.weights @ s_e), s_c
+
+
+def test_an_interrupted_flight_is_scored_over_the_slots_it_flew(plan, tmp_path):
+    """Stopped at slot 40 of 160 (t = 20 s): flight.json says so, both sides are scored over
+    the slots flown (recomputed here from flight.csv), waypoints never reached have no
+    lateness and flight.png's flown curve ends at the last slot flown."""
+    stop = threading.Event()
+
+    def on_sample(s):
+        if s.t_s is not None and s.t_s >= 20.0:
+            stop.set()
+    out = tmp_path / "out"
+    with FakeVehicle() as fake:
+        res = fly(plan, build_mission(plan, MissionOptions()), fake.url, out, FlightOptions(),
+                  progress=lambda s: None, on_sample=on_sample, stop=stop)
+        assert fake.modes[-1] == RTL
+    assert res.exit_code == 130, res.message
+    rep = json.loads((out / "flight.json").read_text())
+    rows = report.read_csv(out / "flight.csv")
+    t_end = rows[-1, 0]
+    assert 20.0 <= t_end < 40.0
+    n = int(np.sum(plan.t_s <= t_end))  # the slots that ended while the flight logged
+    assert rep["slots_flown"] == n and rep["slots_planned"] == plan.n_slots == 160
+    assert 40 <= n < 160 and rep["status"] == "interrupted"
+    ev = SecrecyEvaluator(plan.scenario)
+    te = plan.t_s[:n]
+    q = np.column_stack([np.interp(te, rows[:, 0], rows[:, j]) for j in (1, 2)])
+    pu = rows[np.searchsorted(rows[:, 0], te - 0.5 * plan.slot_s, side="right") - 1, 4]
+    pa = plan.source_power_w
+    e_fl, c_fl = _secrecy_over(ev, q, pa, np.nan_to_num(pu), n)
+    e_pl, c_pl = _secrecy_over(ev, plan.q_xy_m, pa, plan.jam_power_w, n)
+    assert rep["flown"]["expected_bps_hz"] == pytest.approx(e_fl, rel=1e-9)
+    assert rep["planned"]["expected_bps_hz"] == pytest.approx(e_pl, rel=1e-9)
+    assert [c["secrecy_bps_hz"] for c in rep["flown"]["at_candidates"]] == \
+        pytest.approx(list(c_fl), rel=1e-9)
+    assert [c["secrecy_bps_hz"] for c in rep["planned"]["at_candidates"]] == \
+        pytest.approx(list(c_pl), rel=1e-9)
+    assert rep["ratio_expected"] == pytest.approx(e_fl / e_pl, rel=1e-9)
+    e_all, _ = _secrecy_over(ev, plan.q_xy_m, pa, plan.jam_power_w, plan.n_slots)
+    assert rep["planned_whole"]["expected_bps_hz"] == pytest.approx(e_all, rel=1e-9)
+    assert abs(e_all - e_pl) > 1e-3 * e_all  # the comparison did change
+    late = rep["lateness"]
+    never = [w for w in late if w["planned_s"] > t_end + 30.0]
+    assert never and all(w["lateness_s"] is None and w["reached_s"] is None for w in never)
+    assert all(w["lateness_s"] is not None for w in late if w["planned_s"] <= t_end)
+    assert all(w["lateness_s"] is None or w["lateness_s"] > -5.0 for w in late)
+    cur = report.secrecy_curves(plan, rows, rep["slots_flown"])
+    assert cur["flown"][0][-1] == plan.t_s[n - 1] and len(cur["planned"][0]) == 160
+    assert cur["flown"][1][-1] == pytest.approx(e_fl, rel=1e-9)
+
+
+def test_flight_png_of_a_known_eve_plan_plots_the_secrecy_at_eve(plan):
+    """A hover baseline on Eve candidate 0 (a NEEDS_EVE plan): the curve's last value is the
+    plan's secrecy at that candidate (evaluate_plan's figure), not the expected over E."""
+    sc = plan.scenario
+    eve = np.array(sc.eve_candidates_m[0][:2], float)
+    hp = hover(sc, eve)
+    rows = np.column_stack([np.r_[0.0, hp.t_s], np.vstack([sc.q0_m, hp.q_xy_m]),
+                            np.full(hp.n_slots + 1, sc.altitude_m),
+                            np.r_[hp.jam_power_w[0], hp.jam_power_w],
+                            np.r_[hp.source_power_w[0], hp.source_power_w]])
+    cur = report.secrecy_curves(hp, rows, hp.n_slots)
+    m = evaluate_plan(hp, exact=False)
+    assert "at Eve (150, 250)" in cur["ylabel"]
+    for side in ("planned", "flown"):
+        assert cur[side][1][-1] == pytest.approx(m.at_candidates[0].secrecy_bps_hz, rel=1e-9)
+    assert cur["planned"][1][-1] > 2 * m.expected_bps_hz > 0  # not the mean over E
+    e_curve = report.secrecy_curves(plan, rows[:0], 0)  # the straight plan: over E
+    assert e_curve["ylabel"].startswith("expected secrecy over E")
+    assert e_curve["planned"][1][-1] == pytest.approx(
+        evaluate_plan(plan, exact=False).expected_bps_hz, rel=1e-9)

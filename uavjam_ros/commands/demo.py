@@ -673,7 +673,9 @@ def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any]) -> Any:
     return why
 
 
-def _figures(f: dict[str, Any]) -> dict[str, Any]:
+def _figures(f: dict[str, Any] | None) -> dict[str, Any] | None:
+    if f is None:  # no slot flown
+        return None
     return {"expected_bps_hz": f["expected_bps_hz"], "worst_bps_hz": f["worst_bps_hz"],
             "at_candidates_bps_hz": [c["secrecy_bps_hz"] for c in f["at_candidates"]]}
 

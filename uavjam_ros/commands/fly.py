@@ -110,15 +110,19 @@ def terminated_like_ctrl_c() -> Iterator[None]:
 
 def print_summary(res: FlightResult, r: dict[str, Any], out: Path, as_json: bool) -> None:
     """The flight's summary on stdout: one JSON object, or three lines."""
-    pl, fl = r["planned"], r["flown"]
+    pl, fl = r["planned"], r["flown"]  # over the slots flown; fl None: none flown
     if as_json:
         print(json.dumps({"exit_code": res.exit_code, "message": res.message,
                           "planned_expected_bps_hz": pl["expected_bps_hz"],
-                          "flown_expected_bps_hz": fl["expected_bps_hz"],
+                          "flown_expected_bps_hz": fl and fl["expected_bps_hz"],
+                          "slots_flown": r["slots_flown"], "slots_planned": r["slots_planned"],
                           "max_horizontal_error_m": r["max_horizontal_error_m"],
                           "max_lateness_s": r["max_lateness_s"], "out": str(out)}))
         return
     print(f"{res.message}: {r['rows']} rows over {r['flown_s']:.1f} s in {out}/flight.csv")
-    print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
+    if r["slots_flown"] < r["slots_planned"]:
+        print(f"scored over {r['scored_over']} of {r['slots_planned']}")
+    if fl is not None:
+        print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
     print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
           f"largest waypoint lateness {r['max_lateness_s']} s")

@@ -362,7 +362,8 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     rep = None
     if fl.rows:
         rows = np.array(fl.rows, float)
-        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
+        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None,
+                            finished=code == 0)  # else scored over the slots flown (fault 7)
         aborted = code == EXIT_FAILURE and msg.startswith("aborted by the vehicle")
         rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
                    setpoint_gaps=fl.setpoint_gaps, wind_estimate=wind_summary(fl.wind_samples),

@@ -21,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..metrics import SecrecyEvaluator, evaluate_plan
+from ..objectives import NEEDS_EVE
 from ..planfile import Plan, atomic_write_text
 from ..risk import weighted_mean
 from .mission import Mission
@@ -45,12 +46,6 @@ def flown_at(plan: Plan, rows: np.ndarray, slots: np.ndarray | None = None
     return q, np.nan_to_num(rows[k, 4], nan=0.0)  # no SERVO_OUTPUT_RAW yet: counted as off
 
 
-def flown_slots(plan: Plan, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """flown_at for every slot, positions (x, y) only."""
-    q, pu = flown_at(plan, rows)
-    return q[:, :2], pu
-
-
 def secrecy_figures(plan: Plan) -> dict[str, Any]:
     """Expected and worst secrecy over E (evaluation grid) and at each candidate."""
     r = evaluate_plan(plan, exact=False).to_dict()  # the report's JSON form of the figures
@@ -58,12 +53,32 @@ def secrecy_figures(plan: Plan) -> dict[str, Any]:
                               "evaluation_set")}
 
 
+def slots_flown(plan: Plan, rows: np.ndarray) -> int:
+    """How many slots the flight flew: those that ended (t_end <= the last row's t)."""
+    return int(np.searchsorted(plan.t_s, rows[-1, 0], side="right")) if len(rows) else 0
+
+
+def first_slots(plan: Plan, n: int) -> Plan:
+    """The plan cut to its first n slots (its figures are those of the slots 0..n-1)."""
+    return replace(plan, q_xy_m=plan.q_xy_m[:n], source_power_w=plan.source_power_w[:n],
+                   jam_power_w=plan.jam_power_w[:n], metrics={})
+
+
 def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
-                  reached_s: dict[int, float] | None = None) -> dict[str, Any]:
-    """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness."""
-    q, pu = flown_slots(plan, rows)
-    flown = replace(plan, q_xy_m=q, jam_power_w=pu, metrics={})
-    pl, fl = secrecy_figures(plan), secrecy_figures(flown)
+                  reached_s: dict[int, float] | None = None,
+                  finished: bool = False) -> dict[str, Any]:
+    """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness.
+    (issue 16, fault 7) Both are scored over the slots flown, `slots_flown` of
+    `slots_planned`: all of them for a finished flight, else those that ended before the
+    last row; the plan's figures over all its slots are `planned_whole`."""
+    n = plan.n_slots if finished else slots_flown(plan, rows)
+    pl_whole = secrecy_figures(plan)
+    pl, fl = pl_whole, None
+    if n:
+        q, pu = flown_at(plan, rows, np.arange(n))
+        if n < plan.n_slots:
+            pl = secrecy_figures(first_slots(plan, n))
+        fl = secrecy_figures(replace(first_slots(plan, n), q_xy_m=q[:, :2], jam_power_w=pu))
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
@@ -74,9 +89,15 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     return {
         "planned": pl,
         "flown": fl,
-        "ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]),
+        "planned_whole": pl_whole,
+        "slots_flown": n,
+        "slots_planned": plan.n_slots,
+        "scored_over": f"slots 0..{n - 1} (t <= {n * plan.slot_s:g} s): the slots flown"
+                       if n else "no slot flown",
+        "ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]) if fl else None,
         "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
-                                for f, p in zip(fl["at_candidates"], pl["at_candidates"])],
+                                for f, p in zip(fl["at_candidates"], pl["at_candidates"])]
+                               if fl else [],
         "max_horizontal_error_m": float(err[worst]) if worst >= 0 else None,
         "max_horizontal_error_at_s": float(rows[inside, 0][worst]) if worst >= 0 else None,
         "lateness": late,
@@ -122,15 +143,21 @@ def wind_summary(samples: list[tuple[float, float, float]]) -> dict[str, Any] | 
 def waypoint_lateness(plan: Plan, rows: np.ndarray, mission: Mission,
                       reached_s: dict[int, float] | None = None) -> list[dict[str, Any]]:
     """Per plan waypoint of the mission: when it was planned and reached (the autopilot's
-    MISSION_ITEM_REACHED when given, else the closest approach on the first pass)."""
+    MISSION_ITEM_REACHED when given, else the closest approach on the first pass). A
+    waypoint the flight never passed and whose planned time came after its end was never
+    reached: its reached_s and lateness_s are None (issue 16, fault 7)."""
     late = []
+    end_s = float(rows[-1, 0]) if len(rows) else -math.inf
     for (seq, slot), t_plan in zip(mission.waypoint_slots, mission.waypoint_arrival_s):
         target = plan.scenario.q0_m if slot < 0 else plan.q_xy_m[slot]
         if reached_s and seq in reached_s:
             t_got, how = reached_s[seq], "MISSION_ITEM_REACHED"
         else:
             t_got, how = _arrival_s(rows, np.asarray(target, float), t_plan,
-                                    _speed_into(plan, slot)), "closest approach on the first pass"
+                                    _speed_into(plan, slot), end_s=end_s), \
+                "closest approach on the first pass"
+            if t_got is None:
+                how = "never reached"
         late.append({"seq": seq, "slot": slot, "planned_s": t_plan, "reached_s": t_got,
                      "lateness_s": None if t_got is None else t_got - t_plan, "by": how})
     return late
@@ -149,10 +176,12 @@ def _ratio(a: float, b: float) -> float | None:
 
 
 def _arrival_s(rows: np.ndarray, xy: np.ndarray, t_plan: float, speed_mps: float,
-               window_s: float = 30.0, near_m: float = 2.0) -> float | None:
+               window_s: float = 30.0, near_m: float = 2.0,
+               end_s: float = math.inf) -> float | None:
     """When the flight reached xy, near t_plan (+- window_s): the closest approach during
     the first pass through the near_m disc (the time a pass at speed_mps takes to cross it),
-    so that a hover there counts from its start; without a pass, the closest approach."""
+    so that a hover there counts from its start; without a pass, the closest approach, or
+    None when the flight ended (end_s) before t_plan."""
     sel = np.abs(rows[:, 0] - t_plan) <= window_s
     if not np.any(sel):
         return None
@@ -160,7 +189,7 @@ def _arrival_s(rows: np.ndarray, xy: np.ndarray, t_plan: float, speed_mps: float
     d = np.hypot(rows[sel, 1] - xy[0], rows[sel, 2] - xy[1])
     near = np.flatnonzero(d <= near_m)
     if not len(near):
-        return float(t[int(np.argmin(d))])
+        return float(t[int(np.argmin(d))]) if t_plan <= end_s else None
     t_in = t[near[0]]
     w = (t >= t_in) & (t <= t_in + 2 * near_m / max(speed_mps, 0.1))
     return float(t[w][int(np.argmin(d[w]))])
@@ -257,36 +286,57 @@ def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
         say(f"fly: flight.json not written: {e.strerror or e}")
     part = out / ".flight.part.png"  # matplotlib reads the format off the name
     try:
-        plot(plan, rows, part)
+        plot(plan, rows, part, report.get("slots_flown"))
         os.replace(part, out / "flight.png")
     except Exception as e:  # noqa: BLE001 - a plot must not lose the log
         part.unlink(missing_ok=True)
         say(f"fly: flight.png not written: {e}")
 
 
-def plot(plan: Plan, rows: np.ndarray, path: str | Path) -> None:
-    """flight.png: planned vs flown track, secrecy over time (planned vs flown), and the
-    horizontal error and lateness against time."""
+def secrecy_curves(plan: Plan, rows: np.ndarray, n_flown: int) -> dict[str, Any]:
+    """The data of flight.png's secrecy panel: for the planned and the flown states, the
+    slot-clock times and the running mean of the per-slot secrecy. That is the secrecy at
+    Eve for a plan made for a known Eve (a NEEDS_EVE objective, plan.extra["eve_m"]), else
+    the expected secrecy over E under the prior; the flown curve covers the n_flown slots
+    flown only (issue 16, fault 7 and item 4)."""
+    ev = SecrecyEvaluator(plan.scenario)
+    eve = plan.extra.get("eve_m") if plan.objective in NEEDS_EVE else None
+    if eve is not None:
+        pts = np.array([eve[:2]], float)
+        caw, w = ev.channel.c_aw(pts), np.ones(1)
+        label = f"secrecy at Eve ({eve[0]:g}, {eve[1]:g}) [bit/s/Hz]"
+    else:
+        pts, caw, w = ev.points_xy_m, ev.c_aw, ev.weights
+        label = "expected secrecy over E [bit/s/Hz]"
+    q, pu = (flown_at(plan, rows, np.arange(n_flown)) if n_flown
+             else (np.zeros((0, 3)), np.zeros(0)))
+    out: dict[str, Any] = {"ylabel": label, "eve_m": eve}
+    for lab, qq, pp, n in (("planned", plan.q_xy_m, plan.jam_power_w, plan.n_slots),
+                           ("flown", q[:, :2], pu, n_flown)):
+        pa = plan.source_power_w[:n]
+        rb = ev.bob_rate(qq, pa, pp)
+        s = np.maximum(rb[:, None] - ev.eve_rate(qq, pa, pp, pts, caw), 0) @ w  # per slot
+        out[lab] = (plan.t_s[:n], np.cumsum(s) / np.arange(1, n + 1))
+    return out
+
+
+def plot(plan: Plan, rows: np.ndarray, path: str | Path, n_flown: int | None = None) -> None:
+    """flight.png: planned vs flown track, secrecy over time (secrecy_curves; the flown
+    curve over the n_flown slots flown, all by default), and the horizontal error and
+    lateness against time."""
     # matplotlib is heavy (0.5 s to import): only a flight that ends pays for it.
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    q, pu = flown_slots(plan, rows)
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(17, 4.5))
     _plot_track(a, plan, rows)
-    ev = SecrecyEvaluator(plan.scenario)
-    pa = plan.source_power_w
-    for lab, qq, pp, st in (("planned", plan.q_xy_m, plan.jam_power_w, "k--"),
-                            ("flown", q, pu, "C1")):
-        rb = ev.bob_rate(qq, pa, pp)
-        re = ev.eve_rate(qq, pa, pp, ev.points_xy_m, ev.c_aw)
-        s = np.maximum(rb[:, None] - re, 0).mean(axis=1)  # per-slot secrecy, mean over E
-        b.plot(plan.t_s, np.cumsum(s) / np.arange(1, len(s) + 1), st,
-               label=f"{lab}: running mean")
+    cur = secrecy_curves(plan, rows, plan.n_slots if n_flown is None else n_flown)
+    for lab, st in (("planned", "k--"), ("flown", "C1")):
+        b.plot(*cur[lab], st, label=f"{lab}: running mean")
     b.set_xlabel("slot clock t [s]")
-    b.set_ylabel("expected secrecy over E [bit/s/Hz]")
+    b.set_ylabel(cur["ylabel"])
     b.legend(loc="best")
     b.set_title("secrecy over time")
     _plot_tracking(c, plan, rows)
