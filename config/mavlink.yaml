@@ -42,6 +42,9 @@ mavlink_bridge:
     # WPNAV_SPEED = this x the plan's largest speed (at least 10 m/s): a late vehicle catches up
     # at (margin - 1) x the design speed (MODEL.md section 9); 1.5 regains a lag in twice its length.
     catch_up_margin: 1.5
+    # On a SITL only: SIM_WIND_* set before arming, "SPEED,FROM_DEG[,TURB]" (uavjam fly --wind,
+    # uavjam demo --autopilot sitl --wind); '' leaves the simulator's wind as it is.
+    sim_wind: ''
 
 # Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
 # yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.

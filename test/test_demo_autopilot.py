@@ -152,6 +152,11 @@ def test_ctrl_c_mid_flight_commands_rtl_keeps_the_log_and_stops_sitl(ros_env, ro
     (["--autopilot", "sitl", "--bridge"], "--bridge: not with --autopilot"),
     (["--autopilot", "sitl", "--speedup", "0"], "--speedup: must be in 1..100"),
     (["--autopilot", "sitl", "--sitl-instance", "-1"], "--sitl-instance: must be in 0..99"),
+    (["--wind", "8,45"], "--wind: only with --autopilot sitl"),
+    (["--autopilot", "tcp:127.0.0.1:5760", "--wind", "8,45"],
+     "--wind: only with --autopilot sitl (the simulator's wind), not on tcp:127.0.0.1:5760"),
+    (["--autopilot", "sitl", "--wind", "8"], "--wind: expected SPEED,FROM_DEG[,TURB]"),
+    (["--autopilot", "sitl", "--wind", "-1,45,2"], "--wind: expected SPEED,FROM_DEG[,TURB]"),
 ])
 def test_bad_autopilot_options_are_one_line_exit_2(tmp_path, args, word):
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", *args, "--out",

@@ -70,6 +70,19 @@ def test_cross_field_checks_give_reasons(kw, word):
     assert why and word in why
 
 
+def test_sim_wind_is_checked_and_reaches_the_flight_options():
+    """`sim_wind` (demo --wind): parsed as `uavjam fly --wind`, a bad one refused up front."""
+    from uavjam_ros.mavlink.sitl import SimWind
+
+    fly = dict(fly_mode="offboard", url="tcp:127.0.0.1:5760")
+    why = check_values(values(sim_wind="8,north", **fly))
+    assert why and why.startswith("sim_wind: expected SPEED,FROM_DEG[,TURB]"), why
+    assert check_values(values(sim_wind="8,405,2", **fly)) is None
+    core = BridgeCore(values(sim_wind="8,405,2", **fly), log=lambda s: None)
+    assert core.flight_options().wind == SimWind(8.0, 45.0, 2.0)
+    assert BridgeCore(values(**fly), log=lambda s: None).flight_options().wind is None
+
+
 def test_core_exports_without_url(tmp_path):
     core = BridgeCore(values(export_dir=str(tmp_path)), log=lambda s: None)
     res = core.handle_plan(plan_with_id("abc"))

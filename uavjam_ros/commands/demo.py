@@ -31,8 +31,8 @@ import yaml
 from .. import objectives
 from ..bag import BagRecorder, check_new_bag
 from ..bound import attach, sentence
-from ..errors import LinkError, SitlError, UsageError
-from ..mavlink.sitl import Sitl, free_instance
+from ..errors import FlightOptionsError, LinkError, SitlError, UsageError
+from ..mavlink.sitl import SimWind, Sitl, free_instance
 from ..mavlink.transport import parse_url
 from ..metrics import Metrics
 from ..nodes import convert, procs
@@ -94,6 +94,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sitl-instance", type=int, default=None, metavar="N",
                         help="--autopilot sitl: SITL instance (ports 5760 + 10 N; default the "
                              "first free one)")
+    parser.add_argument("--wind", default=None, metavar="SPEED,FROM_DEG[,TURB]",
+                        help="--autopilot sitl only: the SITL's wind (SIM_WIND_*, set by the "
+                             "bridge before arming; m/s, the direction it comes from, "
+                             "turbulence m/s), as `uavjam fly --wind`")
     parser.add_argument("--bag", default=None, metavar="DIR",
                         help="record every topic of the run to a new rosbag2 (MCAP) folder DIR "
                              "(`uavjam evaluate --bag DIR` recomputes the flown secrecy)")
@@ -334,6 +338,8 @@ def _check_inputs(args: argparse.Namespace) -> _Setup:
     domain = _domain_of(args)
     if args.autopilot is not None:
         _check_autopilot_args(args)
+    elif args.wind is not None:
+        raise UsageError("--wind: only with --autopilot sitl (the simulator's wind)")
     sets = parse_sets(args.set)
     check_set_keys(sets, _planner_keys())
     scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
@@ -425,10 +431,12 @@ def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: di
         if args.autopilot == "sitl":
             stack.sitl = _start_sitl(args, out)
         stack.url = stack.sitl.url if stack.sitl is not None else args.autopilot
+        params = {"export_dir": str(out / "bridge"), "url": stack.url,
+                  "fly_mode": args.fly_mode, "flight_dir": str(out)}
+        if args.wind is not None:
+            params["sim_wind"] = args.wind
         started.append(procs.start_node(
-            "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
-            params={"export_dir": str(out / "bridge"), "url": stack.url,
-                    "fly_mode": args.fly_mode, "flight_dir": str(out)}))
+            "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log", params=params))
     elif args.bridge is not None:
         started.append(procs.start_node(
             "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
@@ -581,6 +589,14 @@ def _check_autopilot_args(args: argparse.Namespace) -> None:
         except LinkError as e:
             raise UsageError(f"--autopilot: must be sitl or a URL; {str(e).removeprefix('url: ')}"
                              ) from None
+    if args.wind is not None:
+        if args.autopilot != "sitl":
+            raise UsageError("--wind: only with --autopilot sitl (the simulator's wind), not on "
+                             f"{args.autopilot}")
+        try:
+            SimWind.parse(args.wind)
+        except FlightOptionsError as e:
+            raise UsageError(f"--{e}") from None
     if not 1.0 <= args.speedup <= 100.0:
         raise UsageError(f"--speedup: must be in 1..100, got {args.speedup:g}")
     if args.sitl_instance is not None and not 0 <= args.sitl_instance <= 99:

@@ -15,12 +15,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import (ExportError, HomeError, LinkError, MissionBuildError, SigningError,
-                      TransferError)
+from ..errors import (ExportError, FlightOptionsError, HomeError, LinkError, MissionBuildError,
+                      SigningError, TransferError)
 from ..mavlink import files, flight, geo, settings
 from ..mavlink.mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 from ..mavlink.mission_protocol import transfer
 from ..mavlink.report import flown_at
+from ..mavlink.sitl import SimWind
 from ..mavlink.transport import Link, Signing, Timeouts, parse_url
 from ..planfile import Plan, check_constraints
 from . import convert
@@ -92,6 +93,9 @@ def bridge_specs() -> list[ParamSpec]:
                   0.1, 600.0),
         ParamSpec("catch_up_margin", 1.5, "Flying: the vehicle's speed limit (WPNAV_SPEED) over "
                   "the plan's largest speed, room to catch up when late.", 1.0, 5.0),
+        ParamSpec("sim_wind", "", "Flying on a SITL: SIM_WIND_* set before arming, as "
+                  "SPEED,FROM_DEG[,TURB] (m/s, the direction it comes from, m/s; uavjam fly "
+                  "--wind); an autopilot without them refuses the flight; '' : leave it."),
     ]
 
 
@@ -127,6 +131,11 @@ def check_values(values: dict[str, Any]) -> str | None:
             return "fly_mode: publishes the flown states itself; relay_position must be false"
         if values["end_action"] not in flight.END_ACTIONS:
             return f"end_action: a flight ends with rtl or land, got {values['end_action']}"
+    if values["sim_wind"]:
+        try:
+            SimWind.parse(values["sim_wind"])
+        except FlightOptionsError as e:
+            return f"sim_{e}"
     return None
 
 
@@ -324,7 +333,8 @@ class BridgeCore:
                                     connect_timeout_s=float(v["heartbeat_timeout_s"]),
                                     ready_timeout_s=float(v["ready_timeout_s"]),
                                     link_timeout_s=float(v["link_timeout_s"]),
-                                    catch_up_margin=float(v["catch_up_margin"]))
+                                    catch_up_margin=float(v["catch_up_margin"]),
+                                    wind=SimWind.parse(v["sim_wind"]) if v["sim_wind"] else None)
 
     def flight_out_dir(self, plan_id: str) -> Path:
         base = self.values["flight_dir"]
