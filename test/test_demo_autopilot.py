@@ -180,6 +180,34 @@ def test_a_missing_sitl_bundle_is_a_clear_failure_and_nothing_is_left_running(
     assert not left, left
 
 
+@pytest.mark.ros
+def test_an_autopilot_url_nobody_answers_ends_the_demo_in_one_line(ros_env, ros_domain_id,
+                                                                   tmp_path):
+    """Fault 5: a closed TCP port. The demo plans, the bridge's flight cannot open the link:
+    exit 1 with the reason in one line, within the connect timeout's order, nothing left."""
+    import socket
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "o"
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot",
+                        f"tcp:127.0.0.1:{port}", "--scenario", str(SHORT), "--objective",
+                        "straight", "--domain-id", str(ros_domain_id), "--out", str(out),
+                        "--no-export"], cwd=REPO, env=ros_env, capture_output=True, text=True,
+                       timeout=240)
+    took_s = time.monotonic() - t0
+    assert r.returncode == 1, (r.stdout[-2000:], r.stderr[-2000:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert f"cannot open tcp:127.0.0.1:{port}: Connection refused" in lines[0], lines
+    assert took_s < 120, took_s
+    left = [p for p in Path("/proc").glob("[0-9]*") if _environ_has(p, str(out))]
+    assert not left, left
+
+
 def _environ_has(proc: Path, out: str) -> bool:
     try:
         return f"UAVJAM_DEMO_OUT={out}".encode() in (proc / "environ").read_bytes()

@@ -382,7 +382,7 @@ def _fly_connected(fl: Flight, link: Link, say: Callable[[str], None]) -> tuple[
     code, msg = 0, "flight finished"
     try:
         try:
-            link.connect()
+            link.connect(stop=fl.stop)  # a stop set while waiting ends it (issue 16, fault 5)
         except (LinkError, TransferError) as e:
             raise FlightError(str(e).removeprefix("url: ")) from None
         fl.st.last_rx = time.monotonic()

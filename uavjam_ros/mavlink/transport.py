@@ -22,7 +22,8 @@ from typing import Any, Callable, Iterable
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is first imported
 from pymavlink import mavutil  # noqa: E402
 
-from ..errors import LinkError, NoAutopilot, SigningError, TransferError  # noqa: E402
+from ..errors import (Interrupted, LinkError, NoAutopilot, SigningError,  # noqa: E402
+                      TransferError)
 
 mavlink = mavutil.mavlink
 
@@ -253,11 +254,14 @@ class Link:
         while (m := self.read()) is not None:
             self._pass_on(m)
 
-    def connect(self) -> None:
-        """Wait for the autopilot's HEARTBEAT and take its system and component id."""
+    def connect(self, stop: Any = None) -> None:
+        """Wait for the autopilot's HEARTBEAT and take its system and component id; `stop`
+        (an event) set ends the wait at once with errors.Interrupted (a node shutting down)."""
         deadline = time.monotonic() + self.timeouts.heartbeat_s
         self.heartbeat(force=True)
         while time.monotonic() < deadline:
+            if stop is not None and stop.is_set():
+                raise Interrupted(f"stopped while waiting for {self.url}")
             m = self.recv(["HEARTBEAT"], min(0.5, max(deadline - time.monotonic(), 0.0)))
             if m is None:
                 self.heartbeat(force=True)  # UDP: the peer may only now be listening

@@ -15,8 +15,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import (ExportError, FlightOptionsError, HomeError, LinkError, MissionBuildError,
-                      SigningError, TransferError)
+from ..errors import (ExportError, FlightOptionsError, HomeError, Interrupted, LinkError,
+                      MissionBuildError, SigningError, TransferError)
 from ..mavlink import files, flight, geo, settings
 from ..mavlink.mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 from ..mavlink.mission_protocol import transfer
@@ -220,11 +220,12 @@ class BridgeCore:
         f = self.values["signing_key_file"]
         return Signing.from_key_file(os.path.expanduser(f)) if f else None
 
-    def open_link(self) -> Link:
-        """A connected link to `url` (LinkError / TransferError when nobody answers)."""
+    def open_link(self, stop: threading.Event | None = None) -> Link:
+        """A connected link to `url` (LinkError / TransferError when nobody answers,
+        errors.Interrupted when `stop` is set meanwhile)."""
         link = Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
         try:
-            link.connect()
+            link.connect(stop=stop)
         except BaseException:
             link.close()
             raise
@@ -365,6 +366,14 @@ class BridgeCore:
     def new_link(self) -> Link:
         """A link to `url`, not yet connected (fly() connects it)."""
         return Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+
+    def no_link(self, plan: Plan, e: Exception) -> BridgeResult:
+        """The FlyPlan result of a flight whose link could not even be opened (LINK_LOST)."""
+        why = str(e).removeprefix("url: ")
+        self.flying_id = None  # claimed, never flown: the next goal may fly it
+        self.log(f"FAILED: {why}")
+        return BridgeResult(convert.plan_id_of(plan), self.values["url"], False,
+                            f"{why} (exit 1)", status=LINK_LOST)
 
     def fly_plan(self, plan: Plan, link: Link,
                  emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]],
@@ -582,6 +591,8 @@ class BridgeWorker:
                 self._drop_link()
             try:
                 self._step(plan, job)
+            except Interrupted:  # closing: a wait for the autopilot ended by the stop
+                self._drop_link()
             except Exception as e:  # keep the node alive; report why
                 self.out.error(f"bridge worker: {type(e).__name__}: {e}")
                 self._drop_link()
@@ -606,7 +617,7 @@ class BridgeWorker:
 
     def _ensure_link(self) -> Link:
         if self._link is None:
-            self._link = self.core.open_link()
+            self._link = self.core.open_link(self.stop)
             self._link.on_message = self._on_mavlink
             self._link_error = ""
         return self._link
@@ -623,6 +634,8 @@ class BridgeWorker:
                 return
             try:
                 self._ensure_link()
+            except Interrupted:
+                return  # closing
             except (LinkError, TransferError) as e:
                 if str(e) != self._link_error:
                     self.out.warn(f"relay: {e}; retrying")
@@ -642,9 +655,14 @@ class BridgeWorker:
             self.out.pose(*out)
 
     def _fly(self, job: FlyJob) -> None:
-        link = self._link if self._link is not None else self.core.new_link()
-        self._link = None  # fly() owns and closes it
+        link, self._link = self._link, None  # fly() owns and closes it
         try:
+            if link is None:
+                try:
+                    link = self.core.new_link()
+                except (LinkError, TransferError) as e:  # a closed port: the goal says why
+                    job.result = self.core.no_link(job.plan, e)
+                    return
             job.result = self.core.fly_plan(job.plan, link, self.out.emit, self.now,
                                             _Stop(self.stop, job.cancel), job.feedback)
         finally:

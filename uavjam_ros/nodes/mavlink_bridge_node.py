@@ -82,6 +82,10 @@ class MavlinkBridgeNode(Node):
         self.worker = BridgeWorker(self.core, BridgeOutputs(
             self._publish_status, self._publish_pose, self._emit, self._publish_diagnostics,
             log.warning, log.error)).start()
+        # (issue 16, fault 5) SIGTERM/SIGINT shut the context down at once: the worker stops
+        # with it (a flight commands its end action, a wait for the autopilot ends) instead
+        # of running on into publishers that are gone.
+        self.context.on_shutdown(self.worker.stop.set)
         log.info(f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
                  f"url {v['url'] or '(none: export only)'}, "
                  f"relay {'on' if v['relay_position'] else 'off'}, fly_mode {v['fly_mode']}")
@@ -115,6 +119,8 @@ class MavlinkBridgeNode(Node):
             return FlyPlan.Result(status=REFUSED, plan_id=pid, message=why)
 
         def feedback(f: FlightFeedback) -> None:
+            if not self._live():
+                return
             goal.publish_feedback(FlyPlan.Feedback(
                 slot=f.slot, lateness_s=f.lateness_s, horizontal_error_m=f.horizontal_error_m,
                 running_secrecy_bps_hz=f.running_secrecy_bps_hz))
@@ -124,6 +130,9 @@ class MavlinkBridgeNode(Node):
             if goal.is_cancel_requested:
                 job.cancel.set()
         r = job.result
+        if not self._live():  # shut down mid-flight: no goal state to publish any more
+            return _fly_result(r) if r is not None else FlyPlan.Result(status=REFUSED,
+                                                                       plan_id=pid)
         if r is None:  # the worker failed before the flight (logged)
             goal.abort()
             return FlyPlan.Result(status=REFUSED, plan_id=pid, message="the flight did not start")
@@ -136,10 +145,21 @@ class MavlinkBridgeNode(Node):
         return _fly_result(r)
 
     # ---- outputs (the worker thread) ---------------------------------------------
+    def _live(self) -> bool:
+        """False once the context is shut down (a signal): publishing would raise, and the
+        flight must still reach its end action, so outputs are dropped instead."""
+        if self.context.ok():
+            return True
+        self.worker.stop.set()
+        return False
+
     def _publish_pose(self, xyz: Any, yaw: float) -> None:
-        self.pose_pub.publish(convert.pose_msg(xyz, self.get_clock().now().to_msg(), yaw))
+        if self._live():
+            self.pose_pub.publish(convert.pose_msg(xyz, self.get_clock().now().to_msg(), yaw))
 
     def _emit(self, pose: Any, states: list, alice: list) -> None:
+        if not self._live():
+            return
         stamp = self.get_clock().now().to_msg()
         if pose is not None:
             self.pose_pub.publish(convert.pose_msg(pose[0], stamp, pose[1]))
@@ -149,6 +169,8 @@ class MavlinkBridgeNode(Node):
             self.alice_pub.publish(Float64(data=float(p)))
 
     def _publish_status(self, r: BridgeResult) -> None:
+        if not self._live():
+            return
         m = UploadStatus()
         m.header = convert.header(self.get_clock().now().to_msg())
         m.plan_id, m.url, m.success, m.message = r.plan_id, r.url, bool(r.success), r.message
@@ -158,7 +180,8 @@ class MavlinkBridgeNode(Node):
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        self.diag.publish(*self.core.diagnostic(time.monotonic()))
+        if self._live():
+            self.diag.publish(*self.core.diagnostic(time.monotonic()))
 
     def destroy_node(self) -> None:
         self.worker.close()
