@@ -42,6 +42,9 @@ mavlink_bridge:
     # WPNAV_SPEED = this x the plan's largest speed (at least 10 m/s): a late vehicle catches up
     # at (margin - 1) x the design speed (MODEL.md section 9); 1.5 regains a lag in twice its length.
     catch_up_margin: 1.5
+    # On a SITL only: SIM_WIND_* set before arming, "SPEED,FROM_DEG[,TURB]" (uavjam fly --wind,
+    # uavjam demo --autopilot sitl --wind); '' leaves the simulator's wind as it is.
+    sim_wind: ''
     # Mission mode: later than this at the next waypoint, DO_CHANGE_SPEED to arrive on time
     # (at most the speed limit); 0: off.
     mission_late_s: 1.0
