@@ -64,13 +64,17 @@ def ensure_plan(path: str | None, objective: str, out: Path, scenario: str | Non
 
 
 def fly(plan: Path, mode: str, out: Path, instance: int, speedup: float,
-        wind: str | None = None, extra: tuple[str, ...] = ()) -> dict:
+        wind: str | None = None, extra: tuple[str, ...] = (), retry: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with Sitl(instance=instance, speedup=speedup) as s:
         r = cli("fly", str(plan), "--connect", s.url, "--mode", mode, "--out", str(out),
                 *(["--wind", wind] if wind else []), *extra)
     wall = time.monotonic() - t0
+    if r.returncode != 0 and retry:
+        print(f"  fly failed ({r.returncode}: {r.stderr.strip().splitlines()[-1]}); once more",
+              flush=True)
+        return fly(plan, mode, out, instance, speedup, wind, extra, retry=False)
     if r.returncode != 0:
         sys.exit(f"bench_flight: fly {plan.name} {mode} failed ({r.returncode}): "
                  f"{r.stderr.strip().splitlines()[-1]}")
@@ -100,14 +104,19 @@ def wind_bench(a: argparse.Namespace, out: Path) -> int:
         print(f"flying {plan} {mode} in wind {v:g} m/s from {d:g} deg, turbulence {turb:g} ...",
               flush=True)
         extra = ("--angle-max-deg", f"{a.angle_max_deg:g}") if a.angle_max_deg else ()
-        r = fly(plans[plan], mode, out / f"{plan}_{mode}_w{v:g}_{d:g}", a.instance, a.speedup,
-                f"{v:g},{d:g},{turb:g}", extra)
+        cell = out / f"{plan}_{mode}_w{v:g}_{d:g}"
+        if a.resume and (cell / "flight.json").is_file():
+            r = {**json.loads((cell / "flight.json").read_text()), "wall_s": float("nan")}
+        else:
+            r = fly(plans[plan], mode, cell, a.instance, a.speedup, f"{v:g},{d:g},{turb:g}",
+                    extra)
         ratio = r["ratio_at_candidates"][0] if plan == "known" else r["ratio_expected"]
         tr = r["tracking"]
         res.append({"plan": plan, "mode": mode, "wind_mps": v, "from_deg": d, "turb_mps": turb,
                     "ratio": ratio, "error_m": tr["error_m"]["max"],
                     "error_p95_m": tr["error_m"]["p95"], "late_p95_s": tr["lateness_s"]["p95"],
-                    "late_max_s": tr["lateness_s"]["max"], "wall_s": r["wall_s"]})
+                    "late_max_s": tr["lateness_s"]["max"], "wall_s": r["wall_s"],
+                    "setpoint_gaps": r.get("setpoint_gaps", [])})
         print(f"  flown/planned {ratio:.3f}, largest error {tr['error_m']['max']:.1f} m, "
               f"lateness p95 {tr['lateness_s']['p95']:.1f} s (wall {r['wall_s']:.0f} s)",
               flush=True)
@@ -142,6 +151,8 @@ def main() -> int:
     ap.add_argument("--speeds", default="0,4,8,12", help="--wind: wind speeds, m/s")
     ap.add_argument("--dirs", default="0,90,180,270", help="--wind: where it comes from, deg")
     ap.add_argument("--scenario", help="plan on this scenario instead of Table I")
+    ap.add_argument("--resume", action="store_true",
+                    help="--wind: keep the flights already in --out (their flight.json)")
     ap.add_argument("--angle-max-deg", type=float, default=0.0,
                     help="--wind: fly with this lean-angle limit (uavjam fly --angle-max-deg; "
                          "default 0: the vehicle's, 30 deg)")

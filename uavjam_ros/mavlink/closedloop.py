@@ -135,6 +135,8 @@ class ClosedLoop:
         self._thread.start()
 
     def _solve(self, job: dict[str, Any], used: tuple[float, float]) -> None:
+        """The replan (job["out"], ready to splice) and then, for the record, the predicted
+        figures of the old and the new remainder."""
         sch, k, rec = self.schedule, job["k"], job["rec"]
         t0 = time.monotonic()
         deadline = t0 + self.s.replan_solve_s
@@ -143,30 +145,32 @@ class ClosedLoop:
                                              used, speed_limit_mps=self.speed_limit_mps)
             if sc.max_speed_mps != sch.scenario.max_speed_mps:
                 rec["max_speed_mps"] = round(sc.max_speed_mps, 3)
-            rec["objective_before"] = planning.predicted_bps_hz(tail(sch, sc, k), self.eve)
             out = planning.make_plan(sc, self.objective, eve_xy_m=self.eve, exact_metrics=False,
                                      should_stop=lambda: (self._cancel.is_set()
                                                           or time.monotonic() > deadline))
             if not out.feasible:
                 raise UavjamError(out.message)
-            rec["objective_after"] = planning.predicted_bps_hz(out.plan, self.eve)
-            job["out"] = out.plan
         except (UavjamError, ValueError, ArithmeticError) as e:
+            rec["solve_s"] = round(time.monotonic() - t0, 3)
             job["err"] = f"{type(e).__name__}: {e}"
+            return
         rec["solve_s"] = round(time.monotonic() - t0, 3)
+        job["out"] = out.plan
+        rec["objective_before"] = planning.predicted_bps_hz(tail(sch, sc, k), self.eve)
+        rec["objective_after"] = planning.predicted_bps_hz(out.plan, self.eve)
 
     def _poll(self, t_s: float) -> Plan | None:
         job = self._job
-        assert job is not None and self._thread is not None
+        assert job is not None
         switch_t = (job["k"] + 1) * self.schedule.slot_s
-        if self._thread.is_alive():
+        rec = job["rec"]
+        if job["out"] is None and job["err"] is None:
             if t_s >= switch_t + 2 * self.schedule.slot_s:  # a little late is still a switch
-                job["rec"]["status"] = "dropped: the solve outlasted the switch"
+                rec["status"] = "dropped: the solve outlasted the switch"
                 self._cancel.set()
                 self._job = None
-                self.progress(f"fly: replan {job['rec']['status']}")
+                self.progress(f"fly: replan {rec['status']}")
             return None
-        rec = job["rec"]
         if job["err"] is not None:
             rec["status"] = f"failed: {job['err']}"
             self._job = None
@@ -178,12 +182,14 @@ class ClosedLoop:
         self.schedule = splice(self.schedule, job["k"], job["start"], job["out"])
         self._track = plan_track(self.schedule)
         rec["status"] = "flown"
-        self.progress(f"fly: flying the replanned remainder from t={switch_t:g} s (predicted "
-                      f"{rec['objective_before']:.4f} -> {rec['objective_after']:.4f} bps/Hz)")
+        self.progress(f"fly: flying the replanned remainder from t={switch_t:g} s")
         return self.schedule
 
-    def close(self) -> None:
-        """Stop a solve still running (the flight ended)."""
+    def close(self, wait_s: float = 30.0) -> None:
+        """Stop a solve still running (the flight ended); wait up to wait_s for the figures
+        of a replan's record."""
         self._cancel.set()
         if self._job is not None and "status" not in self._job["rec"]:
             self._job["rec"]["status"] = "dropped: the flight ended"
+        if self._thread is not None:
+            self._thread.join(wait_s)
