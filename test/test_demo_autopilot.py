@@ -23,6 +23,7 @@ import pytest
 
 from uavjam_ros.planfile import read_plan
 
+from test_demo_bag import _rosbags_counts
 from test_sitl_fly import flown_states, read_rows, region_points, secrecy_at
 
 REPO = Path(__file__).resolve().parent.parent
@@ -33,15 +34,17 @@ INSTANCE = 20 + (os.getpid() % 5)
 
 @pytest.mark.ros
 def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_domain_id, tmp_path):
-    out = tmp_path / "demo"
+    out, bag = tmp_path / "demo", tmp_path / "bag"
     # `known` (Eve at the planner's default 150,250): on sitl_short its plan jams while Alice
     # speaks, so the quantized jamming output below has something to show; the `expected`
     # plan there jams nowhere (its only jamming was in silent slots, now zeroed).
+    # Also (issue 16) `--bag` (fault 8: it deadlocked with --autopilot) and `--wind`, light.
     r = subprocess.run(
         [sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl", "--speedup", "10",
          "--sitl-instance", str(INSTANCE), "--scenario", str(SHORT), "--objective", "known",
          "--domain-id",
-         str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1"],
+         str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1",
+         "--bag", str(bag), "--wind", "2,90"],
         cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}"
                      for p in (out / "logs").glob("*.log"))
@@ -89,6 +92,16 @@ def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_dom
     alice = [float(v) for v in (out / "alice_power.csv").read_text().split()[1:]]
     assert alice == [*plan.source_power_w.tolist(), 0.0]
     assert ap["alice_power_messages"] == plan.n_slots + 1
+
+    # the bag holds the flight: the plan, the bridge's poses, the monitor's secrecy per slot
+    counts = {t: n for t, (_, n) in _rosbags_counts(bag).items()}
+    assert counts.get("/uavjam/plan", 0) >= 1, counts
+    assert counts.get("/uav/pose", 0) >= len(rows), counts  # every position message
+    assert counts.get("/uavjam/secrecy", 0) >= plan.n_slots, counts
+    # the wind: SIM_WIND_* set (each PARAM_SET confirmed by its PARAM_VALUE echo)
+    rep = json.loads((Path(ap["flight_dir"]) / "flight.json").read_text())
+    assert rep["wind_set"] == {"speed_mps": 2.0, "from_deg": 90.0, "turbulence_mps": 0.0}
+    assert "fly: SITL wind 2 m/s from 90 deg" in (out / "logs" / "mavlink_bridge.log").read_text()
 
 
 @pytest.mark.ros

@@ -202,6 +202,11 @@ class BagRecorder:
                     cls, topic, lambda data, t=topic: self._write(t, data), self._qos(infos),
                     raw=True))
 
+    def subscription(self, topic: str) -> Any | None:
+        """The recorder's subscription to `topic` (None before the topic is discovered)."""
+        with self.lock:
+            return next((s for s in self._subs if s.topic_name == topic), None)
+
     def _write(self, topic: str, data: bytes) -> None:
         with self.lock:
             if self.closed:

@@ -247,11 +247,27 @@ class _Stop(Exception):
 
 def _wait_recording(recorder: Any, started: list, topic: str, timeout_s: float) -> None:
     """Until the bag recorder has written a message of ``topic`` (its subscription matched)."""
+    _wait_recorder(lambda: recorder.counts.get(topic, 0) > 0, started,
+                   f"--bag: the recorder received no {topic} after {timeout_s:g} s", timeout_s)
+
+
+def _wait_subscribed(recorder: Any, started: list, topic: str, timeout_s: float) -> None:
+    """Until the bag recorder has subscribed to ``topic`` and its subscription matched the
+    publisher (which publishes nothing yet)."""
+    def matched() -> bool:
+        sub = recorder.subscription(topic)
+        return sub is not None and sub.get_publisher_count() > 0
+    _wait_recorder(matched, started,
+                   f"--bag: the recorder found no publisher of {topic} after {timeout_s:g} s",
+                   timeout_s)
+
+
+def _wait_recorder(done: Any, started: list, why: str, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
-    while recorder.counts.get(topic, 0) == 0:
+    while not done():
         _check_alive(started)
         if time.monotonic() > deadline:
-            raise _Stop(f"--bag: the recorder received no {topic} after {timeout_s:g} s")
+            raise _Stop(why)
         time.sleep(0.05)
 
 
@@ -448,9 +464,14 @@ def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: di
                     "initial_xy_m": list(setup.sc.uav_start_m),
                     "altitude_m": float(setup.sc.altitude_m)}))
     if stack.recorder is not None:
-        # /uav/pose is volatile: the flight may start only once the recorder receives it
-        _wait_recording(stack.recorder, started, convert.topic_in("", convert.POSE_TOPIC),
-                        args.solve_timeout)
+        # /uav/pose is volatile: the flight may start only once the recorder takes it. sim_uav
+        # publishes poses from its start; the bridge only while it flies (issue 16, fault 8:
+        # waiting for one deadlocked), so there the recorder's subscription is enough.
+        pose = convert.topic_in("", convert.POSE_TOPIC)
+        if args.autopilot is None:
+            _wait_recording(stack.recorder, started, pose, args.solve_timeout)
+        else:
+            _wait_subscribed(stack.recorder, started, pose, args.solve_timeout)
     # the planner last: the UAV and the monitor are ready before a plan can exist
     started.append(procs.start_node("planner", env, params=setup.planner_params,
                                     log_path=out / "logs" / "planner.log"))
