@@ -96,6 +96,15 @@ def bridge_specs() -> list[ParamSpec]:
         ParamSpec("sim_wind", "", "Flying on a SITL: SIM_WIND_* set before arming, as "
                   "SPEED,FROM_DEG[,TURB] (m/s, the direction it comes from, m/s; uavjam fly "
                   "--wind); an autopilot without them refuses the flight; '' : leave it."),
+        # issue 16 closed loop (flight.FlightOptions; 0 = off)
+        ParamSpec("mission_late_s", 1.0, "Flying a mission: later than this at the next "
+                  "waypoint, DO_CHANGE_SPEED to arrive on time [s]; 0: off.", 0.0, 600.0),
+        ParamSpec("replan_error_m", 0.0, "Flying: replan the rest from the current state when "
+                  "the error passes this [m]; 0: off.", 0.0, 10000.0),
+        ParamSpec("replan_late_s", 0.0, "Flying: replan the rest when this late [s]; 0: off.",
+                  0.0, 3600.0),
+        ParamSpec("replan_solve_s", 60.0, "Flying: a replan's solve time limit [s].", 1.0,
+                  3600.0),
     ]
 
 
@@ -335,6 +344,10 @@ class BridgeCore:
                                     ready_timeout_s=float(v["ready_timeout_s"]),
                                     link_timeout_s=float(v["link_timeout_s"]),
                                     catch_up_margin=float(v["catch_up_margin"]),
+                                    mission_late_s=float(v["mission_late_s"]),
+                                    replan_error_m=float(v["replan_error_m"]),
+                                    replan_late_s=float(v["replan_late_s"]),
+                                    replan_solve_s=float(v["replan_solve_s"]),
                                     wind=SimWind.parse(v["sim_wind"]) if v["sim_wind"] else None)
 
     def flight_out_dir(self, plan_id: str) -> Path:
