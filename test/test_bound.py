@@ -193,3 +193,47 @@ def test_plan_and_evaluate_print_and_store_the_certificate(tmp_path):
     assert e["upper_bps_hz"] == b["upper_bps_hz"] and e["objective"] == "known"
     assert e["plan_share"] * e["upper_bps_hz"] == pytest.approx(
         json.loads(r.stdout)["at_candidates"][1]["secrecy_bps_hz"])
+
+
+def test_a_box_on_its_parents_points_is_above_random_states_and_keeps_every_positive_point():
+    """box_upper_on (one box, only the points its parent left) against the states inside it:
+    its bound is above them, and no point whose term is positive at one of them was dropped."""
+    from uavjam_ros import models
+
+    sc = tiny(3)
+    pts, w = some_points(sc, m=120, seed=5)
+    sp = bound.SlotProblem(sc, pts, w, lam_a=0.1)
+    rng = np.random.default_rng(2)
+    for _ in range(6):
+        x0, y0, size = rng.uniform(0, 350), rng.uniform(-150, 200), rng.uniform(5, 60)
+        u0 = rng.choice([0.0, 1e-6])
+        parent = np.array([x0, x0 + 2 * size, y0, y0 + size, u0, u0 + 2e-4])
+        child = parent.copy()
+        child[1] = x0 + size
+        _, par_set = sp.box_upper_on(parent, np.arange(len(pts)))
+        ub, kid_set = sp.box_upper_on(child, par_set)
+        assert set(kid_set) <= set(par_set)
+        q = np.column_stack([rng.uniform(child[0], child[1], 1000),
+                             rng.uniform(child[2], child[3], 1000)])
+        pa = rng.uniform(0, sc.source_power_peak_w, 1000)
+        pu = rng.uniform(child[4], child[5], 1000)
+        assert sp.value(q, pa, pu).max() <= ub
+        a = models.bob_gain_per_w(pu, sp.ch.d_b_m2(q), sp.ch.c_ab, sc.gamma0)
+        d_w = models.uav_sq_dist_m2(q[:, None, :], pts[None], sc.altitude_m)
+        b = models.eve_gain_per_w(pu[:, None], d_w, sp.c_aw[None], sc.gamma0)
+        assert set(np.flatnonzero((b < a[:, None]).any(axis=0))) <= set(kid_set)
+
+
+def test_the_expected_bound_on_a_grid_of_thousands_of_points_is_above_and_close_to_the_plan():
+    """The evaluation grid itself (14,000 points: boxes work on their own point sets), Table I
+    in 15 s slots: the certificate is above the plan's value on that grid and the plan reaches
+    at least 76 % of it (81.1 % measured with these 3,000 boxes, 12.5 s of CPU)."""
+    from uavjam_ros.planning import make_plan
+
+    sc = load_scenario(None, {"slot_s": 15.0})
+    p = make_plan(sc, "expected").plan
+    b = bound.certify(sc, "expected", max_boxes=3000)
+    v = bound.plan_value(p.metrics, "expected")
+    assert p.metrics["evaluation_set"]["points"] > bound._FEW_POINTS
+    assert 0 < v <= b.upper_bps_hz
+    assert v >= 0.76 * b.upper_bps_hz

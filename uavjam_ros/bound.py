@@ -35,6 +35,11 @@ METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed t
 #: Bisection steps of the concave P_a maximization before the tangent bound closes it.
 _PA_STEPS = 8
 _BATCH = 24
+#: New boxes per refinement step whose centre value is computed (for the lower bound).
+_LOW_PER_ADD = 2
+#: Up to this many points a batch of boxes over every point beats one box at a time over its
+#: own points (numpy's per-call cost).
+_FEW_POINTS = 2000
 #: Metres of box side worth one halving of P_u when choosing the side to split.
 _SPLIT_M = 400.0
 #: Share of the work cap spent on the whole ellipse before the slot groups.
@@ -135,34 +140,55 @@ class SlotProblem:
         self.h2 = float(self.sc.altitude_m) ** 2
         self.bob = np.array(ch.bob_xy_m)
 
-    def _max_pa(self, a, b, pu_lo):
-        up, low, p = _concave_max(a, b, self.pi, self.lam_a, self.sc.source_power_peak_w)
+    def _max_pa(self, a, b, pu_lo, pi=None):
+        pi = self.pi if pi is None else pi
+        up, low, p = _concave_max(a, b, pi, self.lam_a, self.sc.source_power_peak_w)
         return up - self.lam_u * pu_lo, low - self.lam_u * pu_lo, p
 
-    def box_upper(self, boxes: np.ndarray) -> np.ndarray:
-        """An upper bound of the term over each box [x0, x1, y0, y1, u0, u1] (K x 6) and all
-        0 <= P_a <= peak."""
+    def gains(self, boxes: np.ndarray, idx: np.ndarray | None = None):
+        """Bob's gain per watt at its highest over each box (K,) and Eve's at its lowest at the
+        points idx (K x m; all points when None): the farthest corner from Bob and the lowest
+        P_u; the nearest box point to each Eve point and the highest P_u."""
         bx = np.atleast_2d(boxes)
         g0 = self.sc.gamma0
         fx = np.maximum(np.abs(bx[:, 0] - self.bob[0]), np.abs(bx[:, 1] - self.bob[0]))
         fy = np.maximum(np.abs(bx[:, 2] - self.bob[1]), np.abs(bx[:, 3] - self.bob[1]))
         a_hi = models.bob_gain_per_w(bx[:, 4], fx ** 2 + fy ** 2 + self.h2, self.ch.c_ab, g0)
-        px, py = self.pts[None, :, 0], self.pts[None, :, 1]
+        pts, c_aw = (self.pts, self.c_aw) if idx is None else (self.pts[idx], self.c_aw[idx])
+        px, py = pts[None, :, 0], pts[None, :, 1]
         dx = np.maximum(np.maximum(bx[:, :1] - px, px - bx[:, 1:2]), 0.0)
         dy = np.maximum(np.maximum(bx[:, 2:3] - py, py - bx[:, 3:4]), 0.0)
-        b_lo = models.eve_gain_per_w(bx[:, 5:6], dx * dx + dy * dy + self.h2, self.c_aw[None], g0)
+        b_lo = models.eve_gain_per_w(bx[:, 5:6], dx * dx + dy * dy + self.h2, c_aw[None], g0)
+        return a_hi, b_lo
+
+    def box_upper(self, boxes: np.ndarray) -> np.ndarray:
+        """An upper bound of the term over each box [x0, x1, y0, y1, u0, u1] (K x 6) and all
+        0 <= P_a <= peak."""
+        bx = np.atleast_2d(boxes)
+        a_hi, b_lo = self.gains(bx)
         return self._max_pa(a_hi, b_lo, bx[:, 4])[0]
 
-    def state_value(self, q_xy: np.ndarray, pu: np.ndarray):
+    def box_upper_on(self, box: np.ndarray, idx: np.ndarray):
+        """box_upper of one box from the points idx only (the others are known to add 0 in
+        it: a sub-box of a box where they add 0), and the points that may add more than 0
+        (Eve's lowest gain below Bob's highest); every point of a sub-box's set is in it."""
+        a_hi, b_lo = self.gains(box[None], idx)
+        on = b_lo[0] < a_hi[0]
+        idx = idx[on]
+        return float(self._max_pa(a_hi, b_lo[:, on], box[4:5], self.pi[idx])[0][0]), idx
+
+    def state_value(self, q_xy: np.ndarray, pu: np.ndarray, idx: np.ndarray | None = None):
         """The term's maximum over P_a at states (q, P_u), from below (a value some P_a
-        reaches), and that P_a."""
+        reaches), and that P_a; from the points idx only (exact when the others add 0)."""
         q = np.atleast_2d(q_xy)
         pu = np.atleast_1d(np.asarray(pu, float))
         g0 = self.sc.gamma0
+        pts, c_aw, pi = ((self.pts, self.c_aw, self.pi) if idx is None
+                         else (self.pts[idx], self.c_aw[idx], self.pi[idx]))
         a = models.bob_gain_per_w(pu, self.ch.d_b_m2(q), self.ch.c_ab, g0)
-        d_w = models.uav_sq_dist_m2(q[:, None, :], self.pts[None], self.sc.altitude_m)
-        b = models.eve_gain_per_w(pu[:, None], d_w, self.c_aw[None], g0)
-        _, low, p = self._max_pa(a, b, pu)
+        d_w = models.uav_sq_dist_m2(q[:, None, :], pts[None], self.sc.altitude_m)
+        b = models.eve_gain_per_w(pu[:, None], d_w, c_aw[None], g0)
+        _, low, p = self._max_pa(a, b, pu, pi)
         return low, p
 
     def value(self, q_xy, pa, pu) -> np.ndarray:
@@ -220,6 +246,7 @@ class _Leaves:
         self.ub = np.empty(0)
         self.cval = np.empty(0)
         self.centre = np.empty((0, 2))
+        self.act: list[np.ndarray] = []  # each leaf's packed set of points that may add
         self.evaluated = 0
         self._add(bx)
 
@@ -235,26 +262,58 @@ class _Leaves:
         db = np.hypot(self._box_dist(bx, self.bob), h)
         return da + db <= 2.0 * self.sc.ellipse_a_m + POS_TOL_M
 
-    def _add(self, bx: np.ndarray) -> None:
-        ub, cv, cen = [], [], []
-        for i in range(0, len(bx), _BATCH):
-            part = bx[i:i + _BATCH]
-            ub.append(self.sp.box_upper(part))
-            c = np.column_stack([part[:, :2].mean(axis=1), part[:, 2:4].mean(axis=1)])
-            cv.append(self.sp.state_value(c, 0.5 * (part[:, 4] + part[:, 5]))[0])
-            cen.append(c)
+    def _add(self, bx: np.ndarray, parents: list | None = None) -> None:
+        """Bound the boxes bx; `parents`: each box's parent's packed point set (None: every
+        point), so a box works only on the points that may add to its term."""
         if not len(bx):
             return
+        sp, m = self.sp, len(self.sp.pi)
+        c = np.column_stack([bx[:, :2].mean(axis=1), bx[:, 2:4].mean(axis=1)])
+        pu_mid = 0.5 * (bx[:, 4] + bx[:, 5])
+        ub, cv, act = np.empty(len(bx)), np.empty(len(bx)), []
+        if parents is None or m <= _FEW_POINTS:
+            for i in range(0, len(bx), _BATCH):
+                part = bx[i:i + _BATCH]
+                a_hi, b_lo = sp.gains(part)
+                ub[i:i + _BATCH] = sp._max_pa(a_hi, b_lo, part[:, 4])[0]
+                cv[i:i + _BATCH] = sp.state_value(c[i:i + _BATCH], pu_mid[i:i + _BATCH])[0]
+                act += list(np.packbits(b_lo < a_hi[:, None], axis=1))
+        else:
+            sets = []
+            for i, (b, par) in enumerate(zip(bx, parents)):
+                ub[i], idx = sp.box_upper_on(b, np.flatnonzero(np.unpackbits(par, count=m)))
+                sets.append(idx)
+                on = np.zeros(m, bool)
+                on[idx] = True
+                act.append(np.packbits(on))
+            # a lower bound only serves to stop early: the centres of the few best new boxes
+            # carry it (the others get -inf), which spares a pass over the points per box
+            cv[:] = -np.inf
+            for i in np.argsort(-ub)[:_LOW_PER_ADD]:
+                cv[i] = sp.state_value(c[i], pu_mid[i], sets[i])[0][0]
         self.box = np.vstack([self.box, bx])
-        self.ub = np.concatenate([self.ub, *ub])
-        self.cval = np.concatenate([self.cval, *cv])
-        self.centre = np.vstack([self.centre, *cen])
+        self.ub = np.concatenate([self.ub, ub])
+        self.cval = np.concatenate([self.cval, cv])
+        self.centre = np.vstack([self.centre, c])
+        self.act += act
         self.evaluated += len(bx)
 
     def meets(self, r: Reach) -> np.ndarray:
         """Leaves that may hold a point of the slot's reachable set."""
         return ((self._box_dist(self.box, self.q0) <= r.r0_m)
                 & (self._box_dist(self.box, self.qf) <= r.rf_m))
+
+    def slot_upper(self, reach: list[Reach], floor: float) -> np.ndarray:
+        """Each slot's bound from the leaves as they are: the largest upper bound of the
+        leaves that meet its reachable set (the group runs only chose what to refine)."""
+        d0, df = self._box_dist(self.box, self.q0), self._box_dist(self.box, self.qf)
+        r0 = np.array([r.r0_m for r in reach])
+        rf = np.array([r.rf_m for r in reach])
+        out = np.full(len(reach), floor)
+        for i in range(0, len(reach), 64):
+            m = (d0[None] <= r0[i:i + 64, None]) & (df[None] <= rf[i:i + 64, None])
+            out[i:i + 64] = np.where(m, self.ub[None], -np.inf).max(axis=1, initial=-np.inf)
+        return np.where(np.isfinite(out), out, floor)
 
     def centre_inside(self, r: Reach) -> np.ndarray:
         c = self.centre
@@ -271,8 +330,8 @@ class _Leaves:
         w_pos = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) / _SPLIT_M
         eps = self.pu_ref / 64.0
         w_pu = np.log2((bx[:, 5] + eps) / (bx[:, 4] + eps))
-        kids = []
-        for b, wp, wu in zip(bx, w_pos, w_pu):
+        kids, par = [], []
+        for i, b, wp, wu in zip(idx, bx, w_pos, w_pu):
             b1, b2 = b.copy(), b.copy()
             if wu > wp:
                 m = math.sqrt((b[4] + eps) * (b[5] + eps)) - eps
@@ -282,12 +341,15 @@ class _Leaves:
             else:
                 b1[3] = b2[2] = 0.5 * (b[2] + b[3])
             kids += [b1, b2]
+            par += [self.act[i], self.act[i]]
         keep = np.ones(len(self.box), bool)
         keep[idx] = False
         self.box, self.ub = self.box[keep], self.ub[keep]
         self.cval, self.centre = self.cval[keep], self.centre[keep]
+        self.act = [a for a, k in zip(self.act, keep) if k]
         kb = np.array(kids)
-        self._add(kb[self._meets_ellipse(kb)])
+        inside = self._meets_ellipse(kb)
+        self._add(kb[inside], [a for a, k in zip(par, inside) if k])
 
 
 def _slot_max(leaves: _Leaves, r: Reach, floor: float, tol: float, max_boxes: int) -> float:
@@ -325,14 +387,14 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
     # states are spends the work cap where every group gains (a group's own search below only
     # lowers its leaves further)
     _slot_max(leaves, Reach(far, far), floor, tol_bps_hz, int(_FULL_SHARE * max_boxes))
-    total = 0.0
     runs = list(zip(cuts[:-1], cuts[1:]))
     for k, (i0, i1) in enumerate(runs):
         key = Reach(min(max(r.r0_m for r in reach[i0:i1]), far),
                     min(max(r.rf_m for r in reach[i0:i1]), far))
         # the rest of the work cap in equal shares over the groups still to bound
         cap = leaves.evaluated + (max_boxes - leaves.evaluated) // (len(runs) - k)
-        total += (i1 - i0) * _slot_max(leaves, key, floor, tol_bps_hz, cap)
+        _slot_max(leaves, key, floor, tol_bps_hz, cap)
+    total = float(np.sum(leaves.slot_upper(reach, floor)))
     budget = (lam_a * (sc.source_power_avg_w + POW_TOL_W)
               + lam_u * (sc.uav_power_avg_w + POW_TOL_W))
     return budget + total / n, leaves.evaluated
@@ -349,34 +411,55 @@ def _start_lam_a(sc, points_xy_m, weights) -> float:
     return float(np.sum(sp.pi[on] * (a / (1 + a * p) - b[on] / (1 + b[on] * p))) / models.LN2)
 
 
-#: Work cap of one dual_bound, in box x point evaluations (about a minute on a loaded core).
-MAX_WORK = 8e7
-#: Work cap in boxes whatever the point count (Python overhead dominates on a few points).
+#: Work cap of one dual_bound, in box x point evaluations (under a minute of one core on Table I).
+MAX_WORK = 2.1e8
+#: Golden-section steps of the lam_a search on a large point set (one coarse run each, + 1).
+_GOLDEN_STEPS = 2
 
 
 def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
                     **kw) -> tuple[float, float, int]:
     """min over lam_a of dual_bound (lam_u = 0: the optimum jams far below its budget);
-    returns (bound, lam_a, boxes). On a large point set only lam_a = H'(Pbar_a) without
-    jamming is tried; on a few points (cheap boxes) a log grid of lam_a around it, refined
-    once. `kw` go to dual_bound."""
+    returns (bound, lam_a, boxes). Every evaluated lam_a gives a valid bound and the least
+    is returned. lam_a is searched on coarse runs (an eighth to a tenth of the boxes, twice the
+    gap tolerance), the best one then refined: on a few points (cheap boxes) a log grid around
+    lam0 = H'(Pbar_a) without jamming, refined once; on a large point set a golden-section
+    search of log lam_a over [lam0, 2.5 lam0] (the jamming slots spend more than Pbar_a, so
+    the optimum lies above lam0). `kw` go to dual_bound."""
     m = len(np.atleast_2d(points_xy_m))
     kw.setdefault("max_boxes", int(min(20_000, max(2000, MAX_WORK / m))))
     lam0 = _start_lam_a(sc, points_xy_m, weights) if lam_a is None else lam_a
-    if lam_a is not None or m > 100:
+    if lam_a is not None:
         v, nb = dual_bound(sc, points_xy_m, weights, lam0, **kw)
         return v, lam0, nb
-    coarse = dict(kw, max_boxes=kw["max_boxes"] // 10, tol_bps_hz=4 * kw.get("tol_bps_hz", 2e-3))
+    coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // (10 if m <= 100 else 8)),
+                  tol_bps_hz=2 * kw.get("tol_bps_hz", 2e-3))
+    tried: dict[float, float] = {}
+
+    def at(lam: float) -> float:
+        if lam not in tried:
+            tried[lam] = dual_bound(sc, points_xy_m, weights, lam, **coarse)[0]
+        return tried[lam]
+
     base = max(lam0, 1e-3)
-    tried = {}
-    for f in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
-        tried[base * f] = dual_bound(sc, points_xy_m, weights, base * f, **coarse)[0]
-    best = min(tried, key=tried.get)
-    for f in (0.7, 1.4):
-        tried[best * f] = dual_bound(sc, points_xy_m, weights, best * f, **coarse)[0]
+    if m <= 100:
+        for f in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
+            at(base * f)
+        best = min(tried, key=tried.get)
+        for f in (0.7, 1.4):
+            at(best * f)
+    else:
+        lo, hi = math.log(base), math.log(2.5 * base)
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        for _ in range(_GOLDEN_STEPS):
+            if at(math.exp(x1)) <= at(math.exp(x2)):  # the minimum lies in [lo, x2]
+                hi, x2, x1 = x2, x1, x2 - g * (x2 - lo)
+            else:  # in [x1, hi]
+                lo, x1, x2 = x1, x2, x1 + g * (hi - x1)
     best = min(tried, key=tried.get)
     v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
-    return v, best, nb
+    return min(v, min(tried.values())), best, nb
 
 
 def _protectable(ev) -> tuple[np.ndarray, np.ndarray, float]:
@@ -448,15 +531,50 @@ def plan_value(metrics: dict, objective: str, eve_xy_m=None) -> float:
 
 
 
-def attach(plan, metrics: dict) -> dict:
+def _bound_objective(objective: str) -> str:
+    """The objective a plan is certified as: a baseline as the objective it stands in for
+    (`paper` plans are scored on the evaluation grid as `expected` ones)."""
+    return {Objective.STRAIGHT.value: Objective.EXPECTED.value,
+            Objective.PAPER.value: Objective.EXPECTED.value,
+            Objective.HOVER.value: Objective.KNOWN.value}.get(objective, objective)
+
+
+def attach(plan, metrics: dict, certify_fn=None) -> dict:
     """Certify the plan's objective on its scenario and put the `"bound"` entry into
     `metrics` when it is the plan file's dict; returns the entry."""
     eve = plan.extra.get("eve_m") if plan.extra else None
-    # a baseline is scored as the objective it stands in for
-    obj = {Objective.STRAIGHT.value: Objective.EXPECTED.value,
-           Objective.HOVER.value: Objective.KNOWN.value}.get(plan.objective, plan.objective)
-    b = certify(plan.scenario, obj, eve)
+    obj = _bound_objective(plan.objective)
+    b = (certify_fn or certify)(plan.scenario, obj, eve)
     entry = b.as_json(plan_value(metrics, obj, eve))
     if isinstance(metrics, dict):  # a frozen Metrics carries no bound: the caller adds it
         metrics["bound"] = entry
     return entry
+
+
+_MEMO: dict[str, Bound] = {}
+
+
+def _certify_memo(sc, objective: str, eve_xy_m=None) -> Bound:
+    """certify, once per (scenario, objective, Eve) in this process (a sweep certifies the
+    same scenario for several methods)."""
+    import json
+
+    e = None if eve_xy_m is None else [float(v) for v in np.ravel(eve_xy_m)[:2]]
+    key = json.dumps([sc.to_dict(), objective, e], sort_keys=True, default=str)
+    if key in _MEMO:
+        return _MEMO[key]
+    obj = Objective(objective)
+    if obj in (Objective.CVAR, Objective.COVERAGE, Objective.WORST):  # from the expected one
+        from .metrics import SecrecyEvaluator
+
+        b = relaxed_bound(_certify_memo(sc, Objective.EXPECTED.value), obj, sc,
+                          _protectable(SecrecyEvaluator(sc))[2])
+    else:
+        b = certify(sc, objective, eve_xy_m)
+    _MEMO[key] = b
+    return b
+
+
+def attach_cached(plan, metrics: dict) -> dict:
+    """attach, with the bound computed once per scenario, objective and Eve in the process."""
+    return attach(plan, metrics, _certify_memo)

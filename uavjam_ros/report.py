@@ -695,6 +695,32 @@ def _prior_ratio(d: SweepData, gname: str) -> float | None:
     return se / sk if se is not None and sk else None
 
 
+def bound_section(d: SweepData) -> list[str]:
+    """How close each plan of the groups with certified bounds (`bound: true`, issue 17) is
+    to the optimum: its value, the bound, the share; empty without such rows."""
+    rows = [r for r in d.rows if r.get("bound_bps_hz") is not None]
+    if not rows:
+        return []
+    L = ["## How close the plans are to the optimum (certified bounds)", "",
+         "For each plan of the groups that ask for it: a certified upper bound on the best value "
+         "of the plan's objective that *any* feasible plan can reach on the same scenario, on "
+         "the same point set (`uavjam_ros/bound.py`, docs/SOLVER.md 'Certificate'), and the "
+         "share of it the plan reaches. A baseline is certified as the objective it stands in "
+         "for (straight and paper as `expected`, hover as `known`). A share well below 100 % "
+         "means the plan, the bound, or both are loose; the bound says nothing about which.",
+         "", "| point | certified as | plan | bound (bits/s/Hz) | plan reaches |",
+         "|---|---|---|---|---|"]
+    col = {Objective.EXPECTED.value: "expected_bps_hz", Objective.WORST.value: "worst_bps_hz",
+           Objective.CVAR.value: "cvar_bps_hz", Objective.COVERAGE.value: "coverage"}
+    for r in rows:
+        obj = r["bound_objective"]
+        val = (r["bound_share"] * r["bound_bps_hz"] if obj not in col else r[col[obj]])
+        L.append(f"| `{r['point_id']}` | {obj} | {g(val)} | {g(r['bound_bps_hz'])} | "
+                 f"{_pct(r['bound_share'])} |")
+    L.append("")
+    return L
+
+
 def risk_section(d: SweepData) -> list[str]:
     """What `cvar`, `coverage` and a prior buy on Table I (MODEL.md section 4.1, issue 12),
     from the groups risk_alpha, risk_coverage and prior_eve*; empty without them."""
@@ -1009,6 +1035,7 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     L += _method_lines(d)
     L += _claim_lines(claims)
     L.extend(risk_section(d))
+    L.extend(bound_section(d))
     L.append("## The finding of MODEL.md section 5")
     L.append("")
     f5 = next(c for c in claims if c.ident == "model-5")

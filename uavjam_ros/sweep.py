@@ -79,6 +79,7 @@ ROW_COLUMNS = (
     "exact_expected_bps_hz", "exact_worst_bps_hz",
     "source_power_mean_w", "source_power_max_w", "jam_power_mean_w", "jam_power_max_w",
     "iterations", "converged", "success", "eval_points", "plan_file", "key",
+    "bound_objective", "bound_bps_hz", "bound_share",  # ---- bound (issue 17) ----
 )
 TIMING_COLUMNS = ("index", "group", "point_id", "key", "status", "from_cache", "solve_s",
                   "eval_s", "compute_s", "iterations")
@@ -94,6 +95,7 @@ class GroupSpec:
     methods: tuple[str, ...]
     eve: tuple[int, ...] | None          # None: every candidate
     exact: bool
+    bound: bool = False                  # certify each plan (bound.attach; issue 17)
 
 
 @dataclass(frozen=True)
@@ -123,11 +125,13 @@ class Point:
     exact: bool
     infeasible: str | None = None        # the ScenarioError, if any
     key: str = ""
+    bound: bool = False                  # certify the plan (the bound_* columns)
 
     def task(self) -> dict[str, Any]:
         """What a worker needs (plain JSON values, so any backend can ship it)."""
         return {"key": self.key, "method": self.method, "eve_index": self.eve_index,
-                "eve_m": self.eve_m, "scenario": self.scenario, "exact": self.exact}
+                "eve_m": self.eve_m, "scenario": self.scenario, "exact": self.exact,
+                "bound": self.bound}
 
 
 def _as_list(key: str, v: Any) -> list[Any]:
@@ -191,7 +195,7 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         gk = f"{where}: groups[{gi}]"
         if not isinstance(g, dict):
             raise UsageError(f"{gk}: must be a mapping")
-        gknown = {"name", "about", "set", "vary", "methods", "eve", "exact"}
+        gknown = {"name", "about", "set", "vary", "methods", "eve", "exact", "bound"}
         for k in g:
             if k not in gknown:
                 raise UsageError(f"{gk}.{k}: unknown key (known: {', '.join(sorted(gknown))})")
@@ -223,11 +227,14 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         exact = g.get("exact", False)
         if not isinstance(exact, bool):
             raise UsageError(f"{gk}.exact: must be true or false, got {exact!r}")
+        cert = g.get("bound", False)  # ---- bound (issue 17) ----
+        if not isinstance(cert, bool):
+            raise UsageError(f"{gk}.bound: must be true or false, got {cert!r}")
         about = g.get("about", "")
         gset = _mapping(f"{gk}.set", g.get("set"))
         _check_values(f"{gk}.set", gset, listed=False)
         groups.append(GroupSpec(gname, str(about), gset, vary,
-                                tuple(dict.fromkeys(methods)), eve_t, exact))
+                                tuple(dict.fromkeys(methods)), eve_t, exact, cert))
     workers = data.get("workers")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise UsageError(f"{where}: workers: must be a whole number >= 1, got {workers!r}")
@@ -289,11 +296,11 @@ def expand(spec: SweepSpec) -> list[Point]:
                         eve_m = cands[i] if i < len(cands) else None
                         pid = f"{g.name}/{m}-eve{i}" + (f"/{label}" if label else "")
                         points.append(Point(len(points), g.name, pid, m, i, eve_m, axes, scen,
-                                            inputs, g.exact, infeasible))
+                                            inputs, g.exact, infeasible, bound=g.bound))
                 else:
                     pid = f"{g.name}/{m}" + (f"/{label}" if label else "")
                     points.append(Point(len(points), g.name, pid, m, None, None, axes, scen,
-                                        inputs, g.exact, infeasible))
+                                        inputs, g.exact, infeasible, bound=g.bound))
     fp = fingerprint()
     for p in points:
         p.key = point_key(p, fp)
@@ -334,6 +341,8 @@ def point_key(p: Point, fp: Mapping[str, Any] | None = None) -> str:
     ident = {"scenario": p.scenario, "inputs": p.inputs if p.scenario is None else None,
              "method": p.method, "eve_m": p.eve_m, "exact": p.exact,
              "fingerprint": dict(fp or fingerprint())}
+    if p.bound:  # only then, so the keys of points without a bound do not change
+        ident["bound"] = True
     return hashlib.sha256(canonical_json(ident).encode()).hexdigest()
 
 
@@ -364,6 +373,12 @@ def compute_point(task: Mapping[str, Any]) -> dict[str, Any]:
     solve_s = float(plan.solve_s)
     pd = plan.to_dict()
     pd["metrics"] = plan.metrics
+    if task.get("bound"):  # ---- bound (issue 17): the certificate in the plan's metrics ----
+        from .bound import attach_cached
+
+        t1 = time.perf_counter()
+        attach_cached(plan, pd["metrics"])
+        info["bound_s"] = time.perf_counter() - t1
     return {"key": task["key"], "status": "ok", "message": out.message, "plan": pd,
             "metrics": plan.metrics, "info": info,
             "timing": {"solve_s": solve_s,
@@ -415,6 +430,10 @@ def make_row(p: Point, result: Mapping[str, Any] | None, plan_file: str | None) 
     if ex:
         row.update(exact_expected_bps_hz=_num(ex["expected_bps_hz"]),
                    exact_worst_bps_hz=_num(ex["worst_bps_hz"]))
+    b = m.get("bound")  # ---- bound (issue 17) ----
+    if b:
+        row.update(bound_objective=b["objective"], bound_bps_hz=_num(b["upper_bps_hz"]),
+                   bound_share=_num(b["plan_share"]))
     slots = result["plan"]["slots"]
     pa, pu = slots["source_power_w"], slots["jam_power_w"]
     row.update(source_power_mean_w=math.fsum(pa) / len(pa), source_power_max_w=max(pa),

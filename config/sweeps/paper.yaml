@@ -14,12 +14,14 @@ groups:
     methods: [expected, worst, known, paper, straight, hover]
     eve: all
     exact: true
+    bound: true  # a certified bound per plan (issue 17): RESULTS.md 'How close ...'
   - name: flight_time
     about: Figs. 2 and 3, secrecy versus flight time, every method (Table I slot 0.5 s)
     vary: {flight_time_s: [210.0, 300.0, 450.0, 600.0]}
     methods: [expected, worst, known, paper, straight, hover]
     eve: all
     exact: true  # as the headline group, so T = 300 s is the headline point (run once)
+    bound: true
   - name: eve_gain
     about: Fig. 5, secrecy versus y_e; only the paper's model uses y_e (slot 1 s)
     set: {slot_s: 1.0}
