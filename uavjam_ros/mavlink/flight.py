@@ -47,6 +47,8 @@ from ..outpath import check_output_dir
 from ..planfile import Plan
 
 MODES = ("offboard", "mission")
+#: A position further than the home limit must stay so this long (wall s) to be refused.
+HOME_SETTLE_S = 5.0
 END_ACTIONS = ("rtl", "land")
 
 
@@ -287,7 +289,13 @@ class Flight:
     def check_home(self) -> None:
         """HomeTooFar when the vehicle is further from the plan's home than the limit (the
         plan would send it there). Called in GUIDED, which ArduCopter refuses until it has a
-        position: before that, GLOBAL_POSITION_INT says 0 N 0 E."""
+        position: before that, GLOBAL_POSITION_INT says 0 N 0 E. A SITL's first positions
+        in GUIDED may still be far off (measured: 4,568 km, once in a few boots), so a far
+        position is refused only if it stays far for HOME_SETTLE_S (wall)."""
+        def near() -> bool:
+            return float(np.hypot(*self.st.xy_m)) <= self.opts.home_limit_m
+        if not near():
+            self.rx.wait_for(near, HOME_SETTLE_S)
         d = float(np.hypot(*self.st.xy_m))
         if d > self.opts.home_limit_m:
             raise HomeTooFar(f"home: the vehicle is {d:.0f} m from the plan's home (limit "
