@@ -201,7 +201,7 @@ def test_a_forced_lag_replans_once_and_the_new_schedule_is_flown(plan, tmp_path)
     out = tmp_path / "out"
     with Holds() as fake:
         res = fly(plan, build_mission(plan), fake.url, out,
-                  FlightOptions(replan_late_s=3.0, replan_solve_s=3.0),
+                  FlightOptions(replan_late_s=3.0, replan_solve_s=6.0),
                   progress=lambda s: None)
     assert res.exit_code == 0, res.message
     rep = json.loads((out / "flight.json").read_text())

@@ -25,6 +25,9 @@ from .track import along_track_s, plan_track, plan_xy_at, slot_at
 
 #: Lateness is searched this far (slot-clock seconds) around the clock's time.
 WINDOW_S = 30.0
+#: After a replan's switch, the vehicle settles onto the new schedule this long (slot-clock
+#: s) before the loop may trigger again.
+COOLDOWN_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class ClosedLoop:
         self._job: dict[str, Any] | None = None
         self._thread: threading.Thread | None = None
         self._cancel = threading.Event()
+        #: No new trigger before this (slot clock s): the last switch + COOLDOWN_S.
+        self._quiet_until = -math.inf
         self._track = plan_track(plan)
         #: The vehicle's speed limit (the flight sets it): a replan too far behind to reach
         #: qf at the design speed may use up to it (planning.remainder_scenario).
@@ -91,7 +96,7 @@ class ClosedLoop:
             return None
         if self._job is not None:
             return self._poll(t_s)
-        if len(self.replans) >= self.s.max_replans:
+        if len(self.replans) >= self.s.max_replans or t_s < self._quiet_until:
             return None
         err, late = self.figures(t_s, xy_m)
         why = ""
@@ -129,6 +134,7 @@ class ClosedLoop:
         rec["start_m"] = [round(float(start[0]), 3), round(float(start[1]), 3)]
         self.progress(f"fly: {why} at t={t_s:.1f} s: replanning {left} slots from "
                       f"({start[0]:.1f}, {start[1]:.1f}), switch at t={(k + 1) * sch.slot_s:g} s")
+        self._quiet_until = (k + 1) * sch.slot_s + COOLDOWN_S
         self._job = {"rec": rec, "k": k, "start": start, "out": None, "err": None}
         self._thread = threading.Thread(target=self._solve, args=(self._job, used),
                                         name="fly-replan", daemon=True)
@@ -155,9 +161,12 @@ class ClosedLoop:
             job["err"] = f"{type(e).__name__}: {e}"
             return
         rec["solve_s"] = round(time.monotonic() - t0, 3)
-        job["out"] = out.plan
         rec["objective_before"] = planning.predicted_bps_hz(tail(sch, sc, k), self.eve)
         rec["objective_after"] = planning.predicted_bps_hz(out.plan, self.eve)
+        if rec["objective_after"] <= rec["objective_before"]:
+            job["err"] = "kept the old schedule: the replan predicts no gain"
+            return
+        job["out"] = out.plan
 
     def _poll(self, t_s: float) -> Plan | None:
         job = self._job
@@ -172,7 +181,8 @@ class ClosedLoop:
                 self.progress(f"fly: replan {rec['status']}")
             return None
         if job["err"] is not None:
-            rec["status"] = f"failed: {job['err']}"
+            kept = job["err"].startswith("kept")
+            rec["status"] = job["err"] if kept else f"failed: {job['err']}"
             self._job = None
             self.progress(f"fly: replan {rec['status']}")
             return None
