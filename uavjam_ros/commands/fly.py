@@ -1,5 +1,8 @@
 """`uavjam fly PLAN --connect URL --mode offboard|mission --out DIR`: fly a plan on an
 ArduPilot autopilot (no ROS) and write flight.csv, flight.json and flight.png.
+A fleet plan (`uavjam.plan/2`) takes `--connect ID=URL` once per vehicle and flies them all
+at once (mavlink.fleet): DIR/<id>/flight.csv per vehicle, DIR/flight.json and flight.png for
+the fleet.
 
 Exit status: 0 the flight finished; 1 it failed (no autopilot, arming refused, link lost),
 with everything flown so far kept, or the vehicle aborted the flight itself (a failsafe
@@ -13,11 +16,14 @@ import contextlib
 import json
 import signal
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Iterator
 
 from ..errors import FlightOptionsError, LinkError, Terminated, UsageError
-from ..mavlink.cliargs import add_mission_args, load_mission, secrecy_lines
+from ..mavlink.cliargs import (add_mission_args, load_mission, mission_for, secrecy_lines,
+                               settings_from_args)
+from ..mavlink.fleet import FleetResult, Vehicle, fly_fleet, parse_connects, read_fleet
 from ..mavlink.flight import FlightOptions, FlightResult, fly, remove_created
 from ..mavlink.sitl import SimWind
 from ..mavlink.transport import parse_url
@@ -26,9 +32,9 @@ from ..outpath import check_output_dir, claimed
 
 def register(parser: argparse.ArgumentParser) -> None:
     add_mission_args(parser)
-    parser.add_argument("--connect", required=True, metavar="URL",
+    parser.add_argument("--connect", required=True, metavar="URL", action="append",
                         help="the autopilot: tcp:HOST:PORT (SITL: tcp:127.0.0.1:5760), udpin:, "
-                             "udpout:")
+                             "udpout:; a fleet plan: ID=URL once per vehicle (uav0=tcp:...)")
     parser.add_argument("--mode", choices=("offboard", "mission"), default="offboard",
                         help="offboard: GUIDED setpoints slot by slot (default); mission: "
                              "upload, AUTO")
@@ -50,10 +56,12 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        parse_url(args.connect)
-    except LinkError as e:
-        raise UsageError(str(e).replace("url:", "connect:", 1)) from None
+    urls = parse_connects(args.connect)
+    for url in urls.values():
+        try:
+            parse_url(url)
+        except LinkError as e:
+            raise UsageError(str(e).replace("url:", "connect:", 1)) from None
     for name in ("connect_timeout_s", "ready_timeout_s", "link_timeout_s", "home_limit_m"):
         v = getattr(args, name)
         if not v > 0 or v == float("inf"):
@@ -65,7 +73,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"out: {out} exists and is not a folder")
     if not out.exists() and not (out.parent if str(out.parent) else Path(".")).is_dir():
         check_output_dir(out, "out")  # refuses, naming the missing folder
-    plan, mission = load_mission(args)
+    vehicles = read_fleet(args.plan)
+    if "" in urls and len(vehicles) == 1:
+        plan, mission = load_mission(args)
+    else:
+        vehicles = fleet_missions(args, vehicles, urls)
+        mission = vehicles[0].mission
     end = mission.options.end_action
     if end == "loiter":
         raise UsageError("end: fly ends with rtl or land, got loiter")
@@ -80,14 +93,34 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     fresh = not out.exists()
     with claimed(out, "out"), terminated_like_ctrl_c():
-        res = fly(plan, mission, args.connect, out, opts)
+        if "" in urls:
+            res = fly(plan, mission, urls[""], out, opts)
+        else:
+            res = fly_fleet(vehicles, urls, out, opts)
     if fresh and res.report is None:
         remove_created([out])  # refused or nothing flown: no empty folder left behind
-    if res.report is not None:
+    if res.report is not None and "" in urls:
         print_summary(res, res.report, out, args.json)
+    elif res.report is not None:
+        print_fleet_summary(res, res.report, out, args.json)
     if res.exit_code != 0:
         sys.stderr.write(f"uavjam fly: {res.message}\n")
     return res.exit_code
+
+
+def fleet_missions(args: argparse.Namespace, vehicles: list[Vehicle], urls: dict[str, str]
+                   ) -> list[Vehicle]:
+    """Every vehicle of the plan with its mission; the --connect ids must be the plan's."""
+    ids = [v.id for v in vehicles]
+    if "" in urls:
+        raise UsageError(f"connect: the plan has {len(ids)} vehicles ({', '.join(ids)}): give "
+                         "--connect ID=URL for each")
+    if sorted(urls) != sorted(ids):
+        raise UsageError(f"connect: the plan's vehicles are {', '.join(ids)}, --connect names "
+                         f"{', '.join(sorted(urls))}")
+    values = settings_from_args(args)
+    return [replace(v, mission=mission_for(v.plan, values, f"{args.plan}: {v.id}"))
+            for v in vehicles]
 
 
 @contextlib.contextmanager
@@ -122,3 +155,27 @@ def print_summary(res: FlightResult, r: dict[str, Any], out: Path, as_json: bool
     print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
     print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
           f"largest waypoint lateness {r['max_lateness_s']} s")
+
+
+def print_fleet_summary(res: FleetResult, r: dict[str, Any], out: Path, as_json: bool) -> None:
+    """The fleet flight's summary on stdout: one JSON object, or a few lines."""
+    pl, fl, sep = r["planned"], r["flown"], r["separation"]["flown"]
+    if as_json:
+        print(json.dumps({"exit_code": res.exit_code, "message": res.message,
+                          "planned_expected_bps_hz": pl["expected_bps_hz"],
+                          "flown_expected_bps_hz": fl and fl["expected_bps_hz"],
+                          "min_flown_separation_m": sep and sep["min_m"],
+                          "max_horizontal_error_m": r["max_horizontal_error_m"],
+                          "max_lateness_s": r["max_lateness_s"], "out": str(out)}))
+        return
+    print(f"{res.message}: {len(r['per_vehicle'])} vehicles in {out}/<id>/flight.csv")
+    if fl is not None:
+        print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
+    if sep is not None:
+        print(f"smallest flown separation {sep['min_m']:.2f} m ({' and '.join(sep['pair'])} at "
+              f"t={sep['at_s']:.1f} s)")
+    for vid, v in r["per_vehicle"].items():
+        e = v["max_horizontal_error_m"]
+        print(f"  {vid}: largest horizontal error vs plan "
+              f"{'n/a' if e is None else f'{e:.2f} m'}; largest waypoint lateness "
+              f"{v['max_lateness_s']} s")

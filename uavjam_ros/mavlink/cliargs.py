@@ -78,17 +78,19 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def load_mission(args: argparse.Namespace) -> tuple[Plan, Mission]:
     """Read the plan, check it, and build the mission; every problem is a UsageError or a
     PlanFileError (one line, exit status 2)."""
-    values = settings_from_args(args)
     plan = read_plan(args.plan)
+    return plan, mission_for(plan, settings_from_args(args), args.plan)
+
+
+def mission_for(plan: Plan, values: dict[str, Any], source: str) -> Mission:
+    """Check the plan's constraints and build its mission from settings values."""
     rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
     if not rep.ok:
-        raise UsageError(f"{args.plan}: plan violates constraints, refusing to fly it: {rep}")
+        raise UsageError(f"{source}: plan violates constraints, refusing to fly it: {rep}")
     try:
-        opts = settings.mission_options(values)
-        mission = build_mission(plan, opts)
+        return build_mission(plan, settings.mission_options(values))
     except (HomeError, MissionBuildError) as e:
         raise UsageError(str(e)) from None
-    return plan, mission
 
 
 def describe(mission: Mission) -> str:

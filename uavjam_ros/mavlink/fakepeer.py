@@ -197,8 +197,9 @@ class FakeVehicle(FakeAutopilot):
     PARAM_SET is echoed, a position setpoint is reached at once, and GLOBAL_POSITION_INT
     streams on a clock `speedup` times the wall's. `modes` lists every DO_SET_MODE heard."""
 
-    def __init__(self, vehicle: VehicleBehaviour | None = None, port: int = 0):
-        super().__init__(PeerBehaviour(heartbeat_period_s=0.05), port)
+    def __init__(self, vehicle: VehicleBehaviour | None = None, port: int = 0,
+                 system_id: int = 1):
+        super().__init__(PeerBehaviour(heartbeat_period_s=0.05), port, system_id)
         self.v = vehicle or VehicleBehaviour()
         self.lat_e7, self.lon_e7, self.rel_alt_mm = self.v.lat_e7, self.v.lon_e7, 0
         self.custom_mode, self.armed = 0, False  # STABILIZE, disarmed

@@ -249,15 +249,21 @@ class Flight:
         self.progress(f"fly: GUIDED to q0 ({q0[0]:g}, {q0[1]:g})")
         self.offboard.goto(q0, float(plan.scenario.altitude_m), o.arrive_m, o.arrive_speed_mps)
         pwm = self.code.to_pwm(plan.jam_power_w)  # per slot, no merging
+        self.at_start()
         self._start_clock(f"; flying {plan.n_slots} slots")
         self.offboard.follow(plan, self.clock, pwm, self.ch, o.lead_s)
         self.action.servo(self.ch, self.code.pwm_off_us)
+
+    def at_start(self) -> None:
+        """Before slot 0: a fleet (fleet.FleetFlight) waits here, at q0, for every vehicle;
+        one vehicle alone has nothing to wait for."""
 
     def fly_mission(self) -> None:
         self.progress(f"fly: uploading {len(self.mission.items)} mission items")
         rep = transfer(self.link, self.mission.items, autopilot="ardupilot")
         if not rep.success:
             raise FlightError(f"mission upload failed: {rep.message}")
+        self.at_start()
         self.progress(f"fly: {rep.message}; AUTO")
         self.action.set_mode("auto")  # starts at seq 1, the takeoff: at altitude, it completes
         q0_seq, last_seq = self._q0_seq(), self.mission.waypoint_slots[-1][0]

@@ -64,6 +64,25 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     q, pu = flown_slots(plan, rows)
     flown = replace(plan, q_xy_m=q, jam_power_w=pu, metrics={})
     pl, fl = secrecy_figures(plan), secrecy_figures(flown)
+    return {
+        "planned": pl,
+        "flown": fl,
+        **secrecy_ratios(pl, fl),
+        **tracking_report(plan, rows, mission, reached_s),
+        "evaluation_set": pl["evaluation_set"],
+    }
+
+
+def secrecy_ratios(pl: dict[str, Any], fl: dict[str, Any]) -> dict[str, Any]:
+    """Flown over planned: the expected secrecy and the secrecy at each candidate."""
+    return {"ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]),
+            "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
+                                    for f, p in zip(fl["at_candidates"], pl["at_candidates"])]}
+
+
+def tracking_report(plan: Plan, rows: np.ndarray, mission: Mission,
+                    reached_s: dict[int, float] | None = None) -> dict[str, Any]:
+    """Horizontal error against the plan at the same slot time, and lateness."""
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
@@ -72,11 +91,6 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     late = waypoint_lateness(plan, rows, mission, reached_s)
     lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
     return {
-        "planned": pl,
-        "flown": fl,
-        "ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]),
-        "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
-                                for f, p in zip(fl["at_candidates"], pl["at_candidates"])],
         "max_horizontal_error_m": float(err[worst]) if worst >= 0 else None,
         "max_horizontal_error_at_s": float(rows[inside, 0][worst]) if worst >= 0 else None,
         "lateness": late,
@@ -84,7 +98,6 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
         "tracking": {"error_m": stats(err), "lateness_s": stats(row_late)},
         "rows": int(len(rows)),
         "flown_s": float(rows[-1, 0]) if len(rows) else 0.0,
-        "evaluation_set": pl["evaluation_set"],
     }
 
 

@@ -1,0 +1,469 @@
+"""Fly a fleet plan (`uavjam.plan/2`, MODEL.md section 8): K vehicles at once, one autopilot
+each, on one slot clock (issue 18 item 4).
+
+A layer over `flight.Flight`: one `FleetFlight` per vehicle, each in its own thread on its own
+link, doing today's sequence (configure, arm, take off, offboard or mission). At q0 every
+vehicle holds (GUIDED setpoints at its start) until all K are there; then all slot clocks start
+together (each counts its own autopilot's time_boot_ms from that instant, so the autopilots
+must run at one speed-up). The first vehicle that fails (a fault, a mode it chose itself, a
+lost link) sends every other one to RTL; so do Ctrl-C and SIGTERM (the caller's thread).
+
+Files: `<out>/<id>/flight.csv` per vehicle (today's columns), and `<out>/flight.json` and
+`<out>/flight.png` for the fleet: the secrecy scored from every vehicle's flown positions and
+powers together (`fleet_secrecy_per_point`, the jamming summed at every receiver), the
+minimum flown separation, and each vehicle's tracking error and lateness.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from itertools import combinations
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .. import models, risk
+from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError, LinkError,
+                      PlanFileError, TransferError, UsageError)
+from ..geometry import uav_sq_dist_m2
+from ..metrics import SecrecyEvaluator
+from ..planfile import SCHEMA, Plan, plan_from_dict, read_plan
+from . import report
+from .flight import Flight, FlightOptions, _fly_connected, prepare_out, remove_created
+from .mission import Mission
+from .report import flown_at, secrecy_ratios, tracking_report
+from .track import plan_track
+from .transport import Link, Timeouts
+
+SCHEMA_2 = "uavjam.plan/2"
+#: Vehicles wait at their starts for the rest of the fleet this long (wall clock) at most.
+RENDEZVOUS_TIMEOUT_S = 600.0
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One vehicle of a fleet plan: its id, its own one-vehicle plan (its start, end and
+    altitude in the scenario; the shared t_s and source_power_w), and its mission."""
+
+    id: str
+    plan: Plan
+    mission: Mission | None = None
+
+
+# ---- the plan file uavjam.plan/2 -------------------------------------------------------------
+# fleetfly's own reader of MODEL.md section 8, until planfile.py's lands (then: use it).
+def read_fleet(path: str | Path) -> list[Vehicle]:
+    """The vehicles of a plan file: a `/1` plan is one vehicle `uav0`; a `/2` plan's
+    `vehicles` become one-vehicle plans, each with its `scenario.uavs` entry's keys over the
+    top-level ones. Every problem is a one-line PlanFileError."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return [Vehicle("uav0", read_plan(p))]  # read_plan says what is wrong, in one line
+    if not isinstance(d, dict) or d.get("schema") != SCHEMA_2:
+        return [Vehicle("uav0", read_plan(p))]
+    vs, sc = d.get("vehicles"), d.get("scenario")
+    if not isinstance(vs, list) or not vs or not all(isinstance(v, dict) for v in vs):
+        raise PlanFileError(f"{p}: vehicles must be a non-empty list of objects")
+    if not isinstance(sc, dict):
+        raise PlanFileError(f"{p}: scenario must be an object")
+    base = {k: v for k, v in sc.items() if k not in ("uavs", "separation_m")}
+    uavs = sc.get("uavs") or [{} for _ in vs]
+    if not isinstance(uavs, list) or len(uavs) != len(vs):
+        raise PlanFileError(f"{p}: scenario.uavs has {len(uavs) if isinstance(uavs, list) else 0}"
+                            f" entries, vehicles has {len(vs)}")
+    slots = d.get("slots") if isinstance(d.get("slots"), dict) else {}
+    out = []
+    for k, (v, u) in enumerate(zip(vs, uavs)):
+        vid = v.get("id", f"uav{k}")
+        if not isinstance(vid, str) or not vid.replace("_", "").replace("-", "").isalnum():
+            raise PlanFileError(f"{p}: vehicles[{k}].id must be a name like uav{k}, got {vid!r}")
+        one = {"schema": SCHEMA, "objective": d.get("objective", "unknown"),
+               "scenario": {**base, **{a: b for a, b in u.items() if a != "id"}},
+               "slots": {"t_s": slots.get("t_s"), "source_power_w": slots.get("source_power_w"),
+                         **{a: v.get(a) for a in ("x_m", "y_m", "z_m", "jam_power_w")}}}
+        if "slot_s" in d:
+            one["slot_s"] = d["slot_s"]
+        out.append(Vehicle(vid, plan_from_dict(one, f"{p}: vehicles[{k}]")))
+    ids = [v.id for v in out]
+    if len(set(ids)) != len(ids):
+        raise PlanFileError(f"{p}: vehicles: ids must differ, got {', '.join(ids)}")
+    return out
+# ---- end of fleetfly's reader ------------------------------------------------------------------
+
+
+def parse_connects(values: list[str]) -> dict[str, str]:
+    """`--connect` values: one plain URL (key ''), or `ID=URL` once per vehicle."""
+    out: dict[str, str] = {}
+    for v in values:
+        vid, eq, url = v.partition("=")
+        if not eq or ":" in vid:
+            vid, url = "", v
+        if vid in out:
+            raise UsageError(f"connect: {vid or 'a plain URL'} given twice" if vid else
+                             "connect: one plain URL, or ID=URL for each vehicle")
+        out[vid] = url
+    if "" in out and len(out) > 1:
+        raise UsageError("connect: one plain URL, or ID=URL for each vehicle")
+    return out
+
+
+# ---- scoring: the jamming adds up (MODEL.md section 8) -------------------------------------
+def fleet_secrecy_per_point(ev: SecrecyEvaluator, q_xy_m: np.ndarray, z_m: np.ndarray,
+                            p_a_w: np.ndarray, p_u_w: np.ndarray, points_xy_m: np.ndarray,
+                            c_aw: np.ndarray, chunk: int = 16) -> np.ndarray:
+    """S(w) for every point w with K jammers: q_xy_m (K, N, 2), z_m (K,), p_u_w (K, N).
+    J_X[n] = sum_k P_u,k[n] gamma0 / D_k,X[n]; SINR_b = e^-gamma P_a c_ab / (J_b + 1),
+    SINR_e(w) = P_a c_aw / (J_w + 1)."""
+    g0, K, N = ev.sc.gamma0, q_xy_m.shape[0], q_xy_m.shape[1]
+    j_b = sum(p_u_w[k] * g0 / uav_sq_dist_m2(q_xy_m[k], ev.bob_xy, z_m[k]) for k in range(K))
+    r_b = models.rate_bits(models.BOB_BOUND_FACTOR * p_a_w * ev.c_ab / (j_b + 1.0))
+    acc = np.zeros(len(points_xy_m))
+    for i in range(0, N, chunk):
+        sl = slice(i, i + chunk)
+        j_w = sum(p_u_w[k, sl, None] * g0
+                  / uav_sq_dist_m2(q_xy_m[k, sl, None, :], points_xy_m[None], z_m[k])
+                  for k in range(K))
+        r_e = models.rate_bits(p_a_w[sl, None] * c_aw[None] / (j_w + 1.0))
+        acc += models.secrecy_bits(r_b[sl, None], r_e).sum(axis=0)
+    return acc / N
+
+
+def fleet_figures(ev: SecrecyEvaluator, q_xy_m: np.ndarray, z_m: np.ndarray,
+                  p_a_w: np.ndarray, p_u_w: np.ndarray) -> dict[str, Any]:
+    """Expected and worst secrecy over E (the evaluation grid, under the prior) and at each
+    candidate, of the fleet's states together (report.secrecy_figures' keys)."""
+    s = fleet_secrecy_per_point(ev, q_xy_m, z_m, p_a_w, p_u_w, ev.points_xy_m, ev.c_aw)
+    s_c = fleet_secrecy_per_point(ev, q_xy_m, z_m, p_a_w, p_u_w, ev.candidates_xy_m, ev.c_ac)
+    return {"expected_bps_hz": risk.weighted_mean(ev.weights, s), "worst_bps_hz": float(s.min()),
+            "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0],
+                               "secrecy_bps_hz": float(v)}
+                              for c, v in zip(ev.candidates_xy_m, s_c)]}
+
+
+def min_separation(tracks: dict[str, np.ndarray]) -> dict[str, Any] | None:
+    """The smallest 3-D distance between any two vehicles, from tracks (t_s, x, y, z rows):
+    each pair on the union of their times where both flew (linear between rows)."""
+    best: dict[str, Any] | None = None
+    for (a, ra), (b, rb) in combinations(sorted(tracks.items()), 2):
+        lo, hi = max(ra[0, 0], rb[0, 0]), min(ra[-1, 0], rb[-1, 0])
+        t = np.union1d(ra[:, 0], rb[:, 0])
+        t = t[(t >= lo) & (t <= hi)]
+        if not len(t):
+            continue
+        d = np.sqrt(sum((np.interp(t, ra[:, 0], ra[:, j]) - np.interp(t, rb[:, 0], rb[:, j])) ** 2
+                        for j in (1, 2, 3)))
+        i = int(np.argmin(d))
+        if best is None or d[i] < best["min_m"]:
+            best = {"min_m": float(d[i]), "at_s": float(t[i]), "pair": [a, b]}
+    return best
+
+
+def planned_tracks(vehicles: list[Vehicle]) -> dict[str, np.ndarray]:
+    """Each vehicle's planned track as (t_s, x, y, z) knots, q0 at t = 0."""
+    out = {}
+    for v in vehicles:
+        t, xy = plan_track(v.plan)
+        out[v.id] = np.column_stack([t, xy, np.full(len(t), v.plan.scenario.altitude_m)])
+    return out
+
+
+def fleet_report(vehicles: list[Vehicle], rows: dict[str, np.ndarray],
+                 reached_s: dict[str, dict[int, float] | None]) -> dict[str, Any]:
+    """Planned vs flown fleet secrecy (all vehicles together; the flown one needs every
+    vehicle's rows), planned and flown minimum separation, per-vehicle error and lateness."""
+    base = vehicles[0].plan
+    ev = SecrecyEvaluator(base.scenario)
+    z = np.array([v.plan.scenario.altitude_m for v in vehicles], float)
+    pa = base.source_power_w
+    pl = fleet_figures(ev, np.stack([v.plan.q_xy_m for v in vehicles]), z, pa,
+                       np.stack([v.plan.jam_power_w for v in vehicles]))
+    fl = None
+    if all(v.id in rows for v in vehicles):
+        flown = [flown_at(v.plan, rows[v.id]) for v in vehicles]
+        fl = fleet_figures(ev, np.stack([q[:, :2] for q, _ in flown]), z, pa,
+                           np.stack([pu for _, pu in flown]))
+    per = {v.id: tracking_report(v.plan, rows[v.id], v.mission, reached_s.get(v.id))
+           for v in vehicles if v.id in rows and v.mission is not None}
+    err = [r["max_horizontal_error_m"] for r in per.values() if r["max_horizontal_error_m"]
+           is not None]
+    late = [r["max_lateness_s"] for r in per.values() if r["max_lateness_s"] is not None]
+    return {
+        "vehicles": [v.id for v in vehicles],
+        "planned": pl,
+        "flown": fl,
+        **(secrecy_ratios(pl, fl) if fl is not None else {"ratio_expected": None,
+                                                           "ratio_at_candidates": None}),
+        "separation": {"planned": min_separation(planned_tracks(vehicles)),
+                       "flown": min_separation({k: r[:, :4] for k, r in rows.items()})},
+        "max_horizontal_error_m": max(err) if err else None,
+        "max_lateness_s": max(late, key=abs) if late else None,
+        "per_vehicle": per,
+        "evaluation_set": {"points": int(len(ev.points_xy_m)), "spacing_m": ev.spacing_m},
+    }
+
+
+# ---- flying ---------------------------------------------------------------------------------
+class FleetFlight(Flight):
+    """One vehicle's Flight in a fleet: it waits at q0 for the others, and its failure ends
+    the whole fleet's flight (every other vehicle: RTL)."""
+
+    def __init__(self, fleet: "Fleet", vid: str, *args: Any, **kw: Any):
+        super().__init__(*args, **kw)
+        self.fleet, self.vid = fleet, vid
+
+    def at_start(self) -> None:
+        """Hold at q0 (GUIDED setpoints at 5 Hz) until every vehicle is at its start."""
+        o, sc = self.opts, self.plan.scenario
+        q0, alt = np.asarray(sc.q0_m, float), float(sc.altitude_m)
+        self.offboard.goto(q0, alt, o.arrive_m, o.arrive_speed_mps)  # mission mode: not yet
+        self.fleet.arrived(self.vid)
+        sent = [-1e9]
+
+        def released() -> bool:
+            if time.monotonic() - sent[0] > 0.2:
+                self.offboard.setpoint(q0, np.zeros(2), alt)
+                sent[0] = time.monotonic()
+            return self.fleet.go.is_set()
+        self.rx.wait(released, RENDEZVOUS_TIMEOUT_S, "waiting for every vehicle at its start")
+        self.fleet.clock_wall_s[self.vid] = time.monotonic()
+
+    def end_after_failure(self, e: FlightError) -> None:
+        self.fleet.fail(self.vid, str(e))  # the others first: they are still flying
+        super().end_after_failure(e)
+
+
+@dataclass
+class FleetResult:
+    exit_code: int
+    message: str
+    report: dict[str, Any] | None
+    out_dir: Path
+    results: dict[str, tuple[int, str]] = field(default_factory=dict)
+
+
+class Fleet:
+    """The fleet's shared state: the stop every flight reads, the rendezvous, the first
+    failure."""
+
+    def __init__(self, ids: list[str], say: Callable[[str], None]):
+        self.ids, self.say = ids, say
+        self.stop = threading.Event()
+        self.go = threading.Event()
+        self.flights: dict[str, FleetFlight] = {}
+        self.failed: tuple[str, str] | None = None
+        self.clock_wall_s: dict[str, float] = {}
+        #: The exit code of Ctrl-C, a signal or the caller's stop; None: not interrupted.
+        self.interrupted: int | None = None
+        self._at_start: set[str] = set()
+        self._lock = threading.Lock()
+
+    def arrived(self, vid: str) -> None:
+        with self._lock:
+            self._at_start.add(vid)
+            if len(self._at_start) == len(self.ids):
+                self.say(f"fleet: all {len(self.ids)} vehicles at their starts; slot clock starts")
+                self.go.set()
+
+    def fail(self, vid: str, message: str) -> None:
+        """The first failure sends every other vehicle to RTL (through the shared stop)."""
+        with self._lock:
+            if self.failed is not None or self.stop.is_set():
+                return
+            self.failed = (vid, message)
+            self.say(f"fleet: {vid} failed ({message}): every vehicle to RTL")
+            self.all_rtl()
+
+    def all_rtl(self) -> None:
+        for fl in self.flights.values():
+            fl.opts = replace(fl.opts, end_action="rtl")
+        self.stop.set()
+
+
+def connect_all(urls: dict[str, str], opts: FlightOptions) -> dict[str, Link]:
+    """A connected link per vehicle, their system ids checked distinct; LinkError/UsageError
+    (one line, naming the vehicle) with every link closed."""
+    links: dict[str, Link] = {}
+    try:
+        for vid, url in urls.items():
+            try:
+                links[vid] = Link(url, timeouts=Timeouts(heartbeat_s=opts.connect_timeout_s,
+                                                          response_s=1.5))
+                links[vid].connect()
+            except (LinkError, TransferError) as e:
+                raise FlightError(f"{vid}: {str(e).removeprefix('url: ')}") from None
+        seen: dict[int, str] = {}
+        for vid, link in links.items():
+            ts = int(link.target_system)
+            if ts in seen:
+                raise UsageError(f"connect: {seen[ts]} and {vid} both answer as system {ts}: "
+                                 "give each autopilot its own SYSID_THISMAV (SITL: --sysid N)")
+            seen[ts] = vid
+    except BaseException:
+        for link in links.values():
+            link.close()
+        raise
+    return links
+
+
+def fly_fleet(vehicles: list[Vehicle], urls: dict[str, str], out_dir: str | Path,
+              opts: FlightOptions, progress: Callable[[str], None] | None = None,
+              stop: threading.Event | None = None) -> FleetResult:
+    """Connect every vehicle (distinct system ids), fly them together, end them together;
+    write <out>/<id>/flight.csv, <out>/flight.json and flight.png (nothing when nothing was
+    flown). Exit codes as flight.fly's; a failure's is the first failed vehicle's."""
+    out = Path(out_dir)
+    say = progress or (lambda s: sys.stderr.write(s + "\n"))
+    try:
+        created = prepare_out(out, opts.out_min_free_bytes)
+    except UsageError as e:
+        return FleetResult(EXIT_INPUT, str(e), None, out)
+    try:
+        links = connect_all(urls, opts)
+    except (UsageError, FlightError) as e:
+        remove_created(created)
+        return FleetResult(EXIT_INPUT if isinstance(e, UsageError) else EXIT_FAILURE, str(e),
+                           None, out)
+    fleet = Fleet([v.id for v in vehicles], say)
+    for v in vehicles:
+        fleet.flights[v.id] = FleetFlight(
+            fleet, v.id, v.plan, v.mission, links[v.id], out / v.id, opts,
+            lambda s, vid=v.id: say(s.replace("fly:", f"fly {vid}:", 1)), None, fleet.stop)
+    say("fleet: " + ", ".join(f"{v.id} system {links[v.id].target_system} at {urls[v.id]}"
+                              for v in vehicles))
+    results = _run_threads(fleet, links, stop)
+    code, msg = _outcome(fleet, results)
+    rows = {vid: np.array(fl.rows, float) for vid, fl in fleet.flights.items() if fl.rows}
+    rep = None
+    if rows:
+        reached = {vid: fl.reached_s if opts.mode == "mission" else None
+                   for vid, fl in fleet.flights.items()}
+        rep = fleet_report(vehicles, rows, reached)
+        rep.update(mode=opts.mode, finished=code == 0, message=msg,
+                   status="finished" if code == 0 else "interrupted" if code > 128 else "failed",
+                   clock_start_spread_s=_spread(fleet.clock_wall_s),
+                   results={vid: {"exit_code": c, "message": m, "url": urls[vid],
+                                  "system_id": int(links[vid].target_system),
+                                  "setpoint_gaps": fleet.flights[vid].setpoint_gaps}
+                            for vid, (c, m) in results.items()})
+        write_fleet_files(out, vehicles, rows, rep, say)
+    else:
+        remove_created(created)
+    return FleetResult(code, msg, rep, out, results)
+
+
+def _run_threads(fleet: Fleet, links: dict[str, Link], stop: threading.Event | None
+                 ) -> dict[str, tuple[int, str]]:
+    """Every vehicle's flight in its own thread; a failure, the caller's stop, Ctrl-C or
+    SIGTERM (errors.Terminated) sends all to RTL. (vehicle id -> (exit code, message))."""
+    results: dict[str, tuple[int, str]] = {}
+
+    def one(vid: str) -> None:
+        fl = fleet.flights[vid]
+        try:
+            results[vid] = r = _fly_connected(fl, links[vid], fl.progress)
+        except Exception as e:  # noqa: BLE001 - a bug in one thread must still stop the rest
+            results[vid] = r = (EXIT_FAILURE, f"internal error: {type(e).__name__}: {e}")
+        if r[0] != 0:
+            fleet.fail(vid, r[1])  # also a failure before arming: nobody waits for it
+    threads = [threading.Thread(target=one, args=(vid,), name=f"fly-{vid}", daemon=True)
+               for vid in fleet.ids]
+    for t in threads:
+        t.start()
+    interrupted: int | None = None
+    while any(t.is_alive() for t in threads):
+        try:
+            for t in threads:
+                t.join(0.1)
+            if stop is not None and stop.is_set() and interrupted is None:
+                interrupted = EXIT_INTERRUPTED
+                fleet.all_rtl()
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM/SIGHUP as errors.Terminated
+            if interrupted is None:
+                interrupted = int(getattr(e, "exit_code", EXIT_INTERRUPTED))
+                fleet.say("fleet: interrupted: every vehicle to RTL")
+                fleet.all_rtl()
+    fleet.interrupted = interrupted
+    return results
+
+
+def _outcome(fleet: Fleet, results: dict[str, tuple[int, str]]) -> tuple[int, str]:
+    """The fleet's exit code and message: an interrupt's, the first failure's, or 0."""
+    code = fleet.interrupted
+    if code is not None:
+        sig = "" if code == EXIT_INTERRUPTED else f" by signal {code - 128}"
+        return code, f"interrupted{sig}; every vehicle sent to RTL"
+    if fleet.failed is not None:
+        vid, msg = fleet.failed
+        return results.get(vid, (EXIT_FAILURE, msg))[0] or EXIT_FAILURE, \
+            f"{vid}: {msg}; every other vehicle sent to RTL"
+    return 0, "fleet flight finished"
+
+
+def _spread(wall_s: dict[str, float]) -> float | None:
+    """Wall seconds between the first and the last vehicle's slot-clock start."""
+    return float(max(wall_s.values()) - min(wall_s.values())) if wall_s else None
+
+
+def write_fleet_files(out: Path, vehicles: list[Vehicle], rows: dict[str, np.ndarray],
+                      rep: dict[str, Any], say: Callable[[str], None]) -> None:
+    """flight.json, then flight.png (a plot that fails is reported, never loses the log)."""
+    try:
+        report.write_json(out / "flight.json", rep)
+    except OSError as e:
+        say(f"fly: flight.json not written: {e.strerror or e}")
+    part = out / ".flight.part.png"
+    try:
+        plot_fleet(vehicles, rows, part)
+        os.replace(part, out / "flight.png")
+    except Exception as e:  # noqa: BLE001 - a plot must not lose the log
+        part.unlink(missing_ok=True)
+        say(f"fly: flight.png not written: {e}")
+
+
+def plot_fleet(vehicles: list[Vehicle], rows: dict[str, np.ndarray], path: str | Path) -> None:
+    """flight.png: every vehicle's planned and flown track, and the separation over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for i, v in enumerate(vehicles):
+        _, xy = plan_track(v.plan)
+        a.plot(xy[:, 0], xy[:, 1], "--", color=f"C{i}", label=f"{v.id} planned")
+        if v.id in rows:
+            a.plot(rows[v.id][:, 1], rows[v.id][:, 2], color=f"C{i}", label=f"{v.id} flown")
+    sc = vehicles[0].plan.scenario
+    a.plot(*sc.alice_m[:2], "bs", label="Alice")
+    a.plot(*sc.bob_m[:2], "g^", label="Bob")
+    for i, c in enumerate(sc.eve_candidates_m):
+        a.plot(c[0], c[1], "rx", label="Eve candidates" if i == 0 else None)
+    a.set_xlabel("x [m]")
+    a.set_ylabel("y [m]")
+    a.axis("equal")
+    a.legend(loc="best", fontsize=8)
+    a.set_title("tracks")
+    for (ia, ra), (ib, rb) in combinations(sorted(rows.items()), 2):
+        t = ra[:, 0]
+        d = np.sqrt(sum((ra[:, j] - np.interp(t, rb[:, 0], rb[:, j])) ** 2 for j in (1, 2, 3)))
+        b.plot(t, d, label=f"{ia}-{ib}")
+    b.set_xlabel("slot clock t [s]")
+    b.set_ylabel("flown separation [m]")
+    b.set_title("separation")
+    if len(rows) > 1:
+        b.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+__all__ = ["Vehicle", "read_fleet", "parse_connects", "fleet_secrecy_per_point",
+           "fleet_figures", "min_separation", "fleet_report", "FleetFlight", "Fleet",
+           "FleetResult", "connect_all", "fly_fleet"]
