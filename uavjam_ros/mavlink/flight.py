@@ -30,6 +30,7 @@ import numpy as np
 from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError,
                       FlightOptionsError, HomeTooFar, InputError, Interrupted, LinkError,
                       LinkLost, TransferError, UsageError, VehicleAborted)
+from . import geo
 from . import mission as mm
 from . import report
 from .action import Action
@@ -238,6 +239,11 @@ class Flight:
         """HomeTooFar when the vehicle is further from the plan's home than the limit (the
         plan would send it there). Called in GUIDED, which ArduCopter refuses until it has a
         position: before that, GLOBAL_POSITION_INT says 0 N 0 E."""
+        # GUIDED can be in a moment before GLOBAL_POSITION_INT leaves 0 N 0 E (seen with two
+        # SITLs booting at once): wait for the first real position, 10 s at most.
+        null_xy = np.array(geo.geodetic_to_enu(0.0, 0.0, self.mission.home.alt_m,
+                                               self.mission.home)[:2], float)
+        self.rx.wait_for(lambda: float(np.hypot(*(self.st.xy_m - null_xy))) > 1.0, 10.0)
         d = float(np.hypot(*self.st.xy_m))
         if d > self.opts.home_limit_m:
             raise HomeTooFar(f"home: the vehicle is {d:.0f} m from the plan's home (limit "

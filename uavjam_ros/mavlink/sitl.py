@@ -49,6 +49,8 @@ class Sitl:
     params: dict[str, float] = field(default_factory=dict)
     workdir: Path | None = None
     proc: subprocess.Popen | None = None
+    #: The heartbeat's system id (SYSID_THISMAV; a fleet needs one per vehicle); None: 1.
+    sysid: int | None = None
 
     @property
     def port(self) -> int:
@@ -78,6 +80,8 @@ class Sitl:
                "--defaults", str(d / "default_params" / "copter.parm"),
                "--home", f"{h.lat_deg},{h.lon_deg},{h.alt_m},{self.heading_deg:g}",
                f"-I{self.instance}", "--wipe"]
+        if self.sysid is not None:
+            cmd += ["--sysid", str(int(self.sysid))]
         for k, v in self.params.items():
             cmd += ["-P", f"{k}={v:g}"]
         log = open(self.workdir / "sitl.log", "wb")
