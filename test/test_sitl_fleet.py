@@ -67,5 +67,9 @@ def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
                        rtol=1e-6, atol=1e-9)
     assert np.allclose([c["secrecy_bps_hz"] for c in rep["planned"]["at_candidates"]], s_plan,
                        rtol=1e-6, atol=1e-9)
+    print(f"fleet flown/planned {rep['ratio_expected']:.4f}, at candidates "
+          f"{np.round(s_flown / s_plan, 4).tolist()}; separation {sep.min():.1f} m; largest "
+          f"error {rep['max_horizontal_error_m']:.2f} m; clock start spread "
+          f"{rep['clock_start_spread_s']:.3f} s")
     assert rep["flown"]["expected_bps_hz"] >= 0.95 * rep["planned"]["expected_bps_hz"]
     assert np.all(s_flown >= 0.95 * s_plan - 1e-9)
