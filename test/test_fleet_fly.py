@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from test_fly_faults import signal_mid_flight
 from uavjam_ros.baselines import straight
 from uavjam_ros.errors import PlanFileError
 from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour
@@ -59,11 +59,14 @@ def plan():
     return straight(load_scenario(SHORT))
 
 
+def write_fleet_plan(path: Path, plan) -> Path:
+    path.write_text(json.dumps(fleet_plan_dict(plan)))
+    return path
+
+
 @pytest.fixture(scope="module")
 def fleet_file(plan, tmp_path_factory) -> Path:
-    p = tmp_path_factory.mktemp("fleet") / "fleet.json"
-    p.write_text(json.dumps(fleet_plan_dict(plan)))
-    return p
+    return write_fleet_plan(tmp_path_factory.mktemp("fleet") / "fleet.json", plan)
 
 
 @pytest.fixture(scope="module")
@@ -266,25 +269,10 @@ def test_cli_flies_the_fleet_and_sigterm_sends_every_vehicle_to_rtl(fleet_file, 
         r = cli("fly", str(fleet_file), "--connect", a.url, "--out", str(tmp_path / "x"))
         assert r.returncode == 2 and "give --connect ID=URL for each" in r.stderr
         out = tmp_path / "out"
-        p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "fly", str(fleet_file),
-                              "--connect", f"uav0={a.url}", "--connect", f"uav1={b.url}",
-                              "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        try:
-            seen = []
-            for line in p.stderr:
-                seen.append(line)
-                if "slot clock starts" in line:
-                    break
-            time.sleep(1.0)
-            assert p.poll() is None, "".join(seen)
-            p.send_signal(signal.SIGTERM)
-            so, err = p.communicate(timeout=30)
-        finally:
-            if p.poll() is None:
-                p.kill()
-        assert p.returncode == 143, err
+        rc, so, err = signal_mid_flight(["fly", str(fleet_file), "--connect", f"uav0={a.url}",
+                                         "--connect", f"uav1={b.url}", "--out", str(out)],
+                                        "slot clock starts", signal.SIGTERM)
+        assert rc == 143, err
         assert a.modes[-1] == RTL and b.modes[-1] == RTL
     assert "interrupted by signal 15" in err and "smallest flown separation" in so
     rep = json.loads((out / "flight.json").read_text())

@@ -119,31 +119,41 @@ def test_cli_with_no_autopilot_answering_leaves_no_out_folder(plan_file, tmp_pat
     assert not out.exists()
 
 
+def signal_mid_flight(args: list[str], marker: str, sig: int, before=lambda: None
+                      ) -> tuple[int, str, str]:
+    """`uavjam ARGS`, sent `sig` 1 s after `marker` shows on its stderr (`before()` just
+    before); (exit code, stdout, stderr after the marker)."""
+    p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=REPO,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        seen = []
+        for line in p.stderr:
+            seen.append(line)
+            if marker in line:
+                break
+        time.sleep(1.0)
+        assert p.poll() is None, "".join(seen)
+        before()
+        p.send_signal(sig)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return p.returncode, out, err
+
+
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_cli_ends_on_sigterm_and_sighup_like_ctrl_c(plan_file, tmp_path, sig, code):
     """Mid-flight: RTL commanded, the logs kept, exit 128 + signal."""
     out = tmp_path / "out"
     with FakeVehicle(VehicleBehaviour(speedup=4.0)) as fake:
-        p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "fly", str(plan_file),
-                              "--connect", fake.url, "--out", str(out)], cwd=REPO,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        try:
-            seen = []
-            for line in p.stderr:
-                seen.append(line)
-                if "slot clock started" in line:
-                    break
-            time.sleep(1.0)
-            assert p.poll() is None, "".join(seen)
-            n_before = len(fake.modes)
-            p.send_signal(sig)
-            _, err = p.communicate(timeout=30)
-        finally:
-            if p.poll() is None:
-                p.kill()
-        assert p.returncode == code, err
-        assert RTL in fake.modes[n_before:], fake.modes
+        n_before = []
+        rc, _, err = signal_mid_flight(["fly", str(plan_file), "--connect", fake.url, "--out",
+                                        str(out)], "slot clock started", sig,
+                                       lambda: n_before.append(len(fake.modes)))
+        assert rc == code, err
+        assert RTL in fake.modes[n_before[0]:], fake.modes
     rep = json.loads((out / "flight.json").read_text())
     assert rep["status"] == "interrupted" and not rep["finished"]
     assert (out / "flight.csv").read_text().count("\n") > 2

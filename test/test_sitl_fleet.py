@@ -16,7 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 import pytest
 
-from test_fleet_fly import DY_M, fleet_plan_dict, secrecy_brute
+from test_fleet_fly import DY_M, secrecy_brute, write_fleet_plan
 from test_sitl_fly import cli, flown_states, read_rows
 from uavjam_ros.baselines import straight
 from uavjam_ros.mavlink.sitl import Sitl
@@ -29,8 +29,7 @@ INSTANCE_BASE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0"))
 
 def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
     plan = straight(load_scenario(SHORT))
-    fleet = tmp_path / "fleet.json"
-    fleet.write_text(json.dumps(fleet_plan_dict(plan)))
+    fleet = write_fleet_plan(tmp_path / "fleet.json", plan)
     out = tmp_path / "out"
     with Sitl(instance=INSTANCE_BASE, speedup=10.0, sysid=1).start() as s0, \
             Sitl(instance=INSTANCE_BASE + 1, speedup=10.0, sysid=2).start() as s1:

@@ -16,7 +16,6 @@ minimum flown separation, and each vehicle's tracking error and lateness.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import threading
 import time
@@ -318,13 +317,10 @@ def fly_fleet(vehicles: list[Vehicle], urls: dict[str, str], out_dir: str | Path
     """Connect every vehicle (distinct system ids), fly them together, end them together;
     write <out>/<id>/flight.csv, <out>/flight.json and flight.png (nothing when nothing was
     flown). Exit codes as flight.fly's; a failure's is the first failed vehicle's."""
-    out = Path(out_dir)
+    out, created = Path(out_dir), []
     say = progress or (lambda s: sys.stderr.write(s + "\n"))
     try:
-        created = prepare_out(out, opts.out_min_free_bytes)
-    except UsageError as e:
-        return FleetResult(EXIT_INPUT, str(e), None, out)
-    try:
+        created = prepare_out(out, opts.out_min_free_bytes)  # removes what it made on error
         links = connect_all(urls, opts)
     except (UsageError, FlightError) as e:
         remove_created(created)
@@ -413,18 +409,8 @@ def _spread(wall_s: dict[str, float]) -> float | None:
 
 def write_fleet_files(out: Path, vehicles: list[Vehicle], rows: dict[str, np.ndarray],
                       rep: dict[str, Any], say: Callable[[str], None]) -> None:
-    """flight.json, then flight.png (a plot that fails is reported, never loses the log)."""
-    try:
-        report.write_json(out / "flight.json", rep)
-    except OSError as e:
-        say(f"fly: flight.json not written: {e.strerror or e}")
-    part = out / ".flight.part.png"
-    try:
-        plot_fleet(vehicles, rows, part)
-        os.replace(part, out / "flight.png")
-    except Exception as e:  # noqa: BLE001 - a plot must not lose the log
-        part.unlink(missing_ok=True)
-        say(f"fly: flight.png not written: {e}")
+    """flight.json, then flight.png (report.write_report_files)."""
+    report.write_report_files(out, rep, lambda path: plot_fleet(vehicles, rows, path), say)
 
 
 def plot_fleet(vehicles: list[Vehicle], rows: dict[str, np.ndarray], path: str | Path) -> None:

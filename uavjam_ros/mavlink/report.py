@@ -264,13 +264,19 @@ def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
                 say: Callable[[str], None]) -> None:
     """flight.json, then flight.png (a plot that fails is reported, never loses the log);
     each whole or not at all (a full disk leaves neither a partial file)."""
+    write_report_files(out, report, lambda path: plot(plan, rows, path), say)
+
+
+def write_report_files(out: Path, report: dict[str, Any], plot_to: Callable[[Path], None],
+                       say: Callable[[str], None]) -> None:
+    """write_files with any plot: `plot_to(path)` draws flight.png at path."""
     try:
         write_json(out / "flight.json", report)
     except OSError as e:
         say(f"fly: flight.json not written: {e.strerror or e}")
     part = out / ".flight.part.png"  # matplotlib reads the format off the name
     try:
-        plot(plan, rows, part)
+        plot_to(part)
         os.replace(part, out / "flight.png")
     except Exception as e:  # noqa: BLE001 - a plot must not lose the log
         part.unlink(missing_ok=True)
