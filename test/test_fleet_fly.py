@@ -25,6 +25,7 @@ from uavjam_ros.mavlink.fleet import (fleet_figures, fleet_secrecy_per_point, fl
 from uavjam_ros.mavlink.flight import FlightOptions
 from uavjam_ros.mavlink.mission import MissionOptions, build_mission
 from uavjam_ros.mavlink.report import read_csv, secrecy_figures
+from uavjam_ros.mavlink.track import plan_xy_at
 from uavjam_ros.metrics import SecrecyEvaluator
 from uavjam_ros.planfile import write_plan
 from uavjam_ros.scenario import load_scenario
@@ -221,7 +222,9 @@ def test_two_vehicles_wait_for_each_other_fly_on_one_clock_and_write_the_files(
         rows = read_csv(out / v.id / "flight.csv")
         # the fake streams a position per 0.8 s of its clock (more on a loaded machine)
         assert rows[0, 0] <= 2.0 and rows[-1, 0] >= T - 2.0
-        assert np.hypot(*(rows[0, 1:3] - v.plan.scenario.q0_m)) < 0.5
+        # near where its own plan is then (the fake jumps to each setpoint; 50 ms of wall
+        # jitter on a loaded machine is 1 s of its clock, 2.25 m of this plan)
+        assert np.hypot(*(rows[0, 1:3] - plan_xy_at(v.plan, rows[:1, 0])[0])) < 5.0
     # the fakes are where they are told: the flown fleet keeps the planned secrecy, and the
     # separation is the 40 m offset
     assert rep["flown"]["expected_bps_hz"] >= 0.95 * rep["planned"]["expected_bps_hz"]
