@@ -18,7 +18,6 @@ import pytest
 
 from test_fly_faults import signal_mid_flight
 from uavjam_ros.baselines import straight
-from uavjam_ros.errors import PlanFileError
 from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour
 from uavjam_ros.mavlink.fleet import (fleet_figures, fleet_secrecy_per_point, fly_fleet,
                                       min_separation, parse_connects, read_fleet)
@@ -37,22 +36,18 @@ DY_M = 40.0
 EULER = 0.5772156649015329
 
 
-def fleet_plan_dict(plan, dy_m: float = DY_M) -> dict:
-    """A uavjam.plan/2 (MODEL.md section 8) of two vehicles: the plan's, and the same track
-    and jamming dy_m further north."""
-    d = plan.to_dict()
-    sc, sl = dict(d["scenario"]), d["slots"]
-    q0, qf = sc["uav_start_m"], sc["uav_end_m"]
-    sc["uavs"] = [{"id": "uav0"}, {"id": "uav1", "uav_start_m": [q0[0], q0[1] + dy_m],
-                                   "uav_end_m": [qf[0], qf[1] + dy_m]}]
-    sc["separation_m"] = 20.0
-    veh = [{"id": "uav0", **{k: sl[k] for k in ("x_m", "y_m", "z_m", "jam_power_w")}},
-           {"id": "uav1", "x_m": sl["x_m"], "y_m": [y + dy_m for y in sl["y_m"]],
-            "z_m": sl["z_m"], "jam_power_w": sl["jam_power_w"]}]
-    return {"schema": "uavjam.plan/2", "scenario": sc, "objective": d["objective"],
-            "slot_s": d["slot_s"], "slots": {"t_s": sl["t_s"],
-                                             "source_power_w": sl["source_power_w"]},
-            "vehicles": veh}
+def fleet_scenario(dy_m: float = DY_M):
+    """The short scenario with two vehicles: uav0 as the scenario has it, uav1 dy_m north."""
+    sc = load_scenario(SHORT)
+    (x0, y0), (x1, y1) = sc.uav_start_m, sc.uav_end_m
+    return load_scenario(SHORT, {"uavs": [{"id": "uav0"}, {
+        "id": "uav1", "uav_start_m": [x0, y0 + dy_m], "uav_end_m": [x1, y1 + dy_m]}]})
+
+
+def write_fleet_plan(path: Path) -> Path:
+    """The two vehicles' straight plan (uavjam.plan/2), each at its average powers."""
+    write_plan(path, straight(fleet_scenario()))
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -60,20 +55,20 @@ def plan():
     return straight(load_scenario(SHORT))
 
 
-def write_fleet_plan(path: Path, plan) -> Path:
-    path.write_text(json.dumps(fleet_plan_dict(plan)))
-    return path
+@pytest.fixture(scope="module")
+def fleet_file(tmp_path_factory) -> Path:
+    return write_fleet_plan(tmp_path_factory.mktemp("fleet") / "fleet.json")
 
 
 @pytest.fixture(scope="module")
-def fleet_file(plan, tmp_path_factory) -> Path:
-    return write_fleet_plan(tmp_path_factory.mktemp("fleet") / "fleet.json", plan)
+def fleet_plan(fleet_file):
+    return read_fleet(fleet_file)[0]
 
 
 @pytest.fixture(scope="module")
 def vehicles(fleet_file):
     return [replace(v, mission=build_mission(v.plan, MissionOptions()))
-            for v in read_fleet(fleet_file)]
+            for v in read_fleet(fleet_file)[1]]
 
 
 def cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -86,24 +81,14 @@ def test_read_fleet_takes_a_plan_1_as_one_vehicle_and_a_plan_2_per_vehicle(plan,
                                                                           tmp_path):
     one = tmp_path / "one.json"
     write_plan(one, plan)
-    (v,) = read_fleet(one)
-    assert v.id == "uav0" and np.array_equal(v.plan.q_xy_m, plan.q_xy_m)
-    a, b = read_fleet(fleet_file)
-    assert (a.id, b.id) == ("uav0", "uav1")
+    p1, (v,) = read_fleet(one)
+    assert p1.k == 1 and v.id == "uav0" and np.array_equal(v.plan.q_xy_m, plan.q_xy_m)
+    p2, (a, b) = read_fleet(fleet_file)
+    assert p2.k == 2 and (a.id, b.id) == ("uav0", "uav1")
     assert np.allclose(b.plan.q_xy_m - a.plan.q_xy_m, [0.0, DY_M])
     assert np.allclose(b.plan.scenario.q0_m, plan.scenario.q0_m + [0.0, DY_M])
     assert np.array_equal(b.plan.source_power_w, plan.source_power_w)
-    d = fleet_plan_dict(plan)
-    d["vehicles"][1]["id"] = "uav0"
-    bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps(d))
-    with pytest.raises(PlanFileError, match="ids must differ"):
-        read_fleet(bad)
-    d = fleet_plan_dict(plan)
-    d["vehicles"][1]["jam_power_w"] = d["vehicles"][1]["jam_power_w"][:-1]
-    bad.write_text(json.dumps(d))
-    with pytest.raises(PlanFileError, match=r"vehicles\[1\]: slots.jam_power_w has"):
-        read_fleet(bad)
+    assert np.array_equal(b.plan.jam_power_w, plan.jam_power_w)
 
 
 def test_parse_connects_takes_one_url_or_an_id_per_vehicle():
@@ -179,9 +164,10 @@ def test_min_separation_against_a_dense_resampling():
 
 
 # ---- flying two fakes -------------------------------------------------------------------------
-def fly_two(vehicles, fakes, out, **kw):
+def fly_two(fleet_plan, vehicles, fakes, out, **kw):
     urls = {v.id: f.url for v, f in zip(vehicles, fakes)}
-    return fly_fleet(vehicles, urls, out, FlightOptions(**kw), progress=lambda s: None)
+    return fly_fleet(fleet_plan, vehicles, urls, out, FlightOptions(**kw),
+                     progress=lambda s: None)
 
 
 class LateVehicle(FakeVehicle):
@@ -203,11 +189,11 @@ class LateVehicle(FakeVehicle):
 
 
 def test_two_vehicles_wait_for_each_other_fly_on_one_clock_and_write_the_files(
-        vehicles, tmp_path):
+        fleet_plan, vehicles, tmp_path):
     out = tmp_path / "out"
     with FakeVehicle(system_id=1) as a, LateVehicle(system_id=2) as b:
         t0 = time.monotonic()
-        res = fly_two(vehicles, (a, b), out)
+        res = fly_two(fleet_plan, vehicles, (a, b), out)
         assert res.exit_code == 0, res.message
         assert a.modes[-1] == RTL and b.modes[-1] == RTL
         assert RTL not in a.modes[:-1]  # a held GUIDED at its start while b was late
@@ -228,18 +214,18 @@ def test_two_vehicles_wait_for_each_other_fly_on_one_clock_and_write_the_files(
     # the fakes are where they are told: the flown fleet keeps the planned secrecy, and the
     # separation is the 40 m offset
     assert rep["flown"]["expected_bps_hz"] >= 0.95 * rep["planned"]["expected_bps_hz"]
-    assert rep["separation"]["planned"]["min_m"] == pytest.approx(DY_M, abs=1e-6)
+    assert rep["separation"]["planned"]["min_m"] == pytest.approx(DY_M, abs=1e-9)
     assert rep["separation"]["flown"]["min_m"] == pytest.approx(DY_M, abs=1.0)
     assert (out / "flight.png").stat().st_size > 10_000
 
 
-def test_one_vehicle_that_aborts_sends_the_other_to_rtl(vehicles, tmp_path):
+def test_one_vehicle_that_aborts_sends_the_other_to_rtl(fleet_plan, vehicles, tmp_path):
     """uav1's autopilot lands on its own 20 s (its time) after arming: uav0 gets RTL."""
     out = tmp_path / "out"
     with FakeVehicle(system_id=1) as a, \
             FakeVehicle(VehicleBehaviour(own_mode=LAND, own_mode_after_s=20.0),
                         system_id=2) as b:
-        res = fly_two(vehicles, (a, b), out)
+        res = fly_two(fleet_plan, vehicles, (a, b), out)
         time.sleep(0.3)
         assert a.modes[-1] == RTL
         assert b.modes[-1] == GUIDED  # nothing of ours after uav1's autopilot took over
@@ -249,18 +235,19 @@ def test_one_vehicle_that_aborts_sends_the_other_to_rtl(vehicles, tmp_path):
     assert read_csv(out / "uav0" / "flight.csv")[-1, 0] < 40.0  # ended early
 
 
-def test_a_lost_link_sends_the_other_vehicle_to_rtl(vehicles, tmp_path):
+def test_a_lost_link_sends_the_other_vehicle_to_rtl(fleet_plan, vehicles, tmp_path):
     out = tmp_path / "out"
     with FakeVehicle(system_id=1) as a, FakeVehicle(system_id=2) as b:
         threading.Timer(2.0, lambda: setattr(b, "silent", True)).start()
-        res = fly_two(vehicles, (a, b), out, link_timeout_s=1.0)
+        res = fly_two(fleet_plan, vehicles, (a, b), out, link_timeout_s=1.0)
         assert a.modes[-1] == RTL
     assert res.exit_code == 1 and res.message.startswith("uav1: link to")
 
 
-def test_duplicate_system_ids_are_refused_before_anything_is_commanded(vehicles, tmp_path):
+def test_duplicate_system_ids_are_refused_before_anything_is_commanded(fleet_plan, vehicles,
+                                                                      tmp_path):
     with FakeVehicle(system_id=1) as a, FakeVehicle(system_id=1) as b:
-        res = fly_two(vehicles, (a, b), tmp_path / "out")
+        res = fly_two(fleet_plan, vehicles, (a, b), tmp_path / "out")
         assert a.modes == [] and b.modes == [] and not a.armed and not b.armed
     assert res.exit_code == 2 and "\n" not in res.message
     assert "both answer as system 1" in res.message and "SYSID_THISMAV" in res.message

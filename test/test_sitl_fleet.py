@@ -1,9 +1,9 @@
 """Two vehicles on two ArduCopter SITLs (issue 18 item 8): `uavjam fly` a uavjam.plan/2 of
-the short scenario (config/scenarios/sitl_short.yaml, 80 s at 30 m): uav0 on the straight
-plan, uav1 on the same track 40 m north (test_fleet_fly.fleet_plan_dict). Each SITL has its
-own instance (UAVJAM_SITL_INSTANCE_BASE + 0, + 1) and system id, --speedup 10, stopped by
-PID. The fleet's flown secrecy is recomputed here from both flight.csv files with plain numpy
-from MODEL.md section 8 (test_fleet_fly.secrecy_brute, on the candidates), and the flown
+the short scenario (config/scenarios/sitl_short.yaml, 80 s at 30 m): the straight plan of
+uav0 and of uav1, 40 m north of it (test_fleet_fly.write_fleet_plan). Each SITL has its own
+instance (UAVJAM_SITL_INSTANCE_BASE + 0, + 1) and system id, --speedup 10, stopped by PID.
+The fleet's flown secrecy is recomputed here from both flight.csv files with plain numpy from
+MODEL.md section 8 (test_fleet_fly.secrecy_brute, on the candidates), and the flown
 separation from the rows."""
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from test_fleet_fly import DY_M, secrecy_brute, write_fleet_plan
 from test_sitl_fly import cli, flown_states, read_rows
 from uavjam_ros.baselines import straight
 from uavjam_ros.mavlink.sitl import Sitl
+from uavjam_ros.planfile import read_plan
 from uavjam_ros.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -29,7 +30,8 @@ INSTANCE_BASE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0"))
 
 def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
     plan = straight(load_scenario(SHORT))
-    fleet = write_fleet_plan(tmp_path / "fleet.json", plan)
+    fleet = write_fleet_plan(tmp_path / "fleet.json")
+    fplan = read_plan(fleet)
     out = tmp_path / "out"
     with Sitl(instance=INSTANCE_BASE, speedup=10.0, sysid=1).start() as s0, \
             Sitl(instance=INSTANCE_BASE + 1, speedup=10.0, sysid=2).start() as s1:
@@ -59,8 +61,8 @@ def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
     # the fleet's secrecy, both vehicles' jamming summed, at the candidates, recomputed
     cand = np.array([c[:2] for c in sc.eve_candidates_m])
     z = np.full(2, sc.altitude_m)
-    q_plan = [plan.q_xy_m, plan.q_xy_m + [0.0, DY_M]]
-    s_plan = secrecy_brute(sc, q_plan, z, plan.source_power_w, [plan.jam_power_w] * 2, cand)
+    s_plan = secrecy_brute(sc, fplan.fleet_q_xy_m, z, plan.source_power_w,
+                           fplan.fleet_jam_power_w, cand)
     s_flown = secrecy_brute(sc, qs, z, plan.source_power_w, pus, cand)
     assert np.allclose([c["secrecy_bps_hz"] for c in rep["flown"]["at_candidates"]], s_flown,
                        rtol=1e-6, atol=1e-9)

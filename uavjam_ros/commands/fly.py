@@ -28,6 +28,7 @@ from ..mavlink.flight import FlightOptions, FlightResult, fly, remove_created
 from ..mavlink.sitl import SimWind
 from ..mavlink.transport import parse_url
 from ..outpath import check_output_dir, claimed
+from ..planfile import Plan, check_plan
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -73,11 +74,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"out: {out} exists and is not a folder")
     if not out.exists() and not (out.parent if str(out.parent) else Path(".")).is_dir():
         check_output_dir(out, "out")  # refuses, naming the missing folder
-    vehicles = read_fleet(args.plan)
-    if "" in urls and len(vehicles) == 1:
+    plan, vehicles = read_fleet(args.plan)
+    if "" in urls and plan.k == 1:
         plan, mission = load_mission(args)
     else:
-        vehicles = fleet_missions(args, vehicles, urls)
+        vehicles = fleet_missions(args, plan, vehicles, urls)
         mission = vehicles[0].mission
     end = mission.options.end_action
     if end == "loiter":
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         if "" in urls:
             res = fly(plan, mission, urls[""], out, opts)
         else:
-            res = fly_fleet(vehicles, urls, out, opts)
+            res = fly_fleet(plan, vehicles, urls, out, opts)
     if fresh and res.report is None:
         remove_created([out])  # refused or nothing flown: no empty folder left behind
     if res.report is not None and "" in urls:
@@ -108,9 +109,10 @@ def run(args: argparse.Namespace) -> int:
     return res.exit_code
 
 
-def fleet_missions(args: argparse.Namespace, vehicles: list[Vehicle], urls: dict[str, str]
-                   ) -> list[Vehicle]:
-    """Every vehicle of the plan with its mission; the --connect ids must be the plan's."""
+def fleet_missions(args: argparse.Namespace, plan: Plan, vehicles: list[Vehicle],
+                   urls: dict[str, str]) -> list[Vehicle]:
+    """Every vehicle of the plan with its mission; the --connect ids must be the plan's, and
+    the fleet's constraints (the separation too) must hold."""
     ids = [v.id for v in vehicles]
     if "" in urls:
         raise UsageError(f"connect: the plan has {len(ids)} vehicles ({', '.join(ids)}): give "
@@ -118,6 +120,9 @@ def fleet_missions(args: argparse.Namespace, vehicles: list[Vehicle], urls: dict
     if sorted(urls) != sorted(ids):
         raise UsageError(f"connect: the plan's vehicles are {', '.join(ids)}, --connect names "
                          f"{', '.join(sorted(urls))}")
+    rep = check_plan(plan)
+    if not rep.ok:
+        raise UsageError(f"{args.plan}: plan violates constraints, refusing to fly it: {rep}")
     values = settings_from_args(args)
     return [replace(v, mission=mission_for(v.plan, values, f"{args.plan}: {v.id}"))
             for v in vehicles]

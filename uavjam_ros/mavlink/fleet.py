@@ -15,7 +15,6 @@ minimum flown separation, and each vehicle's tracking error and lateness.
 """
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
@@ -28,10 +27,10 @@ import numpy as np
 
 from .. import models, risk
 from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError, LinkError,
-                      PlanFileError, TransferError, UsageError)
-from ..geometry import uav_sq_dist_m2
+                      TransferError, UsageError)
+from ..geometry import fleet_separation_m, uav_sq_dist_m2
 from ..metrics import SecrecyEvaluator
-from ..planfile import SCHEMA, Plan, plan_from_dict, read_plan
+from ..planfile import Plan, read_plan
 from . import report
 from .flight import Flight, FlightOptions, _fly_connected, prepare_out, remove_created
 from .mission import Mission
@@ -39,7 +38,6 @@ from .report import flown_at, secrecy_ratios, tracking_report
 from .track import plan_track
 from .transport import Link, Timeouts
 
-SCHEMA_2 = "uavjam.plan/2"
 #: Vehicles wait at their starts for the rest of the fleet this long (wall clock) at most.
 RENDEZVOUS_TIMEOUT_S = 600.0
 
@@ -54,47 +52,11 @@ class Vehicle:
     mission: Mission | None = None
 
 
-# ---- the plan file uavjam.plan/2 -------------------------------------------------------------
-# fleetfly's own reader of MODEL.md section 8, until planfile.py's lands (then: use it).
-def read_fleet(path: str | Path) -> list[Vehicle]:
-    """The vehicles of a plan file: a `/1` plan is one vehicle `uav0`; a `/2` plan's
-    `vehicles` become one-vehicle plans, each with its `scenario.uavs` entry's keys over the
-    top-level ones. Every problem is a one-line PlanFileError."""
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, ValueError):
-        return [Vehicle("uav0", read_plan(p))]  # read_plan says what is wrong, in one line
-    if not isinstance(d, dict) or d.get("schema") != SCHEMA_2:
-        return [Vehicle("uav0", read_plan(p))]
-    vs, sc = d.get("vehicles"), d.get("scenario")
-    if not isinstance(vs, list) or not vs or not all(isinstance(v, dict) for v in vs):
-        raise PlanFileError(f"{p}: vehicles must be a non-empty list of objects")
-    if not isinstance(sc, dict):
-        raise PlanFileError(f"{p}: scenario must be an object")
-    base = {k: v for k, v in sc.items() if k not in ("uavs", "separation_m")}
-    uavs = sc.get("uavs") or [{} for _ in vs]
-    if not isinstance(uavs, list) or len(uavs) != len(vs):
-        raise PlanFileError(f"{p}: scenario.uavs has {len(uavs) if isinstance(uavs, list) else 0}"
-                            f" entries, vehicles has {len(vs)}")
-    slots = d.get("slots") if isinstance(d.get("slots"), dict) else {}
-    out = []
-    for k, (v, u) in enumerate(zip(vs, uavs)):
-        vid = v.get("id", f"uav{k}")
-        if not isinstance(vid, str) or not vid.replace("_", "").replace("-", "").isalnum():
-            raise PlanFileError(f"{p}: vehicles[{k}].id must be a name like uav{k}, got {vid!r}")
-        one = {"schema": SCHEMA, "objective": d.get("objective", "unknown"),
-               "scenario": {**base, **{a: b for a, b in u.items() if a != "id"}},
-               "slots": {"t_s": slots.get("t_s"), "source_power_w": slots.get("source_power_w"),
-                         **{a: v.get(a) for a in ("x_m", "y_m", "z_m", "jam_power_w")}}}
-        if "slot_s" in d:
-            one["slot_s"] = d["slot_s"]
-        out.append(Vehicle(vid, plan_from_dict(one, f"{p}: vehicles[{k}]")))
-    ids = [v.id for v in out]
-    if len(set(ids)) != len(ids):
-        raise PlanFileError(f"{p}: vehicles: ids must differ, got {', '.join(ids)}")
-    return out
-# ---- end of fleetfly's reader ------------------------------------------------------------------
+def read_fleet(path: str | Path) -> tuple[Plan, list[Vehicle]]:
+    """The plan (`/1` or `/2`, planfile.read_plan) and each of its vehicles alone
+    (`Plan.vehicle_plan`: its own scenario, the shared P_a); one-line PlanFileError."""
+    plan = read_plan(path)
+    return plan, [Vehicle(v.id, plan.vehicle_plan(k)) for k, v in enumerate(plan.vehicles)]
 
 
 def parse_connects(values: list[str]) -> dict[str, str]:
@@ -164,25 +126,14 @@ def min_separation(tracks: dict[str, np.ndarray]) -> dict[str, Any] | None:
     return best
 
 
-def planned_tracks(vehicles: list[Vehicle]) -> dict[str, np.ndarray]:
-    """Each vehicle's planned track as (t_s, x, y, z) knots, q0 at t = 0."""
-    out = {}
-    for v in vehicles:
-        t, xy = plan_track(v.plan)
-        out[v.id] = np.column_stack([t, xy, np.full(len(t), v.plan.scenario.altitude_m)])
-    return out
-
-
-def fleet_report(vehicles: list[Vehicle], rows: dict[str, np.ndarray],
+def fleet_report(plan: Plan, vehicles: list[Vehicle], rows: dict[str, np.ndarray],
                  reached_s: dict[str, dict[int, float] | None]) -> dict[str, Any]:
     """Planned vs flown fleet secrecy (all vehicles together; the flown one needs every
     vehicle's rows), planned and flown minimum separation, per-vehicle error and lateness."""
-    base = vehicles[0].plan
-    ev = SecrecyEvaluator(base.scenario)
-    z = np.array([v.plan.scenario.altitude_m for v in vehicles], float)
-    pa = base.source_power_w
-    pl = fleet_figures(ev, np.stack([v.plan.q_xy_m for v in vehicles]), z, pa,
-                       np.stack([v.plan.jam_power_w for v in vehicles]))
+    ev = SecrecyEvaluator(plan.scenario)
+    z = np.array([u.altitude_m for u in plan.scenario.fleet], float)
+    pa = plan.source_power_w
+    pl = fleet_figures(ev, plan.fleet_q_xy_m, z, pa, plan.fleet_jam_power_w)
     fl = None
     if all(v.id in rows for v in vehicles):
         flown = [flown_at(v.plan, rows[v.id]) for v in vehicles]
@@ -193,13 +144,15 @@ def fleet_report(vehicles: list[Vehicle], rows: dict[str, np.ndarray],
     err = [r["max_horizontal_error_m"] for r in per.values() if r["max_horizontal_error_m"]
            is not None]
     late = [r["max_lateness_s"] for r in per.values() if r["max_lateness_s"] is not None]
+    sep = fleet_separation_m(plan.fleet_q_xy_m, z)
     return {
         "vehicles": [v.id for v in vehicles],
         "planned": pl,
         "flown": fl,
         **(secrecy_ratios(pl, fl) if fl is not None else {"ratio_expected": None,
                                                            "ratio_at_candidates": None}),
-        "separation": {"planned": min_separation(planned_tracks(vehicles)),
+        "separation": {"planned": {"min_m": float(sep.min()), "slot": int(sep.argmin())}
+                       if plan.k > 1 else None,
                        "flown": min_separation({k: r[:, :4] for k, r in rows.items()})},
         "max_horizontal_error_m": max(err) if err else None,
         "max_lateness_s": max(late, key=abs) if late else None,
@@ -311,10 +264,12 @@ def connect_all(urls: dict[str, str], opts: FlightOptions) -> dict[str, Link]:
     return links
 
 
-def fly_fleet(vehicles: list[Vehicle], urls: dict[str, str], out_dir: str | Path,
+def fly_fleet(plan: Plan, vehicles: list[Vehicle], urls: dict[str, str], out_dir: str | Path,
               opts: FlightOptions, progress: Callable[[str], None] | None = None,
               stop: threading.Event | None = None) -> FleetResult:
-    """Connect every vehicle (distinct system ids), fly them together, end them together;
+    """Fly the fleet plan's vehicles (`read_fleet`, each with its mission) on the autopilots
+    at urls (vehicle id -> URL): connect every vehicle (distinct system ids), fly them
+    together, end them together;
     write <out>/<id>/flight.csv, <out>/flight.json and flight.png (nothing when nothing was
     flown). Exit codes as flight.fly's; a failure's is the first failed vehicle's."""
     out, created = Path(out_dir), []
@@ -340,7 +295,7 @@ def fly_fleet(vehicles: list[Vehicle], urls: dict[str, str], out_dir: str | Path
     if rows:
         reached = {vid: fl.reached_s if opts.mode == "mission" else None
                    for vid, fl in fleet.flights.items()}
-        rep = fleet_report(vehicles, rows, reached)
+        rep = fleet_report(plan, vehicles, rows, reached)
         rep.update(mode=opts.mode, finished=code == 0, message=msg,
                    status="finished" if code == 0 else "interrupted" if code > 128 else "failed",
                    clock_start_spread_s=_spread(fleet.clock_wall_s),
