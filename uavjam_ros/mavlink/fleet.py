@@ -34,7 +34,7 @@ from ..planfile import Plan, read_plan
 from . import report
 from .flight import Flight, FlightOptions, _fly_connected, prepare_out, remove_created
 from .mission import Mission
-from .report import flown_at, secrecy_ratios, tracking_report
+from .report import flown_at, secrecy_ratios, slots_flown, slots_scored, tracking_report
 from .track import plan_track
 from .transport import Link, Timeouts
 
@@ -127,17 +127,23 @@ def min_separation(tracks: dict[str, np.ndarray]) -> dict[str, Any] | None:
 
 
 def fleet_report(plan: Plan, vehicles: list[Vehicle], rows: dict[str, np.ndarray],
-                 reached_s: dict[str, dict[int, float] | None]) -> dict[str, Any]:
-    """Planned vs flown fleet secrecy (all vehicles together; the flown one needs every
-    vehicle's rows), planned and flown minimum separation, per-vehicle error and lateness."""
+                 reached_s: dict[str, dict[int, float] | None], finished: bool = False
+                 ) -> dict[str, Any]:
+    """Planned vs flown fleet secrecy (all vehicles together), over the slots every vehicle
+    flew (all for a finished flight; report.flight_report's `slots_flown`), planned and flown
+    minimum separation, per-vehicle error and lateness."""
     ev = SecrecyEvaluator(plan.scenario)
     z = np.array([u.altitude_m for u in plan.scenario.fleet], float)
-    pa = plan.source_power_w
-    pl = fleet_figures(ev, plan.fleet_q_xy_m, z, pa, plan.fleet_jam_power_w)
+    pa, q_plan, pu_plan = plan.source_power_w, plan.fleet_q_xy_m, plan.fleet_jam_power_w
+    pl = pl_whole = fleet_figures(ev, q_plan, z, pa, pu_plan)
+    n = 0 if not all(v.id in rows for v in vehicles) else plan.n_slots if finished else min(
+        slots_flown(v.plan, rows[v.id]) for v in vehicles)
     fl = None
-    if all(v.id in rows for v in vehicles):
-        flown = [flown_at(v.plan, rows[v.id]) for v in vehicles]
-        fl = fleet_figures(ev, np.stack([q[:, :2] for q, _ in flown]), z, pa,
+    if n:
+        flown = [flown_at(v.plan, rows[v.id], np.arange(n)) for v in vehicles]
+        if n < plan.n_slots:
+            pl = fleet_figures(ev, q_plan[:, :n], z, pa[:n], pu_plan[:, :n])
+        fl = fleet_figures(ev, np.stack([q[:, :2] for q, _ in flown]), z, pa[:n],
                            np.stack([pu for _, pu in flown]))
     per = {v.id: tracking_report(v.plan, rows[v.id], v.mission, reached_s.get(v.id))
            for v in vehicles if v.id in rows and v.mission is not None}
@@ -149,8 +155,9 @@ def fleet_report(plan: Plan, vehicles: list[Vehicle], rows: dict[str, np.ndarray
         "vehicles": [v.id for v in vehicles],
         "planned": pl,
         "flown": fl,
-        **(secrecy_ratios(pl, fl) if fl is not None else {"ratio_expected": None,
-                                                           "ratio_at_candidates": None}),
+        "planned_whole": pl_whole,
+        **slots_scored(plan, n),
+        **secrecy_ratios(pl, fl),
         "separation": {"planned": {"min_m": float(sep.min()), "slot": int(sep.argmin())}
                        if plan.k > 1 else None,
                        "flown": min_separation({k: r[:, :4] for k, r in rows.items()})},
@@ -295,7 +302,7 @@ def fly_fleet(plan: Plan, vehicles: list[Vehicle], urls: dict[str, str], out_dir
     if rows:
         reached = {vid: fl.reached_s if opts.mode == "mission" else None
                    for vid, fl in fleet.flights.items()}
-        rep = fleet_report(plan, vehicles, rows, reached)
+        rep = fleet_report(plan, vehicles, rows, reached, finished=code == 0)
         rep.update(mode=opts.mode, finished=code == 0, message=msg,
                    status="finished" if code == 0 else "interrupted" if code > 128 else "failed",
                    clock_start_spread_s=_spread(fleet.clock_wall_s),

@@ -374,7 +374,8 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
     rep = None
     if fl.rows:
         rows = np.array(fl.rows, float)
-        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None)
+        rep = flight_report(plan, rows, mission, fl.reached_s if opts.mode == "mission" else None,
+                            finished=code == 0)  # else scored over the slots flown (fault 7)
         aborted = code == EXIT_FAILURE and msg.startswith("aborted by the vehicle")
         rep.update(mode=opts.mode, finished=code == 0, message=msg, url=link.url,
                    setpoint_gaps=fl.setpoint_gaps, wind_estimate=wind_summary(fl.wind_samples),
@@ -393,7 +394,7 @@ def _fly_connected(fl: Flight, link: Link, say: Callable[[str], None]) -> tuple[
     code, msg = 0, "flight finished"
     try:
         try:
-            link.connect()
+            link.connect(stop=fl.stop)  # a stop set while waiting ends it (issue 16, fault 5)
         except (LinkError, TransferError) as e:
             raise FlightError(str(e).removeprefix("url: ")) from None
         fl.st.last_rx = time.monotonic()
