@@ -26,7 +26,7 @@ from uavjam_ros.mavlink.mission import MissionOptions, build_mission
 from uavjam_ros.mavlink.report import read_csv, secrecy_figures
 from uavjam_ros.mavlink.track import plan_xy_at
 from uavjam_ros.metrics import SecrecyEvaluator
-from uavjam_ros.planfile import write_plan
+from uavjam_ros.planfile import Plan, write_plan
 from uavjam_ros.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -44,9 +44,18 @@ def fleet_scenario(dy_m: float = DY_M):
         "id": "uav1", "uav_start_m": [x0, y0 + dy_m], "uav_end_m": [x1, y1 + dy_m]}]})
 
 
-def write_fleet_plan(path: Path) -> Path:
-    """The two vehicles' straight plan (uavjam.plan/2), each at its average powers."""
-    write_plan(path, straight(fleet_scenario()))
+def two_of(plan, dy_m: float = DY_M) -> Plan:
+    """A fleet plan of two: the one-UAV plan of the short scenario, and its copy (track and
+    jamming) dy_m north, starting and ending there (fleet_scenario)."""
+    q = np.stack([plan.q_xy_m, plan.q_xy_m + [0.0, dy_m]])
+    return Plan(fleet_scenario(dy_m), plan.objective, q, plan.source_power_w,
+                np.stack([plan.jam_power_w] * 2), extra=dict(plan.extra))
+
+
+def write_fleet_plan(path: Path, plan=None) -> Path:
+    """two_of(plan) as a uavjam.plan/2 file; without a plan, the straight one (each vehicle
+    at its average powers: straight(fleet_scenario()))."""
+    write_plan(path, straight(fleet_scenario()) if plan is None else two_of(plan))
     return path
 
 

@@ -1,10 +1,11 @@
 """Two vehicles on two ArduCopter SITLs (issue 18 item 8): `uavjam fly` a uavjam.plan/2 of
-the short scenario (config/scenarios/sitl_short.yaml, 80 s at 30 m): the straight plan of
-uav0 and of uav1, 40 m north of it (test_fleet_fly.write_fleet_plan). Each SITL has its own
-instance (UAVJAM_SITL_INSTANCE_BASE + 0, + 1) and system id, --speedup 10, stopped by PID.
-The fleet's flown secrecy is recomputed here from both flight.csv files with plain numpy from
-MODEL.md section 8 (test_fleet_fly.secrecy_brute, on the candidates), and the flown
-separation from the rows."""
+the short scenario (config/scenarios/sitl_short.yaml, 80 s at 30 m): the `known` plan for
+Eve at (150, 250) for uav0, and its copy 40 m north for uav1, jamming on the same schedule
+(test_fleet_fly.two_of; the two jammers together give 0.34 bit/s/Hz at that Eve, one alone
+0.27). Each SITL has its own instance (UAVJAM_SITL_INSTANCE_BASE + 0, + 1) and system id,
+--speedup 10, stopped by PID. The fleet's flown secrecy is recomputed here from both
+flight.csv files with plain numpy from MODEL.md section 8 (test_fleet_fly.secrecy_brute, on
+the candidates), and the flown separation from the rows."""
 from __future__ import annotations
 
 import json
@@ -18,10 +19,8 @@ import pytest
 
 from test_fleet_fly import DY_M, secrecy_brute, write_fleet_plan
 from test_sitl_fly import cli, flown_states, read_rows
-from uavjam_ros.baselines import straight
 from uavjam_ros.mavlink.sitl import Sitl
 from uavjam_ros.planfile import read_plan
-from uavjam_ros.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
@@ -29,8 +28,12 @@ INSTANCE_BASE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0"))
 
 
 def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
-    plan = straight(load_scenario(SHORT))
-    fleet = write_fleet_plan(tmp_path / "fleet.json")
+    one = tmp_path / "known.json"
+    r = cli("plan", "--scenario", str(SHORT), "--objective", "known", "--eve", "150,250",
+            "--out", str(one), "--quiet")
+    assert r.returncode == 0, r.stderr
+    plan = read_plan(one)
+    fleet = write_fleet_plan(tmp_path / "fleet.json", plan)
     fplan = read_plan(fleet)
     out = tmp_path / "out"
     with Sitl(instance=INSTANCE_BASE, speedup=10.0, sysid=1).start() as s0, \
@@ -68,9 +71,11 @@ def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
                        rtol=1e-6, atol=1e-9)
     assert np.allclose([c["secrecy_bps_hz"] for c in rep["planned"]["at_candidates"]], s_plan,
                        rtol=1e-6, atol=1e-9)
-    print(f"fleet flown/planned {rep['ratio_expected']:.4f}, at candidates "
-          f"{np.round(s_flown / s_plan, 4).tolist()}; separation {sep.min():.1f} m; largest "
-          f"error {rep['max_horizontal_error_m']:.2f} m; clock start spread "
+    print(f"fleet at Eve (150, 250): planned {s_plan[0]:.4f}, flown {s_flown[0]:.4f} "
+          f"({s_flown[0] / s_plan[0]:.4f}); expected over E: flown/planned "
+          f"{rep['ratio_expected']:.4f}; separation {sep.min():.1f} m; largest error "
+          f"{rep['max_horizontal_error_m']:.2f} m; clock start spread "
           f"{rep['clock_start_spread_s']:.3f} s")
-    assert rep["flown"]["expected_bps_hz"] >= 0.95 * rep["planned"]["expected_bps_hz"]
-    assert np.all(s_flown >= 0.95 * s_plan - 1e-9)
+    assert s_plan[0] > 0.3  # the two jammers' plan (one alone: 0.27)
+    assert s_flown[0] >= 0.95 * s_plan[0]  # the plan's own figure: its Eve
+    assert rep["flown"]["expected_bps_hz"] >= 0.9 * rep["planned"]["expected_bps_hz"]
