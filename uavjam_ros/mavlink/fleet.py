@@ -76,6 +76,9 @@ def parse_connects(values: list[str]) -> dict[str, str]:
 
 
 # ---- scoring: the jamming adds up (MODEL.md section 8) -------------------------------------
+# fleetfly's evaluator of section 8, until metrics.SecrecyEvaluator takes a fleet's states
+# (fleetsolve's work): then fleet_figures(...) is report.secrecy_figures of the plan with the
+# fleet's (K, N, 2) positions and (K, N) powers, and fleet_secrecy_per_point goes.
 def fleet_secrecy_per_point(ev: SecrecyEvaluator, q_xy_m: np.ndarray, z_m: np.ndarray,
                             p_a_w: np.ndarray, p_u_w: np.ndarray, points_xy_m: np.ndarray,
                             c_aw: np.ndarray, chunk: int = 16) -> np.ndarray:
@@ -106,6 +109,9 @@ def fleet_figures(ev: SecrecyEvaluator, q_xy_m: np.ndarray, z_m: np.ndarray,
             "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0],
                                "secrecy_bps_hz": float(v)}
                               for c, v in zip(ev.candidates_xy_m, s_c)]}
+
+
+# ---- end of fleetfly's evaluator ------------------------------------------------------------
 
 
 def min_separation(tracks: dict[str, np.ndarray]) -> dict[str, Any] | None:
@@ -191,6 +197,11 @@ class FleetFlight(Flight):
                 sent[0] = time.monotonic()
             return self.fleet.go.is_set()
         self.rx.wait(released, RENDEZVOUS_TIMEOUT_S, "waiting for every vehicle at its start")
+        # A reader starved of CPU lags its link: read what is queued (1 s at most) so that
+        # the clock starts on the autopilot's present time, not on a stale message's.
+        end = time.monotonic() + 1.0
+        while self.rx.recv(0.0) is not None and time.monotonic() < end:
+            pass
         self.fleet.clock_wall_s[self.vid] = time.monotonic()
 
     def end_after_failure(self, e: FlightError) -> None:
