@@ -45,6 +45,14 @@ mavlink_bridge:
     # On a SITL only: SIM_WIND_* set before arming, "SPEED,FROM_DEG[,TURB]" (uavjam fly --wind,
     # uavjam demo --autopilot sitl --wind); '' leaves the simulator's wind as it is.
     sim_wind: ''
+    # Mission mode: later than this at the next waypoint, DO_CHANGE_SPEED to arrive on time
+    # (at most the speed limit); 0: off.
+    mission_late_s: 1.0
+    # Closed loop: replan the rest of the flight from the current state (energy left) when the
+    # error or the lateness passes these; 0: off. replan_solve_s: the solve's wall-clock limit.
+    replan_error_m: 0.0
+    replan_late_s: 0.0
+    replan_solve_s: 60.0
 
 # Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
 # yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.

@@ -66,11 +66,12 @@ def first_slots(plan: Plan, n: int) -> Plan:
 
 def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
                   reached_s: dict[int, float] | None = None,
-                  finished: bool = False) -> dict[str, Any]:
+                  finished: bool = False, schedule: Plan | None = None) -> dict[str, Any]:
     """Planned vs flown secrecy (metrics.evaluate_plan on both), horizontal error and lateness.
     (issue 16, fault 7) Both are scored over the slots flown, `slots_flown` of
     `slots_planned`: all of them for a finished flight, else those that ended before the
-    last row; the plan's figures over all its slots are `planned_whole`."""
+    last row; the plan's figures over all its slots are `planned_whole`. `schedule`: the
+    plan in force at the end (a closed-loop replan), whose Alice powers the flown use."""
     n = plan.n_slots if finished else slots_flown(plan, rows)
     pl_whole = secrecy_figures(plan)
     pl, fl = pl_whole, None
@@ -78,7 +79,8 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
         q, pu = flown_at(plan, rows, np.arange(n))
         if n < plan.n_slots:
             pl = secrecy_figures(first_slots(plan, n))
-        fl = secrecy_figures(replace(first_slots(plan, n), q_xy_m=q[:, :2], jam_power_w=pu))
+        flown_sched = first_slots(plan if schedule is None else schedule, n)
+        fl = secrecy_figures(replace(flown_sched, q_xy_m=q[:, :2], jam_power_w=pu))
     return {
         "planned": pl,
         "flown": fl,
