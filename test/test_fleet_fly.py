@@ -270,7 +270,8 @@ def test_cli_flies_the_fleet_and_sigterm_sends_every_vehicle_to_rtl(fleet_file, 
         out = tmp_path / "out"
         rc, so, err = signal_mid_flight(["fly", str(fleet_file), "--connect", f"uav0={a.url}",
                                          "--connect", f"uav1={b.url}", "--out", str(out)],
-                                        "slot clock starts", signal.SIGTERM)
+                                        "slot clock starts", signal.SIGTERM,
+                                        timeout_s=120.0)  # three scorings and a plot
         assert rc == 143, err
         assert a.modes[-1] == RTL and b.modes[-1] == RTL
     assert "interrupted by signal 15" in err and "smallest flown separation" in so

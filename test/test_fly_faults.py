@@ -122,10 +122,10 @@ def test_cli_with_no_autopilot_answering_leaves_no_out_folder(plan_file, tmp_pat
     assert not out.exists()
 
 
-def signal_mid_flight(args: list[str], marker: str, sig: int, before=lambda: None
-                      ) -> tuple[int, str, str]:
+def signal_mid_flight(args: list[str], marker: str, sig: int, before=lambda: None,
+                      timeout_s: float = 30.0) -> tuple[int, str, str]:
     """`uavjam ARGS`, sent `sig` 1 s after `marker` shows on its stderr (`before()` just
-    before); (exit code, stdout, stderr after the marker)."""
+    before); (exit code, stdout, stderr after the marker) within timeout_s of the signal."""
     p = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=REPO,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -139,7 +139,7 @@ def signal_mid_flight(args: list[str], marker: str, sig: int, before=lambda: Non
         assert p.poll() is None, "".join(seen)
         before()
         p.send_signal(sig)
-        out, err = p.communicate(timeout=30)
+        out, err = p.communicate(timeout=timeout_s)
     finally:
         if p.poll() is None:
             p.kill()
