@@ -75,7 +75,11 @@ def test_two_sitl_vehicles_fly_a_fleet_plan_together(tmp_path):
           f"({s_flown[0] / s_plan[0]:.4f}); expected over E: flown/planned "
           f"{rep['ratio_expected']:.4f}; separation {sep.min():.1f} m; largest error "
           f"{rep['max_horizontal_error_m']:.2f} m; clock start spread "
-          f"{rep['clock_start_spread_s']:.3f} s")
+          f"{rep['clock_start_spread_s']:.3f} s; per vehicle (largest error m, at s; setpoint "
+          f"gaps): " + "; ".join(f"{vid} {v['max_horizontal_error_m']:.1f}, "
+                                 f"{v['max_horizontal_error_at_s']:.1f}, "
+                                 f"{rep['results'][vid]['setpoint_gaps']}"
+                                 for vid, v in rep["per_vehicle"].items()))
     assert s_plan[0] > 0.3  # the two jammers' plan (one alone: 0.27)
     assert s_flown[0] >= 0.95 * s_plan[0]  # the plan's own figure: its Eve
     assert rep["flown"]["expected_bps_hz"] >= 0.9 * rep["planned"]["expected_bps_hz"]
