@@ -95,10 +95,13 @@ def test_a_flying_bridge_commands_rtl_and_ends_on_sigterm(ros_env, ros_domain_id
             pub = probe.node.create_publisher(PlanMsg, convert.PLAN_TOPIC, convert.latched_qos())
             pub.publish(convert.plan_to_msg(plan))
             wait_log(p, "ready to fly", 60)
-            box: dict = {}
-            threading.Thread(target=lambda: box.update(r=probe.send_goal(
-                FlyPlan, "/mavlink_bridge/fly_plan", FlyPlan.Goal(plan_id="sig1"), 120)),
-                daemon=True).start()
+            def send() -> None:  # the bridge is killed mid-goal: no result comes
+                try:
+                    probe.send_goal(FlyPlan, "/mavlink_bridge/fly_plan",
+                                    FlyPlan.Goal(plan_id="sig1"), 60)
+                except Exception:  # noqa: BLE001 - the probe closes under it
+                    pass
+            threading.Thread(target=send, daemon=True).start()
             end = time.monotonic() + 60
             while not glob.glob(str(tmp_path / "flight_sig1" / ".flight.csv.part")):
                 assert time.monotonic() < end and p.alive(), p.log_text()[-3000:]
