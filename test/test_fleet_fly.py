@@ -267,6 +267,11 @@ def test_cli_flies_the_fleet_and_sigterm_sends_every_vehicle_to_rtl(fleet_file, 
     with FakeVehicle(system_id=1) as a, FakeVehicle(system_id=2) as b:
         r = cli("fly", str(fleet_file), "--connect", a.url, "--out", str(tmp_path / "x"))
         assert r.returncode == 2 and "give --connect ID=URL for each" in r.stderr
+        r = cli("fly", str(fleet_file), "--connect", f"uav0={a.url}", "--connect",
+                f"uav7={b.url}", "--replan-late-s", "3", "--out", str(tmp_path / "x"))
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+        assert "vehicles are uav0, uav1, --connect names uav0, uav7" in r.stderr
+        assert not a.modes and not b.modes and not (tmp_path / "x").exists()
         out = tmp_path / "out"
         rc, so, err = signal_mid_flight(["fly", str(fleet_file), "--connect", f"uav0={a.url}",
                                          "--connect", f"uav1={b.url}", "--out", str(out)],
