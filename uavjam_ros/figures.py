@@ -335,10 +335,25 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
                          "secrecy_bps_hz", [r[metric] for r in rs],
                          const={"method": m, "eve_index": i, "metric": metric},
                          extra={"slot_s": [r["slot_s"] for r in rs]}, label=name, **style)
+        plot_bound(ax, metric, panel, only_eve)
         ax.set_xlabel("flight time T (s)")
         ax.set_ylabel(SECRECY_LABEL)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+
+    def plot_bound(ax, metric, panel, only_eve):
+        """The certified upper bound (bound.py, issue 17) over every feasible plan where the
+        group carries one: `expected` on the mean panel, `known` at each candidate."""
+        m, i = ((Objective.EXPECTED, None) if metric == "expected_bps_hz"
+                else (Objective.KNOWN, only_eve) if only_eve is not None else (None, None))
+        rs = [r for r in (series_for(m, i) if m else []) if r.get("bound_bps_hz") is not None]
+        if rs:
+            rec.line(ax, f"{panel}: certified bound", "flight_time_s",
+                     [r["flight_time_s"] for r in rs], "secrecy_bps_hz",
+                     [r["bound_bps_hz"] for r in rs],
+                     const={"method": "bound", "eve_index": i, "metric": metric},
+                     extra={"slot_s": [r["slot_s"] for r in rs]},
+                     label="certified upper bound (any plan)", color="black", ls="-.", lw=1.2)
 
     # series keep their panel letters of the full layout (a, b, c + k), as in the CSV before
     full = ["expected_bps_hz", "worst_bps_hz"] + [f"secrecy_at_eve{i}_bps_hz" for i in eves]
@@ -357,7 +372,10 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
     return rec.save(fig, out, "fig03_secrecy_vs_flight_time", "Secrecy versus flight time",
                     "Average secrecy rate of every method against Eve anywhere in E (mean and "
                     "minimum over the evaluation grid) and at each Eve candidate; `known`/`hover` "
-                    "are planned for the candidate of their panel.", notes=notes)
+                    "are planned for the candidate of their panel. Dash-dot black, where the "
+                    "sweep certifies its plans: an upper bound on what any feasible plan can "
+                    "reach (bound.py; `expected` on the mean panel, `known` at a candidate).",
+                    notes=notes)
 
 
 # ---- Figure 4: trajectory -----------------------------------------------------------------------
