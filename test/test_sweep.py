@@ -279,6 +279,7 @@ def test_failed_points_are_rows_and_not_cached(tmp_path, monkeypatch):
     ({"groups": [{"eve": ["x"]}]}, "eve"),
     ({"groups": [{"name": "a"}, {"name": "a"}]}, "unique"),
     ({"colour": 1, "groups": [{}]}, "colour: unknown key"),
+    ({"groups": [{"bound": "yes"}]}, "bound: must be true or false"),
 ])
 def test_bad_sweep_files_are_one_line_usage_errors(data, words):
     from uavjam_ros.errors import UsageError
@@ -336,3 +337,17 @@ def test_baseline_rows_carry_their_objective_and_a_real_success(tmp_path):
     res = sweep.run_sweep(spec, tmp_path, workers=1, progress=False)
     (row,) = res.rows
     assert row["objective_bps_hz"] == row["expected_bps_hz"] and row["success"] is True
+
+
+def test_a_group_with_bound_certifies_each_plan_and_leaves_other_keys_alone(tmp_path):
+    """`bound: true` (issue 17): the bound_* columns hold the plan's certificate (the share
+    times the bound is the plan's own value); a group without it keeps its cache keys."""
+    g = {"name": "headline", "methods": ["hover"], "eve": [1]}
+    plain = sweep.parse_sweep({"name": "b", "base": TINY["base"], "groups": [g]})
+    spec = sweep.parse_sweep({"name": "b", "base": TINY["base"], "groups": [dict(g, bound=True)]})
+    assert sweep.expand(plain)[0].key == sweep.point_key(
+        sweep.expand(plain)[0]) != sweep.expand(spec)[0].key
+    (row,) = sweep.run_sweep(spec, tmp_path, workers=1, progress=False).rows
+    assert row["bound_objective"] == "known"
+    assert row["bound_bps_hz"] >= row["secrecy_at_eve1_bps_hz"] > 0
+    assert row["bound_share"] * row["bound_bps_hz"] == pytest.approx(row["secrecy_at_eve1_bps_hz"])
