@@ -5,7 +5,9 @@ sets some scenario keys, varies others over a Cartesian grid (flight time, y_e, 
 speed, beta0, ...), and lists the methods to run at every grid value: the solver's objectives
 (`expected`, `worst`, `known`, `paper`) and the baselines (`straight`, `hover`). `known` and
 `hover` need an Eve position and expand over the scenario's Eve candidates (`eve: all`, or a
-list of indices).
+list of indices). A group with `bound: true` also certifies each plan (`bound.attach`: an
+upper bound on what any feasible plan reaches, issue 17): the plan file's `metrics.bound` and
+the rows' `bound_*` columns.
 
 Every point is identified by a SHA-256 over every resolved input (the scenario dict, the
 method, Eve's position, whether exact ergodic metrics are wanted, the solver's version and
