@@ -237,3 +237,22 @@ def test_the_expected_bound_on_a_grid_of_thousands_of_points_is_above_and_close_
     assert p.metrics["evaluation_set"]["points"] > bound._FEW_POINTS
     assert 0 < v <= b.upper_bps_hz
     assert v >= 0.76 * b.upper_bps_hz
+
+
+def test_worst_and_coverage_need_no_branch_and_bound_and_a_fleet_gets_no_bound():
+    """With unprotectable grid points (Table I) the worst case is 0 for every plan and the
+    coverage at most the protectable share: both come without the expected bound; a fleet's
+    constraints are not those relaxed here, so it gets an error, not a wrong bound."""
+    from uavjam_ros.metrics import SecrecyEvaluator
+    from uavjam_ros.scenario import Scenario
+
+    sc = load_scenario(None, {"slot_s": 15.0})
+    z = bound._protectable(SecrecyEvaluator(sc))[2]
+    assert z > 0
+    w = bound.certify(sc, "worst")
+    assert w.upper_bps_hz == 0.0 and w.boxes == 0
+    assert bound.certify(sc, "coverage").upper_bps_hz == pytest.approx(1.0 - z)
+    two = Scenario().replace(uavs=[{"id": "a"}, {"id": "b", "uav_start_m": [-100.0, 150.0],
+                                                 "uav_end_m": [500.0, 150.0]}])
+    with pytest.raises(bound.BoundError):
+        bound.certify(two, "expected")

@@ -474,6 +474,8 @@ def certify(sc, objective: str, eve_xy_m=None, **kw) -> Bound:
 
     t0 = time.perf_counter()
     obj = Objective(objective)
+    if getattr(sc, "k", 1) > 1:  # every relaxation here is of one UAV's constraints
+        raise BoundError(f"bound: no certified bound for a fleet of {sc.k} UAVs")
     if obj is Objective.KNOWN:
         if eve_xy_m is None:
             raise BoundError("bound: the known objective needs Eve's position")
@@ -485,30 +487,35 @@ def certify(sc, objective: str, eve_xy_m=None, **kw) -> Bound:
         raise BoundError(f"bound: no certified bound for objective {obj.value}")
     ev = SecrecyEvaluator(sc)
     pts, w, z = _protectable(ev)
+    if obj is Objective.COVERAGE or (obj is Objective.WORST and z > 0):  # without B
+        return relaxed_bound(None, obj, sc, z)
     up, lam, nb = point_set_bound(sc, pts, w, **kw) if len(pts) else (0.0, 0.0, 0)
     b = Bound(Objective.EXPECTED.value, float(up), METHOD_DUAL + ", evaluation grid", lam, 0.0,
               nb, time.perf_counter() - t0)
     return b if obj is Objective.EXPECTED else relaxed_bound(b, obj, sc, z)
 
 
-def relaxed_bound(expected: Bound, obj: Objective, sc, z: float) -> Bound:
+def relaxed_bound(expected: Bound | None, obj: Objective, sc, z: float) -> Bound:
     """cvar, coverage and worst from the expected bound B and the unprotectable share z
     (where S = 0 for every plan):
     - coverage <= 1 - z (S >= s_min > 0 needs a protectable point);
     - CVaR_alpha <= (alpha - z)^+ / (alpha (1 - z)) B: the worst alpha share holds the z
       zeros and the lowest (alpha - z) of the rest, whose mean is at most the rest's mean,
       E[S] / (1 - z) <= B / (1 - z);
-    - worst <= 0 if z > 0, else worst <= E[S] <= B."""
-    b = expected.upper_bps_hz
+    - worst <= 0 if z > 0, else worst <= E[S] <= B.
+    `expected` may be None where B is not needed (coverage; worst with z > 0)."""
     if obj is Objective.COVERAGE:
         up, how = 1.0 - z, "the share of the grid where S can be positive (not a rate)"
+    elif obj is Objective.WORST and z > 0:
+        up, how = 0.0, "0: a grid point is unprotectable (S = 0 there for every plan)"
     elif obj is Objective.CVAR:
         a = sc.alpha
-        up = max(0.0, a - z) / (a * (1.0 - z)) * b if z < 1 else 0.0
+        up = max(0.0, a - z) / (a * (1.0 - z)) * expected.upper_bps_hz if z < 1 else 0.0
         how = "CVaR <= (alpha - z)/(alpha (1 - z)) x the expected bound, z = unprotectable share"
     else:
-        up = 0.0 if z > 0 else b
-        how = "0 where a grid point is unprotectable, else the expected bound"
+        up, how = expected.upper_bps_hz, "no unprotectable grid point: the expected bound"
+    if expected is None:
+        return Bound(obj.value, float(up), how)
     return Bound(obj.value, float(up), how + "; expected bound: " + expected.method,
                  expected.lam_a, 0.0, expected.boxes, expected.time_s)
 
@@ -564,7 +571,7 @@ def _certify_memo(sc, objective: str, eve_xy_m=None) -> Bound:
     if key in _MEMO:
         return _MEMO[key]
     obj = Objective(objective)
-    if obj in (Objective.CVAR, Objective.COVERAGE, Objective.WORST):  # from the expected one
+    if obj is Objective.CVAR:  # from the expected one
         from .metrics import SecrecyEvaluator
 
         b = relaxed_bound(_certify_memo(sc, Objective.EXPECTED.value), obj, sc,
