@@ -13,7 +13,9 @@ proven by branch and bound over boxes in (x, y, P_u): on a box, Bob's gain per w
 its value at the farthest corner from Bob and the lowest P_u, Eve's at least its value at the
 nearest point to her and the highest P_u; each clipped term increases with Bob's gain and
 decreases with Eve's, and for fixed gains the sum is concave in P_a, so its maximum over P_a
-is bounded by tangents. The leaves are shared by all slots. The cvar, coverage and worst
+is bounded by tangents. The leaves are shared by all slots, and a box keeps only the points
+that may add to its term (its children inherit that set). lam_a is searched (every lam gives
+a valid bound; the least found is reported). The cvar, coverage and worst
 bounds follow from the expected one and the points no plan can protect (`relaxed_bound`).
 """
 from __future__ import annotations
@@ -370,11 +372,11 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
                groups: int = 24) -> tuple[float, int]:
     """bound(lam) of the module docstring on a point set, and the boxes it evaluated.
 
-    Slots are taken in `groups` runs of consecutive slots, each bounded over the union of its
-    slots' reachable sets (a superset: valid, a little looser, far fewer maximizations);
-    `max_boxes` caps the work (the bound stays valid, only looser): the whole ellipse is
-    refined first on `_FULL_SHARE` of it (its maximum bounds every slot), then each group on an
-    equal share of the rest."""
+    The leaves are refined for `groups` runs of consecutive slots, each over the union of its
+    slots' reachable sets (far fewer searches than slots); each slot's bound is then read off
+    the leaves meeting its own set (`_Leaves.slot_upper`). `max_boxes` caps the work (the
+    bound stays valid, only looser): the whole ellipse is refined first on `_FULL_SHARE` of it
+    (its maximum bounds every slot), then each group on an equal share of the rest."""
     sp = SlotProblem(sc, points_xy_m, weights, lam_a, lam_u)
     leaves = _Leaves(sp, cell_m)
     # P_u = 0 is reachable in every slot and there the term does not depend on q
