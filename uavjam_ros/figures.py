@@ -346,11 +346,9 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
         group carries one: `expected` on the mean panel, `known` at each candidate."""
         m, i = ((Objective.EXPECTED, None) if metric == "expected_bps_hz"
                 else (Objective.KNOWN, only_eve) if only_eve is not None else (None, None))
-        rs = [r for r in (series_for(m, i) if m else []) if r.get("bound_bps_hz") is not None]
-        if rs:
-            rec.line(ax, f"{panel}: certified bound", "flight_time_s",
-                     [r["flight_time_s"] for r in rs], "secrecy_bps_hz",
-                     [r["bound_bps_hz"] for r in rs],
+        if rs := [r for r in (series_for(m, i) if m else []) if r.get("bound_bps_hz") is not None]:
+            rec.line(ax, f"{panel}: certified bound", "flight_time_s", [r["flight_time_s"]
+                     for r in rs], "secrecy_bps_hz", [r["bound_bps_hz"] for r in rs],
                      const={"method": "bound", "eve_index": i, "metric": metric},
                      extra={"slot_s": [r["slot_s"] for r in rs]},
                      label="certified upper bound (any plan)", color="black", ls="-.", lw=1.2)

@@ -167,6 +167,14 @@ def _check_values(key: str, values: Mapping[str, Any], listed: bool) -> None:
                 raise UsageError(f"{where}: {str(e).split(': ', 1)[-1]}") from None
 
 
+def _flag(where: str, g: Mapping[str, Any], key: str) -> bool:
+    """A group's true/false key (false when left out)."""
+    v = g.get(key, False)
+    if not isinstance(v, bool):
+        raise UsageError(f"{where}.{key}: must be true or false, got {v!r}")
+    return v
+
+
 def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) -> SweepSpec:
     """Validate a decoded sweep file; problems are one-line UsageErrors naming the key."""
     where = source or "sweep"
@@ -226,12 +234,7 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
                 raise UsageError(f"{gk}.eve: must be 'all' or a list of candidate indices, got "
                                  f"{eve!r}")
             eve_t = tuple(eve_l)
-        exact = g.get("exact", False)
-        if not isinstance(exact, bool):
-            raise UsageError(f"{gk}.exact: must be true or false, got {exact!r}")
-        cert = g.get("bound", False)  # ---- bound (issue 17) ----
-        if not isinstance(cert, bool):
-            raise UsageError(f"{gk}.bound: must be true or false, got {cert!r}")
+        exact, cert = _flag(gk, g, "exact"), _flag(gk, g, "bound")  # bound: issue 17
         about = g.get("about", "")
         gset = _mapping(f"{gk}.set", g.get("set"))
         _check_values(f"{gk}.set", gset, listed=False)
