@@ -30,6 +30,7 @@ import numpy as np
 from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError,
                       FlightOptionsError, HomeTooFar, InputError, Interrupted, LinkError,
                       LinkLost, TransferError, UsageError, VehicleAborted)
+from . import geo
 from . import mission as mm
 from . import report
 from .action import Action
@@ -47,8 +48,6 @@ from ..outpath import check_output_dir
 from ..planfile import Plan
 
 MODES = ("offboard", "mission")
-#: A position further than the home limit must stay so this long (wall s) to be refused.
-HOME_SETTLE_S = 5.0
 END_ACTIONS = ("rtl", "land")
 
 
@@ -289,13 +288,12 @@ class Flight:
     def check_home(self) -> None:
         """HomeTooFar when the vehicle is further from the plan's home than the limit (the
         plan would send it there). Called in GUIDED, which ArduCopter refuses until it has a
-        position: before that, GLOBAL_POSITION_INT says 0 N 0 E. A SITL's first positions
-        in GUIDED may still be far off (measured: 4,568 km, once in a few boots), so a far
-        position is refused only if it stays far for HOME_SETTLE_S (wall)."""
-        def near() -> bool:
-            return float(np.hypot(*self.st.xy_m)) <= self.opts.home_limit_m
-        if not near():
-            self.rx.wait_for(near, HOME_SETTLE_S)
+        position: before that, GLOBAL_POSITION_INT says 0 N 0 E."""
+        # GUIDED can be in a moment before GLOBAL_POSITION_INT leaves 0 N 0 E (seen with two
+        # SITLs booting at once): wait for the first real position, 10 s at most.
+        null_xy = np.array(geo.geodetic_to_enu(0.0, 0.0, self.mission.home.alt_m,
+                                               self.mission.home)[:2], float)
+        self.rx.wait_for(lambda: float(np.hypot(*(self.st.xy_m - null_xy))) > 1.0, 10.0)
         d = float(np.hypot(*self.st.xy_m))
         if d > self.opts.home_limit_m:
             raise HomeTooFar(f"home: the vehicle is {d:.0f} m from the plan's home (limit "
@@ -312,10 +310,15 @@ class Flight:
             self.notes.append(note)
             self.progress(f"fly: {note}")
         pwm = self.code.to_pwm(plan.jam_power_w)  # per slot, no merging
+        self.at_start()
         self._start_clock(f"; flying {plan.n_slots} slots")
         self.offboard.follow(plan, self.clock, pwm, self.ch, o.lead_s, on_tick=self._loop_tick,
                              hold=o.hold)
         self.action.servo(self.ch, self.code.pwm_off_us)
+
+    def at_start(self) -> None:
+        """Before slot 0: a fleet (fleet.FleetFlight) waits here, at q0, for every vehicle;
+        one vehicle alone has nothing to wait for."""
 
     def _loop_tick(self, t_s: float) -> tuple[Plan, np.ndarray] | None:
         """The closed loop's new schedule and its PWM per slot, at its switch; else None."""
@@ -327,6 +330,7 @@ class Flight:
         rep = transfer(self.link, self.mission.items, autopilot="ardupilot")
         if not rep.success:
             raise FlightError(f"mission upload failed: {rep.message}")
+        self.at_start()
         self.progress(f"fly: {rep.message}; AUTO")
         self.action.set_mode("auto")  # starts at seq 1, the takeoff: at altitude, it completes
         q0_seq, last_seq = self._q0_seq(), self.mission.waypoint_slots[-1][0]
