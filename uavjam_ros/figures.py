@@ -294,6 +294,28 @@ def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
 
 
 # ---- Figure 3: secrecy versus flight time -------------------------------------------------------
+def _bound_line(rec: Recorder, ax, rows: Sequence[Mapping[str, Any]], metric: str, panel: str,
+                only_eve: int | None) -> None:
+    """Fig. 3's certified upper bound (bound.py, issue 17) over every feasible plan where the
+    rows carry one: `expected` on the mean panel, `known` at each candidate (from any method
+    certified as that objective there; the least where several are)."""
+    obj, i = ((Objective.EXPECTED.value, None) if metric == "expected_bps_hz" else
+              (Objective.KNOWN.value, only_eve) if only_eve is not None else (None, None))
+    best: dict[float, Mapping[str, Any]] = {}
+    for r in rows:
+        if (r.get("bound_objective") == obj and r.get("bound_bps_hz") is not None
+                and (i is None or r["eve_index"] == i)):
+            t = r["flight_time_s"]
+            if t not in best or r["bound_bps_hz"] < best[t]["bound_bps_hz"]:
+                best[t] = r
+    if rs := [best[t] for t in sorted(best)]:
+        rec.line(ax, f"{panel}: certified bound", "flight_time_s", [r["flight_time_s"]
+                 for r in rs], "secrecy_bps_hz", [r["bound_bps_hz"] for r in rs],
+                 const={"method": "bound", "eve_index": i, "metric": metric},
+                 extra={"slot_s": [r["slot_s"] for r in rs]},
+                 label="certified upper bound (any plan)", color="black", ls="-.", lw=1.2)
+
+
 def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
     if not d.has("flight_time"):
         return None
@@ -335,23 +357,11 @@ def fig_secrecy_vs_flight_time(d: SweepData, out: Path) -> FigureOut | None:
                          "secrecy_bps_hz", [r[metric] for r in rs],
                          const={"method": m, "eve_index": i, "metric": metric},
                          extra={"slot_s": [r["slot_s"] for r in rs]}, label=name, **style)
-        plot_bound(ax, metric, panel, only_eve)
+        _bound_line(rec, ax, rows_all, metric, panel, only_eve)
         ax.set_xlabel("flight time T (s)")
         ax.set_ylabel(SECRECY_LABEL)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-
-    def plot_bound(ax, metric, panel, only_eve):
-        """The certified upper bound (bound.py, issue 17) over every feasible plan where the
-        group carries one: `expected` on the mean panel, `known` at each candidate."""
-        m, i = ((Objective.EXPECTED, None) if metric == "expected_bps_hz"
-                else (Objective.KNOWN, only_eve) if only_eve is not None else (None, None))
-        if rs := [r for r in (series_for(m, i) if m else []) if r.get("bound_bps_hz") is not None]:
-            rec.line(ax, f"{panel}: certified bound", "flight_time_s", [r["flight_time_s"]
-                     for r in rs], "secrecy_bps_hz", [r["bound_bps_hz"] for r in rs],
-                     const={"method": "bound", "eve_index": i, "metric": metric},
-                     extra={"slot_s": [r["slot_s"] for r in rs]},
-                     label="certified upper bound (any plan)", color="black", ls="-.", lw=1.2)
 
     # series keep their panel letters of the full layout (a, b, c + k), as in the CSV before
     full = ["expected_bps_hz", "worst_bps_hz"] + [f"secrecy_at_eve{i}_bps_hz" for i in eves]
