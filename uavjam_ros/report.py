@@ -702,12 +702,13 @@ def bound_section(d: SweepData) -> list[str]:
     if not rows:
         return []
     L = ["## How close the plans are to the optimum (certified bounds)", "",
-         "For each plan of the groups that ask for it: a certified upper bound on the best value "
-         "of the plan's objective that *any* feasible plan can reach on the same scenario, on "
-         "the same point set (`uavjam_ros/bound.py`, docs/SOLVER.md 'Certificate'), and the "
-         "share of it the plan reaches. A baseline is certified as the objective it stands in "
-         "for (straight and paper as `expected`, hover as `known`). A share well below 100 % "
-         "means the plan, the bound, or both are loose; the bound says nothing about which.",
+         "For each plan of the groups that ask for it: a certified upper bound on the best "
+         "value of the plan's objective that *any* feasible plan can reach on the same "
+         "scenario, on the same point set (`uavjam_ros/bound.py`, docs/SOLVER.md, 'Optimality "
+         "certificate'), and the share of it the plan reaches. A baseline is certified as the "
+         "objective it stands in for (straight and paper as `expected`, hover as `known`). A "
+         "share well below 100 % means the plan, the bound, or both are loose; the bound says "
+         "nothing about which.",
          "", "| point | certified as | plan | bound (bits/s/Hz) | plan reaches |",
          "|---|---|---|---|---|"]
     col = {Objective.EXPECTED.value: "expected_bps_hz", Objective.WORST.value: "worst_bps_hz",
