@@ -81,7 +81,7 @@ def test_evaluate_foreign_plan(tmp_path):
 
 @pytest.mark.parametrize("content,needle", [
     ("{not json", "not valid JSON"),
-    ('{"schema": "uavjam.plan/2"}', "schema"),
+    ('{"schema": "uavjam.plan/3"}', "schema"),
     ('{"schema": "uavjam.plan/1", "slots": {"x_m": [NaN], "y_m": [1], '
      '"source_power_w": [1], "jam_power_w": [0]}}', "NaN"),
     ('{"schema": "uavjam.plan/1", "slots": {"x_m": [1, 2], "y_m": [1], '

@@ -240,8 +240,50 @@ class SecrecyEvaluator:
 
     # -- rates ---------------------------------------------------------------------------
     def bob_rate(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray) -> np.ndarray:
+        """R_b[n]; a fleet's q_xy (K, N, 2) and p_u (K, N) jam Bob together."""
+        if np.ndim(q_xy) == 3:
+            return models.rate_bits(models.bob_sinr(p_a, self.fleet_jam_bob(q_xy, p_u), 1.0,
+                                                    self.c_ab, 1.0))
         d_b = models.uav_sq_dist_m2(q_xy, self.bob_xy, self.sc.altitude_m)
         return models.rate_bits(models.bob_sinr(p_a, p_u, d_b, self.c_ab, self.sc.gamma0))
+
+    # ---- fleet (MODEL.md section 8) -----------------------------------------------------
+    def _altitudes(self, k: int) -> np.ndarray:
+        """(K, 1) altitudes of the fleet's vehicles (the scenario's, in order)."""
+        fleet = self.sc.fleet
+        if len(fleet) != k:
+            raise ValueError(f"a fleet state of {k} vehicles, the scenario has {len(fleet)}")
+        return np.array([u.altitude_m for u in fleet], float)[:, None]
+
+    def fleet_jam_bob(self, q_xy: np.ndarray, p_u: np.ndarray) -> np.ndarray:
+        """J_b[n] of a fleet state q_xy (K, N, 2), p_u (K, N)."""
+        q = np.asarray(q_xy, float)
+        d = ((q - self.bob_xy) ** 2).sum(axis=-1) + self._altitudes(len(q)) ** 2
+        return models.fleet_jamming(p_u, d, self.sc.gamma0)
+
+    def fleet_jam_points(self, q_xy: np.ndarray, p_u: np.ndarray, pts: np.ndarray
+                         ) -> np.ndarray:
+        """J_w[n] (N, M) of a fleet state at ground points pts (M, 2)."""
+        q = np.asarray(q_xy, float)
+        h2 = (self._altitudes(len(q)) ** 2)[:, :, None]
+        d = ((q[:, :, None, :] - pts[None, None]) ** 2).sum(axis=-1) + h2
+        return models.fleet_jamming(np.asarray(p_u, float)[:, :, None], d, self.sc.gamma0)
+
+    def _fleet_secure_sum(self, q, pa, pu, w, rb, pts, caw, rate) -> np.ndarray:
+        """_secure_sum for a fleet: the jamming at each point summed over the vehicles."""
+        acc = np.zeros(len(pts))
+        step = max(1, _CHUNK_ELEMS // max(1, len(pts) * len(q)))
+        for i in range(0, q.shape[1], step):
+            sl = slice(i, i + step)
+            jam = self.fleet_jam_points(q[:, sl], pu[:, sl], pts)
+            re = rate(models.eve_sinr(pa[sl, None], jam, 1.0, caw[None], 1.0))
+            acc += w[sl] @ models.secrecy_bits(rb[sl, None], re)
+        return acc
+
+    def fleet_paper_bob_gain(self, q_xy: np.ndarray, p_u: np.ndarray) -> np.ndarray:
+        """The paper's h_b[n] with the fleet's jamming at Bob."""
+        return models.paper_bob_gain(self.fleet_jam_bob(q_xy, p_u), 1.0, self.c_ab, 1.0)
+    # ---- end fleet ----------------------------------------------------------------------
 
     def eve_rate(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
                  points_xy: np.ndarray, c_aw: np.ndarray) -> np.ndarray:
@@ -271,6 +313,11 @@ class SecrecyEvaluator:
         counts how many slots state n stands for (see `distinct_states`)."""
         pts = self.points_xy_m if points_xy is None else points_xy
         caw = self.c_aw if c_aw is None else c_aw
+        if np.ndim(q_xy) == 3:  # a fleet: q_xy (K, N, 2), p_u (K, N)
+            q, pa, pu = np.asarray(q_xy, float), np.atleast_1d(p_a), np.asarray(p_u, float)
+            w = np.ones(q.shape[1]) if weights is None else np.asarray(weights, float)
+            rb = self.bob_rate(q, pa, pu)
+            return self._fleet_secure_sum(q, pa, pu, w, rb, pts, caw, models.rate_bits) / w.sum()
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
@@ -280,6 +327,13 @@ class SecrecyEvaluator:
     def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
                                 weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Same average with exact ergodic rates (not a bound); also Bob's mean exact rate."""
+        if np.ndim(q_xy) == 3:  # a fleet: q_xy (K, N, 2), p_u (K, N)
+            q, pa, pu = np.asarray(q_xy, float), np.atleast_1d(p_a), np.asarray(p_u, float)
+            w = np.ones(q.shape[1]) if weights is None else np.asarray(weights, float)
+            rb = models.exact_bob_rate_bits(pa, self.fleet_jam_bob(q, pu), 1.0, self.c_ab, 1.0)
+            acc = self._fleet_secure_sum(q, pa, pu, w, rb, self.points_xy_m, self.c_aw,
+                                         models.ergodic_rate_bits)
+            return acc / w.sum(), float(w @ rb / w.sum())
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
@@ -351,13 +405,17 @@ def evaluate_plan(plan: Plan, *, exact: bool = True) -> Metrics:
     sc = plan.scenario
     ev = SecrecyEvaluator(sc)
     q, pa, pu = plan.q_xy_m, plan.source_power_w, plan.jam_power_w
-    uq, upa, upu, count = distinct_states(q, pa, pu)
+    if plan.k > 1:  # a fleet (MODEL.md section 8): every slot is its own state
+        uq, upa, upu, count = q, pa, pu, np.ones(plan.n_slots)
+        h_b = ev.fleet_paper_bob_gain(q, pu)
+    else:
+        uq, upa, upu, count = distinct_states(q, pa, pu)
+        # c_ab = gamma0 d_ab^-psi is also the paper's h_b numerator (it has no Euler factor).
+        h_b = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, ev.bob_xy, sc.altitude_m),
+                                    ev.c_ab, sc.gamma0)
     s = ev.secrecy_per_point(uq, upa, upu, weights=count)
     s_c = ev.secrecy_per_point(uq, upa, upu, ev.candidates_xy_m, ev.c_ac, weights=count)
     rb = ev.bob_rate(q, pa, pu)
-    # c_ab = gamma0 d_ab^-psi is also the paper's h_b numerator (it has no Euler factor).
-    h_b = models.paper_bob_gain(pu, models.uav_sq_dist_m2(q, ev.bob_xy, sc.altitude_m),
-                                ev.c_ab, sc.gamma0)
     exact_ergodic = None
     if exact:
         s_x, rb_x = ev.exact_secrecy_per_point(uq, upa, upu, weights=count)

@@ -92,6 +92,13 @@ def eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):
     return p_a_w * c_aw / (p_u_w * gamma0 / d_w_m2 + 1.0)
 
 
+# ---- a fleet (MODEL.md section 8): the jamming adds up at every receiver -------------------
+def fleet_jamming(p_u_w, d_m2, gamma0):
+    """J_X[n] = sum_k P_u,k[n] gamma0 / D_k,X[n] (leading axis k). Every SINR above takes
+    it as P_u = J, D = 1, gamma0 = 1 (P_u gamma0 / D is the jamming at the receiver)."""
+    return np.sum(np.asarray(p_u_w, float) * gamma0 / np.asarray(d_m2, float), axis=0)
+
+
 def rate_bits(sinr) -> np.ndarray:
     """log2(1 + SINR), bits/s/Hz."""
     return np.log1p(sinr) / LN2

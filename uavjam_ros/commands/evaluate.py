@@ -1,4 +1,5 @@
-"""`uavjam evaluate PLAN.json`: the metrics of any uavjam.plan/1 file, as a table or JSON.
+"""`uavjam evaluate PLAN.json`: the metrics of any uavjam.plan/1 or /2 (fleet) file, as a table
+or JSON; a fleet's jamming adds up at every receiver (MODEL.md section 8).
 
 `uavjam evaluate --bag DIR`: the flown secrecy of a recorded flight (any rosbag2 with the
 plan topic and /uav/state or /uav/pose), computed as the monitor does (uavjam_ros/bag.py).
@@ -12,12 +13,12 @@ import sys
 from ..bag import evaluate_bag
 from ..errors import UsageError
 from ..metrics import Metrics, evaluate_plan
-from ..planfile import Plan, check_constraints, read_plan
+from ..planfile import Plan, check_plan, read_plan
 from .plan import warn_about_scenario, with_levels
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.add_argument("plan", nargs="?", help="a uavjam.plan/1 file (ours or anyone's)")
+    p.add_argument("plan", nargs="?", help="a uavjam.plan/1 or /2 file (ours or anyone's)")
     p.add_argument("--bag", metavar="DIR",
                    help="instead of a plan file: a recorded flight (rosbag2 folder, .mcap or "
                         ".db3)")
@@ -33,13 +34,16 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def format_table(plan: Plan, m: Metrics) -> str:
-    rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    rep = check_plan(plan)
     ev = m.evaluation_set
     bps = "bps/Hz"
     rows = [
         ("objective (as optimized)", plan.objective),
         ("slots", f"{plan.n_slots} x {plan.slot_s:g} s = {plan.n_slots * plan.slot_s:g} s"),
         ("constraints", str(rep)),
+        *([("vehicles", f"{plan.k} ({', '.join(plan.scenario.vehicle_ids)}); closest "
+                        f"{rep.min_separation_m:.3f} m apart (separation_m "
+                        f"{plan.scenario.separation_m:g} m)")] if plan.k > 1 else []),
         ("", ""),
         (f"secrecy over Eve's region ({ev.points} grid points, {ev.spacing_m:g} m)", ""),
         ("  prior over Eve's position", ev.prior),
@@ -107,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(format_bag_table(r) + "\n")
         return 0
     plan = read_plan(args.plan)
+    if args.bound and plan.k > 1:
+        raise UsageError(f"--bound: certified bounds are for one UAV; this plan has {plan.k}")
     plan.scenario = with_levels(plan.scenario, args.alpha, args.s_min)
     m = evaluate_plan(plan, exact=not args.no_exact)
     if args.bound:

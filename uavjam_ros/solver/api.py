@@ -6,6 +6,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..errors import ObjectiveError
 from ..objectives import Objective
 from ..planfile import Plan, check_constraints
 from ..scenario import Scenario
@@ -41,6 +42,10 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
     before any work; `success` is False when the run was stopped on request or the plan
     fails the constraint check (`message` says which).
     """
+    if sc.k > 1:  # MODEL.md section 8: not the first vehicle's plan in disguise
+        raise ObjectiveError(f"objective: {objective} is not solved for a fleet yet (this "
+                             f"scenario has K = {sc.k} UAVs); the baselines straight and hover "
+                             "plan a fleet")
     t0 = time.perf_counter()
     d = ProblemData(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
     if objective == Objective.WORST:
