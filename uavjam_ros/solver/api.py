@@ -6,12 +6,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import ObjectiveError
+from ..errors import UsageError
 from ..objectives import Objective
-from ..planfile import Plan, check_constraints
+from ..planfile import Plan, check_plan
 from ..scenario import Scenario
 from . import ascent as ascent_mod, problem, starts, worst
 from .ascent import ascent, multistart
+from .fleet import FleetData, fleet_starts
 from .power import silence_jam
 from .problem import ProblemData
 from .result import ProgressFn, Run, SolveResult, StopReason
@@ -42,15 +43,16 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
     before any work; `success` is False when the run was stopped on request or the plan
     fails the constraint check (`message` says which).
     """
-    if sc.k > 1:  # MODEL.md section 8: not the first vehicle's plan in disguise
-        raise ObjectiveError(f"objective: {objective} is not solved for a fleet yet (this "
-                             f"scenario has K = {sc.k} UAVs); the baselines straight and hover "
-                             "plan a fleet")
     t0 = time.perf_counter()
-    d = ProblemData(sc, objective, None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2])
-    if objective == Objective.WORST:
+    eve = None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2]
+    if sc.k > 1:  # MODEL.md section 8
+        d = FleetData(sc, objective, eve)
+        runs = _solve_fleet(sc, d, eve, init, progress, should_stop)
+    elif objective == Objective.WORST:
+        d = ProblemData(sc, objective, eve)
         runs = _solve_worst(sc, d, init, progress, should_stop)
     else:
+        d = ProblemData(sc, objective, eve)
         inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
         for text in inits:  # a bad start is an input error before any work is done
             parse_start(sc, text)
@@ -63,7 +65,7 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
                 history=[{"iteration": i, "objective_bps_hz": v}
                          for i, v in enumerate(best.history)],
                 converged=best.converged, iterations=best.nit)
-    rep = check_constraints(sc, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
+    rep = check_plan(plan)
     success = rep.ok and best.stop.acceptable
     message = best.message if rep.ok else f"plan violates constraints: {rep}"
     solve_s = time.perf_counter() - t0
@@ -83,6 +85,22 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
     return SolveResult(plan=plan, fun=best.f, nit=best.nit, success=success,
                        converged=best.converged, message=message, history=best.history,
                        step_times_s=best.times, solve_s=solve_s, stop=best.stop)
+
+
+def _solve_fleet(sc: Scenario, d: FleetData, eve, init, progress, should_stop) -> list[Run]:
+    """The fleet from its starts (fleet.fleet_starts): the first is vehicle 0's single-UAV
+    optimum with the others silent, so the fleet never ends below that plan."""
+    if init is not None:
+        raise UsageError("init: a fleet starts from its own starts (docs/SOLVER.md, "
+                         "\"A fleet\"); --init is for one UAV")
+    single = solve(sc.vehicle(0), d.objective, eve_xy_m=eve, progress=progress,
+                   should_stop=should_stop).plan
+    inits = fleet_starts(d, single)
+    if not inits:
+        raise UsageError("uavs: no separated start for this fleet (the straight paths, and "
+                         "the first vehicle's optimum with the others straight, come closer "
+                         "than separation_m)")
+    return multistart(d, inits, progress, should_stop)
 
 
 def _solve_worst(sc: Scenario, d: ProblemData, init, progress, should_stop) -> list[Run]:

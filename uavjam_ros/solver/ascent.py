@@ -10,9 +10,9 @@ import numpy as np
 
 from ..errors import BlockStepError
 from ..objectives import Objective
-from ..planfile import check_constraints
 from .power import pa_step, pu_step
 from .cvar import pa_step_cvar, pu_step_cvar, q_step_cvar
+from .fleet import pu_step_fleet, q_step_fleet
 from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, REWEIGHTED, Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, StopReason
 from .starts import initial_point
@@ -49,12 +49,16 @@ def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
 
 
 def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
+    if d.k > 1:
+        return q, pa, _need(pu_step_fleet(d, q, pa, pu, phase), "jam_power", d)
     step = {Objective.WORST: pu_step_worst, Objective.CVAR: pu_step_cvar}.get(d.objective,
                                                                               pu_step)
     return q, pa, _need(step(d, q, pa, pu, phase), "jam_power", d)
 
 
 def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
+    if d.k > 1:
+        return _need(q_step_fleet(d, q, pa, pu, Q_PROXIMAL, phase), "trajectory", d), pa, pu
     step = {Objective.PAPER: q_step_paper, Objective.WORST: q_step_worst,
             Objective.CVAR: q_step_cvar}.get(d.objective, q_step)
     return _need(step(d, q, pa, pu, Q_PROXIMAL, phase), "trajectory", d), pa, pu
@@ -138,7 +142,7 @@ def iteration(d: ProblemData, x: Iterate, f: float, phase: Phase,
         cand: Iterate | None = block(d, q, pa, pu, phase)
         if not moved((q, pa, pu), cand):
             cand = None  # the step could not improve: nothing to check
-        if cand is not None and not check_constraints(d.sc, *cand).ok:
+        if cand is not None and not d.feasible(*cand):
             cand = None  # never step to a point that breaks a constraint
         if cand is not None and d.objective in REWEIGHTED:
             cand = _backtrack(d, (q, pa, pu), cand, f, phase)
@@ -168,20 +172,22 @@ def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Pha
     return None
 
 
-def multistart(d: ProblemData, inits: list[str], progress: ProgressFn | None,
+def multistart(d: ProblemData, inits: list, progress: ProgressFn | None,
                should_stop: Callable[[], bool] | None) -> list[Run]:
     """Screen every start for SCREEN_ITERATIONS, then continue the best to convergence.
 
     The first start always runs (a stop request then returns it at once), so there is
     always a plan; the best run comes first."""
     if len(inits) == 1:
-        return [ascent(d, inits[0], progress, should_stop, f"start 1/1 ({inits[0]})")]
+        name = inits[0] if isinstance(inits[0], str) else inits[0][0]
+        return [ascent(d, inits[0], progress, should_stop, f"start 1/1 ({name})")]
     screened: list[Run] = []
     for i, ini in enumerate(inits):
         if i and should_stop is not None and should_stop():
             break
+        name = ini if isinstance(ini, str) else ini[0]
         screened.append(ascent(d, ini, progress, should_stop,
-                               f"screen {i + 1}/{len(inits)} ({ini})", SCREEN_ITERATIONS))
+                               f"screen {i + 1}/{len(inits)} ({name})", SCREEN_ITERATIONS))
     lead = max(screened, key=lambda r: r.f)
     if lead.converged or lead.stop is StopReason.STOPPED:
         return screened

@@ -9,6 +9,7 @@ import numpy as np
 from .. import models, prior, risk
 from ..errors import ObjectiveError
 from ..objectives import SOLVED, Objective
+from ..planfile import check_constraints
 from ..region import RegionGeometry
 from ..scenario import Scenario, ScenarioError
 
@@ -49,6 +50,9 @@ class Phase(enum.Enum):
 
 class ProblemData:
     """Everything fixed during one solve: the scenario in arrays, and the Eve point set."""
+
+    #: Vehicles (solver/fleet.py's FleetData has K > 1).
+    k = 1
 
     def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
         if objective not in SOLVED:
@@ -106,6 +110,10 @@ class ProblemData:
         self.conic_statuses: dict[str, int] = {}
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
         self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
+
+    def feasible(self, q, pa, pu) -> bool:
+        """Whether an iterate meets every constraint (planfile.check_constraints)."""
+        return check_constraints(self.sc, q, pa, pu).ok
 
     # -- channel quantities of the current iterate ----------------------------------------
     def state(self, q, pa, pu) -> dict[str, np.ndarray]:

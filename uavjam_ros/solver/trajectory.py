@@ -30,8 +30,9 @@ def ellipse_slack_m(d: ProblemData, q: np.ndarray) -> np.ndarray:
     return geometry.ellipse_slack_m(q, d.alice, d.bob, d.sc.ellipse_a_m, d.h_m)
 
 
-def q_constraints(d: ProblemData, prob: ConicProblem, lay: QLayout) -> None:
-    """Mobility, end point and ellipse (MODEL.md section 1), in units of LENGTH_SCALE_M."""
+def q_constraints(d: ProblemData, prob: ConicProblem, lay: QLayout, q_col: int = 0) -> None:
+    """Mobility, end point and ellipse (MODEL.md section 1), in units of LENGTH_SCALE_M; the
+    path's variables start at column `q_col` (a fleet's vehicle k: solver/fleet.py)."""
     n, L = d.n, LENGTH_SCALE_M
     step = d.sc.step_m / L * (1.0 - STEP_MARGIN)
     q0, qf = d.q0 / L, d.qf / L
@@ -43,9 +44,9 @@ def q_constraints(d: ProblemData, prob: ConicProblem, lay: QLayout) -> None:
     b = np.zeros(3 * n)
     b[3 * idx] = step
     b[1], b[2] = -q0[0], -q0[1]
-    prob.soc(n, 3, rows, cols, vals, b)
+    prob.soc(n, 3, rows, cols + q_col, vals, b)
     # q[N] = qf
-    prob.zero([0, 1], [2 * n - 2, 2 * n - 1], [1.0, 1.0], qf)
+    prob.zero([0, 1], [q_col + 2 * n - 2, q_col + 2 * n - 1], [1.0, 1.0], qf)
     # |(q, H) - w_a| <= r_a, |(q, H) - w_b| <= r_b, r_a + r_b <= 2a, for the watched slots.
     e = lay.ell
     m = len(e)
@@ -55,7 +56,7 @@ def q_constraints(d: ProblemData, prob: ConicProblem, lay: QLayout) -> None:
     h = d.h_m / L
     for focus, off in ((d.alice / L, lay.ra), (d.bob / L, lay.rb)):
         rows = np.concatenate([4 * j, 4 * j + 1, 4 * j + 2])
-        cols = np.concatenate([off + j, 2 * e, 2 * e + 1])
+        cols = np.concatenate([off + j, q_col + 2 * e, q_col + 2 * e + 1])
         b = np.zeros(4 * m)
         b[4 * j + 1], b[4 * j + 2], b[4 * j + 3] = -focus[0], -focus[1], h
         prob.soc(m, 4, rows, cols, -np.ones(3 * m), b)

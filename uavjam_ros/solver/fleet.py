@@ -1,0 +1,352 @@
+"""A fleet of K jammer UAVs (MODEL.md section 8): the problem data with the jamming summed at
+every receiver, the jamming-power block (all K x N powers) and the path block (all K paths in
+one conic program, the separation as its tangent lower bound), and the fleet's starts.
+
+The P_a step is power.pa_step itself: it sees the fleet only through `bob_alpha`/`eve_beta`,
+which FleetData computes from the summed jamming. One UAV never comes here (K = 1 is the
+single-UAV code, unchanged).
+
+Minorants (docs/SOLVER.md, "A fleet"), at the current point with J0 = sum_k v_k / D0_k:
+- Eve: F(D_1..D_K) = -R_e = psi(J), psi(J) = ln(1 + J) - ln(a_w + J), is jointly convex in
+  the D_k (its Hessian psi'' g g' + diag(2 psi' v_k / D_k^3) is PSD iff |psi''| J <= 2 psi',
+  the single-UAV condition, which holds for every J), so its tangent in D is a global lower
+  bound: F0 - sum_k kappa_k (D_k - D0_k), and -kappa_k D_k(q) is concave: one quadratic per
+  (slot, vehicle), whatever the number of points.
+- Bob: R_b = chi(J), chi(J) = ln(a_b + J) - ln(1 + J), convex and decreasing in J, so
+  chi(J) >= chi(J0) + chi'(J0)(J - J0); J <= sum_k v_k / D_lin,k(q) (D_k >= its tangent
+  D_lin,k > 0), and 1/D_lin is convex: a rotated second-order cone per (slot, vehicle).
+- Powers: ln(a_b + J_b) and ln(1 + J_w) kept (concave in the powers), -ln(1 + J_b) and
+  -ln(a_w + J_w) by their tangents; maximized over all K x N powers by exact coordinate
+  maximization over the vehicles (each one the single-UAV separable problem), which climbs
+  this one concave minorant.
+- Separation: |q_k - q_j|^2 >= |d0|^2 + 2 d0 . ((q_k - q_j) - d0) >= d_sep^2 - dz^2.
+"""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from .. import baselines, models
+from ..conic import ConicProblem, solve_with_retries
+from ..errors import ObjectiveError
+from ..geometry import ellipse_slack_m, uav_sq_dist_m2
+from ..objectives import Objective
+from ..planfile import POS_TOL_M, check_fleet_constraints
+from .power import _PairSums, budget_split, root_decreasing
+from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
+from .trajectory import QLayout, mobility_ok, q_constraints
+
+#: The objectives the fleet solver climbs (the others refuse a fleet, naming the objective).
+FLEET_SOLVED = (Objective.EXPECTED.value, Objective.KNOWN.value, Objective.COVERAGE.value)
+#: Sweeps over the vehicles in one jamming-power step (each raises the same minorant).
+PU_SWEEPS = 3
+#: Kept above separation_m by the path step, for the solver's round-off (metres).
+SEP_MARGIN_M = 1e-4
+
+
+class FleetData(ProblemData):
+    """ProblemData of a fleet: iterates are q (K, N, 2), P_a (N,), P_u (K, N)."""
+
+    def __init__(self, sc, objective: str, eve_xy_m) -> None:
+        if objective not in FLEET_SOLVED:
+            raise ObjectiveError(f"objective: {objective} is not solved for a fleet yet (this "
+                                 f"scenario has K = {sc.k} UAVs); the fleet solves "
+                                 f"{', '.join(FLEET_SOLVED)} and the baselines straight, hover")
+        super().__init__(sc, objective, eve_xy_m)
+        self.k = sc.k
+        fleet = sc.fleet
+        self.heights_m = np.array([u.altitude_m for u in fleet], float)
+        self.vehicles = [SimpleNamespace(n=self.n, sc=sc.vehicle(i), q0=sc.vehicle(i).q0_m,
+                                         qf=sc.vehicle(i).qf_m, alice=self.alice, bob=self.bob,
+                                         h_m=float(u.altitude_m)) for i, u in enumerate(fleet)]
+        self.pu_max_k = np.array([u.uav_power_peak_w for u in fleet])
+        self.pu_avg_k = np.array([u.uav_power_avg_w for u in fleet])
+        # No plan can protect a point the lowest vehicle cannot (the jam ratio bound of
+        # models.secrecy_impossible falls with the altitude).
+        self.impossible = models.secrecy_impossible(
+            self.c_aw, self.c_ab, models.ground_dist_m(self.points, self.bob),
+            float(self.heights_m.min()))
+        self.n_impossible = int(self.impossible.sum())
+
+    def distances(self, q):
+        memo = self._dist_memo
+        if memo is not None and memo[0].shape == q.shape and np.array_equal(memo[0], q):
+            return memo[1], memo[2]
+        d_b = np.stack([uav_sq_dist_m2(q[i], self.bob, h) for i, h in enumerate(self.heights_m)])
+        d_w = np.stack([uav_sq_dist_m2(q[i][:, None, :], self.points[None], h)
+                        for i, h in enumerate(self.heights_m)])
+        d_b.flags.writeable = d_w.flags.writeable = False
+        self._dist_memo = (np.array(q, copy=True), d_b, d_w)
+        return d_b, d_w
+
+    def rates(self, q, pa, pu):
+        d_b, d_w = self.distances(q)
+        j_b = models.fleet_jamming(pu, d_b, self.g0)
+        j_w = models.fleet_jamming(pu[:, :, None], d_w, self.g0)
+        rb = models.rate_nats(models.bob_sinr(pa, j_b, 1.0, self.c_ab, 1.0))
+        re = models.rate_nats(models.eve_sinr(pa[:, None], j_w, 1.0, self.c_aw[None], 1.0))
+        return {"d_b": d_b, "d_w": d_w, "j_b": j_b, "j_w": j_w, "rb": rb, "re": re,
+                "f": rb[:, None] - re}
+
+    def bob_alpha(self, pu, d_b):
+        return models.bob_gain_per_w(models.fleet_jamming(pu, d_b, self.g0), 1.0, self.c_ab,
+                                     1.0)
+
+    def eve_beta(self, pu, d_w):
+        jam = models.fleet_jamming(pu[:, :, None], d_w, self.g0)
+        return models.eve_gain_per_w(jam, 1.0, self.c_aw[None], 1.0)
+
+    def active(self, st, pa, pu, phase: Phase) -> np.ndarray:
+        f = st["f"]
+        if phase is Phase.LOWER_BOUND:
+            return self.phase1_active(f)
+        act = f > 0
+        idle = pa <= 0
+        if np.any(idle):
+            alpha = self.bob_alpha(pu[:, idle], st["d_b"][:, idle])
+            beta = self.eve_beta(pu[:, idle], st["d_w"][:, idle])
+            act[idle] = alpha[:, None] > beta
+        return act
+
+    def feasible(self, q, pa, pu) -> bool:
+        return check_fleet_constraints(self.sc, q, pa, pu).ok
+
+
+# ---- the jamming powers: all K x N in one block ---------------------------------------------
+def pu_step_fleet(d: FleetData, q, pa, pu, phase: Phase) -> np.ndarray:
+    """All vehicles' jamming: the maximizer of one concave minorant (tight at `pu`) under
+    each vehicle's peak and average limits, by exact maximization vehicle after vehicle."""
+    st = d.state(q, pa, pu)
+    wmat = d.weights[None] * d.active(st, pa, pu, phase)
+    k_n = wmat.sum(axis=1)
+    u_b = d.g0 / st["d_b"]                                   # (K, N)
+    u_w = d.g0 / st["d_w"]                                   # (K, N, M)
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa        # (N,)
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]                   # (N, M)
+    # Tangent slopes of -ln(1 + J_b) and -ln(a_w + J_w) at the current point, per vehicle.
+    s = (k_n * u_b / (1.0 + st["j_b"])
+         + np.einsum("nm,knm->kn", wmat, u_w / (a_w + st["j_w"])[None]))
+    x = np.array(pu, float, copy=True)
+    for _ in range(PU_SWEEPS):
+        before = x.copy()
+        for i in range(d.k):
+            others = [j for j in range(d.k) if j != i]
+            cb = a_b + (u_b[others] * x[others]).sum(axis=0)
+            cw = 1.0 + np.einsum("knm,kn->nm", u_w[others], x[others])
+            x[i] = _one_vehicle(d, i, k_n, u_b[i] / cb, wmat, u_w[i] / cw, s[i])
+        if np.max(np.abs(x - before)) <= 1e-12 * d.pu_max_k.max():
+            break
+    return x
+
+
+def _one_vehicle(d: FleetData, i: int, k_n, ub, wmat, uw, s) -> np.ndarray:
+    """max sum_n k_n ln(1 + ub x) + sum_w W ln(1 + uw x) - s x, 0 <= x <= peak, mean <= avg."""
+    hi = np.full(d.n, d.pu_max_k[i])
+    pairs = _PairSums(d.n, wmat, uw)
+
+    def grad(x, idx):
+        return k_n[idx] * ub[idx] / (1.0 + ub[idx] * x) + pairs(x, idx)[0] - s[idx]
+
+    def hess(x, idx):
+        return -k_n[idx] * (ub[idx] / (1.0 + ub[idx] * x)) ** 2 - pairs(x, idx)[1]
+
+    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
+    return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg_k[i],
+                        lam_hi)
+
+
+# ---- the paths: all K in one conic program ---------------------------------------------------
+class FleetLayout:
+    """Variables: vehicle k's scaled q at [2Nk, 2N(k+1)), then each vehicle's ellipse radii
+    (QLayout's, shifted), then Bob's 1/D_lin bounds t_(k,n) for the jamming slots."""
+
+    def __init__(self, n: int, ells: list[np.ndarray], n_extra: int) -> None:
+        self.q = [2 * n * i for i in range(len(ells))]
+        self.lays, off = [], 2 * n * len(ells)
+        for e in ells:
+            lay = QLayout(n, 0, e)
+            shift = off - 2 * n
+            lay.ra, lay.rb = lay.ra + shift, lay.rb + shift
+            self.lays.append(lay)
+            off += 2 * len(lay.ell)
+        self.extra = off
+        self.size = off + n_extra
+
+
+def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
+    """One SCA step on all paths; the current paths when the conic solve gives nothing."""
+    st = d.state(q, pa, pu)
+    wmat = d.weights[None] * d.active(st, pa, pu, phase)
+    L, n, kk = LENGTH_SCALE_M, d.n, d.k
+    qs = q / L
+    v = pu * d.g0 / L ** 2                                   # (K, N), J = sum v / D (scaled)
+    d0_b = st["d_b"] / L ** 2
+    d0_w = st["d_w"] / L ** 2
+    j_b, j_w = st["j_b"], st["j_w"]
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    k_n = wmat.sum(axis=1)
+    beta_b = k_n * (1.0 / (1.0 + j_b) - 1.0 / (a_b + j_b))   # -chi'(J0) k_n >= 0
+    dpsi = 1.0 / (1.0 + j_w) - 1.0 / (a_w + j_w)             # psi'(J0) >= 0
+    kappa = wmat[None] * dpsi[None] * v[:, :, None] / d0_w ** 2   # (K, N, M)
+    bob = [np.flatnonzero((v[i] > 0) & (beta_b > 0)) for i in range(kk)]
+    n_t = sum(len(b) for b in bob)
+    gb = 2.0 * (qs - d.bob / L)                              # grad of D_lin, (K, N, 2)
+    pts = d.points / L
+
+    def fill(prob: ConicProblem, lay: FleetLayout) -> None:
+        off = lay.extra
+        for i in range(kk):
+            q_constraints(d.vehicles[i], prob, lay.lays[i], q_col=lay.q[i])
+            sl, c0 = bob[i], d0_b[i] - np.einsum("ij,ij->i", gb[i], qs[i])
+            m = len(sl)
+            if m:  # (t + D_lin, t - D_lin, 2) in a second-order cone: t D_lin >= 1
+                j = np.arange(m)
+                t = off + j
+                qc = lay.q[i] + 2 * sl
+                rows = np.concatenate([3 * j, 3 * j, 3 * j, 3 * j + 1, 3 * j + 1, 3 * j + 1])
+                cols = np.concatenate([t, qc, qc + 1, t, qc, qc + 1])
+                g = gb[i][sl]
+                vals = np.concatenate([-np.ones(m), -g[:, 0], -g[:, 1], -np.ones(m), g[:, 0],
+                                       g[:, 1]])
+                b = np.zeros(3 * m)
+                b[3 * j], b[3 * j + 1], b[3 * j + 2] = c0[sl], -c0[sl], 2.0
+                prob.soc(m, 3, rows, cols, vals, b)
+                prob.c[t] = beta_b[sl] * v[i][sl]
+                off += m
+            kq = kappa[i].sum(axis=1)
+            cq = -2.0 * (kappa[i] @ pts) - rho * qs[i]
+            prob.c[lay.q[i]: lay.q[i] + 2 * n] = cq.ravel()
+            prob.p_diag[lay.q[i]: lay.q[i] + 2 * n] = np.repeat(2.0 * kq + rho, 2)
+        _separation_rows(d, prob, lay, qs)
+
+    x = _solve_paths(d, q, n_t, fill)
+    if x is None:
+        return q
+    return _paths_of(d, x)
+
+
+def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> None:
+    """2 d0 . (q_k - q_j) >= |d0|^2 + (d_sep^2 - dz^2) - |d0|^2... per pair and slot (the
+    last slot is the fixed end, separated by the scenario's check)."""
+    L, n = LENGTH_SCALE_M, d.n
+    slots = np.arange(n - 1)
+    for i in range(d.k):
+        for j in range(i):
+            dz2 = (d.heights_m[i] - d.heights_m[j]) ** 2
+            need = (d.sc.separation_m ** 2 - dz2) / L ** 2
+            if need <= 0.0:
+                continue
+            keep = ((d.sc.separation_m + SEP_MARGIN_M) ** 2 - dz2) / L ** 2
+            d0 = (qs[i] - qs[j])[slots]
+            d0sq = (d0 ** 2).sum(axis=1)
+            rhs = np.maximum(need, np.minimum(keep, d0sq)) + d0sq
+            r = np.arange(len(slots))
+            rows = np.concatenate([r, r, r, r])
+            ci, cj = lay.q[i] + 2 * slots, lay.q[j] + 2 * slots
+            cols = np.concatenate([ci, ci + 1, cj, cj + 1])
+            vals = np.concatenate([-2 * d0[:, 0], -2 * d0[:, 1], 2 * d0[:, 0], 2 * d0[:, 1]])
+            prob.nonneg(rows, cols, vals, -rhs)
+
+
+def _paths_of(d: FleetData, x) -> np.ndarray:
+    qn = x[: 2 * d.n * d.k].reshape(d.k, d.n, 2) * LENGTH_SCALE_M
+    for i, v in enumerate(d.vehicles):
+        qn[i, -1] = v.qf
+    return qn
+
+
+def _solve_paths(d: FleetData, q_cur, n_extra: int, fill):
+    """solve_q for the fleet: each vehicle's ellipse watched where it may bind."""
+    ells = [np.flatnonzero(_slack(v, q_cur[i]) < ELLIPSE_WATCH_M)
+            for i, v in enumerate(d.vehicles)]
+    for _ in range(8):
+        lay = FleetLayout(d.n, ells, n_extra)
+
+        def build(lay=lay) -> ConicProblem:
+            prob = ConicProblem(lay.size)
+            fill(prob, lay)
+            return prob
+
+        def ok(x) -> bool:
+            qn = _paths_of(d, x)
+            return all(mobility_ok(v, qn[i]) for i, v in enumerate(d.vehicles))
+
+        x, statuses = solve_with_retries(build, ok)
+        for s in statuses:
+            d.conic_statuses[s] = d.conic_statuses.get(s, 0) + 1
+        if x is None:
+            return None
+        qn = _paths_of(d, x)
+        slack = [_slack(v, qn[i]) for i, v in enumerate(d.vehicles)]
+        if all(np.all(s >= -0.5 * POS_TOL_M) for s in slack):
+            return x
+        ells = [np.union1d(e, np.flatnonzero(s < ELLIPSE_WATCH_M)) for e, s in zip(ells, slack)]
+    return None
+
+
+def _slack(v, q) -> np.ndarray:
+    return ellipse_slack_m(q, v.alice, v.bob, v.sc.ellipse_a_m, v.h_m)
+
+
+# ---- starts ---------------------------------------------------------------------------------
+#: Parked vehicles hover at points of this grid (inside the ellipse) when flying straight
+#: would come too close to the vehicle holding the single-UAV optimum.
+PARK_GRID_M = 40.0
+
+
+def fleet_starts(d: FleetData, single) -> list[tuple[str, tuple]]:
+    """The fleet's starts: vehicle 0 on its single-UAV optimum (`single`, a Plan of
+    sc.vehicle(0)) with the others parked (not jamming) on separated paths, so the fleet never
+    ends below the single-UAV plan it can emulate; then every vehicle straight at 0.5 % of
+    its average jamming, when the straight paths are separated."""
+    sc = d.sc
+    pa = baselines.constant_powers(sc)[0]
+    straight = np.stack([baselines.straight_path(sc.vehicle(i)) for i in range(d.k)])
+    low = np.stack([np.full(d.n, 0.005 * a) for a in d.pu_avg_k])
+    out = []
+    if single is not None:
+        q = [np.asarray(single.q_xy_m, float)]
+        for j in range(1, d.k):
+            park = _parked_path(d, j, q)
+            if park is None:
+                break
+            q.append(park)
+        pu = np.zeros((d.k, d.n))
+        pu[0] = single.jam_power_w
+        if len(q) == d.k and d.feasible(np.stack(q), single.source_power_w, pu):
+            out.append(("single-UAV optimum, the others parked",
+                        (np.stack(q), np.array(single.source_power_w, float), pu)))
+    if d.feasible(straight, pa, low):
+        out.append(("straight/jam=0.5%", (straight, pa, low)))
+    return out
+
+
+def _parked_path(d: FleetData, j: int, placed: list[np.ndarray]) -> np.ndarray | None:
+    """A path for vehicle j separated (with margin) from the placed vehicles' paths in every
+    slot: straight if it is, else the hover path (baselines.hover_path) whose smallest
+    distance to them is largest; None if none is separated."""
+    v = d.vehicles[j]
+    need = d.sc.separation_m + 10 * SEP_MARGIN_M
+
+    def closest(path) -> float:
+        gaps = [np.sqrt(((path - p) ** 2).sum(axis=1) + (d.heights_m[j] - d.heights_m[i]) ** 2)
+                for i, p in enumerate(placed)]
+        return float(np.min(gaps))
+
+    path = baselines.straight_path(v.sc)
+    if closest(path) >= need:
+        return path
+    c, a = 0.5 * (d.alice + d.bob), d.sc.ellipse_a_m
+    axis = np.arange(-a, a + PARK_GRID_M, PARK_GRID_M)
+    grid = np.stack(np.meshgrid(c[0] + axis, c[1] + axis), -1).reshape(-1, 2)
+    grid = grid[_slack(v, grid) > ELLIPSE_WATCH_M]
+    best, best_gap = None, need
+    for p in grid:
+        path = baselines.hover_path(v.sc, p)
+        if np.all(_slack(v, path) >= 0.0):
+            gap = closest(path)
+            if gap >= best_gap:
+                best, best_gap = path, gap
+    return best
