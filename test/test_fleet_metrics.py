@@ -127,5 +127,5 @@ def test_uavjam_evaluate_reads_a_plan_2_file(tmp_path):
 
 
 def test_the_solver_refuses_a_fleet_it_cannot_plan_yet():
-    with pytest.raises(ObjectiveError, match=r"^objective: expected is not solved for a fleet"):
-        solve(short_fleet(), "expected")
+    with pytest.raises(ObjectiveError, match=r"^objective: worst is not solved for a fleet"):
+        solve(short_fleet(), "worst")

@@ -341,7 +341,7 @@ def _parked_path(d: FleetData, j: int, placed: list[np.ndarray]) -> np.ndarray |
     c, a = 0.5 * (d.alice + d.bob), d.sc.ellipse_a_m
     axis = np.arange(-a, a + PARK_GRID_M, PARK_GRID_M)
     grid = np.stack(np.meshgrid(c[0] + axis, c[1] + axis), -1).reshape(-1, 2)
-    grid = grid[_slack(v, grid) > ELLIPSE_WATCH_M]
+    grid = np.vstack([v.q0, v.qf, grid[_slack(v, grid) > ELLIPSE_WATCH_M]])  # wait, then fly
     best, best_gap = None, need
     for p in grid:
         path = baselines.hover_path(v.sc, p)
