@@ -39,8 +39,9 @@ from .trajectory import QLayout, mobility_ok, q_constraints
 
 #: The objectives the fleet solver climbs (the others refuse a fleet, naming the objective).
 FLEET_SOLVED = (Objective.EXPECTED.value, Objective.KNOWN.value, Objective.COVERAGE.value)
-#: Sweeps over the vehicles in one jamming-power step (each raises the same minorant).
-PU_SWEEPS = 3
+#: Sweeps over the vehicles in one jamming-power step: each vehicle's exact maximization
+#: raises the same minorant; one sweep keeps a K = 2 iteration within 2.5x a K = 1 one.
+PU_SWEEPS = 1
 #: Kept above separation_m by the path step, for the solver's round-off (metres).
 SEP_MARGIN_M = 1e-4
 
