@@ -3,10 +3,10 @@
     .venv/bin/python bench/bench_fleet.py [--repeat R] [--json FILE]
 
 Table I (N = 600 slots, 300 optimization points), objective `expected`. K = 1 is the
-single-UAV code; K = 2 and 3 are vehicles on parallel lines 80 m apart (y = 100, 180, 20 m;
-the first is Table I's line). From the straight start at 0.5 % of the average jamming (after one iteration, so
-the iterate is a typical one), one full iteration (P_a, P_u, Q) is timed R times for each K,
-alternately; prints the median times, the ratio K = 2 / K = 1 (the issue asks <= 2.5) and
+single-UAV code; K = 2 and 3 fly parallel lines 80 m apart (y = 100, 180, 20 m; the first
+is Table I's line). From the straight start at 0.5 % of the average jamming, after one
+iteration (a typical iterate), one full iteration (P_a, P_u, Q) is timed R times for each
+K, alternately; prints the median times, the ratio K = 2 / K = 1 (the issue asks <= 2.5),
 K = 3 / K = 1, and the tracemalloc peak of one iteration for K = 1, 2, 3 with its ratio to
 K = 1 (linear in K: about K). The machine may be shared: only ratios are judged.
 """
