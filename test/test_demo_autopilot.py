@@ -23,6 +23,7 @@ import pytest
 
 from uavjam_ros.planfile import read_plan
 
+from test_demo_bag import _rosbags_counts
 from test_sitl_fly import flown_states, read_rows, region_points, secrecy_at
 
 REPO = Path(__file__).resolve().parent.parent
@@ -33,15 +34,17 @@ INSTANCE = 20 + (os.getpid() % 5)
 
 @pytest.mark.ros
 def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_domain_id, tmp_path):
-    out = tmp_path / "demo"
+    out, bag = tmp_path / "demo", tmp_path / "bag"
     # `known` (Eve at the planner's default 150,250): on sitl_short its plan jams while Alice
     # speaks, so the quantized jamming output below has something to show; the `expected`
     # plan there jams nowhere (its only jamming was in silent slots, now zeroed).
+    # Also (issue 16) `--bag` (fault 8: it deadlocked with --autopilot) and `--wind`, light.
     r = subprocess.run(
         [sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl", "--speedup", "10",
          "--sitl-instance", str(INSTANCE), "--scenario", str(SHORT), "--objective", "known",
          "--domain-id",
-         str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1"],
+         str(ros_domain_id), "--out", str(out), "--no-export", "--print-period", "1",
+         "--bag", str(bag), "--wind", "2,90"],
         cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}"
                      for p in (out / "logs").glob("*.log"))
@@ -89,6 +92,16 @@ def test_demo_flies_the_plan_on_sitl_and_the_monitor_follows_it(ros_env, ros_dom
     alice = [float(v) for v in (out / "alice_power.csv").read_text().split()[1:]]
     assert alice == [*plan.source_power_w.tolist(), 0.0]
     assert ap["alice_power_messages"] == plan.n_slots + 1
+
+    # the bag holds the flight: the plan, the bridge's poses, the monitor's secrecy per slot
+    counts = {t: n for t, (_, n) in _rosbags_counts(bag).items()}
+    assert counts.get("/uavjam/plan", 0) >= 1, counts
+    assert counts.get("/uav/pose", 0) >= len(rows), counts  # every position message
+    assert counts.get("/uavjam/secrecy", 0) >= plan.n_slots, counts
+    # the wind: SIM_WIND_* set (each PARAM_SET confirmed by its PARAM_VALUE echo)
+    rep = json.loads((Path(ap["flight_dir"]) / "flight.json").read_text())
+    assert rep["wind_set"] == {"speed_mps": 2.0, "from_deg": 90.0, "turbulence_mps": 0.0}
+    assert "fly: SITL wind 2 m/s from 90 deg" in (out / "logs" / "mavlink_bridge.log").read_text()
 
 
 @pytest.mark.ros
@@ -152,6 +165,11 @@ def test_ctrl_c_mid_flight_commands_rtl_keeps_the_log_and_stops_sitl(ros_env, ro
     (["--autopilot", "sitl", "--bridge"], "--bridge: not with --autopilot"),
     (["--autopilot", "sitl", "--speedup", "0"], "--speedup: must be in 1..100"),
     (["--autopilot", "sitl", "--sitl-instance", "-1"], "--sitl-instance: must be in 0..99"),
+    (["--wind", "8,45"], "--wind: only with --autopilot sitl"),
+    (["--autopilot", "tcp:127.0.0.1:5760", "--wind", "8,45"],
+     "--wind: only with --autopilot sitl (the simulator's wind), not on tcp:127.0.0.1:5760"),
+    (["--autopilot", "sitl", "--wind", "8"], "--wind: expected SPEED,FROM_DEG[,TURB]"),
+    (["--autopilot", "sitl", "--wind", "-1,45,2"], "--wind: expected SPEED,FROM_DEG[,TURB]"),
 ])
 def test_bad_autopilot_options_are_one_line_exit_2(tmp_path, args, word):
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", *args, "--out",
@@ -172,6 +190,34 @@ def test_a_missing_sitl_bundle_is_a_clear_failure_and_nothing_is_left_running(
     # the monitor it had started is gone: no process of this demo's output folder remains
     out = str(tmp_path / "o")
     left = [p for p in Path("/proc").glob("[0-9]*") if _environ_has(p, out)]
+    assert not left, left
+
+
+@pytest.mark.ros
+def test_an_autopilot_url_nobody_answers_ends_the_demo_in_one_line(ros_env, ros_domain_id,
+                                                                   tmp_path):
+    """Fault 5: a closed TCP port. The demo plans, the bridge's flight cannot open the link:
+    exit 1 with the reason in one line, within the connect timeout's order, nothing left."""
+    import socket
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "o"
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot",
+                        f"tcp:127.0.0.1:{port}", "--scenario", str(SHORT), "--objective",
+                        "straight", "--domain-id", str(ros_domain_id), "--out", str(out),
+                        "--no-export"], cwd=REPO, env=ros_env, capture_output=True, text=True,
+                       timeout=240)
+    took_s = time.monotonic() - t0
+    assert r.returncode == 1, (r.stdout[-2000:], r.stderr[-2000:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert f"cannot open tcp:127.0.0.1:{port}: Connection refused" in lines[0], lines
+    assert took_s < 120, took_s
+    left = [p for p in Path("/proc").glob("[0-9]*") if _environ_has(p, str(out))]
     assert not left, left
 
 

@@ -130,3 +130,98 @@ def test_pair_sums_against_dense():
         g2, _ = sums(x + 0.5, idx)  # a new point is recomputed, not served from the cache
         r2 = u_w[idx] / (1.0 + u_w[idx] * (x + 0.5)[:, None])
         np.testing.assert_allclose(g2, (wmat[idx] * r2).sum(1), rtol=1e-13, atol=1e-300)
+
+
+def test_exact_rate_reached_sinr_against_scipy():
+    """From the skip SINR on, Eve's exact rate (scipy) is at least Bob's: the terms the
+    exact evaluation skips are 0; and the skip is not far from the true crossing."""
+    rng = np.random.default_rng(7)
+    r_b = np.concatenate([np.exp(rng.uniform(-25, 3.5, 5_000)), [0.0]])
+    c = models.exact_rate_reached_sinr(r_b)
+    for f in (1.0, 1.0 + 1e-9, 3.0, 1e6):
+        cf = c * f
+        rate = np.zeros_like(cf)
+        rate[cf > 0] = scipy_scaled_exp1(1.0 / cf[cf > 0]) / math.log(2)
+        assert np.all(rate >= r_b)
+    below = scipy_scaled_exp1(1.0 / (c[:-1] / 2.0)) / math.log(2)
+    assert np.mean(below < r_b[:-1]) > 0.5  # a useful skip: half of it is still secure
+
+
+def test_one_pass_evaluation_against_slot_by_slot(monkeypatch):
+    """evaluate_plan's single pass over distances and SINRs (both rates from one block)
+    against the slot-by-slot references, over several chunks."""
+    monkeypatch.setattr(metrics, "_CHUNK_ELEMS", 5_000)
+    sc = Scenario().replace(slot_s=10.0, eval_grid_spacing_m=15.0)
+    plan = baselines.hover(sc, np.array([350.0, 0.0]))
+    k = np.arange(plan.n_slots)
+    plan.jam_power_w = sc.uav_power_avg_w * (1 + np.sin(k)) / 2
+    ev = metrics.SecrecyEvaluator(sc)
+    q, pa, pu = plan.q_xy_m, plan.source_power_w, plan.jam_power_w
+    s_x, rb_x, s_b = ev.both_secrecy_per_point(q, pa, pu)
+    ref_x, ref_rb = brute_force_exact(sc, q, pa, pu, ev.points_xy_m)
+    np.testing.assert_allclose(s_x, ref_x, rtol=1e-10, atol=1e-14)
+    assert rb_x == pytest.approx(ref_rb, rel=1e-10)
+    h2, g0, pts = sc.altitude_m ** 2, 10 ** (sc.beta0_db / 10), ev.points_xy_m
+    ref_b = np.zeros(len(pts))
+    for (x, y), a, u in zip(q, pa, pu):  # Euler's bound for Bob, Jensen's for Eve, by slot
+        d_b = (x - sc.bob_m[0]) ** 2 + (y - sc.bob_m[1]) ** 2 + h2
+        d_w = (x - pts[:, 0]) ** 2 + (y - pts[:, 1]) ** 2 + h2
+        r_b = math.log2(1 + math.exp(-np.euler_gamma) * a * ev.c_ab / (u * g0 / d_b + 1))
+        ref_b += np.maximum(0.0, r_b - np.log2(1 + a * ev.c_aw / (u * g0 / d_w + 1)))
+    np.testing.assert_allclose(s_b, ref_b / len(q), rtol=1e-12, atol=1e-15)
+    m = metrics.evaluate_plan(plan, exact=True)
+    assert m.expected_bps_hz == pytest.approx(float(ev.weights @ ref_b / len(q)), rel=1e-12)
+    assert m.exact_ergodic.expected_bps_hz == pytest.approx(float(ev.weights @ ref_x), rel=1e-10)
+
+
+def test_csc_matrix_against_scipy():
+    """conic.CscMatrix (no scipy import) stores what scipy's csc_matrix and diags store:
+    duplicates summed, explicit zeros of A kept, the zeros of a diagonal dropped."""
+    import scipy.sparse as sp
+
+    from uavjam_ros.conic import CscMatrix
+    rng = np.random.default_rng(2)
+    rows, cols = rng.integers(0, 30, 400), rng.integers(0, 20, 400)  # many duplicates
+    vals = rng.normal(size=400) * (rng.uniform(size=400) < 0.8)  # and explicit zeros
+    got, ref = CscMatrix.from_coo(rows, cols, vals, (35, 22)), sp.csc_matrix(
+        (vals, (rows, cols)), shape=(35, 22))
+    assert got.shape == ref.shape and got.nnz == ref.nnz
+    np.testing.assert_array_equal(got.indptr, ref.indptr)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_allclose(got.data, ref.data, rtol=1e-15, atol=1e-15)
+    diag = np.where(rng.uniform(size=50) < 0.3, 0.0, rng.uniform(size=50))
+    got, ref = CscMatrix.diagonal(diag), sp.diags(diag, format="csc")
+    for k in ("indptr", "indices", "data"):
+        np.testing.assert_array_equal(getattr(got, k), getattr(ref, k))
+
+
+def test_screen_drop_keeps_the_lead(monkeypatch):
+    """The multistart with hopeless starts dropped early returns the plan of the full
+    screen (every start SCREEN_ITERATIONS), to the bit, and did drop starts."""
+    from uavjam_ros.solver import ascent, solve
+    sc = Scenario().replace(slot_s=15.0)
+    fast = solve(sc, "known", eve_xy_m=(350.0, 0.0))
+    monkeypatch.setattr(ascent, "SCREEN_DROP_FACTOR", math.inf)
+    full = solve(sc, "known", eve_xy_m=(350.0, 0.0))
+    for k in ("q_xy_m", "source_power_w", "jam_power_w"):
+        np.testing.assert_array_equal(getattr(fast.plan, k), getattr(full.plan, k))
+    assert fast.fun == full.fun and fast.history == full.history
+    runs = fast.plan.extra["solver"]["starts"]
+    full_runs = full.plan.extra["solver"]["starts"]
+    assert [r["init"] for r in runs] == [r["init"] for r in full_runs]
+    assert all(r["iterations"] == ascent.SCREEN_ITERATIONS for r in full_runs[1:])
+    assert all(r["iterations"] < ascent.SCREEN_ITERATIONS for r in runs[1:])
+    assert all(r["objective_bps_hz"] < runs[0]["objective_bps_hz"] for r in runs[1:])
+
+
+def test_hopeless_projection():
+    """A start is dropped only when its larger recent gain, doubled, cannot close the gap;
+    never during a lower-bound phase (zeros in the last three values)."""
+    from uavjam_ros.solver.ascent import SCREEN_DROP_FACTOR, hopeless
+    h = [0.10, 0.15, 0.17]  # gains 0.05, 0.02: projection 0.17 + f * left * 0.05
+    for left in (1, 4, 10):
+        reach = 0.17 + SCREEN_DROP_FACTOR * left * 0.05
+        assert hopeless(h, left, reach + 1e-9) and not hopeless(h, left, reach - 1e-9)
+    assert not hopeless([0.0, 0.0, 0.01], 1, 1.0)
+    assert not hopeless([0.2, 0.2], 1, 1.0)
+    assert hopeless([0.3, 0.2, 0.2], 2, 0.2 + 1e-12)  # no gain (a fall is no gain either)

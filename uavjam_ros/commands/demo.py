@@ -31,8 +31,8 @@ import yaml
 from .. import objectives
 from ..bag import BagRecorder, check_new_bag
 from ..bound import attach, sentence
-from ..errors import LinkError, SitlError, UsageError
-from ..mavlink.sitl import Sitl, free_instance
+from ..errors import FlightOptionsError, LinkError, SitlError, UsageError
+from ..mavlink.sitl import SimWind, Sitl, free_instance
 from ..mavlink.transport import parse_url
 from ..metrics import Metrics
 from ..nodes import convert, procs
@@ -94,6 +94,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sitl-instance", type=int, default=None, metavar="N",
                         help="--autopilot sitl: SITL instance (ports 5760 + 10 N; default the "
                              "first free one)")
+    parser.add_argument("--wind", default=None, metavar="SPEED,FROM_DEG[,TURB]",
+                        help="--autopilot sitl only: the SITL's wind (SIM_WIND_*, set by the "
+                             "bridge before arming; m/s, the direction it comes from, "
+                             "turbulence m/s), as `uavjam fly --wind`")
     parser.add_argument("--bag", default=None, metavar="DIR",
                         help="record every topic of the run to a new rosbag2 (MCAP) folder DIR "
                              "(`uavjam evaluate --bag DIR` recomputes the flown secrecy)")
@@ -243,11 +247,27 @@ class _Stop(Exception):
 
 def _wait_recording(recorder: Any, started: list, topic: str, timeout_s: float) -> None:
     """Until the bag recorder has written a message of ``topic`` (its subscription matched)."""
+    _wait_recorder(lambda: recorder.counts.get(topic, 0) > 0, started,
+                   f"--bag: the recorder received no {topic} after {timeout_s:g} s", timeout_s)
+
+
+def _wait_subscribed(recorder: Any, started: list, topic: str, timeout_s: float) -> None:
+    """Until the bag recorder has subscribed to ``topic`` and its subscription matched the
+    publisher (which publishes nothing yet)."""
+    def matched() -> bool:
+        sub = recorder.subscription(topic)
+        return sub is not None and sub.get_publisher_count() > 0
+    _wait_recorder(matched, started,
+                   f"--bag: the recorder found no publisher of {topic} after {timeout_s:g} s",
+                   timeout_s)
+
+
+def _wait_recorder(done: Any, started: list, why: str, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
-    while recorder.counts.get(topic, 0) == 0:
+    while not done():
         _check_alive(started)
         if time.monotonic() > deadline:
-            raise _Stop(f"--bag: the recorder received no {topic} after {timeout_s:g} s")
+            raise _Stop(why)
         time.sleep(0.05)
 
 
@@ -334,6 +354,8 @@ def _check_inputs(args: argparse.Namespace) -> _Setup:
     domain = _domain_of(args)
     if args.autopilot is not None:
         _check_autopilot_args(args)
+    elif args.wind is not None:
+        raise UsageError("--wind: only with --autopilot sitl (the simulator's wind)")
     sets = parse_sets(args.set)
     check_set_keys(sets, _planner_keys())
     scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
@@ -425,10 +447,12 @@ def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: di
         if args.autopilot == "sitl":
             stack.sitl = _start_sitl(args, out)
         stack.url = stack.sitl.url if stack.sitl is not None else args.autopilot
+        params = {"export_dir": str(out / "bridge"), "url": stack.url,
+                  "fly_mode": args.fly_mode, "flight_dir": str(out)}
+        if args.wind is not None:
+            params["sim_wind"] = args.wind
         started.append(procs.start_node(
-            "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
-            params={"export_dir": str(out / "bridge"), "url": stack.url,
-                    "fly_mode": args.fly_mode, "flight_dir": str(out)}))
+            "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log", params=params))
     elif args.bridge is not None:
         started.append(procs.start_node(
             "mavlink_bridge", env, log_path=out / "logs" / "mavlink_bridge.log",
@@ -440,9 +464,14 @@ def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: di
                     "initial_xy_m": list(setup.sc.uav_start_m),
                     "altitude_m": float(setup.sc.altitude_m)}))
     if stack.recorder is not None:
-        # /uav/pose is volatile: the flight may start only once the recorder receives it
-        _wait_recording(stack.recorder, started, convert.topic_in("", convert.POSE_TOPIC),
-                        args.solve_timeout)
+        # /uav/pose is volatile: the flight may start only once the recorder takes it. sim_uav
+        # publishes poses from its start; the bridge only while it flies (issue 16, fault 8:
+        # waiting for one deadlocked), so there the recorder's subscription is enough.
+        pose = convert.topic_in("", convert.POSE_TOPIC)
+        if args.autopilot is None:
+            _wait_recording(stack.recorder, started, pose, args.solve_timeout)
+        else:
+            _wait_subscribed(stack.recorder, started, pose, args.solve_timeout)
     # the planner last: the UAV and the monitor are ready before a plan can exist
     started.append(procs.start_node("planner", env, params=setup.planner_params,
                                     log_path=out / "logs" / "planner.log"))
@@ -581,6 +610,14 @@ def _check_autopilot_args(args: argparse.Namespace) -> None:
         except LinkError as e:
             raise UsageError(f"--autopilot: must be sitl or a URL; {str(e).removeprefix('url: ')}"
                              ) from None
+    if args.wind is not None:
+        if args.autopilot != "sitl":
+            raise UsageError("--wind: only with --autopilot sitl (the simulator's wind), not on "
+                             f"{args.autopilot}")
+        try:
+            SimWind.parse(args.wind)
+        except FlightOptionsError as e:
+            raise UsageError(f"--{e}") from None
     if not 1.0 <= args.speedup <= 100.0:
         raise UsageError(f"--speedup: must be in 1..100, got {args.speedup:g}")
     if args.sitl_instance is not None and not 0 <= args.sitl_instance <= 99:
@@ -673,7 +710,9 @@ def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any]) -> Any:
     return why
 
 
-def _figures(f: dict[str, Any]) -> dict[str, Any]:
+def _figures(f: dict[str, Any] | None) -> dict[str, Any] | None:
+    if f is None:  # no slot flown
+        return None
     return {"expected_bps_hz": f["expected_bps_hz"], "worst_bps_hz": f["worst_bps_hz"],
             "at_candidates_bps_hz": [c["secrecy_bps_hz"] for c in f["at_candidates"]]}
 

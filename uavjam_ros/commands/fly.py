@@ -46,6 +46,19 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wind", metavar="SPEED,FROM_DEG[,TURB]",
                         help="SITL only: set SIM_WIND_* before arming (m/s, the direction it "
                              "comes from, turbulence m/s); refused on a real autopilot")
+    parser.add_argument("--angle-max-deg", type=float, default=0.0, metavar="DEG",
+                        help="set the vehicle's lean-angle limit (ANGLE_MAX) for the flight, "
+                             "room to fly into strong wind (default 0: leave it)")
+    parser.add_argument("--hold", metavar="START_S,DURATION_S",
+                        help="offboard: hold the vehicle where it is for DURATION_S from "
+                             "slot-clock START_S (rehearse a lag for the closed loop)")
+    parser.add_argument("--replan-error-m", type=float, default=0.0, metavar="M",
+                        help="closed loop: replan the rest of the flight from the current "
+                             "state when the error passes this (default 0: off)")
+    parser.add_argument("--replan-late-s", type=float, default=0.0, metavar="S",
+                        help="closed loop: replan when the vehicle is this late (default 0: off)")
+    parser.add_argument("--replan-solve-s", type=float, default=60.0, metavar="S",
+                        help="closed loop: a replan's solve time limit (wall; default 60 s)")
     parser.set_defaults(func=run)
 
 
@@ -75,7 +88,11 @@ def run(args: argparse.Namespace) -> int:
                              ready_timeout_s=args.ready_timeout_s,
                              link_timeout_s=args.link_timeout_s,
                              home_limit_m=args.home_limit_m,
-                             wind=SimWind.parse(args.wind) if args.wind else None)
+                             wind=SimWind.parse(args.wind) if args.wind else None,
+                             angle_max_deg=args.angle_max_deg, hold=parse_hold(args.hold),
+                             replan_error_m=args.replan_error_m,
+                             replan_late_s=args.replan_late_s,
+                             replan_solve_s=args.replan_solve_s)
     except FlightOptionsError as e:
         raise UsageError(str(e)) from None
     fresh = not out.exists()
@@ -88,6 +105,16 @@ def run(args: argparse.Namespace) -> int:
     if res.exit_code != 0:
         sys.stderr.write(f"uavjam fly: {res.message}\n")
     return res.exit_code
+
+
+def parse_hold(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"hold: expected START_S,DURATION_S, got {text!r}") from None
+    return a, b
 
 
 @contextlib.contextmanager
@@ -110,15 +137,19 @@ def terminated_like_ctrl_c() -> Iterator[None]:
 
 def print_summary(res: FlightResult, r: dict[str, Any], out: Path, as_json: bool) -> None:
     """The flight's summary on stdout: one JSON object, or three lines."""
-    pl, fl = r["planned"], r["flown"]
+    pl, fl = r["planned"], r["flown"]  # over the slots flown; fl None: none flown
     if as_json:
         print(json.dumps({"exit_code": res.exit_code, "message": res.message,
                           "planned_expected_bps_hz": pl["expected_bps_hz"],
-                          "flown_expected_bps_hz": fl["expected_bps_hz"],
+                          "flown_expected_bps_hz": fl and fl["expected_bps_hz"],
+                          "slots_flown": r["slots_flown"], "slots_planned": r["slots_planned"],
                           "max_horizontal_error_m": r["max_horizontal_error_m"],
                           "max_lateness_s": r["max_lateness_s"], "out": str(out)}))
         return
     print(f"{res.message}: {r['rows']} rows over {r['flown_s']:.1f} s in {out}/flight.csv")
-    print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
+    if r["slots_flown"] < r["slots_planned"]:
+        print(f"scored over {r['scored_over']} of {r['slots_planned']}")
+    if fl is not None:
+        print("\n".join(secrecy_lines(pl, fl, "planned", "flown")))
     print(f"largest horizontal error vs plan {r['max_horizontal_error_m']:.2f} m; "
           f"largest waypoint lateness {r['max_lateness_s']} s")
