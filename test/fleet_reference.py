@@ -1,12 +1,15 @@
 """One-UAV plan files whose bytes must not change with the fleet (issue 18: K = 1 unchanged).
 
 The cases below use only the API of main at ed1e42f (before the fleet). Their digests in
-test_fleet_k1.py were made by running this file with that checkout's package first on the path:
+test_fleet_plan.py were made by running this file with a checkout without the fleet code
+first on the path (ed1e42f for the plan file commit; main at e27cfad, which has the plan file
+but not the fleet's solver and metrics, after main's own one-UAV changes):
 
-    git archive ed1e42f uavjam_ros config | tar -x -C /tmp/ref
-    PYTHONPATH=/tmp/ref python test/fleet_reference.py
+    git archive REV uavjam_ros config | tar -x -C /tmp/ref
+    cd /tmp && PYTHONPATH=/tmp/ref python WORKTREE/test/fleet_reference.py
 
-test_fleet_k1.py runs the same cases with this checkout and compares the SHA-256 of each file.
+test_fleet_plan.py runs the same cases with this checkout and compares the SHA-256 of each
+file.
 """
 from __future__ import annotations
 

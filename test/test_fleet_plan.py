@@ -16,13 +16,16 @@ from uavjam_ros.scenario import Scenario, _reach_discs, load_scenario, scenario_
 
 import fleet_reference
 
-#: fleet_reference.py's cases as main at ed1e42f wrote them (see fleet_reference.py).
-ED1E42F_DIGESTS = {
+#: fleet_reference.py's cases as main wrote them without the fleet's solver and metrics: at
+#: e27cfad (main with the planfile/scenario commit 8cce522, whose bytes equalled ed1e42f's,
+#: before the fleet: checked then with that commit's digests). Regenerate (fleet_reference.py)
+#: only when main changes the one-UAV plans on purpose.
+REFERENCE_DIGESTS = {
     "straight-table1": "2576f3c4f0108a2753030a7342b08c97e55f310e62ae89f1eb7ab93d5274bb61",
     "hover-table1": "c23008b486950f671812b3b29e51db5287bcb882a808a2769bebc9b0df45c15c",
-    "expected-short": "27fc3587a5a8a692edd89e11e22860f0e1caa5cc80ae726d0f0a682909a89f0e",
-    "known-short": "e68150744fe3f62e8223bf78e548da04851728be2a37f3de618d52fe85aab9b7",
-    "coverage-short": "26b9111b5f2f7a4a1abac79aa6211426c119e02e42496a08894e8bfc8116770c",
+    "expected-short": "c7737a9a5df99e6180ac7e7dc79589b9e3633406df0f75a6a6f26df90e81aca7",
+    "known-short": "63eee6dc528c8d3954649165c7a80b2cb6936253d8ce01721f6ddf394c61004c",
+    "coverage-short": "fc8fb4b3eea0ff0926002f7e3293debeae21265ba0582eda54b7bbf271ac573c",
 }
 
 TWO = [{"uav_start_m": [-100.0, 60.0], "uav_end_m": [500.0, 60.0]},
@@ -36,13 +39,13 @@ def fleet(uavs=TWO, **kw) -> Scenario:
 
 # ---- K = 1 unchanged ----------------------------------------------------------------------
 @pytest.mark.parametrize("case", fleet_reference.CASES, ids=[c[0] for c in fleet_reference.CASES])
-def test_one_uav_plan_files_are_the_bytes_of_ed1e42f(case):
-    assert fleet_reference.case_digest(case) == ED1E42F_DIGESTS[case[0]]
+def test_one_uav_plan_files_are_the_bytes_before_the_fleet(case):
+    assert fleet_reference.case_digest(case) == REFERENCE_DIGESTS[case[0]]
 
 
 def test_separation_without_uavs_changes_no_byte():
     case = fleet_reference.CASES[0]
-    assert fleet_reference.case_digest(case, {"separation_m": 35.0}) == ED1E42F_DIGESTS[case[0]]
+    assert fleet_reference.case_digest(case, {"separation_m": 35.0}) == REFERENCE_DIGESTS[case[0]]
 
 
 def test_one_uav_scenario_dict_has_todays_keys_only():
