@@ -1,5 +1,10 @@
 """`uavjam export PLAN.json --format waypoints|plan|all --home LAT,LON,ALT --out DIR`:
-mission files for Mission Planner / QGroundControl, plus the exact power schedule."""
+mission files for Mission Planner / QGroundControl, plus the exact power schedule.
+
+A fleet plan (`uavjam.plan/2`) gives one mission per vehicle, its files named by the vehicle's
+id (`uav0.plan`, ...; `STEM.uav0.plan` with --stem), and `fleet.json` (`STEM.fleet.json`) that
+lists each vehicle's system id (1, 2, ... in the plan's order: SYSID_THISMAV of its autopilot)
+and files."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +14,8 @@ from typing import Any
 
 from ..errors import ExportError, UsageError
 from ..mavlink import files
-from ..mavlink.cliargs import add_mission_args, describe, load_mission, secrecy_lines, stem_of
+from ..mavlink.cliargs import (add_mission_args, describe, load_fleet_missions, secrecy_lines,
+                               stem_of)
 from ..mavlink.mission import Mission
 from ..mavlink.report import secrecy_figures
 from ..planfile import Plan
@@ -39,8 +45,11 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    plan, mission = load_mission(args)
     formats = files.FORMATS if args.format == "all" else (args.format,)
+    plan, missions = load_fleet_missions(args)
+    if plan.k > 1:
+        return run_fleet(args, plan, missions, formats)
+    plan, mission = missions[0]
     stem = args.stem or stem_of(args.plan)
     if "/" in stem or stem.startswith("."):
         raise UsageError(f"stem: must be a plain file name, got {stem!r}")
@@ -64,6 +73,35 @@ def run(args: argparse.Namespace) -> int:
         if score:
             print("\n".join(secrecy_lines(score["plan"], score["as_flown"], "plan",
                                           "mission as flown")))
+    return 0
+
+
+def run_fleet(args: argparse.Namespace, plan: Plan, missions: list, formats) -> int:
+    """One mission per vehicle and the fleet's index, all written or none. Not scored as
+    flown: a vehicle's mission alone misses the others' jamming (`uavjam fly` scores the
+    fleet together)."""
+    if args.stem is not None and ("/" in args.stem or args.stem.startswith(".")):
+        raise UsageError(f"stem: must be a plain file name, got {args.stem!r}")
+    prefix = f"{args.stem}." if args.stem else ""
+    rendered: dict[str, str] = {}
+    index = []
+    for sysid, (vid, (alone, mission)) in enumerate(zip(plan.scenario.vehicle_ids, missions), 1):
+        out = files.render(alone, mission, formats, prefix + vid)
+        rendered.update(out)
+        index.append({"id": vid, "system_id": sysid, "files": sorted(out), **mission.report()})
+    rendered[f"{prefix}fleet.json"] = json.dumps({"vehicles": index}, indent=1) + "\n"
+    try:
+        with claimed(args.out, "--out"):
+            paths = files.write_all(args.out, rendered)
+    except ExportError as e:
+        raise UsageError(str(e)) from None
+    if args.json:
+        print(json.dumps({"files": [str(p) for p in paths], "vehicles": index}))
+    else:
+        for p in paths:
+            print(f"wrote {p}")
+        for (vid, (_, mission)), entry in zip(zip(plan.scenario.vehicle_ids, missions), index):
+            print(f"{vid} (system {entry['system_id']}): {describe(mission)}")
     return 0
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import HomeError, MissionBuildError, UsageError
-from ..planfile import Plan, check_constraints, read_plan
+from ..planfile import Plan, check_constraints, check_plan, read_plan
 from . import settings
 from .geo import parse_home
 from .mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
@@ -14,7 +14,7 @@ from .mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 
 
 def add_mission_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("plan", help="a uavjam.plan/1 file")
+    p.add_argument("plan", help="a uavjam.plan/1 or /2 (fleet) file")
     p.add_argument("--home", metavar="LAT,LON,ALT",
                    help="WGS84 home (Alice's position), degrees, degrees, metres AMSL "
                         "(default: the config's, else ArduPilot SITL's CMAC "
@@ -78,17 +78,54 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def load_mission(args: argparse.Namespace) -> tuple[Plan, Mission]:
     """Read the plan, check it, and build the mission; every problem is a UsageError or a
     PlanFileError (one line, exit status 2)."""
-    values = settings_from_args(args)
     plan = read_plan(args.plan)
+    return plan, mission_for(plan, settings_from_args(args), args.plan)
+
+
+def mission_for(plan: Plan, values: dict[str, Any], source: str) -> Mission:
+    """Check the plan's constraints and build its mission from settings values."""
     rep = check_constraints(plan.scenario, plan.q_xy_m, plan.source_power_w, plan.jam_power_w)
     if not rep.ok:
-        raise UsageError(f"{args.plan}: plan violates constraints, refusing to fly it: {rep}")
+        raise UsageError(f"{source}: plan violates constraints, refusing to fly it: {rep}")
     try:
-        opts = settings.mission_options(values)
-        mission = build_mission(plan, opts)
+        return build_mission(plan, settings.mission_options(values))
     except (HomeError, MissionBuildError) as e:
         raise UsageError(str(e)) from None
-    return plan, mission
+
+
+# ---- a fleet (MODEL.md section 8): one mission per vehicle ------------------------------------
+def load_fleet_missions(args: argparse.Namespace) -> tuple[Plan, list[tuple[Plan, Mission]]]:
+    """Read the plan (any K), check the fleet's constraints (the separation too), and build
+    each vehicle's mission from its one-vehicle plan (Plan.vehicle_plan)."""
+    values = settings_from_args(args)  # in load_mission's order: settings, plan, constraints
+    plan = read_plan(args.plan)
+    rep = check_plan(plan)
+    if not rep.ok:
+        raise UsageError(f"{args.plan}: plan violates constraints, refusing to fly it: {rep}")
+    out = []
+    for k, vid in enumerate(plan.scenario.vehicle_ids):
+        alone = plan.vehicle_plan(k)
+        out.append((alone, mission_for(alone, values,
+                                       args.plan if plan.k == 1 else f"{args.plan}: {vid}")))
+    return plan, out
+
+
+def parse_connects(values: list[str]) -> dict[str, str]:
+    """`--connect` values: one plain URL (key ''), or `ID=URL` once per vehicle (the syntax
+    of `uavjam fly`)."""
+    out: dict[str, str] = {}
+    for v in values:
+        vid, eq, url = v.partition("=")
+        if not eq or ":" in vid:
+            vid, url = "", v
+        if vid in out:
+            raise UsageError(f"connect: {vid or 'a plain URL'} given twice" if vid else
+                             "connect: one plain URL, or ID=URL for each vehicle")
+        out[vid] = url
+    if "" in out and len(out) > 1:
+        raise UsageError("connect: one plain URL, or ID=URL for each vehicle")
+    return out
+# ---- end fleet ----------------------------------------------------------------------------
 
 
 def describe(mission: Mission) -> str:
