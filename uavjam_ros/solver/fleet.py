@@ -49,6 +49,8 @@ SEP_MARGIN_M = 1e-4
 class FleetData(ProblemData):
     """ProblemData of a fleet: iterates are q (K, N, 2), P_a (N,), P_u (K, N)."""
 
+    slot_axis = 1
+
     def __init__(self, sc, objective: str, eve_xy_m) -> None:
         if objective not in FLEET_SOLVED:
             raise ObjectiveError(f"objective: {objective} is not solved for a fleet yet (this "
@@ -97,18 +99,6 @@ class FleetData(ProblemData):
     def eve_beta(self, pu, d_w):
         jam = models.fleet_jamming(pu[:, :, None], d_w, self.g0)
         return models.eve_gain_per_w(jam, 1.0, self.c_aw[None], 1.0)
-
-    def active(self, st, pa, pu, phase: Phase) -> np.ndarray:
-        f = st["f"]
-        if phase is Phase.LOWER_BOUND:
-            return self.phase1_active(f)
-        act = f > 0
-        idle = pa <= 0
-        if np.any(idle):
-            alpha = self.bob_alpha(pu[:, idle], st["d_b"][:, idle])
-            beta = self.eve_beta(pu[:, idle], st["d_w"][:, idle])
-            act[idle] = alpha[:, None] > beta
-        return act
 
     def feasible(self, q, pa, pu) -> bool:
         return check_fleet_constraints(self.sc, q, pa, pu).ok

@@ -51,8 +51,9 @@ class Phase(enum.Enum):
 class ProblemData:
     """Everything fixed during one solve: the scenario in arrays, and the Eve point set."""
 
-    #: Vehicles (solver/fleet.py's FleetData has K > 1).
+    #: Vehicles (solver/fleet.py's FleetData has K > 1), and the slots' axis of P_u and D.
     k = 1
+    slot_axis = 0
 
     def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
         if objective not in SOLVED:
@@ -221,7 +222,8 @@ class ProblemData:
         act = f > 0
         idle = pa <= 0
         if np.any(idle):
-            alpha = self.bob_alpha(pu[idle], st["d_b"][idle])
-            beta = self.eve_beta(pu[idle], st["d_w"][idle])
+            ax = self.slot_axis
+            alpha = self.bob_alpha(np.compress(idle, pu, ax), np.compress(idle, st["d_b"], ax))
+            beta = self.eve_beta(np.compress(idle, pu, ax), np.compress(idle, st["d_w"], ax))
             act[idle] = alpha[:, None] > beta
         return act
