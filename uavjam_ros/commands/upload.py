@@ -13,7 +13,8 @@ import json
 import sys
 
 from ..errors import LinkError, NoAutopilot, SigningError, TransferError, UsageError
-from ..mavlink.cliargs import add_mission_args, describe, load_fleet_missions, parse_connects
+from ..mavlink.cliargs import add_mission_args, describe, load_fleet_missions
+from ..mavlink.fleet import parse_connects
 from ..mavlink.mission_protocol import UploadReport, upload_and_verify
 from ..mavlink.transport import Signing, Timeouts, parse_url
 

@@ -108,23 +108,6 @@ def load_fleet_missions(args: argparse.Namespace) -> tuple[Plan, list[tuple[Plan
         out.append((alone, mission_for(alone, values,
                                        args.plan if plan.k == 1 else f"{args.plan}: {vid}")))
     return plan, out
-
-
-def parse_connects(values: list[str]) -> dict[str, str]:
-    """`--connect` values: one plain URL (key ''), or `ID=URL` once per vehicle (the syntax
-    of `uavjam fly`)."""
-    out: dict[str, str] = {}
-    for v in values:
-        vid, eq, url = v.partition("=")
-        if not eq or ":" in vid:
-            vid, url = "", v
-        if vid in out:
-            raise UsageError(f"connect: {vid or 'a plain URL'} given twice" if vid else
-                             "connect: one plain URL, or ID=URL for each vehicle")
-        out[vid] = url
-    if "" in out and len(out) > 1:
-        raise UsageError("connect: one plain URL, or ID=URL for each vehicle")
-    return out
 # ---- end fleet ----------------------------------------------------------------------------
 
 
