@@ -111,8 +111,6 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(format_bag_table(r) + "\n")
         return 0
     plan = read_plan(args.plan)
-    if args.bound and plan.k > 1:
-        raise UsageError(f"--bound: certified bounds are for one UAV; this plan has {plan.k}")
     plan.scenario = with_levels(plan.scenario, args.alpha, args.s_min)
     m = evaluate_plan(plan, exact=not args.no_exact)
     if args.bound:
