@@ -41,7 +41,7 @@ def setup(k: int):
         uavs = [{"uav_start_m": [-100.0, y], "uav_end_m": [500.0, y]} for y in ys]
         sc = sc.replace(uavs=uavs)
         d = FleetData(sc, "expected", None)
-        x = dict(fleet_starts(d, None))["straight/jam=0.5%"]
+        x = dict(fleet_starts(d, []))["straight/jam=0.5%"]
     f = d.objective_value(*x)
     x, f, _ = ascent.iteration(d, x, f, Phase.TRUE)
     return d, x, f

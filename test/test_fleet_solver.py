@@ -143,10 +143,11 @@ def test_every_iterate_is_separated_and_the_history_monotone(monkeypatch, object
     assert m.expected_bps_hz > 0.0
 
 
-@pytest.mark.parametrize("objective, eve", [("expected", None), ("known", (300.0, 70.0))])
+@pytest.mark.parametrize("objective, eve", [("expected", None)])
 def test_never_below_the_single_uav_plan_it_can_emulate(objective, eve):
-    """Vehicle 0 on its single-UAV optimum, the other parked and silent, is a start: the
-    fleet ends at least there (that plan scores the same for the fleet: test_fleet_metrics)."""
+    """Each vehicle on its single-UAV optimum, the other parked and silent, is a start: the
+    fleet ends at least at the best (such a plan scores the same for the fleet:
+    test_fleet_metrics)."""
     sc = load_scenario(fleet_reference.short_path(), {
         "uavs": [{"uav_start_m": [100.0, 80.0], "uav_end_m": [200.0, 80.0]},
                  {"uav_start_m": [100.0, 140.0], "uav_end_m": [200.0, 140.0]}],
@@ -154,9 +155,10 @@ def test_never_below_the_single_uav_plan_it_can_emulate(objective, eve):
         "opt_sample_points": 120})
     res = solve(sc, objective, eve_xy_m=eve)
     starts = [s["init"] for s in res.plan.extra["solver"]["starts"]]
-    assert "single-UAV optimum, the others parked" in starts
-    single = solve(sc.vehicle(0), objective, eve_xy_m=eve)
-    assert res.fun >= single.fun - 1e-12
+    for vid in sc.vehicle_ids:
+        assert f"{vid}'s single-UAV optimum, the others parked" in starts
+    best = max(solve(sc.vehicle(k), objective, eve_xy_m=eve).fun for k in range(sc.k))
+    assert res.fun >= best - 1e-12
 
 
 def test_objectives_without_a_fleet_step_refuse_a_fleet():

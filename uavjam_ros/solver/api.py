@@ -90,18 +90,18 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
 
 
 def _solve_fleet(sc: Scenario, d: FleetData, eve, init, progress, should_stop) -> list[Run]:
-    """The fleet from its starts (fleet.fleet_starts): the first is vehicle 0's single-UAV
-    optimum with the others silent, so the fleet never ends below that plan."""
+    """The fleet from its starts (fleet.fleet_starts): first each vehicle's single-UAV
+    optimum with the others silent, so the fleet never ends below the best of those plans."""
     if init is not None:
         raise UsageError("init: a fleet starts from its own starts (docs/SOLVER.md, "
                          "\"A fleet\"); --init is for one UAV")
-    single = solve(sc.vehicle(0), d.objective, eve_xy_m=eve, progress=progress,
-                   should_stop=should_stop).plan
-    inits = fleet_starts(d, single)
+    singles = [solve(sc.vehicle(k), d.objective, eve_xy_m=eve, progress=progress,
+                     should_stop=should_stop).plan for k in range(sc.k)]
+    inits = fleet_starts(d, singles)
     if not inits:
         raise UsageError("uavs: no separated start for this fleet (the straight paths, and "
-                         "the first vehicle's optimum with the others straight, come closer "
-                         "than separation_m)")
+                         "each vehicle's optimum with the others parked, come closer than "
+                         "separation_m)")
     return multistart(d, inits, progress, should_stop)
 
 

@@ -287,43 +287,47 @@ def _slack(v, q) -> np.ndarray:
 PARK_GRID_M = 40.0
 
 
-def fleet_starts(d: FleetData, single) -> list[tuple[str, tuple]]:
-    """The fleet's starts: vehicle 0 on its single-UAV optimum (`single`, a Plan of
-    sc.vehicle(0)) with the others parked (not jamming) on separated paths, so the fleet never
-    ends below the single-UAV plan it can emulate; then every vehicle straight at 0.5 % of
-    its average jamming, when the straight paths are separated."""
+def fleet_starts(d: FleetData, singles) -> list[tuple[str, tuple]]:
+    """The fleet's starts: for each vehicle k, k on its single-UAV optimum (`singles[k]`, a
+    Plan of sc.vehicle(k)) with the others parked (not jamming) on separated paths, so the
+    fleet never ends below the best single-UAV plan it can emulate; then every vehicle
+    straight at 0.5 % of its average jamming, when the straight paths are separated."""
     sc = d.sc
     pa = baselines.constant_powers(sc)[0]
     straight = np.stack([baselines.straight_path(sc.vehicle(i)) for i in range(d.k)])
     low = np.stack([np.full(d.n, 0.005 * a) for a in d.pu_avg_k])
     out = []
-    if single is not None:
-        q = [np.asarray(single.q_xy_m, float)]
-        for j in range(1, d.k):
-            park = _parked_path(d, j, q)
-            if park is None:
-                break
-            q.append(park)
+    for k, single in enumerate(singles or ()):
+        q = {k: np.asarray(single.q_xy_m, float)}
+        for j in range(d.k):
+            if j != k:
+                park = _parked_path(d, j, [q[i] for i in q], list(q))
+                if park is None:
+                    break
+                q[j] = park
         pu = np.zeros((d.k, d.n))
-        pu[0] = single.jam_power_w
-        if len(q) == d.k and d.feasible(np.stack(q), single.source_power_w, pu):
-            out.append(("single-UAV optimum, the others parked",
-                        (np.stack(q), np.array(single.source_power_w, float), pu)))
+        pu[k] = single.jam_power_w
+        if len(q) == d.k:
+            qs = np.stack([q[i] for i in range(d.k)])
+            if d.feasible(qs, single.source_power_w, pu):
+                out.append((f"{sc.vehicle_ids[k]}'s single-UAV optimum, the others parked",
+                            (qs, np.array(single.source_power_w, float), pu)))
     if d.feasible(straight, pa, low):
         out.append(("straight/jam=0.5%", (straight, pa, low)))
     return out
 
 
-def _parked_path(d: FleetData, j: int, placed: list[np.ndarray]) -> np.ndarray | None:
-    """A path for vehicle j separated (with margin) from the placed vehicles' paths in every
-    slot: straight if it is, else the hover path (baselines.hover_path) whose smallest
-    distance to them is largest; None if none is separated."""
+def _parked_path(d: FleetData, j: int, placed: list[np.ndarray], who: list[int]
+                 ) -> np.ndarray | None:
+    """A path for vehicle j separated (with margin) in every slot from the paths `placed` of
+    the vehicles `who`: straight if it is, else the hover path (baselines.hover_path) whose
+    smallest distance to them is largest; None if none is separated."""
     v = d.vehicles[j]
     need = d.sc.separation_m + 10 * SEP_MARGIN_M
 
     def closest(path) -> float:
         gaps = [np.sqrt(((path - p) ** 2).sum(axis=1) + (d.heights_m[j] - d.heights_m[i]) ** 2)
-                for i, p in enumerate(placed)]
+                for i, p in zip(who, placed)]
         return float(np.min(gaps))
 
     path = baselines.straight_path(v.sc)
