@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import HomeError, MissionBuildError, UsageError
-from ..planfile import Plan, check_constraints, read_plan
+from ..planfile import Plan, check_constraints, check_plan, read_plan
 from . import settings
 from .geo import parse_home
 from .mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
@@ -14,7 +14,7 @@ from .mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 
 
 def add_mission_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("plan", help="a uavjam.plan/1 file")
+    p.add_argument("plan", help="a uavjam.plan/1 or /2 (fleet) file")
     p.add_argument("--home", metavar="LAT,LON,ALT",
                    help="WGS84 home (Alice's position), degrees, degrees, metres AMSL "
                         "(default: the config's, else ArduPilot SITL's CMAC "
@@ -91,6 +91,24 @@ def mission_for(plan: Plan, values: dict[str, Any], source: str) -> Mission:
         return build_mission(plan, settings.mission_options(values))
     except (HomeError, MissionBuildError) as e:
         raise UsageError(str(e)) from None
+
+
+# ---- a fleet (MODEL.md section 8): one mission per vehicle ------------------------------------
+def load_fleet_missions(args: argparse.Namespace) -> tuple[Plan, list[tuple[Plan, Mission]]]:
+    """Read the plan (any K), check the fleet's constraints (the separation too), and build
+    each vehicle's mission from its one-vehicle plan (Plan.vehicle_plan)."""
+    values = settings_from_args(args)  # in load_mission's order: settings, plan, constraints
+    plan = read_plan(args.plan)
+    rep = check_plan(plan)
+    if not rep.ok:
+        raise UsageError(f"{args.plan}: plan violates constraints, refusing to fly it: {rep}")
+    out = []
+    for k, vid in enumerate(plan.scenario.vehicle_ids):
+        alone = plan.vehicle_plan(k)
+        out.append((alone, mission_for(alone, values,
+                                       args.plan if plan.k == 1 else f"{args.plan}: {vid}")))
+    return plan, out
+# ---- end fleet ----------------------------------------------------------------------------
 
 
 def describe(mission: Mission) -> str:

@@ -9,6 +9,7 @@ import numpy as np
 from .. import models, prior, risk
 from ..errors import ObjectiveError
 from ..objectives import SOLVED, Objective
+from ..planfile import check_constraints
 from ..region import RegionGeometry
 from ..scenario import Scenario, ScenarioError
 
@@ -49,6 +50,10 @@ class Phase(enum.Enum):
 
 class ProblemData:
     """Everything fixed during one solve: the scenario in arrays, and the Eve point set."""
+
+    #: Vehicles (solver/fleet.py's FleetData has K > 1), and the slots' axis of P_u and D.
+    k = 1
+    slot_axis = 0
 
     def __init__(self, sc: Scenario, objective: str, eve_xy_m: np.ndarray | None) -> None:
         if objective not in SOLVED:
@@ -106,6 +111,10 @@ class ProblemData:
         self.conic_statuses: dict[str, int] = {}
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
         self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
+
+    def feasible(self, q, pa, pu) -> bool:
+        """Whether an iterate meets every constraint (planfile.check_constraints)."""
+        return check_constraints(self.sc, q, pa, pu).ok
 
     # -- channel quantities of the current iterate ----------------------------------------
     def state(self, q, pa, pu) -> dict[str, np.ndarray]:
@@ -213,7 +222,8 @@ class ProblemData:
         act = f > 0
         idle = pa <= 0
         if np.any(idle):
-            alpha = self.bob_alpha(pu[idle], st["d_b"][idle])
-            beta = self.eve_beta(pu[idle], st["d_w"][idle])
+            ax = self.slot_axis
+            alpha = self.bob_alpha(np.compress(idle, pu, ax), np.compress(idle, st["d_b"], ax))
+            beta = self.eve_beta(np.compress(idle, pu, ax), np.compress(idle, st["d_w"], ax))
             act[idle] = alpha[:, None] > beta
         return act
