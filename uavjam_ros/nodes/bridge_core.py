@@ -15,12 +15,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import (ExportError, HomeError, LinkError, MissionBuildError, SigningError,
-                      TransferError)
+from ..errors import (ExportError, FlightOptionsError, HomeError, Interrupted, LinkError,
+                      MissionBuildError, SigningError, TransferError)
 from ..mavlink import files, flight, geo, settings
 from ..mavlink.mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 from ..mavlink.mission_protocol import transfer
 from ..mavlink.report import flown_at
+from ..mavlink.sitl import SimWind
 from ..mavlink.transport import Link, Signing, Timeouts, parse_url
 from ..planfile import Plan, check_constraints
 from . import convert
@@ -92,6 +93,18 @@ def bridge_specs() -> list[ParamSpec]:
                   0.1, 600.0),
         ParamSpec("catch_up_margin", 1.5, "Flying: the vehicle's speed limit (WPNAV_SPEED) over "
                   "the plan's largest speed, room to catch up when late.", 1.0, 5.0),
+        ParamSpec("sim_wind", "", "Flying on a SITL: SIM_WIND_* set before arming, as "
+                  "SPEED,FROM_DEG[,TURB] (m/s, the direction it comes from, m/s; uavjam fly "
+                  "--wind); an autopilot without them refuses the flight; '' : leave it."),
+        # issue 16 closed loop (flight.FlightOptions; 0 = off)
+        ParamSpec("mission_late_s", 1.0, "Flying a mission: later than this at the next "
+                  "waypoint, DO_CHANGE_SPEED to arrive on time [s]; 0: off.", 0.0, 600.0),
+        ParamSpec("replan_error_m", 0.0, "Flying: replan the rest from the current state when "
+                  "the error passes this [m]; 0: off.", 0.0, 10000.0),
+        ParamSpec("replan_late_s", 0.0, "Flying: replan the rest when this late [s]; 0: off.",
+                  0.0, 3600.0),
+        ParamSpec("replan_solve_s", 60.0, "Flying: a replan's solve time limit [s].", 1.0,
+                  3600.0),
     ]
 
 
@@ -127,6 +140,11 @@ def check_values(values: dict[str, Any]) -> str | None:
             return "fly_mode: publishes the flown states itself; relay_position must be false"
         if values["end_action"] not in flight.END_ACTIONS:
             return f"end_action: a flight ends with rtl or land, got {values['end_action']}"
+    if values["sim_wind"]:
+        try:
+            SimWind.parse(values["sim_wind"])
+        except FlightOptionsError as e:
+            return f"sim_{e}"
     return None
 
 
@@ -211,11 +229,12 @@ class BridgeCore:
         f = self.values["signing_key_file"]
         return Signing.from_key_file(os.path.expanduser(f)) if f else None
 
-    def open_link(self) -> Link:
-        """A connected link to `url` (LinkError / TransferError when nobody answers)."""
+    def open_link(self, stop: threading.Event | None = None) -> Link:
+        """A connected link to `url` (LinkError / TransferError when nobody answers,
+        errors.Interrupted when `stop` is set meanwhile)."""
         link = Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
         try:
-            link.connect()
+            link.connect(stop=stop)
         except BaseException:
             link.close()
             raise
@@ -324,7 +343,12 @@ class BridgeCore:
                                     connect_timeout_s=float(v["heartbeat_timeout_s"]),
                                     ready_timeout_s=float(v["ready_timeout_s"]),
                                     link_timeout_s=float(v["link_timeout_s"]),
-                                    catch_up_margin=float(v["catch_up_margin"]))
+                                    catch_up_margin=float(v["catch_up_margin"]),
+                                    mission_late_s=float(v["mission_late_s"]),
+                                    replan_error_m=float(v["replan_error_m"]),
+                                    replan_late_s=float(v["replan_late_s"]),
+                                    replan_solve_s=float(v["replan_solve_s"]),
+                                    wind=SimWind.parse(v["sim_wind"]) if v["sim_wind"] else None)
 
     def flight_out_dir(self, plan_id: str) -> Path:
         base = self.values["flight_dir"]
@@ -355,6 +379,14 @@ class BridgeCore:
     def new_link(self) -> Link:
         """A link to `url`, not yet connected (fly() connects it)."""
         return Link(self.values["url"], signing=self.signing(), timeouts=self.timeouts())
+
+    def no_link(self, plan: Plan, e: Exception) -> BridgeResult:
+        """The FlyPlan result of a flight whose link could not even be opened (LINK_LOST)."""
+        why = str(e).removeprefix("url: ")
+        self.flying_id = None  # claimed, never flown: the next goal may fly it
+        self.log(f"FAILED: {why}")
+        return BridgeResult(convert.plan_id_of(plan), self.values["url"], False,
+                            f"{why} (exit 1)", status=LINK_LOST)
 
     def fly_plan(self, plan: Plan, link: Link,
                  emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]],
@@ -572,6 +604,8 @@ class BridgeWorker:
                 self._drop_link()
             try:
                 self._step(plan, job)
+            except Interrupted:  # closing: a wait for the autopilot ended by the stop
+                self._drop_link()
             except Exception as e:  # keep the node alive; report why
                 self.out.error(f"bridge worker: {type(e).__name__}: {e}")
                 self._drop_link()
@@ -596,7 +630,7 @@ class BridgeWorker:
 
     def _ensure_link(self) -> Link:
         if self._link is None:
-            self._link = self.core.open_link()
+            self._link = self.core.open_link(self.stop)
             self._link.on_message = self._on_mavlink
             self._link_error = ""
         return self._link
@@ -613,6 +647,8 @@ class BridgeWorker:
                 return
             try:
                 self._ensure_link()
+            except Interrupted:
+                return  # closing
             except (LinkError, TransferError) as e:
                 if str(e) != self._link_error:
                     self.out.warn(f"relay: {e}; retrying")
@@ -632,9 +668,14 @@ class BridgeWorker:
             self.out.pose(*out)
 
     def _fly(self, job: FlyJob) -> None:
-        link = self._link if self._link is not None else self.core.new_link()
-        self._link = None  # fly() owns and closes it
+        link, self._link = self._link, None  # fly() owns and closes it
         try:
+            if link is None:
+                try:
+                    link = self.core.new_link()
+                except (LinkError, TransferError) as e:  # a closed port: the goal says why
+                    job.result = self.core.no_link(job.plan, e)
+                    return
             job.result = self.core.fly_plan(job.plan, link, self.out.emit, self.now,
                                             _Stop(self.stop, job.cancel), job.feedback)
         finally:
