@@ -19,6 +19,7 @@ import csv
 import json
 import math
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -41,13 +42,21 @@ def run(tree: Path, args: list[str], cwd: Path, timeout_s: float) -> tuple[float
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(tree)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=cwd, env=env,
-                       capture_output=True, text=True, timeout=timeout_s)
+    # its own session, so a timeout stops the sweep's worker processes too
+    r = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=cwd, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        out, err = r.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(r.pid, signal.SIGKILL)
+        r.communicate()
+        raise RuntimeError(f"{tree.name}: {' '.join(args)}: over {timeout_s:g} s") from None
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"{tree.name}: {' '.join(args)}: exit {r.returncode}: "
-                           f"{(r.stderr.strip().splitlines() or [''])[-1]}")
-    return dt, r.stdout
+                           f"{(err.strip().splitlines() or [''])[-1]}")
+    return dt, out
 
 
 def compare(a, b, path: str = "", exact: bool = False) -> list[str]:
