@@ -60,7 +60,8 @@ def uneven_fleet_plan(sc, seed=0) -> Plan:
     n = plan.n_slots
     pa = rng.uniform(0.0, 1.0, n) * sc.source_power_avg_w
     pa[rng.choice(n, 10, replace=False)] = 0.0
-    pu = np.stack([rng.uniform(0.0, 1.0, n) ** 3 * u.uav_power_avg_w for u in sc.fleet])
+    pu = np.stack([rng.uniform(0.0, 1.0, n) ** 3 * sc.vehicle(k).uav_power_avg_w
+                   for k in range(sc.k)])
     plan.source_power_w, plan.jam_power_w = pa, pu
     return plan
 
@@ -106,7 +107,7 @@ def test_a_silent_second_vehicle_leaves_the_one_uav_numbers():
     assert math.isclose(a.exact_ergodic.expected_bps_hz, b.exact_ergodic.expected_bps_hz,
                         rel_tol=1e-10)
     # and jamming from the second vehicle changes them
-    plan.jam_power_w[1] = sc.fleet[1].uav_power_avg_w
+    plan.jam_power_w[1] = sc.vehicle(1).uav_power_avg_w
     assert metrics.evaluate_plan(plan, exact=False).bob_rate_mean_bps_hz < a.bob_rate_mean_bps_hz
 
 

@@ -62,10 +62,11 @@ def grid_best(sc: Scenario, points, weights) -> float:
     avg, peak = sc.source_power_avg_w, sc.source_power_peak_w
     pa0 = np.array([x for x in np.linspace(0.0, 2 * avg, 9) if max(x, 2 * avg - x) <= peak])
     combos = []  # (pa0, pu_00, pu_01, pu_10, pu_11) with every average and peak limit kept
+    fleet = [sc.vehicle(k) for k in range(sc.k)]
     lv = [np.array([0.0, 1e-3, 3e-3, 6e-3, 1e-2, 3e-2, 0.1, 1.0, 2.0]) * u.uav_power_avg_w
-          for u in sc.fleet]
+          for u in fleet]
     for pa, a0, a1, b0, b1 in itertools.product(pa0, lv[0], lv[0], lv[1], lv[1]):
-        u0, u1 = sc.fleet
+        u0, u1 = fleet
         if (a0 + a1 <= 2 * u0.uav_power_avg_w * (1 + 1e-12) and max(a0, a1) <= u0.uav_power_peak_w
                 and b0 + b1 <= 2 * u1.uav_power_avg_w * (1 + 1e-12)
                 and max(b0, b1) <= u1.uav_power_peak_w):

@@ -155,12 +155,14 @@ class Plan:
                 "source_power_w": np.asarray(self.source_power_w, float).tolist(),
                 "jam_power_w": np.asarray(self.jam_power_w, float).tolist(),
             },
-            "metrics": _jsonable(self.metrics),
-            "history": _jsonable(self.history),
-            "converged": bool(self.converged),
-            "iterations": int(self.iterations),
-            "solve_s": float(self.solve_s),
         }
+        return self._with_record(d)
+
+    def _with_record(self, d: dict[str, Any]) -> dict[str, Any]:
+        """The fields after the slots, in the file's order, then the extra ones."""
+        d.update({"metrics": _jsonable(self.metrics), "history": _jsonable(self.history),
+                  "converged": bool(self.converged), "iterations": int(self.iterations),
+                  "solve_s": float(self.solve_s)})
         for k, v in self.extra.items():
             d.setdefault(k, _jsonable(v))
         return d
@@ -177,15 +179,8 @@ class Plan:
             "vehicles": [{"id": v.id, "x_m": v.x_m.tolist(), "y_m": v.y_m.tolist(),
                           "z_m": v.z_m.tolist(), "jam_power_w": v.jam_power_w.tolist()}
                          for v in self.vehicles],
-            "metrics": _jsonable(self.metrics),
-            "history": _jsonable(self.history),
-            "converged": bool(self.converged),
-            "iterations": int(self.iterations),
-            "solve_s": float(self.solve_s),
         }
-        for k, v in self.extra.items():
-            d.setdefault(k, _jsonable(v))
-        return d
+        return self._with_record(d)
 
 
 def _jsonable(v: Any) -> Any:

@@ -168,7 +168,8 @@ class Scenario:
 
 @dataclass(frozen=True)
 class UavSpec:
-    """One vehicle of the fleet: its id and today's per-UAV keys, resolved."""
+    """One vehicle of the fleet: its id and today's per-UAV keys, resolved (in watts, and
+    everything else derived: Scenario.vehicle(k))."""
 
     id: str
     uav_start_m: tuple[float, float]
@@ -177,14 +178,6 @@ class UavSpec:
     max_speed_mps: float
     uav_power_avg_dbm: float
     uav_power_peak_dbm: float
-
-    @property
-    def uav_power_avg_w(self) -> float:
-        return models.dbm_to_w(self.uav_power_avg_dbm)
-
-    @property
-    def uav_power_peak_w(self) -> float:
-        return models.dbm_to_w(self.uav_power_peak_dbm)
 
 
 #: The keys each `uavs:` entry may set (besides `id`); a key left out takes the top level's.

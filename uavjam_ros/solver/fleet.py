@@ -63,8 +63,8 @@ class FleetData(ProblemData):
         self.vehicles = [SimpleNamespace(n=self.n, sc=sc.vehicle(i), q0=sc.vehicle(i).q0_m,
                                          qf=sc.vehicle(i).qf_m, alice=self.alice, bob=self.bob,
                                          h_m=float(u.altitude_m)) for i, u in enumerate(fleet)]
-        self.pu_max_k = np.array([u.uav_power_peak_w for u in fleet])
-        self.pu_avg_k = np.array([u.uav_power_avg_w for u in fleet])
+        self.pu_max_k = np.array([v.sc.uav_power_peak_w for v in self.vehicles])
+        self.pu_avg_k = np.array([v.sc.uav_power_avg_w for v in self.vehicles])
         # No plan can protect a point the lowest vehicle cannot (the jam ratio bound of
         # models.secrecy_impossible falls with the altitude).
         self.impossible = models.secrecy_impossible(
