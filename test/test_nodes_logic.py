@@ -103,6 +103,25 @@ def test_planner_solve_accept_persist_restore(core, tmp_path):
     assert np.array_equal(back.jam_power_w, plan.jam_power_w)
 
 
+def test_planner_speed_margin_plans_below_the_design_speed(core):
+    """speed_margin m: the planner's plan steps at most V / (1 + m) per second (issue 16)."""
+    v_mps, m = core.base.max_speed_mps, 0.15
+
+    def fastest_mps(plan):
+        xy = np.vstack([np.asarray(core.base.uav_start_m[:2]), plan.q_xy_m])
+        return float(np.max(np.hypot(*np.diff(xy, axis=0).T)) / plan.slot_s)
+
+    free = accepted(core, "hover")
+    held = accepted(core, "hover", speed_margin=m)
+    assert fastest_mps(free) > v_mps / (1 + m) + 0.1  # hover dashes at V: the check can fail
+    assert fastest_mps(held) <= v_mps / (1 + m) + 1e-6
+    assert core.scenario_for(values_for(core.base)) == core.base  # m = 0: the scenario itself
+    specs = {s.name: s for s in planner_specs(core.base)}
+    assert "speed_margin" in core.check(values_for(core.base, speed_margin=-1.0), specs)
+    # too slow to reach the end in time: refused, naming the parameter
+    assert core.check(values_for(core.base, speed_margin=0.5), specs).startswith("speed_margin")
+
+
 def test_planner_never_accepts_an_infeasible_plan(core):
     accepted(core)
     before = core.store_path.read_text()

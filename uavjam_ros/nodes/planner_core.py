@@ -58,7 +58,7 @@ SCENARIO_KEYS = tuple(n for n, *_ in SCENARIO_PARAMS) + tuple(n for n, _ in POIN
 #: eve_prior* keys.
 PRIOR_PARAM = "prior"
 #: Parameters whose change means the plan is out of date.
-PLAN_KEYS = SCENARIO_KEYS + ("objective", "eve_x_m", "eve_y_m", PRIOR_PARAM)
+PLAN_KEYS = SCENARIO_KEYS + ("objective", "eve_x_m", "eve_y_m", PRIOR_PARAM, "speed_margin")
 
 
 def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
@@ -88,6 +88,10 @@ def planner_specs(base: Scenario | None = None) -> list[ParamSpec]:
                            "E) | mixture(W*gaussian(...) + W*gaussian(...)) | grid(FILE.csv) "
                            "(rows x_m,y_m,weight). Weights the expected, cvar and coverage "
                            "objectives and figures. Overrides the scenario file."))
+    specs.append(ParamSpec("speed_margin", 0.0, "Plan at the design speed max_speed_mps / "
+                           "(1 + speed_margin), so the vehicle keeps speed in hand to catch up "
+                           "(MODEL.md section 9; as uavjam plan --speed-margin). 0 = plan at "
+                           "max_speed_mps.", 0.0, 10.0))
     specs += [
         ParamSpec("plan_store_path", DEFAULT_STORE, "Where each accepted plan is written "
                   "(atomically); republished from there after a restart.", read_only=True),
@@ -283,7 +287,12 @@ class PlannerCore:
         text = values.get(PRIOR_PARAM)
         if text is not None and text != prior.spec(self.base):  # else keep the file's (its rows)
             changes.update(prior.parse(text, PRIOR_PARAM))
-        return self.base.replace(**changes)
+        sc, m = self.base.replace(**changes), plain(values.get("speed_margin", 0.0))
+        try:
+            return planning.with_speed_margin(sc, m)
+        except ScenarioError as e:  # name the parameter that made the scenario infeasible
+            why = str(e).removeprefix("speed_margin: ")
+            raise ScenarioError(f"speed_margin: {why}") from None
 
     def check(self, values: dict[str, Any], specs: dict[str, ParamSpec]) -> str | None:
         """Reason the parameter set is unacceptable, or None."""
