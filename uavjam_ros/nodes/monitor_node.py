@@ -10,6 +10,12 @@ flight averages with ``metrics.RunningSecrecy`` (after the last slot they equal
 discs, Alice, Bob, Eve candidates, path, UAV) and /uavjam/secrecy_map, a
 nav_msgs/OccupancyGrid heat map of this slot's secrecy rate over Eve's region.
 
+A fleet (parameter ``vehicle_ids``, e.g. uav0,uav1): the plans and states of every vehicle's
+namespace (/<id>/uavjam/plan, /<id>/uav/state); each slot's figures have the jamming of all
+vehicles summed (``monitor_core.FleetMonitorCore``, MODEL.md section 8) and go to
+/uavjam/secrecy (plan_id: the fleet plan's, jam_power_w: the fleet's total, uav_position: the
+first vehicle's); markers per vehicle on /<id>/uavjam/markers; no heat map.
+
 Why an OccupancyGrid and not an image: RViz's Map display places it in the `map` frame by
 its own origin and resolution (no camera or image projection), cells outside the region are
 -1 ("unknown", drawn transparent), and any ROS tool reads it as data. The price is a 0..100
@@ -35,7 +41,8 @@ from ..metrics import SlotFigures
 from . import convert
 from .base import OK, WARN, Diagnostics, Rejects, declare_settings, watch_parameters
 from .convert import Diag
-from .monitor_core import NODE_NAME, MonitorCore, MonitorSettings, StatusRecord, monitor_specs
+from .monitor_core import (NODE_NAME, FleetMonitorCore, MonitorCore, MonitorSettings,
+                           StatusRecord, monitor_specs)
 from .viz import HeatGrid, build_markers
 
 __all__ = ["NODE_NAME", "MonitorCore", "monitor_specs", "main"]
@@ -62,15 +69,67 @@ class MonitorNode(Node):
         self.heat_pub = self.create_publisher(OccupancyGrid, convert.HEATMAP_TOPIC,
                                               convert.latched_qos())
         self.diag = Diagnostics(self, Diag.MONITOR_TASK, "uavjam_monitor", self.rejects)
-        self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
-        # deep reader history: a burst of states is processed whole, not overwritten
-        self.create_subscription(UavState, convert.STATE_TOPIC, self._on_state,
-                                 convert.state_qos(convert.BURST_DEPTH))
+        self.fleet = None
+        ids = [i.strip() for i in v.vehicle_ids.split(",") if i.strip()]
+        if ids:
+            self._watch_fleet(ids)
+        else:
+            self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan,
+                                     convert.latched_qos())
+            # deep reader history: a burst of states is processed whole, not overwritten
+            self.create_subscription(UavState, convert.STATE_TOPIC, self._on_state,
+                                     convert.state_qos(convert.BURST_DEPTH))
         self._set_timer("markers", v.markers_rate_hz, self._publish_markers)
         self._set_timer("heatmap", v.heatmap_rate_hz, self._publish_heatmap)
         self._set_timer("diag", 1.0, self._publish_diagnostics)
         self._cpu_s = 0.0
         self.get_logger().info(f"waiting for a plan on {convert.PLAN_TOPIC}")
+
+    # ---- fleet (issue 18 item 5) -----------------------------------------------------------
+    def _watch_fleet(self, ids: list[str]) -> None:
+        """A fleet: every vehicle's plan and states; markers per vehicle on
+        /<id>/uavjam/markers; no heat map (it is of one UAV's state)."""
+        self.fleet = FleetMonitorCore(ids)
+        self._fleet_markers = {}
+        for vid in ids:
+            self.create_subscription(PlanMsg, convert.topic_in(vid, convert.PLAN_TOPIC),
+                                     lambda m, vid=vid: self._on_fleet_plan(vid, m),
+                                     convert.latched_qos())
+            self.create_subscription(UavState, convert.topic_in(vid, convert.STATE_TOPIC),
+                                     lambda m, vid=vid: self._on_fleet_state(vid, m),
+                                     convert.state_qos(convert.BURST_DEPTH))
+            self._fleet_markers[vid] = self.create_publisher(
+                MarkerArray, convert.topic_in(vid, convert.MARKERS_TOPIC), convert.latched_qos())
+
+    def _on_fleet_plan(self, vid: str, msg: Any) -> None:
+        topic = convert.topic_in(vid, convert.PLAN_TOPIC)
+        fp = self.rejects.take(topic, convert.flight_plan_from_msg, msg)
+        if fp is not None:
+            self.fleet.on_plan(vid, fp)
+            self.get_logger().info(f"{vid}: plan {fp.plan_id} ({fp.n_slots} slots)")
+            self._publish_markers()
+
+    def _on_fleet_state(self, vid: str, msg: Any) -> None:
+        records = self.rejects.take(convert.topic_in(vid, convert.STATE_TOPIC),
+                                    lambda m: self.fleet.on_state(vid, convert.state_from_msg(m)),
+                                    msg)
+        for r in records or ():
+            self._publish_status(r, msg.header.stamp)
+            if r.finished:
+                self.get_logger().info(
+                    f"fleet flight done ({r.slots_averaged} slots): average secrecy mean "
+                    f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f} "
+                    "bps/Hz")
+
+    def _publish_fleet_markers(self) -> None:
+        f = self.fleet
+        for vid, pub in self._fleet_markers.items():
+            fp, s = f.plans.get(vid), f.last_samples.get(vid)
+            if fp is not None:
+                pub.publish(build_markers(fp.scenario, fp, None if s is None else s.xyz_m,
+                                          self.get_clock().now().to_msg(),
+                                          None if s is None else s.jam_power_w))
+    # ---- end fleet ------------------------------------------------------------------------
 
     def _set_timer(self, name: str, rate_hz: float, cb: Any) -> None:
         old = self._rate_timers.pop(name, None)
@@ -135,6 +194,8 @@ class MonitorNode(Node):
         self.status_pub.publish(m)
 
     def _publish_markers(self) -> None:
+        if self.fleet is not None:
+            return self._publish_fleet_markers()
         if self.core.scenario is None:
             return
         s = self.core.last_sample
@@ -143,6 +204,8 @@ class MonitorNode(Node):
             self.get_clock().now().to_msg(), None if s is None else s.jam_power_w))
 
     def _publish_heatmap(self) -> None:
+        if self.fleet is not None:
+            return
         s = self.core.last_sample
         if self.core.scenario is None or s is None:
             return
@@ -161,6 +224,14 @@ class MonitorNode(Node):
         self.heat_pub.publish(g)
 
     def _publish_diagnostics(self) -> None:
+        if self.fleet is not None:
+            r = self.fleet.last_record
+            self.diag.publish(OK, "ok" if r else "no fleet state yet",
+                              {Diag.UPDATES: self.fleet.updates, "vehicles": len(self.fleet.ids),
+                               **({"plan_id": r.plan_id, "slot": r.slot,
+                                   "avg_secrecy_mean_bps_hz": f"{r.avg.secrecy_mean_bps_hz:.6g}"}
+                                  if r else {})})
+            return
         c, r = self.core, self.core.last_record
         kv = {Diag.UPDATES: c.updates,
               "cpu_per_update_ms": f"{1000 * self._cpu_s / max(c.updates, 1):.3f}",

@@ -377,6 +377,26 @@ class PlannerCore:
             self.warn(f"the stored plan was made for objective {plan.objective!r}; "
                       "call ~/replan to plan for the current parameters")
 
+    # ---- fleet (issue 18 item 5) -----------------------------------------------------------
+    @staticmethod
+    def vehicle_plans(plan: Plan) -> list[tuple[str, Plan]]:
+        """(vehicle id, its own one-UAV plan) for each vehicle of a fleet plan (K > 1), with
+        the fleet plan's flight bookkeeping and an id of its own ("<fleet id>.<vehicle id>"),
+        so one sim_uav or mavlink_bridge per namespace flies it unchanged; [] for one UAV."""
+        if plan.k == 1:
+            return []
+        pid = convert.plan_id_of(plan)
+        out = []
+        for k, vid in enumerate(plan.scenario.vehicle_ids):
+            vp = plan.vehicle_plan(k)
+            vp.extra.update({key: plan.extra[key] for key in (convert.OFFSET_KEY,
+                                                              convert.PARENT_KEY)
+                             if key in plan.extra})
+            vp.extra[convert.PLAN_ID_KEY] = f"{pid}.{vid}"
+            out.append((vid, vp))
+        return out
+    # ---- end fleet ------------------------------------------------------------------------
+
     # ---- the UAV --------------------------------------------------------------------------
     def observe(self, obs: StateSample) -> None:
         """Take a UAV state (``wall_s``: when it was received, monotonic); MessageError for a
@@ -447,6 +467,8 @@ class PlannerCore:
         slot K = k + lead, at the position q[K] of the plan it flies, which is the new plan's
         q0; the new plan has the slots that remain until the flight's end time.
         """
+        if self.base.k > 1:
+            raise SolveFailed("a fleet is planned from the mission start only; use ~/replan")
         with self.lock:
             u = self.uav
             if u is None:

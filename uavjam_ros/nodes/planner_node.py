@@ -3,6 +3,9 @@
 Publishes (reliable, transient-local, depth 1, so a late joiner gets the current plan):
   /uavjam/plan  uavjam_msgs/Plan     /uavjam/path  nav_msgs/Path
 and /diagnostics (diagnostic_msgs/DiagnosticArray). Subscribes /uav/state (UavState).
+A fleet scenario (`uavs:`, K > 1) is solved whole; each vehicle's own plan
+(``PlannerCore.vehicle_plans``) goes to /<id>/uavjam/plan and /<id>/uavjam/path (Plan.msg
+carries one trajectory, so /uavjam/plan stays empty), replans from the mission start only.
 Action ~/replan (uavjam_msgs/action/Replan): plan again, from the mission start with the
 current parameters (an empty goal '{}'), or with ``from_current: true`` from where the UAV
 will be a few slots from now, for the rest of the flight (the switch slot is chosen so that
@@ -65,6 +68,7 @@ class PlannerNode(Node):
         watch_parameters(self, lambda: self.settings, self._apply, self._check)
 
         latched = convert.latched_qos()
+        self._vehicle_pubs: dict[str, tuple[Any, Any]] = {}
         self.plan_pub = self.create_publisher(PlanMsg, convert.PLAN_TOPIC, latched)
         self.path_pub = self.create_publisher(PathMsg, convert.PATH_TOPIC, latched)
         self.diag = Diagnostics(self, Diag.PLANNER_TASK, "uavjam_planner", self.rejects)
@@ -138,8 +142,20 @@ class PlannerNode(Node):
     def _publish_plan(self, plan: Plan) -> None:
         stamp = self.get_clock().now().to_msg()
         require_feasible(plan)  # never publish a plan that fails the check
-        self.plan_pub.publish(convert.plan_to_msg(plan, stamp))
-        self.path_pub.publish(convert.path_msg(plan, stamp))
+        vehicles = self.core.vehicle_plans(plan)
+        if not vehicles:
+            self.plan_pub.publish(convert.plan_to_msg(plan, stamp))
+            self.path_pub.publish(convert.path_msg(plan, stamp))
+        # a fleet: Plan.msg carries one trajectory, so each vehicle's plan goes to its own
+        # namespace (/<id>/uavjam/plan, /<id>/uavjam/path) and nothing to /uavjam/plan
+        for vid, vp in vehicles:
+            if vid not in self._vehicle_pubs:
+                self._vehicle_pubs[vid] = tuple(
+                    self.create_publisher(t, convert.topic_in(vid, name), convert.latched_qos())
+                    for t, name in ((PlanMsg, convert.PLAN_TOPIC), (PathMsg, convert.PATH_TOPIC)))
+            plan_pub, path_pub = self._vehicle_pubs[vid]
+            plan_pub.publish(convert.plan_to_msg(vp, stamp))
+            path_pub.publish(convert.path_msg(vp, stamp))
 
     def _publish_diagnostics(self) -> None:
         self.diag.publish(*self.core.diagnostic())
