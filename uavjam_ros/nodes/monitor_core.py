@@ -83,6 +83,7 @@ class FleetMonitorCore:
         self.evaluator: FleetEvaluator | None = None
         self.running: RunningSecrecy | None = None
         self.slots: dict[int, dict[str, StateSample]] = {}
+        self.pending: list[tuple[str, StateSample]] = []
         self.last_slot = -1
         self.last_record: StatusRecord | None = None
         self.last_samples: dict[str, StateSample] = {}
@@ -93,7 +94,8 @@ class FleetMonitorCore:
         return self.plans[self.ids[0]].plan_id.rsplit(".", 1)[0] if self.ids[0] in self.plans \
             else ""
 
-    def on_plan(self, vid: str, fp: FlightPlan) -> None:
+    def on_plan(self, vid: str, fp: FlightPlan) -> list[StatusRecord]:
+        """Take a vehicle's plan; the records of states that came before it."""
         if fp.scenario is None:
             raise MessageError("scenario_json", f"plan {fp.plan_id} has none")
         self.plans[vid] = fp
@@ -105,12 +107,19 @@ class FleetMonitorCore:
             self.running = RunningSecrecy(self.evaluator)
             self.slots.clear()
             self.last_slot = -1
+        pending, self.pending = self.pending, []
+        return [r for v, st in pending for r in self.on_state(v, st)]
 
     def on_state(self, vid: str, s: StateSample) -> list[StatusRecord]:
-        """The fleet's record once all K vehicles reported slot s.slot of the current plans."""
+        """The fleet's record once all K vehicles reported slot s.slot of the current plans
+        (a state of a plan not yet received waits for it)."""
         if s.holding or not s.plan_id or vid not in self.ids:
             return []
         if self.running is None or self.plans[vid].plan_id != s.plan_id:
+            if len(self.pending) >= MonitorCore.MAX_PENDING:
+                raise MessageError("plan_id", f"{s.plan_id!r} is no known plan, and "
+                                   f"{MonitorCore.MAX_PENDING} states already wait for theirs")
+            self.pending.append((vid, s))
             return []
         if s.slot <= self.last_slot:
             return []

@@ -105,8 +105,10 @@ class MonitorNode(Node):
         topic = convert.topic_in(vid, convert.PLAN_TOPIC)
         fp = self.rejects.take(topic, convert.flight_plan_from_msg, msg)
         if fp is not None:
-            self.fleet.on_plan(vid, fp)
+            records = self.fleet.on_plan(vid, fp)
             self.get_logger().info(f"{vid}: plan {fp.plan_id} ({fp.n_slots} slots)")
+            for r in records:
+                self._publish_status(r)
             self._publish_markers()
 
     def _on_fleet_state(self, vid: str, msg: Any) -> None:
