@@ -38,16 +38,19 @@ from ..metrics import Metrics
 from ..nodes import convert, procs
 from ..nodes.convert import (DIAGNOSTICS_TOPIC, Diag, PLAN_TOPIC, SECRECY_TOPIC,
                              UPLOAD_STATUS_TOPIC, diagnostic_name)
+from ..nodes.fleet_stack import fleet_nodes
 from ..nodes.params import by_name
 from ..nodes.planner_core import NODE_NAME, PlannerCore, planner_specs
 from ..nodes.probe import Probe
 from ..objectives import Objective
 from ..outpath import claimed
 from ..planfile import read_plan
+from ..resources import default_file
 from ..rosenv import MAX_DOMAIN_ID, ros_environment
 from ..scenario import DEFAULT_SCENARIO_PATH, FIELD_NAMES, load_scenario
 
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
+FLEET_SCENARIO = "fleet_short.yaml"  # --uavs 2 without --scenario
 DEFAULT_SPEEDUP = 10.0     # --autopilot sitl: ArduCopter SITL's --speedup
 
 
@@ -101,6 +104,13 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bag", default=None, metavar="DIR",
                         help="record every topic of the run to a new rosbag2 (MCAP) folder DIR "
                              "(`uavjam evaluate --bag DIR` recomputes the flown secrecy)")
+    # ---- fleet (issue 18 item 5) -----------------------------------------------------------
+    parser.add_argument("--uavs", type=int, default=1, metavar="K",
+                        help="fly a fleet of K simulated jammers (the scenario's `uavs:`; "
+                             f"default scenario {FLEET_SCENARIO}): launch/fleet.launch.py's "
+                             "nodes, one sim_uav per vehicle namespace, one monitor summing "
+                             "their jamming")
+    # ---- end fleet ------------------------------------------------------------------------
     parser.set_defaults(func=run)
 
 
@@ -358,9 +368,11 @@ def _check_inputs(args: argparse.Namespace) -> _Setup:
         raise UsageError("--wind: only with --autopilot sitl (the simulator's wind)")
     sets = parse_sets(args.set)
     check_set_keys(sets, _planner_keys())
-    scenario_path = Path(args.scenario).resolve() if args.scenario else DEFAULT_SCENARIO_PATH
+    scenario_path = Path(args.scenario).resolve() if args.scenario else (
+        DEFAULT_SCENARIO_PATH if args.uavs == 1 else default_file("scenarios", FLEET_SCENARIO))
     overrides = {k: v for k, v in sets.items() if k in _scenario_keys()}
     sc = load_scenario(scenario_path, overrides)  # bad input: one line, exit 2
+    _check_fleet_args(args, sc)
     out = Path(args.out).resolve()
     planner_params: dict[str, Any] = {
         "objective": args.objective, "scenario_file": str(scenario_path),
@@ -373,6 +385,45 @@ def _check_inputs(args: argparse.Namespace) -> _Setup:
 
         args.bag = str(check_new_bag(args.bag))  # before the re-exec and the nodes
     return _Setup(scenario_path, sc, planner_params, domain)
+
+
+# ---- fleet (issue 18 item 5) ---------------------------------------------------------------
+def _check_fleet_args(args: argparse.Namespace, sc: Any) -> None:
+    """--uavs K: the scenario's K; a simulated fleet only (one UsageError line)."""
+    if args.uavs < 1:
+        raise UsageError(f"--uavs: must be >= 1, got {args.uavs}")
+    if sc.k != args.uavs:
+        raise UsageError(f"--uavs: {args.uavs}, but the scenario has {sc.k} vehicle(s) "
+                         "(its `uavs:` list)")
+    if args.uavs > 1:
+        for opt in ("autopilot", "bridge", "bag"):
+            if getattr(args, opt) is not None:
+                raise UsageError(f"--{opt}: not with --uavs {args.uavs} (a simulated fleet)")
+        if args.bound:
+            raise UsageError(f"--bound: not with --uavs {args.uavs} (no fleet bound)")
+
+
+def _start_fleet_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: dict,
+                       out: Path) -> Any:
+    """fleet_stack.fleet_nodes (launch/fleet.launch.py's nodes), the planner last; the first
+    vehicle's plan once every vehicle has its own."""
+    stack.probe = probe = Probe(int(env["ROS_DOMAIN_ID"]), "uavjam_demo")
+    probe.listen_defaults()
+    nodes = fleet_nodes(setup.sc)
+    extra = {"planner": setup.planner_params, "sim_uav": {"time_scale": float(args.time_scale)}}
+    for exe, ns, params in nodes[1:] + nodes[:1]:
+        if ns:
+            probe.listen_defaults(ns)
+        stack.started.append(procs.start_node(
+            exe, env, params={**params, **extra.get(exe, {})}, namespace=ns or None,
+            log_path=out / "logs" / f"{ns + '.' if ns else ''}{exe}.log"))
+    sc = setup.sc
+    print(f"planning a fleet of {sc.k} ({', '.join(sc.vehicle_ids)}): objective "
+          f"{args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s ...", flush=True)
+    domain = int(env["ROS_DOMAIN_ID"])
+    return [_wait_plan(probe, stack.started, args.solve_timeout, domain,
+                       topic=convert.topic_in(v, PLAN_TOPIC)) for v in sc.vehicle_ids][0]
+# ---- end fleet ----------------------------------------------------------------------------
 
 
 def run(args: argparse.Namespace) -> int:
@@ -404,8 +455,11 @@ def _run_in(args: argparse.Namespace, setup: _Setup, out: Path) -> int:
     t_start = time.monotonic()
     try:
         print(f"uavjam demo: ROS domain {domain} (localhost only); logs in {out}/logs", flush=True)
-        _start_stack(args, setup, stack, env, out)
-        plan_msg = _wait_plan(stack.probe, stack.started, args.solve_timeout, domain)
+        if args.uavs > 1:
+            plan_msg = _start_fleet_stack(args, setup, stack, env, out)
+        else:
+            _start_stack(args, setup, stack, env, out)
+            plan_msg = _wait_plan(stack.probe, stack.started, args.solve_timeout, domain)
         last, flight_wall = _fly_plan(args, stack, plan_msg, domain)
         summary = _summary(args, stack, plan_msg, last, out)
         summary.update(flight_wall_s=flight_wall, domain_id=domain,
@@ -789,7 +843,8 @@ def _check_alone(probe: Any, domain: int | None) -> None:
                     "ROS_DOMAIN_ID")
 
 
-def _wait_plan(probe: Any, started: list, timeout_s: float, domain: int | None = None) -> Any:
+def _wait_plan(probe: Any, started: list, timeout_s: float, domain: int | None = None,
+               topic: str = PLAN_TOPIC) -> Any:
 
     planner = diagnostic_name(NODE_NAME, Diag.PLANNER_TASK)
     deadline = time.monotonic() + timeout_s
@@ -800,7 +855,7 @@ def _wait_plan(probe: Any, started: list, timeout_s: float, domain: int | None =
         if time.monotonic() >= next_alone:
             _check_alone(probe, domain)
             next_alone = time.monotonic() + 0.5
-        plans = probe.got(PLAN_TOPIC)
+        plans = probe.got(topic)
         if plans:
             return plans[-1]
         _check_alive(started)

@@ -381,14 +381,16 @@ class PlannerCore:
     @staticmethod
     def vehicle_plans(plan: Plan) -> list[tuple[str, Plan]]:
         """(vehicle id, its own one-UAV plan) for each vehicle of a fleet plan (K > 1), with
-        the fleet plan's flight bookkeeping and an id of its own ("<fleet id>.<vehicle id>"),
-        so one sim_uav or mavlink_bridge per namespace flies it unchanged; [] for one UAV."""
+        the fleet plan's flight bookkeeping, the fleet's metrics (a vehicle alone is not
+        scored) and an id of its own ("<fleet id>.<vehicle id>"), so one sim_uav or
+        mavlink_bridge per namespace flies it unchanged; [] for one UAV."""
         if plan.k == 1:
             return []
         pid = convert.plan_id_of(plan)
         out = []
         for k, vid in enumerate(plan.scenario.vehicle_ids):
             vp = plan.vehicle_plan(k)
+            vp.metrics = dict(plan.metrics)
             vp.extra.update({key: plan.extra[key] for key in (convert.OFFSET_KEY,
                                                               convert.PARENT_KEY)
                              if key in plan.extra})
