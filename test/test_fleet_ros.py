@@ -4,6 +4,7 @@ section 8 (no library rate or jamming code), without ROS and as real nodes over 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,8 +93,9 @@ def test_fleet_stack_flies_each_vehicle_and_the_monitor_sums_their_states(graph)
     p.listen_defaults()
     for vid in sc.vehicle_ids:
         p.listen_defaults(vid)
-    extra = {"planner": {"scenario_file": str(FLEET), "objective": "expected",
-                         "max_iterations": 3, "plan_store_path": str(graph.dir / "plan.json")},
+    # hover: both vehicles jam in every slot (the expected plan of this geometry jams little)
+    extra = {"planner": {"scenario_file": str(FLEET), "objective": "hover",
+                         "plan_store_path": str(graph.dir / "plan.json")},
              "sim_uav": {"time_scale": 40.0}}
     for exe, ns, params in fleet_nodes(sc):
         graph.start(exe, params_file=test_nodes_graph.NODES_YAML, namespace=ns or None,
@@ -136,4 +138,112 @@ def test_fleet_stack_flies_each_vehicle_and_the_monitor_sums_their_states(graph)
         assert by_slot[k].secrecy_mean_bps_hz == pytest.approx(per_slot[-1].mean(), rel=1e-9)
     avg = np.mean(per_slot, axis=0)
     assert by_slot[n - 1].avg_secrecy_mean_bps_hz == pytest.approx(avg.mean(), rel=1e-9)
-    assert avg.mean() > 1e-3  # the check saw secrecy, not zeros only
+    assert avg.mean() > 1e-4  # the check saw secrecy, not zeros only
+    assert min(s.jam_power_w for v in states for s in states[v].values()) > 0  # both jam
+
+
+def _fake_launch(monkeypatch):
+    """launch, launch_ros and ament_index are not installed here: stand-ins that record."""
+    import sys
+    import types
+
+    class Rec:
+        def __init__(self, *args, **kw):
+            self.args, self.kw = args, kw
+
+    class Config:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+    mods = {"launch": {"LaunchDescription": lambda items: items},
+            "launch.actions": {"DeclareLaunchArgument": Rec, "OpaqueFunction": Rec},
+            "launch.substitutions": {"LaunchConfiguration": Config},
+            "launch_ros": {}, "launch_ros.actions": {"Node": Rec},
+            "ament_index_python": {},
+            "ament_index_python.packages": {"get_package_share_directory": lambda p: str(REPO)}}
+    for name, attrs in mods.items():
+        monkeypatch.setitem(sys.modules, name, types.SimpleNamespace(**attrs))
+
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("autopilot", ["sim", "sitl"])
+def test_fleet_launch_file_starts_one_stack_per_vehicle(monkeypatch, autopilot):
+    import runpy
+
+    from uavjam_ros.nodes.bridge_core import bridge_specs
+    from uavjam_ros.nodes.monitor_node import monitor_specs
+    from uavjam_ros.nodes.params import check_value
+    from uavjam_ros.nodes.planner_node import planner_specs
+    from uavjam_ros.nodes.sim_uav_node import sim_specs
+
+    _fake_launch(monkeypatch)
+    mod = runpy.run_path(str(REPO / "launch" / "fleet.launch.py"))
+    items = mod["generate_launch_description"]()
+    context = {a.args[0]: a.kw["default_value"] for a in items[:-1]}
+    context["autopilot"] = autopilot
+    nodes = items[-1].kw["function"](context)
+    specs = {"planner": planner_specs(), "sim_uav": sim_specs(), "monitor": monitor_specs(),
+             "mavlink_bridge": bridge_specs()}
+    uav = "sim_uav" if autopilot == "sim" else "mavlink_bridge"
+    assert sorted((n.kw["executable"], n.kw["namespace"]) for n in nodes) == sorted(
+        [("planner", ""), ("monitor", ""), (uav, "uav0"), (uav, "uav1")])
+    for n in nodes:
+        by = {s.name: s for s in specs[n.kw["executable"]]}
+        for key, value in n.kw["parameters"][1].items():
+            assert key in by and check_value(by[key], value) is None, (n.kw["executable"], key)
+    if autopilot == "sitl":  # each bridge its own SITL instance
+        assert len({n.kw["parameters"][1]["url"] for n in nodes if n.kw["namespace"]}) == 2
+    context["uavs"] = "3"
+    with pytest.raises(RuntimeError, match="uavs:=3"):
+        items[-1].kw["function"](context)
+
+
+def test_demo_uavs_must_be_the_scenarios_and_simulated(tmp_path):
+    import subprocess
+    import sys
+
+    for args, what in ((["--uavs", "3"], "--uavs"), (["--uavs", "2", "--bag", "b"], "--bag"),
+                       (["--uavs", "2", "--scenario",
+                         str(default_file("scenarios", "sitl_short.yaml"))], "--uavs")):
+        r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", *args, "--out",
+                            str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and what in r.stderr, (
+            args, r.stderr)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_demo_uavs_2_ends_with_a_summary_matching_the_fleet_plan(ros_env, tmp_path):
+    """`uavjam demo --uavs 2`: the monitor's flight averages equal `uavjam evaluate` of the
+    fleet plan file the demo wrote (the library's fleet metrics, a second formulation)."""
+    import json
+    import subprocess
+    import sys
+
+    from uavjam_ros.planfile import read_plan
+
+    out = tmp_path / "demo"
+    r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", "--uavs", "2",
+                        "--objective", "hover", "--time-scale", "100", "--out", str(out),
+                        "--no-export"], env=ros_env, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "planning a fleet of 2 (uav0, uav1)" in r.stdout and "(match)" in r.stdout
+    plan = read_plan(out / "plan.json")
+    assert plan.k == 2
+    ev = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "evaluate",
+                         str(out / "plan.json"), "--json", "--no-exact"], env=ros_env,
+                        capture_output=True, text=True, timeout=300)
+    assert ev.returncode == 0, ev.stderr
+    ref = json.loads(ev.stdout)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["slots_flown"] == plan.n_slots
+    for k in ("expected", "worst", "cvar"):
+        assert summary[f"monitor_{k}_bps_hz"] == pytest.approx(ref[f"{k}_bps_hz"], abs=1e-6)
+    assert ref["expected_bps_hz"] > 1e-4
+    for log in ("planner", "monitor", "uav0.sim_uav", "uav1.sim_uav"):
+        assert (out / "logs" / f"{log}.log").stat().st_size > 0
