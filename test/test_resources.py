@@ -20,8 +20,9 @@ from uavjam_ros.sweep import load_sweep
 
 REPO = Path(__file__).resolve().parent.parent
 #: every default file, relative to config/
-DEFAULT_FILES = ("scenarios/table1.yaml", "scenarios/sitl_short.yaml", "sweeps/paper.yaml",
-                 "sweeps/small.yaml", "nodes.yaml", "mavlink.yaml")
+DEFAULT_FILES = ("scenarios/table1.yaml", "scenarios/sitl_short.yaml",
+                 "scenarios/fleet_short.yaml", "sweeps/paper.yaml", "sweeps/small.yaml",
+                 "nodes.yaml", "mavlink.yaml")
 #: what to leave out of a copy of the source tree
 SKIP = shutil.ignore_patterns(".git", ".venv*", ".ros_ws*", ".ros2cli_ws", "build", "install",
                               "log", "__pycache__", "*.egg-info", "demo_out", "out",
