@@ -27,9 +27,7 @@ PACKAGE = "uavjam_ros"
 def _nodes(context, *args, **kwargs):
     share = get_package_share_directory(PACKAGE)
     params_file = os.path.join(share, "config", "nodes.yaml")
-    arg = {k: LaunchConfiguration(k).perform(context)
-           for k in ("uavs", "autopilot", "scenario_file", "objective", "time_scale",
-                     "plan_store_path", "sitl_instance_base")}
+    arg = {k: LaunchConfiguration(k).perform(context) for k, _, _ in ARGUMENTS}
     scenario_file = arg["scenario_file"] or os.path.join(share, "config", "scenarios",
                                                          "fleet_short.yaml")
     sc = load_scenario(scenario_file)
@@ -44,19 +42,19 @@ def _nodes(context, *args, **kwargs):
                                                int(arg["sitl_instance_base"]))]
 
 
+#: (name, default, description) of every launch argument.
+ARGUMENTS = (
+    ("uavs", "2", "vehicles, K"),
+    ("autopilot", "sim", "sim | sitl"),
+    ("scenario_file", "", "fleet scenario YAML; empty = fleet_short.yaml"),
+    ("objective", Objective.EXPECTED.value, "expected | known | coverage | straight | hover"),
+    ("time_scale", "1.0", "simulated seconds per wall-clock second"),
+    ("plan_store_path", "~/.ros/uavjam/fleet_plan.json", "where accepted plans are persisted"),
+    ("sitl_instance_base", "1", "SITL instance of the first vehicle (sitl only)"),
+)
+
+
 def generate_launch_description():
-    return LaunchDescription([
-        DeclareLaunchArgument("uavs", default_value="2", description="vehicles, K"),
-        DeclareLaunchArgument("autopilot", default_value="sim", description="sim | sitl"),
-        DeclareLaunchArgument("scenario_file", default_value="",
-                              description="fleet scenario YAML; empty = fleet_short.yaml"),
-        DeclareLaunchArgument("objective", default_value=Objective.EXPECTED.value,
-                              description="expected | known | coverage | straight | hover"),
-        DeclareLaunchArgument("time_scale", default_value="1.0",
-                              description="simulated seconds per wall-clock second"),
-        DeclareLaunchArgument("plan_store_path", default_value="~/.ros/uavjam/fleet_plan.json",
-                              description="where accepted plans are persisted"),
-        DeclareLaunchArgument("sitl_instance_base", default_value="1",
-                              description="SITL instance of the first vehicle (sitl only)"),
-        OpaqueFunction(function=_nodes),
-    ])
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=text)
+         for name, default, text in ARGUMENTS] + [OpaqueFunction(function=_nodes)])

@@ -115,13 +115,7 @@ class MonitorNode(Node):
         records = self.rejects.take(convert.topic_in(vid, convert.STATE_TOPIC),
                                     lambda m: self.fleet.on_state(vid, convert.state_from_msg(m)),
                                     msg)
-        for r in records or ():
-            self._publish_status(r, msg.header.stamp)
-            if r.finished:
-                self.get_logger().info(
-                    f"fleet flight done ({r.slots_averaged} slots): average secrecy mean "
-                    f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f} "
-                    "bps/Hz")
+        self._publish_records(records, msg, "fleet flight")
 
     def _publish_fleet_markers(self) -> None:
         f = self.fleet
@@ -169,11 +163,15 @@ class MonitorNode(Node):
         t0 = time.process_time()
         records = self.rejects.take(convert.STATE_TOPIC, self._state_records, msg)
         self._cpu_s += time.process_time() - t0
+        self._publish_records(records, msg, "flight")
+
+    def _publish_records(self, records: list[StatusRecord] | None, msg: Any, what: str) -> None:
+        """Each record of a state on /uavjam/secrecy; the flight's averages in the log."""
         for r in records or ():
             self._publish_status(r, msg.header.stamp)
             if r.finished:
                 self.get_logger().info(
-                    f"flight done ({r.slots_averaged} slots): average secrecy mean "
+                    f"{what} done ({r.slots_averaged} slots): average secrecy mean "
                     f"{r.avg.secrecy_mean_bps_hz:.6f}, worst {r.avg.secrecy_worst_bps_hz:.6f} "
                     f"bps/Hz; CVaR_{r.alpha:g} {r.avg.cvar_bps_hz:.6f} bps/Hz, coverage "
                     f"{100 * r.avg.coverage:.1f} % at {r.s_min:g} (prior {r.prior})")
