@@ -25,6 +25,9 @@ from .track import along_track_s, plan_track, plan_xy_at, slot_at
 
 #: Lateness is searched this far (slot-clock seconds) around the clock's time.
 WINDOW_S = 30.0
+#: After a replan's switch, the vehicle settles onto the new schedule this long (slot-clock
+#: s) before the loop may trigger again.
+COOLDOWN_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class ClosedLoop:
         self._job: dict[str, Any] | None = None
         self._thread: threading.Thread | None = None
         self._cancel = threading.Event()
+        #: No new trigger before this (slot clock s): the last switch + COOLDOWN_S.
+        self._quiet_until = -math.inf
         self._track = plan_track(plan)
         #: The vehicle's speed limit (the flight sets it): a replan too far behind to reach
         #: qf at the design speed may use up to it (planning.remainder_scenario).
@@ -91,7 +96,7 @@ class ClosedLoop:
             return None
         if self._job is not None:
             return self._poll(t_s)
-        if len(self.replans) >= self.s.max_replans:
+        if len(self.replans) >= self.s.max_replans or t_s < self._quiet_until:
             return None
         err, late = self.figures(t_s, xy_m)
         why = ""
@@ -129,12 +134,15 @@ class ClosedLoop:
         rec["start_m"] = [round(float(start[0]), 3), round(float(start[1]), 3)]
         self.progress(f"fly: {why} at t={t_s:.1f} s: replanning {left} slots from "
                       f"({start[0]:.1f}, {start[1]:.1f}), switch at t={(k + 1) * sch.slot_s:g} s")
+        self._quiet_until = (k + 1) * sch.slot_s + COOLDOWN_S
         self._job = {"rec": rec, "k": k, "start": start, "out": None, "err": None}
         self._thread = threading.Thread(target=self._solve, args=(self._job, used),
                                         name="fly-replan", daemon=True)
         self._thread.start()
 
     def _solve(self, job: dict[str, Any], used: tuple[float, float]) -> None:
+        """The replan (job["out"], ready to splice) and then, for the record, the predicted
+        figures of the old and the new remainder."""
         sch, k, rec = self.schedule, job["k"], job["rec"]
         t0 = time.monotonic()
         deadline = t0 + self.s.replan_solve_s
@@ -143,32 +151,38 @@ class ClosedLoop:
                                              used, speed_limit_mps=self.speed_limit_mps)
             if sc.max_speed_mps != sch.scenario.max_speed_mps:
                 rec["max_speed_mps"] = round(sc.max_speed_mps, 3)
-            rec["objective_before"] = planning.predicted_bps_hz(tail(sch, sc, k), self.eve)
             out = planning.make_plan(sc, self.objective, eve_xy_m=self.eve, exact_metrics=False,
                                      should_stop=lambda: (self._cancel.is_set()
                                                           or time.monotonic() > deadline))
             if not out.feasible:
                 raise UavjamError(out.message)
-            rec["objective_after"] = planning.predicted_bps_hz(out.plan, self.eve)
-            job["out"] = out.plan
         except (UavjamError, ValueError, ArithmeticError) as e:
+            rec["solve_s"] = round(time.monotonic() - t0, 3)
             job["err"] = f"{type(e).__name__}: {e}"
+            return
         rec["solve_s"] = round(time.monotonic() - t0, 3)
+        rec["objective_before"] = planning.predicted_bps_hz(tail(sch, sc, k), self.eve)
+        rec["objective_after"] = planning.predicted_bps_hz(out.plan, self.eve)
+        if rec["objective_after"] <= rec["objective_before"]:
+            job["err"] = "kept the old schedule: the replan predicts no gain"
+            return
+        job["out"] = out.plan
 
     def _poll(self, t_s: float) -> Plan | None:
         job = self._job
-        assert job is not None and self._thread is not None
+        assert job is not None
         switch_t = (job["k"] + 1) * self.schedule.slot_s
-        if self._thread.is_alive():
+        rec = job["rec"]
+        if job["out"] is None and job["err"] is None:
             if t_s >= switch_t + 2 * self.schedule.slot_s:  # a little late is still a switch
-                job["rec"]["status"] = "dropped: the solve outlasted the switch"
+                rec["status"] = "dropped: the solve outlasted the switch"
                 self._cancel.set()
                 self._job = None
-                self.progress(f"fly: replan {job['rec']['status']}")
+                self.progress(f"fly: replan {rec['status']}")
             return None
-        rec = job["rec"]
         if job["err"] is not None:
-            rec["status"] = f"failed: {job['err']}"
+            kept = job["err"].startswith("kept")
+            rec["status"] = job["err"] if kept else f"failed: {job['err']}"
             self._job = None
             self.progress(f"fly: replan {rec['status']}")
             return None
@@ -178,12 +192,14 @@ class ClosedLoop:
         self.schedule = splice(self.schedule, job["k"], job["start"], job["out"])
         self._track = plan_track(self.schedule)
         rec["status"] = "flown"
-        self.progress(f"fly: flying the replanned remainder from t={switch_t:g} s (predicted "
-                      f"{rec['objective_before']:.4f} -> {rec['objective_after']:.4f} bps/Hz)")
+        self.progress(f"fly: flying the replanned remainder from t={switch_t:g} s")
         return self.schedule
 
-    def close(self) -> None:
-        """Stop a solve still running (the flight ended)."""
+    def close(self, wait_s: float = 30.0) -> None:
+        """Stop a solve still running (the flight ended); wait up to wait_s for the figures
+        of a replan's record."""
         self._cancel.set()
         if self._job is not None and "status" not in self._job["rec"]:
             self._job["rec"]["status"] = "dropped: the flight ended"
+        if self._thread is not None:
+            self._thread.join(wait_s)

@@ -81,6 +81,35 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
             pl = secrecy_figures(first_slots(plan, n))
         flown_sched = first_slots(plan if schedule is None else schedule, n)
         fl = secrecy_figures(replace(flown_sched, q_xy_m=q[:, :2], jam_power_w=pu))
+    return {
+        "planned": pl,
+        "flown": fl,
+        "planned_whole": pl_whole,
+        **slots_scored(plan, n),
+        **secrecy_ratios(pl, fl),
+        **tracking_report(plan, rows, mission, reached_s),
+        "evaluation_set": pl["evaluation_set"],
+    }
+
+
+def slots_scored(plan: Plan, n: int) -> dict[str, Any]:
+    """Which slots the flown figures cover: the first n (fault 7)."""
+    return {"slots_flown": n, "slots_planned": plan.n_slots,
+            "scored_over": f"slots 0..{n - 1} (t <= {n * plan.slot_s:g} s): the slots flown"
+                           if n else "no slot flown"}
+
+
+def secrecy_ratios(pl: dict[str, Any], fl: dict[str, Any] | None) -> dict[str, Any]:
+    """Flown over planned: the expected secrecy and the secrecy at each candidate."""
+    return {"ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]) if fl else None,
+            "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
+                                    for f, p in zip(fl["at_candidates"], pl["at_candidates"])]
+                                   if fl else []}
+
+
+def tracking_report(plan: Plan, rows: np.ndarray, mission: Mission,
+                    reached_s: dict[int, float] | None = None) -> dict[str, Any]:
+    """Horizontal error against the plan at the same slot time, and lateness."""
     T = plan.n_slots * plan.slot_s
     inside = (rows[:, 0] >= 0) & (rows[:, 0] <= T)
     err = np.hypot(*(rows[inside, 1:3] - plan_xy_at(plan, rows[inside, 0])).T)
@@ -89,17 +118,6 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
     late = waypoint_lateness(plan, rows, mission, reached_s)
     lat = [x["lateness_s"] for x in late if x["lateness_s"] is not None]
     return {
-        "planned": pl,
-        "flown": fl,
-        "planned_whole": pl_whole,
-        "slots_flown": n,
-        "slots_planned": plan.n_slots,
-        "scored_over": f"slots 0..{n - 1} (t <= {n * plan.slot_s:g} s): the slots flown"
-                       if n else "no slot flown",
-        "ratio_expected": _ratio(fl["expected_bps_hz"], pl["expected_bps_hz"]) if fl else None,
-        "ratio_at_candidates": [_ratio(f["secrecy_bps_hz"], p["secrecy_bps_hz"])
-                                for f, p in zip(fl["at_candidates"], pl["at_candidates"])]
-                               if fl else [],
         "max_horizontal_error_m": float(err[worst]) if worst >= 0 else None,
         "max_horizontal_error_at_s": float(rows[inside, 0][worst]) if worst >= 0 else None,
         "lateness": late,
@@ -107,7 +125,6 @@ def flight_report(plan: Plan, rows: np.ndarray, mission: Mission,
         "tracking": {"error_m": stats(err), "lateness_s": stats(row_late)},
         "rows": int(len(rows)),
         "flown_s": float(rows[-1, 0]) if len(rows) else 0.0,
-        "evaluation_set": pl["evaluation_set"],
     }
 
 
@@ -282,13 +299,20 @@ def write_files(out: Path, plan: Plan, rows: np.ndarray, report: dict[str, Any],
                 say: Callable[[str], None]) -> None:
     """flight.json, then flight.png (a plot that fails is reported, never loses the log);
     each whole or not at all (a full disk leaves neither a partial file)."""
+    write_report_files(out, report,
+                       lambda path: plot(plan, rows, path, report.get("slots_flown")), say)
+
+
+def write_report_files(out: Path, report: dict[str, Any], plot_to: Callable[[Path], None],
+                       say: Callable[[str], None]) -> None:
+    """write_files with any plot: `plot_to(path)` draws flight.png at path."""
     try:
         write_json(out / "flight.json", report)
     except OSError as e:
         say(f"fly: flight.json not written: {e.strerror or e}")
     part = out / ".flight.part.png"  # matplotlib reads the format off the name
     try:
-        plot(plan, rows, part, report.get("slots_flown"))
+        plot_to(part)
         os.replace(part, out / "flight.png")
     except Exception as e:  # noqa: BLE001 - a plot must not lose the log
         part.unlink(missing_ok=True)
