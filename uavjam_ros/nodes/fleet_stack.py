@@ -15,15 +15,16 @@ def fleet_nodes(sc: Scenario, autopilot: str = "sim", sitl_instance_base: int = 
                 ) -> list[tuple[str, str, dict[str, Any]]]:
     """(executable, namespace, parameters) of every node; a vehicle's simulator holds at its
     start, a vehicle's bridge talks to SITL instance base + k (its own port; the SITLs are
-    started with system ids 1..K by whoever starts them)."""
+    started with system ids 1..K by whoever starts them) and flies its plan on a ~/fly_plan
+    goal."""
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot: {autopilot!r} is not one of {', '.join(AUTOPILOTS)}")
     out: list[tuple[str, str, dict[str, Any]]] = [
         ("planner", "", {}), ("monitor", "", {"vehicle_ids": ",".join(sc.vehicle_ids)})]
     for k, u in enumerate(sc.fleet):
         if autopilot == "sitl":
-            out.append(("mavlink_bridge", u.id,
-                        {"url": Sitl(instance=sitl_instance_base + k).url}))
+            out.append(("mavlink_bridge", u.id, {"url": Sitl(instance=sitl_instance_base + k).url,
+                                                 "fly_mode": "offboard"}))
         else:
             out.append(("sim_uav", u.id, {"initial_xy_m": [float(x) for x in u.uav_start_m]}))
     return out
