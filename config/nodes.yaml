@@ -20,7 +20,6 @@
     # prior: "mixture(3*gaussian(x=150.0, y=250.0, sigma=40.0) + 1*gaussian(x=300.0, y=70.0, sigma=20.0))"
     # prior: "grid(/path/prior.csv)"   # rows x_m,y_m,weight; the plan carries them inline
     speed_margin: 0.0            # plan at max_speed_mps / (1 + m): speed in hand to catch up
-    speed_margin: 0.0            # plan at max_speed_mps / (1 + m): speed in hand to catch up
     plan_store_path: ~/.ros/uavjam/plan.json
     restore_plan: true
     plan_on_start: true
