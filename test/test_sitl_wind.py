@@ -12,6 +12,7 @@ import math
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -22,7 +23,8 @@ import pytest
 from uavjam_ros.errors import FlightOptionsError
 from uavjam_ros.mavlink.fakepeer import FakeAutopilot
 from uavjam_ros.mavlink.flight import FlightOptions
-from uavjam_ros.mavlink.report import read_csv, row_lateness_s, stats, wind_summary
+from uavjam_ros.mavlink.report import flown_at, read_csv, row_lateness_s, stats, wind_summary
+from uavjam_ros.metrics import evaluate_plan
 from uavjam_ros.mavlink.sitl import Sitl, SimWind, set_sim_wind
 from uavjam_ros.planfile import read_plan
 
@@ -164,9 +166,12 @@ def test_sitl_flight_in_wind_8_from_45_turbulence_2(known_plan, tmp_path):
 #: noise (0.02), and flies only a remainder predicted better than the old one.
 HOLD_RATIO_WITHOUT = 0.841
 HOLD_RATIO_MIN = HOLD_RATIO_WITHOUT - 0.02
+#: The flown remainder after a replan, over what the replan predicted for it (measured 1.014:
+#: 0.2295 flown against 0.2264 predicted, and 0.2140 for the old remainder as planned).
+REMAINDER_SHARE_MIN = 0.9
 
 
-def test_sitl_forced_lag_replans_and_recovers_part_of_the_secrecy(known_plan, tmp_path):
+def test_sitl_forced_lag_replans_and_the_remainder_recovers_its_share(known_plan, tmp_path):
     out = tmp_path / "fly"
     # 2x: a replan's solve (about 2 s of wall time) must fit before its switch slot
     with Sitl(instance=INSTANCE_BASE + 4, speedup=2.0) as s:
@@ -187,3 +192,19 @@ def test_sitl_forced_lag_replans_and_recovers_part_of_the_secrecy(known_plan, tm
         0]["secrecy_bps_hz"]
     assert got == pytest.approx(rep["ratio_at_candidates"][0], rel=1e-12)
     assert got >= HOLD_RATIO_MIN
+    # The replanned remainder recovers its share: flown from its switch to the end, scored at
+    # Eve from flight.csv alone (positions, jamming and Alice's logged power), it reaches what
+    # the replan predicted for those slots.
+    flown = [x for x in rep["replans"] if x["status"] == "flown"]
+    assert flown, rep["replans"]
+    rows, plan = read_csv(out / "flight.csv"), read_plan(known_plan)
+    for x in flown:
+        idx = np.arange(round(x["switch_t_s"] / plan.slot_s), plan.n_slots)
+        q, pu = flown_at(plan, rows, idx)
+        mid = plan.t_s[idx] - 0.5 * plan.slot_s
+        pa = rows[np.clip(np.searchsorted(rows[:, 0], mid, side="right") - 1, 0, None), 5]
+        rest = replace(plan, scenario=plan.scenario.replace(
+            eve_candidates_m=[list(plan.scenario.eve_candidates_m[0])]), q_xy_m=q[:, :2],
+            jam_power_w=pu, source_power_w=np.nan_to_num(pa), metrics={})
+        share = evaluate_plan(rest, exact=False).at_candidates[0].secrecy_bps_hz
+        assert share >= REMAINDER_SHARE_MIN * x["objective_after"], (share, x)
