@@ -20,6 +20,8 @@ from uavjam_ros.commands.demo import parse_sets, summary_lines, table_header, ta
 from uavjam_ros.errors import UsageError
 from uavjam_ros.planfile import read_plan, require_feasible
 
+from terminal import sigint_default
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -149,7 +151,7 @@ def test_ctrl_c_stops_every_process_the_demo_started(ros_env, ros_domain_id, tmp
                           "straight", "--time-scale", "2", "--out", str(out),
                           "--domain-id", str(ros_domain_id)], env=ros_env,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=sigint_default)
     try:
         seen = ""
         deadline = time.monotonic() + 300

@@ -23,6 +23,7 @@ import pytest
 
 from uavjam_ros.planfile import read_plan
 
+from terminal import sigint_default
 from test_demo_bag import _rosbags_counts
 from test_sitl_fly import flown_states, read_rows, region_points, secrecy_at
 
@@ -127,7 +128,8 @@ def test_ctrl_c_mid_flight_commands_rtl_keeps_the_log_and_stops_sitl(ros_env, ro
         [sys.executable, "-m", "uavjam_ros.cli", "demo", "--autopilot", "sitl", "--speedup", "10",
          "--sitl-instance", str(INSTANCE + 5), "--scenario", str(SHORT), "--objective", "straight",
          "--domain-id", str(ros_domain_id), "--out", str(out), "--no-export"],
-        cwd=REPO, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=REPO, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=sigint_default)
     bridge_log = out / "logs" / "mavlink_bridge.log"
     try:
         deadline = time.monotonic() + 240

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import pytest
 
+from terminal import sigint_default
+
 REPO = Path(__file__).resolve().parent.parent
 README = (REPO / "README.md").read_text()
 CLI_SETUP = REPO / ".ros2cli_ws" / "install" / "setup.bash"
@@ -86,7 +88,7 @@ class Shell:
         p = subprocess.Popen(["bash", "-c", self.prelude + "exec " + cmd], stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL,
                              start_new_session=True,
-                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                             preexec_fn=sigint_default)
         lines: list[str] = []
         threading.Thread(target=lambda: lines.extend(p.stdout), daemon=True).start()
         self.procs.append((p, lines))

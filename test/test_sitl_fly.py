@@ -27,6 +27,8 @@ import pytest
 from uavjam_ros.mavlink.sitl import Sitl, bundle_dir
 from uavjam_ros.planfile import read_plan
 
+from terminal import sigint_default
+
 REPO = Path(__file__).resolve().parent.parent
 SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
 SPEEDUP = 10.0
@@ -272,7 +274,7 @@ def test_arming_refused_quotes_the_autopilots_reason(plans, tmp_path):
 def _start_fly(plan: Path, url: str, out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", "fly", str(plan),
                              "--connect", url, "--out", str(out), "--link-timeout-s", "3"],
-                            cwd=REPO,
+                            cwd=REPO, preexec_fn=sigint_default,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
