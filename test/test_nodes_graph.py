@@ -404,9 +404,12 @@ def test_a_second_planner_of_the_same_name_is_refused(graph, ros_env, tmp_path):
     in another namespace it starts."""
     first = graph.start("planner", **planner_params(graph.dir))
     wait_log(first, "accepted plan")
+    # The check listens UAVJAM_NAME_CHECK_S (2 s) for discovery; on a loaded 2-core machine
+    # Jazzy's discovery once took longer, so the newcomer here listens 10 s.
     r = subprocess.run([sys.executable, "-m", "uavjam_ros.nodes.planner_node", "--ros-args",
                         "-p", f"plan_store_path:={tmp_path / 'other.json'}"],
-                       env=ros_env, capture_output=True, text=True, timeout=120)
+                       env={**ros_env, "UAVJAM_NAME_CHECK_S": "10"}, capture_output=True,
+                       text=True, timeout=120)
     assert r.returncode == 2, r.stdout + r.stderr
     assert r.stderr.strip().startswith("planner: a node named /planner is already running")
     assert len(r.stderr.strip().splitlines()) == 1 and "solving" not in r.stdout + r.stderr
