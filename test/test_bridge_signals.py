@@ -4,6 +4,7 @@
 after the process that started it was SIGKILLed."""
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import signal
@@ -96,11 +97,9 @@ def test_a_flying_bridge_commands_rtl_and_ends_on_sigterm(ros_env, ros_domain_id
             pub.publish(convert.plan_to_msg(plan))
             wait_log(p, "ready to fly", 60)
             def send() -> None:  # the bridge is killed mid-goal: no result comes
-                try:
+                with contextlib.suppress(Exception):  # the probe closes under it
                     probe.send_goal(FlyPlan, "/mavlink_bridge/fly_plan",
                                     FlyPlan.Goal(plan_id="sig1"), 60)
-                except Exception:  # noqa: BLE001 - the probe closes under it
-                    pass
             threading.Thread(target=send, daemon=True).start()
             end = time.monotonic() + 60
             while not glob.glob(str(tmp_path / "flight_sig1" / ".flight.csv.part")):

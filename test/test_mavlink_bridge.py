@@ -2,6 +2,7 @@
 (loopback only, a domain of the test's own) with a scripted autopilot on 127.0.0.1."""
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -229,10 +230,8 @@ def test_node_uploads_each_plan_and_relays_position(ros_env, ros_domain_id, tmp_
             os.killpg(proc.pid, 2)
             proc.wait(15)
         except (ProcessLookupError, subprocess.TimeoutExpired):
-            try:
+            with contextlib.suppress(ProcessLookupError):  # already gone: nothing to kill
                 os.killpg(proc.pid, 9)
-            except ProcessLookupError:
-                pass
             proc.wait(5)
         log.close()
         peer.stop()
