@@ -19,7 +19,7 @@ import pytest
 from test_fly_faults import signal_mid_flight
 from uavjam_ros.baselines import straight
 from uavjam_ros.mavlink.fakepeer import FakeVehicle, VehicleBehaviour
-from uavjam_ros.mavlink.fleet import (fleet_figures, fleet_secrecy_per_point, fly_fleet,
+from uavjam_ros.mavlink.fleet import (fleet_figures, fly_fleet,
                                       min_separation, parse_connects, read_fleet)
 from uavjam_ros.mavlink.flight import FlightOptions
 from uavjam_ros.mavlink.mission import MissionOptions, build_mission
@@ -129,8 +129,18 @@ def secrecy_brute(sc, qs, zs, pa, pus, pts):
     return out / N
 
 
+def fleet_of_two(altitude_1_m: float):
+    """sitl_short with a second vehicle 60 m north at altitude_1_m (the first at 30 m)."""
+    return load_scenario(SHORT, {"uavs": [
+        {"uav_start_m": [60.0, 80.0], "uav_end_m": [240.0, 80.0]},
+        {"uav_start_m": [60.0, 140.0], "uav_end_m": [240.0, 140.0],
+         "altitude_m": altitude_1_m}]})
+
+
 def test_fleet_secrecy_sums_the_jamming_as_model_section_8_says(plan):
-    sc = plan.scenario
+    """The flight's fleet scoring (metrics.SecrecyEvaluator with K states) against a brute
+    force written from MODEL.md section 8."""
+    sc = fleet_of_two(55.0)
     ev = SecrecyEvaluator(sc)
     rng = np.random.default_rng(5)
     N = 12
@@ -139,19 +149,20 @@ def test_fleet_secrecy_sums_the_jamming_as_model_section_8_says(plan):
     pa = plan.source_power_w[:N]
     pu = rng.uniform(0, sc.uav_power_peak_w, (2, N))
     pts = ev.points_xy_m[rng.choice(len(ev.points_xy_m), 25, replace=False)]
-    got = fleet_secrecy_per_point(ev, q, z, pa, pu, pts, ev.channel.c_aw(pts), chunk=5)
+    got = ev.secrecy_per_point(q, pa, pu, pts, ev.channel.c_aw(pts))
     assert np.allclose(got, secrecy_brute(sc, q, z, pa, pu, pts), rtol=1e-10, atol=1e-12)
     # two jammers at one place, each with half the power, are one with all of it
-    half = fleet_secrecy_per_point(ev, np.stack([q[0], q[0]]), np.array([30.0, 30.0]), pa,
+    ev_30 = SecrecyEvaluator(fleet_of_two(30.0))
+    half = ev_30.secrecy_per_point(np.stack([q[0], q[0]]), pa,
                                    np.stack([pu[0] / 2, pu[0] / 2]), pts, ev.channel.c_aw(pts))
-    one = ev.secrecy_per_point(q[0], pa, pu[0], pts, ev.channel.c_aw(pts))
+    one = SecrecyEvaluator(plan.scenario).secrecy_per_point(q[0], pa, pu[0], pts,
+                                                            ev.channel.c_aw(pts))
     assert np.allclose(half, one, rtol=1e-12)
 
 
 def test_a_fleet_of_one_scores_like_the_single_vehicle_report(plan):
     ev = SecrecyEvaluator(plan.scenario)
-    got = fleet_figures(ev, plan.q_xy_m[None], np.array([plan.scenario.altitude_m]),
-                        plan.source_power_w, plan.jam_power_w[None])
+    got = fleet_figures(ev, plan.q_xy_m[None], plan.source_power_w, plan.jam_power_w[None])
     want = secrecy_figures(plan)
     assert got["expected_bps_hz"] == pytest.approx(want["expected_bps_hz"], rel=1e-12)
     assert got["worst_bps_hz"] == pytest.approx(want["worst_bps_hz"], rel=1e-12, abs=1e-15)

@@ -10,7 +10,7 @@ lost link) sends every other one to RTL; so do Ctrl-C and SIGTERM (the caller's 
 
 Files: `<out>/<id>/flight.csv` per vehicle (today's columns), and `<out>/flight.json` and
 `<out>/flight.png` for the fleet: the secrecy scored from every vehicle's flown positions and
-powers together (`fleet_secrecy_per_point`, the jamming summed at every receiver), the
+powers together (`fleet_figures`: metrics sums the jamming at every receiver), the
 minimum flown separation, and each vehicle's tracking error and lateness.
 """
 from __future__ import annotations
@@ -25,10 +25,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import models, risk
+from .. import risk
 from ..errors import (EXIT_FAILURE, EXIT_INPUT, EXIT_INTERRUPTED, FlightError, LinkError,
                       TransferError, UsageError)
-from ..geometry import fleet_separation_m, uav_sq_dist_m2
+from ..geometry import fleet_separation_m
 from ..metrics import SecrecyEvaluator
 from ..planfile import Plan, read_plan
 from . import report
@@ -76,42 +76,18 @@ def parse_connects(values: list[str]) -> dict[str, str]:
 
 
 # ---- scoring: the jamming adds up (MODEL.md section 8) -------------------------------------
-# fleetfly's evaluator of section 8, until metrics.SecrecyEvaluator takes a fleet's states
-# (fleetsolve's work): then fleet_figures(...) is report.secrecy_figures of the plan with the
-# fleet's (K, N, 2) positions and (K, N) powers, and fleet_secrecy_per_point goes.
-def fleet_secrecy_per_point(ev: SecrecyEvaluator, q_xy_m: np.ndarray, z_m: np.ndarray,
-                            p_a_w: np.ndarray, p_u_w: np.ndarray, points_xy_m: np.ndarray,
-                            c_aw: np.ndarray, chunk: int = 16) -> np.ndarray:
-    """S(w) for every point w with K jammers: q_xy_m (K, N, 2), z_m (K,), p_u_w (K, N).
-    J_X[n] = sum_k P_u,k[n] gamma0 / D_k,X[n]; SINR_b = e^-gamma P_a c_ab / (J_b + 1),
-    SINR_e(w) = P_a c_aw / (J_w + 1)."""
-    g0, K, N = ev.sc.gamma0, q_xy_m.shape[0], q_xy_m.shape[1]
-    j_b = sum(p_u_w[k] * g0 / uav_sq_dist_m2(q_xy_m[k], ev.bob_xy, z_m[k]) for k in range(K))
-    r_b = models.rate_bits(models.BOB_BOUND_FACTOR * p_a_w * ev.c_ab / (j_b + 1.0))
-    acc = np.zeros(len(points_xy_m))
-    for i in range(0, N, chunk):
-        sl = slice(i, i + chunk)
-        j_w = sum(p_u_w[k, sl, None] * g0
-                  / uav_sq_dist_m2(q_xy_m[k, sl, None, :], points_xy_m[None], z_m[k])
-                  for k in range(K))
-        r_e = models.rate_bits(p_a_w[sl, None] * c_aw[None] / (j_w + 1.0))
-        acc += models.secrecy_bits(r_b[sl, None], r_e).sum(axis=0)
-    return acc / N
-
-
-def fleet_figures(ev: SecrecyEvaluator, q_xy_m: np.ndarray, z_m: np.ndarray,
-                  p_a_w: np.ndarray, p_u_w: np.ndarray) -> dict[str, Any]:
+def fleet_figures(ev: SecrecyEvaluator, q_xy_m: np.ndarray, p_a_w: np.ndarray,
+                  p_u_w: np.ndarray) -> dict[str, Any]:
     """Expected and worst secrecy over E (the evaluation grid, under the prior) and at each
-    candidate, of the fleet's states together (report.secrecy_figures' keys)."""
-    s = fleet_secrecy_per_point(ev, q_xy_m, z_m, p_a_w, p_u_w, ev.points_xy_m, ev.c_aw)
-    s_c = fleet_secrecy_per_point(ev, q_xy_m, z_m, p_a_w, p_u_w, ev.candidates_xy_m, ev.c_ac)
+    candidate, of the fleet's states q_xy_m (K, N, 2), p_u_w (K, N) together, at the
+    scenario's altitudes (metrics.SecrecyEvaluator sums the jamming; report.secrecy_figures'
+    keys)."""
+    s = ev.secrecy_per_point(q_xy_m, p_a_w, p_u_w)
+    s_c = ev.secrecy_per_point(q_xy_m, p_a_w, p_u_w, ev.candidates_xy_m, ev.c_ac)
     return {"expected_bps_hz": risk.weighted_mean(ev.weights, s), "worst_bps_hz": float(s.min()),
             "at_candidates": [{"eve_m": [float(c[0]), float(c[1]), 0.0],
                                "secrecy_bps_hz": float(v)}
                               for c, v in zip(ev.candidates_xy_m, s_c)]}
-
-
-# ---- end of fleetfly's evaluator ------------------------------------------------------------
 
 
 def min_separation(tracks: dict[str, np.ndarray]) -> dict[str, Any] | None:
@@ -141,15 +117,15 @@ def fleet_report(plan: Plan, vehicles: list[Vehicle], rows: dict[str, np.ndarray
     ev = SecrecyEvaluator(plan.scenario)
     z = np.array([u.altitude_m for u in plan.scenario.fleet], float)
     pa, q_plan, pu_plan = plan.source_power_w, plan.fleet_q_xy_m, plan.fleet_jam_power_w
-    pl = pl_whole = fleet_figures(ev, q_plan, z, pa, pu_plan)
+    pl = pl_whole = fleet_figures(ev, q_plan, pa, pu_plan)
     n = 0 if not all(v.id in rows for v in vehicles) else plan.n_slots if finished else min(
         slots_flown(v.plan, rows[v.id]) for v in vehicles)
     fl = None
     if n:
         flown = [flown_at(v.plan, rows[v.id], np.arange(n)) for v in vehicles]
         if n < plan.n_slots:
-            pl = fleet_figures(ev, q_plan[:, :n], z, pa[:n], pu_plan[:, :n])
-        fl = fleet_figures(ev, np.stack([q[:, :2] for q, _ in flown]), z, pa[:n],
+            pl = fleet_figures(ev, q_plan[:, :n], pa[:n], pu_plan[:, :n])
+        fl = fleet_figures(ev, np.stack([q[:, :2] for q, _ in flown]), pa[:n],
                            np.stack([pu for _, pu in flown]))
     per = {v.id: tracking_report(v.plan, rows[v.id], v.mission, reached_s.get(v.id))
            for v in vehicles if v.id in rows and v.mission is not None}
@@ -423,6 +399,5 @@ def plot_fleet(vehicles: list[Vehicle], rows: dict[str, np.ndarray], path: str |
     plt.close(fig)
 
 
-__all__ = ["Vehicle", "read_fleet", "parse_connects", "fleet_secrecy_per_point",
-           "fleet_figures", "min_separation", "fleet_report", "FleetFlight", "Fleet",
-           "FleetResult", "connect_all", "fly_fleet"]
+__all__ = ["Vehicle", "read_fleet", "parse_connects", "fleet_figures", "min_separation",
+           "fleet_report", "FleetFlight", "Fleet", "FleetResult", "connect_all", "fly_fleet"]
