@@ -225,3 +225,50 @@ def test_hopeless_projection():
     assert not hopeless([0.0, 0.0, 0.01], 1, 1.0)
     assert not hopeless([0.2, 0.2], 1, 1.0)
     assert hopeless([0.3, 0.2, 0.2], 2, 0.2 + 1e-12)  # no gain (a fall is no gain either)
+
+
+def random_plan_states(sc, n, seed):
+    """n slots anywhere over the region, P_a and P_u from 0 to their peaks (zeros included)."""
+    rng = np.random.default_rng(seed)
+    q = np.column_stack([rng.uniform(-50, 550, n), rng.uniform(-150, 350, n)])
+    pa = sc.source_power_peak_w * rng.uniform(0, 1, n) ** 3 * (rng.uniform(size=n) > 0.1)
+    pu = sc.uav_power_peak_w * rng.choice([0.0, 1e-6, 1e-3, 0.05, 1.0], n) * rng.uniform(0, 1, n)
+    return q, pa, pu
+
+
+def test_pruned_pairs_against_slot_by_slot(monkeypatch):
+    """The pass leaves out the pairs whose terms are provably 0 (a prefix of each slot's
+    points by Alice's gain) and masks only where needed: on random plans both sums equal
+    the slot-by-slot references over every pair; the left-out share is large (so a wrong
+    bound would show); and with the bounds made unsafe the sums do move (the test can fail)."""
+    monkeypatch.setattr(metrics, "_CHUNK_ELEMS", 3_000)
+    sc = Scenario().replace(eval_grid_spacing_m=20.0)
+    ev = metrics.SecrecyEvaluator(sc)
+    pts, h2, g0 = ev.points_xy_m, sc.altitude_m ** 2, sc.gamma0
+    for seed in (1, 2):
+        q, pa, pu = random_plan_states(sc, 90, seed)
+        s_x, rb_x, s_b = ev.both_secrecy_per_point(q, pa, pu)
+        ref_x, ref_rb = brute_force_exact(sc, q, pa, pu, pts)
+        np.testing.assert_allclose(s_x, ref_x, rtol=1e-10, atol=1e-14)
+        assert rb_x == pytest.approx(ref_rb, rel=1e-10)
+        ref_b, zero = np.zeros(len(pts)), 0
+        for (x, y), a, u in zip(q, pa, pu):
+            d_b = (x - sc.bob_m[0]) ** 2 + (y - sc.bob_m[1]) ** 2 + h2
+            r_b = math.log2(1 + math.exp(-np.euler_gamma) * a * ev.c_ab / (u * g0 / d_b + 1))
+            d_w = (x - pts[:, 0]) ** 2 + (y - pts[:, 1]) ** 2 + h2
+            ref_b += np.maximum(0.0, r_b - np.log2(1 + a * ev.c_aw / (u * g0 / d_w + 1)))
+            # pairs whose SINR at the least distance already reaches Bob's skip SINR
+            skip = (2 ** rate_exact(a * ev.c_ab / (u * g0 / d_b + 1)) - 1) * math.exp(np.euler_gamma)
+            zero += int(np.sum(a * ev.c_aw / (u * g0 / h2 + 1) >= skip * (1 + 1e-9)))
+        np.testing.assert_allclose(s_b, ref_b / len(q), rtol=1e-12, atol=1e-15)
+        assert zero > 0.15 * len(q) * len(pts)
+        np.testing.assert_allclose(ev.secrecy_per_point(q, pa, pu), ref_b / len(q),
+                                   rtol=1e-12, atol=1e-15)
+    monkeypatch.setattr(metrics, "_BOUND_SLACK", -0.9)  # prunes pairs that do count
+    s_bad, _, b_bad = ev.both_secrecy_per_point(q, pa, pu)
+    assert np.max(np.abs(s_bad - ref_x)) > 1e-6 and np.max(np.abs(b_bad - ref_b / len(q))) > 1e-6
+
+
+def rate_exact(c):
+    """Exact E[log2(1 + c zeta)] by scipy (c > 0), or 0."""
+    return float(scipy_scaled_exp1(np.array([1.0 / c]))[0] / math.log(2)) if c > 0 else 0.0

@@ -19,8 +19,16 @@ from .planfile import Plan
 from .region import RegionGeometry
 from .scenario import Scenario
 
-#: Slot chunk so an N x M block stays around 2 M doubles (16 MB).
-_CHUNK_ELEMS = 2_000_000
+#: Pairs per chunk of the N x M sums: small enough that a chunk's temporaries stay in the
+#: core's cache (chunks of 2 M pairs took 3.5x as long: page faults and memory traffic).
+_CHUNK_ELEMS = 65_536
+#: A bound term is left out where Eve's SINR is this much (relative) above the SINR at which
+#: her bound rate reaches Bob's: log2(1 + SINR) then exceeds R_b beyond any rounding (by
+#: ~1e-9 / ln(SINR) relative), so the term is 0 to the bit.
+_PRUNE_MARGIN = 1e-9
+#: The relative slack of the SINR bounds that sort the pairs (metrics._secure_sum): far
+#: above the few roundings of a SINR, so a pair is left out only when provably 0.
+_BOUND_SLACK = 1e-12
 
 
 def _field(d: Any, key: str, where: str) -> Any:
@@ -321,7 +329,7 @@ class SecrecyEvaluator:
         q, pa, pu = np.atleast_2d(q_xy), np.atleast_1d(p_a), np.atleast_1d(p_u)
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         rb = self.bob_rate(q, pa, pu)
-        (acc,) = self._secure_sum(q, pa, pu, w, pts, caw, ((rb, models.rate_bits, None),))
+        (acc,) = self._secure_sum(q, pa, pu, w, pts, caw, ((rb, False),))
         return acc / w.sum()
 
     def exact_secrecy_per_point(self, q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray,
@@ -348,33 +356,88 @@ class SecrecyEvaluator:
         w = np.ones(len(q)) if weights is None else np.asarray(weights, float)
         d_b = models.uav_sq_dist_m2(q, self.bob_xy, self.sc.altitude_m)
         rb_x = models.exact_bob_rate_bits(pa, pu, d_b, self.c_ab, self.sc.gamma0)
-        rates = ((rb_x, models.ergodic_rate_bits, models.exact_rate_reached_sinr(rb_x)),) + (
-            ((self.bob_rate(q, pa, pu), models.rate_bits, None),) if bound else ())
+        rates = ((rb_x, True),) + (((self.bob_rate(q, pa, pu), False),) if bound else ())
         accs = self._secure_sum(q, pa, pu, w, self.points_xy_m, self.c_aw, rates)
         return (accs[0] / w.sum(), float(w @ rb_x / w.sum()),
                 accs[1] / w.sum() if bound else None)
 
     def _secure_sum(self, q, pa, pu, w, pts, caw, rates) -> list[np.ndarray]:
-        """For each (rb, rate, skip) of `rates`: sum_n w[n] max(0, rb[n] - rate(SINR_e[n](w)))
-        for every point w, in slot chunks (one distance and SINR block per chunk for all).
-        Where SINR_e[n](w) >= skip[n] (if given) the rate is not computed: its term is 0."""
-        accs = [np.zeros(len(pts)) for _ in rates]
-        step = max(1, _CHUNK_ELEMS // max(1, len(pts)))
-        for i in range(0, len(q), step):
-            sl = slice(i, i + step)
-            d_w = models.uav_sq_dist_m2(q[sl, None, :], pts[None], self.sc.altitude_m)
-            sinr = models.eve_sinr(pa[sl, None], pu[sl, None], d_w, caw[None], self.sc.gamma0)
-            for acc, (rb, rate, skip) in zip(accs, rates):
-                if skip is None:
-                    acc += w[sl] @ models.secrecy_bits(rb[sl, None], rate(sinr))
+        """For each (rb, exact) of `rates`: sum_n w[n] max(0, rb[n] - R_e[n](w)) for every
+        point w, R_e the exact ergodic rate (`exact`: only where SINR_e[n](w) is below
+        models.exact_rate_reached_sinr(rb[n]); from there on the term is 0) or the bound
+        log2(1 + SINR_e). One distance and SINR block per chunk of slots for all.
+
+        Pairs whose every term is provably 0 are not computed: SINR_e[n](w) is at least its
+        value at the least distance D = H^2 (and at most P_a c_aw), both increasing in c_aw,
+        so with the points sorted by c_aw (largest first) the pairs at or above every
+        entry's zero SINR are a prefix of each slot's points, and the pairs whose exact rate
+        must be computed (below the skip SINR) a suffix that needs no mask."""
+        m = len(pts)
+        accs = [np.zeros(m) for _ in rates]
+        if m == 0 or len(q) == 0:
+            return accs
+        h_m, g0 = self.sc.altitude_m, self.sc.gamma0
+        perm = np.argsort(-caw, kind="stable")
+        pts_s, caw_s = pts[perm], caw[perm]
+        neg_caw = -caw_s  # ascending, for searchsorted
+        ones = np.ones(1)
+        # the SINR per watt of P_a c_aw at the least distance, and at no jamming: its bounds
+        lo_gain = models.eve_sinr(ones, pu, h_m ** 2, ones, g0)
+        live = pa > 0
+
+        def prefix(sinr_thr, gain, margin, undefined):
+            """Per slot, how many sorted points have c_aw >= sinr_thr / (P_a gain) x margin
+            (`undefined` where that is 0/0); every point for a silent slot."""
+            with np.errstate(divide="ignore", invalid="ignore"):
+                c_thr = sinr_thr / (pa * gain) * margin
+            k = np.searchsorted(neg_caw, -c_thr, side="right")
+            return np.where(live, np.where(np.isnan(c_thr), undefined, k), m)
+
+        zero_from, k_zero, k_low = [], [], []
+        for rb, exact in rates:
+            thr = (models.exact_rate_reached_sinr(rb) if exact
+                   else models.rate_reached_sinr(rb) * (1.0 + _PRUNE_MARGIN))
+            zero_from.append(thr)
+            k_zero.append(prefix(thr, lo_gain, 1.0 + _BOUND_SLACK, 0))  # before: >= thr
+            k_low.append(prefix(thr, ones, 1.0 - _BOUND_SLACK, m) if exact else None)  # after: < thr
+        k_all = np.minimum.reduce(k_zero)
+        order = np.argsort(-k_all, kind="stable")
+        order = order[k_all[order] < m]  # a slot all of whose pairs are 0 adds nothing
+        i = 0
+        while i < len(order):
+            j = min(len(order), i + max(1, _CHUNK_ELEMS // (m - k_all[order[i]])))
+            while j - i > 1 and (j - i) * (m - k_all[order[j - 1]]) > 2 * _CHUNK_ELEMS:
+                j = i + max(1, (j - i) // 2)
+            rows = order[i:j]
+            i = j
+            k = int(k_all[rows].min())
+            d_w = models.uav_sq_dist_m2(q[rows, None, :], pts_s[None, k:], h_m)
+            sinr = models.eve_sinr(pa[rows, None], pu[rows, None], d_w, caw_s[None, k:], g0)
+            wr = w[rows]
+            for acc, (rb, exact), thr, kz, kl in zip(accs, rates, zero_from, k_zero, k_low):
+                ka = int(kz[rows].min())
+                rbr = rb[rows, None]
+                if not exact:
+                    acc[ka:] += wr @ models.secrecy_bits(
+                        rbr, models.rate_bits(sinr[:, ka - k:]))
                     continue
-                # the exact rate costs ~10 bound rates: only where it may be below Bob's
-                low = sinr < skip[sl, None]
-                s = np.zeros_like(sinr)
-                s[low] = models.secrecy_bits(np.broadcast_to(rb[sl, None], sinr.shape)[low],
-                                             rate(sinr[low]))
-                acc += w[sl] @ s
-        return accs
+                kb = max(ka, int(kl[rows].max()))  # from kb on every pair is below thr
+                if kb > ka:  # the exact rate costs ~10 bound rates: only where it may count
+                    blk = sinr[:, ka - k:kb - k]
+                    low = blk < thr[rows, None]
+                    s = np.zeros_like(blk)
+                    s[low] = models.secrecy_bits(np.broadcast_to(rbr, blk.shape)[low],
+                                                 models.ergodic_rate_bits(blk[low]))
+                    acc[ka:kb] += wr @ s
+                if kb < m:
+                    acc[kb:] += wr @ models.secrecy_bits(
+                        rbr, models.ergodic_rate_bits(sinr[:, kb - k:]))
+        out = []
+        for acc in accs:
+            a = np.empty(m)
+            a[perm] = acc
+            out.append(a)
+        return out
 
 
 def distinct_states(q_xy: np.ndarray, p_a: np.ndarray, p_u: np.ndarray

@@ -151,7 +151,7 @@ def scaled_exp1_exact(z) -> np.ndarray:
 
 @functools.cache
 def _scaled_exp1_table() -> np.ndarray:
-    """Per-interval cubic coefficients (a, b, c, d) in the local variable s in [0, 1):
+    """Per-interval cubic coefficients (rows a, b, c, d) in the local variable s in [0, 1):
     Hermite through f = exp(z)E1(z) and df/dt = z f - 1 at the knots (no scipy: importing
     scipy.special costs more than a whole evaluation)."""
     n = int(math.ceil((math.log(_EXP1_CF_Z) - _EXP1_T_LO) / _EXP1_T_STEP))
@@ -159,7 +159,9 @@ def _scaled_exp1_table() -> np.ndarray:
     f = scaled_exp1_exact(z)
     d = (z * f - 1.0) * _EXP1_T_STEP
     f0, f1, d0, d1 = f[:-1], f[1:], d[:-1], d[1:]
-    return np.ascontiguousarray(np.column_stack(
+    # one contiguous row per coefficient: four 1-D gathers and contiguous Horner steps are
+    # faster than one gather of 4-wide rows and strided steps
+    return np.ascontiguousarray(np.vstack(
         [f0, d0, 3.0 * (f1 - f0) - 2.0 * d0 - d1, 2.0 * (f0 - f1) + d0 + d1]))
 
 
@@ -174,16 +176,16 @@ def scaled_exp1(z) -> np.ndarray:
     u = np.asarray(np.log(z))  # an array even for a 0-d z: the steps below work in place
     u -= _EXP1_T_LO
     u *= 1.0 / _EXP1_T_STEP
-    np.clip(u, 0.0, np.nextafter(len(table), 0.0), out=u)  # z >= 50 and tiny z: fixed below
+    np.clip(u, 0.0, np.nextafter(table.shape[1], 0.0), out=u)  # z >= 50, tiny z: fixed below
     i = u.astype(np.intp)
     u -= i
-    c = np.take(table, i, axis=0)
-    out = c[..., 3] * u
-    out += c[..., 2]
+    out = np.asarray(np.take(table[3], i))  # an array for a 0-d z too (the fixes below)
     out *= u
-    out += c[..., 1]
+    out += np.take(table[2], i)
     out *= u
-    out += c[..., 0]
+    out += np.take(table[1], i)
+    out *= u
+    out += np.take(table[0], i)
     if z.size and z.max() >= _EXP1_CF_Z:
         big = z >= _EXP1_CF_Z
         out[big] = _scaled_exp1_cf(z[big], _EXP1_CF_DEPTH)
@@ -211,11 +213,16 @@ def exact_bob_rate_bits(p_a_w, p_u_w, d_b_m2, c_ab, gamma0):
     return ergodic_rate_bits(np.asarray(p_a_w * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0), float))
 
 
+def rate_reached_sinr(rate_bits) -> np.ndarray:
+    """The SINR at which log2(1 + SINR) equals `rate_bits`: 2^R - 1."""
+    return np.expm1(np.asarray(rate_bits, float) * LN2)
+
+
 def exact_rate_reached_sinr(rate_bits) -> np.ndarray:
     """A SINR from which the exact ergodic rate is at least `rate_bits`: Euler's lower bound
     log2(1 + e^-gamma c) reaches it at c = (2^R - 1) e^gamma. An Eve at or above it has no
     secrecy against a Bob at `rate_bits`, so `evaluate_plan` skips her exact rate."""
-    return np.expm1(np.asarray(rate_bits, float) * LN2) / BOB_BOUND_FACTOR
+    return rate_reached_sinr(rate_bits) / BOB_BOUND_FACTOR
 
 
 def exact_eve_rate_bits(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):
