@@ -258,7 +258,8 @@ def test_pruned_pairs_against_slot_by_slot(monkeypatch):
             d_w = (x - pts[:, 0]) ** 2 + (y - pts[:, 1]) ** 2 + h2
             ref_b += np.maximum(0.0, r_b - np.log2(1 + a * ev.c_aw / (u * g0 / d_w + 1)))
             # pairs whose SINR at the least distance already reaches Bob's skip SINR
-            skip = (2 ** rate_exact(a * ev.c_ab / (u * g0 / d_b + 1)) - 1) * math.exp(np.euler_gamma)
+            r_x = rate_exact(a * ev.c_ab / (u * g0 / d_b + 1))
+            skip = (2 ** r_x - 1) * math.exp(np.euler_gamma)
             zero += int(np.sum(a * ev.c_aw / (u * g0 / h2 + 1) >= skip * (1 + 1e-9)))
         np.testing.assert_allclose(s_b, ref_b / len(q), rtol=1e-12, atol=1e-15)
         assert zero > 0.15 * len(q) * len(pts)

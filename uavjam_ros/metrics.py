@@ -398,8 +398,9 @@ class SecrecyEvaluator:
             thr = (models.exact_rate_reached_sinr(rb) if exact
                    else models.rate_reached_sinr(rb) * (1.0 + _PRUNE_MARGIN))
             zero_from.append(thr)
-            k_zero.append(prefix(thr, lo_gain, 1.0 + _BOUND_SLACK, 0))  # before: >= thr
-            k_low.append(prefix(thr, ones, 1.0 - _BOUND_SLACK, m) if exact else None)  # after: < thr
+            k_zero.append(prefix(thr, lo_gain, 1.0 + _BOUND_SLACK, 0))  # before it: >= thr
+            # from here on every pair is < thr (exact entries: no mask needed)
+            k_low.append(prefix(thr, ones, 1.0 - _BOUND_SLACK, m) if exact else None)
         k_all = np.minimum.reduce(k_zero)
         order = np.argsort(-k_all, kind="stable")
         order = order[k_all[order] < m]  # a slot all of whose pairs are 0 adds nothing
