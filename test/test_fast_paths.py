@@ -273,3 +273,40 @@ def test_pruned_pairs_against_slot_by_slot(monkeypatch):
 def rate_exact(c):
     """Exact E[log2(1 + c zeta)] by scipy (c > 0), or 0."""
     return float(scipy_scaled_exp1(np.array([1.0 / c]))[0] / math.log(2)) if c > 0 else 0.0
+
+
+def test_q_surrogate_and_terms_against_direct_formulas():
+    """trajectory.q_surrogate_all (in place, no (N, M, 2) block) against the minorant written
+    out per slot and point; q_terms serves one state's terms and recomputes for another."""
+    from uavjam_ros.solver import trajectory
+    sc = Scenario().replace(slot_s=10.0)
+    d = ProblemData(sc, "expected", None)
+    q = baselines.straight_path(sc)
+    pa, pu = baselines.constant_powers(sc)
+    rng = np.random.default_rng(4)
+    L = trajectory.LENGTH_SCALE_M
+    for pu_k in (pu, pu * rng.uniform(0, 3, len(pu))):
+        st = d.state(q, pa, pu_k)
+        bob, eve = trajectory.q_terms(d, q, pa, pu_k, st)
+        bob2, eve2 = trajectory.q_terms(d, q, pa, pu_k, st)
+        assert bob2 is bob and eve2 is eve  # one state: computed once
+        ref_e = trajectory.eve_q_terms(d, pa, pu_k, st)
+        np.testing.assert_array_equal(eve["kappa"], ref_e["kappa"])
+        # kappa = A v / ((D + v)((1 + A) D + v)) in scaled units, by slot and point
+        a_w = d.c_aw[None] * pa[:, None]
+        v = (pu_k * d.g0 / L ** 2)[:, None]
+        d0 = st["d_w"] / L ** 2
+        np.testing.assert_allclose(eve["kappa"], a_w * v / ((d0 + v) * ((1 + a_w) * d0 + v)),
+                                   rtol=1e-14)
+        act = rng.uniform(size=st["f"].shape) < 0.6
+        q_new = q + rng.normal(0, 5.0, q.shape)
+        got = trajectory.q_surrogate_all(d, q_new, bob, eve, act)
+        qs = q_new / L
+        ref = np.zeros(len(d.points))
+        for n in range(d.n):
+            z = bob["z_c"][n] + bob["zg"][n] @ qs[n]
+            b = (math.log(z) + bob["lin"][n] @ qs[n] + bob["const"][n]) if bob["jam"][n] \
+                else bob["flat"][n]
+            dist2 = ((qs[n] - d.points / L) ** 2).sum(axis=1)
+            ref += act[n] * (b + eve["const"][n] - eve["kappa"][n] * dist2)
+        np.testing.assert_allclose(got, ref / d.n, rtol=1e-11, atol=1e-14)

@@ -29,7 +29,7 @@ import numpy as np
 from .. import models, risk
 from .power import pa_minorant, pa_step, pu_minorant, pu_step
 from .problem import Phase, ProblemData
-from .trajectory import bob_q_terms, eve_q_terms, q_step, q_surrogate_all
+from .trajectory import q_step, q_surrogate_all, q_terms
 
 #: Columns (weighted `expected` block steps) per cvar block step at most. Each costs one
 #: `expected` step; bench/bench_planner.py section (c) holds the total to <= 2x per iteration.
@@ -150,8 +150,7 @@ def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarr
     current path when no column helps."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
-    bob = bob_q_terms(d, q, pa, pu, st)
-    eve = eve_q_terms(d, pa, pu, st)
+    bob, eve = q_terms(d, q, pa, pu, st)
     out = ru_step(d, q, lambda qn: q_surrogate_all(d, qn, bob, eve, act),
                   lambda: q_step(d, q, pa, pu, rho, phase))[0]
     if out is None:

@@ -138,9 +138,23 @@ def eve_q_terms(d: ProblemData, pa, pu, st):
     a_w = d.c_aw[None] * pa[:, None]
     v = (pu * d.g0 / L ** 2)[:, None]
     d0 = st["d_w"] / L ** 2
-    h0 = np.log(d0 + v) - np.log((1.0 + a_w) * d0 + v)
-    kappa = a_w * v / ((d0 + v) * ((1.0 + a_w) * d0 + v))
+    z_e = d0 + v                                      # D + v and (1 + A) D + v, each once
+    z_b = (1.0 + a_w) * d0 + v
+    h0 = np.log(z_e) - np.log(z_b)
+    kappa = a_w * v / (z_e * z_b)
     return {"kappa": kappa, "const": h0 + kappa * (d0 - (d.h_m / L) ** 2)}
+
+
+def q_terms(d: ProblemData, q, pa, pu, st):
+    """(bob_q_terms, eve_q_terms) of the iterate whose state is `st` (ProblemData.state),
+    computed once per state: the cvar and worst steps and the q_step they call as their
+    oracle ask for the same ones (the terms do not depend on the step's weights)."""
+    memo = getattr(d, "_q_terms_memo", None)
+    if memo is not None and memo[0] is st:  # st is held here, so `is` means this iterate
+        return memo[1], memo[2]
+    bob, eve = bob_q_terms(d, q, pa, pu, st), eve_q_terms(d, pa, pu, st)
+    d._q_terms_memo = (st, bob, eve)
+    return bob, eve
 
 
 def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
@@ -151,9 +165,19 @@ def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         bob_val = np.where(bob["jam"], np.log(np.maximum(z, 1e-300))
                            + np.einsum("ij,ij->i", bob["lin"], qs) + bob["const"], bob["flat"])
-    dq = ((qs[:, None, :] - d.points[None] / L) ** 2).sum(axis=2)
-    eve_val = eve["const"] - eve["kappa"] * dq
-    return ((bob_val[:, None] + eve_val) * act).sum(axis=0) / d.n
+    # |q - w|^2 coordinate by coordinate, then const - kappa |q - w|^2 + Bob's term, in
+    # place: the same operations as on an (N, M, 2) block, without it
+    pts = d.points / L
+    val = np.subtract.outer(qs[:, 0], pts[:, 0])
+    val *= val
+    dy = np.subtract.outer(qs[:, 1], pts[:, 1])
+    dy *= dy
+    val += dy
+    val *= eve["kappa"]
+    np.subtract(eve["const"], val, out=val)
+    val += bob_val[:, None]
+    val *= act
+    return val.sum(axis=0) / d.n
 
 
 def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
@@ -163,8 +187,7 @@ def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     act = d.active(st, pa, pu, phase)
     L, n = LENGTH_SCALE_M, d.n
     qs = q / L
-    bob = bob_q_terms(d, q, pa, pu, st)
-    eve = eve_q_terms(d, pa, pu, st)
+    bob, eve = q_terms(d, q, pa, pu, st)
     wmat = d.weights[None] * act
     k = wmat.sum(axis=1)
     use = bob["jam"] & (k > 0)

@@ -11,7 +11,7 @@ from ..conic import ConicProblem
 from ..errors import ConicError
 from .power import pa_minorant, pu_minorant
 from .problem import LENGTH_SCALE_M, Phase, ProblemData
-from .trajectory import bob_q_terms, eve_q_terms, q_surrogate_all, solve_plain, solve_q
+from .trajectory import q_surrogate_all, q_terms, solve_plain, solve_q
 
 
 #: Eve points in the first round and added per round; only a few are ever active.
@@ -150,8 +150,7 @@ def q_step_worst(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
     second-order cone per point. Returns the current path when no solve succeeds."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
-    bob = bob_q_terms(d, q, pa, pu, st)
-    eve = eve_q_terms(d, pa, pu, st)
+    bob, eve = q_terms(d, q, pa, pu, st)
     n = d.n
 
     def solve_for(work):
