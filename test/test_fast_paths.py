@@ -310,3 +310,37 @@ def test_q_surrogate_and_terms_against_direct_formulas():
             dist2 = ((qs[n] - d.points / L) ** 2).sum(axis=1)
             ref += act[n] * (b + eve["const"][n] - eve["kappa"][n] * dist2)
         np.testing.assert_allclose(got, ref / d.n, rtol=1e-11, atol=1e-14)
+
+
+def test_power_minorants_against_direct_formulas():
+    """power.pa_minorant and pu_minorant (in place) against their formulas written out:
+    Bob's log kept and Eve's by its tangent (P_a); ln(a_b + u_b P), ln(1 + u_w P) kept and
+    the other two logs by tangents (P_u); each tight at the current point."""
+    sc = Scenario().replace(slot_s=10.0)
+    d = ProblemData(sc, "expected", None)
+    q = baselines.straight_path(sc)
+    pa, pu = baselines.constant_powers(sc)
+    rng = np.random.default_rng(8)
+    pu = pu * rng.uniform(0, 3, len(pu))
+    st = d.state(q, pa, pu)
+    act = rng.uniform(size=st["f"].shape) < 0.7
+    n, g0 = d.n, d.g0
+    surr, _ = power.pa_minorant(d, st, pa, pu, act)
+    alpha = models.BOB_BOUND_FACTOR * d.c_ab / (pu * g0 / st["d_b"] + 1)
+    beta = d.c_aw[None] / (pu[:, None] * g0 / st["d_w"] + 1)
+    p = pa * rng.uniform(0, 2, n)
+    tangent = np.log1p(beta * pa[:, None]) + beta / (1 + beta * pa[:, None]) * (p - pa)[:, None]
+    ref = ((np.log1p(alpha * p)[:, None] - tangent) * act).sum(axis=0) / n
+    np.testing.assert_allclose(surr(p), ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(surr(pa), (st["f"] * act).sum(axis=0) / n, rtol=1e-12, atol=1e-15)
+    surr, _ = power.pu_minorant(d, st, pa, pu, act)
+    u_b, u_w = g0 / st["d_b"], g0 / st["d_w"]
+    a_b = 1 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1 + d.c_aw[None] * pa[:, None]
+    x = pu * rng.uniform(0, 2, n)
+    tan_b = np.log1p(u_b * pu) + u_b / (1 + u_b * pu) * (x - pu)
+    tan_w = np.log(a_w + u_w * pu[:, None]) + u_w / (a_w + u_w * pu[:, None]) * (x - pu)[:, None]
+    ref = ((np.log(a_b + u_b * x) - tan_b)[:, None] + np.log1p(u_w * x[:, None]) - tan_w) * act
+    np.testing.assert_allclose(surr(x / d.pu_max), ref.sum(axis=0) / n, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(surr(pu / d.pu_max), (st["f"] * act).sum(axis=0) / n,
+                               rtol=1e-10, atol=1e-14)

@@ -218,11 +218,15 @@ def pa_minorant(d: ProblemData, st, pa, pu, act):
     n = d.n
     alpha = d.bob_alpha(pu, st["d_b"])
     beta = d.eve_beta(pu, st["d_w"])
-    bhat = beta / (1.0 + beta * pa[:, None])
-    eve0 = np.log1p(beta * pa[:, None]) - bhat * pa[:, None]
+    bp = beta * pa[:, None]
+    bhat = beta / (1.0 + bp)
+    eve0 = np.log1p(bp) - bhat * pa[:, None]
 
     def surr_all(p):
-        return ((np.log1p(alpha * p)[:, None] - eve0 - bhat * p[:, None]) * act).sum(axis=0) / n
+        val = np.log1p(alpha * p)[:, None] - eve0
+        val -= bhat * p[:, None]
+        val *= act
+        return val.sum(axis=0) / n
 
     return surr_all, (alpha, bhat, eve0)
 
@@ -239,15 +243,25 @@ def pu_minorant(d: ProblemData, st, pa, pu, act):
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
     a_w = 1.0 + d.c_aw[None] * pa[:, None]
     zb0 = a_b + ub * x0
-    ze0 = 1.0 + uw * x0[:, None]
+    ux0 = uw * x0[:, None]
+    ze0 = 1.0 + ux0
+    zw0 = a_w + ux0
     # affine part per (n, w): const + slope * x
-    slope = -ub[:, None] / (1.0 + ub * x0)[:, None] - uw / (a_w + uw * x0[:, None])
+    slope = -ub[:, None] / (1.0 + ub * x0)[:, None] - uw / zw0
     const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(ub * x0)[:, None]
-             - np.log(a_w + uw * x0[:, None]) - slope * x0[:, None])
+             - np.log(zw0) - slope * x0[:, None])
 
     def surr_all(x):
-        val = (np.log((a_b + ub * x) / zb0)[:, None] + np.log((1.0 + uw * x[:, None]) / ze0)
-               + const + slope * x[:, None])
-        return (val * act).sum(axis=0) / n
+        # in place, the same operations as log(b)[:, None] + log((1 + uw x) / ze0) + const
+        # + slope x, in that order
+        val = uw * x[:, None]
+        val += 1.0
+        val /= ze0
+        np.log(val, out=val)
+        val += np.log((a_b + ub * x) / zb0)[:, None]
+        val += const
+        val += slope * x[:, None]
+        val *= act
+        return val.sum(axis=0) / n
 
     return surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const)
