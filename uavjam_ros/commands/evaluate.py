@@ -10,7 +10,6 @@ import argparse
 import json
 import sys
 
-from ..bag import evaluate_bag
 from ..errors import UsageError
 from ..metrics import Metrics, evaluate_plan
 from ..planfile import Plan, check_plan, read_plan
@@ -103,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--alpha, --s-min: only with a plan file (a flight is evaluated at its "
                          "plan's)")
     if args.bag is not None:
+        from ..bag import evaluate_bag  # a recorded flight only (bag and flown: ~20 ms)
+
         r = evaluate_bag(args.bag)
         if args.json:
             json.dump(r, sys.stdout, indent=1)
