@@ -136,7 +136,7 @@ fi
 # venv is on the prefix paths, so a sourced /opt/ros/* cannot leak in; COLCON_HOME
 # isolates the build from the user's colcon defaults and mixins.
 if ! msgs_ok; then
-    log "building msg_defs/uavjam_msgs with colcon into .ros_ws/install"
+    log "building msg_defs/uavjam_msgs with colcon into ${WS#"$ROOT"/}/install"
     rm -rf "$WS/build" "$WS/install" "$WS/log" "$MSG_STAMP"
     # shellcheck disable=SC2030  # the exports are meant to stay in this subshell
     if ! (
