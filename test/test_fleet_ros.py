@@ -110,6 +110,11 @@ def test_fleet_stack_flies_each_vehicle_and_the_monitor_sums_their_states(graph)
     topic = {v: {t: convert.topic_in(v, t) for t in (convert.PLAN_TOPIC, convert.STATE_TOPIC,
                                                     convert.MARKERS_TOPIC)}
              for v in sc.vehicle_ids}
+    # latched: each vehicle's plan and markers reach the probe once discovery matches them
+    # (the planner makes the per-vehicle publishers when the fleet plan is ready: late)
+    p.wait_for(lambda: all(p.got(topic[v][t]) for v in sc.vehicle_ids
+                           for t in (convert.PLAN_TOPIC, convert.MARKERS_TOPIC)),
+               test_nodes_graph.WAIT, "each vehicle's latched plan and markers")
     plans = {v: p.got(topic[v][convert.PLAN_TOPIC])[-1] for v in sc.vehicle_ids}
     fleet_id = plans["uav0"].plan_id.rsplit(".", 1)[0]
     assert {v: m.plan_id for v, m in plans.items()} == {v: f"{fleet_id}.{v}" for v in plans}

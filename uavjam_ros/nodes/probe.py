@@ -14,6 +14,8 @@ from typing import Any, Callable
 from . import convert
 
 DIAGNOSTICS_KEY = convert.DIAGNOSTICS_TOPIC
+#: A service request without a response is sent again after this long (seconds).
+RESEND_S = 5.0
 
 
 class Probe:
@@ -100,12 +102,28 @@ class Probe:
 
     # ---- services and parameters ----------------------------------------------------------
     def call(self, srv_type: Any, name: str, request: Any, timeout_s: float = 60.0) -> Any:
+        """The service's response; the request is sent again every RESEND_S without one.
+
+        Only for idempotent requests (parameters): a server drops its response when it has
+        not yet discovered the client's response reader (Fast DDS waits 100 ms for it;
+        ros2/rmw_fastrtps#467), and under load that wait is not enough."""
         client = self.node.create_client(srv_type, name)
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
                 raise TimeoutError(f"service {name} not available after {timeout_s:g} s")
-            return self._wait(client.call_async(request), timeout_s,
-                              f"service {name} gave no answer")
+            deadline = time.monotonic() + timeout_s
+            futures = []
+            while True:
+                futures.append(client.call_async(request))
+                end = min(deadline, time.monotonic() + RESEND_S)
+                while time.monotonic() < end:
+                    done = [f for f in futures if f.done()]
+                    if done:
+                        return done[0].result()
+                    time.sleep(0.02)
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(f"service {name} gave no answer in {timeout_s:g} s "
+                                       f"({len(futures)} requests)")
         finally:
             self.node.destroy_client(client)
 
