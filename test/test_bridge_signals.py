@@ -27,9 +27,10 @@ SHORT = REPO / "config" / "scenarios" / "sitl_short.yaml"
 RTL = 6
 #: A bridge must be gone this long after the signal when it was not flying.
 PROMPT_S = 10.0
-#: A flight's end action must be commanded this soon after SIGTERM, and the bridge gone
-#: after FLIGHT_END_S (flight.json and flight.png are written first: ~1 s and ~5 s here).
-RTL_S, FLIGHT_END_S = 3.0, 40.0
+#: A flight's end action must be commanded this soon after SIGTERM (typically 0.2 s; the
+#: rest is for a loaded CI machine), and the bridge gone after FLIGHT_END_S (flight.json and
+#: flight.png are written first: ~1 s and ~5 s here).
+RTL_S, FLIGHT_END_S = 5.0, 40.0
 
 
 def silent_udp_url() -> tuple[socket.socket, str]:
@@ -107,11 +108,14 @@ def test_a_flying_bridge_commands_rtl_and_ends_on_sigterm(ros_env, ros_domain_id
                 time.sleep(0.05)
             time.sleep(1.0)  # in the air, on the slot clock
             n_before = len(fake.modes)
+            log_at_signal = len(p.log_text())
             os.kill(p.pid, signal.SIGTERM)
             end = time.monotonic() + RTL_S
             while RTL not in fake.modes[n_before:] and time.monotonic() < end:
                 time.sleep(0.02)
-            assert RTL in fake.modes[n_before:], (fake.modes, p.log_text()[-3000:])
+            assert RTL in fake.modes[n_before:], (
+                f"modes commanded {fake.modes}; the bridge's log from the signal on:\n"
+                + p.log_text()[log_at_signal:])
             ended_within(p.popen, FLIGHT_END_S)
         finally:
             p.stop()

@@ -82,10 +82,10 @@ class MavlinkBridgeNode(Node):
         self.worker = BridgeWorker(self.core, BridgeOutputs(
             self._publish_status, self._publish_pose, self._emit, self._publish_diagnostics,
             log.warning, log.error)).start()
-        # (issue 16, fault 5) SIGTERM/SIGINT shut the context down at once: the worker stops
-        # with it (a flight commands its end action, a wait for the autopilot ends) instead
-        # of running on into publishers that are gone.
-        self.context.on_shutdown(self.worker.stop.set)
+        # (issue 16, fault 5) SIGTERM/SIGINT shut the context down at once (rclpy's signal
+        # handler, which calls no on_shutdown callback): the worker stops with it (a flight
+        # commands its end action, a wait for the autopilot ends) through `shutdown`, which
+        # run_node calls first, and `_live`, on the worker's next output.
         log.info(f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
                  f"url {v['url'] or '(none: export only)'}, "
                  f"relay {'on' if v['relay_position'] else 'off'}, fly_mode {v['fly_mode']}")
@@ -127,7 +127,7 @@ class MavlinkBridgeNode(Node):
 
         job = self.worker.fly(FlyJob(plan, feedback))
         while not job.done.wait(0.2):
-            if goal.is_cancel_requested:
+            if self._cancel_requested(goal):
                 job.cancel.set()
         r = job.result
         if not self._live():  # shut down mid-flight: no goal state to publish any more
@@ -143,6 +143,16 @@ class MavlinkBridgeNode(Node):
         else:
             goal.abort()
         return _fly_result(r)
+
+    def _cancel_requested(self, goal: Any) -> bool:
+        """The goal's cancel flag; False once a signal has shut the context down under it
+        (the goal handle is gone; the worker ends the flight with its end action anyway)."""
+        try:
+            return self._live() and bool(goal.is_cancel_requested)
+        except Exception:  # noqa: BLE001 - rclpy raises its RCLError once shut down
+            if self.context.ok():
+                raise
+            return False
 
     # ---- outputs (the worker thread) ---------------------------------------------
     def _live(self) -> bool:
@@ -182,6 +192,11 @@ class MavlinkBridgeNode(Node):
     def _publish_diagnostics(self) -> None:
         if self._live():
             self.diag.publish(*self.core.diagnostic(time.monotonic()))
+
+    def shutdown(self) -> None:
+        """run_node's first step on the way out: the worker stops (a flight ends with its end
+        action) before the node is destroyed."""
+        self.worker.stop.set()
 
     def destroy_node(self) -> None:
         self.worker.close()
