@@ -127,6 +127,6 @@ def test_uavjam_evaluate_reads_a_plan_2_file(tmp_path):
     assert "vehicles" in table.stdout and "uav0, north" in table.stdout
 
 
-def test_the_solver_refuses_a_fleet_it_cannot_plan_yet():
-    with pytest.raises(ObjectiveError, match=r"^objective: worst is not solved for a fleet"):
-        solve(short_fleet(), "worst")
+def test_the_solver_refuses_an_unknown_objective_for_a_fleet_in_one_line():
+    with pytest.raises(ObjectiveError, match=r"^objective: must be one of .*, got 'nonsense'$"):
+        solve(short_fleet(), "nonsense")

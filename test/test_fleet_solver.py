@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from uavjam_ros import baselines, metrics
-from uavjam_ros.errors import ObjectiveError
 from uavjam_ros.planfile import check_fleet_constraints, check_plan
 from uavjam_ros.scenario import Scenario, load_scenario
 from uavjam_ros.solver import ascent as ascent_mod, solve
@@ -117,14 +116,18 @@ SHORT_UAVS = [{"uav_start_m": [60.0, 80.0], "uav_end_m": [240.0, 80.0]},
               {"uav_start_m": [60.0, 140.0], "uav_end_m": [240.0, 140.0]}]
 
 
-@pytest.mark.parametrize("objective, eve", [("expected", None), ("known", (300.0, 70.0)),
-                                            ("coverage", None)])
-def test_every_iterate_is_separated_and_the_history_monotone(monkeypatch, objective, eve):
+#: cvar at alpha = 0.8, where the CVaR of this case is positive (at 0.5 it is 0 for every
+#: plan we found, and flat).
+@pytest.mark.parametrize("objective, eve, extra", [
+    ("expected", None, {}), ("known", (300.0, 70.0), {}), ("coverage", None, {}),
+    ("cvar", None, {"alpha": 0.8})])
+def test_every_iterate_is_separated_and_the_history_monotone(monkeypatch, objective, eve,
+                                                              extra):
     sc = load_scenario(fleet_reference.short_path(), {
         "uavs": [{"uav_start_m": [100.0, 80.0], "uav_end_m": [200.0, 80.0]},
                  {"uav_start_m": [100.0, 140.0], "uav_end_m": [200.0, 140.0]}],
         "separation_m": 55.0, "max_iterations": 20, "flight_time_s": 40.0,
-        "opt_sample_points": 120})
+        "opt_sample_points": 120, **extra})
     rec = Recorder(monkeypatch)
     res = solve(sc, objective, eve_xy_m=eve)
     fleet_its = [x for d, x in rec.iterates if d.k == 2]
@@ -144,8 +147,9 @@ def test_every_iterate_is_separated_and_the_history_monotone(monkeypatch, object
     assert m.expected_bps_hz > 0.0
 
 
-@pytest.mark.parametrize("objective, eve", [("expected", None)])
-def test_never_below_the_single_uav_plan_it_can_emulate(objective, eve):
+@pytest.mark.parametrize("objective, eve, extra", [("expected", None, {}),
+                                                   ("cvar", None, {"alpha": 0.8})])
+def test_never_below_the_single_uav_plan_it_can_emulate(objective, eve, extra):
     """Each vehicle on its single-UAV optimum, the other parked and silent, is a start: the
     fleet ends at least at the best (such a plan scores the same for the fleet:
     test_fleet_metrics)."""
@@ -153,20 +157,13 @@ def test_never_below_the_single_uav_plan_it_can_emulate(objective, eve):
         "uavs": [{"uav_start_m": [100.0, 80.0], "uav_end_m": [200.0, 80.0]},
                  {"uav_start_m": [100.0, 140.0], "uav_end_m": [200.0, 140.0]}],
         "separation_m": 30.0, "max_iterations": 20, "flight_time_s": 40.0,
-        "opt_sample_points": 120})
+        "opt_sample_points": 120, **extra})
     res = solve(sc, objective, eve_xy_m=eve)
     starts = [s["init"] for s in res.plan.extra["solver"]["starts"]]
     for vid in sc.vehicle_ids:
         assert f"{vid}'s single-UAV optimum, the others parked" in starts
     best = max(solve(sc.vehicle(k), objective, eve_xy_m=eve).fun for k in range(sc.k))
     assert res.fun >= best - 1e-12
-
-
-def test_objectives_without_a_fleet_step_refuse_a_fleet():
-    sc = tiny()
-    for objective in ("worst", "cvar", "paper"):
-        with pytest.raises(ObjectiveError, match=rf"^objective: {objective} is not solved"):
-            solve(sc, objective)
 
 
 def test_fleet_straight_baseline_is_feasible_and_scored():

@@ -91,7 +91,9 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
 
 def _solve_fleet(sc: Scenario, d: FleetData, eve, init, progress, should_stop) -> list[Run]:
     """The fleet from its starts (fleet.fleet_starts): first each vehicle's single-UAV
-    optimum with the others silent, so the fleet never ends below the best of those plans."""
+    optimum with the others silent, so the fleet never ends below the best of those plans;
+    `worst` lexicographically, as for one UAV (_solve_worst), from the fleet's `expected`
+    optimum and from those starts."""
     if init is not None:
         raise UsageError("init: a fleet starts from its own starts (docs/SOLVER.md, "
                          "\"A fleet\"); --init is for one UAV")
@@ -102,27 +104,46 @@ def _solve_fleet(sc: Scenario, d: FleetData, eve, init, progress, should_stop) -
         raise UsageError("uavs: no separated start for this fleet (the straight paths, and "
                          "each vehicle's optimum with the others parked, come closer than "
                          "separation_m)")
+    if d.objective == Objective.WORST:
+        return _solve_worst(sc, d, None, progress, should_stop, seeds=inits)
     return multistart(d, inits, progress, should_stop)
 
 
-def _solve_worst(sc: Scenario, d: ProblemData, init, progress, should_stop) -> list[Run]:
+def _solve_worst(sc: Scenario, d: ProblemData, init, progress, should_stop, seeds=()
+                 ) -> list[Run]:
     """Lexicographic: maximize the worst case; among plans with the same worst case (often
     all 0), prefer the larger expected secrecy. So start from the `expected` optimum and
-    climb the worst case from there; if it stays at 0, the expected optimum is the answer."""
+    climb the worst case from there; if it stays at 0, the expected optimum is the answer.
+    A fleet also climbs from its `seeds` (each vehicle's single-UAV worst-case plan, the
+    others parked: fleet.fleet_starts), each kept too when the climb cannot beat it."""
     exp = solve(sc, Objective.EXPECTED, init=init, progress=progress, should_stop=should_stop)
     p = exp.plan
-    de = ProblemData(sc, Objective.EXPECTED, None)
+    de = type(d)(sc, Objective.EXPECTED, None)
     name = f"expected optimum ({exp.plan.extra['solver']['init']})"
     start = (p.q_xy_m.copy(), p.source_power_w.copy(), p.jam_power_w.copy())
-    f_exp = d.objective_value(*start)
     run = ascent(d, (name, start), progress, should_stop, "worst case from the expected optimum")
     run.tiebreak = de.objective_value(run.q, run.pa, run.pu)
-    # The kept plan reports the iterations the worst-case ascent spent (and logged) trying
-    # to beat it, with their history (never above f_exp, or that run would have won).
-    keep = Run(start[0], start[1], start[2], f_exp, list(run.history), run.times,
-               StopReason.KEPT_START,
-               f"the worst case did not rise above the expected optimum's in {run.nit} "
-               "iterations; kept that plan", run.nit, name, tiebreak=exp.fun, moves=run.moves)
+    keep = _kept(d, (name, start), run, exp.fun, "the expected optimum's")
     if exp.stop is StopReason.STOPPED:  # the expected solve was cut short: so is this one
         keep.stop, run.stop = StopReason.STOPPED, StopReason.STOPPED
-    return [run, keep]
+    runs = [run, keep]
+    if seeds:
+        more = multistart(d, list(seeds), progress, should_stop)
+        for r in more:
+            r.tiebreak = de.objective_value(r.q, r.pa, r.pu)
+        by_name = {r.init: r for r in more}
+        runs += more + [_kept(d, s, by_name[s[0]], de.objective_value(*s[1]),
+                              f"that of the start {s[0]!r}")
+                        for s in seeds if s[0] in by_name]
+    return runs
+
+
+def _kept(d: ProblemData, start: tuple, run: Run, tiebreak: float, whose: str) -> Run:
+    """`start` (name, iterate) kept as the plan: it reports the iterations the worst-case
+    ascent `run` from it spent (and logged) trying to beat it, with their history (never
+    above the start's value, or that run would have won)."""
+    name, x = start
+    return Run(x[0], x[1], x[2], d.objective_value(*x), list(run.history), run.times,
+               StopReason.KEPT_START,
+               f"the worst case did not rise above {whose} in {run.nit} iterations; kept "
+               "that plan", run.nit, name, tiebreak=tiebreak, moves=run.moves)

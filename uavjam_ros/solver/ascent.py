@@ -12,12 +12,12 @@ from ..errors import BlockStepError
 from ..objectives import Objective
 from .power import pa_step, pu_step
 from .cvar import pa_step_cvar, pu_step_cvar, q_step_cvar
-from .fleet import pu_step_fleet, q_step_fleet
+from .fleet import pu_step_fleet, q_step_fleet, q_step_paper_fleet
 from .problem import MONOTONE_TOL, PHASE1_MAX_ITERATIONS, REWEIGHTED, Phase, ProblemData
 from .result import IterationInfo, ProgressFn, Run, StopReason
 from .starts import initial_point
 from .trajectory import q_step, q_step_paper
-from .worst import pa_step_worst, pu_step_worst, q_step_worst
+from .worst import pa_step_worst, pu_step_worst, q_step_worst, q_step_worst_fleet
 
 #: Iterations each start gets before only the best one goes on (the ranking after this many
 #: iterations matched the final ranking in every Table I run we made; see docs/SOLVER.md).
@@ -53,18 +53,19 @@ def _source_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
 
 
 def _jam_power(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
-    if d.k > 1:
-        return q, pa, _need(pu_step_fleet(d, q, pa, pu, phase), "jam_power", d)
-    step = {Objective.WORST: pu_step_worst, Objective.CVAR: pu_step_cvar}.get(d.objective,
-                                                                              pu_step)
+    # worst and cvar: one step for any K; the others: a fleet's all K x N powers in one block.
+    step = {Objective.WORST: pu_step_worst, Objective.CVAR: pu_step_cvar}.get(
+        d.objective, pu_step_fleet if d.k > 1 else pu_step)
     return q, pa, _need(step(d, q, pa, pu, phase), "jam_power", d)
 
 
 def _trajectory(d: ProblemData, q, pa, pu, phase: Phase) -> Iterate:
-    if d.k > 1:
-        return _need(q_step_fleet(d, q, pa, pu, Q_PROXIMAL, phase), "trajectory", d), pa, pu
-    step = {Objective.PAPER: q_step_paper, Objective.WORST: q_step_worst,
-            Objective.CVAR: q_step_cvar}.get(d.objective, q_step)
+    if d.k > 1:  # all K paths in one program (solver/fleet.py)
+        step = {Objective.PAPER: q_step_paper_fleet, Objective.WORST: q_step_worst_fleet,
+                Objective.CVAR: q_step_cvar}.get(d.objective, q_step_fleet)
+    else:
+        step = {Objective.PAPER: q_step_paper, Objective.WORST: q_step_worst,
+                Objective.CVAR: q_step_cvar}.get(d.objective, q_step)
     return _need(step(d, q, pa, pu, Q_PROXIMAL, phase), "trajectory", d), pa, pu
 
 

@@ -27,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from .. import models, risk
+from . import fleet
 from .power import pa_minorant, pa_step, pu_minorant, pu_step
 from .problem import Phase, ProblemData
 from .trajectory import bob_q_terms, eve_q_terms, q_step, q_surrogate_all
@@ -136,26 +137,50 @@ def pa_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
 
 def pu_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
-    """The UAV's jamming powers for `cvar`: the RU form over the P_u step's minorant (the
-    current powers when no column helps)."""
+    """The jamming powers for `cvar` (a fleet's K x N in one block): the RU form over the
+    P_u step's minorant, with the `expected` jamming step (fleet.pu_step_fleet for K > 1,
+    fleet.RU_PU_SWEEPS sweeps) as the oracle (the current powers when no column helps)."""
     st = d.state(q, pa, pu)
     surr, _ = pu_minorant(d, st, pa, pu, d.active(st, pa, pu, phase))
-    x = ru_step(d, pu, lambda x: surr(x / d.pu_max), lambda: pu_step(d, q, pa, pu, phase))[0]
+    if d.k > 1:
+        scale = d.pu_max_k[:, None]
+
+        def oracle():
+            return fleet.pu_step_fleet(d, q, pa, pu, phase, sweeps=fleet.RU_PU_SWEEPS)
+    else:
+        scale = d.pu_max
+
+        def oracle():
+            return pu_step(d, q, pa, pu, phase)
+    x = ru_step(d, pu, lambda x: surr(x / scale), oracle)[0]
     return pu if x is None else x
 
 
 def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
-    """The path for `cvar`: the RU form over the Q step's minorant (a convex combination of
-    feasible paths is feasible: the mobility, end-point and ellipse sets are convex); the
-    current path when no column helps."""
+    """The path for `cvar` (a fleet's K paths in one block): the RU form over the Q step's
+    minorant (a convex combination of feasible paths is feasible: the mobility, end-point
+    and ellipse sets are convex, and so is the fleet's tangent separation, which both ends
+    of a segment meet); the current path when no column helps."""
     st = d.state(q, pa, pu)
     act = d.active(st, pa, pu, phase)
-    bob = bob_q_terms(d, q, pa, pu, st)
-    eve = eve_q_terms(d, pa, pu, st)
-    out = ru_step(d, q, lambda qn: q_surrogate_all(d, qn, bob, eve, act),
-                  lambda: q_step(d, q, pa, pu, rho, phase))[0]
+    if d.k > 1:
+        terms = fleet.q_terms(d, q, pa, pu, st)
+
+        def surr(qn):
+            return fleet.q_surrogate_all(d, qn, terms, act)
+
+        oracle = fleet.q_step_fleet
+    else:
+        bob = bob_q_terms(d, q, pa, pu, st)
+        eve = eve_q_terms(d, pa, pu, st)
+
+        def surr(qn):
+            return q_surrogate_all(d, qn, bob, eve, act)
+
+        oracle = q_step
+    out = ru_step(d, q, surr, lambda: oracle(d, q, pa, pu, rho, phase))[0]
     if out is None:
         return q
     out = np.array(out)
-    out[-1] = d.qf
+    out[..., -1, :] = d.qf
     return out

@@ -29,19 +29,22 @@ import numpy as np
 
 from .. import baselines, models
 from ..conic import ConicProblem, solve_with_retries
-from ..errors import ObjectiveError
 from ..geometry import ellipse_slack_m, uav_sq_dist_m2
 from ..objectives import Objective
 from ..planfile import POS_TOL_M, check_fleet_constraints
-from .power import _PairSums, budget_split, root_decreasing
+from .power import _PairSums, budget_split, paper_jam_step, root_decreasing
 from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
-from .trajectory import QLayout, mobility_ok, q_constraints
+from .trajectory import (QLayout, mobility_ok, paper_d_slope, paper_fill, paper_line_search,
+                         q_constraints, solve_plain)
 
-#: The objectives the fleet solver climbs (the others refuse a fleet, naming the objective).
-FLEET_SOLVED = (Objective.EXPECTED.value, Objective.KNOWN.value, Objective.COVERAGE.value)
 #: Sweeps over the vehicles in one jamming-power step: each vehicle's exact maximization
 #: raises the same minorant; one sweep keeps a K = 2 iteration within 2.5x a K = 1 one.
 PU_SWEEPS = 1
+#: Sweeps when the jamming step is `cvar`'s column oracle (solver/cvar.py): a column is only
+#: as good as the oracle's maximization, and one sweep leaves half of a small case's RU gain
+#: (test_fleet_blocks.py); ten reach within 2 % of it. A sweep stops the loop once it moves
+#: nothing.
+RU_PU_SWEEPS = 10
 #: Kept above separation_m by the path step, for the solver's round-off (metres).
 SEP_MARGIN_M = 1e-4
 
@@ -52,10 +55,6 @@ class FleetData(ProblemData):
     slot_axis = 1
 
     def __init__(self, sc, objective: str, eve_xy_m) -> None:
-        if objective not in FLEET_SOLVED:
-            raise ObjectiveError(f"objective: {objective} is not solved for a fleet yet (this "
-                                 f"scenario has K = {sc.k} UAVs); the fleet solves "
-                                 f"{', '.join(FLEET_SOLVED)} and the baselines straight, hover")
         super().__init__(sc, objective, eve_xy_m)
         self.k = sc.k
         fleet = sc.fleet
@@ -63,20 +62,26 @@ class FleetData(ProblemData):
         self.vehicles = [SimpleNamespace(n=self.n, sc=sc.vehicle(i), q0=sc.vehicle(i).q0_m,
                                          qf=sc.vehicle(i).qf_m, alice=self.alice, bob=self.bob,
                                          h_m=float(u.altitude_m)) for i, u in enumerate(fleet)]
+        self.q0 = np.stack([v.q0 for v in self.vehicles])
+        self.qf = np.stack([v.qf for v in self.vehicles])
         self.pu_max_k = np.array([v.sc.uav_power_peak_w for v in self.vehicles])
         self.pu_avg_k = np.array([v.sc.uav_power_avg_w for v in self.vehicles])
-        # No plan can protect a point the lowest vehicle cannot (the jam ratio bound of
-        # models.secrecy_impossible falls with the altitude).
-        self.impossible = models.secrecy_impossible(
-            self.c_aw, self.c_ab, models.ground_dist_m(self.points, self.bob),
-            float(self.heights_m.min()))
-        self.n_impossible = int(self.impossible.sum())
+
+    def lowest_altitude_m(self, sc) -> float:
+        return float(min(u.altitude_m for u in sc.fleet))
+
+    def bob_sq_dist_m2(self, q) -> np.ndarray:
+        return np.stack([uav_sq_dist_m2(q[i], self.bob, h) for i, h in enumerate(self.heights_m)])
+
+    def paper_bob_gain(self, q, pu) -> np.ndarray:
+        return models.paper_bob_gain(models.fleet_jamming(pu, self.bob_sq_dist_m2(q), self.g0),
+                                     1.0, self.c_ab, 1.0)
 
     def distances(self, q):
         memo = self._dist_memo
         if memo is not None and memo[0].shape == q.shape and np.array_equal(memo[0], q):
             return memo[1], memo[2]
-        d_b = np.stack([uav_sq_dist_m2(q[i], self.bob, h) for i, h in enumerate(self.heights_m)])
+        d_b = self.bob_sq_dist_m2(q)
         d_w = np.stack([uav_sq_dist_m2(q[i][:, None, :], self.points[None], h)
                         for i, h in enumerate(self.heights_m)])
         d_b.flags.writeable = d_w.flags.writeable = False
@@ -103,11 +108,28 @@ class FleetData(ProblemData):
     def feasible(self, q, pa, pu) -> bool:
         return check_fleet_constraints(self.sc, q, pa, pu).ok
 
+    def paths_ok(self, q) -> bool:
+        """Every vehicle's mobility (the path step's acceptance test)."""
+        return all(mobility_ok(v, q[i]) for i, v in enumerate(self.vehicles))
+
 
 # ---- the jamming powers: all K x N in one block ---------------------------------------------
-def pu_step_fleet(d: FleetData, q, pa, pu, phase: Phase) -> np.ndarray:
+def pu_step_fleet(d: FleetData, q, pa, pu, phase: Phase, sweeps: int = PU_SWEEPS
+                  ) -> np.ndarray:
     """All vehicles' jamming: the maximizer of one concave minorant (tight at `pu`) under
-    each vehicle's peak and average limits, by exact maximization vehicle after vehicle."""
+    each vehicle's peak and average limits, by exact maximization vehicle after vehicle.
+    `paper`: the true objective, each vehicle's the single-UAV step (power.paper_jam_step)
+    with the others' jamming at Bob fixed; jamming only lowers it (MODEL.md section 5), so
+    every vehicle's maximizer is 0 whatever the others do, and one sweep is exact."""
+    if d.objective == Objective.PAPER:
+        d_b = d.bob_sq_dist_m2(q)
+        x = np.array(pu, float, copy=True)
+        for i in range(d.k):
+            others = [j for j in range(d.k) if j != i]
+            jam = models.fleet_jamming(x[others], d_b[others], d.g0)
+            x[i] = paper_jam_step(d, d_b[i], jam, pa, np.full(d.n, d.pu_max_k[i]),
+                                  d.n * d.pu_avg_k[i])
+        return x
     st = d.state(q, pa, pu)
     wmat = d.weights[None] * d.active(st, pa, pu, phase)
     k_n = wmat.sum(axis=1)
@@ -119,7 +141,7 @@ def pu_step_fleet(d: FleetData, q, pa, pu, phase: Phase) -> np.ndarray:
     s = (k_n * u_b / (1.0 + st["j_b"])
          + np.einsum("nm,knm->kn", wmat, u_w / (a_w + st["j_w"])[None]))
     x = np.array(pu, float, copy=True)
-    for _ in range(PU_SWEEPS):
+    for _ in range(sweeps):
         before = x.copy()
         for i in range(d.k):
             others = [j for j in range(d.k) if j != i]
@@ -165,57 +187,110 @@ class FleetLayout:
         self.size = off + n_extra
 
 
+def q_terms(d: FleetData, q, pa, pu, st) -> dict:
+    """The path step's minorant at the current point (module docstring), in units of
+    LENGTH_SCALE_M: v = P_u gamma0 (K, N); Bob's R_b, J_b, -chi'(J_b) >= 0 per slot and his
+    D_lin = c0 + gb . q per (vehicle, slot); Eve's R_e, D0 and psi'(J_w) >= 0 per (slot,
+    point), whose tangent in D has kappa_k = psi' v_k / D0_k^2 (`eve_kappa`)."""
+    L = LENGTH_SCALE_M
+    qs = q / L
+    j_b, j_w = st["j_b"], st["j_w"]
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    d0_b = st["d_b"] / L ** 2
+    gb = 2.0 * (qs - d.bob / L)                              # grad of D_lin, (K, N, 2)
+    return {"qs": qs, "v": pu * d.g0 / L ** 2, "d0_b": d0_b, "d0_w": st["d_w"] / L ** 2,
+            "gb": gb, "c0": d0_b - np.einsum("kni,kni->kn", gb, qs),
+            "dchi": 1.0 / (1.0 + j_b) - 1.0 / (a_b + j_b),   # -chi'(J0)
+            "dpsi": 1.0 / (1.0 + j_w) - 1.0 / (a_w + j_w),   # psi'(J0)
+            "rb": st["rb"], "re": st["re"], "j_b": j_b}
+
+
+def eve_kappa(t: dict, wmat=None) -> np.ndarray:
+    """kappa per (vehicle, slot, point), weighted by `wmat` (slot, point) if given."""
+    dpsi = t["dpsi"] if wmat is None else wmat * t["dpsi"]
+    return dpsi[None] * t["v"][:, :, None] / t["d0_w"] ** 2
+
+
+def q_surrogate_all(d: FleetData, q_new, t: dict, act) -> np.ndarray:
+    """The path step's per-point minorant at q_new (nats, / N): Bob's
+    R_b - chi'(J0) (sum_k v_k / D_lin,k(q) - J0) and Eve's -R_e - sum_k kappa_k (D_k(q) - D0_k)
+    over the active slots (a D_lin <= 0 counts as 1e-12: far below any rate)."""
+    L = LENGTH_SCALE_M
+    qs = q_new / L
+    d_lin = t["c0"] + np.einsum("kni,kni->kn", t["gb"], qs)
+    j_lin = (t["v"] / np.maximum(d_lin, 1e-12)).sum(axis=0)
+    bob = t["rb"] - t["dchi"] * (j_lin - t["j_b"])
+    d_w = (((qs[:, :, None, :] - (d.points / L)[None, None]) ** 2).sum(axis=3)
+           + (d.heights_m / L)[:, None, None] ** 2)
+    eve = -t["re"] - (eve_kappa(t) * (d_w - t["d0_w"])).sum(axis=0)
+    return ((bob[:, None] + eve) * act).sum(axis=0) / d.n
+
+
+def bob_cones(prob: ConicProblem, lay: "FleetLayout", t: dict, pick: list[np.ndarray]
+              ) -> list[np.ndarray]:
+    """t_(k,n) D_lin,k(q) >= 1 for the slots `pick[k]` of each vehicle, as the second-order
+    cone (t + D_lin, t - D_lin, 2), on the variables from lay.extra; returns their columns."""
+    off, out = lay.extra, []
+    for i, sl in enumerate(pick):
+        m = len(sl)
+        j = np.arange(m)
+        tc = off + j
+        out.append(tc)
+        off += m
+        if not m:
+            continue
+        qc = lay.q[i] + 2 * sl
+        g = t["gb"][i][sl]
+        c0 = t["c0"][i][sl]
+        rows = np.concatenate([3 * j, 3 * j, 3 * j, 3 * j + 1, 3 * j + 1, 3 * j + 1])
+        cols = np.concatenate([tc, qc, qc + 1, tc, qc, qc + 1])
+        vals = np.concatenate([-np.ones(m), -g[:, 0], -g[:, 1], -np.ones(m), g[:, 0],
+                               g[:, 1]])
+        b = np.zeros(3 * m)
+        b[3 * j], b[3 * j + 1], b[3 * j + 2] = c0, -c0, 2.0
+        prob.soc(m, 3, rows, cols, vals, b)
+    return out
+
+
 def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     """One SCA step on all paths; the current paths when the conic solve gives nothing."""
     st = d.state(q, pa, pu)
     wmat = d.weights[None] * d.active(st, pa, pu, phase)
-    L, n, kk = LENGTH_SCALE_M, d.n, d.k
-    qs = q / L
-    v = pu * d.g0 / L ** 2                                   # (K, N), J = sum v / D (scaled)
-    d0_b = st["d_b"] / L ** 2
-    d0_w = st["d_w"] / L ** 2
-    j_b, j_w = st["j_b"], st["j_w"]
-    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
-    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    t = q_terms(d, q, pa, pu, st)
+    n, kk = d.n, d.k
     k_n = wmat.sum(axis=1)
-    beta_b = k_n * (1.0 / (1.0 + j_b) - 1.0 / (a_b + j_b))   # -chi'(J0) k_n >= 0
-    dpsi = 1.0 / (1.0 + j_w) - 1.0 / (a_w + j_w)             # psi'(J0) >= 0
-    kappa = wmat[None] * dpsi[None] * v[:, :, None] / d0_w ** 2   # (K, N, M)
-    bob = [np.flatnonzero((v[i] > 0) & (beta_b > 0)) for i in range(kk)]
-    n_t = sum(len(b) for b in bob)
-    gb = 2.0 * (qs - d.bob / L)                              # grad of D_lin, (K, N, 2)
-    pts = d.points / L
+    beta_b = k_n * t["dchi"]
+    kappa = eve_kappa(t, wmat)                               # (K, N, M)
+    pick = [np.flatnonzero((t["v"][i] > 0) & (beta_b > 0)) for i in range(kk)]
+    pts = d.points / LENGTH_SCALE_M
+    qs = t["qs"]
 
     def fill(prob: ConicProblem, lay: FleetLayout) -> None:
-        off = lay.extra
-        for i in range(kk):
-            q_constraints(d.vehicles[i], prob, lay.lays[i], q_col=lay.q[i])
-            sl, c0 = bob[i], d0_b[i] - np.einsum("ij,ij->i", gb[i], qs[i])
-            m = len(sl)
-            if m:  # (t + D_lin, t - D_lin, 2) in a second-order cone: t D_lin >= 1
-                j = np.arange(m)
-                t = off + j
-                qc = lay.q[i] + 2 * sl
-                rows = np.concatenate([3 * j, 3 * j, 3 * j, 3 * j + 1, 3 * j + 1, 3 * j + 1])
-                cols = np.concatenate([t, qc, qc + 1, t, qc, qc + 1])
-                g = gb[i][sl]
-                vals = np.concatenate([-np.ones(m), -g[:, 0], -g[:, 1], -np.ones(m), g[:, 0],
-                                       g[:, 1]])
-                b = np.zeros(3 * m)
-                b[3 * j], b[3 * j + 1], b[3 * j + 2] = c0[sl], -c0[sl], 2.0
-                prob.soc(m, 3, rows, cols, vals, b)
-                prob.c[t] = beta_b[sl] * v[i][sl]
-                off += m
+        for i, tc in enumerate(bob_cones(prob, lay, t, pick)):
+            prob.c[tc] = beta_b[pick[i]] * t["v"][i][pick[i]]
             kq = kappa[i].sum(axis=1)
             cq = -2.0 * (kappa[i] @ pts) - rho * qs[i]
             prob.c[lay.q[i]: lay.q[i] + 2 * n] = cq.ravel()
             prob.p_diag[lay.q[i]: lay.q[i] + 2 * n] = np.repeat(2.0 * kq + rho, 2)
-        _separation_rows(d, prob, lay, qs)
 
-    x = _solve_paths(d, q, n_t, fill)
+    x, _ = solve_paths(d, q, sum(len(p) for p in pick), fill)
     if x is None:
         return q
-    return _paths_of(d, x)
+    return paths_of(d, x)
+
+
+def q_step_paper_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
+    """`paper`: trajectory.q_step_paper's step on all paths (R depends on each path only
+    through its D_b, increasingly), the separation as its tangent, then the line search."""
+    dr_dd = paper_d_slope(d, q, pa, pu)
+    if not np.any(dr_dd > 0):
+        return q  # the objective does not depend on the paths (P_u = 0): keep them
+    x, _ = solve_paths(d, q, 0, paper_fill(d, q, dr_dd, rho), solve_once=solve_plain)
+    if x is None:
+        return q
+    return paper_line_search(d, q, paths_of(d, x), pa, pu,
+                             lambda qt: d.feasible(qt, pa, pu))
 
 
 def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> None:
@@ -241,40 +316,48 @@ def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> 
             prob.nonneg(rows, cols, vals, -rhs)
 
 
-def _paths_of(d: FleetData, x) -> np.ndarray:
+def paths_of(d: FleetData, x) -> np.ndarray:
     qn = x[: 2 * d.n * d.k].reshape(d.k, d.n, 2) * LENGTH_SCALE_M
     for i, v in enumerate(d.vehicles):
         qn[i, -1] = v.qf
     return qn
 
 
-def _solve_paths(d: FleetData, q_cur, n_extra: int, fill):
-    """solve_q for the fleet: each vehicle's ellipse watched where it may bind."""
+def solve_paths(d: FleetData, q_cur, n_extra: int, fill, solve_once=None):
+    """trajectory.solve_q for the fleet: every vehicle's mobility, end and watched-ellipse
+    constraints (each ellipse watched where it may bind) and the separation as its tangent
+    at `q_cur`, then `fill(prob, lay)`'s objective and blocks. Returns (x, layout) of a
+    solution whose paths meet every vehicle's constraints, or (None, layout)."""
     ells = [np.flatnonzero(_slack(v, q_cur[i]) < ELLIPSE_WATCH_M)
             for i, v in enumerate(d.vehicles)]
+    qs = q_cur / LENGTH_SCALE_M
+    lay = FleetLayout(d.n, ells, n_extra)
     for _ in range(8):
         lay = FleetLayout(d.n, ells, n_extra)
 
         def build(lay=lay) -> ConicProblem:
             prob = ConicProblem(lay.size)
+            for i, v in enumerate(d.vehicles):
+                q_constraints(v, prob, lay.lays[i], q_col=lay.q[i])
+            _separation_rows(d, prob, lay, qs)
             fill(prob, lay)
             return prob
 
-        def ok(x) -> bool:
-            qn = _paths_of(d, x)
-            return all(mobility_ok(v, qn[i]) for i, v in enumerate(d.vehicles))
-
-        x, statuses = solve_with_retries(build, ok)
-        for s in statuses:
-            d.conic_statuses[s] = d.conic_statuses.get(s, 0) + 1
+        if solve_once is None:
+            x, statuses = solve_with_retries(build, lambda x: d.paths_ok(paths_of(d, x)))
+            for s in statuses:
+                d.conic_statuses[s] = d.conic_statuses.get(s, 0) + 1
+        else:
+            x = solve_once(build)
         if x is None:
-            return None
-        qn = _paths_of(d, x)
+            return None, lay
+        qn = paths_of(d, x)
         slack = [_slack(v, qn[i]) for i, v in enumerate(d.vehicles)]
         if all(np.all(s >= -0.5 * POS_TOL_M) for s in slack):
-            return x
+            return x, lay
         ells = [np.union1d(e, np.flatnonzero(s < ELLIPSE_WATCH_M)) for e, s in zip(ells, slack)]
-    return None
+    return None, lay
+
 
 
 def _slack(v, q) -> np.ndarray:

@@ -105,8 +105,7 @@ def silence_jam(pa: np.ndarray, pu: np.ndarray) -> np.ndarray:
 def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     """Alice's powers: the concave minorant's maximizer under the power limits."""
     if d.objective == Objective.PAPER:
-        d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
-        h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
+        h_b = d.paper_bob_gain(q, pu)
         y_e = d.sc.eve_mean_gain
         hi = np.full(d.n, d.pa_max)
 
@@ -142,19 +141,7 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     """The UAV's jamming powers: the concave minorant's maximizer under the power limits."""
     hi = np.full(d.n, d.pu_max)
     if d.objective == Objective.PAPER:
-        # The true per-slot objective; its exact gradient (chain rule through h_b).
-        d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
-        u_b = d.g0 / d_b
-        y_e = d.sc.eve_mean_gain
-
-        def grad(x, idx):
-            h_b = models.paper_bob_gain(x, d_b[idx], d.c_ab, d.g0)
-            dh = -d.c_ab * u_b[idx] / (x * u_b[idx] + 1.0) ** 2
-            return models.paper_rate_dhb(h_b, pa[idx], y_e) * dh
-
-        lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
-        return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
-                             d.n * d.pu_avg, lam_hi)
+        return paper_jam_step(d, d.bob_sq_dist_m2(q), np.zeros(d.n), pa, hi, d.n * d.pu_avg)
     st = d.state(q, pa, pu)
     wmat = d.weights[None] * d.active(st, pa, pu, phase)
     u_b = d.g0 / st["d_b"]
@@ -177,6 +164,23 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
 
     lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
     return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)
+
+
+def paper_jam_step(d: ProblemData, d_b, jam_other, pa, hi, budget: float) -> np.ndarray:
+    """The `paper` objective's jamming of one vehicle (distances `d_b` to Bob), the others'
+    jamming at Bob `jam_other` fixed (0 for one UAV): the true per-slot objective maximized
+    with its exact gradient (chain rule through h_b), under the peak `hi` and the `budget`."""
+    u_b = d.g0 / d_b
+    y_e = d.sc.eve_mean_gain
+
+    def grad(x, idx):
+        h_b = models.paper_bob_gain(x * d.g0 / d_b[idx] + jam_other[idx], 1.0, d.c_ab, 1.0)
+        dh = -d.c_ab * u_b[idx] / (x * u_b[idx] + jam_other[idx] + 1.0) ** 2
+        return models.paper_rate_dhb(h_b, pa[idx], y_e) * dh
+
+    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
+    return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60), budget,
+                        lam_hi)
 
 
 class _PairSums:
@@ -229,25 +233,32 @@ def pa_minorant(d: ProblemData, st, pa, pu, act):
 
 def pu_minorant(d: ProblemData, st, pa, pu, act):
     """The P_u step's minorant per Eve point (nats, / N) as a function of x = P_u / P_u,max,
-    tight at `pu`: ln(a_b + u_b P) and ln(1 + u_w P) kept, the other two logs by tangents.
-    Returns the function and its terms (ub, uw, x0, a_b, zb0, ze0, slope, const)."""
-    n = d.n
-    scale = d.pu_max
-    ub = d.g0 / st["d_b"] * scale                     # per unit of scaled power
-    uw = d.g0 / st["d_w"] * scale
-    x0 = pu / scale
+    (K, N) for K vehicles (one UAV: K = 1), tight at `pu`: ln(a_b + J_b) and ln(1 + J_w)
+    kept, the other two logs by tangents, with J the jamming summed over the vehicles
+    (MODEL.md section 8; J = u x for one UAV). Returns the function (of x shaped (K, N) or
+    like `pu`) and its terms (ub, uw, x0, a_b, zb0, ze0, slope, const): ub and x0 (K, N), uw
+    and slope (K, N, M), the others per slot or per (slot, point)."""
+    n, k = d.n, d.k
+    scale = d.pu_max_k[:, None]
+    ub = d.g0 / np.reshape(st["d_b"], (k, n)) * scale   # per unit of scaled power
+    uw = d.g0 / np.reshape(st["d_w"], (k, n, -1)) * scale[:, :, None]
+    x0 = np.reshape(pu, (k, n)) / scale
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
     a_w = 1.0 + d.c_aw[None] * pa[:, None]
-    zb0 = a_b + ub * x0
-    ze0 = 1.0 + uw * x0[:, None]
-    # affine part per (n, w): const + slope * x
-    slope = -ub[:, None] / (1.0 + ub * x0)[:, None] - uw / (a_w + uw * x0[:, None])
-    const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(ub * x0)[:, None]
-             - np.log(a_w + uw * x0[:, None]) - slope * x0[:, None])
+    jb0 = (ub * x0).sum(axis=0)
+    jw0 = (uw * x0[:, :, None]).sum(axis=0)
+    zb0 = a_b + jb0
+    ze0 = 1.0 + jw0
+    # affine part per (n, w): const + sum_k slope_k * x_k
+    slope = -ub[:, :, None] / (1.0 + jb0)[None, :, None] - uw / (a_w + jw0)[None]
+    const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(jb0)[:, None]
+             - np.log(a_w + jw0) - (slope * x0[:, :, None]).sum(axis=0))
 
     def surr_all(x):
-        val = (np.log((a_b + ub * x) / zb0)[:, None] + np.log((1.0 + uw * x[:, None]) / ze0)
-               + const + slope * x[:, None])
+        x = np.reshape(x, (k, n))
+        val = (np.log((a_b + (ub * x).sum(axis=0)) / zb0)[:, None]
+               + np.log((1.0 + (uw * x[:, :, None]).sum(axis=0)) / ze0) + const
+               + (slope * x[:, :, None]).sum(axis=0))
         return (val * act).sum(axis=0) / n
 
     return surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const)

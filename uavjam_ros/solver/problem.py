@@ -81,7 +81,8 @@ class ProblemData:
             self.point_set = f"stratified optimization sample ({len(self.points)} points)"
         self.c_aw = ch.c_aw(self.points)
         impossible = models.secrecy_impossible(
-            self.c_aw, self.c_ab, models.ground_dist_m(self.points, self.bob), self.h_m)
+            self.c_aw, self.c_ab, models.ground_dist_m(self.points, self.bob),
+            self.lowest_altitude_m(sc))
         #: Points where no plan can give positive secrecy (models.secrecy_impossible).
         self.n_impossible = int(impossible.sum())
         self.impossible = impossible
@@ -111,6 +112,23 @@ class ProblemData:
         self.conic_statuses: dict[str, int] = {}
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
         self.pu_max, self.pu_avg = sc.uav_power_peak_w, sc.uav_power_avg_w
+        #: Each vehicle's peak and average jamming power (K,): one UAV's here.
+        self.pu_max_k = np.array([self.pu_max])
+        self.pu_avg_k = np.array([self.pu_avg])
+
+    def lowest_altitude_m(self, sc: Scenario) -> float:
+        """The altitude that decides which points no plan can protect: no plan protects a
+        point the lowest vehicle cannot (models.secrecy_impossible's bound falls with the
+        altitude); one UAV's own."""
+        return self.h_m
+
+    def bob_sq_dist_m2(self, q) -> np.ndarray:
+        """D_b per slot (N,); (K, N) for a fleet."""
+        return models.uav_sq_dist_m2(q, self.bob, self.h_m)
+
+    def paper_bob_gain(self, q, pu) -> np.ndarray:
+        """The `paper` model's h_b per slot (MODEL.md section 5), with all the jamming at Bob."""
+        return models.paper_bob_gain(pu, self.bob_sq_dist_m2(q), self.c_ab, self.g0)
 
     def feasible(self, q, pa, pu) -> bool:
         """Whether an iterate meets every constraint (planfile.check_constraints)."""
@@ -159,8 +177,7 @@ class ProblemData:
         """The objective in bits/s/Hz: the true one (Phase.TRUE, with the per-slot
         max(0, .)), or the lower bound that Phase.LOWER_BOUND climbs."""
         if self.objective == Objective.PAPER:
-            d_b = models.uav_sq_dist_m2(q, self.bob, self.h_m)
-            h_b = models.paper_bob_gain(pu, d_b, self.c_ab, self.g0)
+            h_b = self.paper_bob_gain(q, pu)
             return float(models.paper_rate_bits(h_b, pa, self.sc.eve_mean_gain).mean())
         f = self.state(q, pa, pu)["f"]
         if phase is Phase.TRUE:

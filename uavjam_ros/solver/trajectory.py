@@ -202,34 +202,52 @@ def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndar
     """Paper model: R depends on q only through D_b, increasingly. Ascend the tangent of the
     true objective in D_lin within the feasible set (a conic step), then backtrack on the
     segment to the current point (feasible by convexity) until the true objective rises."""
-    L, n = LENGTH_SCALE_M, d.n
-    d_b = models.uav_sq_dist_m2(q, d.bob, d.h_m)
-    u_b = d.g0 / d_b
-    h_b = models.paper_bob_gain(pu, d_b, d.c_ab, d.g0)
-    # dR/dD_b = dR/dh_b * dh_b/dD_b, dh_b/dD_b = c_ab P_u u_b / (D_b (P_u u_b + 1)^2)
-    dr_dd = models.paper_rate_dhb(h_b, pa, d.sc.eve_mean_gain) * d.c_ab * pu * u_b / (
-        d_b * (pu * u_b + 1.0) ** 2) * L ** 2
+    dr_dd = paper_d_slope(d, q, pa, pu)
     if not np.any(dr_dd > 0):
         return q  # the objective does not depend on the path (P_u = 0): keep it
-    qs = q / L
-    gb = 2.0 * (qs - d.bob / L)
-
-    def fill(prob: ConicProblem, lay: QLayout) -> None:
-        prob.c[: 2 * n] = (-(dr_dd[:, None] * gb) - rho * qs).ravel()
-        prob.p_diag[: 2 * n] = rho
-
     # The linear objective puts the solution on the speed limit, where interior-point
     # round-off can exceed mobility_ok's tolerance: take the point as it comes and let the
     # line search below keep only feasible trials.
-    x, _ = solve_q(d, q, 0, fill, solve_once=solve_plain)
+    x, _ = solve_q(d, q, 0, paper_fill(d, q, dr_dd, rho), solve_once=solve_plain)
     if x is None:
         return q
-    cand = x[: 2 * n].reshape(n, 2) * L
+    cand = x[: 2 * d.n].reshape(d.n, 2) * LENGTH_SCALE_M
+    return paper_line_search(d, q, cand, pa, pu, lambda qt: mobility_ok(d, qt))
+
+
+def paper_d_slope(d: ProblemData, q, pa, pu) -> np.ndarray:
+    """dR_paper/dD_b per slot ((K, N) for a fleet), in units of LENGTH_SCALE_M^2:
+    dR/dh_b dh_b/dD_b,k with dh_b/dD_b,k = c_ab P_u,k u_b,k / (D_b,k (J_b + 1)^2),
+    u_b = gamma0 / D_b, J_b = sum_k P_u,k u_b,k."""
+    d_b = d.bob_sq_dist_m2(q)
+    u_b = d.g0 / d_b
+    h_b = d.paper_bob_gain(q, pu)
+    j_b = np.reshape(pu * u_b, (d.k, d.n)).sum(axis=0)
+    return models.paper_rate_dhb(h_b, pa, d.sc.eve_mean_gain) * d.c_ab * pu * u_b / (
+        d_b * (j_b + 1.0) ** 2) * LENGTH_SCALE_M ** 2
+
+
+def paper_fill(d: ProblemData, q, dr_dd, rho: float):
+    """The `paper` path step's objective: the tangent of R in D_lin (the paths' first
+    variables), and the proximal term."""
+    qs = q / LENGTH_SCALE_M
+    gb = 2.0 * (qs - d.bob / LENGTH_SCALE_M)
+
+    def fill(prob: ConicProblem, lay) -> None:
+        prob.c[: q.size] = (-(dr_dd[..., None] * gb) - rho * qs).ravel()
+        prob.p_diag[: q.size] = rho
+
+    return fill
+
+
+def paper_line_search(d: ProblemData, q, cand, pa, pu, ok) -> np.ndarray:
+    """The point on the segment from q to `cand` (halving from cand) whose paths pass `ok`
+    and whose true objective rises; q when none does."""
     f0 = d.objective_value(q, pa, pu)
     for frac in 0.5 ** np.arange(0, 20):
         qt = q + frac * (cand - q)
-        qt[-1] = d.qf
-        if mobility_ok(d, qt) and d.objective_value(qt, pa, pu) > f0:
+        qt[..., -1, :] = d.qf
+        if ok(qt) and d.objective_value(qt, pa, pu) > f0:
             return qt
     return q
 
