@@ -125,7 +125,7 @@ def test_fleet_cvar_step_is_monotone_and_near_the_cvxpy_ru_optimum(sc, blk):
 
 
 # -- every block of every new objective makes a step -------------------------------------------
-@pytest.mark.parametrize("objective", [Objective.CVAR])
+@pytest.mark.parametrize("objective", [Objective.CVAR, Objective.WORST, Objective.PAPER])
 def test_every_fleet_block_makes_a_step(objective):
     """Through the ascent's own dispatch (ascent.BLOCKS), each block, from the same fleet
     iterate, moves the point, keeps every constraint and raises the true objective."""
@@ -155,3 +155,100 @@ def test_one_uav_steps_are_the_fleet_code_at_k_1():
     assert new.shape == pu.shape
     opt, _ = br.solve_block(c, "pu", "min")
     assert close(br.block_value(c, "pu", "min", new), opt)
+
+
+# -- worst -----------------------------------------------------------------------------------
+WORST_STEPS = {"pa": worst.pa_step_worst, "pu": worst.pu_step_worst,
+               "q": lambda d, q, pa, pu, ph: worst.q_step_worst_fleet(d, q, pa, pu, br.RHO_Q,
+                                                                      ph)}
+
+
+@pytest.mark.parametrize("blk", ["pa", "pu", "q"])
+def test_fleet_worst_step_reaches_the_cvxpy_optimum_of_its_surrogate(blk):
+    """The minimum of the per-point surrogates over all 14 points (the cutting planes start
+    with 8): the step's point, scored by the reference, reaches cvxpy's optimum of the full
+    epigraph (all K x N powers in one, all paths in one with the tangent separation)."""
+    d, x, c = setup(Objective.WORST, SC_ALL)
+    assert d.n_impossible == 0 and len(d.points) == 14
+    prox = br.RHO_Q if blk == "q" else 0.0
+    new = WORST_STEPS[blk](d, *x, Phase.TRUE)
+    assert check_fleet_constraints(SC_ALL, *_with(blk, x, new)).ok
+    opt, _ = fr.solve_block(c, blk, "min", proximal=prox)
+    got = fr.block_value(c, blk, "min", new, proximal=prox)
+    cur = fr.block_value(c, blk, "min", _block_point(blk, x), proximal=prox)
+    assert close(got, opt), (got, opt, got - opt)
+    assert got > cur + 1e-6
+
+
+# -- paper -----------------------------------------------------------------------------------
+def test_fleet_paper_power_steps_are_the_exact_optimum():
+    """paper with the fleet's summed jamming at Bob: the P_a step is the exact concave
+    optimum (scipy's SLSQP on the rate by numerical integration does no better), the P_u
+    step of all vehicles is 0 (jamming only lowers R_paper)."""
+    from scipy.optimize import minimize
+
+    d, (q, pa, pu), c = setup(Objective.PAPER)
+    y_e = 10 ** (SC.eve_mean_gain_db / 10)
+    h_b = c.c_ab / (c.j_b(q, pu) + 1.0)
+
+    def rate(p):
+        return np.mean([br.paper_rate_bits_quad(h_b[n], p[n], y_e) for n in range(c.n)])
+
+    assert d.objective_value(q, pa, pu) == pytest.approx(rate(pa), abs=1e-10)
+    new = power.pa_step(d, q, pa, pu, Phase.TRUE)
+    budget = c.n * SC.source_power_avg_w
+    res = minimize(lambda p: -rate(p), pa.clip(1e-3), method="SLSQP",
+                   bounds=[(0, SC.source_power_peak_w)] * c.n,
+                   constraints=[{"type": "ineq", "fun": lambda p: budget - p.sum()}],
+                   options={"ftol": 1e-13, "maxiter": 300})
+    assert rate(new) >= -res.fun - 1e-9
+    assert rate(new) > rate(pa) + 1e-6
+    jam = fleet.pu_step_fleet(d, q, new, pu, Phase.TRUE)
+    assert jam.shape == pu.shape and np.all(jam == 0.0)
+
+
+def test_fleet_paper_path_step_ascends_the_cvxpy_tangent_optimum():
+    """paper's path step: max over all paths (the tangent separation included) of the
+    tangent of R_paper in each vehicle's D_lin,k (dR/dD_k from MODEL.md section 5 through
+    h_b = c_ab / (J_b + 1)), with the proximal term, then the halving line search on the
+    segment to it (the true objective must rise)."""
+    d, (q, pa, pu), c = setup(Objective.PAPER)
+    y_e = 10 ** (SC.eve_mean_gain_db / 10)
+    jb = c.j_b(q, pu)
+    h_b = c.c_ab / (jb + 1.0)
+    dr_dh = pa * (1 - np.exp(-h_b / y_e)) / ((1 + h_b * pa) * br.LN2)
+    d0 = c.d_b(q) / br.L_M ** 2
+    dr_dd = dr_dh * c.c_ab / (jb + 1.0) ** 2 * pu * c.g0 / (d0 * br.L_M ** 2) ** 2 * br.L_M ** 2
+    qs0, bob = q / br.L_M, c.bob / br.L_M
+
+    def value(qs, lib):
+        tot = 0
+        for k in range(c.k):
+            dlin = lib.sum1(lib.mul(2 * (qs0[k] - bob), qs[k] - qs0[k]))
+            tot = tot + dr_dd[k] @ dlin
+        return tot
+
+    import cvxpy as cp
+
+    x = [cp.Variable((c.n, 2)) for _ in range(c.k)]
+    obj = value(x, br.CP) - br.RHO_Q / 2 * sum(cp.sum_squares(x[k] - qs0[k]) for k in range(2))
+    prob = cp.Problem(cp.Maximize(obj), c.q_limits(x))
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    new = fleet.q_step_paper_fleet(d, q, pa, pu, br.RHO_Q, Phase.TRUE)
+    x_opt = np.stack([v.value for v in x])
+    # The line search halves the step until the paths pass the constraint check (the
+    # conic point sits on the speed limit, within round-off of it) and the true objective
+    # rises: the point is q + 2^-j (x_opt - q).
+    gaps = [np.abs(new / br.L_M - (qs0 + 0.5 ** j * (x_opt - qs0)))[:, :-1].max()
+            for j in range(20)]
+    j = int(np.argmin(gaps))
+    print("paper path step: 2^-%d of the cvxpy step, %.3g m off" % (j, gaps[j] * br.L_M))
+    # (the proximal weight is tiny, so the optimum's position is known only to ~1 cm from
+    # either solver's 1e-8..1e-10 gaps; its value, and which halving it is, precisely)
+    assert gaps[j] * br.L_M < 0.05 and sorted(gaps)[1] * br.L_M > 10.0, gaps
+    qn = new / br.L_M
+    at_j = qs0 + 0.5 ** j * (x_opt - qs0)
+    assert close(value(qn, br.NP) - br.RHO_Q / 2 * float(np.sum((qn - qs0) ** 2)),
+                 value(at_j, br.NP) - br.RHO_Q / 2 * float(np.sum((at_j - qs0) ** 2)))
+    assert check_fleet_constraints(SC, new, pa, pu).ok
+    assert d.objective_value(new, pa, pu) > d.objective_value(q, pa, pu) + 1e-9

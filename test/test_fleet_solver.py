@@ -171,3 +171,55 @@ def test_fleet_straight_baseline_is_feasible_and_scored():
     plan = baselines.straight(sc)
     assert check_plan(plan).ok and plan.k == 2
     assert metrics.evaluate_plan(plan, exact=False).expected_bps_hz >= 0.0
+
+
+@pytest.mark.parametrize("objective, extra", [("worst", {}), ("cvar", {"alpha": 0.7})])
+def test_worst_and_cvar_climb_a_tiny_fleet_separated_and_above_its_singles(monkeypatch,
+                                                                           objective, extra):
+    """worst (lexicographic: from the fleet's `expected` optimum and from each vehicle's
+    single-UAV worst-case plan, the other parked) and cvar on the tiny all-protectable
+    fleet of test_fleet_blocks (N = 6, 14 points, vehicles 60 m apart, separation_m 55):
+    every accepted iterate keeps every constraint, the history never decreases, and the
+    fleet ends at least at the best single-UAV plan it can emulate."""
+    from test_fleet_blocks import SC_ALL
+
+    sc = SC_ALL.replace(separation_m=55.0, max_iterations=30, **extra)
+    rec = Recorder(monkeypatch)
+    res = solve(sc, objective)
+    fleet_its = [x for d, x in rec.iterates if d.k == 2]
+    assert len(fleet_its) >= 10
+    for q, pa, pu in fleet_its:
+        rep = check_fleet_constraints(sc, q, pa, pu)
+        assert rep.ok and rep.min_separation_m >= 55.0 - 1e-6, rep
+    h = np.array(res.history)
+    assert np.all(np.diff(h) >= -1e-12 * max(1.0, abs(h).max()))
+    assert res.success and check_plan(res.plan).ok
+    best = max(solve(sc.vehicle(k), objective).fun for k in range(sc.k))
+    assert best > 0.0
+    assert res.fun >= best - 1e-12, (res.fun, best)
+    if objective == "worst":  # the lexicographic starts are all there
+        starts = [s["init"] for s in res.plan.extra["solver"]["starts"]]
+        assert any(s.startswith("expected optimum") for s in starts)
+        for vid in sc.vehicle_ids:
+            assert f"{vid}'s single-UAV optimum, the others parked" in starts
+
+
+@pytest.mark.slow
+def test_paper_ascent_on_a_fleet_is_separated_monotone_and_silences_the_jamming(monkeypatch):
+    """paper (the ascent from the jamming iterate of test_fleet_blocks, separation_m 30,
+    a few iterations: the model's P_a steps are slow): every iterate is separated, the
+    history never decreases and every vehicle's jamming ends at 0 (MODEL.md section 5; the
+    path step itself: test_fleet_blocks.py)."""
+    from test_fleet_blocks import SC, iterate
+
+    sc = SC.replace(separation_m=30.0)
+    d = FleetData(sc, "paper", None)
+    rec = Recorder(monkeypatch)
+    run = ascent_mod.ascent(d, ("iterate", iterate(sc)), None, None, "test", max_iterations=2)
+    assert len(rec.iterates) >= 2
+    for _, (q, pa, pu) in rec.iterates:
+        rep = check_fleet_constraints(sc, q, pa, pu)
+        assert rep.ok and rep.min_separation_m >= 30.0 - 1e-6, rep
+    h = np.array(run.history)
+    assert np.all(np.diff(h) >= -1e-12) and h[-1] > h[0]
+    assert np.all(run.pu == 0.0)  # and then no path matters: the path step keeps it
