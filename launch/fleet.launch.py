@@ -7,7 +7,11 @@ namespace (the scenario's vehicle ids, uav0/, uav1/, ...).
 
 The nodes are uavjam_ros.nodes.fleet_stack.fleet_nodes(scenario, ...), which the tests start
 as processes; `uavs` must be the scenario's number of vehicles (a check, not a choice). The
-SITL instances (ports 5760 + 10 * instance, system ids 1..K) are started by the user.
+SITL instances (ports 5760 + 10 * instance, system ids 1..K) are started by the user (or by
+`uavjam demo --uavs K --autopilot sitl`, which starts these nodes too). Each bridge flies its
+vehicle's plan on a goal to /<id>/mavlink_bridge/fly_plan; the bridges fly on one slot clock
+(they hold at their starts until all are there, slot 0 is one wall time agreed on
+/uavjam/fleet_events) and all RTL when one fails.
 """
 import os
 

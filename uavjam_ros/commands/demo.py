@@ -9,6 +9,13 @@ Ctrl-C (or SIGTERM) stops every process it started.
 `--autopilot URL` (one already running): the mavlink_bridge flies the plan on the autopilot
 (no sim_uav), the monitor follows its telemetry, and the summary sets the planned secrecy
 against the flown one.
+
+`--uavs K` flies the scenario's fleet (launch/fleet.launch.py's nodes): one sim_uav per vehicle
+namespace, or with `--autopilot sitl` K SITLs (started and stopped here by PID, system ids
+1..K) and one mavlink_bridge each. The bridges hold their vehicles at their starts until all K
+are there and start slot 0 at one wall time; one vehicle's failure sends all to RTL. The
+summary scores the fleet from every vehicle's flight.csv together (DIR/fleet/flight.json, as
+`uavjam fly --connect ID=URL ...`) against the monitor, with the smallest flown separation.
 """
 from __future__ import annotations
 
@@ -32,6 +39,8 @@ from .. import objectives
 from ..bag import BagRecorder, check_new_bag
 from ..bound import attach, sentence
 from ..errors import FlightOptionsError, LinkError, SitlError, UsageError
+from ..mavlink.fleet import fleet_report, read_fleet, write_fleet_files
+from ..mavlink.report import read_csv
 from ..mavlink.sitl import SimWind, Sitl, free_instance
 from ..mavlink.transport import parse_url
 from ..metrics import Metrics
@@ -95,8 +104,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fly-mode", choices=("offboard", "mission"), default="offboard",
                         help="--autopilot: offboard (GUIDED setpoints, default) or mission (AUTO)")
     parser.add_argument("--sitl-instance", type=int, default=None, metavar="N",
-                        help="--autopilot sitl: SITL instance (ports 5760 + 10 N; default the "
-                             "first free one)")
+                        help="--autopilot sitl: SITL instance (ports 5760 + 10 N; a fleet: "
+                             "the first vehicle's, then N + 1, ...; default the first free "
+                             "one(s))")
     parser.add_argument("--wind", default=None, metavar="SPEED,FROM_DEG[,TURB]",
                         help="--autopilot sitl only: the SITL's wind (SIM_WIND_*, set by the "
                              "bridge before arming; m/s, the direction it comes from, "
@@ -106,10 +116,12 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "(`uavjam evaluate --bag DIR` recomputes the flown secrecy)")
     # ---- fleet (issue 18 item 5) -----------------------------------------------------------
     parser.add_argument("--uavs", type=int, default=1, metavar="K",
-                        help="fly a fleet of K simulated jammers (the scenario's `uavs:`; "
+                        help="fly a fleet of K jammers (the scenario's `uavs:`; "
                              f"default scenario {FLEET_SCENARIO}): launch/fleet.launch.py's "
-                             "nodes, one sim_uav per vehicle namespace, one monitor summing "
-                             "their jamming")
+                             "nodes, one sim_uav per vehicle namespace (--autopilot sitl: K "
+                             "SITLs, instances --sitl-instance.. and system ids 1..K, and one "
+                             "mavlink_bridge each, flying on one slot clock), one monitor "
+                             "summing their jamming")
     # ---- end fleet ------------------------------------------------------------------------
     parser.set_defaults(func=run)
 
@@ -314,9 +326,12 @@ class _Stack:
     started: list = field(default_factory=list)
     probe: Any = None
     recorder: Any = None
-    sitl: Any = None
+    sitls: list = field(default_factory=list)  # the SITLs it started (one per vehicle)
     url: str = ""
-    flight: Any = None  # the ~/fly_plan goal (_start_flight)
+    #: the ~/fly_plan goal of each bridge (_start_flight), by its namespace ("": one UAV)
+    flights: dict = field(default_factory=dict)
+    #: a fleet: each vehicle's plan message, by vehicle id
+    vehicle_plans: dict = field(default_factory=dict)
 
 
 def _domain_of(args: argparse.Namespace) -> int | None:
@@ -389,40 +404,148 @@ def _check_inputs(args: argparse.Namespace) -> _Setup:
 
 # ---- fleet (issue 18 item 5) ---------------------------------------------------------------
 def _check_fleet_args(args: argparse.Namespace, sc: Any) -> None:
-    """--uavs K: the scenario's K; a simulated fleet only (one UsageError line)."""
+    """--uavs K: the scenario's K; a simulated fleet, or one on K SITLs (one UsageError
+    line)."""
     if args.uavs < 1:
         raise UsageError(f"--uavs: must be >= 1, got {args.uavs}")
     if sc.k != args.uavs:
         raise UsageError(f"--uavs: {args.uavs}, but the scenario has {sc.k} vehicle(s) "
                          "(its `uavs:` list)")
     if args.uavs > 1:
-        for opt in ("autopilot", "bridge", "bag"):
+        if args.autopilot not in (None, "sitl"):
+            raise UsageError(f"--autopilot: a fleet (--uavs {args.uavs}) flies on sitl only "
+                             "(K SITLs started here); autopilots already running: uavjam fly "
+                             "PLAN --connect ID=URL ...")
+        for opt in ("bridge", "bag"):
             if getattr(args, opt) is not None:
-                raise UsageError(f"--{opt}: not with --uavs {args.uavs} (a simulated fleet)")
+                raise UsageError(f"--{opt}: not with --uavs {args.uavs} (a fleet)")
         if args.bound:
             raise UsageError(f"--bound: not with --uavs {args.uavs} (no fleet bound)")
+        if args.sitl_instance is not None and args.sitl_instance + args.uavs - 1 > 99:
+            raise UsageError(f"--sitl-instance: {args.sitl_instance} + {args.uavs} vehicles "
+                             "passes instance 99")
 
 
 def _start_fleet_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: dict,
                        out: Path) -> Any:
-    """fleet_stack.fleet_nodes (launch/fleet.launch.py's nodes), the planner last; the first
-    vehicle's plan once every vehicle has its own."""
+    """fleet_stack.fleet_nodes (launch/fleet.launch.py's nodes), the planner last; with
+    --autopilot sitl, first K SITLs (instances base..base + K - 1, system ids 1..K) for the
+    K bridges. The first vehicle's plan once every vehicle has its own."""
     stack.probe = probe = Probe(int(env["ROS_DOMAIN_ID"]), "uavjam_demo")
     probe.listen_defaults()
-    nodes = fleet_nodes(setup.sc)
-    extra = {"planner": setup.planner_params, "sim_uav": {"time_scale": float(args.time_scale)}}
+    sc = setup.sc
+    base = 0
+    if args.autopilot == "sitl":
+        from uavjam_msgs.msg import UploadStatus  # ROS messages: only once ROS is set up
+
+        try:
+            base = (args.sitl_instance if args.sitl_instance is not None
+                    else free_instance(count=sc.k))
+        except SitlError as e:
+            raise _Stop(str(e)) from None
+        for k, vid in enumerate(sc.vehicle_ids):
+            stack.sitls.append(_start_sitl(args, out, base + k, k + 1, out / "sitl" / vid))
+            probe.listen(_status_key(vid), UploadStatus, convert.latched_qos())
+        stack.url = ", ".join(f"{vid} {s.url}" for vid, s in zip(sc.vehicle_ids, stack.sitls))
+    nodes = fleet_nodes(sc, "sitl" if args.autopilot == "sitl" else "sim", base)
+    extra: dict[str, dict[str, Any]] = {
+        "planner": setup.planner_params, "sim_uav": {"time_scale": float(args.time_scale)},
+        "mavlink_bridge": {"fly_mode": args.fly_mode, "flight_dir": str(out),
+                           **({"sim_wind": args.wind} if args.wind is not None else {})}}
     for exe, ns, params in nodes[1:] + nodes[:1]:
         if ns:
             probe.listen_defaults(ns)
+        more = {"export_dir": str(out / "bridge" / ns)} if exe == "mavlink_bridge" else {}
         stack.started.append(procs.start_node(
-            exe, env, params={**params, **extra.get(exe, {})}, namespace=ns or None,
+            exe, env, params={**params, **extra.get(exe, {}), **more}, namespace=ns or None,
             log_path=out / "logs" / f"{ns + '.' if ns else ''}{exe}.log"))
-    sc = setup.sc
     print(f"planning a fleet of {sc.k} ({', '.join(sc.vehicle_ids)}): objective "
           f"{args.objective}, {sc.n_slots} slots of {sc.slot_s:g} s ...", flush=True)
     domain = int(env["ROS_DOMAIN_ID"])
-    return [_wait_plan(probe, stack.started, args.solve_timeout, domain,
-                       topic=convert.topic_in(v, PLAN_TOPIC)) for v in sc.vehicle_ids][0]
+    plans = {v: _wait_plan(probe, stack.started, args.solve_timeout, domain,
+                           topic=convert.topic_in(v, PLAN_TOPIC)) for v in sc.vehicle_ids}
+    if args.autopilot is not None:
+        stack.vehicle_plans = plans
+    return plans[sc.vehicle_ids[0]]
+
+
+def _fleet_autopilot_summary(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any],
+                             last: Any, out: Path) -> None:
+    """The fleet's flights on the SITLs: each bridge's result, and the fleet scored from
+    every vehicle's flight.csv together (mavlink.fleet.fleet_report, as `uavjam fly` does)
+    into DIR/fleet/flight.json and flight.png, against the monitor's figures."""
+    plan, vehicles = read_fleet(out / "plan.json")
+    per = {vid: _flight_result(box, args.bridge_timeout) for vid, box in stack.flights.items()}
+    rows, starts = {}, {}
+    for vid, r in per.items():
+        csv_path = Path(r["flight_dir"]) / "flight.csv" if r["flight_dir"] else None
+        if csv_path is not None and csv_path.is_file():
+            rows[vid] = read_csv(csv_path)
+            rep = json.loads((csv_path.parent / "flight.json").read_text())
+            starts[vid] = rep.get("clock_start_unix_s")
+    finished = all(r["finished"] for r in per.values())
+    ap: dict[str, Any] = {
+        "fleet": True, "url": stack.url, "sitl": True, "speedup": args.speedup,
+        "fly_mode": args.fly_mode, "finished": finished,
+        "message": "every vehicle finished" if finished else "; ".join(
+            f"{vid}: {r['message']}" for vid, r in per.items() if not r["finished"]),
+        "vehicles": per, "flight_dir": str(out / "fleet"),
+        "monitor_at_candidates_bps_hz": list(last.avg_secrecy_at_candidates_bps_hz),
+        "clock_start_unix_s": starts,
+        "clock_start_spread_s": (max(starts.values()) - min(starts.values())
+                                 if len(starts) == len(per) and None not in starts.values()
+                                 else None)}
+    if rows:
+        rep = fleet_report(plan, vehicles, rows, {}, finished=finished)
+        write_fleet_files(out / "fleet", vehicles, rows, rep, lambda text: None)
+        ap.update(planned=_figures(rep["planned"]), flown=_figures(rep["flown"]),
+                  separation=rep["separation"], slots_scored=rep["slots_flown"])
+    summary["autopilot"] = ap
+    summary["time_scale"] = None
+    fl = ap.get("flown")
+    if fl is not None:  # the monitor against uavjam fly's fleet scoring of the same flights
+        diff = max(abs(last.avg_secrecy_mean_bps_hz - fl["expected_bps_hz"]),
+                   abs(last.avg_secrecy_worst_bps_hz - fl["worst_bps_hz"]))
+        summary.update(max_abs_diff_bps_hz=diff, match=bool(diff <= 1e-6))
+    else:
+        summary.update(max_abs_diff_bps_hz=float("nan"), match=False)
+
+
+def fleet_autopilot_summary_lines(s: dict[str, Any]) -> list[str]:
+    """The summary of a fleet flown on SITLs: planned versus flown fleet secrecy, the
+    separation, each vehicle."""
+    a = s["autopilot"]
+    sep = (a.get("separation") or {}).get("flown")
+    planned_sep = (a.get("separation") or {}).get("planned")
+    spread = a.get("clock_start_spread_s")
+    p, f = s["plan_expected_bps_hz"], s["monitor_expected_bps_hz"]
+    lines = [
+        "",
+        _plan_line(s),
+        f"flown on {len(a['vehicles'])} SITLs ({a['url']}; {a['fly_mode']}, SITL at "
+        f"{a['speedup']:g}x): {s['slots_flown']} slots, t = {s['flight_time_s']:g} s, in "
+        f"{s['flight_wall_s']:.1f} s wall; {a['message']}"
+        + ("" if spread is None else f"; slot clocks started within {spread:.3f} s (wall)"),
+        f"fleet secrecy over Eve's region, planned:  expected {p:.6f}, "
+        f"worst {s['plan_worst_bps_hz']:.6f} bit/s/Hz",
+        f"fleet secrecy over Eve's region, flown (monitor):  expected {f:.6f}"
+        + (f" ({f / p:.3f} of plan)" if p > 0 else "")
+        + f", worst {s['monitor_worst_bps_hz']:.6f} bit/s/Hz",
+        f"monitor vs fleet/flight.json (uavjam fly's fleet scoring of every flight.csv): "
+        f"difference {s['max_abs_diff_bps_hz']:.2e} ({'match' if s['match'] else 'MISMATCH'})",
+    ]
+    if sep is not None:
+        lines.append(f"smallest flown separation {sep['min_m']:.2f} m ({' and '.join(sep['pair'])}"
+                     f" at t={sep['at_s']:.1f} s)" + ("" if planned_sep is None else
+                                                       f"; planned {planned_sep['min_m']:.2f} m"))
+    for vid, v in a["vehicles"].items():
+        err = v.get("max_horizontal_error_m")
+        lines.append(f"  {vid}: {v['message']}" + ("" if err is None else
+                                                   f"; largest horizontal error {err:.2f} m"))
+    lines.append(f"wrote {s['out']}/plan.json, status.csv, summary.json, logs/, fleet/, "
+                 "flight_<plan id>/ per vehicle"
+                 + (", mission/" if s.get("mission_files") else ""))
+    return lines
 # ---- end fleet ----------------------------------------------------------------------------
 
 
@@ -499,8 +622,8 @@ def _start_stack(args: argparse.Namespace, setup: _Setup, stack: _Stack, env: di
 
         probe.listen(convert.ALICE_POWER_TOPIC, Float64, convert.state_qos())
         if args.autopilot == "sitl":
-            stack.sitl = _start_sitl(args, out)
-        stack.url = stack.sitl.url if stack.sitl is not None else args.autopilot
+            stack.sitls.append(_start_sitl(args, out))
+        stack.url = stack.sitls[0].url if stack.sitls else args.autopilot
         params = {"export_dir": str(out / "bridge"), "url": stack.url,
                   "fly_mode": args.fly_mode, "flight_dir": str(out)}
         if args.wind is not None:
@@ -547,15 +670,20 @@ def _fly_plan(args: argparse.Namespace, stack: _Stack, plan_msg: Any,
     print(table_header(), flush=True)
     t_fly = time.monotonic()
     if args.autopilot is not None:
-        speed = args.speedup if stack.sitl is not None else 1.0
+        speed = args.speedup if stack.sitls else 1.0
     else:
         speed = args.time_scale
     budget = 3.0 * n * plan_msg.slot_s / speed + (300.0 if args.autopilot is not None else 60.0)
     failed = None
     if args.autopilot is not None:
-        stack.flight = _start_flight(stack.probe, stack.started, plan_msg.plan_id,
-                                     args.bridge_timeout, budget)
-        failed = _flight_failed(stack.probe, plan_msg.plan_id, stack.flight)
+        plans = {vid: m.plan_id for vid, m in stack.vehicle_plans.items()} or {
+            "": plan_msg.plan_id}
+        checks = []
+        for ns, pid in plans.items():  # a fleet: each bridge holds at q0 for the others
+            stack.flights[ns] = box = _start_flight(stack.probe, stack.started, pid,
+                                                    args.bridge_timeout, budget, ns)
+            checks.append(_flight_failed(stack.probe, pid, box, ns))
+        failed = _first_failure(checks)
     last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain)
     return last, time.monotonic() - t_fly
 
@@ -597,9 +725,9 @@ def _autopilot_summary(args: argparse.Namespace, stack: _Stack, summary: dict[st
                        plan_msg: Any, last: Any, out: Path) -> None:
     """The flight on the autopilot, against the monitor's figures, into the summary."""
 
-    ap = _flight_result(stack.flight, args.bridge_timeout)
-    ap.update(url=stack.url, sitl=stack.sitl is not None,
-              speedup=args.speedup if stack.sitl else None, fly_mode=args.fly_mode,
+    ap = _flight_result(stack.flights[""], args.bridge_timeout)
+    ap.update(url=stack.url, sitl=bool(stack.sitls),
+              speedup=args.speedup if stack.sitls else None, fly_mode=args.fly_mode,
               monitor_at_candidates_bps_hz=list(last.avg_secrecy_at_candidates_bps_hz))
     alice = [float(m.data) for m in stack.probe.got(convert.ALICE_POWER_TOPIC)]
     (out / "alice_power.csv").write_text(
@@ -628,11 +756,14 @@ def _finish(args: argparse.Namespace, stack: _Stack, summary: dict[str, Any], pl
     if args.bridge is not None:
         summary["bridge"] = _bridge_result(stack.probe, stack.started, plan_msg.plan_id,
                                            args.bridge_timeout)
-    if args.autopilot is not None:
+    if args.autopilot is not None and stack.vehicle_plans:
+        _fleet_autopilot_summary(args, stack, summary, last, out)
+    elif args.autopilot is not None:
         _autopilot_summary(args, stack, summary, plan_msg, last, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    lines = (autopilot_summary_lines(summary) if args.autopilot is not None
-             else summary_lines(summary))
+    lines = (fleet_autopilot_summary_lines(summary) if args.autopilot is not None
+             and stack.vehicle_plans else autopilot_summary_lines(summary)
+             if args.autopilot is not None else summary_lines(summary))
     print("\n".join(lines), flush=True)
     bridge_ok = args.bridge is None or summary["bridge"]["success"]
     flown_ok = args.autopilot is None or summary["autopilot"]["finished"]
@@ -643,9 +774,9 @@ def _stop_stack(args: argparse.Namespace, stack: _Stack) -> None:
 
     with procs.interrupts_deferred():  # a second Ctrl-C waits for it too, then exits 130
         procs.stop_all(stack.started)  # the bridge first commands RTL/LAND, then SITL goes
-        if stack.sitl is not None:
-            stack.sitl.stop()
-            print(f"uavjam demo: ArduCopter SITL (pid {stack.sitl.proc.pid}) stopped", flush=True)
+        for sitl in stack.sitls:
+            sitl.stop()
+            print(f"uavjam demo: ArduCopter SITL (pid {sitl.proc.pid}) stopped", flush=True)
         if stack.recorder is not None:
             counts = stack.recorder.close()
             print(f"uavjam demo: recorded {sum(counts.values())} messages on {len(counts)} "
@@ -678,48 +809,55 @@ def _check_autopilot_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--sitl-instance: must be in 0..99, got {args.sitl_instance}")
 
 
-def _start_sitl(args: argparse.Namespace, out: Path) -> Any:
-    """The bundled ArduCopter SITL, its working dir and log in DIR/sitl (stopped by PID)."""
+def _start_sitl(args: argparse.Namespace, out: Path, instance: int | None = None,
+                sysid: int | None = None, workdir: Path | None = None) -> Any:
+    """The bundled ArduCopter SITL, its working dir and log in DIR/sitl (stopped by PID); a
+    fleet's vehicle: its instance, system id and working dir."""
 
+    workdir = workdir or out / "sitl"
     try:
-        inst = args.sitl_instance if args.sitl_instance is not None else free_instance()
-        s = Sitl(instance=inst, speedup=args.speedup, workdir=out / "sitl").start()
+        inst = instance if instance is not None else (
+            args.sitl_instance if args.sitl_instance is not None else free_instance())
+        s = Sitl(instance=inst, speedup=args.speedup, workdir=workdir, sysid=sysid).start()
     except SitlError as e:
         raise _Stop(str(e)) from None
     print(f"ArduCopter SITL: instance {inst} on {s.url}, speed-up {args.speedup:g}, pid "
-          f"{s.proc.pid}; log {out / 'sitl' / 'sitl.log'}", flush=True)
+          f"{s.proc.pid}{'' if sysid is None else f', system id {sysid}'}; log "
+          f"{workdir / 'sitl.log'}", flush=True)
     return s
 
 
-def _latest_status(probe: Any, plan_id: str) -> Any:
-    """A check for probe.wait_for: the bridge's latest UploadStatus of plan_id, or None."""
+def _latest_status(probe: Any, plan_id: str, ns: str = "") -> Any:
+    """A check for probe.wait_for: the bridge's (in namespace ns) latest UploadStatus of
+    plan_id, or None."""
 
     def latest() -> Any:
-        got = [m for m in probe.got(UPLOAD_STATUS_TOPIC) if m.plan_id == plan_id]
+        got = [m for m in probe.got(_status_key(ns)) if m.plan_id == plan_id]
         return got[-1] if got else None
     return latest
 
 
 def _start_flight(probe: Any, started: list, plan_id: str, ready_s: float,
-                  flight_s: float) -> dict[str, Any]:
-    """Once the bridge has exported plan_id, send its ~/fly_plan goal from a thread; the
-    dict gets the FlyPlan result ("result") or why there is none ("error")."""
+                  flight_s: float, ns: str = "") -> dict[str, Any]:
+    """Once the bridge (in namespace ns) has exported plan_id, send its ~/fly_plan goal from
+    a thread; the dict gets the FlyPlan result ("result") or why there is none ("error")."""
     from uavjam_msgs.action import FlyPlan  # ROS messages: only once ROS is set up
 
     try:
-        probe.wait_for(_latest_status(probe, plan_id), ready_s, "the mavlink_bridge's export")
+        probe.wait_for(_latest_status(probe, plan_id, ns), ready_s, "the mavlink_bridge's export")
     except TimeoutError as e:
         raise _Stop(f"the mavlink_bridge did not export plan {plan_id}: {e}") from None
     _check_alive(started)
     box: dict[str, Any] = {}
+    action = convert.topic_in(ns, "mavlink_bridge/fly_plan")
 
     def send() -> None:
         try:
-            box["result"] = probe.send_goal(FlyPlan, "/mavlink_bridge/fly_plan",
-                                            FlyPlan.Goal(plan_id=plan_id), flight_s + ready_s)
+            box["result"] = probe.send_goal(FlyPlan, action, FlyPlan.Goal(plan_id=plan_id),
+                                            flight_s + ready_s)
         except (TimeoutError, RuntimeError) as e:
             box["error"] = str(e)
-    box["thread"] = threading.Thread(target=send, name="fly_plan-goal", daemon=True)
+    box["thread"] = threading.Thread(target=send, name=f"fly_plan-goal{ns}", daemon=True)
     box["thread"].start()
     return box
 
@@ -746,22 +884,34 @@ def _flight_result(flight: dict[str, Any], timeout_s: float) -> dict[str, Any]:
     return out
 
 
-def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any]) -> Any:
+def _flight_failed(probe: Any, plan_id: str, flight: dict[str, Any], ns: str = "") -> Any:
     """A check for _fly: the bridge's reason when the flight of plan_id ended unfinished (its
     FlyPlan result), or when the bridge refused or failed to export the plan."""
     from uavjam_msgs.action import FlyPlan  # ROS messages: only once ROS is set up
 
+    who = f"the {ns + ' ' if ns else ''}mavlink_bridge"
+
     def why() -> str | None:
         r = flight.get("result")
         if r is not None and r.status != FlyPlan.Result.FINISHED:
-            return f"the mavlink_bridge: {r.message}"
+            return f"{who}: {r.message}"
         if "error" in flight:
-            return f"the mavlink_bridge's ~/fly_plan: {flight['error']}"
-        for m in probe.got(UPLOAD_STATUS_TOPIC):
+            return f"{who}'s ~/fly_plan: {flight['error']}"
+        for m in probe.got(_status_key(ns)):
             if m.plan_id == plan_id and not m.success:
-                return f"the mavlink_bridge: {m.message}"
+                return f"{who}: {m.message}"
         return None
     return why
+
+
+def _first_failure(checks: list) -> Any:
+    """One check for _fly of several bridges' checks: the first reason any gives."""
+    return lambda: next((w for w in (c() for c in checks) if w), None)
+
+
+def _status_key(ns: str) -> str:
+    """The probe's key of the UploadStatus topic of the bridge in namespace ns."""
+    return convert.topic_in(ns, UPLOAD_STATUS_TOPIC) if ns else UPLOAD_STATUS_TOPIC
 
 
 def _figures(f: dict[str, Any] | None) -> dict[str, Any] | None:

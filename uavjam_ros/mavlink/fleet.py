@@ -8,6 +8,12 @@ together (each counts its own autopilot's time_boot_ms from that instant, so the
 must run at one speed-up). The first vehicle that fails (a fault, a mode it chose itself, a
 lost link) sends every other one to RTL; so do Ctrl-C and SIGTERM (the caller's thread).
 
+The vehicles may also fly in separate processes (one mavlink_bridge node each): each holds its
+own `Fleet` of all the ids, `announce` sends its own vehicle's arrival and failure to the
+others, and their messages come back in as `arrived` / `fail` calls. Slot 0 is then a common
+wall time, `go_unix_s` (the last arrival's time plus `go_delay_s`, room for that news to
+travel), the same in every process.
+
 Files: `<out>/<id>/flight.csv` per vehicle (today's columns), and `<out>/flight.json` and
 `<out>/flight.png` for the fleet: the secrecy scored from every vehicle's flown positions and
 powers together (`fleet_figures`: metrics sums the jamming at every receiver), the
@@ -158,6 +164,7 @@ class FleetFlight(Flight):
     def __init__(self, fleet: "Fleet", vid: str, *args: Any, **kw: Any):
         super().__init__(*args, **kw)
         self.fleet, self.vid = fleet, vid
+        fleet.flights[vid] = self  # fleet.all_rtl reaches it
 
     def at_start(self) -> None:
         """Hold at q0 (GUIDED setpoints at 5 Hz) until every vehicle is at its start."""
@@ -171,7 +178,7 @@ class FleetFlight(Flight):
             if time.monotonic() - sent[0] > 0.2:
                 self.offboard.setpoint(q0, np.zeros(2), alt)
                 sent[0] = time.monotonic()
-            return self.fleet.go.is_set()
+            return self.fleet.go.is_set() and time.time() >= self.fleet.go_unix_s
         self.rx.wait(released, RENDEZVOUS_TIMEOUT_S, "waiting for every vehicle at its start")
         # A reader starved of CPU lags its link: read what is queued (1 s at most) so that
         # the clock starts on the autopilot's present time, not on a stale message's.
@@ -194,26 +201,42 @@ class FleetResult:
     results: dict[str, tuple[int, str]] = field(default_factory=dict)
 
 
+#: A fleet flown by separate processes: slot 0 is this long (wall) after the last arrival.
+GO_DELAY_S = 0.5
+
+
 class Fleet:
     """The fleet's shared state: the stop every flight reads, the rendezvous, the first
-    failure."""
+    failure. `announce(event, vid, data)` ("at_start" with the arrival's time.time(), or
+    "failed" with the message) tells vehicles flown elsewhere what one flown here did."""
 
-    def __init__(self, ids: list[str], say: Callable[[str], None]):
-        self.ids, self.say = ids, say
+    def __init__(self, ids: list[str], say: Callable[[str], None],
+                 announce: Callable[[str, str, Any], None] | None = None,
+                 go_delay_s: float = 0.0):
+        self.ids, self.say, self.announce, self.go_delay_s = ids, say, announce, go_delay_s
         self.stop = threading.Event()
         self.go = threading.Event()
+        #: Slot 0 of every vehicle, time.time() (once `go` is set).
+        self.go_unix_s = 0.0
         self.flights: dict[str, FleetFlight] = {}
         self.failed: tuple[str, str] | None = None
         self.clock_wall_s: dict[str, float] = {}
         #: The exit code of Ctrl-C, a signal or the caller's stop; None: not interrupted.
         self.interrupted: int | None = None
-        self._at_start: set[str] = set()
+        self._at_start: dict[str, float] = {}
         self._lock = threading.Lock()
 
-    def arrived(self, vid: str) -> None:
+    def arrived(self, vid: str, at_unix_s: float | None = None) -> None:
+        """vid is at its start (at_unix_s: when, time.time(); None: now)."""
+        at = time.time() if at_unix_s is None else float(at_unix_s)
         with self._lock:
-            self._at_start.add(vid)
+            if vid in self._at_start or vid not in self.ids:
+                return
+            self._at_start[vid] = at
+            if vid in self.flights and self.announce is not None:
+                self.announce("at_start", vid, at)
             if len(self._at_start) == len(self.ids):
+                self.go_unix_s = max(self._at_start.values()) + self.go_delay_s
                 self.say(f"fleet: all {len(self.ids)} vehicles at their starts; slot clock starts")
                 self.go.set()
 
@@ -223,6 +246,8 @@ class Fleet:
             if self.failed is not None or self.stop.is_set():
                 return
             self.failed = (vid, message)
+            if vid in self.flights and self.announce is not None:
+                self.announce("failed", vid, message)
             self.say(f"fleet: {vid} failed ({message}): every vehicle to RTL")
             self.all_rtl()
 
@@ -277,7 +302,7 @@ def fly_fleet(plan: Plan, vehicles: list[Vehicle], urls: dict[str, str], out_dir
                            None, out)
     fleet = Fleet([v.id for v in vehicles], say)
     for v in vehicles:
-        fleet.flights[v.id] = FleetFlight(
+        FleetFlight(
             fleet, v.id, v.plan, v.mission, links[v.id], out / v.id, opts,
             lambda s, vid=v.id: say(s.replace("fly:", f"fly {vid}:", 1)), None, fleet.stop)
     say("fleet: " + ", ".join(f"{v.id} system {links[v.id].target_system} at {urls[v.id]}"
@@ -400,4 +425,5 @@ def plot_fleet(vehicles: list[Vehicle], rows: dict[str, np.ndarray], path: str |
 
 
 __all__ = ["Vehicle", "read_fleet", "parse_connects", "fleet_figures", "min_separation",
-           "fleet_report", "FleetFlight", "Fleet", "FleetResult", "connect_all", "fly_fleet"]
+           "fleet_report", "FleetFlight", "Fleet", "GO_DELAY_S", "FleetResult", "connect_all",
+           "fly_fleet"]

@@ -166,6 +166,8 @@ class Flight:
         #: (slot clock s, ground speed m/s) of each catch-up DO_CHANGE_SPEED (mission mode).
         self.speed_commands: list[tuple[float, float]] = []
         self.rows: list[tuple[float, ...]] = []
+        #: time.time() when the slot clock started (None: not started); compares flights.
+        self.clock_start_unix_s: float | None = None
         self.reached_s: dict[int, float] = {}
         #: (slot clock s, from_deg, speed_mps) of each WIND estimate while the clock runs.
         self.wind_samples: list[tuple[float, float, float]] = []
@@ -235,6 +237,7 @@ class Flight:
     def _start_clock(self, why: str) -> None:
         """t = 0 of the slot clock, and flight.csv opened."""
         self.clock.start()
+        self.clock_start_unix_s = time.time()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._writer = CsvWriter(self.out_dir / "flight.csv")
         self.progress(f"fly: slot clock started at time_boot_ms {self.clock.t0_ms}{why}")
@@ -438,12 +441,14 @@ def remove_created(created: list[Path]) -> None:
 def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: FlightOptions,
         progress: Callable[[str], None] | None = None,
         on_sample: Callable[[Telemetry], None] | None = None,
-        stop: threading.Event | None = None, link: Link | None = None) -> FlightResult:
+        stop: threading.Event | None = None, link: Link | None = None,
+        make: Callable[..., Flight] = Flight) -> FlightResult:
     """Check the output folder, connect, configure, arm, take off, fly, end; write
     flight.csv/json/png (nothing at all when nothing was flown).
     `on_sample` gets every position message (Telemetry, with the slot, error, lateness and
     running flown secrecy once the slot clock runs); `stop` set ends the flight like Ctrl-C;
-    `link` (connected or not; closed at the end) replaces a new one to `url`.
+    `link` (connected or not; closed at the end) replaces a new one to `url`; `make` builds
+    the Flight (a fleet's vehicle: a partial of fleet.FleetFlight).
     Exit codes: 0 finished, 1 failed (no autopilot, refused, link lost, aborted by the
     vehicle), 2 refused before arming (output folder, home, --wind on an autopilot that is
     not a SITL), 130 interrupted, 128 + signal for errors.Terminated (SIGTERM 143, SIGHUP
@@ -460,7 +465,7 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
         except (LinkError, TransferError) as e:
             remove_created(created)
             return FlightResult(EXIT_FAILURE, str(e), None, out)
-    fl = Flight(plan, mission, link, out, opts, say, on_sample, stop)
+    fl = make(plan, mission, link, out, opts, say, on_sample, stop)
     code, msg = _fly_connected(fl, link, say)
     rep = None
     if fl.rows:
@@ -475,7 +480,7 @@ def fly(plan: Plan, mission: Mission, url: str, out_dir: str | Path, opts: Fligh
                    status="finished" if code == 0 else "aborted" if aborted else
                    "interrupted" if code > 128 else "failed",  # 130, or 128 + signal
                    aborted=msg if aborted else None, notes=fl.notes, replans=fl.loop.replans,
-                   speed_commands=fl.speed_commands)
+                   speed_commands=fl.speed_commands, clock_start_unix_s=fl.clock_start_unix_s)
         report.write_files(out, plan, rows, rep, say)
     else:
         remove_created(created)

@@ -117,12 +117,14 @@ class Sitl:
         self.stop()
 
 
-def free_instance(first: int = 0, last: int = 49) -> int:
-    """The first instance in first..last none of whose TCP ports is listening."""
-    for i in range(first, last + 1):
-        if not any(_listening(5760 + 10 * i + k) for k in (0, 2, 3)):
+def free_instance(first: int = 0, last: int = 49, count: int = 1) -> int:
+    """The first instance i in first..last such that none of the TCP ports of instances
+    i..i + count - 1 (a fleet's) is listening."""
+    for i in range(first, last - count + 2):
+        if not any(_listening(5760 + 10 * j + k) for j in range(i, i + count) for k in (0, 2, 3)):
             return i
-    raise SitlError(f"ArduCopter SITL: instances {first}..{last} are all in use")
+    what = "are all in use" if count == 1 else f"have no {count} consecutive free ones"
+    raise SitlError(f"ArduCopter SITL: instances {first}..{last} {what}")
 
 
 def _listening(port: int) -> bool:

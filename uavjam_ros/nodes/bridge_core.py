@@ -4,20 +4,23 @@ telemetry on the slot clock -> UAV states and Alice's power (``FlownStates``).
 ``mavlink_bridge_node`` is its adapter."""
 from __future__ import annotations
 
+import json
 import math
 import os
 import queue
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import (ExportError, FlightOptionsError, HomeError, Interrupted, LinkError,
-                      MissionBuildError, SigningError, TransferError)
+from ..errors import (EXIT_FAILURE, ExportError, FlightOptionsError, HomeError, Interrupted,
+                      LinkError, MissionBuildError, SigningError, TransferError)
 from ..mavlink import files, flight, geo, settings
+from ..mavlink.fleet import GO_DELAY_S, Fleet, FleetFlight
 from ..mavlink.mission import AUTOPILOTS, END_ACTIONS, Mission, build_mission
 from ..mavlink.mission_protocol import transfer
 from ..mavlink.report import flown_at
@@ -30,6 +33,9 @@ from .params import ParamSpec, settings_type
 
 NODE_NAME = "mavlink_bridge"
 STATUS_TOPIC = convert.UPLOAD_STATUS_TOPIC
+#: A fleet's bridges tell each other (std_msgs/String, JSON `fleet_event`) when their
+#: vehicle is at its start and when it failed; one absolute topic for every namespace.
+FLEET_TOPIC = "/uavjam/fleet_events"
 DEFAULT_EXPORT_DIR = "~/.uavjam/missions"
 FLY_MODES = ("none",) + flight.MODES
 #: FlyPlan result status codes (uavjam_msgs/action/FlyPlan's constants, by the same names).
@@ -105,6 +111,12 @@ def bridge_specs() -> list[ParamSpec]:
                   0.0, 3600.0),
         ParamSpec("replan_solve_s", 60.0, "Flying: a replan's solve time limit [s].", 1.0,
                   3600.0),
+        # issue 18 item 5: a fleet's bridges fly on one slot clock (FLEET_TOPIC)
+        ParamSpec("vehicle_id", "", "In a fleet: this bridge's vehicle (its plans' ids end in "
+                  "'.<vehicle_id>'); '' : one vehicle alone."),
+        ParamSpec("fleet_vehicles", "", "In a fleet: every vehicle's id, comma-separated; the "
+                  "bridges hold their vehicles at their starts until all are there, start slot "
+                  "0 together and RTL together when one fails; '' : alone."),
     ]
 
 
@@ -145,7 +157,42 @@ def check_values(values: dict[str, Any]) -> str | None:
             SimWind.parse(values["sim_wind"])
         except FlightOptionsError as e:
             return f"sim_{e}"
+    if values["fleet_vehicles"] or values["vehicle_id"]:
+        ids = fleet_ids(values)
+        if values["vehicle_id"] not in ids:
+            return (f"vehicle_id: {values['vehicle_id']!r} is not one of fleet_vehicles "
+                    f"({values['fleet_vehicles']!r})")
+        if len(set(ids)) != len(ids):
+            return f"fleet_vehicles: an id is given twice in {values['fleet_vehicles']!r}"
     return None
+
+
+def fleet_ids(values: dict[str, Any]) -> list[str]:
+    """fleet_vehicles as a list ([] : a vehicle alone)."""
+    return [v.strip() for v in values["fleet_vehicles"].split(",") if v.strip()]
+
+
+def fleet_event_from_text(text: str) -> dict[str, Any]:
+    """A FLEET_TOPIC message's JSON (fleet_event's keys); convert.MessageError if not one."""
+    try:
+        ev = json.loads(text)
+    except ValueError:
+        ev = None
+    if not (isinstance(ev, dict) and all(isinstance(ev.get(k), str) and ev[k]
+                                         for k in ("fleet", "vehicle", "event"))
+            and ev["event"] in ("at_start", "failed")):
+        raise convert.MessageError("data", f"not a fleet event: {text[:80]!r}")
+    if ev["event"] == "at_start" and not (isinstance(ev.get("at_unix_s"), (int, float))
+                                          and math.isfinite(ev["at_unix_s"])):
+        raise convert.MessageError("at_unix_s", f"an at_start without a time: {text[:80]!r}")
+    return ev
+
+
+def fleet_event(fleet_id: str, event: str, vid: str, data: Any) -> dict[str, Any]:
+    """A FLEET_TOPIC message: "at_start" (data: time.time() of the arrival) or "failed"
+    (data: the reason) of vehicle vid in the fleet plan fleet_id."""
+    return {"fleet": fleet_id, "event": event, "vehicle": vid,
+            **({"at_unix_s": float(data)} if event == "at_start" else {"message": str(data)})}
 
 
 @dataclass
@@ -211,6 +258,13 @@ class BridgeCore:
         self.flown_ids: set[str] = set()
         self.ready: dict[str, tuple[Plan, Mission]] = {}
         self._last_hold_s = -math.inf
+        # a fleet (fleet_vehicles): the other bridges' events, the fleet in the air, and
+        # where this bridge's own events go (the node's FLEET_TOPIC publisher)
+        self.fleet_events: list[dict[str, Any]] = []
+        self.fleet: Fleet | None = None
+        self.fleet_id = ""
+        self.announce: Callable[[dict[str, Any]], None] | None = None
+        self._fleet_lock = threading.Lock()
 
     @property
     def home(self) -> geo.Home:
@@ -388,6 +442,40 @@ class BridgeCore:
         return BridgeResult(convert.plan_id_of(plan), self.values["url"], False,
                             f"{why} (exit 1)", status=LINK_LOST)
 
+    # ---- a fleet: one slot clock for every bridge (issue 18 item 5) ----------------------
+    def on_fleet_event(self, ev: dict[str, Any]) -> None:
+        """Another bridge's FLEET_TOPIC event: kept (a flight that starts later replays it),
+        and passed to the fleet in the air when it is that fleet's."""
+        if not isinstance(ev, dict) or ev.get("vehicle") == self.values["vehicle_id"]:
+            return
+        with self._fleet_lock:
+            self.fleet_events = (self.fleet_events + [ev])[-64:]
+            fleet = self.fleet if ev.get("fleet") == self.fleet_id else None
+        if fleet is not None:
+            _apply_fleet_event(fleet, ev)
+
+    def fleet_for(self, plan_id: str, stop: Any) -> tuple[Fleet | None, Any]:
+        """(the Fleet of a fleet bridge's flight of plan_id, the flight's stop with the
+        fleet's), or (None, stop) for a vehicle alone. The other bridges' events of that
+        fleet seen so far are replayed into it."""
+        ids, vid = fleet_ids(self.values), self.values["vehicle_id"]
+        if not ids:
+            return None, stop
+        fleet_id = plan_id.removesuffix(f".{vid}")
+
+        def announce(event: str, v: str, data: Any) -> None:
+            if self.announce is not None:
+                self.announce(fleet_event(fleet_id, event, v, data))
+        fleet = Fleet(ids, self.log, announce, GO_DELAY_S)
+        with self._fleet_lock:
+            self.fleet, self.fleet_id = fleet, fleet_id
+            seen = [e for e in self.fleet_events if e.get("fleet") == fleet_id]
+        for ev in seen:
+            _apply_fleet_event(fleet, ev)
+        self.log(f"fleet {fleet_id}: {vid} of {', '.join(ids)}; holding at the start until "
+                 "every vehicle is at its own")
+        return fleet, _Stop(stop, fleet.stop) if stop is not None else fleet.stop
+
     def fly_plan(self, plan: Plan, link: Link,
                  emit: Callable[[tuple[np.ndarray, float] | None, list[StateSample], list[float]],
                                 None],
@@ -418,14 +506,36 @@ class BridgeCore:
             emit((s.xyz_m, s.yaw_rad), states, alice)
 
         res = None
+        fleet, stop = self.fleet_for(pid, stop)
+        make = (flight.Flight if fleet is None
+                else partial(FleetFlight, fleet, self.values["vehicle_id"]))
         try:
             res = flight.fly(plan, self.active_mission, self.values["url"], out,
                              self.flight_options(), progress=self.log, on_sample=on_sample,
-                             stop=stop, link=link)
+                             stop=stop, link=link, make=make)
         finally:  # also when fly() raised: Alice's power goes to 0
             emit(None, *fs.finish(res is not None and res.exit_code == 0, now()))
             self.flying_id = None
+            if fleet is not None:
+                res = self._fleet_end(fleet, res)
         return self.flight_result(pid, res)
+
+    def _fleet_end(self, fleet: Fleet, res: flight.FlightResult | None
+                   ) -> flight.FlightResult | None:
+        """A fleet flight's end: this vehicle's failure (or cancel) goes to the others; a
+        flight ended by another vehicle's failure says so."""
+        vid = self.values["vehicle_id"]
+        with self._fleet_lock:
+            self.fleet = None
+        if res is None or res.exit_code == 0:
+            return res
+        other = fleet.failed is not None and fleet.failed[0] != vid
+        if not other:
+            fleet.fail(vid, res.message)
+            return res
+        why = f"fleet: {fleet.failed[0]} failed ({fleet.failed[1]}); {vid} sent to RTL"
+        self.log(f"FAILED: {why}")
+        return flight.FlightResult(EXIT_FAILURE, why, res.report, res.out_dir)  # not a cancel
 
     def hold_states(self, now_s: float) -> list[StateSample]:
         """fly_mode between flights: a holding state (2 Hz) at the autopilot's position."""
@@ -510,6 +620,15 @@ class BridgeOutputs:
     diagnostics: Callable[[], None]
     warn: Callable[[str], None] = print
     error: Callable[[str], None] = print
+
+
+def _apply_fleet_event(fleet: Fleet, ev: dict[str, Any]) -> None:
+    """Another bridge's vehicle at its start, or failed, into this bridge's Fleet."""
+    vid = str(ev.get("vehicle", ""))
+    if ev.get("event") == "at_start":
+        fleet.arrived(vid, float(ev["at_unix_s"]))
+    elif ev.get("event") == "failed":
+        fleet.fail(vid, str(ev.get("message", "failed")))
 
 
 class _Stop:

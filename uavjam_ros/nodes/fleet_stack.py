@@ -16,7 +16,8 @@ def fleet_nodes(sc: Scenario, autopilot: str = "sim", sitl_instance_base: int = 
     """(executable, namespace, parameters) of every node; a vehicle's simulator holds at its
     start, a vehicle's bridge talks to SITL instance base + k (its own port; the SITLs are
     started with system ids 1..K by whoever starts them) and flies its plan on a ~/fly_plan
-    goal."""
+    goal, holding at its start until every bridge's vehicle is at its own: slot 0 is one
+    wall time for all (bridge_core.FLEET_TOPIC), and one vehicle's failure sends all to RTL."""
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot: {autopilot!r} is not one of {', '.join(AUTOPILOTS)}")
     out: list[tuple[str, str, dict[str, Any]]] = [
@@ -24,7 +25,8 @@ def fleet_nodes(sc: Scenario, autopilot: str = "sim", sitl_instance_base: int = 
     for k, u in enumerate(sc.fleet):
         if autopilot == "sitl":
             out.append(("mavlink_bridge", u.id, {"url": Sitl(instance=sitl_instance_base + k).url,
-                                                 "fly_mode": "offboard"}))
+                                                 "fly_mode": "offboard", "vehicle_id": u.id,
+                                                 "fleet_vehicles": ",".join(sc.vehicle_ids)}))
         else:
             out.append(("sim_uav", u.id, {"initial_xy_m": [float(x) for x in u.uav_start_m]}))
     return out

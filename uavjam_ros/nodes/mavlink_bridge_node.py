@@ -27,6 +27,7 @@ first, and flies the goals' plans; the executor stays free for parameters, plans
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Any
@@ -36,15 +37,16 @@ from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from uavjam_msgs.action import FlyPlan
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 from uavjam_msgs.msg import Plan as PlanMsg
 from uavjam_msgs.msg import UavState, UploadStatus
 
 from . import convert
 from .base import Diagnostics, Rejects, declare_settings, watch_parameters
-from .bridge_core import (LINK_KEYS, NODE_NAME, REFUSED, STATUS_TOPIC, BridgeCore,
+from .bridge_core import (FLEET_TOPIC, LINK_KEYS, NODE_NAME, REFUSED, STATUS_TOPIC, BridgeCore,
                           BridgeOutputs, BridgeResult, BridgeSettings, BridgeWorker,
-                          FlightFeedback, FlyJob, bridge_specs, check_values)
+                          FlightFeedback, FlyJob, bridge_specs, check_values,
+                          fleet_event_from_text)
 from .convert import Diag
 
 __all__ = ["NODE_NAME", "BridgeCore", "bridge_specs", "check_values", "main"]
@@ -74,6 +76,11 @@ class MavlinkBridgeNode(Node):
         self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC,
                                                convert.state_qos())
         self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
+        # a fleet's bridges: one slot clock, and RTL together (bridge_core.FLEET_TOPIC)
+        self.fleet_pub = self.create_publisher(String, FLEET_TOPIC, convert.state_qos(64))
+        self.create_subscription(String, FLEET_TOPIC, self._on_fleet_event,
+                                 convert.state_qos(64))
+        self.core.announce = self._announce
         self._diag_timer = self.create_timer(self.settings.diagnostics_period_s,
                                              self._publish_diagnostics)
         self._fly_server = ActionServer(self, FlyPlan, "~/fly_plan", self._execute_fly,
@@ -108,6 +115,15 @@ class MavlinkBridgeNode(Node):
         refused = self.worker.offer_plan(plan) if plan is not None else None
         if refused is not None:
             self._publish_status(refused)
+
+    def _on_fleet_event(self, msg: Any) -> None:
+        ev = self.rejects.take(FLEET_TOPIC, lambda m: fleet_event_from_text(m.data), msg)
+        if ev is not None:
+            self.core.on_fleet_event(ev)
+
+    def _announce(self, ev: dict) -> None:
+        if self._live():
+            self.fleet_pub.publish(String(data=json.dumps(ev)))
 
     # ---- the ~/fly_plan action (an executor thread) ---------------------------------
     def _execute_fly(self, goal: Any) -> Any:

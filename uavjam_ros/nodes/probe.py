@@ -7,9 +7,10 @@ be in ``os.environ``.
 """
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from . import convert
 
@@ -33,6 +34,11 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
+        #: Held by each spin_once: an action client is made and destroyed outside of one
+        #: (goals sent from several threads at once: a client destroyed mid-wait-set broke
+        #: the executor, "action client pointer is invalid").
+        self._spin_lock = threading.Lock()
+        self._lock_wanted = 0
         self.messages: dict[str, list[Any]] = {}
         self._stop = False
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
@@ -40,8 +46,11 @@ class Probe:
 
     def _spin(self) -> None:
         while not self._stop and self.context.ok():
+            if self._lock_wanted:
+                time.sleep(0.002)  # let the thread that waits for _spin_lock have it
             try:
-                self.executor.spin_once(timeout_sec=0.05)
+                with self._spin_lock:
+                    self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # noqa: BLE001 - shutting down
                 if self._stop:
                     break
@@ -117,7 +126,8 @@ class Probe:
         each feedback message, `on_accept` the goal handle (e.g. to cancel it)."""
         from rclpy.action import ActionClient
 
-        client = ActionClient(self.node, action_type, name)
+        with self._outside_spin():
+            client = ActionClient(self.node, action_type, name)
         try:
             if not client.wait_for_server(timeout_sec=timeout_s):
                 raise TimeoutError(f"action {name} not available after {timeout_s:g} s")
@@ -131,7 +141,20 @@ class Probe:
             return self._wait(handle.get_result_async(), timeout_s,
                               f"action {name} gave no result").result
         finally:
-            client.destroy()
+            with self._outside_spin():
+                client.destroy()
+
+    @contextlib.contextmanager
+    def _outside_spin(self) -> Iterator[None]:
+        """Between two spin_once calls (the executor is not walking the node's entities)."""
+        with self.lock:
+            self._lock_wanted += 1
+        try:
+            with self._spin_lock:
+                yield
+        finally:
+            with self.lock:
+                self._lock_wanted -= 1
 
     def replan(self, name: str = "/planner/replan", from_current: bool = False,
                timeout_s: float = 120.0, feedback: Callable[[Any], None] | None = None) -> Any:

@@ -1,0 +1,115 @@
+"""`uavjam demo --uavs 2 --autopilot sitl` (issue 18 item 5): the fleet's planner, monitor and
+one mavlink_bridge per vehicle namespace (fleet_stack.fleet_nodes, what
+`ros2 launch uavjam_ros fleet.launch.py uavs:=2 autopilot:=sitl` starts), flying on two real
+ArduCopter SITLs that the demo starts (instances UAVJAM_SITL_INSTANCE_BASE + 2, + 3; system
+ids 1 and 2) and stops by PID, on config/scenarios/fleet_short.yaml (80 s at 30 m, 60 m
+apart), speed-up 10.
+
+What is checked, from the files, against computations of this file: both vehicles flew the
+whole schedule from their own starts; the bridges' slot clocks started at one wall time
+(within one slot of autopilot time: the shared clock of bridge_core.FLEET_TOPIC); the fleet's
+flown secrecy, both vehicles' jamming summed, recomputed with plain numpy from MODEL.md section
+8 (test_fleet_fly.secrecy_brute) at Eve's candidates, equals the summary's and the monitor's
+and is >= 0.95 of the plan's; the flown separation, recomputed from the rows, is >= 15 m; no
+SITL is left running.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_fleet_fly import secrecy_brute
+from test_sitl_fly import flown_states, read_rows
+from uavjam_ros.planfile import read_plan
+
+REPO = Path(__file__).resolve().parent.parent
+INSTANCE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0")) + 2  # test_sitl_fleet: + 0, 1
+SPEEDUP = 10.0
+
+
+@pytest.mark.ros
+def test_demo_flies_a_fleet_on_two_sitls_on_one_slot_clock(ros_env, ros_domain_id, tmp_path):
+    out = tmp_path / "demo"
+    # `known` (Eve at the planner's default 150,250): the plan jams while Alice speaks, so the
+    # summed jamming of the two flown vehicles counts in the secrecy checked below
+    r = subprocess.run(
+        [sys.executable, "-m", "uavjam_ros.cli", "demo", "--uavs", "2", "--autopilot", "sitl",
+         "--speedup", f"{SPEEDUP:g}", "--sitl-instance", str(INSTANCE), "--objective", "known",
+         "--domain-id", str(ros_domain_id), "--out", str(out), "--no-export",
+         "--print-period", "2"],
+        cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}"
+                     for p in (out / "logs").glob("*.log"))
+    assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:], logs)
+    # two SITLs, their own instances and system ids, both stopped by PID
+    sitls = re.findall(r"SITL: instance (\d+) on \S+, speed-up 10, pid (\d+), system id (\d+)",
+                       r.stdout)
+    assert [(int(i), int(s)) for i, _, s in sitls] == [(INSTANCE, 1), (INSTANCE + 1, 2)], r.stdout
+    for _, pid, _ in sitls:
+        assert f"ArduCopter SITL (pid {pid}) stopped" in r.stdout
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(
+            f"/proc/{pid}/status").read_text()
+    for k, vid in enumerate(("uav0", "uav1")):
+        assert f"fly: connected to system {k + 1}" in (
+            out / "logs" / f"{vid}.mavlink_bridge.log").read_text()
+
+    s = json.loads((out / "summary.json").read_text())
+    ap = s["autopilot"]
+    plan = read_plan(out / "plan.json")
+    sc = plan.scenario
+    assert plan.k == 2 and ap["finished"] and ap["fleet"] and s["match"], s
+    assert s["slots_flown"] == plan.n_slots
+    T = plan.n_slots * plan.slot_s
+    qs, pus, rows, starts = [], [], {}, []
+    for k, vid in enumerate(sc.vehicle_ids):
+        v = ap["vehicles"][vid]
+        assert v["finished"], v
+        d = Path(v["flight_dir"])
+        rows[vid] = read_rows(d / "flight.csv")
+        rw = rows[vid]
+        assert rw[0, 0] <= 0.5 and rw[-1, 0] >= T - 0.5  # each flew the whole schedule
+        assert np.hypot(*(rw[0, 1:3] - sc.fleet[k].uav_start_m)) < 3.0  # from its own start
+        vp = plan.vehicle_plan(k)
+        q, pu = flown_states(vp, rw)
+        qs.append(q)
+        pus.append(pu)
+        starts.append(json.loads((d / "flight.json").read_text())["clock_start_unix_s"])
+    # one slot clock: slot 0 at one wall time, within one slot of autopilot time
+    spread_s = max(starts) - min(starts)
+    assert spread_s * SPEEDUP <= plan.slot_s, starts
+    assert ap["clock_start_spread_s"] == pytest.approx(spread_s, abs=1e-9)
+
+    # the flown separation, from the rows
+    r0, r1 = rows["uav0"], rows["uav1"]
+    sep = np.sqrt(sum((r0[:, j] - np.interp(r0[:, 0], r1[:, 0], r1[:, j])) ** 2
+                      for j in (1, 2, 3)))
+    assert sep.min() >= 15.0
+    assert ap["separation"]["flown"]["min_m"] == pytest.approx(sep.min(), abs=0.5)
+
+    # the fleet's secrecy at Eve's candidates, both vehicles' jamming summed, recomputed
+    cand = np.array([c[:2] for c in sc.eve_candidates_m])
+    z = np.array([u.altitude_m for u in sc.fleet])
+    s_plan = secrecy_brute(sc, plan.fleet_q_xy_m, z, plan.source_power_w, plan.fleet_jam_power_w,
+                           cand)
+    s_flown = secrecy_brute(sc, qs, z, plan.source_power_w, pus, cand)
+    assert np.allclose(ap["flown"]["at_candidates_bps_hz"], s_flown, rtol=1e-6, atol=1e-9)
+    assert np.allclose(ap["monitor_at_candidates_bps_hz"], s_flown, rtol=1e-6, atol=1e-9)
+    assert np.allclose(ap["planned"]["at_candidates_bps_hz"], s_plan, rtol=1e-6, atol=1e-9)
+    on = plan.fleet_jam_power_w > 0
+    assert on[0].sum() >= 10 and on[1].sum() >= 10, "both vehicles must jam for this to count"
+    print(f"fleet at Eve (150, 250): planned {s_plan[0]:.4f}, flown {s_flown[0]:.4f} "
+          f"({s_flown[0] / s_plan[0]:.4f}); expected over E: planned "
+          f"{s['plan_expected_bps_hz']:.4f}, flown {s['monitor_expected_bps_hz']:.4f}; "
+          f"separation {sep.min():.1f} m; clock start spread {spread_s * 1000:.1f} ms wall")
+    assert s_flown[0] >= 0.95 * s_plan[0]  # the plan's own Eve
+    assert s["monitor_expected_bps_hz"] >= 0.95 * s["plan_expected_bps_hz"]
+    assert "fleet secrecy over Eve's region, flown (monitor)" in r.stdout
+    assert "smallest flown separation" in r.stdout
+    assert (out / "fleet" / "flight.json").is_file() and (out / "fleet" / "flight.png").is_file()
