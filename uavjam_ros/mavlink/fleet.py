@@ -165,6 +165,10 @@ class FleetFlight(Flight):
         super().__init__(*args, **kw)
         self.fleet, self.vid = fleet, vid
         fleet.flights[vid] = self  # fleet.all_rtl reaches it
+        #: (time.time(), the autopilot's time in ms) pairs by TIMESYNC (`ask_time`)
+        self.time_pairs: list[tuple[float, float]] = []
+        self._asked: set[int] = set()
+        self.rx.on("TIMESYNC", self._on_timesync)
 
     def at_start(self) -> None:
         """Hold at q0 (GUIDED setpoints at 5 Hz) until every vehicle is at its start."""
@@ -177,15 +181,52 @@ class FleetFlight(Flight):
         def released() -> bool:
             if time.monotonic() - sent[0] > 0.2:
                 self.offboard.setpoint(q0, np.zeros(2), alt)
+                self.ask_time()
                 sent[0] = time.monotonic()
             return self.fleet.go.is_set() and time.time() >= self.fleet.go_unix_s
         self.rx.wait(released, RENDEZVOUS_TIMEOUT_S, "waiting for every vehicle at its start")
-        # A reader starved of CPU lags its link: read what is queued (1 s at most) so that
-        # the clock starts on the autopilot's present time, not on a stale message's.
-        end = time.monotonic() + 1.0
-        while self.rx.recv(0.0) is not None and time.monotonic() < end:
-            pass
         self.fleet.clock_wall_s[self.vid] = time.monotonic()
+
+    def slot0(self) -> tuple[int, float, str] | None:
+        """Offboard: slot 0 is the fleet's go_unix_s for every vehicle, on each autopilot's
+        clock. A reader's last message can be seconds of autopilot time old (its process
+        starved of CPU: the link's backlog), and a SITL starved of CPU runs slower than its
+        speed-up, so the autopilot's clock is asked directly: TIMESYNC pairs (`ask_time`,
+        from the hold at q0 and one after the go), a line through those within 3 s of the
+        go, read at the go. The vehicle that reaches slot 0 late starts its clock in the past
+        and catches up. Mission mode: its clock starts at q0 reached in AUTO (None)."""
+        if self.opts.mode != "offboard" or not self.fleet.go.is_set():
+            return None
+        go = self.fleet.go_unix_s
+        self.ask_time()
+        self.rx.wait_for(lambda: any(w >= go for w, _ in self.time_pairs), 3.0)
+        near = np.array([p for p in self.time_pairs if abs(p[0] - go) <= 3.0], float)
+        if len(near) >= 2 and np.ptp(near[:, 0]) > 0.05:
+            slope, t0 = np.polyfit(near[:, 0] - go, near[:, 1], 1)
+            how = f"{len(near)} TIMESYNC answers, {slope / 1000:.2f}x"
+        else:
+            # No TIMESYNC answers: a reader starved of CPU lags its link; read what is queued
+            # (1 s at most), then take the last message as the present.
+            end = time.monotonic() + 1.0
+            while self.rx.recv(0.0) is not None and time.monotonic() < end:
+                pass
+            k = self.rx.speed_ratio or 1.0
+            t0 = self.st.time_boot_ms - 1000.0 * (time.time() - go) * k
+            how = f"the last message, {k:.2f}x"
+        return int(round(t0)), go, (f" (the fleet's slot 0, {time.time() - go:.3f} s of wall "
+                                    f"time ago; autopilot time by {how})")
+
+    def ask_time(self) -> None:
+        """A MAVLink TIMESYNC request: it goes straight in, and its answer (the autopilot's
+        clock when it handled it) may wait behind the link's backlog without harm."""
+        ts1 = time.time_ns()
+        self._asked.add(ts1)
+        self.link.mav.timesync_send(0, ts1)
+
+    def _on_timesync(self, m: Any) -> None:
+        if m.tc1 != 0 and m.ts1 in self._asked:
+            self._asked.discard(m.ts1)
+            self.time_pairs.append((m.ts1 / 1e9, m.tc1 / 1e6))
 
     def end_after_failure(self, e: FlightError) -> None:
         self.fleet.fail(self.vid, str(e))  # the others first: they are still flying

@@ -235,12 +235,24 @@ class Flight:
         return self.mission.waypoint_slots[0][0]
 
     def _start_clock(self, why: str) -> None:
-        """t = 0 of the slot clock, and flight.csv opened."""
+        """t = 0 of the slot clock (at the last message, or at `slot0()`), and flight.csv
+        opened."""
+        at = self.slot0()
         self.clock.start()
-        self.clock_start_unix_s = time.time()
+        if at is None:
+            self.clock_start_unix_s = time.time()
+        else:  # rows from t = 0 on: older messages still queued are no part of the flight
+            (self.clock.t0_ms, self.clock_start_unix_s), note = at[:2], at[2]
+            self._last_row_ms = max(self._last_row_ms, self.clock.t0_ms)
+            why += note
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._writer = CsvWriter(self.out_dir / "flight.csv")
         self.progress(f"fly: slot clock started at time_boot_ms {self.clock.t0_ms}{why}")
+
+    def slot0(self) -> tuple[int, float, str] | None:
+        """(the autopilot's time_boot_ms at slot 0, its time.time(), a note) when slot 0
+        is set elsewhere (a fleet's: fleet.FleetFlight); None: slot 0 is the last message."""
+        return None
 
     def close(self) -> None:
         if self._writer is not None:
