@@ -116,7 +116,8 @@ class Probe:
         Only for idempotent requests (parameters): a server drops its response when it has
         not yet discovered the client's response reader (Fast DDS waits 100 ms for it;
         ros2/rmw_fastrtps#467), and under load that wait is not enough."""
-        client = self.node.create_client(srv_type, name)
+        with self._outside_spin():
+            client = self.node.create_client(srv_type, name)
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
                 raise TimeoutError(f"service {name} not available after {timeout_s:g} s")
@@ -134,7 +135,8 @@ class Probe:
                     raise TimeoutError(f"service {name} gave no answer in {timeout_s:g} s "
                                        f"({len(futures)} requests)")
         finally:
-            self.node.destroy_client(client)
+            with self._outside_spin():
+                self.node.destroy_client(client)
 
     # ---- actions ----------------------------------------------------------------------------
     def send_goal(self, action_type: Any, name: str, goal: Any, timeout_s: float = 120.0,
