@@ -8,6 +8,12 @@ together (each counts its own autopilot's time_boot_ms from that instant, so the
 must run at one speed-up). The first vehicle that fails (a fault, a mode it chose itself, a
 lost link) sends every other one to RTL; so do Ctrl-C and SIGTERM (the caller's thread).
 
+The vehicles may also fly in separate processes (one mavlink_bridge node each): each holds its
+own `Fleet` of all the ids, `announce` sends its own vehicle's arrival and failure to the
+others, and their messages come back in as `arrived` / `fail` calls. Slot 0 is then a common
+wall time, `go_unix_s` (the last arrival's time plus `go_delay_s`, room for that news to
+travel), the same in every process.
+
 Files: `<out>/<id>/flight.csv` per vehicle (today's columns), and `<out>/flight.json` and
 `<out>/flight.png` for the fleet: the secrecy scored from every vehicle's flown positions and
 powers together (`fleet_figures`: metrics sums the jamming at every receiver), the
@@ -158,6 +164,11 @@ class FleetFlight(Flight):
     def __init__(self, fleet: "Fleet", vid: str, *args: Any, **kw: Any):
         super().__init__(*args, **kw)
         self.fleet, self.vid = fleet, vid
+        fleet.flights[vid] = self  # fleet.all_rtl reaches it
+        #: (time.time(), the autopilot's time in ms) pairs by TIMESYNC (`ask_time`)
+        self.time_pairs: list[tuple[float, float]] = []
+        self._asked: set[int] = set()
+        self.rx.on("TIMESYNC", self._on_timesync)
 
     def at_start(self) -> None:
         """Hold at q0 (GUIDED setpoints at 5 Hz) until every vehicle is at its start."""
@@ -170,15 +181,52 @@ class FleetFlight(Flight):
         def released() -> bool:
             if time.monotonic() - sent[0] > 0.2:
                 self.offboard.setpoint(q0, np.zeros(2), alt)
+                self.ask_time()
                 sent[0] = time.monotonic()
-            return self.fleet.go.is_set()
+            return self.fleet.go.is_set() and time.time() >= self.fleet.go_unix_s
         self.rx.wait(released, RENDEZVOUS_TIMEOUT_S, "waiting for every vehicle at its start")
-        # A reader starved of CPU lags its link: read what is queued (1 s at most) so that
-        # the clock starts on the autopilot's present time, not on a stale message's.
-        end = time.monotonic() + 1.0
-        while self.rx.recv(0.0) is not None and time.monotonic() < end:
-            pass
         self.fleet.clock_wall_s[self.vid] = time.monotonic()
+
+    def slot0(self) -> tuple[int, float, str] | None:
+        """Offboard: slot 0 is the fleet's go_unix_s for every vehicle, on each autopilot's
+        clock. A reader's last message can be seconds of autopilot time old (its process
+        starved of CPU: the link's backlog), and a SITL starved of CPU runs slower than its
+        speed-up, so the autopilot's clock is asked directly: TIMESYNC pairs (`ask_time`,
+        from the hold at q0 and one after the go), a line through those within 3 s of the
+        go, read at the go. The vehicle that reaches slot 0 late starts its clock in the past
+        and catches up. Mission mode: its clock starts at q0 reached in AUTO (None)."""
+        if self.opts.mode != "offboard" or not self.fleet.go.is_set():
+            return None
+        go = self.fleet.go_unix_s
+        self.ask_time()
+        self.rx.wait_for(lambda: any(w >= go for w, _ in self.time_pairs), 3.0)
+        near = np.array([p for p in self.time_pairs if abs(p[0] - go) <= 3.0], float)
+        if len(near) >= 2 and np.ptp(near[:, 0]) > 0.05:
+            slope, t0 = np.polyfit(near[:, 0] - go, near[:, 1], 1)
+            how = f"{len(near)} TIMESYNC answers, {slope / 1000:.2f}x"
+        else:
+            # No TIMESYNC answers: a reader starved of CPU lags its link; read what is queued
+            # (1 s at most), then take the last message as the present.
+            end = time.monotonic() + 1.0
+            while self.rx.recv(0.0) is not None and time.monotonic() < end:
+                pass
+            k = self.rx.speed_ratio or 1.0
+            t0 = self.st.time_boot_ms - 1000.0 * (time.time() - go) * k
+            how = f"the last message, {k:.2f}x"
+        return int(round(t0)), go, (f" (the fleet's slot 0, {time.time() - go:.3f} s of wall "
+                                    f"time ago; autopilot time by {how})")
+
+    def ask_time(self) -> None:
+        """A MAVLink TIMESYNC request: it goes straight in, and its answer (the autopilot's
+        clock when it handled it) may wait behind the link's backlog without harm."""
+        ts1 = time.time_ns()
+        self._asked.add(ts1)
+        self.link.mav.timesync_send(0, ts1)
+
+    def _on_timesync(self, m: Any) -> None:
+        if m.tc1 != 0 and m.ts1 in self._asked:
+            self._asked.discard(m.ts1)
+            self.time_pairs.append((m.ts1 / 1e9, m.tc1 / 1e6))
 
     def end_after_failure(self, e: FlightError) -> None:
         self.fleet.fail(self.vid, str(e))  # the others first: they are still flying
@@ -194,26 +242,42 @@ class FleetResult:
     results: dict[str, tuple[int, str]] = field(default_factory=dict)
 
 
+#: A fleet flown by separate processes: slot 0 is this long (wall) after the last arrival.
+GO_DELAY_S = 0.5
+
+
 class Fleet:
     """The fleet's shared state: the stop every flight reads, the rendezvous, the first
-    failure."""
+    failure. `announce(event, vid, data)` ("at_start" with the arrival's time.time(), or
+    "failed" with the message) tells vehicles flown elsewhere what one flown here did."""
 
-    def __init__(self, ids: list[str], say: Callable[[str], None]):
-        self.ids, self.say = ids, say
+    def __init__(self, ids: list[str], say: Callable[[str], None],
+                 announce: Callable[[str, str, Any], None] | None = None,
+                 go_delay_s: float = 0.0):
+        self.ids, self.say, self.announce, self.go_delay_s = ids, say, announce, go_delay_s
         self.stop = threading.Event()
         self.go = threading.Event()
+        #: Slot 0 of every vehicle, time.time() (once `go` is set).
+        self.go_unix_s = 0.0
         self.flights: dict[str, FleetFlight] = {}
         self.failed: tuple[str, str] | None = None
         self.clock_wall_s: dict[str, float] = {}
         #: The exit code of Ctrl-C, a signal or the caller's stop; None: not interrupted.
         self.interrupted: int | None = None
-        self._at_start: set[str] = set()
+        self._at_start: dict[str, float] = {}
         self._lock = threading.Lock()
 
-    def arrived(self, vid: str) -> None:
+    def arrived(self, vid: str, at_unix_s: float | None = None) -> None:
+        """vid is at its start (at_unix_s: when, time.time(); None: now)."""
+        at = time.time() if at_unix_s is None else float(at_unix_s)
         with self._lock:
-            self._at_start.add(vid)
+            if vid in self._at_start or vid not in self.ids:
+                return
+            self._at_start[vid] = at
+            if vid in self.flights and self.announce is not None:
+                self.announce("at_start", vid, at)
             if len(self._at_start) == len(self.ids):
+                self.go_unix_s = max(self._at_start.values()) + self.go_delay_s
                 self.say(f"fleet: all {len(self.ids)} vehicles at their starts; slot clock starts")
                 self.go.set()
 
@@ -223,6 +287,8 @@ class Fleet:
             if self.failed is not None or self.stop.is_set():
                 return
             self.failed = (vid, message)
+            if vid in self.flights and self.announce is not None:
+                self.announce("failed", vid, message)
             self.say(f"fleet: {vid} failed ({message}): every vehicle to RTL")
             self.all_rtl()
 
@@ -277,7 +343,7 @@ def fly_fleet(plan: Plan, vehicles: list[Vehicle], urls: dict[str, str], out_dir
                            None, out)
     fleet = Fleet([v.id for v in vehicles], say)
     for v in vehicles:
-        fleet.flights[v.id] = FleetFlight(
+        FleetFlight(
             fleet, v.id, v.plan, v.mission, links[v.id], out / v.id, opts,
             lambda s, vid=v.id: say(s.replace("fly:", f"fly {vid}:", 1)), None, fleet.stop)
     say("fleet: " + ", ".join(f"{v.id} system {links[v.id].target_system} at {urls[v.id]}"
@@ -400,4 +466,5 @@ def plot_fleet(vehicles: list[Vehicle], rows: dict[str, np.ndarray], path: str |
 
 
 __all__ = ["Vehicle", "read_fleet", "parse_connects", "fleet_figures", "min_separation",
-           "fleet_report", "FleetFlight", "Fleet", "FleetResult", "connect_all", "fly_fleet"]
+           "fleet_report", "FleetFlight", "Fleet", "GO_DELAY_S", "FleetResult", "connect_all",
+           "fly_fleet"]
