@@ -258,11 +258,21 @@ def pu_minorant(d: ProblemData, st, pa, pu, act):
     const = (np.log(zb0)[:, None] + np.log(ze0) - np.log1p(jb0)[:, None]
              - np.log(a_w + jw0) - (slope * x0[:, :, None]).sum(axis=0))
 
+    def over_k(a):
+        return a[0] if k == 1 else a.sum(axis=0)  # one vehicle: the sum is its term
+
     def surr_all(x):
+        # in place, the same operations as log(b)[:, None] + log((1 + J_w) / ze0) + const
+        # + sum_k slope_k x_k, in that order
         x = np.reshape(x, (k, n))
-        val = (np.log((a_b + (ub * x).sum(axis=0)) / zb0)[:, None]
-               + np.log((1.0 + (uw * x[:, :, None]).sum(axis=0)) / ze0) + const
-               + (slope * x[:, :, None]).sum(axis=0))
-        return (val * act).sum(axis=0) / n
+        val = over_k(uw * x[:, :, None])
+        val += 1.0
+        val /= ze0
+        np.log(val, out=val)
+        val += np.log((a_b + (ub * x).sum(axis=0)) / zb0)[:, None]
+        val += const
+        val += over_k(slope * x[:, :, None])
+        val *= act
+        return val.sum(axis=0) / n
 
     return surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const)
