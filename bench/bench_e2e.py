@@ -9,7 +9,8 @@ folder. Cases (Table I): `plan` with the expected, known (Eve at 150,250) and cv
 and `evaluate` (of the base's expected plan, with the exact ergodic rates); `--sweep` adds
 the paper sweep (`uavjam sweep paper`, 2 workers; minutes). Prints per-case median times and
 their ratio (base / new; the machine may be shared, so only ratios of the same run count),
-and checks that every number the two report agrees: 1e-6 relative (1e-12 absolute near 0),
+the same for their CPU time (user + system, less noisy on a shared machine), and checks
+that every number the two report agrees: 1e-6 relative (1e-12 absolute near 0),
 the exact ergodic rates 1e-9, and no objective below the base's.
 """
 from __future__ import annotations
@@ -19,6 +20,7 @@ import csv
 import json
 import math
 import os
+import resource
 import signal
 import statistics
 import subprocess
@@ -37,11 +39,19 @@ CASES = {
 }
 
 
-def run(tree: Path, args: list[str], cwd: Path, timeout_s: float) -> tuple[float, str]:
-    """Wall time of `python -m uavjam_ros.cli ARGS` with `tree` first on the path."""
+def children_cpu_s() -> float:
+    """User + system CPU seconds of the waited-for child processes so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run(tree: Path, args: list[str], cwd: Path, timeout_s: float) -> tuple[float, float, str]:
+    """Wall and CPU time of `python -m uavjam_ros.cli ARGS` with `tree` first on the path
+    (CPU: user + system of it and the processes it waited for, less noisy on a shared
+    machine than the wall time)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(tree)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-    t0 = time.perf_counter()
+    c0, t0 = children_cpu_s(), time.perf_counter()
     # its own session, so a timeout stops the sweep's worker processes too
     r = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=cwd, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -52,11 +62,11 @@ def run(tree: Path, args: list[str], cwd: Path, timeout_s: float) -> tuple[float
         os.killpg(r.pid, signal.SIGKILL)
         r.communicate()
         raise RuntimeError(f"{tree.name}: {' '.join(args)}: over {timeout_s:g} s") from None
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, children_cpu_s() - c0
     if r.returncode != 0:
         raise RuntimeError(f"{tree.name}: {' '.join(args)}: exit {r.returncode}: "
                            f"{(err.strip().splitlines() or [''])[-1]}")
-    return dt, out
+    return dt, cpu, out
 
 
 def compare(a, b, path: str = "", exact: bool = False) -> list[str]:
@@ -133,13 +143,14 @@ def bench(base: Path, tmp: Path, cases: list[str], args) -> int:
     work = tmp / "work"
     work.mkdir()
     times: dict[str, dict[str, list[float]]] = {}
+    cpus: dict[str, dict[str, list[float]]] = {}
     bad: list[str] = []
     ref_plan = work / "ref.plan.json"
     run(base, CASES["plan expected"] + ["--out", str(ref_plan)], work, args.timeout)
     todo = [(c, CASES[c]) for c in cases] + ([("sweep paper", None)] if args.sweep else [])
     for case, cmd in todo:
         reps = 1 if cmd is None else args.reps
-        times[case] = {"base": [], "new": []}
+        times[case], cpus[case] = {"base": [], "new": []}, {"base": [], "new": []}
         outs: dict[str, object] = {}
         for rep in range(reps):
             for name in (("base", "new") if rep % 2 == 0 else ("new", "base")):
@@ -152,27 +163,33 @@ def bench(base: Path, tmp: Path, cases: list[str], args) -> int:
                 else:
                     out = work / f"{case.replace(' ', '-')}-{name}.plan.json"
                     argv = cmd + ["--out", str(out)]
-                dt, stdout = run(trees[name], argv, work, args.timeout)
+                dt, cpu, stdout = run(trees[name], argv, work, args.timeout)
                 times[case][name].append(dt)
+                cpus[case][name].append(cpu)
                 outs[name] = out if out is not None else json.loads(stdout)
-                print(f"  {case:<14} {name:<4} rep {rep + 1}: {dt:7.2f} s", flush=True)
+                print(f"  {case:<14} {name:<4} rep {rep + 1}: {dt:7.2f} s wall, {cpu:7.2f} s CPU",
+                      flush=True)
         if cmd is None:
             bad += sweep_checks(outs["base"], outs["new"])
         elif case == "evaluate":
             bad += compare(outs["base"], outs["new"], "evaluate")
         else:
             bad += plan_checks(outs["base"], outs["new"])
-    report(times, bad, args.base)
+    report(times, cpus, bad, args.base)
     return 1 if bad else 0
 
 
-def report(times, bad, base_name) -> None:
-    print(f"\n{'case':<14} {'base ' + base_name:>14} {'new':>10} {'ratio':>7}  (median wall, s)")
+def report(times, cpus, bad, base_name) -> None:
+    print(f"\n{'case':<14} {'base ' + base_name:>14} {'new':>10} {'ratio':>7}   "
+          f"{'CPU base':>9} {'new':>8} {'ratio':>7}  (medians, s)")
     summary = {}
     for case, t in times.items():
         tb, tn = statistics.median(t["base"]), statistics.median(t["new"])
-        summary[case] = {"base_s": tb, "new_s": tn, "ratio": tb / tn, "runs": len(t["new"])}
-        print(f"{case:<14} {tb:>14.2f} {tn:>10.2f} {tb / tn:>6.2f}x")
+        cb, cn = statistics.median(cpus[case]["base"]), statistics.median(cpus[case]["new"])
+        summary[case] = {"base_s": tb, "new_s": tn, "ratio": tb / tn, "runs": len(t["new"]),
+                         "base_cpu_s": cb, "new_cpu_s": cn, "cpu_ratio": cb / cn}
+        print(f"{case:<14} {tb:>14.2f} {tn:>10.2f} {tb / tn:>6.2f}x   "
+              f"{cb:>9.2f} {cn:>8.2f} {cb / cn:>6.2f}x")
     print(f"numbers agree (1e-6 relative, exact ergodic 1e-9, objectives not lower): "
           f"{'yes' if not bad else 'NO'}")
     for b in bad[:20]:
