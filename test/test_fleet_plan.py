@@ -19,12 +19,15 @@ import fleet_reference
 #: fleet_reference.py's cases as main wrote them without the fleet's solver and metrics: at
 #: e27cfad (main with the planfile/scenario commit 8cce522, whose bytes equalled ed1e42f's,
 #: before the fleet: checked then with that commit's digests). Regenerate (fleet_reference.py)
-#: only when main changes the one-UAV plans on purpose.
+#: only when main changes the one-UAV plans on purpose. hover-table1 and known-short were
+#: regenerated on w/speed (issue 17 item 2): evaluate_plan's N x M pass sums in another
+#: order, and their expected_bps_hz (and hover's objective) moved in the last bit (at most
+#: 2e-16 relative); every plan array and every other byte were compared equal before.
 REFERENCE_DIGESTS = {
     "straight-table1": "2576f3c4f0108a2753030a7342b08c97e55f310e62ae89f1eb7ab93d5274bb61",
-    "hover-table1": "c23008b486950f671812b3b29e51db5287bcb882a808a2769bebc9b0df45c15c",
+    "hover-table1": "b643a38c995e64e0f034378d15743c5dbaa4e0872f38c65aaf2594442e5fec82",
     "expected-short": "c7737a9a5df99e6180ac7e7dc79589b9e3633406df0f75a6a6f26df90e81aca7",
-    "known-short": "63eee6dc528c8d3954649165c7a80b2cb6936253d8ce01721f6ddf394c61004c",
+    "known-short": "6c56464647df87acc9a2188125b0d6548440a1ebdd72690926a4447df04b85b9",
     "coverage-short": "fc8fb4b3eea0ff0926002f7e3293debeae21265ba0582eda54b7bbf271ac573c",
 }
 
