@@ -150,7 +150,8 @@ def _one_vehicle(d: FleetData, i: int, k_n, ub, wmat, uw, s) -> np.ndarray:
 # ---- the paths: all K in one conic program ---------------------------------------------------
 class FleetLayout:
     """Variables: vehicle k's scaled q at [2Nk, 2N(k+1)), then each vehicle's ellipse radii
-    (QLayout's, shifted), then Bob's 1/D_lin bounds t_(k,n) for the jamming slots."""
+    (QLayout's, shifted), then Bob's bounds t_(k,n) >= D0_(k,n) / D_lin,(k,n) for the jamming
+    slots (q_step_fleet)."""
 
     def __init__(self, n: int, ells: list[np.ndarray], n_extra: int) -> None:
         self.q = [2 * n * i for i in range(len(ells))]
@@ -192,19 +193,24 @@ def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarra
             q_constraints(d.vehicles[i], prob, lay.lays[i], q_col=lay.q[i])
             sl, c0 = bob[i], d0_b[i] - np.einsum("ij,ij->i", gb[i], qs[i])
             m = len(sl)
-            if m:  # (t + D_lin, t - D_lin, 2) in a second-order cone: t D_lin >= 1
+            # (t + D_lin/D0, t - D_lin/D0, 2) in a second-order cone: t D_lin / D0 >= 1. The
+            # cone in the units of its own D0 (t and D_lin/D0 are 1 at the current point; the
+            # cost of t is then beta_b v / D0): the same program as t' D_lin >= 1, t' = t / D0,
+            # in half of Clarabel's iterations (docs/SOLVER.md, "A fleet", Speed).
+            if m:
                 j = np.arange(m)
                 t = off + j
                 qc = lay.q[i] + 2 * sl
                 rows = np.concatenate([3 * j, 3 * j, 3 * j, 3 * j + 1, 3 * j + 1, 3 * j + 1])
                 cols = np.concatenate([t, qc, qc + 1, t, qc, qc + 1])
-                g = gb[i][sl]
+                s0 = d0_b[i][sl]
+                g = gb[i][sl] / s0[:, None]
                 vals = np.concatenate([-np.ones(m), -g[:, 0], -g[:, 1], -np.ones(m), g[:, 0],
                                        g[:, 1]])
                 b = np.zeros(3 * m)
-                b[3 * j], b[3 * j + 1], b[3 * j + 2] = c0[sl], -c0[sl], 2.0
+                b[3 * j], b[3 * j + 1], b[3 * j + 2] = c0[sl] / s0, -c0[sl] / s0, 2.0
                 prob.soc(m, 3, rows, cols, vals, b)
-                prob.c[t] = beta_b[sl] * v[i][sl]
+                prob.c[t] = beta_b[sl] * v[i][sl] / s0
                 off += m
             kq = kappa[i].sum(axis=1)
             cq = -2.0 * (kappa[i] @ pts) - rho * qs[i]
