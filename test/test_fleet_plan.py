@@ -12,7 +12,7 @@ from uavjam_ros import baselines
 from uavjam_ros.errors import InfeasiblePlanError, PlanFileError, ScenarioError
 from uavjam_ros.planfile import (SCHEMA, SCHEMA_FLEET, check_constraints, plan_from_dict,
                                  read_plan, write_plan)
-from uavjam_ros.scenario import Scenario, _reach_discs, load_scenario, scenario_from_mapping
+from uavjam_ros.scenario import Scenario, load_scenario, reach_discs, scenario_from_mapping
 
 import fleet_reference
 
@@ -121,7 +121,7 @@ def test_reach_discs_hold_every_reachable_position():
     sc = fleet(CROSSING, flight_time_s=300.0)
     u = sc.uavs[1]
     n_slots, step = sc.n_slots, u.max_speed_mps * sc.slot_s
-    centre, radius = _reach_discs(u, n_slots, sc.slot_s)
+    centre, radius = reach_discs(u, n_slots, sc.slot_s)
     q0, qf = np.array(u.uav_start_m), np.array(u.uav_end_m)
     for n in rng.choice(n_slots, 40, replace=False):
         r0, rf = (n + 1) * step, (n_slots - 1 - n) * step

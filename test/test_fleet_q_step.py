@@ -33,20 +33,34 @@ SC = Scenario().replace(flight_time_s=240.0, slot_s=40.0, opt_sample_points=8, s
                         uavs=[{"uav_start_m": [-100.0, 100.0], "uav_end_m": [500.0, 100.0]},
                               {"uav_start_m": [-100.0, 160.0], "uav_end_m": [500.0, 160.0],
                                "altitude_m": 80.0}])
+#: N = 16 slots of 10 s (30 m a slot), vehicles 200 m apart at the ends and 40 m in the
+#: middle: the separation rows of the first and last two slots hold wherever the vehicles can
+#: reach, and the path step leaves them out (rows of the middle bind).
+SC_FAR = Scenario().replace(flight_time_s=160.0, slot_s=10.0, opt_sample_points=8,
+                            separation_m=44.0,
+                            uavs=[{"uav_start_m": [0.0, 100.0], "uav_end_m": [300.0, 100.0]},
+                                  {"uav_start_m": [0.0, 300.0], "uav_end_m": [300.0, 300.0],
+                                   "altitude_m": 80.0}])
 EVE = (300.0, 70.0)
+#: id: (scenario, lateral bends of the two vehicles towards each other (m), objective, Eve)
+CASES = {"table1-expected": (SC, (10.0, 8.0), "expected", None),
+         "table1-known": (SC, (10.0, 8.0), "known", EVE),
+         "far-apart-expected": (SC_FAR, (80.0, 80.0), "expected", None)}
 
 
-def iterate(sc):
+def iterate(sc, bends):
     """A feasible, generic iterate: bent paths closing in on each other, uneven powers."""
     n = sc.n_slots
     bend = np.sin(np.pi * np.arange(1, n) / n)
     q = np.stack([baselines.straight_path(sc.vehicle(k)) for k in range(sc.k)])
-    q[0, :-1, 1] += 10.0 * bend
-    q[1, :-1, 1] -= 8.0 * bend
-    pa = sc.source_power_avg_w * np.array([1.3, 0.6, 1.1, 0.7, 1.4, 0.9])
-    pu = np.array([[2e-3, 5e-4, 1e-3, 3e-3, 0.0, 1.5e-3],
-                   [1e-3, 2.5e-3, 0.0, 1e-3, 2e-3, 3e-3]])
-    assert check_fleet_constraints(sc, q, pa, pu).ok
+    q[0, :-1, 1] += bends[0] * bend
+    q[1, :-1, 1] -= bends[1] * bend
+    pa = 1.0 + 0.4 * np.sin(1.7 * np.arange(n))
+    pa *= sc.source_power_avg_w / pa.mean()
+    pu = 1e-3 * np.array([1.0 + np.cos(1.3 * np.arange(n)), 1.0 + np.sin(0.9 * np.arange(n))])
+    pu[0, n // 2 + 1] = pu[1, 2] = 0.0  # one silent slot each
+    rep = check_fleet_constraints(sc, q, pa, pu)
+    assert rep.ok, rep.violations
     return q, pa, pu
 
 
@@ -139,17 +153,18 @@ def close(a, b):
     return abs(a - b) <= TOL_ABS + TOL_REL * max(abs(a), abs(b))
 
 
-@pytest.mark.parametrize("objective, eve", [("expected", None), ("known", EVE)])
-def test_path_step_reaches_the_cvxpy_optimum_of_its_program(objective, eve):
+@pytest.mark.parametrize("case", CASES)
+def test_path_step_reaches_the_cvxpy_optimum_of_its_program(case):
     """The step's paths are feasible and score, by the reference, cvxpy's optimum of the
-    same program; the separation binds on this case (without it the optimum is higher), so a
+    same program; the separation binds on these cases (without it the optimum is higher), so a
     separation row dropped that can bind, or a cone mis-scaled, fails here."""
-    d = FleetData(SC, objective, eve)
-    q, pa, pu = iterate(SC)
-    c = FleetCase(SC, d.points.copy(), d.prior_weights.copy(), q, pa, pu)
+    sc, bends, objective, eve = CASES[case]
+    d = FleetData(sc, objective, eve)
+    q, pa, pu = iterate(sc, bends)
+    c = FleetCase(sc, d.points.copy(), d.prior_weights.copy(), q, pa, pu)
     assert np.array_equal(c.active(), d.active(d.state(q, pa, pu), pa, pu, Phase.TRUE))
     new = q_step_fleet(d, q, pa, pu, br.RHO_Q, Phase.TRUE)
-    assert check_fleet_constraints(SC, new, pa, pu).ok
+    assert check_fleet_constraints(sc, new, pa, pu).ok
     got = c.objective(new / br.L_M)
     opt = c.solve()
     assert close(got, opt), (got, opt, got - opt)

@@ -340,7 +340,7 @@ def _validate_fleet(sc: Scenario) -> None:
             _validate_pair(sc, j, i)
 
 
-def _reach_discs(u: UavSpec, n_slots: int, slot_s: float) -> tuple[np.ndarray, np.ndarray]:
+def reach_discs(u: UavSpec, n_slots: int, slot_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Per slot n, a disc (centre, radius) that holds every position vehicle u can have then:
     it lies within (n + 1) V delta of its start and within (N - 1 - n) V delta of its end, so
     in the lens of those two discs; this is the smallest disc about the lens's chord when the
@@ -364,7 +364,7 @@ def _reach_discs(u: UavSpec, n_slots: int, slot_s: float) -> tuple[np.ndarray, n
 
 def _validate_pair(sc: Scenario, j: int, i: int) -> None:
     """Refuse a pair closer than separation_m at its starts or ends, or one that must cross:
-    in some slot even the farthest points of the two reach discs (_reach_discs) are closer
+    in some slot even the farthest points of the two reach discs (reach_discs) are closer
     than d_sep, so every plan violates the separation then (sound: a scenario that has a
     separated plan is never refused; a crossing with time to go round is left to the solver)."""
     a, b = sc.uavs[j], sc.uavs[i]
@@ -379,7 +379,7 @@ def _validate_pair(sc: Scenario, j: int, i: int) -> None:
     need_m = math.sqrt(max(sc.separation_m ** 2 - dz2, 0.0))  # horizontal distance needed
     if need_m <= 0.0:
         return
-    (ca, ra), (cb, rb) = (_reach_discs(u, sc.n_slots, sc.slot_s) for u in (a, b))
+    (ca, ra), (cb, rb) = (reach_discs(u, sc.n_slots, sc.slot_s) for u in (a, b))
     farthest = np.linalg.norm(ca - cb, axis=1) + ra + rb
     bad = np.flatnonzero(farthest < need_m - 1e-9)
     if bad.size:

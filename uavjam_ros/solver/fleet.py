@@ -33,6 +33,7 @@ from ..errors import ObjectiveError
 from ..geometry import ellipse_slack_m, uav_sq_dist_m2
 from ..objectives import Objective
 from ..planfile import POS_TOL_M, check_fleet_constraints
+from ..scenario import reach_discs
 from .power import _PairSums, budget_split, root_decreasing
 from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import QLayout, mobility_ok, q_constraints
@@ -44,6 +45,9 @@ FLEET_SOLVED = (Objective.EXPECTED.value, Objective.KNOWN.value, Objective.COVER
 PU_SWEEPS = 1
 #: Kept above separation_m by the path step, for the solver's round-off (metres).
 SEP_MARGIN_M = 1e-4
+#: A separation row is left out of the path step only if it holds with this much to spare
+#: (metres) everywhere the two vehicles can reach in its slot (_separation_rows).
+REACH_SPARE_M = 1.0
 
 
 class FleetData(ProblemData):
@@ -226,9 +230,15 @@ def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarra
 
 def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> None:
     """2 d0 . (q_k - q_j) >= |d0|^2 + (d_sep^2 - dz^2) - |d0|^2... per pair and slot (the
-    last slot is the fixed end, separated by the scenario's check)."""
+    last slot is the fixed end, separated by the scenario's check).
+
+    A row is left out where it holds for every position the two vehicles can reach in that
+    slot, with REACH_SPARE_M to spare: each vehicle is within its reach disc
+    (scenario.reach_discs: its start and end within the speed limit, which the program
+    keeps), so the smallest 2 d0 . (q_k - q_j) over the program's points is at least
+    2 (d0 . (c_k - c_j) - |d0| (r_k + r_j)). Such a row cannot bind: the optimum is the same."""
     L, n = LENGTH_SCALE_M, d.n
-    slots = np.arange(n - 1)
+    discs = [reach_discs(u, n, d.sc.slot_s) for u in d.sc.fleet]
     for i in range(d.k):
         for j in range(i):
             dz2 = (d.heights_m[i] - d.heights_m[j]) ** 2
@@ -236,9 +246,16 @@ def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> 
             if need <= 0.0:
                 continue
             keep = ((d.sc.separation_m + SEP_MARGIN_M) ** 2 - dz2) / L ** 2
-            d0 = (qs[i] - qs[j])[slots]
+            d0 = (qs[i] - qs[j])[: n - 1]
             d0sq = (d0 ** 2).sum(axis=1)
             rhs = np.maximum(need, np.minimum(keep, d0sq)) + d0sq
+            (c_i, r_i), (c_j, r_j) = discs[i], discs[j]
+            lowest = 2.0 * (np.einsum("ij,ij->i", d0, (c_i - c_j)[: n - 1] / L)
+                            - np.sqrt(d0sq) * ((r_i + r_j)[: n - 1] + REACH_SPARE_M) / L)
+            slots = np.flatnonzero(lowest < rhs)
+            if not len(slots):
+                continue
+            d0, rhs = d0[slots], rhs[slots]
             r = np.arange(len(slots))
             rows = np.concatenate([r, r, r, r])
             ci, cj = lay.q[i] + 2 * slots, lay.q[j] + 2 * slots
