@@ -27,6 +27,7 @@ first, and flies the goals' plans; the executor stays free for parameters, plans
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Any
@@ -36,15 +37,16 @@ from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from uavjam_msgs.action import FlyPlan
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 from uavjam_msgs.msg import Plan as PlanMsg
 from uavjam_msgs.msg import UavState, UploadStatus
 
 from . import convert
 from .base import Diagnostics, Rejects, declare_settings, watch_parameters
-from .bridge_core import (LINK_KEYS, NODE_NAME, REFUSED, STATUS_TOPIC, BridgeCore,
+from .bridge_core import (FLEET_TOPIC, LINK_KEYS, NODE_NAME, REFUSED, STATUS_TOPIC, BridgeCore,
                           BridgeOutputs, BridgeResult, BridgeSettings, BridgeWorker,
-                          FlightFeedback, FlyJob, bridge_specs, check_values)
+                          FlightFeedback, FlyJob, bridge_specs, check_values,
+                          fleet_event_from_text)
 from .convert import Diag
 
 __all__ = ["NODE_NAME", "BridgeCore", "bridge_specs", "check_values", "main"]
@@ -74,6 +76,11 @@ class MavlinkBridgeNode(Node):
         self.alice_pub = self.create_publisher(Float64, convert.ALICE_POWER_TOPIC,
                                                convert.state_qos())
         self.create_subscription(PlanMsg, convert.PLAN_TOPIC, self._on_plan, convert.latched_qos())
+        # a fleet's bridges: one slot clock, and RTL together (bridge_core.FLEET_TOPIC)
+        self.fleet_pub = self.create_publisher(String, FLEET_TOPIC, convert.state_qos(64))
+        self.create_subscription(String, FLEET_TOPIC, self._on_fleet_event,
+                                 convert.state_qos(64))
+        self.core.announce = self._announce
         self._diag_timer = self.create_timer(self.settings.diagnostics_period_s,
                                              self._publish_diagnostics)
         self._fly_server = ActionServer(self, FlyPlan, "~/fly_plan", self._execute_fly,
@@ -82,10 +89,10 @@ class MavlinkBridgeNode(Node):
         self.worker = BridgeWorker(self.core, BridgeOutputs(
             self._publish_status, self._publish_pose, self._emit, self._publish_diagnostics,
             log.warning, log.error)).start()
-        # (issue 16, fault 5) SIGTERM/SIGINT shut the context down at once: the worker stops
-        # with it (a flight commands its end action, a wait for the autopilot ends) instead
-        # of running on into publishers that are gone.
-        self.context.on_shutdown(self.worker.stop.set)
+        # (issue 16, fault 5) SIGTERM/SIGINT shut the context down at once (rclpy's signal
+        # handler, which calls no on_shutdown callback): the worker stops with it (a flight
+        # commands its end action, a wait for the autopilot ends) through `shutdown`, which
+        # run_node calls first, and `_live`, on the worker's next output.
         log.info(f"home {self.core.home.as_list()}, files to {self.core.export_dir()}, "
                  f"url {v['url'] or '(none: export only)'}, "
                  f"relay {'on' if v['relay_position'] else 'off'}, fly_mode {v['fly_mode']}")
@@ -109,6 +116,15 @@ class MavlinkBridgeNode(Node):
         if refused is not None:
             self._publish_status(refused)
 
+    def _on_fleet_event(self, msg: Any) -> None:
+        ev = self.rejects.take(FLEET_TOPIC, lambda m: fleet_event_from_text(m.data), msg)
+        if ev is not None:
+            self.core.on_fleet_event(ev)
+
+    def _announce(self, ev: dict) -> None:
+        if self._live():
+            self.fleet_pub.publish(String(data=json.dumps(ev)))
+
     # ---- the ~/fly_plan action (an executor thread) ---------------------------------
     def _execute_fly(self, goal: Any) -> Any:
         pid = goal.request.plan_id
@@ -127,7 +143,7 @@ class MavlinkBridgeNode(Node):
 
         job = self.worker.fly(FlyJob(plan, feedback))
         while not job.done.wait(0.2):
-            if goal.is_cancel_requested:
+            if self._cancel_requested(goal):
                 job.cancel.set()
         r = job.result
         if not self._live():  # shut down mid-flight: no goal state to publish any more
@@ -143,6 +159,16 @@ class MavlinkBridgeNode(Node):
         else:
             goal.abort()
         return _fly_result(r)
+
+    def _cancel_requested(self, goal: Any) -> bool:
+        """The goal's cancel flag; False once a signal has shut the context down under it
+        (the goal handle is gone; the worker ends the flight with its end action anyway)."""
+        try:
+            return self._live() and bool(goal.is_cancel_requested)
+        except Exception:  # noqa: BLE001 - rclpy raises its RCLError once shut down
+            if self.context.ok():
+                raise
+            return False
 
     # ---- outputs (the worker thread) ---------------------------------------------
     def _live(self) -> bool:
@@ -182,6 +208,11 @@ class MavlinkBridgeNode(Node):
     def _publish_diagnostics(self) -> None:
         if self._live():
             self.diag.publish(*self.core.diagnostic(time.monotonic()))
+
+    def shutdown(self) -> None:
+        """run_node's first step on the way out: the worker stops (a flight ends with its end
+        action) before the node is destroyed."""
+        self.worker.stop.set()
 
     def destroy_node(self) -> None:
         self.worker.close()

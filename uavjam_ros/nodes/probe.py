@@ -7,13 +7,16 @@ be in ``os.environ``.
 """
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from . import convert
 
 DIAGNOSTICS_KEY = convert.DIAGNOSTICS_TOPIC
+#: A service request without a response is sent again after this long (seconds).
+RESEND_S = 5.0
 
 
 class Probe:
@@ -33,6 +36,11 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
+        #: Held by each spin_once: an action client is made and destroyed outside of one
+        #: (goals sent from several threads at once: a client destroyed mid-wait-set broke
+        #: the executor, "action client pointer is invalid").
+        self._spin_lock = threading.Lock()
+        self._lock_wanted = 0
         self.messages: dict[str, list[Any]] = {}
         self._stop = False
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
@@ -40,8 +48,11 @@ class Probe:
 
     def _spin(self) -> None:
         while not self._stop and self.context.ok():
+            if self._lock_wanted:
+                time.sleep(0.002)  # let the thread that waits for _spin_lock have it
             try:
-                self.executor.spin_once(timeout_sec=0.05)
+                with self._spin_lock:
+                    self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # noqa: BLE001 - shutting down
                 if self._stop:
                     break
@@ -100,14 +111,32 @@ class Probe:
 
     # ---- services and parameters ----------------------------------------------------------
     def call(self, srv_type: Any, name: str, request: Any, timeout_s: float = 60.0) -> Any:
-        client = self.node.create_client(srv_type, name)
+        """The service's response; the request is sent again every RESEND_S without one.
+
+        Only for idempotent requests (parameters): a server drops its response when it has
+        not yet discovered the client's response reader (Fast DDS waits 100 ms for it;
+        ros2/rmw_fastrtps#467), and under load that wait is not enough."""
+        with self._outside_spin():
+            client = self.node.create_client(srv_type, name)
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
                 raise TimeoutError(f"service {name} not available after {timeout_s:g} s")
-            return self._wait(client.call_async(request), timeout_s,
-                              f"service {name} gave no answer")
+            deadline = time.monotonic() + timeout_s
+            futures = []
+            while True:
+                futures.append(client.call_async(request))
+                end = min(deadline, time.monotonic() + RESEND_S)
+                while time.monotonic() < end:
+                    done = [f for f in futures if f.done()]
+                    if done:
+                        return done[0].result()
+                    time.sleep(0.02)
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(f"service {name} gave no answer in {timeout_s:g} s "
+                                       f"({len(futures)} requests)")
         finally:
-            self.node.destroy_client(client)
+            with self._outside_spin():
+                self.node.destroy_client(client)
 
     # ---- actions ----------------------------------------------------------------------------
     def send_goal(self, action_type: Any, name: str, goal: Any, timeout_s: float = 120.0,
@@ -117,7 +146,8 @@ class Probe:
         each feedback message, `on_accept` the goal handle (e.g. to cancel it)."""
         from rclpy.action import ActionClient
 
-        client = ActionClient(self.node, action_type, name)
+        with self._outside_spin():
+            client = ActionClient(self.node, action_type, name)
         try:
             if not client.wait_for_server(timeout_sec=timeout_s):
                 raise TimeoutError(f"action {name} not available after {timeout_s:g} s")
@@ -131,7 +161,20 @@ class Probe:
             return self._wait(handle.get_result_async(), timeout_s,
                               f"action {name} gave no result").result
         finally:
-            client.destroy()
+            with self._outside_spin():
+                client.destroy()
+
+    @contextlib.contextmanager
+    def _outside_spin(self) -> Iterator[None]:
+        """Between two spin_once calls (the executor is not walking the node's entities)."""
+        with self.lock:
+            self._lock_wanted += 1
+        try:
+            with self._spin_lock:
+                yield
+        finally:
+            with self.lock:
+                self._lock_wanted -= 1
 
     def replan(self, name: str = "/planner/replan", from_current: bool = False,
                timeout_s: float = 120.0, feedback: Callable[[Any], None] | None = None) -> Any:
