@@ -1,13 +1,16 @@
 """What a 2nd and 3rd UAV add (issue 18), on config/scenarios/sitl_short.yaml.
 
     .venv/bin/python bench/fleet_quality.py [--json FILE]
+    .venv/bin/python bench/fleet_quality.py --objectives cvar worst --k 1 2 [--json FILE]
 
 K = 1, 2, 3 vehicles on parallel lines 60 m apart (y = 100, 160, 40 m; K = 1 is the file's
 own line), each at the file's power ("K x the power") or at 1/K of it ("same total"), for
-`expected` and `known` at each Eve candidate inside Eve's region. Prints the solver's value,
-the evaluation grid's expected secrecy, each vehicle's energy of jamming (J) and its mean
-distance to Bob, and the minimum separation flown. Not a sweep group (the fleet has no
-`cvar` step yet): a measurement for docs/SOLVER.md, "A fleet".
+`expected` and `known` at each Eve candidate inside Eve's region (default), or the given
+objectives (`known` at each candidate, the others once). Prints the solver's value, the
+evaluation grid's expected secrecy, worst case, CVaR, coverage and share with S > 0, each
+vehicle's energy of jamming (J) and its mean distance to Bob, the minimum separation flown,
+the iterations and the solve time. A measurement for docs/SOLVER.md, "A fleet" (the sweep
+group `fleet` is the results' record).
 """
 from __future__ import annotations
 
@@ -32,8 +35,8 @@ YS = (100.0, 160.0, 40.0)
 CANDIDATES = ((150.0, 250.0), (350.0, 0.0), (300.0, 70.0))  # (300, 20) is in Bob's guard disc
 
 
-def scenario(k: int, total: bool):
-    base = load_scenario(default_file("scenarios", "sitl_short.yaml"))
+def scenario(k: int, total: bool, overrides=None):
+    base = load_scenario(default_file("scenarios", "sitl_short.yaml"), overrides or {})
     dbm = base.uav_power_avg_dbm - (10.0 * math.log10(k) if total else 0.0)
     peak = base.uav_power_peak_dbm - (10.0 * math.log10(k) if total else 0.0)
     if k == 1:
@@ -43,15 +46,18 @@ def scenario(k: int, total: bool):
     return base.replace(uavs=uavs)
 
 
-def row(k, total, objective, eve):
-    sc = scenario(k, total)
+def row(k, total, objective, eve, overrides=None):
+    sc = scenario(k, total, overrides)
     res = solve(sc, objective, eve_xy_m=eve)
     p = res.plan
     m = evaluate_plan(p, exact=False)
     bob = np.array(sc.bob_m[:2])
     return {"k": k, "power": "same total" if total else "K x", "objective": objective,
+            "overrides": overrides or {},
             "eve": None if eve is None else list(eve), "solver_bps_hz": res.fun,
-            "expected_bps_hz": m.expected_bps_hz,
+            "expected_bps_hz": m.expected_bps_hz, "worst_bps_hz": m.worst_bps_hz,
+            "cvar_bps_hz": m.cvar_bps_hz, "coverage": m.coverage,
+            "positive_share": m.positive_share, "iterations": res.nit, "solve_s": res.solve_s,
             "at_eve_bps_hz": None if eve is None else next(
                 c.secrecy_bps_hz for c in m.at_candidates if tuple(c.eve_m[:2]) == eve),
             "jam_energy_j": [float(v.jam_power_w.sum() * sc.slot_s) for v in p.vehicles],
@@ -63,13 +69,21 @@ def row(k, total, objective, eve):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json")
+    ap.add_argument("--objectives", nargs="+", default=["expected", "known"])
+    ap.add_argument("--k", nargs="+", type=int, default=[1, 2, 3], choices=[1, 2, 3])
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=JSON",
+                    help="scenario overrides, e.g. alpha=0.8 guard_alice_m=400")
     args = ap.parse_args(argv)
+    try:
+        overrides = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.set)}
+    except ValueError:
+        ap.error(f"--set: expected KEY=JSON values, got {args.set}")
     rows = []
-    for objective, eves in (("expected", [None]), ("known", list(CANDIDATES))):
-        for eve in eves:
-            for k in (1, 2, 3):
+    for objective in args.objectives:
+        for eve in (list(CANDIDATES) if objective == "known" else [None]):
+            for k in args.k:
                 for total in ((False,) if k == 1 else (False, True)):
-                    r = row(k, total, objective, eve)
+                    r = row(k, total, objective, eve, overrides)
                     rows.append(r)
                     print(json.dumps(r), flush=True)
     if args.json:

@@ -275,3 +275,16 @@ def paper_rate_bits_quad(h_b: float, p: float, y_e: float) -> float:
     val, _ = quad(lambda h: (math.log1p(h_b * p) - math.log1p(h * p)) * math.exp(-h / y_e) / y_e,
                   0.0, h_b, limit=200, epsabs=1e-13, epsrel=1e-11)
     return val / LN2
+
+
+def paper_pa_best_slsqp(rate, p0: np.ndarray, sc, n: int) -> float:
+    """max of rate(P_a) over the power limits by scipy's SLSQP from p0 (clipped up to 1 mW):
+    an independent optimizer for the `paper` P_a step to be compared with."""
+    from scipy.optimize import minimize
+
+    budget = n * sc.source_power_avg_w
+    res = minimize(lambda p: -rate(p), p0.clip(1e-3), method="SLSQP",
+                   bounds=[(0, sc.source_power_peak_w)] * n,
+                   constraints=[{"type": "ineq", "fun": lambda p: budget - p.sum()}],
+                   options={"ftol": 1e-13, "maxiter": 300})
+    return float(-res.fun)

@@ -20,6 +20,8 @@ import tempfile
 from pathlib import Path
 
 SHORT = "sitl_short.yaml"
+#: A 60 s flight of 2 s slots (30) on 60 points: worst and cvar in a few seconds.
+SHORT_60S = {"max_iterations": 3, "flight_time_s": 60.0, "slot_s": 2.0, "opt_sample_points": 60}
 #: (name, scenario file, overrides, objective, Eve for known/hover)
 CASES = (
     ("straight-table1", "table1.yaml", {}, "straight", None),
@@ -27,6 +29,8 @@ CASES = (
     ("expected-short", SHORT, {"max_iterations": 3}, "expected", None),
     ("known-short", SHORT, {"max_iterations": 3}, "known", (300.0, 70.0)),
     ("coverage-short", SHORT, {"max_iterations": 2}, "coverage", None),
+    ("worst-short", SHORT, SHORT_60S, "worst", None),
+    ("cvar-short", SHORT, SHORT_60S, "cvar", None),
 )
 
 

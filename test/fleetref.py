@@ -20,27 +20,18 @@ Units as in blockref: nats, each point's surrogate / N, paths in units of 100 m.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import cvxpy as cp
 import numpy as np
 
-from blockref import CP, EULER_GAMMA, L_M, LN2, NP, cvar_bits_brute, risk_objective
+from blockref import CP, EULER_GAMMA, L_M, LN2, NP, Case, cvar_bits_brute, risk_objective
 
 #: The solver keeps the vehicles this far above separation_m (SEP_MARGIN_M, a setting).
 SEP_MARGIN_M = 1e-4
 
 
-@dataclass
-class FleetCase:
-    """A tiny fleet problem at one iterate: q (K, N, 2), pa (N,), pu (K, N)."""
-
-    sc: object
-    pts: np.ndarray
-    pi: np.ndarray
-    q: np.ndarray
-    pa: np.ndarray
-    pu: np.ndarray
+class FleetCase(Case):
+    """A tiny fleet problem at one iterate: q (K, N, 2), pa (N,), pu (K, N); the ground
+    channels (g0, c_ab, c_aw, Bob) are blockref.Case's."""
 
     # -- MODEL.md sections 3 and 8 --------------------------------------------------------
     @property
@@ -52,32 +43,11 @@ class FleetCase:
         return self.q.shape[1]
 
     @property
-    def g0(self) -> float:
-        return 10.0 ** (self.sc.beta0_db / 10.0)
-
-    @property
     def h(self) -> np.ndarray:
         return np.array([u.altitude_m for u in self.sc.fleet], float)
 
     def vehicle(self, k: int):
         return self.sc.vehicle(k)
-
-    def gain(self, xy) -> np.ndarray:
-        wa = np.array(self.sc.alice_m[:2])
-        return self.g0 * np.linalg.norm(np.atleast_2d(xy) - wa, axis=1) ** (
-            -self.sc.path_loss_exponent)
-
-    @property
-    def c_ab(self) -> float:
-        return float(self.gain(self.sc.bob_m[:2])[0])
-
-    @property
-    def c_aw(self) -> np.ndarray:
-        return self.gain(self.pts)
-
-    @property
-    def bob(self) -> np.ndarray:
-        return np.array(self.sc.bob_m[:2], float)
 
     def d_b(self, q) -> np.ndarray:
         """(K, N) squared 3-D distances to Bob."""
@@ -174,11 +144,7 @@ class FleetCase:
             out.append((act[:, w] @ bob + act[:, w] @ eve) / self.n)
         return out
 
-    # -- the feasible sets ------------------------------------------------------------------
-    def pa_limits(self, p) -> list:
-        sc = self.sc
-        return [p >= 0, p <= sc.source_power_peak_w, cp.sum(p) <= self.n * sc.source_power_avg_w]
-
+    # -- the feasible sets (P_a's: blockref.Case's) ----------------------------------------
     def pu_limits(self, x) -> list:
         cons = [x >= 0, x <= 1]
         for k in range(self.k):

@@ -194,8 +194,6 @@ CVAR_GAP = 0.1
 def test_paper_power_steps_are_the_exact_optimum():
     """paper: the P_a step is the exact concave optimum of R_paper (scipy's SLSQP on the rate
     by numerical integration does no better), the P_u step is 0 (jamming only lowers it)."""
-    from scipy.optimize import minimize
-
     d, (q, pa, pu), c = setup(Objective.PAPER)
     y_e = 10 ** (SC.eve_mean_gain_db / 10)
     d_b = c.d_b(q)
@@ -205,12 +203,7 @@ def test_paper_power_steps_are_the_exact_optimum():
         return np.mean([br.paper_rate_bits_quad(h_b[n], p[n], y_e) for n in range(c.n)])
 
     new = power.pa_step(d, q, pa, pu, Phase.TRUE)
-    budget = c.n * SC.source_power_avg_w
-    res = minimize(lambda p: -rate(p), pa.clip(1e-3), method="SLSQP",
-                   bounds=[(0, SC.source_power_peak_w)] * c.n,
-                   constraints=[{"type": "ineq", "fun": lambda p: budget - p.sum()}],
-                   options={"ftol": 1e-13, "maxiter": 300})
-    assert rate(new) >= -res.fun - 1e-9
+    assert rate(new) >= br.paper_pa_best_slsqp(rate, pa, SC, c.n) - 1e-9
     assert rate(new) > rate(pa) + 1e-6
     assert np.all(power.pu_step(d, q, new, pu, Phase.TRUE) == 0.0)
 

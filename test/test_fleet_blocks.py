@@ -185,8 +185,6 @@ def test_fleet_paper_power_steps_are_the_exact_optimum():
     """paper with the fleet's summed jamming at Bob: the P_a step is the exact concave
     optimum (scipy's SLSQP on the rate by numerical integration does no better), the P_u
     step of all vehicles is 0 (jamming only lowers R_paper)."""
-    from scipy.optimize import minimize
-
     d, (q, pa, pu), c = setup(Objective.PAPER)
     y_e = 10 ** (SC.eve_mean_gain_db / 10)
     h_b = c.c_ab / (c.j_b(q, pu) + 1.0)
@@ -196,12 +194,7 @@ def test_fleet_paper_power_steps_are_the_exact_optimum():
 
     assert d.objective_value(q, pa, pu) == pytest.approx(rate(pa), abs=1e-10)
     new = power.pa_step(d, q, pa, pu, Phase.TRUE)
-    budget = c.n * SC.source_power_avg_w
-    res = minimize(lambda p: -rate(p), pa.clip(1e-3), method="SLSQP",
-                   bounds=[(0, SC.source_power_peak_w)] * c.n,
-                   constraints=[{"type": "ineq", "fun": lambda p: budget - p.sum()}],
-                   options={"ftol": 1e-13, "maxiter": 300})
-    assert rate(new) >= -res.fun - 1e-9
+    assert rate(new) >= br.paper_pa_best_slsqp(rate, pa, SC, c.n) - 1e-9
     assert rate(new) > rate(pa) + 1e-6
     jam = fleet.pu_step_fleet(d, q, new, pu, Phase.TRUE)
     assert jam.shape == pu.shape and np.all(jam == 0.0)

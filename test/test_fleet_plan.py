@@ -26,6 +26,9 @@ REFERENCE_DIGESTS = {
     "expected-short": "c7737a9a5df99e6180ac7e7dc79589b9e3633406df0f75a6a6f26df90e81aca7",
     "known-short": "63eee6dc528c8d3954649165c7a80b2cb6936253d8ce01721f6ddf394c61004c",
     "coverage-short": "fc8fb4b3eea0ff0926002f7e3293debeae21265ba0582eda54b7bbf271ac573c",
+    # e27cfad too (added with the fleet's worst and cvar steps, whose one-UAV plans they pin)
+    "worst-short": "a720158183e2e50eb62d7bc7ad736fe2a2ac2c7d0e0a16f3894a0aeb3726cfa2",
+    "cvar-short": "9866dd23a477d9fce32a87ebace83125a2ca1edb3a17fdb8ee28a352e0c45675",
 }
 
 TWO = [{"uav_start_m": [-100.0, 60.0], "uav_end_m": [500.0, 60.0]},

@@ -34,8 +34,7 @@ from ..objectives import Objective
 from ..planfile import POS_TOL_M, check_fleet_constraints
 from .power import _PairSums, budget_split, paper_jam_step, root_decreasing
 from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
-from .trajectory import (QLayout, mobility_ok, paper_d_slope, paper_fill, paper_line_search,
-                         q_constraints, solve_plain)
+from .trajectory import QLayout, mobility_ok, q_constraints, q_step_paper, solve_plain
 
 #: Sweeps over the vehicles in one jamming-power step: each vehicle's exact maximization
 #: raises the same minorant; one sweep keeps a K = 2 iteration within 2.5x a K = 1 one.
@@ -281,16 +280,15 @@ def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarra
 
 
 def q_step_paper_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
-    """`paper`: trajectory.q_step_paper's step on all paths (R depends on each path only
-    through its D_b, increasingly), the separation as its tangent, then the line search."""
-    dr_dd = paper_d_slope(d, q, pa, pu)
-    if not np.any(dr_dd > 0):
-        return q  # the objective does not depend on the paths (P_u = 0): keep them
-    x, _ = solve_paths(d, q, 0, paper_fill(d, q, dr_dd, rho), solve_once=solve_plain)
-    if x is None:
-        return q
-    return paper_line_search(d, q, paths_of(d, x), pa, pu,
-                             lambda qt: d.feasible(qt, pa, pu))
+    """`paper`: trajectory.q_step_paper on all paths in one program (R depends on each path
+    only through its D_b, increasingly), the separation as its tangent; a trial is taken
+    only if it meets every constraint (the separation included)."""
+    def solve(fill):
+        x, _ = solve_paths(d, q, 0, fill, solve_once=solve_plain)
+        return None if x is None else paths_of(d, x)
+
+    return q_step_paper(d, q, pa, pu, rho, phase, solve=solve,
+                        ok=lambda qt: d.feasible(qt, pa, pu))
 
 
 def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> None:

@@ -198,21 +198,37 @@ def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     return q_new
 
 
-def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
+def q_step_paper(d: ProblemData, q, pa, pu, rho: float, phase: Phase, solve=None, ok=None
+                 ) -> np.ndarray:
     """Paper model: R depends on q only through D_b, increasingly. Ascend the tangent of the
     true objective in D_lin within the feasible set (a conic step), then backtrack on the
-    segment to the current point (feasible by convexity) until the true objective rises."""
+    segment to the current point (feasible by convexity) until the true objective rises.
+
+    `solve(fill)` gives the conic step's paths or None, and `ok(paths)` accepts a trial:
+    this UAV's by default (solve_q, mobility_ok); a fleet's: fleet.q_step_paper_fleet."""
     dr_dd = paper_d_slope(d, q, pa, pu)
     if not np.any(dr_dd > 0):
         return q  # the objective does not depend on the path (P_u = 0): keep it
-    # The linear objective puts the solution on the speed limit, where interior-point
-    # round-off can exceed mobility_ok's tolerance: take the point as it comes and let the
-    # line search below keep only feasible trials.
-    x, _ = solve_q(d, q, 0, paper_fill(d, q, dr_dd, rho), solve_once=solve_plain)
-    if x is None:
+    if solve is None:
+        def solve(fill):
+            # The linear objective puts the solution on the speed limit, where interior-point
+            # round-off can exceed mobility_ok's tolerance: take the point as it comes and
+            # let the line search below keep only feasible trials.
+            x, _ = solve_q(d, q, 0, fill, solve_once=solve_plain)
+            return None if x is None else x[: 2 * d.n].reshape(d.n, 2) * LENGTH_SCALE_M
+
+        def ok(qt):
+            return mobility_ok(d, qt)
+    cand = solve(paper_fill(d, q, dr_dd, rho))
+    if cand is None:
         return q
-    cand = x[: 2 * d.n].reshape(d.n, 2) * LENGTH_SCALE_M
-    return paper_line_search(d, q, cand, pa, pu, lambda qt: mobility_ok(d, qt))
+    f0 = d.objective_value(q, pa, pu)
+    for frac in 0.5 ** np.arange(0, 20):
+        qt = q + frac * (cand - q)
+        qt[..., -1, :] = d.qf
+        if ok(qt) and d.objective_value(qt, pa, pu) > f0:
+            return qt
+    return q
 
 
 def paper_d_slope(d: ProblemData, q, pa, pu) -> np.ndarray:
@@ -238,18 +254,6 @@ def paper_fill(d: ProblemData, q, dr_dd, rho: float):
         prob.p_diag[: q.size] = rho
 
     return fill
-
-
-def paper_line_search(d: ProblemData, q, cand, pa, pu, ok) -> np.ndarray:
-    """The point on the segment from q to `cand` (halving from cand) whose paths pass `ok`
-    and whose true objective rises; q when none does."""
-    f0 = d.objective_value(q, pa, pu)
-    for frac in 0.5 ** np.arange(0, 20):
-        qt = q + frac * (cand - q)
-        qt[..., -1, :] = d.qf
-        if ok(qt) and d.objective_value(qt, pa, pu) > f0:
-            return qt
-    return q
 
 
 def solve_plain(build):
