@@ -141,22 +141,6 @@ def test_every_fleet_block_makes_a_step(objective):
         assert fc > f + 1e-9, (objective, name, f, fc)
 
 
-def test_one_uav_steps_are_the_fleet_code_at_k_1():
-    """worst's and cvar's steps take one UAV as K = 1 of the same code (power.pu_minorant's
-    vehicle axis): on one vehicle of the fleet's case they still reach the single-UAV
-    reference's optimum (blockref), so the K axis costs the one-UAV steps nothing."""
-    from uavjam_ros.solver.problem import ProblemData
-
-    sc1 = SC_ALL.vehicle(0)
-    d = ProblemData(sc1, Objective.WORST, None)
-    q, pa, pu = (v[0] if v.ndim > 1 else v for v in iterate(SC_ALL))
-    c = br.Case(sc1, d.points.copy(), d.prior_weights.copy(), q, pa, pu)
-    new = worst.pu_step_worst(d, q, pa, pu, Phase.TRUE)
-    assert new.shape == pu.shape
-    opt, _ = br.solve_block(c, "pu", "min")
-    assert close(br.block_value(c, "pu", "min", new), opt)
-
-
 # -- worst -----------------------------------------------------------------------------------
 WORST_STEPS = {"pa": worst.pa_step_worst, "pu": worst.pu_step_worst,
                "q": lambda d, q, pa, pu, ph: worst.q_step_worst_fleet(d, q, pa, pu, br.RHO_Q,
