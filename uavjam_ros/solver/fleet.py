@@ -3,8 +3,10 @@ every receiver, the jamming-power block (all K x N powers) and the path block (a
 one conic program, the separation as its tangent lower bound), and the fleet's starts.
 
 The P_a step is power.pa_step itself: it sees the fleet only through `bob_alpha`/`eve_beta`,
-which FleetData computes from the summed jamming. One UAV never comes here (K = 1 is the
-single-UAV code, unchanged).
+which FleetData computes from the summed jamming. `cvar` and `worst` (solver/cvar.py,
+solver/worst.py) take the path step's per-point minorant (`q_terms`, `q_surrogate_all`),
+its Bob cones (`bob_cones`) and its program (`solve_paths`) from here. One UAV never comes
+here (K = 1 is the single-UAV code, unchanged).
 
 Minorants (docs/SOLVER.md, "A fleet"), at the current point with J0 = sum_k v_k / D0_k:
 - Eve: F(D_1..D_K) = -R_e = psi(J), psi(J) = ln(1 + J) - ln(a_w + J), is jointly convex in
