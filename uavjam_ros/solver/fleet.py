@@ -3,8 +3,10 @@ every receiver, the jamming-power block (all K x N powers) and the path block (a
 one conic program, the separation as its tangent lower bound), and the fleet's starts.
 
 The P_a step is power.pa_step itself: it sees the fleet only through `bob_alpha`/`eve_beta`,
-which FleetData computes from the summed jamming. One UAV never comes here (K = 1 is the
-single-UAV code, unchanged).
+which FleetData computes from the summed jamming. `cvar` and `worst` (solver/cvar.py,
+solver/worst.py) take the path step's per-point minorant (`q_terms`, `q_surrogate_all`),
+its Bob cones (`bob_cones`) and its program (`solve_paths`) from here. One UAV never comes
+here (K = 1 is the single-UAV code, unchanged).
 
 Minorants (docs/SOLVER.md, "A fleet"), at the current point with J0 = sum_k v_k / D0_k:
 - Eve: F(D_1..D_K) = -R_e = psi(J), psi(J) = ln(1 + J) - ln(a_w + J), is jointly convex in
@@ -35,8 +37,7 @@ from ..planfile import POS_TOL_M, check_fleet_constraints
 from ..scenario import reach_discs
 from .power import _PairSums, budget_split, paper_jam_step, root_decreasing
 from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
-from .trajectory import (QLayout, mobility_ok, paper_d_slope, paper_fill, paper_line_search,
-                         q_constraints, solve_plain)
+from .trajectory import QLayout, mobility_ok, q_constraints, q_step_paper, solve_plain
 
 #: Sweeps over the vehicles in one jamming-power step: each vehicle's exact maximization
 #: raises the same minorant; one sweep keeps a K = 2 iteration within 2.5x a K = 1 one.
@@ -290,16 +291,15 @@ def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarra
 
 
 def q_step_paper_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
-    """`paper`: trajectory.q_step_paper's step on all paths (R depends on each path only
-    through its D_b, increasingly), the separation as its tangent, then the line search."""
-    dr_dd = paper_d_slope(d, q, pa, pu)
-    if not np.any(dr_dd > 0):
-        return q  # the objective does not depend on the paths (P_u = 0): keep them
-    x, _ = solve_paths(d, q, 0, paper_fill(d, q, dr_dd, rho), solve_once=solve_plain)
-    if x is None:
-        return q
-    return paper_line_search(d, q, paths_of(d, x), pa, pu,
-                             lambda qt: d.feasible(qt, pa, pu))
+    """`paper`: trajectory.q_step_paper on all paths in one program (R depends on each path
+    only through its D_b, increasingly), the separation as its tangent; a trial is taken
+    only if it meets every constraint (the separation included)."""
+    def solve(fill):
+        x, _ = solve_paths(d, q, 0, fill, solve_once=solve_plain)
+        return None if x is None else paths_of(d, x)
+
+    return q_step_paper(d, q, pa, pu, rho, phase, solve=solve,
+                        ok=lambda qt: d.feasible(qt, pa, pu))
 
 
 def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> None:
