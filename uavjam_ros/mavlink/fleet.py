@@ -198,8 +198,9 @@ class FleetFlight(Flight):
         if self.opts.mode != "offboard" or not self.fleet.go.is_set():
             return None
         go = self.fleet.go_unix_s
-        self.ask_time()
-        self.rx.wait_for(lambda: any(w >= go for w, _ in self.time_pairs), 3.0)
+        if self.time_pairs:  # the autopilot answers TIMESYNC: one answer after the go too
+            self.ask_time()
+            self.rx.wait_for(lambda: any(w >= go for w, _ in self.time_pairs), 3.0)
         near = np.array([p for p in self.time_pairs if abs(p[0] - go) <= 3.0], float)
         if len(near) >= 2 and np.ptp(near[:, 0]) > 0.05:
             slope, t0 = np.polyfit(near[:, 0] - go, near[:, 1], 1)
