@@ -48,6 +48,7 @@ class Observer(threading.Thread):
         super().__init__(daemon=True)
         self.port, self.sysid = 5762 + 10 * instance, sysid
         self.samples: list[tuple[float, int]] = []
+        self.modes: list[int] = []  # the autopilot's custom modes as its heartbeats say
         self.stop = threading.Event()
 
     def run(self) -> None:
@@ -65,9 +66,13 @@ class Observer(threading.Thread):
             if time.monotonic() - asked > 3.0:  # SYSTEM_TIME every 0.1 s of autopilot time
                 link.mav.command_long_send(self.sysid, 1, 511, 0, 2, 100000, 0, 0, 0, 0, 0)
                 asked = time.monotonic()
-            m = link.recv_match(type="SYSTEM_TIME", blocking=True, timeout=0.5)
-            if m is not None and m.get_srcSystem() == self.sysid:
+            m = link.recv_match(type=["SYSTEM_TIME", "HEARTBEAT"], blocking=True, timeout=0.5)
+            if m is None or m.get_srcSystem() != self.sysid:
+                continue
+            if m.get_type() == "SYSTEM_TIME":
                 self.samples.append((time.time(), m.time_boot_ms))
+            elif m.type != 6 and (not self.modes or self.modes[-1] != m.custom_mode):
+                self.modes.append(m.custom_mode)  # (type 6: a ground station's heartbeat)
         link.close()
 
     def wall_at(self, boot_ms: int) -> tuple[float, float]:
@@ -176,3 +181,57 @@ def test_demo_flies_a_fleet_on_two_sitls_on_one_slot_clock(ros_env, ros_domain_i
     assert "fleet secrecy over Eve's region, flown (monitor)" in r.stdout
     assert "smallest flown separation" in r.stdout
     assert (out / "fleet" / "flight.json").is_file() and (out / "fleet" / "flight.png").is_file()
+
+
+@pytest.mark.ros
+def test_a_fleet_vehicle_that_fails_sends_the_other_to_rtl(ros_env, ros_domain_id, tmp_path):
+    """uav1's SITL killed mid-flight: its bridge loses the link and says so on
+    /uavjam/fleet_events, uav0's bridge sends uav0 to RTL (seen in uav0's heartbeats by an
+    observer) before the demo stops anything; exit 1, one line naming both, no SITL left."""
+    import glob
+    import signal
+
+    from terminal import sigint_default
+
+    out, base = tmp_path / "demo", INSTANCE + 2
+    watch = Observer(base, 1)
+    watch.start()
+    stdout = tmp_path / "stdout.txt"
+    with open(stdout, "w") as f:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "uavjam_ros.cli", "demo", "--uavs", "2", "--autopilot",
+             "sitl", "--speedup", f"{SPEEDUP:g}", "--sitl-instance", str(base), "--objective",
+             "straight", "--domain-id", str(ros_domain_id), "--out", str(out), "--no-export"],
+            cwd=REPO, env=ros_env, stdout=f, stderr=subprocess.PIPE, text=True,
+            preexec_fn=sigint_default)
+    try:
+        deadline = time.monotonic() + 240
+        rows = [0]
+        while time.monotonic() < deadline and min(rows) < 20:
+            assert proc.poll() is None, proc.communicate()
+            parts = glob.glob(str(out / "flight_*" / ".flight.csv.part"))
+            rows = [len(Path(f).read_text().splitlines()) - 1 for f in parts] if len(
+                parts) == 2 else [0]
+            time.sleep(0.1)
+        assert min(rows) >= 20, "the fleet never flew"
+        pid1 = int(re.search(r"pid (\d+), system id 2", stdout.read_text()).group(1))
+        os.kill(pid1, signal.SIGKILL)  # uav1's autopilot is gone mid-flight
+        _, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        watch.stop.set()
+        watch.join(5.0)
+    text = stdout.read_text()
+    assert proc.returncode == 1, (text[-2000:], err[-2000:])
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "uav1" in lines[0] and "lost" in lines[0], err
+    assert "uav0: fleet: uav1 failed" in lines[0] and "uav0 sent to RTL" in lines[0], err
+    log0 = (out / "logs" / "uav0.mavlink_bridge.log").read_text()
+    assert "fleet: uav1 failed" in log0 and "fly: RTL commanded" in log0, log0[-3000:]
+    assert 6 in watch.modes, watch.modes  # ArduCopter RTL, on uav0's own autopilot
+    for pid in re.findall(r"SITL: instance \d+ on \S+, speed-up 10, pid (\d+)", text):
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(
+            f"/proc/{pid}/status").read_text()
+    flown = [read_rows(f) for f in sorted(glob.glob(str(out / "flight_*" / "flight.csv")))]
+    assert len(flown) == 2 and all(r[-1, 0] < 80.0 for r in flown)  # kept, unfinished

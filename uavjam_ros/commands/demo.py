@@ -684,8 +684,24 @@ def _fly_plan(args: argparse.Namespace, stack: _Stack, plan_msg: Any,
                                                     args.bridge_timeout, budget, ns)
             checks.append(_flight_failed(stack.probe, pid, box, ns))
         failed = _first_failure(checks)
-    last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain)
+    try:
+        last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain)
+    except _Stop as e:
+        if len(stack.flights) < 2:
+            raise
+        raise _Stop(_fleet_failure(stack, str(e), args.bridge_timeout)) from None
     return last, time.monotonic() - t_fly
+
+
+def _fleet_failure(stack: _Stack, why: str, timeout_s: float) -> str:
+    """One vehicle failed: the others' bridges send theirs to RTL and end their goals; wait
+    for those (timeout_s at most, before any node is stopped) and add what they said."""
+    deadline = time.monotonic() + timeout_s
+    for box in stack.flights.values():
+        box["thread"].join(max(0.0, deadline - time.monotonic()))
+    said = [f"{ns}: {box['result'].message}" for ns, box in stack.flights.items()
+            if box.get("result") is not None and box["result"].message not in why]
+    return "; ".join([why] + said)
 
 
 def _summary(args: argparse.Namespace, stack: _Stack, plan_msg: Any, last: Any,

@@ -534,7 +534,6 @@ class BridgeCore:
             fleet.fail(vid, res.message)
             return res
         why = f"fleet: {fleet.failed[0]} failed ({fleet.failed[1]}); {vid} sent to RTL"
-        self.log(f"FAILED: {why}")
         return flight.FlightResult(EXIT_FAILURE, why, res.report, res.out_dir)  # not a cancel
 
     def hold_states(self, now_s: float) -> list[StateSample]:
