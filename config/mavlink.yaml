@@ -53,6 +53,11 @@ mavlink_bridge:
     replan_error_m: 0.0
     replan_late_s: 0.0
     replan_solve_s: 60.0
+    # A fleet (issue 18 item 5; launch/fleet.launch.py sets them): this vehicle's id and every
+    # vehicle's, comma-separated. The bridges hold at their starts until all vehicles are at
+    # theirs, start slot 0 together and all RTL when one fails (/uavjam/fleet_events). '' : alone.
+    vehicle_id: ''
+    fleet_vehicles: ''
 
 # Jammer power encoding and flight settings read by `uavjam export/upload/fly --config` (not
 # yet parameters of the bridge node, which uses these defaults). docs/MAVLINK.md has the math.
