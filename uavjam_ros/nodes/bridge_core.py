@@ -507,12 +507,12 @@ class BridgeCore:
 
         res = None
         fleet, stop = self.fleet_for(pid, stop)
-        make = (flight.Flight if fleet is None
-                else partial(FleetFlight, fleet, self.values["vehicle_id"]))
+        make = {} if fleet is None else {"make": partial(FleetFlight, fleet,
+                                                         self.values["vehicle_id"])}
         try:
             res = flight.fly(plan, self.active_mission, self.values["url"], out,
                              self.flight_options(), progress=self.log, on_sample=on_sample,
-                             stop=stop, link=link, make=make)
+                             stop=stop, link=link, **make)
         finally:  # also when fly() raised: Alice's power goes to 0
             emit(None, *fs.finish(res is not None and res.exit_code == 0, now()))
             self.flying_id = None
