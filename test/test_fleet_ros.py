@@ -195,8 +195,12 @@ def test_fleet_launch_file_starts_one_stack_per_vehicle(monkeypatch, autopilot):
         by = {s.name: s for s in specs[n.kw["executable"]]}
         for key, value in n.kw["parameters"][1].items():
             assert key in by and check_value(by[key], value) is None, (n.kw["executable"], key)
-    if autopilot == "sitl":  # each bridge its own SITL instance
+    if autopilot == "sitl":  # each bridge its own SITL instance, and the fleet's one clock
         assert len({n.kw["parameters"][1]["url"] for n in nodes if n.kw["namespace"]}) == 2
+        for n in nodes:
+            if n.kw["namespace"]:
+                p = n.kw["parameters"][1]
+                assert (p["vehicle_id"], p["fleet_vehicles"]) == (n.kw["namespace"], "uav0,uav1")
     context["uavs"] = "3"
     with pytest.raises(RuntimeError, match="uavs:=3"):
         items[-1].kw["function"](context)
