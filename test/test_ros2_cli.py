@@ -230,3 +230,51 @@ def test_ros2_launch_flies_the_mission_and_stops_cleanly_on_ctrl_c(shell):
     for p in alive:
         os.kill(p, signal.SIGKILL)
     assert not alive, f"node processes left running: {alive}"
+
+
+def test_ros2_launch_fleet_bridges_fly_two_sitls_on_one_slot_clock(shell):
+    """`ros2 launch uavjam_ros fleet.launch.py uavs:=2 autopilot:=sitl` on two SITLs of this
+    test (system ids 1, 2): one goal to each bridge by `ros2 action send_goal`, sent at once;
+    both flights finish, and the two autopilots' slot 0, seen by an observer on each SITL's
+    second port (test_demo_fleet_sitl.Observer), are within one slot of autopilot time."""
+    from test_demo_fleet_sitl import Observer
+    from uavjam_ros.mavlink.sitl import Sitl
+
+    base = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0")) + 6
+    sitls = [Sitl(instance=base + k, speedup=10.0, sysid=k + 1) for k in range(2)]
+    observers = [Observer(base + k, k + 1) for k in range(2)]
+    try:
+        for s, o in zip(sitls, observers):
+            s.start()
+            o.start()
+        launch, log = shell.start(
+            f"ros2 launch uavjam_ros fleet.launch.py uavs:=2 autopilot:=sitl "
+            f"sitl_instance_base:={base} objective:=straight "
+            f"plan_store_path:={shell.home}/fleet_plan.json")
+        for vid in ("uav0", "uav1"):
+            _wait_for(log, rf"\[{vid}\.mavlink_bridge\]: exported .*ready to fly", 300, launch)
+        goals: dict[str, subprocess.CompletedProcess] = {}
+
+        def goal(vid: str) -> None:
+            goals[vid] = shell.run(f"ros2 action send_goal /{vid}/mavlink_bridge/fly_plan "
+                                   "uavjam_msgs/action/FlyPlan \"{plan_id: ''}\"", timeout=400)
+        threads = [threading.Thread(target=goal, args=(v,)) for v in ("uav0", "uav1")]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(420)
+    finally:
+        for s, o in zip(sitls, observers):
+            o.stop.set()
+            o.join(5.0)
+            s.stop()
+    out = "".join(log)
+    for vid, r in goals.items():
+        assert "SUCCEEDED" in r.stdout, (vid, r.stdout[-2000:], r.stderr[-2000:], out[-3000:])
+    t0 = {m.group(1): int(m.group(2)) for m in re.finditer(
+        r"\[(uav\d)\.mavlink_bridge\]: fly: slot clock started at time_boot_ms (\d+)", out)}
+    assert sorted(t0) == ["uav0", "uav1"], out[-3000:]
+    (w0, k0), (w1, k1) = (o.wall_at(t0[v]) for o, v in zip(observers, ("uav0", "uav1")))
+    print(f"fleet launch: slot 0 of the two autopilots {abs(w0 - w1) * 1000:.1f} ms of wall "
+          f"time apart (speed-ups {k0:.2f}, {k1:.2f})")
+    assert abs(w0 - w1) * max(k0, k1) <= 0.5, (w0, w1, k0, k1)  # one slot of autopilot time
