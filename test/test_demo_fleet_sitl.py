@@ -13,7 +13,8 @@ the bridges' own figures; the fleet's
 flown secrecy, both vehicles' jamming summed, recomputed with plain numpy from MODEL.md section
 8 (test_fleet_fly.secrecy_brute) at Eve's candidates, equals the summary's and the monitor's
 and is >= 0.95 of the plan's; the flown separation, recomputed from the rows, is >= 15 m; no
-SITL is left running.
+SITL is left running. And one vehicle's failure (its SITL killed mid-flight) sends the other
+to RTL, as its own autopilot's heartbeats show.
 """
 from __future__ import annotations
 

@@ -211,6 +211,9 @@ def test_demo_uavs_must_be_the_scenarios_and_simulated(tmp_path):
     import sys
 
     for args, what in ((["--uavs", "3"], "--uavs"), (["--uavs", "2", "--bag", "b"], "--bag"),
+                       (["--uavs", "2", "--autopilot", "tcp:127.0.0.1:5760"], "sitl only"),
+                       (["--uavs", "2", "--autopilot", "sitl", "--sitl-instance", "99"],
+                        "--sitl-instance"),
                        (["--uavs", "2", "--scenario",
                          str(default_file("scenarios", "sitl_short.yaml"))], "--uavs")):
         r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", *args, "--out",
