@@ -507,12 +507,12 @@ class BridgeCore:
 
         res = None
         fleet, stop = self.fleet_for(pid, stop)
-        make = (flight.Flight if fleet is None
-                else partial(FleetFlight, fleet, self.values["vehicle_id"]))
+        make = {} if fleet is None else {"make": partial(FleetFlight, fleet,
+                                                         self.values["vehicle_id"])}
         try:
             res = flight.fly(plan, self.active_mission, self.values["url"], out,
                              self.flight_options(), progress=self.log, on_sample=on_sample,
-                             stop=stop, link=link, make=make)
+                             stop=stop, link=link, **make)
         finally:  # also when fly() raised: Alice's power goes to 0
             emit(None, *fs.finish(res is not None and res.exit_code == 0, now()))
             self.flying_id = None
@@ -534,7 +534,6 @@ class BridgeCore:
             fleet.fail(vid, res.message)
             return res
         why = f"fleet: {fleet.failed[0]} failed ({fleet.failed[1]}); {vid} sent to RTL"
-        self.log(f"FAILED: {why}")
         return flight.FlightResult(EXIT_FAILURE, why, res.report, res.out_dir)  # not a cancel
 
     def hold_states(self, now_s: float) -> list[StateSample]:
