@@ -154,6 +154,18 @@ def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
     assert v >= 0.88 * up
 
 
+def test_the_lam_estimate_is_below_the_proven_bound_and_the_golden_section_finds_a_least():
+    """dual_estimate (which only chooses lam_a) samples states the proven bound covers, so it
+    is below dual_bound at the same lam_a; the golden section of log lam finds the least of a
+    unimodal function."""
+    sc = tiny(6)
+    est = bound.dual_estimate(sc, EVE, np.ones(1))
+    for lam in (0.02, 0.1, 0.5):
+        assert est(lam) <= bound.dual_bound(sc, EVE, np.ones(1), lam, max_boxes=1500)[0]
+    assert bound._golden_least(lambda lam: (np.log(lam) - np.log(0.3)) ** 2, 1e-3, 10.0,
+                               20) == pytest.approx(0.3, rel=1e-2)
+
+
 def test_relaxed_bounds_follow_from_the_expected_bound():
     sc = tiny(3)
     e = bound.Bound("expected", 0.3, "x")

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import models, risk
 from .errors import BoundError
-from .geometry import uav_dist_m
+from .geometry import scenario_ellipse_slack_m, uav_dist_m
 from .objectives import Objective
 from .planfile import POS_TOL_M, POW_TOL_W
 
@@ -219,6 +219,15 @@ def slot_reaches(sc) -> list[Reach]:
             for i in range(n)]
 
 
+def _ellipse_box(sc) -> tuple[np.ndarray, np.ndarray]:
+    """Corners (lo, hi) of a box holding the UAV's 3-D ellipse (inside the ground ellipse's)."""
+    from .region import RegionGeometry
+
+    c, u, a, b, _ = RegionGeometry.of(sc).bounding_box()
+    ext = np.abs(u) * a + np.abs(u[::-1]) * b
+    return c - ext, c + ext
+
+
 class _Leaves:
     """The branch-and-bound leaves over (x, y, P_u), shared by every slot."""
 
@@ -227,12 +236,7 @@ class _Leaves:
         self.sp = sp
         self.q0, self.qf = sc.q0_m, sc.qf_m
         self.alice, self.bob = np.array(sc.alice_m[:2], float), np.array(sc.bob_m[:2], float)
-        # the UAV's 3-D ellipse lies inside the ground ellipse's box
-        from .region import RegionGeometry
-
-        c, u, a, b, _ = RegionGeometry.of(sc).bounding_box()
-        ext = np.abs(u) * a + np.abs(u[::-1]) * b
-        lo, hi = c - ext, c + ext
+        lo, hi = _ellipse_box(sc)
         nx = max(1, int(math.ceil((hi[0] - lo[0]) / cell_m)))
         ny = max(1, int(math.ceil((hi[1] - lo[1]) / cell_m)))
         xs, ys = np.linspace(lo[0], hi[0], nx + 1), np.linspace(lo[1], hi[1], ny + 1)
@@ -413,6 +417,68 @@ def _start_lam_a(sc, points_xy_m, weights) -> float:
     return float(np.sum(sp.pi[on] * (a / (1 + a * p) - b[on] / (1 + b[on] * p))) / models.LN2)
 
 
+#: Spacing of the sampled positions and number of jamming levels of the lam_a estimate.
+_EST_CELL_M = 10.0
+_EST_PU_LEVELS = 24
+#: The lam_a search on the estimate: a log grid lam0 / 16 x 4^k, k < _EST_GRID, then a golden
+#: section of `_EST_STEPS` steps between the best one's neighbours.
+_EST_GRID = 12
+_EST_STEPS = 10
+
+
+def dual_estimate(sc, points_xy_m, weights):
+    """lam_a -> an estimate of bound(lam_a, lam_u = 0) from below: each slot's maximum over
+    sampled states (positions on a `_EST_CELL_M` grid inside its reachable set and the
+    ellipse, `_EST_PU_LEVELS` jamming levels, P_a by the bisection) instead of the proven one.
+    It only chooses lam_a (every lam_a gives a valid bound); a maximum of functions affine in
+    lam_a up to the bisection, so nearly convex and a golden section finds its least."""
+    lo, hi = _ellipse_box(sc)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], _EST_CELL_M),
+                         np.arange(lo[1], hi[1], _EST_CELL_M))
+    q = np.column_stack([gx.ravel(), gy.ravel()])
+    q = q[scenario_ellipse_slack_m(sc, q) >= 0]
+    reach = slot_reaches(sc)
+    d0 = np.linalg.norm(q - sc.q0_m, axis=1)
+    df = np.linalg.norm(q - sc.qf_m, axis=1)
+    meets = ((d0[None] <= np.array([r.r0_m for r in reach])[:, None])
+             & (df[None] <= np.array([r.rf_m for r in reach])[:, None]))
+    h2 = float(sc.altitude_m) ** 2
+    levels = np.r_[0.0, np.geomspace(h2 / sc.gamma0 / 64.0, sc.uav_power_peak_w, _EST_PU_LEVELS)]
+
+    def at(lam_a: float) -> float:
+        sp = SlotProblem(sc, points_xy_m, weights, lam_a)
+        g = np.full(len(q), -np.inf)
+        for pu in levels:
+            g = np.maximum(g, sp.state_value(q, np.full(len(q), pu))[0])
+        floor = float(sp.state_value(sc.q0_m, 0.0)[0][0])
+        per = np.where(meets, g[None], -np.inf).max(axis=1, initial=-np.inf)
+        return lam_a * (sc.source_power_avg_w + POW_TOL_W) + float(np.maximum(per, floor).mean())
+
+    return at
+
+
+def _golden_least(f, lo: float, hi: float, steps: int) -> float:
+    """The least of f found by a golden section of log lam over [lo, hi] (`steps` shrinks
+    after the first two points; f is evaluated once per lam); returns that lam."""
+    tried: dict[float, float] = {}
+
+    def at(x: float) -> float:
+        lam = math.exp(x)
+        if lam not in tried:
+            tried[lam] = f(lam)
+        return tried[lam]
+
+    lo, hi = math.log(lo), math.log(hi)
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    for _ in range(steps):
+        if at(x1) <= at(x2):  # the minimum lies in [lo, x2]
+            hi, x2, x1 = x2, x1, x2 - g * (x2 - lo)
+        else:  # in [x1, hi]
+            lo, x1, x2 = x1, x2, x1 + g * (hi - x1)
+    return min(tried, key=tried.get)
+
+
 #: Work cap of one dual_bound, in box x point evaluations (under a minute of one core on Table I).
 MAX_WORK = 2.1e8
 #: Golden-section steps of the lam_a search on a large point set (one coarse run each, + 1).
@@ -423,43 +489,41 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
                     **kw) -> tuple[float, float, int]:
     """min over lam_a of dual_bound (lam_u = 0: the optimum jams far below its budget);
     returns (bound, lam_a, boxes). Every evaluated lam_a gives a valid bound and the least
-    is returned. lam_a is searched on coarse runs (an eighth to a tenth of the boxes, twice the
-    gap tolerance), the best one then refined: on a few points (cheap boxes) a log grid around
-    lam0 = H'(Pbar_a) without jamming, refined once; on a large point set a golden-section
-    search of log lam_a over [lam0, 2.5 lam0] (the jamming slots spend more than Pbar_a, so
-    the optimum lies above lam0). `kw` go to dual_bound."""
+    is returned. On a few points (cheap states) lam_a is the least of `dual_estimate` on a
+    log grid from lam0 / 16 (lam0 = H'(Pbar_a) without jamming, at least 1e-3), refined by a
+    golden section between the best grid value's neighbours (the estimate follows the dual's
+    shape; coarse runs of the branch and bound mostly measure their own resolution, and chose
+    a lam_a 4.5x too small for `known` on Table I).
+    On a large point set lam_a is searched on coarse runs (an eighth of the boxes, twice the
+    gap tolerance) by a golden section of log lam_a over [lam0, 2.5 lam0] (the jamming slots
+    spend more than Pbar_a, so the optimum lies above lam0), the best one then refined.
+    `kw` go to dual_bound."""
     m = len(np.atleast_2d(points_xy_m))
     kw.setdefault("max_boxes", int(min(20_000, max(2000, MAX_WORK / m))))
     lam0 = _start_lam_a(sc, points_xy_m, weights) if lam_a is None else lam_a
     if lam_a is not None:
         v, nb = dual_bound(sc, points_xy_m, weights, lam0, **kw)
         return v, lam0, nb
-    coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // (10 if m <= 100 else 8)),
+    base = max(lam0, 1e-3)
+    if m <= 100:
+        est = dual_estimate(sc, points_xy_m, weights)
+        grid = base / 16.0 * 4.0 ** np.arange(_EST_GRID)
+        vals = [est(lam) for lam in grid]
+        k = int(np.argmin(vals))
+        best = _golden_least(est, grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)],
+                             _EST_STEPS)
+        best = best if est(best) <= vals[k] else float(grid[k])
+        v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
+        return v, best, nb
+    coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // 8),
                   tol_bps_hz=2 * kw.get("tol_bps_hz", 2e-3))
     tried: dict[float, float] = {}
 
     def at(lam: float) -> float:
-        if lam not in tried:
-            tried[lam] = dual_bound(sc, points_xy_m, weights, lam, **coarse)[0]
+        tried[lam] = dual_bound(sc, points_xy_m, weights, lam, **coarse)[0]
         return tried[lam]
 
-    base = max(lam0, 1e-3)
-    if m <= 100:
-        for f in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
-            at(base * f)
-        best = min(tried, key=tried.get)
-        for f in (0.7, 1.4):
-            at(best * f)
-    else:
-        lo, hi = math.log(base), math.log(2.5 * base)
-        g = (math.sqrt(5.0) - 1.0) / 2.0
-        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        for _ in range(_GOLDEN_STEPS):
-            if at(math.exp(x1)) <= at(math.exp(x2)):  # the minimum lies in [lo, x2]
-                hi, x2, x1 = x2, x1, x2 - g * (x2 - lo)
-            else:  # in [x1, hi]
-                lo, x1, x2 = x1, x2, x1 + g * (hi - x1)
-    best = min(tried, key=tried.get)
+    best = _golden_least(at, base, 2.5 * base, _GOLDEN_STEPS)
     v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
     return min(v, min(tried.values())), best, nb
 
