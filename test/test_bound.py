@@ -87,6 +87,131 @@ def test_box_upper_is_above_1000_random_states_in_the_box():
         assert np.all(best >= sp.value(q[:50], pa[:50], pu[:50]) - 2e-3)
 
 
+def random_box(rng, sc, small=False):
+    """A box [x0, x1, y0, y1, u0, u1] in the ellipse's region: 0.1-100 m and P_u ranges from
+    1e-7 W wide to the whole peak, or when small 0.1-1 m and 0.01-1 % of P_u in 1e-6-1e-3."""
+    x0, y0 = rng.uniform(-100, 450), rng.uniform(-200, 300)
+    if small:
+        size, u0 = 10 ** rng.uniform(-1, 0), 10 ** rng.uniform(-6, -3)
+        u1 = u0 * (1 + 10 ** rng.uniform(-4, -2))
+    else:
+        size, u0 = 10 ** rng.uniform(-1, 2), rng.choice([0.0, 1e-6, 1e-5, 1e-4])
+        u1 = min(u0 + 10 ** rng.uniform(-7, -1.4), sc.uav_power_peak_w)
+    return np.array([x0, x0 + size, y0, y0 + size * rng.uniform(0.3, 2), u0, u1])
+
+
+def states_in(rng, box, n=1000):
+    """n random positions and jamming powers in the box, its corners among them."""
+    q = np.column_stack([rng.uniform(box[0], box[1], n), rng.uniform(box[2], box[3], n)])
+    q[:4] = [[box[0], box[2]], [box[0], box[3]], [box[1], box[2]], [box[1], box[3]]]
+    pu = rng.uniform(box[4], box[5], n)
+    pu[:4] = [box[4], box[5], box[4], box[5]]
+    return q, pu
+
+
+@pytest.mark.parametrize("case", ["grid", "known", "near_bob"])
+def test_the_quadratic_gap_bound_is_above_1000_random_states_in_random_boxes(case):
+    """box_bounds (the least of the monotone and the quadratic-gap bound) against 1,000
+    states per box, each at a random P_a and at the best P_a the bisection finds, in 60
+    random boxes of which half are small (where the quadratic-gap bound is the lower: on the
+    grid's points the test checks it is, in some boxes, so that it is what is tested)."""
+    sc = tiny(3)
+    rng = np.random.default_rng({"grid": 1, "known": 2, "near_bob": 3}[case])
+    pts, w = {"grid": some_points(sc, m=60, seed=7), "known": (EVE, np.ones(1)),
+              "near_bob": (np.array([[320.0, 15.0]]), np.ones(1))}[case]
+    quad_lower = 0
+    for lam_u in (0.0, 3.0):
+        sp = bound.SlotProblem(sc, pts, w, lam_a=0.12, lam_u=lam_u)
+        for k in range(30):
+            box = random_box(rng, sc, small=k % 2 == 1)
+            ub, centre, slack, on = sp.box_bounds(box[None])
+            quad_lower += int(not np.isnan(slack).any())
+            q, pu = states_in(rng, box)
+            best, _ = sp.state_value(q, pu)
+            v = sp.value(q, rng.uniform(0, sc.source_power_peak_w, len(q)), pu)
+            assert max(v.max(), best.max()) <= ub[0]
+            assert centre[0] <= ub[0]
+    # on the grid's points the quadratic-gap bound is the lower in most small boxes (31 of 60
+    # measured); at one Eve most random boxes hold no secrecy and both bounds are equal
+    assert quad_lower >= 10 or case != "grid"
+
+
+def test_the_slope_intervals_hold_the_finite_difference_slopes():
+    """_rate_slopes: at random states in random boxes the central differences of
+    log2(1 + g P_a) in x, y, P_u and P_a lie in the intervals it gives (and g in its)."""
+    from uavjam_ros import models
+
+    sc = tiny(3)
+    rng = np.random.default_rng(4)
+    g0, h2, c = sc.gamma0, sc.altitude_m ** 2, 3.0e-3
+    node = np.array([150.0, 40.0])
+
+    def rate(q, pu, pa):
+        d = np.sum((q - node) ** 2, axis=-1) + h2
+        g = c * d / (d + g0 * pu)
+        return np.log1p(g * pa) / models.LN2, g
+
+    for _ in range(40):
+        box = random_box(rng, sc)
+        pa = rng.uniform(0.01, sc.source_power_peak_w)
+        (g_lo, g_hi), slopes = bound._rate_slopes(
+            c, g0, h2, (box[0] - node[0], box[1] - node[0]), (box[2] - node[1], box[3] - node[1]),
+            (box[4], box[5]), pa)
+        q, pu = states_in(rng, box, 200)
+        r, g = rate(q, pu, pa)
+        assert np.all((g >= g_lo * (1 - 1e-12)) & (g <= g_hi * (1 + 1e-12)))
+        steps = [(np.array([1e-4, 0.0]), 0.0, 0.0), (np.array([0.0, 1e-4]), 0.0, 0.0),
+                 (np.zeros(2), max(1e-12, 1e-6 * (box[5] - box[4])), 0.0),
+                 (np.zeros(2), 0.0, 1e-6)]
+        for (dq, du, dp), (lo, hi) in zip(steps, slopes):
+            e = np.linalg.norm(dq) + du + dp
+            fd = (rate(q + dq, pu + du, pa + dp)[0] - rate(q - dq, np.maximum(pu - du, 0.0),
+                                                           pa - dp)[0]) / (2 * e)
+            ok = pu - du >= 0
+            tol = 1e-6 * np.abs(fd) + 1e-9
+            assert np.all((fd[ok] >= lo - tol[ok]) & (fd[ok] <= hi + tol[ok]))
+
+
+def test_the_concave_rise_is_the_brute_force_maximum():
+    """_concave_rise against a dense grid of t and both end slopes (the maximum of d t over
+    an interval of d is at one of its ends)."""
+    rng = np.random.default_rng(5)
+    d_lo, d_hi = rng.uniform(-1, 0.5, 200), rng.uniform(-0.5, 1, 200)
+    d_lo, d_hi = np.minimum(d_lo, d_hi), np.maximum(d_lo, d_hi)
+    kappa = np.where(rng.uniform(size=200) < 0.2, 0.0, 10 ** rng.uniform(-3, 1, 200))
+    left, right = rng.uniform(0, 4, 200), rng.uniform(0, 4, 200)
+    got = bound._concave_rise(d_lo, d_hi, kappa, left, right)
+    t = np.linspace(-1, 1, 40001)[None] * np.maximum(left, right)[:, None]
+    t = np.where((t >= -left[:, None]) & (t <= right[:, None]), t, 0.0)
+    best = np.maximum(d_lo[:, None] * t, d_hi[:, None] * t) - 0.5 * kappa[:, None] * t * t
+    assert np.all(got >= best.max(axis=1) - 1e-12)
+    assert np.allclose(got, best.max(axis=1), atol=5e-4)  # the grid step is up to 2e-4
+
+
+def test_a_leaf_on_the_edge_of_a_reachable_set_is_bounded_above_its_states_inside():
+    """_Leaves.clipped_upper: a leaf cut by a slot's reachable set, shrunk to its part inside
+    both discs, is still above every state of that part (1,000 random ones kept by the
+    discs), and is -inf only where no state is inside."""
+    sc = tiny(6)
+    pts, w = some_points(sc, m=30, seed=8)
+    sp = bound.SlotProblem(sc, pts, w, lam_a=0.1)
+    leaves = bound._Leaves(sp, 60.0)
+    rng = np.random.default_rng(6)
+    for r in bound.slot_reaches(sc)[:-1]:
+        cut = np.flatnonzero(leaves.meets(r) & ~((leaves._far(sc.q0_m) <= r.r0_m)
+                                                 & (leaves._far(sc.qf_m) <= r.rf_m)))
+        ub = leaves.clipped_upper(cut, r)
+        assert np.all(ub <= leaves.ub[cut])
+        for i, u in zip(cut, ub):
+            q, pu = states_in(rng, leaves.box[i][:6])
+            keep = ((np.linalg.norm(q - sc.q0_m, axis=1) <= r.r0_m)
+                    & (np.linalg.norm(q - sc.qf_m, axis=1) <= r.rf_m))
+            if keep.any():
+                assert sp.state_value(q[keep], pu[keep])[0].max() <= u
+            else:
+                assert u == -np.inf or u <= leaves.ub[i]
+
+
 @pytest.mark.parametrize("n_slots", [3, 6])
 def test_bound_is_above_200_random_feasible_plans(n_slots):
     sc = tiny(n_slots)

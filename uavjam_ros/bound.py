@@ -9,14 +9,22 @@ the average power budgets (Lagrangian dual; every lam gives a valid bound)
 
 where the mobility limit is relaxed to slot n's reachable set (disc of radius V delta (n+1)
 around q0, disc of radius V delta (N-n-1) around qf, the ellipse). Each slot's maximum is
-proven by branch and bound over boxes in (x, y, P_u): on a box, Bob's gain per watt is at most
-its value at the farthest corner from Bob and the lowest P_u, Eve's at least its value at the
-nearest point to her and the highest P_u; each clipped term increases with Bob's gain and
-decreases with Eve's, and for fixed gains the sum is concave in P_a, so its maximum over P_a
-is bounded by tangents. The leaves are shared by all slots, and a box keeps only the points
-that may add to its term (its children inherit that set). lam_a is searched (every lam gives
-a valid bound; the least found is reported). The cvar, coverage and worst
-bounds follow from the expected one and the points no plan can protect (`relaxed_bound`).
+proven by branch and bound over boxes in (x, y, P_u), each bounded by the least of
+- the monotone bound: on a box, Bob's gain per watt is at most its value at the farthest
+  corner from Bob and the lowest P_u, Eve's at least its value at the nearest point to her and
+  the highest P_u; each clipped term increases with Bob's gain and decreases with Eve's, and
+  for fixed gains the sum is concave in P_a, so its maximum over P_a is bounded by tangents
+  (gap linear in the box's size);
+- on a small point set (`_FEW_POINTS`) the quadratic-gap bound: the value at the centre with
+  its best P_a, a mean-value term from intervals of the partial derivatives over the box, and
+  the most the concave P_a dependence can rise from there given its slope interval and its
+  curvature (`SlotProblem.box_bounds`; gap quadratic in the box's size).
+The leaves are shared by all slots, and a box keeps only the points that may add to its term
+(its children inherit that set); on a small point set a leaf crossing the edge of a slot's
+reachable set is bounded again over its part inside (`_Leaves.clipped_upper`). lam_a is
+searched (every lam gives a valid bound; the least found is reported). The cvar, coverage
+and worst bounds follow from the expected one and the points no plan can protect
+(`relaxed_bound`).
 """
 from __future__ import annotations
 
@@ -37,13 +45,18 @@ METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed t
 #: Bisection steps of the concave P_a maximization before the tangent bound closes it.
 _PA_STEPS = 8
 _BATCH = 24
-#: New boxes per refinement step whose centre value is computed (for the lower bound).
+#: New boxes per refinement step whose centre value is computed (for the lower bound) on a
+#: large point set (on a small one every box's centre is: the quadratic-gap bound needs it).
 _LOW_PER_ADD = 2
 #: Up to this many points a batch of boxes over every point beats one box at a time over its
 #: own points (numpy's per-call cost).
 _FEW_POINTS = 2000
 #: Metres of box side worth one halving of P_u when choosing the side to split.
 _SPLIT_M = 400.0
+#: Share of the work cap (in boxes) spent bounding leaves on the edge of a slot's reachable
+#: set over their part inside it (`_Leaves.slot_upper`), after the search; on a small point
+#: set only (on a large one a box costs ~4 ms and the cap is spent on the search).
+_CLIP_SHARE = 0.5
 #: Share of the work cap spent on the whole ellipse before the slot groups.
 _FULL_SHARE = 0.6
 
@@ -123,6 +136,55 @@ def _concave_max(a: np.ndarray, b: np.ndarray, pi: np.ndarray, lam: float, pmax:
     return upper, lower, np.where(h_l >= h_r, l_, r_)
 
 
+def _signed_times(s_lo, s_hi, p_lo, p_hi):
+    """The interval of s P for s in [s_lo, s_hi] and P in [p_lo, p_hi], p_lo >= 0."""
+    return (np.where(s_lo < 0, s_lo * p_hi, s_lo * p_lo),
+            np.where(s_hi > 0, s_hi * p_hi, s_hi * p_lo))
+
+
+def _gain_range(c, gamma0, h2, sx, sy, u):
+    """D = dx^2 + dy^2 + H^2 and g = c D / (D + gamma0 P_u) at their lowest and highest over
+    a box (dx = x - the node's x in [sx[0], sx[1]], dy likewise, P_u in [u[0], u[1]]):
+    (d_lo, d_hi, g_lo, g_hi); g rises with D and falls with P_u."""
+    (sxl, sxh), (syl, syh), (u0, u1) = sx, sy, u
+    nx, ny = np.maximum(np.maximum(sxl, -sxh), 0.0), np.maximum(np.maximum(syl, -syh), 0.0)
+    fx, fy = np.maximum(-sxl, sxh), np.maximum(-syl, syh)
+    d_lo, d_hi = nx * nx + ny * ny + h2, fx * fx + fy * fy + h2
+    return d_lo, d_hi, c * d_lo / (d_lo + gamma0 * u1), c * d_hi / (d_hi + gamma0 * u0)
+
+
+def _rate_slopes(c, gamma0, h2, sx, sy, u, p_a):
+    """For R = log2(1 + g P_a), g = c D / (D + gamma0 P_u) (Bob's or Eve's gain per watt),
+    D = dx^2 + dy^2 + H^2 over a box (dx = x - the node's x in [sx[0], sx[1]], dy likewise,
+    P_u in [u[0], u[1]]) at a fixed P_a: the interval of g over the box, and those of
+    dR/dx, dR/dy, dR/dP_u and dR/dP_a. Every factor is monotone in D, P_u and g
+    (dR/dg = P_a / (1 + g P_a) / ln2, dg/dD = c gamma0 P_u / (D + gamma0 P_u)^2,
+    dg/dP_u = -c gamma0 D / (D + gamma0 P_u)^2, dR/dP_a = g / (1 + g P_a) / ln2), so each
+    interval is a product of end values."""
+    (sxl, sxh), (syl, syh), (u0, u1) = sx, sy, u
+    d_lo, d_hi, g_lo, g_hi = _gain_range(c, gamma0, h2, sx, sy, u)
+    ln2 = models.LN2
+    dr_dp = (g_lo / (1.0 + g_lo * p_a) / ln2, g_hi / (1.0 + g_hi * p_a) / ln2)
+    dr_dg = (p_a / (1.0 + g_hi * p_a) / ln2, p_a / (1.0 + g_lo * p_a) / ln2)
+    den_lo, den_hi = (d_hi + gamma0 * u1) ** 2, (d_lo + gamma0 * u0) ** 2
+    dr_dd = (dr_dg[0] * c * gamma0 * u0 / den_lo, dr_dg[1] * c * gamma0 * u1 / den_hi)
+    dr_dx = _signed_times(2.0 * sxl, 2.0 * sxh, *dr_dd)
+    dr_dy = _signed_times(2.0 * syl, 2.0 * syh, *dr_dd)
+    dr_du = (-dr_dg[1] * c * gamma0 * d_hi / den_hi, -dr_dg[0] * c * gamma0 * d_lo / den_lo)
+    return (g_lo, g_hi), (dr_dx, dr_dy, dr_du, dr_dp)
+
+
+def _concave_rise(d_lo, d_hi, kappa, left, right):
+    """max over -left <= t <= right and d_lo <= d <= d_hi of d t - kappa t^2 / 2 (kappa >= 0,
+    left, right >= 0): the most a concave function whose slope at t = 0 is in [d_lo, d_hi]
+    and whose curvature is at most -kappa rises."""
+    k = np.maximum(kappa, 1e-300)
+    tr = np.where(d_hi > 0, np.minimum(np.maximum(d_hi, 0.0) / k, right), 0.0)
+    tl = np.where(d_lo < 0, np.minimum(np.maximum(-d_lo, 0.0) / k, left), 0.0)
+    return np.maximum(np.maximum(d_hi * tr - 0.5 * kappa * tr * tr,
+                                 -d_lo * tl - 0.5 * kappa * tl * tl), 0.0)
+
+
 @dataclass
 class SlotProblem:
     """The per-slot term f - lam_a P_a - lam_u P_u on a weighted point set, and its bounds."""
@@ -147,37 +209,81 @@ class SlotProblem:
         up, low, p = _concave_max(a, b, pi, self.lam_a, self.sc.source_power_peak_w)
         return up - self.lam_u * pu_lo, low - self.lam_u * pu_lo, p
 
-    def gains(self, boxes: np.ndarray, idx: np.ndarray | None = None):
-        """Bob's gain per watt at its highest over each box (K,) and Eve's at its lowest at the
-        points idx (K x m; all points when None): the farthest corner from Bob and the lowest
-        P_u; the nearest box point to each Eve point and the highest P_u."""
+    def box_bounds(self, boxes: np.ndarray, idx: np.ndarray | None = None,
+                   quadratic: bool = True):
+        """Bounds of the term over boxes [x0, x1, y0, y1, u0, u1] (K x 6: position and P_u;
+        every 0 <= P_a <= peak) from the points idx (all when None; the others must add 0 in
+        the boxes). Returns (upper (K,), the value at each box's centre with its best P_a
+        found (K,), the quadratic-gap slack per side (K x 3: x, y, P_u; NaN where the
+        monotone bound is the lower), the points that may add more than 0 (K x m): Eve's
+        lowest gain below Bob's highest).
+
+        upper is the least of two bounds:
+        - monotone: Bob's gain per watt at its highest over the box, Eve's at its lowest, and
+          P_a by concavity (`_concave_max`); its gap shrinks linearly with the box;
+        - quadratic gap: with P_c the best P_a found at the centre c and f(s, P) the term at
+          state s and P_a = P, (1) f(s, P_c) <= f(c, P_c) + sum_i max(HI_i r_i, -LO_i r_i)
+          (mean value: r_i the half sides, [LO_i, HI_i] an interval of df/ds_i over the box
+          at P_c); (2) f(s, .) is concave (each point's term is 0 or log2(1+aP) -
+          log2(1+bP) with a > b), its slope at P_c lies in an interval [D_lo, D_hi] and its
+          curvature is at most -kappa, kappa from the points whose term is positive on the
+          whole box (Bob's lowest gain >= Eve's highest) at P_a = peak (a^2/(1+aP)^2 -
+          b^2/(1+bP)^2 falls with P, rises with a, falls with b), so max_P f(s, P) <=
+          f(s, P_c) + `_concave_rise`. Per point the slopes of [R_b - R_e]^+ lie in
+          [dR_b] - [dR_e] (`_rate_slopes`) where the term is positive on the whole box, in
+          their hull with 0 where it may change sign, and are 0 where it is 0 on the whole
+          box; less lam_a, lam_u. The slope intervals shrink with the box, and the gap of (2)
+          is quadratic in D_hi - D_lo, so this gap shrinks quadratically.
+        quadratic=False: the monotone bound only (centre -inf, slack NaN), at a third of the
+        cost (the large point sets: there the work cap ends with boxes where it is lower)."""
         bx = np.atleast_2d(boxes)
-        g0 = self.sc.gamma0
-        fx = np.maximum(np.abs(bx[:, 0] - self.bob[0]), np.abs(bx[:, 1] - self.bob[0]))
-        fy = np.maximum(np.abs(bx[:, 2] - self.bob[1]), np.abs(bx[:, 3] - self.bob[1]))
-        a_hi = models.bob_gain_per_w(bx[:, 4], fx ** 2 + fy ** 2 + self.h2, self.ch.c_ab, g0)
-        pts, c_aw = (self.pts, self.c_aw) if idx is None else (self.pts[idx], self.c_aw[idx])
+        g0, h2, pmax = self.sc.gamma0, self.h2, float(self.sc.source_power_peak_w)
+        pts, c_aw, pi = ((self.pts, self.c_aw, self.pi) if idx is None
+                         else (self.pts[idx], self.c_aw[idx], self.pi[idx]))
+        x0, x1, y0, y1, u0, u1 = (bx[:, k:k + 1] for k in range(6))
+        bob = models.BOB_BOUND_FACTOR * self.ch.c_ab
         px, py = pts[None, :, 0], pts[None, :, 1]
-        dx = np.maximum(np.maximum(bx[:, :1] - px, px - bx[:, 1:2]), 0.0)
-        dy = np.maximum(np.maximum(bx[:, 2:3] - py, py - bx[:, 3:4]), 0.0)
-        b_lo = models.eve_gain_per_w(bx[:, 5:6], dx * dx + dy * dy + self.h2, c_aw[None], g0)
-        return a_hi, b_lo
+        side_b = ((x0 - self.bob[0], x1 - self.bob[0]), (y0 - self.bob[1], y1 - self.bob[1]))
+        side_e = ((x0 - px, x1 - px), (y0 - py, y1 - py))
+        if not quadratic:
+            a_hi = _gain_range(bob, g0, h2, *side_b, (u0, u1))[3]
+            e_lo = _gain_range(c_aw[None], g0, h2, *side_e, (u0, u1))[2]
+            return (self._max_pa(a_hi[:, 0], e_lo, u0[:, 0], pi)[0], np.full(len(bx), -np.inf),
+                    np.full((len(bx), 3), np.nan), e_lo < a_hi)
+        cq = np.column_stack([x0 + x1, y0 + y1]) / 2.0
+        centre, p_c = self.state_value(cq, (u0[:, 0] + u1[:, 0]) / 2.0, idx)
+        pc = p_c[:, None]
+        (a_lo, a_hi), d_b = _rate_slopes(bob, g0, h2, *side_b, (u0, u1), pc)
+        (e_lo, e_hi), d_e = _rate_slopes(c_aw[None], g0, h2, *side_e, (u0, u1), pc)
+        on = e_lo < a_hi
+        sure = a_lo >= e_hi
+        half = 0.5 * (bx[:, 1::2] - bx[:, 0::2])
+        slack = np.empty((len(bx), 3))
+        for i, lam in enumerate((0.0, 0.0, self.lam_u, self.lam_a)):
+            lo, hi = d_b[i][0] - d_e[i][1], d_b[i][1] - d_e[i][0]
+            lo = np.where(on, np.where(sure, lo, np.minimum(lo, 0.0)), 0.0) @ pi - lam
+            hi = np.where(on, np.where(sure, hi, np.maximum(hi, 0.0)), 0.0) @ pi - lam
+            if i < 3:
+                slack[:, i] = np.maximum(hi * half[:, i], -lo * half[:, i])
+        u_b, u_e = a_lo / (1.0 + a_lo * pmax), e_hi / (1.0 + e_hi * pmax)
+        kappa = np.where(sure, u_b * u_b - u_e * u_e, 0.0) @ pi / models.LN2
+        quad = centre + slack.sum(axis=1) + _concave_rise(lo, hi, kappa, p_c, pmax - p_c)
+        quad = quad + 1e-12 + 1e-9 * np.abs(quad)  # round-off of the sums
+        monotone = self._max_pa(a_hi[:, 0], e_lo, u0[:, 0], pi)[0]
+        return (np.minimum(monotone, quad), centre,
+                np.where((quad < monotone)[:, None], slack, np.nan), on)
 
     def box_upper(self, boxes: np.ndarray) -> np.ndarray:
         """An upper bound of the term over each box [x0, x1, y0, y1, u0, u1] (K x 6) and all
-        0 <= P_a <= peak."""
-        bx = np.atleast_2d(boxes)
-        a_hi, b_lo = self.gains(bx)
-        return self._max_pa(a_hi, b_lo, bx[:, 4])[0]
+        0 <= P_a <= peak (`box_bounds`)."""
+        return self.box_bounds(boxes)[0]
 
     def box_upper_on(self, box: np.ndarray, idx: np.ndarray):
         """box_upper of one box from the points idx only (the others are known to add 0 in
         it: a sub-box of a box where they add 0), and the points that may add more than 0
         (Eve's lowest gain below Bob's highest); every point of a sub-box's set is in it."""
-        a_hi, b_lo = self.gains(box[None], idx)
-        on = b_lo[0] < a_hi[0]
-        idx = idx[on]
-        return float(self._max_pa(a_hi, b_lo[:, on], box[4:5], self.pi[idx])[0][0]), idx
+        ub, _, _, on = self.box_bounds(box, idx)
+        return float(ub[0]), idx[on[0]]
 
     def state_value(self, q_xy: np.ndarray, pu: np.ndarray, idx: np.ndarray | None = None):
         """The term's maximum over P_a at states (q, P_u), from below (a value some P_a
@@ -252,6 +358,7 @@ class _Leaves:
         self.ub = np.empty(0)
         self.cval = np.empty(0)
         self.centre = np.empty((0, 2))
+        self.side = np.empty(0, int)  # the side to halve (-1: the widest, `split`)
         self.act: list[np.ndarray] = []  # each leaf's packed set of points that may add
         self.evaluated = 0
         self._add(bx)
@@ -275,32 +382,38 @@ class _Leaves:
             return
         sp, m = self.sp, len(self.sp.pi)
         c = np.column_stack([bx[:, :2].mean(axis=1), bx[:, 2:4].mean(axis=1)])
+        ub, cv, slack, act = np.empty(len(bx)), np.empty(len(bx)), np.empty((len(bx), 3)), []
         pu_mid = 0.5 * (bx[:, 4] + bx[:, 5])
-        ub, cv, act = np.empty(len(bx)), np.empty(len(bx)), []
         if parents is None or m <= _FEW_POINTS:
             for i in range(0, len(bx), _BATCH):
-                part = bx[i:i + _BATCH]
-                a_hi, b_lo = sp.gains(part)
-                ub[i:i + _BATCH] = sp._max_pa(a_hi, b_lo, part[:, 4])[0]
-                cv[i:i + _BATCH] = sp.state_value(c[i:i + _BATCH], pu_mid[i:i + _BATCH])[0]
-                act += list(np.packbits(b_lo < a_hi[:, None], axis=1))
+                part = slice(i, i + _BATCH)
+                ub[part], cv[part], slack[part], on = sp.box_bounds(bx[part],
+                                                                    quadratic=m <= _FEW_POINTS)
+                if m > _FEW_POINTS:  # the first leaves on a large point set
+                    cv[part] = sp.state_value(c[part], pu_mid[part])[0]
+                act += list(np.packbits(on, axis=1))
         else:
             sets = []
             for i, (b, par) in enumerate(zip(bx, parents)):
-                ub[i], idx = sp.box_upper_on(b, np.flatnonzero(np.unpackbits(par, count=m)))
-                sets.append(idx)
-                on = np.zeros(m, bool)
-                on[idx] = True
-                act.append(np.packbits(on))
+                idx = np.flatnonzero(np.unpackbits(par, count=m))
+                u, v, sl, on = sp.box_bounds(b, idx, quadratic=False)
+                ub[i], cv[i], slack[i] = u[0], v[0], sl[0]
+                sets.append(idx[on[0]])
+                keep = np.zeros(m, bool)
+                keep[sets[-1]] = True
+                act.append(np.packbits(keep))
             # a lower bound only serves to stop early: the centres of the few best new boxes
-            # carry it (the others get -inf), which spares a pass over the points per box
-            cv[:] = -np.inf
+            # carry it (the others keep -inf), which spares a pass over the points per box
             for i in np.argsort(-ub)[:_LOW_PER_ADD]:
                 cv[i] = sp.state_value(c[i], pu_mid[i], sets[i])[0][0]
+        # where the quadratic-gap bound is the lower, halve the side of its largest slack
+        side = np.where(np.isnan(slack).any(axis=1), -1,
+                        np.argmax(np.nan_to_num(slack, nan=-1.0), axis=1))
         self.box = np.vstack([self.box, bx])
         self.ub = np.concatenate([self.ub, ub])
         self.cval = np.concatenate([self.cval, cv])
         self.centre = np.vstack([self.centre, c])
+        self.side = np.concatenate([self.side, side])
         self.act += act
         self.evaluated += len(bx)
 
@@ -309,17 +422,64 @@ class _Leaves:
         return ((self._box_dist(self.box, self.q0) <= r.r0_m)
                 & (self._box_dist(self.box, self.qf) <= r.rf_m))
 
-    def slot_upper(self, reach: list[Reach], floor: float) -> np.ndarray:
-        """Each slot's bound from the leaves as they are: the largest upper bound of the
-        leaves that meet its reachable set (the group runs only chose what to refine)."""
+    def _far(self, p) -> np.ndarray:
+        """Each leaf's farthest distance to the point p (in the plane)."""
+        fx = np.maximum(np.abs(self.box[:, 0] - p[0]), np.abs(self.box[:, 1] - p[0]))
+        fy = np.maximum(np.abs(self.box[:, 2] - p[1]), np.abs(self.box[:, 3] - p[1]))
+        return np.hypot(fx, fy)
+
+    def clipped_upper(self, leaves: np.ndarray, r: Reach) -> np.ndarray:
+        """Upper bounds of the leaves over their part inside the reachable set: each leaf
+        shrunk to the bounding box of its part inside both discs (twice over: each disc's
+        chord across the box's other side), then bounded (`box_bounds`, on the leaf's own
+        points); -inf where that part is empty."""
+        bx = self.box[leaves].copy()
+        for c, rad in ((self.q0, r.r0_m), (self.qf, r.rf_m)) * 2:
+            for k in (0, 1):  # x from the y range, then y from the new x range
+                o = 2 * (1 - k)
+                d = np.maximum(np.maximum(bx[:, o] - c[1 - k], c[1 - k] - bx[:, o + 1]), 0.0)
+                w = np.sqrt(np.maximum(rad * rad - d * d, 0.0))
+                w = np.where(d <= rad, w, -np.inf)
+                bx[:, 2 * k] = np.maximum(bx[:, 2 * k], c[k] - w)
+                bx[:, 2 * k + 1] = np.minimum(bx[:, 2 * k + 1], c[k] + w)
+        ok = (bx[:, 0] <= bx[:, 1]) & (bx[:, 2] <= bx[:, 3])
+        out = np.full(len(bx), -np.inf)
+        m = len(self.sp.pi)
+        for i in np.flatnonzero(ok) if m > _FEW_POINTS else []:
+            idx = np.flatnonzero(np.unpackbits(self.act[leaves[i]], count=m))
+            out[i] = self.sp.box_bounds(bx[i], idx, quadratic=False)[0][0]
+        if m <= _FEW_POINTS and ok.any():
+            out[ok] = self.sp.box_bounds(bx[ok])[0]
+        return np.minimum(out, self.ub[leaves])  # the shrunk box lies inside the leaf
+
+    def slot_upper(self, reach: list[Reach], floor: float, clip_budget: int = 0) -> np.ndarray:
+        """Each slot's bound from the leaves as they are (the group runs only chose what to
+        refine): the largest bound over the leaves that meet its reachable set, a leaf that
+        crosses the set's edge bounded over its part inside (`clipped_upper`, in order of
+        its own bound while that may beat the best so far) until `clip_budget` such boxes
+        were bounded (the others keep their own bound)."""
         d0, df = self._box_dist(self.box, self.q0), self._box_dist(self.box, self.qf)
-        r0 = np.array([r.r0_m for r in reach])
-        rf = np.array([r.rf_m for r in reach])
+        f0, ff = self._far(self.q0), self._far(self.qf)
         out = np.full(len(reach), floor)
-        for i in range(0, len(reach), 64):
-            m = (d0[None] <= r0[i:i + 64, None]) & (df[None] <= rf[i:i + 64, None])
-            out[i:i + 64] = np.where(m, self.ub[None], -np.inf).max(axis=1, initial=-np.inf)
-        return np.where(np.isfinite(out), out, floor)
+        spent = 0
+        for n, r in enumerate(reach):
+            meets = (d0 <= r.r0_m) & (df <= r.rf_m)
+            inside = meets & (f0 <= r.r0_m) & (ff <= r.rf_m)
+            best = max(floor, float(self.ub[inside].max(initial=-np.inf)))
+            cand = np.flatnonzero(meets & ~inside & (self.ub > best))
+            cand = cand[np.argsort(-self.ub[cand])]
+            for k in range(0, len(cand), _BATCH):
+                part = cand[k:k + _BATCH]
+                part = part[self.ub[part] > best]
+                if not len(part):
+                    break
+                if spent >= clip_budget:
+                    best = max(best, float(self.ub[part].max()))
+                    break
+                spent += len(part)
+                best = max(best, float(self.clipped_upper(part, r).max()))
+            out[n] = best
+        return out
 
     def centre_inside(self, r: Reach) -> np.ndarray:
         c = self.centre
@@ -331,7 +491,9 @@ class _Leaves:
         return ok & (slack >= 0)
 
     def split(self, idx: np.ndarray) -> None:
-        """Halve the leaves idx along their widest side (P_u measured on a log scale)."""
+        """Halve the leaves idx: along the side of the quadratic-gap bound's largest slack
+        where that bound is the lower, else along the widest side (P_u measured on a log
+        scale)."""
         bx = self.box[idx]
         w_pos = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) / _SPLIT_M
         eps = self.pu_ref / 64.0
@@ -339,19 +501,21 @@ class _Leaves:
         kids, par = [], []
         for i, b, wp, wu in zip(idx, bx, w_pos, w_pu):
             b1, b2 = b.copy(), b.copy()
-            if wu > wp:
+            side = self.side[i]
+            if side < 0:
+                side = 2 if wu > wp else (0 if b[1] - b[0] >= b[3] - b[2] else 1)
+            if side == 2:
                 m = math.sqrt((b[4] + eps) * (b[5] + eps)) - eps
-                b1[5] = b2[4] = m
-            elif b[1] - b[0] >= b[3] - b[2]:
-                b1[1] = b2[0] = 0.5 * (b[0] + b[1])
             else:
-                b1[3] = b2[2] = 0.5 * (b[2] + b[3])
+                m = 0.5 * (b[2 * side] + b[2 * side + 1])
+            b1[2 * side + 1] = b2[2 * side] = m
             kids += [b1, b2]
             par += [self.act[i], self.act[i]]
         keep = np.ones(len(self.box), bool)
         keep[idx] = False
         self.box, self.ub = self.box[keep], self.ub[keep]
         self.cval, self.centre = self.cval[keep], self.centre[keep]
+        self.side = self.side[keep]
         self.act = [a for a, k in zip(self.act, keep) if k]
         kb = np.array(kids)
         inside = self._meets_ellipse(kb)
@@ -400,7 +564,8 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
         # the rest of the work cap in equal shares over the groups still to bound
         cap = leaves.evaluated + (max_boxes - leaves.evaluated) // (len(runs) - k)
         _slot_max(leaves, key, floor, tol_bps_hz, cap)
-    total = float(np.sum(leaves.slot_upper(reach, floor)))
+    clip = int(_CLIP_SHARE * max_boxes) if len(sp.pi) <= _FEW_POINTS else 0
+    total = float(np.sum(leaves.slot_upper(reach, floor, clip)))
     budget = (lam_a * (sc.source_power_avg_w + POW_TOL_W)
               + lam_u * (sc.uav_power_avg_w + POW_TOL_W))
     return budget + total / n, leaves.evaluated
