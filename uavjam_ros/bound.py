@@ -589,6 +589,8 @@ _EST_PU_LEVELS = 24
 #: section of `_EST_STEPS` steps between the best one's neighbours.
 _EST_GRID = 12
 _EST_STEPS = 10
+#: Multiples of the estimate's least lam_a the branch and bound is run at (the least kept).
+_EST_AROUND = (0.5, 1.0, 2.0, 4.0)
 
 
 def dual_estimate(sc, points_xy_m, weights):
@@ -644,8 +646,9 @@ def _golden_least(f, lo: float, hi: float, steps: int) -> float:
     return min(tried, key=tried.get)
 
 
-#: Work cap of one dual_bound, in box x point evaluations (under a minute of one core on Table I).
-MAX_WORK = 2.1e8
+#: Work cap of one dual_bound, in box x point evaluations (Table I expected: 19,761 boxes,
+#: about 50 s of one core).
+MAX_WORK = 3.8e8
 #: Golden-section steps of the lam_a search on a large point set (one coarse run each, + 1).
 _GOLDEN_STEPS = 2
 
@@ -678,8 +681,12 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
         best = _golden_least(est, grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)],
                              _EST_STEPS)
         best = best if est(best) <= vals[k] else float(grid[k])
-        v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
-        return v, best, nb
+        # the estimate sees the relaxation, not the boxes' resolution, which also depends on
+        # lam_a (coarse runs mostly measure their own): full runs at a few multiples of it
+        runs = {float(lam): dual_bound(sc, points_xy_m, weights, lam, **kw)
+                for lam in best * np.array(_EST_AROUND)}
+        best = min(runs, key=lambda lam: runs[lam][0])
+        return runs[best][0], best, runs[best][1]
     coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // 8),
                   tol_bps_hz=2 * kw.get("tol_bps_hz", 2e-3))
     tried: dict[float, float] = {}
