@@ -263,7 +263,7 @@ def test_bound_is_above_the_solvers_plans():
 
 def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
     """Table I in 15 s slots, the expected plan scored on 60 protectable grid points: the bound
-    is above the plan's value there and the plan reaches at least 88 % of it (92.5 % measured:
+    is above the plan's value there and the plan reaches at least 88 % of it (93.6 % measured:
     the bound's tightness, which a loose bound such as 3x the plan would fail)."""
     from uavjam_ros.metrics import SecrecyEvaluator
     from uavjam_ros.planning import make_plan
