@@ -12,7 +12,7 @@ from uavjam_ros import baselines
 from uavjam_ros.errors import InfeasiblePlanError, PlanFileError, ScenarioError
 from uavjam_ros.planfile import (SCHEMA, SCHEMA_FLEET, check_constraints, plan_from_dict,
                                  read_plan, write_plan)
-from uavjam_ros.scenario import Scenario, _reach_discs, load_scenario, scenario_from_mapping
+from uavjam_ros.scenario import Scenario, load_scenario, reach_discs, scenario_from_mapping
 
 import fleet_reference
 
@@ -29,6 +29,9 @@ REFERENCE_DIGESTS = {
     "expected-short": "c7737a9a5df99e6180ac7e7dc79589b9e3633406df0f75a6a6f26df90e81aca7",
     "known-short": "6c56464647df87acc9a2188125b0d6548440a1ebdd72690926a4447df04b85b9",
     "coverage-short": "fc8fb4b3eea0ff0926002f7e3293debeae21265ba0582eda54b7bbf271ac573c",
+    # e27cfad too (added with the fleet's worst and cvar steps, whose one-UAV plans they pin)
+    "worst-short": "a720158183e2e50eb62d7bc7ad736fe2a2ac2c7d0e0a16f3894a0aeb3726cfa2",
+    "cvar-short": "9866dd23a477d9fce32a87ebace83125a2ca1edb3a17fdb8ee28a352e0c45675",
 }
 
 TWO = [{"uav_start_m": [-100.0, 60.0], "uav_end_m": [500.0, 60.0]},
@@ -124,7 +127,7 @@ def test_reach_discs_hold_every_reachable_position():
     sc = fleet(CROSSING, flight_time_s=300.0)
     u = sc.uavs[1]
     n_slots, step = sc.n_slots, u.max_speed_mps * sc.slot_s
-    centre, radius = _reach_discs(u, n_slots, sc.slot_s)
+    centre, radius = reach_discs(u, n_slots, sc.slot_s)
     q0, qf = np.array(u.uav_start_m), np.array(u.uav_end_m)
     for n in rng.choice(n_slots, 40, replace=False):
         r0, rf = (n + 1) * step, (n_slots - 1 - n) * step

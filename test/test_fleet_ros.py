@@ -200,8 +200,12 @@ def test_fleet_launch_file_starts_one_stack_per_vehicle(monkeypatch, autopilot):
         by = {s.name: s for s in specs[n.kw["executable"]]}
         for key, value in n.kw["parameters"][1].items():
             assert key in by and check_value(by[key], value) is None, (n.kw["executable"], key)
-    if autopilot == "sitl":  # each bridge its own SITL instance
+    if autopilot == "sitl":  # each bridge its own SITL instance, and the fleet's one clock
         assert len({n.kw["parameters"][1]["url"] for n in nodes if n.kw["namespace"]}) == 2
+        for n in nodes:
+            if n.kw["namespace"]:
+                p = n.kw["parameters"][1]
+                assert (p["vehicle_id"], p["fleet_vehicles"]) == (n.kw["namespace"], "uav0,uav1")
     context["uavs"] = "3"
     with pytest.raises(RuntimeError, match="uavs:=3"):
         items[-1].kw["function"](context)
@@ -212,6 +216,9 @@ def test_demo_uavs_must_be_the_scenarios_and_simulated(tmp_path):
     import sys
 
     for args, what in ((["--uavs", "3"], "--uavs"), (["--uavs", "2", "--bag", "b"], "--bag"),
+                       (["--uavs", "2", "--autopilot", "tcp:127.0.0.1:5760"], "sitl only"),
+                       (["--uavs", "2", "--autopilot", "sitl", "--sitl-instance", "99"],
+                        "--sitl-instance"),
                        (["--uavs", "2", "--scenario",
                          str(default_file("scenarios", "sitl_short.yaml"))], "--uavs")):
         r = subprocess.run([sys.executable, "-m", "uavjam_ros.cli", "demo", *args, "--out",
