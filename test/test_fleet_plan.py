@@ -19,10 +19,11 @@ import fleet_reference
 #: fleet_reference.py's cases as main wrote them without the fleet's solver and metrics: at
 #: e27cfad (main with the planfile/scenario commit 8cce522, whose bytes equalled ed1e42f's,
 #: before the fleet: checked then with that commit's digests). Regenerate (fleet_reference.py)
-#: only when main changes the one-UAV plans on purpose. hover-table1 and known-short were
-#: regenerated on w/speed (issue 17 item 2): evaluate_plan's N x M pass sums in another
-#: order, and their expected_bps_hz (and hover's objective) moved in the last bit (at most
-#: 2e-16 relative); every plan array and every other byte were compared equal before.
+#: only when main changes the one-UAV plans on purpose. hover-table1, known-short and
+#: worst-short were regenerated on w/speed (issue 17 item 2): evaluate_plan's N x M pass
+#: sums in another order, and their expected_bps_hz (and hover's objective) moved in the
+#: last bit (at most 2.2e-16 relative); every plan array and every other byte were compared
+#: equal before.
 REFERENCE_DIGESTS = {
     "straight-table1": "2576f3c4f0108a2753030a7342b08c97e55f310e62ae89f1eb7ab93d5274bb61",
     "hover-table1": "b643a38c995e64e0f034378d15743c5dbaa4e0872f38c65aaf2594442e5fec82",
@@ -30,7 +31,7 @@ REFERENCE_DIGESTS = {
     "known-short": "6c56464647df87acc9a2188125b0d6548440a1ebdd72690926a4447df04b85b9",
     "coverage-short": "fc8fb4b3eea0ff0926002f7e3293debeae21265ba0582eda54b7bbf271ac573c",
     # e27cfad too (added with the fleet's worst and cvar steps, whose one-UAV plans they pin)
-    "worst-short": "a720158183e2e50eb62d7bc7ad736fe2a2ac2c7d0e0a16f3894a0aeb3726cfa2",
+    "worst-short": "1d3854c9b25beeffaec31eef0f65510d4b9f7b78bbca4ba12304d9343f3301e3",
     "cvar-short": "9866dd23a477d9fce32a87ebace83125a2ca1edb3a17fdb8ee28a352e0c45675",
 }
 
