@@ -14,7 +14,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 EXPECTED = {"fig02_convergence", "fig03_secrecy_vs_flight_time", "fig04_trajectory",
             "fig05_secrecy_vs_eve_gain", "fig06_secrecy_vs_altitude", "fig07_secrecy_vs_speed",
             "fig08_secrecy_vs_beta0", "fig09_power", "fig10_secrecy_map", "fig11_risk_alpha",
-            "fig12_risk_coverage", "fig13_prior_known"}
+            "fig12_risk_coverage", "fig13_prior_known", "fig14_fleet"}
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_png_is_valid_and_csv_holds_the_plotted_series(drawn, name):
     for c in cols:
         assert c.endswith(("_m", "_s", "_w", "_mw", "_db", "_mps", "_bps_hz", "_final")) or c in {
             "series", "method", "eve_index", "metric", "model", "status", "kind", "group",
-            "iteration", "alpha", "coverage"}, c
+            "iteration", "alpha", "coverage", "n_uavs", "fleet_power", "vehicle"}, c
 
 
 def test_figure_data_matches_the_sweep(drawn):

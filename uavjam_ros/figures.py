@@ -22,6 +22,7 @@ import numpy as np
 from . import geometry
 from .objectives import NEEDS_EVE, Objective
 from .planfile import atomic_write_text
+from .scenario import FLEET_POWER_K_TIMES, FLEET_POWER_SAME_TOTAL
 from .sweep import csv_text
 
 SECRECY_LABEL = "average secrecy rate (bits/s/Hz)"
@@ -146,13 +147,13 @@ class Recorder:
 class SweepData:
     """Rows and plans of a finished sweep directory."""
 
-    def __init__(self, sweep_dir: str | Path) -> None:
+    def __init__(self, sweep_dir: str | Path, only: Sequence[str] | None = None) -> None:
         import json
 
         from .sweep import read_rows
 
         self.dir = Path(sweep_dir)
-        self.rows = read_rows(self.dir)
+        self.rows = [r for r in read_rows(self.dir) if only is None or r["group"] in only]
         meta = self.dir / "sweep.json"
         self.meta = json.loads(meta.read_text()) if meta.exists() else {}
         self._plans: dict[str, Any] = {}
@@ -197,6 +198,22 @@ class SweepData:
         return rs[0] if rs else None
 
 
+def own_measure(r: Mapping[str, Any]) -> tuple[str, str]:
+    """The measure a row's plan was optimized for: (row column, what it is)."""
+    m = r["method"]
+    if m in (Objective.KNOWN, Objective.HOVER):
+        return f"secrecy_at_eve{r['eve_index']}_bps_hz", f"at Eve {r['eve_index']}"
+    if m == Objective.WORST:
+        return "worst_bps_hz", "worst case over E"
+    if m == Objective.PAPER:
+        return "paper_model_bps_hz", "paper model"
+    if m == Objective.CVAR:
+        return "cvar_bps_hz", "CVaR_alpha over E"
+    if m == Objective.COVERAGE:
+        return "coverage", "share of E with S >= s_min"
+    return "expected_bps_hz", "expected over E"
+
+
 def _sorted_by(rows: Iterable[Mapping[str, Any]], key: str) -> list[Mapping[str, Any]]:
     return sorted(rows, key=lambda r: (r[key] is None, r[key]))
 
@@ -231,6 +248,8 @@ def _iteration_log_axis(ax) -> None:
 
 
 def fig_convergence(d: SweepData, out: Path) -> FigureOut | None:
+    if not (d.has("flight_time") or d.has("headline")):
+        return None
     plt = _mpl()
     rec = Recorder(["method", "flight_time_s", "slot_s", "iteration", "objective_bps_hz",
                     "objective_over_final"])
@@ -754,6 +773,133 @@ def fig_prior_known(d: SweepData, out: Path) -> FigureOut | None:
                     "(sigma 30 m) centred there, and of the known plan for that candidate.")
 
 
+# ---- Figure 14 (new): a fleet of K jammers (issue 18, group `fleet` of config/sweeps/paper.yaml)
+FLEET_GROUP = "fleet"
+#: The objectives of a fleet group the figure and the report read (in this order).
+FLEET_METHODS = (Objective.EXPECTED.value, Objective.CVAR.value, Objective.COVERAGE.value,
+                 Objective.KNOWN.value)
+FLEET_POWER_LABEL = {FLEET_POWER_SAME_TOTAL: "same total power (each 1/K)",
+                     FLEET_POWER_K_TIMES: "K x the power"}
+FLEET_POWER_STYLE = {FLEET_POWER_SAME_TOTAL: dict(ls="-", marker="o"),
+                     FLEET_POWER_K_TIMES: dict(ls="--", marker="s", markerfacecolor="none")}
+VEHICLE_COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
+
+
+def fleet_measure(r: Mapping[str, Any]) -> str:
+    """The row column a fleet row's plan is measured by (its own objective's)."""
+    return own_measure(r)[0]
+
+
+def fleet_lines(d: SweepData) -> dict[tuple[str, Any, str], list[Mapping[str, Any]]]:
+    """The fleet group's rows by (method, eve index, power rule), each sorted by K; a K = 1
+    row belongs to every rule (one UAV is the same under both)."""
+    out: dict[tuple[str, Any, str], list[Mapping[str, Any]]] = {}
+    for r in d.group(FLEET_GROUP):
+        if r["method"] in FLEET_METHODS:
+            out.setdefault((r["method"], r["eve_index"], r["fleet_power"]), []).append(r)
+    return {k: _sorted_by(v, "n_uavs") for k, v in out.items()}
+
+
+def fleet_path_rows(d: SweepData) -> list[Mapping[str, Any]]:
+    """The plans whose paths Fig. 14 draws: the largest fleet at K x the power (else the
+    largest), for `expected` and for `known` at the candidate where that fleet gains most over
+    one UAV."""
+    rows = [r for r in d.group(FLEET_GROUP) if r.get("n_uavs")]
+    if not rows:
+        return []
+    kmax = max(r["n_uavs"] for r in rows)
+    big = [r for r in rows if r["n_uavs"] == kmax]
+    big = [r for r in big if r["fleet_power"] == FLEET_POWER_K_TIMES] or big
+    out = [r for r in big if r["method"] == Objective.EXPECTED][:1]
+    one = {(r["method"], r["eve_index"]): r for r in rows if r["n_uavs"] == 1}
+
+    def gain(r):
+        base = one.get((r["method"], r["eve_index"]))
+        col = fleet_measure(r)
+        return (r[col] or 0.0) - ((base or {}).get(col) or 0.0)
+
+    known = [r for r in big if r["method"] == Objective.KNOWN]
+    if known:
+        out.append(max(known, key=gain))
+    return out
+
+
+def fig_fleet(d: SweepData, out: Path) -> FigureOut | None:
+    """Each objective's own measure against K, at the same total power and at K x the power,
+    and where the largest fleet's vehicles fly and jam."""
+    lines = fleet_lines(d)
+    if not lines:
+        return None
+    plt = _mpl()
+    rec = Recorder(["kind", "method", "eve_index", "fleet_power", "n_uavs", "metric",
+                    "secrecy_bps_hz", "coverage", "vehicle", "t_s", "x_m", "y_m", "z_m",
+                    "jam_power_w"])
+    methods = [m for m in FLEET_METHODS if any(k[0] == m for k in lines)]
+    paths = fleet_path_rows(d)
+    ncol = max(len(methods), len(paths), 1)
+    fig, axes = plt.subplots(2 if paths else 1, ncol, figsize=(4.6 * ncol, 8.6 if paths else 4.2),
+                             squeeze=False)
+    for ax, m in zip(axes[0], methods):
+        for (mm, i, power), rs in sorted(lines.items(), key=lambda kv: (kv[0][1] or -1, kv[0][2])):
+            if mm != m:
+                continue
+            col = fleet_measure(rs[0])
+            rs = [r for r in rs if r[col] is not None]
+            style = dict(FLEET_POWER_STYLE.get(power, {}))
+            style["color"] = (EVE_COLORS[i % len(EVE_COLORS)] if i is not None
+                              else METHOD_STYLE[m]["color"])
+            lab = FLEET_POWER_LABEL.get(power, power) + ("" if i is None else f", Eve {i}")
+            rec.line(ax, f"{m}{'' if i is None else f' Eve {i}'} {power}", "n_uavs",
+                     [r["n_uavs"] for r in rs], "coverage" if col == "coverage" else
+                     "secrecy_bps_hz", [r[col] for r in rs],
+                     const={"kind": "measure", "method": m, "eve_index": i,
+                            "fleet_power": power, "metric": col}, label=lab, **style)
+        title = {"expected": "`expected` plans: expected over E",
+                 "cvar": "`cvar` plans: CVaR_alpha over E",
+                 "coverage": "`coverage` plans: share of E with S >= s_min",
+                 "known": "`known` plans: S at their own candidate"}[m]
+        ax.set(xlabel="number of jammer UAVs K", title=title,
+               ylabel="share of E" if m == "coverage" else SECRECY_LABEL)
+        ax.set_xticks(sorted({r["n_uavs"] for r in d.group(FLEET_GROUP) if r.get("n_uavs")}))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    for ax in axes[0][len(methods):]:
+        ax.axis("off")
+    for ax, r in zip(axes[1] if paths else (), paths):
+        p = d.plan(r)
+        _scene_rows(rec, ax, p.scenario)
+        peak = max(float(np.max(v.jam_power_w)) for v in p.vehicles) or 1.0
+        name = r["method"] if r["eve_index"] is None else f"known Eve {r['eve_index']}"
+        for k, v in enumerate(p.vehicles):
+            c = VEHICLE_COLORS[k % len(VEHICLE_COLORS)]
+            const = {"kind": "path", "method": r["method"], "eve_index": r["eve_index"],
+                     "fleet_power": r["fleet_power"], "n_uavs": r["n_uavs"], "vehicle": v.id}
+            rec.line(ax, f"{name} K={r['n_uavs']} {v.id} path", "x_m", v.x_m, "y_m", v.y_m,
+                     const=const, extra={"t_s": list(p.t_s), "jam_power_w": list(v.jam_power_w)},
+                     label=f"{v.id} path", color=c, lw=1.0)
+            on = np.flatnonzero(v.jam_power_w > 1e-3 * peak)
+            if on.size:
+                rec.scatter(ax, f"{name} K={r['n_uavs']} {v.id} jamming", "x_m", v.x_m[on],
+                            "y_m", v.y_m[on], const={**const, "kind": "jamming"},
+                            s=4 + 60 * v.jam_power_w[on] / peak, color=c, alpha=0.5,
+                            edgecolors="none", label=f"{v.id} jamming (size: P_u)")
+        ax.set_aspect("equal")
+        ax.set(xlabel="x east (m)", ylabel="y north (m)",
+               title=f"{name}, K = {r['n_uavs']} ({FLEET_POWER_LABEL.get(r['fleet_power'])})")
+        ax.legend(fontsize=5, loc="lower left", ncol=2)
+    for ax in (axes[1][len(paths):] if paths else ()):
+        ax.axis("off")
+    rows = d.group(FLEET_GROUP)
+    fig.suptitle(f"Fig. 14: a fleet of K jammer UAVs ({GRID_NOTE}, {_slot_note(rows)})")
+    fig.tight_layout()
+    return rec.save(fig, out, "fig14_fleet", "A fleet of K jammers (new)",
+                    "Top: each fleet plan measured by its own objective (expected, CVaR, "
+                    "coverage over E; known: S at its candidate) against the number of "
+                    "vehicles K, with the fleet's total jamming power held at one UAV's "
+                    "(solid) or K times it (dashed). Bottom: where the largest fleet's "
+                    "vehicles fly, and where they jam (dots, size by power).")
+
+
 FIGURES = (
     ("fig02_convergence", fig_convergence),
     ("fig03_secrecy_vs_flight_time", fig_secrecy_vs_flight_time),
@@ -771,12 +917,15 @@ FIGURES = (
     ("fig11_risk_alpha", fig_risk_alpha),
     ("fig12_risk_coverage", fig_risk_coverage),
     ("fig13_prior_known", fig_prior_known),
+    ("fig14_fleet", fig_fleet),
 )
 
 
-def draw_all(sweep_dir: str | Path, out_dir: str | Path) -> tuple[list[FigureOut], list[str]]:
-    """Draw every figure whose data the sweep has; return them and the names skipped."""
-    d = SweepData(sweep_dir)
+def draw_all(sweep_dir: str | Path, out_dir: str | Path, only: Sequence[str] | None = None
+             ) -> tuple[list[FigureOut], list[str]]:
+    """Draw every figure whose data the sweep has (only the groups `only`, when given: the
+    other figures are neither drawn nor touched); return them and the names skipped."""
+    d = SweepData(sweep_dir, only)
     out = Path(out_dir)
     done, skipped = [], []
     for name, fn in FIGURES:

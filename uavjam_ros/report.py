@@ -17,12 +17,13 @@ import numpy as np
 
 from . import geometry, models
 from .baselines import straight_path
-from .figures import FigureOut, SweepData, _eve_label
+from .figures import FigureOut, SweepData, _eve_label, own_measure
 from .metrics import SecrecyEvaluator
 from .objectives import Objective
 from .planfile import atomic_write_text, check_constraints
 from .prior import describe
 from .region import RegionGeometry
+from .errors import UsageError
 from .sweep import read_runs
 
 #: The solved methods of the headline group that the report compares with the baselines.
@@ -84,18 +85,6 @@ def _pairs(xs, ys, unit: str, digits: int = 4) -> str:
 
 
 # ---- the claims ---------------------------------------------------------------------------------
-def _own_metric(r: Mapping[str, Any]) -> tuple[str, str]:
-    """The measure a plan was optimized for: (row column, what it is)."""
-    m = r["method"]
-    if m in (Objective.KNOWN, Objective.HOVER):
-        return f"secrecy_at_eve{r['eve_index']}_bps_hz", f"at Eve {r['eve_index']}"
-    if m == Objective.WORST:
-        return "worst_bps_hz", "worst case over E"
-    if m == Objective.PAPER:
-        return "paper_model_bps_hz", "paper model"
-    return "expected_bps_hz", "expected over E"
-
-
 def claim_beats_straight(d: SweepData) -> Claim:
     text = ("The optimized flight path gives a better secrecy rate than the direct (straight) "
             "flight path; Straight performs the worst (Fig. 3).")
@@ -113,7 +102,7 @@ def claim_beats_straight(d: SweepData) -> Claim:
         for r in d.group(grp):
             if r["method"] not in _HEADLINE_SOLVED:
                 continue
-            col, what = _own_metric(r)
+            col, what = own_measure(r)
             x = r[axis] if axis else None
             bases = []
             if x in st_rows:
@@ -844,6 +833,322 @@ def _prior_lines(d: SweepData, pri: Sequence[str]) -> list[str]:
     return L
 
 
+# ---- a fleet of K jammers (issue 18): the group `fleet`, its own section ----------------------
+#: The fleet section sits between these lines, so `uavjam figures --only fleet --report` can
+#: rewrite it alone (update_sections) and a full report writes it in the same form.
+SECTION_BEGIN = "<!-- generated section: {name} (uavjam figures --only {name} rewrites it) -->"
+SECTION_END = "<!-- end of generated section: {name} -->"
+#: A fleet helps when it adds at least this share of one UAV's value and FLEET_HELP_ABS_BPS_HZ.
+FLEET_HELP_REL = 0.01
+FLEET_HELP_ABS = 1e-4
+#: A vehicle "jams" in a slot when its power is above this share of the plan's largest P_u
+#: (optimal plans jam at microwatts, far below the peak).
+JAM_ON_SHARE = 1e-3
+
+
+@dataclass
+class VehicleStats:
+    """Where one vehicle of a plan flies and when it jams (from the plan's slots)."""
+
+    id: str
+    jam_share: float | None          # its share of the fleet's jamming energy
+    jam_mean_w: float                # mean P_u over the flight
+    jam_slots_share: float           # share of slots it jams in (above JAM_ON_SHARE of peak)
+    bob_mean_m: float                # mean 3-D distance to Bob
+    bob_jam_m: float | None          # jamming-weighted mean 3-D distance to Bob
+    eve_mean_m: float | None         # mean 3-D distance to Eve (see vehicle_stats)
+    eve_jam_m: float | None          # jamming-weighted mean 3-D distance to Eve
+
+
+def vehicle_stats(plan, eve_xy_m: Sequence[Sequence[float]]) -> list[VehicleStats]:
+    """Per vehicle of `plan`: its jamming and its distances to Bob and to Eve, where the
+    distance to Eve is the mean over the positions `eve_xy_m` (one for a known Eve)."""
+    sc = plan.scenario
+    total = float(sum(np.sum(v.jam_power_w) for v in plan.vehicles))
+    top = max(float(np.max(v.jam_power_w)) for v in plan.vehicles)
+    eves = np.asarray(eve_xy_m, float).reshape(-1, 2)
+    out = []
+    for v in plan.vehicles:
+        pu = np.asarray(v.jam_power_w, float)
+        d_b = geometry.uav_dist_m(v.q_xy_m, np.asarray(sc.bob_m[:2], float), v.altitude_m)
+        d_e = (np.mean([geometry.uav_dist_m(v.q_xy_m, e, v.altitude_m) for e in eves], axis=0)
+               if len(eves) else None)
+        e_pu = float(np.sum(pu))
+        out.append(VehicleStats(
+            v.id, e_pu / total if total > 0 else None, float(np.mean(pu)),
+            float(np.mean(pu > JAM_ON_SHARE * top)) if top > 0 else 0.0, float(np.mean(d_b)),
+            float(np.sum(pu * d_b) / e_pu) if e_pu > 0 else None,
+            None if d_e is None else float(np.mean(d_e)),
+            float(np.sum(pu * d_e) / e_pu) if e_pu > 0 and d_e is not None else None))
+    return out
+
+
+def _fleet_eves(d: SweepData, r: Mapping[str, Any], plan) -> list[list[float]]:
+    """Eve for the distances: a known plan's own candidate, else every candidate in E."""
+    if r["eve_index"] is not None:
+        return [[r["eve_x_m"], r["eve_y_m"]]]
+    geo = RegionGeometry.of(plan.scenario)
+    return [list(e[:2]) for e in plan.scenario.eve_candidates_m if geo.contains(np.array(e[:2]))]
+
+
+def _fleet_name(r: Mapping[str, Any]) -> str:
+    """`expected`, ..., or `known, Eve i (x, y)`."""
+    i = r["eve_index"]
+    return r["method"] if i is None else f"{r['method']}, {_eve_label(None, i, [r])}"
+
+
+def _fleet_cell(r: Mapping[str, Any] | None) -> str:
+    if r is None:
+        return "n/a"
+    col = own_measure(r)[0]
+    return _pct(r[col]) if col == "coverage" else g(r[col])
+
+
+def _helps(base: float | None, v: float | None) -> bool | None:
+    if base is None or v is None:
+        return None
+    gain = v - base
+    return gain >= FLEET_HELP_ABS and gain >= FLEET_HELP_REL * abs(base)
+
+
+def _gain_text(base: float | None, v: float | None, coverage: bool) -> str:
+    if base is None or v is None:
+        return "n/a"
+    gain = v - base
+    rel = f" ({100 * gain / base:+.1f} %)" if base else ""
+    return (f"{100 * gain:+.1f} points of E" if coverage else f"{gain:+.4g} bits/s/Hz") + rel
+
+
+def fleet_section(d: SweepData, figure: FigureOut | None = None,
+                  out_md: Path | None = None) -> list[str]:
+    """When a 2nd and a 3rd UAV help, by how much and why (where they fly, who jams when),
+    from the rows and plans of the group `fleet`; empty without it."""
+    from .figures import FLEET_GROUP, FLEET_METHODS, FLEET_POWER_LABEL, fleet_lines
+
+    rows = d.group(FLEET_GROUP)
+    every = d.group(FLEET_GROUP, status=None)
+    if not every:
+        return []
+    name = FLEET_GROUP
+    L = [SECTION_BEGIN.format(name=name), "## When a second and a third UAV help (fleet group)",
+         ""]
+    meta = next((gr for gr in d.meta.get("groups", []) if gr.get("name") == name), {})
+    fl = meta.get("fleet") or {}
+    ks = sorted({r["n_uavs"] for r in rows if r.get("n_uavs")})
+    powers = [p for p in (fl.get("power") or FLEET_POWER_LABEL) if p in FLEET_POWER_LABEL]
+    sc = next((d.plan(r).scenario for r in rows if r.get("n_uavs") == 1), None)
+    base = ("" if sc is None else
+            f" on the base scenario (T = {g(sc.flight_time_s)} s, slot {g(sc.slot_s)} s, "
+            f"{sc.n_slots} slots, UAV at {g(sc.altitude_m)} m, {g(1e3 * sc.uav_power_avg_w)} mW "
+            f"average and {g(1e3 * sc.uav_power_peak_w)} mW peak jamming)")
+    big = next((d.plan(r).scenario for r in rows if r.get("n_uavs") == max(ks or [1])), None)
+    sep = "" if big is None or big.k == 1 else f", separation_m {g(big.separation_m)} m"
+    L.append(f"MODEL.md section 8, issue 18. K = {', '.join(map(str, ks))} jammers{base}: vehicle "
+             f"0 flies the UAV's own start and end, the others lines offset "
+             f"{g(fl.get('spacing_m'))} m to either side (`scenario.fleet_from_base`{sep}), with "
+             "the fleet's total jamming power held at the one UAV's (`same_total`: each vehicle "
+             "at 1/K of its average and peak power) or at K times it (`k_times`). Each plan is "
+             "its own objective's local optimum from the fleet solver's starts (each vehicle's "
+             "single-UAV optimum with the others silent, and all straight: docs/SOLVER.md, 'A "
+             "fleet'), measured on the evaluation grid (consistent model) by its own "
+             "objective: `expected` by the expected secrecy over E, `cvar` by CVaR_alpha, "
+             "`coverage` by the share of E with S >= s_min, `known` by S at its candidate.")
+    L.append("")
+    methods = list(dict.fromkeys(r["method"] for r in every))
+    if Objective.CVAR.value not in methods:
+        L.append("`cvar` is not in this group: the fleet solver does not climb CVaR yet (it "
+                 "refuses a fleet by name), so the group has no cvar plans.")
+        L.append("")
+    lines = fleet_lines(d)
+    cols = [(1, None)] + [(k, p) for k in ks if k > 1 for p in powers]
+    head = ["objective (measure)"] + [
+        "K = 1" if k == 1 else f"K = {k}, {'same total' if p == 'same_total' else 'K x'}"
+        for k, p in cols]
+    L.append("| " + " | ".join(head) + " |")
+    L.append("|" + "---|" * len(head))
+    keys = sorted({(m, i) for m, i, _ in lines},
+                  key=lambda mi: (FLEET_METHODS.index(mi[0]), mi[1] if mi[1] is not None else -1))
+
+    def at(m, i, k, p):
+        for pp in ([p] if p else powers):
+            for r in lines.get((m, i, pp), []):
+                if r["n_uavs"] == k:
+                    return r
+        return None
+
+    for m, i in keys:
+        first = at(m, i, 1, None) or next(r for p in powers for r in lines.get((m, i, p), []))
+        cells = " | ".join(_fleet_cell(at(m, i, k, p)) for k, p in cols)
+        what = "S at the candidate" if i is not None else own_measure(first)[1]
+        L.append(f"| {_fleet_name(first)} ({what}) | {cells} |")
+    L.append("")
+    L += _fleet_reading(d, keys, ks, powers, at)
+    L += _fleet_vehicle_lines(d, rows)
+    if figure is not None:
+        rel_base = (out_md or Path("docs/RESULTS.md")).resolve().parent
+        png = os.path.relpath(figure.png.resolve(), rel_base)
+        csvp = os.path.relpath(figure.csv.resolve(), rel_base)
+        L += [f"<a id=\"{figure.name.split('_')[0]}\"></a>", f"![{figure.title}]({png})", "",
+              f"{figure.caption} Data: [{os.path.basename(csvp)}]({csvp}) ({figure.rows} rows, "
+              f"{len(figure.series)} series).", ""]
+    bad = [r for r in every if r["status"] != "ok"]
+    if bad:
+        L.append("Points without a plan: " + "; ".join(
+            f"`{r['point_id']}` ({r['status']}: {_md_escape(str(r['message']))[:200]})"
+            for r in bad) + ".")
+        L.append("")
+    L += _fleet_cost_lines(d, every)
+    L.append(SECTION_END.format(name=name))
+    L.append("")
+    return L
+
+
+def _fleet_reading(d: SweepData, keys, ks, powers, at) -> list[str]:
+    """Per objective: what the 2nd and the 3rd vehicle add, at each power rule."""
+    L: list[str] = []
+    for m, i in keys:
+        r1 = at(m, i, 1, None)
+        if r1 is None:
+            continue
+        col = own_measure(r1)[0]
+        cov = col == "coverage"
+        parts = []
+        for p in powers:
+            prev = r1
+            for k in [k for k in ks if k > 1]:
+                r = at(m, i, k, p)
+                if r is None or r[col] is None:
+                    continue
+                word = {True: "helps", False: "does not help", None: "n/a"}[
+                    _helps(prev[col], r[col])]
+                nth = {2: "a second UAV", 3: "a third UAV"}.get(k, f"UAV number {k}")
+                parts.append(f"{nth} at {'the same total' if p == 'same_total' else 'K x the'} "
+                             f"power {word} ({_gain_text(prev[col], r[col], cov)} over K = "
+                             f"{prev['n_uavs']})")
+                prev = r
+        if parts:
+            L.append(f"- **{_fleet_name(r1)}**: " + "; ".join(parts) + ".")
+    if L:
+        L = ["What each added vehicle buys (it helps when it adds at least "
+             f"{100 * FLEET_HELP_REL:g} % and {FLEET_HELP_ABS:g} of the measure; a later UAV is "
+             "compared with the fleet one smaller at the same power rule):", ""] + L + [""]
+    return L
+
+
+def _fleet_vehicle_lines(d: SweepData, rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Who jams when and where: each vehicle's share of the jamming and its distances."""
+    L = ["Where the vehicles go and who jams (from the plans' slots): each vehicle's share of "
+         "the fleet's jamming energy, its mean jamming power, the share of slots it jams in "
+         f"(above {JAM_ON_SHARE:g} of the plan's largest P_u), and its mean 3-D distance to "
+         "Bob and to Eve (a known plan's candidate; for the other objectives the mean over the "
+         "candidates in E), over the flight and weighted by its jamming power (where it jams).",
+         "",
+         "| plan | K, power | vehicle | share of the jamming | mean P_u (uW) | jams in | to Bob, "
+         "mean (m) | to Bob, where it jams (m) | to Eve, mean (m) | to Eve, where it jams (m) |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    why: list[tuple[Mapping[str, Any], VehicleStats, list[VehicleStats]]] = []
+    alone: dict[tuple[str, Any], VehicleStats] = {}
+    for r in sorted(rows, key=lambda r: (r["method"], r["eve_index"] if r["eve_index"]
+                                         is not None else -1, r["n_uavs"], r["fleet_power"])):
+        if r["n_uavs"] == 1 and r["fleet_power"] != rows[0]["fleet_power"]:
+            continue  # one UAV is the same under every rule: one line
+        p = d.plan(r)
+        st = vehicle_stats(p, _fleet_eves(d, r, p))
+        kp = "1" if r["n_uavs"] == 1 else (
+            f"{r['n_uavs']}, {'same total' if r['fleet_power'] == 'same_total' else 'K x'}")
+        for v in st:
+            L.append(f"| {_fleet_name(r)} | {kp} | {v.id} | {_pct(v.jam_share)} | "
+                     f"{g(1e6 * v.jam_mean_w)} | {_pct(v.jam_slots_share)} | {g(v.bob_mean_m)} | "
+                     f"{g(v.bob_jam_m)} | {g(v.eve_mean_m)} | {g(v.eve_jam_m)} |")
+        if r["n_uavs"] == 1:
+            alone[(r["method"], r["eve_index"])] = st[0]
+        else:
+            lead = max(st, key=lambda v: v.jam_share or 0.0)
+            if lead.jam_share:
+                why.append((r, lead, st))
+    L.append("")
+    for r, lead, st in why:
+        others = [v for v in st if v is not lead]
+        silent = [v.id for v in others if not v.jam_share or v.jam_share < 0.01]
+        one = alone.get((r["method"], r["eve_index"]))
+        ref = ("" if one is None else
+               "; the one UAV jams not at all" if one.bob_jam_m is None else
+               f"; the one UAV jams at {g(one.bob_jam_m)} m from Bob and {g(one.eve_jam_m)} m "
+               "from Eve")
+        rest = (f"; {', '.join(silent)} {'stays' if len(silent) == 1 else 'stay'} silent "
+                "(under 1 %)" if len(silent) == len(others) else
+                "; " + ", ".join(f"{v.id} {_pct(v.jam_share)}" for v in others))
+        L.append(f"- `{r['point_id']}`: {lead.id} carries {_pct(lead.jam_share)} of the jamming, "
+                 f"at {g(lead.bob_jam_m)} m from Bob and {g(lead.eve_jam_m)} m from Eve where it "
+                 f"jams{rest}{ref}.")
+    if why:
+        L.append("")
+    elif rows:
+        L.append("No fleet plan jams at all: every vehicle stays silent (jamming that reaches "
+                 "Eve reaches Bob too), and what a fleet adds comes from Alice's power and the "
+                 "paths alone.")
+        L.append("")
+    return L
+
+
+def _fleet_cost_lines(d: SweepData, every: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The group's compute time (timings.csv of the sweep directory)."""
+    import csv
+
+    path = d.dir / "timings.csv"
+    if not path.exists():
+        return []
+    keys = {r["key"] for r in every}
+    with open(path, newline="") as f:
+        t = {r["key"]: float(r["compute_s"] or 0.0) for r in csv.DictReader(f) if r["key"] in keys}
+    if not t:
+        return []
+    return [f"Cost: {len(every)} points, {len(t)} distinct runs, {sum(t.values()):.0f} s of "
+            f"compute summed over them (longest {max(t.values()):.0f} s; `timings.csv`).", ""]
+
+
+def check_sections(groups: Sequence[str]) -> None:
+    """Every group of `groups` has a section of its own (SECTIONS), or a UsageError."""
+    for name in groups:
+        if name not in SECTIONS:
+            raise UsageError(f"--only {name}: that group has no section of its own in the report "
+                             f"(groups with one: {', '.join(SECTIONS)}); run without --report")
+
+
+def update_sections(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: str | Path,
+                    groups: Sequence[str]) -> None:
+    """Rewrite only the generated sections of `groups` in an existing report (the rest of
+    it, and every other group's numbers, untouched); a section not there yet goes before
+    the certified bounds (or the finding of MODEL.md section 5, or the end)."""
+    out_md = Path(out_md)
+    d = SweepData(sweep_dir, groups)
+    try:
+        text = out_md.read_text()
+    except FileNotFoundError:
+        raise UsageError(f"--report: {out_md} does not exist; --only rewrites sections of an "
+                         "existing report (write a whole one without --only)") from None
+    check_sections(groups)
+    for name in groups:
+        maker = SECTIONS[name]
+        fig = next((f for f in figures if f.name == SECTION_FIGURES.get(name)), None)
+        new = "\n".join(maker(d, fig, out_md))
+        begin, end = SECTION_BEGIN.format(name=name), SECTION_END.format(name=name)
+        if begin in text and end in text:
+            a, b = text.index(begin), text.index(end) + len(end)
+            text = text[:a] + new.rstrip("\n") + text[b:]
+        else:
+            at = next((text.index(h) for h in ("## How close the plans are",
+                                               "## The finding of MODEL.md section 5")
+                       if h in text), len(text))
+            text = text[:at] + new + "\n" + text[at:]
+    atomic_write_text(out_md, text)
+
+
+#: Groups with a section of their own (update_sections), and the figure it shows.
+SECTIONS = {"fleet": fleet_section}
+SECTION_FIGURES = {"fleet": "fig14_fleet"}
+
+
 def _runtime_lines(meta: Mapping[str, Any], runs: list[Mapping[str, Any]],
                    total_wall_s: float, figures_wall_s: float) -> list[str]:
     """The report's run-time paragraph and its table of runs (this code version only)."""
@@ -920,7 +1225,13 @@ def _method_lines(d: SweepData) -> list[str]:
     L.append("| group | what it varies | inputs set | methods |")
     L.append("|---|---|---|---|")
     for gr in meta.get("groups", []):
-        vary = ", ".join(f"{k} = {', '.join(map(str, v))}" for k, v in gr["vary"].items()) or "-"
+        vary = ", ".join(f"{k} = {', '.join(map(str, v))}" for k, v in gr["vary"].items())
+        if gr.get("fleet"):  # issue 18: K vehicles made from the base
+            fl = gr["fleet"]
+            vary = "; ".join(x for x in (vary, f"K = {', '.join(map(str, fl['k']))} vehicles "
+                                         f"({', '.join(fl['power'])}; lines "
+                                         f"{g(fl['spacing_m'])} m apart)") if x)
+        vary = vary or "-"
         sets = ", ".join(f"{k} = {v}" for k, v in {**meta.get("base", {}), **gr["set"]}.items()
                          ) or "Table I"
         L.append(f"| `{gr['name']}` | {_md_escape(vary)} | {_md_escape(sets)} | "
@@ -993,7 +1304,12 @@ def _figure_lines(figures: Sequence[FigureOut], out_md: Path, skipped: Sequence[
              "per plotted point; `series` names the line; units are in the column names).")
     L.append("")
     rel_base = out_md.resolve().parent
+    in_sections = set(SECTION_FIGURES.values())
     for f in figures:
+        if f.name in in_sections:  # shown in its group's own section
+            L.append(f"- [{f.title}](#{f.name.split('_')[0]}): in its section above.")
+            L.append("")
+            continue
         png = os.path.relpath(f.png.resolve(), rel_base)
         csvp = os.path.relpath(f.csv.resolve(), rel_base)
         L.append(f"<a id=\"{f.name.split('_')[0]}\"></a>")
@@ -1036,6 +1352,8 @@ def write_report(sweep_dir: str | Path, figures: Sequence[FigureOut], out_md: st
     L += _method_lines(d)
     L += _claim_lines(claims)
     L.extend(risk_section(d))
+    L.extend(fleet_section(d, next((f for f in figures if f.name == SECTION_FIGURES["fleet"]),
+                                   None), out_md))
     L.extend(bound_section(d))
     L.append("## The finding of MODEL.md section 5")
     L.append("")

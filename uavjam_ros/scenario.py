@@ -387,6 +387,47 @@ def _validate_pair(sc: Scenario, j: int, i: int) -> None:
             f"separation_m: vehicles {a.id} and {b.id} must cross: at slot {bad[0]} they are "
             f"at most {farthest[bad[0]]:.6g} m apart (horizontally), closer than separation_m "
             f"= {sc.separation_m:g} m allows")
+
+
+#: How a fleet built from a one-UAV scenario shares the jamming power (MODEL.md section 8,
+#: "Baselines"): each of the K vehicles at 1/K of the base's average and peak power (the
+#: fleet's total as the one UAV's), or each at the base's power (K times the total).
+FLEET_POWER_SAME_TOTAL = "same_total"
+FLEET_POWER_K_TIMES = "k_times"
+FLEET_POWER_RULES = (FLEET_POWER_SAME_TOTAL, FLEET_POWER_K_TIMES)
+
+
+def fleet_lane_offsets_m(k: int, spacing_m: float) -> list[float]:
+    """Lateral offsets of K vehicles' lines from the base's: 0, +s, -s, +2s, -2s, ..."""
+    return [float(spacing_m) * ((i + 1) // 2) * (1.0 if i % 2 else -1.0) if i else 0.0
+            for i in range(k)]
+
+
+def fleet_from_base(sc: Scenario, k: int, power: str, spacing_m: float) -> Scenario:
+    """A K-vehicle scenario from a one-UAV one: vehicle 0 on the base's own start and end,
+    vehicle i on the line offset by fleet_lane_offsets_m (to the left of start -> end), every
+    vehicle at the base's altitude and speed, its power by `power` (FLEET_POWER_RULES); K = 1
+    is the base itself, without `uavs:`. Validated (ScenarioError naming the key)."""
+    if sc.uavs:
+        raise ScenarioError("uavs: a fleet is built from a one-UAV scenario; this one already "
+                            f"has {sc.k} vehicles")
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ScenarioError(f"fleet.k: must be a whole number >= 1, got {k!r}")
+    if power not in FLEET_POWER_RULES:
+        raise ScenarioError(f"fleet.power: must be one of {', '.join(FLEET_POWER_RULES)}, got "
+                            f"{power!r}")
+    if k == 1:
+        return sc
+    q0, qf = sc.q0_m, sc.qf_m
+    length = float(np.linalg.norm(qf - q0))
+    along = (qf - q0) / length if length > 0.0 else np.array([1.0, 0.0])
+    left = np.array([-along[1], along[0]])
+    cut_db = 10.0 * math.log10(k) if power == FLEET_POWER_SAME_TOTAL else 0.0
+    uavs = [{"uav_start_m": (q0 + o * left).tolist(), "uav_end_m": (qf + o * left).tolist(),
+             "uav_power_avg_dbm": sc.uav_power_avg_dbm - cut_db,
+             "uav_power_peak_dbm": sc.uav_power_peak_dbm - cut_db}
+            for o in fleet_lane_offsets_m(k, spacing_m)]
+    return sc.replace(uavs=uavs)
 # ---- end fleet ------------------------------------------------------------------------------
 
 

@@ -48,8 +48,8 @@ from .errors import UsageError
 from .objectives import Objective
 from .planfile import atomic_write_text, plan_from_dict, write_plan
 from .resources import default_file
-from .scenario import (DEFAULT_SCENARIO_PATH, FIELD_NAMES, ScenarioError, field_value,
-                       load_scenario, scenario_from_mapping)
+from .scenario import (DEFAULT_SCENARIO_PATH, FIELD_NAMES, FLEET_POWER_RULES, ScenarioError,
+                       field_value, fleet_from_base, load_scenario, scenario_from_mapping)
 from .yamlfile import read_yaml
 
 SWEEP_SCHEMA = "uavjam.sweep/1"
@@ -82,12 +82,30 @@ ROW_COLUMNS = (
     "source_power_mean_w", "source_power_max_w", "jam_power_mean_w", "jam_power_max_w",
     "iterations", "converged", "success", "eval_points", "plan_file", "key",
     "bound_objective", "bound_bps_hz", "bound_share",  # ---- bound (issue 17) ----
+    # ---- fleet (issue 18): K vehicles and a fleet group's power rule; for K > 1 the
+    # jam_power_* columns are of the fleet's total jamming (summed over the vehicles) ----
+    "n_uavs", "fleet_power",
 )
 TIMING_COLUMNS = ("index", "group", "point_id", "key", "status", "from_cache", "solve_s",
                   "eval_s", "compute_s", "iterations")
 
 
 # ---- the grid ----------------------------------------------------------------------------------
+#: A fleet group's default lateral spacing of the vehicles' lines (3 x MODEL.md section 8's
+#: default separation_m of 20 m; bench/fleet_quality.py's lines).
+FLEET_SPACING_M = 60.0
+
+
+@dataclass(frozen=True)
+class FleetSpec:
+    """A group's `fleet:` block: K vehicles made from the base (scenario.fleet_from_base), for
+    each K and power rule (scenario.FLEET_POWER_RULES), lines `spacing_m` apart."""
+
+    k: tuple[int, ...]
+    power: tuple[str, ...]
+    spacing_m: float = FLEET_SPACING_M
+
+
 @dataclass(frozen=True)
 class GroupSpec:
     name: str
@@ -98,6 +116,7 @@ class GroupSpec:
     eve: tuple[int, ...] | None          # None: every candidate
     exact: bool
     bound: bool = False                  # certify each plan (bound.attach; issue 17)
+    fleet: FleetSpec | None = None       # K vehicles made from the base (issue 18)
 
 
 @dataclass(frozen=True)
@@ -175,6 +194,33 @@ def _flag(where: str, g: Mapping[str, Any], key: str) -> bool:
     return v
 
 
+def _fleet_spec(gk: str, v: Any, gset: Mapping[str, Any], vary: Mapping[str, Any]
+                ) -> FleetSpec | None:
+    """A group's `fleet:` block ({k: [...], power: [...], spacing_m: ...}), checked."""
+    if v is None:
+        return None
+    where = f"{gk}.fleet"
+    if not isinstance(v, dict):
+        raise UsageError(f"{where}: must be a mapping with k, power and spacing_m, got {v!r}")
+    for key in v:
+        if key not in ("k", "power", "spacing_m"):
+            raise UsageError(f"{where}.{key}: unknown key (known: k, power, spacing_m)")
+    if "uavs" in gset or "uavs" in vary:
+        raise UsageError(f"{where}: a fleet group makes its own uavs: list; do not set uavs too")
+    ks = _as_list(f"{where}.k", v.get("k", [1]))
+    if not all(isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in ks):
+        raise UsageError(f"{where}.k: must be a list of whole numbers >= 1, got {ks!r}")
+    power = _as_list(f"{where}.power", v.get("power", list(FLEET_POWER_RULES)))
+    for p in power:
+        if p not in FLEET_POWER_RULES:
+            raise UsageError(f"{where}.power: unknown rule {p!r} (known: "
+                             f"{', '.join(FLEET_POWER_RULES)})")
+    sp = v.get("spacing_m", FLEET_SPACING_M)
+    if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0 < sp < math.inf:
+        raise UsageError(f"{where}.spacing_m: must be a number > 0 (metres), got {sp!r}")
+    return FleetSpec(tuple(dict.fromkeys(ks)), tuple(dict.fromkeys(power)), float(sp))
+
+
 def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) -> SweepSpec:
     """Validate a decoded sweep file; problems are one-line UsageErrors naming the key."""
     where = source or "sweep"
@@ -205,7 +251,7 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         gk = f"{where}: groups[{gi}]"
         if not isinstance(g, dict):
             raise UsageError(f"{gk}: must be a mapping")
-        gknown = {"name", "about", "set", "vary", "methods", "eve", "exact", "bound"}
+        gknown = {"name", "about", "set", "vary", "methods", "eve", "exact", "bound", "fleet"}
         for k in g:
             if k not in gknown:
                 raise UsageError(f"{gk}.{k}: unknown key (known: {', '.join(sorted(gknown))})")
@@ -238,8 +284,9 @@ def parse_sweep(data: Any, *, source: str = "", base_dir: Path | None = None) ->
         about = g.get("about", "")
         gset = _mapping(f"{gk}.set", g.get("set"))
         _check_values(f"{gk}.set", gset, listed=False)
+        fleet = _fleet_spec(gk, g.get("fleet"), gset, vary)
         groups.append(GroupSpec(gname, str(about), gset, vary,
-                                tuple(dict.fromkeys(methods)), eve_t, exact, cert))
+                                tuple(dict.fromkeys(methods)), eve_t, exact, cert, fleet))
     workers = data.get("workers")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise UsageError(f"{where}: workers: must be a whole number >= 1, got {workers!r}")
@@ -268,22 +315,35 @@ def _fmt_axis(v: Any) -> str:
     return str(v)
 
 
+def _fleet_axes(g: GroupSpec) -> list[dict[str, Any]]:
+    """A group's fleet grid values ({k, power}, K-major), or one empty entry."""
+    if g.fleet is None:
+        return [{}]
+    return [{"k": k, "power": p} for k in g.fleet.k for p in g.fleet.power]
+
+
 def expand(spec: SweepSpec) -> list[Point]:
-    """Every point of the grid, in a fixed order: groups, grid values, methods, Eve."""
+    """Every point of the grid, in a fixed order: groups, grid values (a fleet group's K and
+    power rule last), methods, Eve."""
     points: list[Point] = []
     base_path = spec.scenario_path if spec.scenario_path is not None else DEFAULT_SCENARIO_PATH
     for g in spec.groups:
         keys = list(g.vary)
         combos = list(itertools.product(*(g.vary[k] for k in keys))) if keys else [()]
-        for combo in combos:
-            axes = dict(zip(keys, combo))
-            inputs = {**spec.base, **g.set, **axes}
+        for combo, fl in itertools.product(combos, _fleet_axes(g)):
+            axes = {**dict(zip(keys, combo)), **fl}
+            inputs = {**spec.base, **g.set, **dict(zip(keys, combo))}
             try:
                 sc = load_scenario(base_path, inputs)
+                if fl:
+                    sc = fleet_from_base(sc, fl["k"], fl["power"], g.fleet.spacing_m)
+                    inputs["fleet"] = {**fl, "spacing_m": g.fleet.spacing_m}
                 scen, infeasible = sc.to_dict(), None
                 cands = [list(map(float, e)) for e in sc.eve_candidates_m]
             except ScenarioError as e:
                 scen, infeasible, cands = None, str(e), []
+                if fl:  # the key of an infeasible point names its fleet too
+                    inputs["fleet"] = {**fl, "spacing_m": g.fleet.spacing_m}
                 try:  # still name the candidates when only the geometry is infeasible
                     cands = [list(map(float, e))
                              for e in load_scenario(base_path).eve_candidates_m]
@@ -408,6 +468,8 @@ def make_row(p: Point, result: Mapping[str, Any] | None, plan_file: str | None) 
         row[k] = None if v is None else float(v)
     if p.scenario is not None:
         row["n_slots"] = int(round(sc["flight_time_s"] / sc["slot_s"]))
+        row["n_uavs"] = max(1, len(sc.get("uavs") or ()))
+    row["fleet_power"] = p.axes.get("power")
     if p.infeasible is not None:
         row.update(status="infeasible", message=p.infeasible)
         return row
@@ -440,7 +502,10 @@ def make_row(p: Point, result: Mapping[str, Any] | None, plan_file: str | None) 
         row.update(bound_objective=b["objective"], bound_bps_hz=_num(b["upper_bps_hz"]),
                    bound_share=_num(b["plan_share"]))
     slots = result["plan"]["slots"]
-    pa, pu = slots["source_power_w"], slots["jam_power_w"]
+    pa = slots["source_power_w"]
+    vehicles = result["plan"].get("vehicles")  # uavjam.plan/2: the fleet's total per slot
+    pu = ([math.fsum(v) for v in zip(*(u["jam_power_w"] for u in vehicles))] if vehicles
+          else slots["jam_power_w"])
     row.update(source_power_mean_w=math.fsum(pa) / len(pa), source_power_max_w=max(pa),
                jam_power_mean_w=math.fsum(pu) / len(pu), jam_power_max_w=max(pu))
     return row
@@ -568,7 +633,7 @@ _METHOD_COST = {Objective.WORST: 8.0, Objective.EXPECTED: 3.0, Objective.KNOWN: 
 def _cost_estimate(p: Point) -> float:
     """Rough relative cost of a point, only to order the work (slots x method weight)."""
     sc = p.scenario or {}
-    n = sc.get("flight_time_s", 1.0) / sc.get("slot_s", 1.0)
+    n = sc.get("flight_time_s", 1.0) / sc.get("slot_s", 1.0) * max(1, len(sc.get("uavs") or ()))
     return n * _METHOD_COST.get(p.method, 1.0) * (2.0 if p.exact else 1.0)
 
 

@@ -69,3 +69,13 @@ groups:
     set: {eve_prior: gaussian, eve_prior_centres_m: [[300.0, 70.0]], eve_prior_sigmas_m: [30.0]}
     methods: [expected, known]
     eve: [3]
+  # Issue 18 (MODEL.md section 8): K = 1, 2, 3 jammers on Table I, vehicle 0 on the UAV's own
+  # line, the others on lines 60 m to either side (scenario.fleet_from_base), each at 1/K of
+  # the UAV's average and peak jamming power (same_total) or at its power (k_times); K = 1 is
+  # Table I itself (one UAV, no uavs:; both rules, one run). RESULTS.md 'When a second and a
+  # third UAV help' and Fig. 14.
+  - name: fleet
+    about: K = 1, 2, 3 jammers at the same total jamming power and at K times it (Table I)
+    fleet: {k: [1, 2, 3], power: [same_total, k_times], spacing_m: 60.0}
+    methods: [expected, coverage, known]
+    eve: all

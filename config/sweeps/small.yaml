@@ -45,3 +45,8 @@ groups:
     set: {eve_prior: gaussian, eve_prior_centres_m: [[150.0, 250.0]], eve_prior_sigmas_m: [30.0]}
     methods: [expected, known]
     eve: [0]
+  - name: fleet
+    about: two jammers at the same total power (K = 1 is the headline expected point, run once)
+    fleet: {k: [1, 2], power: [same_total]}
+    methods: [expected, known]
+    eve: [0]

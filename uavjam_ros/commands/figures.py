@@ -3,6 +3,10 @@ beside each, and optionally write the report.
 
     uavjam figures --out docs/figures --report docs/RESULTS.md --workers 2
     uavjam figures --out /tmp/figs --config small --no-run   # draw from existing results
+    uavjam figures --only fleet --out docs/figures --report docs/RESULTS.md --workers 2
+
+`--only GROUP` runs and draws only that group's points and figures, and with `--report`
+rewrites only that group's own section of an existing report (report.SECTIONS).
 """
 from __future__ import annotations
 
@@ -14,7 +18,7 @@ from pathlib import Path
 
 from .. import figures, report, sweep
 from ..outpath import check_output_dir, check_output_file
-from .sweep import DEFAULT_OUT_ROOT, add_run_arguments, run_from_args
+from .sweep import DEFAULT_OUT_ROOT, add_run_arguments, only_groups, run_from_args
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -27,6 +31,8 @@ def _command_line(args: argparse.Namespace) -> str:
         parts += ["--workers", str(args.workers)]
     if args.scheduler:
         parts += ["--scheduler", args.scheduler]
+    if args.only:
+        parts += ["--only", args.only]
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -36,21 +42,29 @@ def _main(args: argparse.Namespace) -> int:
     if args.report is not None:
         check_output_file(args.report, "--report")
     failed = 0
+    spec = sweep.load_sweep(args.config)
+    only = only_groups(spec, args.only)
+    if args.report is not None and only is not None:
+        report.check_sections(only)
     if args.run:
         res = run_from_args(args)
         sweep_dir = res.out
         failed = len(res.failed)
     else:
-        spec = sweep.load_sweep(args.config)
         sweep_dir = (Path(args.sweep_out) if args.sweep_out is not None
                      else DEFAULT_OUT_ROOT / spec.name)
     t1 = time.perf_counter()
-    done, skipped = figures.draw_all(sweep_dir, out)
+    done, skipped = figures.draw_all(sweep_dir, out, only)
+    if only is not None:  # the other figures are not this run's: neither drawn nor "skipped"
+        skipped = []
     for f in done:
         sys.stderr.write(f"  {f.png}  ({f.rows} data rows in {f.csv.name})\n")
     if skipped:
         sys.stderr.write(f"not drawn (no data for them in {sweep_dir}): {', '.join(skipped)}\n")
-    if args.report:
+    if args.report and only is not None:
+        report.update_sections(sweep_dir, done, args.report, only)
+        sys.stderr.write(f"report {args.report}: the sections of {', '.join(only)} rewritten\n")
+    elif args.report:
         claims = report.write_report(sweep_dir, done, args.report, command=_command_line(args),
                                      figures_wall_s=0.0, total_wall_s=0.0, skipped=skipped)
         # Second pass only to put the measured wall times in the text (numbers unchanged).

@@ -10,6 +10,7 @@ cached per point, so a rerun computes only what is missing or whose inputs chang
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import sys
 from pathlib import Path
@@ -35,6 +36,32 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ignore the cache and compute every point again")
     parser.add_argument("--no-progress", dest="progress", action="store_false",
                         help="no progress bar on stderr")
+    parser.add_argument("--only", default=None, metavar="GROUP[,GROUP]",
+                        help="only these groups of the sweep file: their points are run (the "
+                             "cache holds the others; rows.csv then has only these groups)")
+
+
+def only_groups(spec, only: str | None) -> list[str] | None:
+    """The group names of --only (each one of the sweep's), or None for every group."""
+    if only is None:
+        return None
+    names = [n.strip() for n in only.split(",") if n.strip()]
+    known = [g.name for g in spec.groups]
+    for n in names:
+        if n not in known:
+            raise UsageError(f"--only: {n!r} is not a group of sweep {spec.name} (groups: "
+                             f"{', '.join(known)})")
+    if not names:
+        raise UsageError("--only: give one or more group names, separated by commas")
+    return names
+
+
+def restrict(spec, only: str | None):
+    """The sweep with only the groups of --only (the spec itself without it)."""
+    names = only_groups(spec, only)
+    if names is None:
+        return spec
+    return dataclasses.replace(spec, groups=tuple(g for g in spec.groups if g.name in names))
 
 
 def check_run_arguments(args: argparse.Namespace) -> None:
@@ -51,7 +78,7 @@ def check_run_arguments(args: argparse.Namespace) -> None:
 
 def run_from_args(args: argparse.Namespace):
     check_run_arguments(args)
-    spec = sweep.load_sweep(args.config)
+    spec = restrict(sweep.load_sweep(args.config), args.only)
     if args.sweep_out is None:  # the default place is ours to create, every level of it
         DEFAULT_OUT_ROOT.mkdir(parents=True, exist_ok=True)
     with claimed(args.sweep_out if args.sweep_out is not None
