@@ -6,14 +6,14 @@ K = 1, 2, 3 vehicles on parallel lines 60 m apart (y = 100, 160, 40 m; K = 1 is 
 own line), each at the file's power ("K x the power") or at 1/K of it ("same total"), for
 `expected` and `known` at each Eve candidate inside Eve's region. Prints the solver's value,
 the evaluation grid's expected secrecy, each vehicle's energy of jamming (J) and its mean
-distance to Bob, and the minimum separation flown. Not a sweep group (the fleet has no
-`cvar` step yet): a measurement for docs/SOLVER.md, "A fleet".
+distance to Bob, and the minimum separation flown. The vehicles are made as the sweep group
+`fleet` makes them (scenario.fleet_from_base); that group runs the same comparison on Table
+I (docs/RESULTS.md): this is the measurement on the short scenario for docs/SOLVER.md.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -25,22 +25,18 @@ sys.path.insert(0, str(ROOT))
 from uavjam_ros.metrics import evaluate_plan  # noqa: E402
 from uavjam_ros.planfile import check_plan  # noqa: E402
 from uavjam_ros.resources import default_file  # noqa: E402
-from uavjam_ros.scenario import load_scenario  # noqa: E402
+from uavjam_ros.scenario import (FLEET_POWER_K_TIMES, FLEET_POWER_SAME_TOTAL,  # noqa: E402
+                                 fleet_from_base, load_scenario)
 from uavjam_ros.solver import solve  # noqa: E402
 
-YS = (100.0, 160.0, 40.0)
+SPACING_M = 60.0  # the lines y = 100, 160, 40 m
 CANDIDATES = ((150.0, 250.0), (350.0, 0.0), (300.0, 70.0))  # (300, 20) is in Bob's guard disc
 
 
 def scenario(k: int, total: bool):
     base = load_scenario(default_file("scenarios", "sitl_short.yaml"))
-    dbm = base.uav_power_avg_dbm - (10.0 * math.log10(k) if total else 0.0)
-    peak = base.uav_power_peak_dbm - (10.0 * math.log10(k) if total else 0.0)
-    if k == 1:
-        return base.replace(uav_power_avg_dbm=dbm, uav_power_peak_dbm=peak)
-    uavs = [{"uav_start_m": [60.0, y], "uav_end_m": [240.0, y], "uav_power_avg_dbm": dbm,
-             "uav_power_peak_dbm": peak} for y in YS[:k]]
-    return base.replace(uavs=uavs)
+    return fleet_from_base(base, k, FLEET_POWER_SAME_TOTAL if total else FLEET_POWER_K_TIMES,
+                           SPACING_M)
 
 
 def row(k, total, objective, eve):
