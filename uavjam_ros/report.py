@@ -1046,7 +1046,7 @@ def _fleet_vehicle_lines(d: SweepData, rows: Sequence[Mapping[str, Any]]) -> lis
          "| plan | K, power | vehicle | share of the jamming | mean P_u (uW) | jams in | to Bob, "
          "mean (m) | to Bob, where it jams (m) | to Eve, mean (m) | to Eve, where it jams (m) |",
          "|---|---|---|---|---|---|---|---|---|---|"]
-    why: list[tuple[Mapping[str, Any], VehicleStats, list[VehicleStats]]] = []
+    why: list[tuple[Mapping[str, Any], VehicleStats, list[VehicleStats], float]] = []
     alone: dict[tuple[str, Any], VehicleStats] = {}
     for r in sorted(rows, key=lambda r: (r["method"], r["eve_index"] if r["eve_index"]
                                          is not None else -1, r["n_uavs"], r["fleet_power"])):
@@ -1064,10 +1064,12 @@ def _fleet_vehicle_lines(d: SweepData, rows: Sequence[Mapping[str, Any]]) -> lis
             alone[(r["method"], r["eve_index"])] = st[0]
         else:
             lead = max(st, key=lambda v: v.jam_share or 0.0)
+            gap = float(np.min(geometry.fleet_separation_m(
+                p.fleet_q_xy_m, [v.altitude_m for v in p.vehicles])))
             if lead.jam_share:
-                why.append((r, lead, st))
+                why.append((r, lead, st, gap))
     L.append("")
-    for r, lead, st in why:
+    for r, lead, st, gap in why:
         others = [v for v in st if v is not lead]
         silent = [v.id for v in others if not v.jam_share or v.jam_share < 0.01]
         one = alone.get((r["method"], r["eve_index"]))
@@ -1080,7 +1082,7 @@ def _fleet_vehicle_lines(d: SweepData, rows: Sequence[Mapping[str, Any]]) -> lis
                 "; " + ", ".join(f"{v.id} {_pct(v.jam_share)}" for v in others))
         L.append(f"- `{r['point_id']}`: {lead.id} carries {_pct(lead.jam_share)} of the jamming, "
                  f"at {g(lead.bob_jam_m)} m from Bob and {g(lead.eve_jam_m)} m from Eve where it "
-                 f"jams{rest}{ref}.")
+                 f"jams{rest}{ref}; the vehicles come within {g(gap)} m of each other.")
     if why:
         L.append("")
     elif rows:
