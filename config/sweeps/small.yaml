@@ -46,7 +46,7 @@ groups:
     methods: [expected, known]
     eve: [0]
   - name: fleet
-    about: two jammers at the same total power (K = 1 is the headline expected point, run once)
+    about: two jammers at the same total power (K = 1 is the headline known point, run once)
     fleet: {k: [1, 2], power: [same_total]}
-    methods: [expected, known]
+    methods: [known]
     eve: [0]
