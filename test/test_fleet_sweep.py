@@ -21,7 +21,8 @@ TINY_BASE = {"flight_time_s": 220.0, "slot_s": 22.0, "opt_sample_points": 20,
 DBM = 10.0 * math.log10(4.0)  # Table I's peak is 4 x the average (6.02 dB above it)
 
 
-def fleet_spec(fleet=None, methods=("expected", "coverage", "known"), eve="all", base=None):
+def fleet_spec(fleet=None, methods=("expected", "cvar", "coverage", "known"), eve="all",
+               base=None):
     return sweep.parse_sweep({
         "name": "fleetsweep", "base": dict(TINY_BASE if base is None else base),
         "groups": [{"name": "fleet", "fleet": fleet or {"k": [1, 2, 3]}, "methods": list(methods),
@@ -32,10 +33,10 @@ def test_the_group_expands_to_every_k_power_rule_objective_and_candidate():
     pts = sweep.expand(fleet_spec())
     cands = load_scenario(None).eve_candidates_m
     want = {(k, p, m, i) for k, p in itertools.product((1, 2, 3), FLEET_POWER_RULES)
-            for m, i in [("expected", None), ("coverage", None)]
+            for m, i in [("expected", None), ("cvar", None), ("coverage", None)]
             + [("known", i) for i in range(len(cands))]}
     got = [(p.axes["k"], p.axes["power"], p.method, p.eve_index) for p in pts]
-    assert len(got) == len(set(got)) == len(want) == 36 and set(got) == want
+    assert len(got) == len(set(got)) == len(want) == 42 and set(got) == want
     for p in pts:
         assert p.infeasible is None
         sc = scenario_from_mapping(p.scenario)
@@ -47,7 +48,7 @@ def test_the_group_expands_to_every_k_power_rule_objective_and_candidate():
     assert all("uavs" not in p.scenario for p in one)
     by = {(p.axes["power"], p.method, p.eve_index): p.key for p in one}
     assert all(by[("same_total", m, i)] == by[("k_times", m, i)] for _, m, i in by)
-    assert len({p.key for p in pts}) == 6 + 2 * 2 * 6
+    assert len({p.key for p in pts}) == 7 + 2 * 2 * 7
     # the same inputs written as a one-UAV group give the same K = 1 keys (one cache)
     plain = sweep.parse_sweep({"name": "x", "base": TINY_BASE,
                                "groups": [{"name": "h", "methods": ["expected"]}]})
@@ -206,7 +207,7 @@ def test_the_report_section_is_made_from_the_rows_and_plans(tiny):
     gain = by[(2, "same_total")]["secrecy_at_eve0_bps_hz"] - one
     word = "helps" if gain >= max(1e-4, 0.01 * one) else "does not help"
     assert f"a second UAV at the same total power {word} ({gain:+.4g} bits/s/Hz" in text
-    assert "`cvar` is not in this group" in text
+    assert "`cvar` is not among this group's methods" in text
     assert "![A fleet of K jammers (new)](fig" in text
 
 

@@ -956,8 +956,7 @@ def fleet_section(d: SweepData, figure: FigureOut | None = None,
     L.append("")
     methods = list(dict.fromkeys(r["method"] for r in every))
     if Objective.CVAR.value not in methods:
-        L.append("`cvar` is not in this group: the fleet solver does not climb CVaR yet (it "
-                 "refuses a fleet by name), so the group has no cvar plans.")
+        L.append("`cvar` is not among this group's methods: it has no cvar plans.")
         L.append("")
     lines = fleet_lines(d)
     cols = [(1, None)] + [(k, p) for k in ks if k > 1 for p in powers]

@@ -626,7 +626,8 @@ class SweepResult:
         return self.plans[key]
 
 
-_METHOD_COST = {Objective.WORST: 8.0, Objective.EXPECTED: 3.0, Objective.KNOWN: 2.0,
+_METHOD_COST = {Objective.WORST: 8.0, Objective.CVAR: 8.0, Objective.COVERAGE: 5.0,
+                Objective.EXPECTED: 3.0, Objective.KNOWN: 2.0,
                 Objective.PAPER: 0.1, Objective.STRAIGHT: 0.05, Objective.HOVER: 0.05}
 
 
