@@ -337,18 +337,17 @@ def expand(spec: SweepSpec) -> list[Point]:
                 sc = load_scenario(base_path, inputs)
                 if fl:
                     sc = fleet_from_base(sc, fl["k"], fl["power"], g.fleet.spacing_m)
-                    inputs["fleet"] = {**fl, "spacing_m": g.fleet.spacing_m}
                 scen, infeasible = sc.to_dict(), None
                 cands = [list(map(float, e)) for e in sc.eve_candidates_m]
             except ScenarioError as e:
                 scen, infeasible, cands = None, str(e), []
-                if fl:  # the key of an infeasible point names its fleet too
-                    inputs["fleet"] = {**fl, "spacing_m": g.fleet.spacing_m}
                 try:  # still name the candidates when only the geometry is infeasible
                     cands = [list(map(float, e))
                              for e in load_scenario(base_path).eve_candidates_m]
                 except ScenarioError:
                     pass
+            if fl:  # the key of an infeasible point names its fleet too
+                inputs["fleet"] = {**fl, "spacing_m": g.fleet.spacing_m}
             label = ",".join(f"{k}={_fmt_axis(v)}" for k, v in axes.items())
             for m in g.methods:
                 if objectives.needs_eve(m):
