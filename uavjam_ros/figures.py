@@ -802,15 +802,16 @@ def fleet_lines(d: SweepData) -> dict[tuple[str, Any, str], list[Mapping[str, An
 
 def fleet_path_rows(d: SweepData) -> list[Mapping[str, Any]]:
     """The plans whose paths Fig. 14 draws: the largest fleet at K x the power (else the
-    largest), for `expected` and for `known` at the candidate where that fleet gains most over
-    one UAV."""
+    largest), for `expected`, `cvar` and for `known` at the candidate where that fleet gains
+    most over one UAV."""
     rows = [r for r in d.group(FLEET_GROUP) if r.get("n_uavs")]
     if not rows:
         return []
     kmax = max(r["n_uavs"] for r in rows)
     big = [r for r in rows if r["n_uavs"] == kmax]
     big = [r for r in big if r["fleet_power"] == FLEET_POWER_K_TIMES] or big
-    out = [r for r in big if r["method"] == Objective.EXPECTED][:1]
+    out = [r for m in (Objective.EXPECTED, Objective.CVAR)
+           for r in big if r["method"] == m][:2]
     one = {(r["method"], r["eve_index"]): r for r in rows if r["n_uavs"] == 1}
 
     def gain(r):

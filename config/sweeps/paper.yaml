@@ -77,5 +77,5 @@ groups:
   - name: fleet
     about: K = 1, 2, 3 jammers at the same total jamming power and at K times it (Table I)
     fleet: {k: [1, 2, 3], power: [same_total, k_times], spacing_m: 60.0}
-    methods: [expected, coverage, known]
+    methods: [expected, cvar, coverage, known]
     eve: all
