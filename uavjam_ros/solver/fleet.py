@@ -3,8 +3,10 @@ every receiver, the jamming-power block (all K x N powers) and the path block (a
 one conic program, the separation as its tangent lower bound), and the fleet's starts.
 
 The P_a step is power.pa_step itself: it sees the fleet only through `bob_alpha`/`eve_beta`,
-which FleetData computes from the summed jamming. One UAV never comes here (K = 1 is the
-single-UAV code, unchanged).
+which FleetData computes from the summed jamming. `cvar` and `worst` (solver/cvar.py,
+solver/worst.py) take the path step's per-point minorant (`q_terms`, `q_surrogate_all`),
+its Bob cones (`bob_cones`) and its program (`solve_paths`) from here. One UAV never comes
+here (K = 1 is the single-UAV code, unchanged).
 
 Minorants (docs/SOLVER.md, "A fleet"), at the current point with J0 = sum_k v_k / D0_k:
 - Eve: F(D_1..D_K) = -R_e = psi(J), psi(J) = ln(1 + J) - ln(a_w + J), is jointly convex in
@@ -32,10 +34,10 @@ from ..conic import ConicProblem, solve_with_retries
 from ..geometry import ellipse_slack_m, uav_sq_dist_m2
 from ..objectives import Objective
 from ..planfile import POS_TOL_M, check_fleet_constraints
+from ..scenario import reach_discs
 from .power import _PairSums, budget_split, paper_jam_step, root_decreasing
 from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
-from .trajectory import (QLayout, mobility_ok, paper_d_slope, paper_fill, paper_line_search,
-                         q_constraints, solve_plain)
+from .trajectory import QLayout, mobility_ok, q_constraints, q_step_paper, solve_plain
 
 #: Sweeps over the vehicles in one jamming-power step: each vehicle's exact maximization
 #: raises the same minorant; one sweep keeps a K = 2 iteration within 2.5x a K = 1 one.
@@ -47,6 +49,9 @@ PU_SWEEPS = 1
 RU_PU_SWEEPS = 10
 #: Kept above separation_m by the path step, for the solver's round-off (metres).
 SEP_MARGIN_M = 1e-4
+#: A separation row is left out of the path step only if it holds with this much to spare
+#: (metres) everywhere the two vehicles can reach in its slot (_separation_rows).
+REACH_SPARE_M = 1.0
 
 
 class FleetData(ProblemData):
@@ -172,7 +177,7 @@ def _one_vehicle(d: FleetData, i: int, k_n, ub, wmat, uw, s) -> np.ndarray:
 # ---- the paths: all K in one conic program ---------------------------------------------------
 class FleetLayout:
     """Variables: vehicle k's scaled q at [2Nk, 2N(k+1)), then each vehicle's ellipse radii
-    (QLayout's, shifted), then Bob's 1/D_lin bounds t_(k,n) for the jamming slots."""
+    (QLayout's, shifted), then Bob's bounds on 1/D_lin for the jamming slots (bob_cones)."""
 
     def __init__(self, n: int, ells: list[np.ndarray], n_extra: int) -> None:
         self.q = [2 * n * i for i in range(len(ells))]
@@ -229,8 +234,12 @@ def q_surrogate_all(d: FleetData, q_new, t: dict, act) -> np.ndarray:
 
 def bob_cones(prob: ConicProblem, lay: "FleetLayout", t: dict, pick: list[np.ndarray]
               ) -> list[np.ndarray]:
-    """t_(k,n) D_lin,k(q) >= 1 for the slots `pick[k]` of each vehicle, as the second-order
-    cone (t + D_lin, t - D_lin, 2), on the variables from lay.extra; returns their columns."""
+    """t_(k,n) >= 1 / D_lin,k(q) for the slots `pick[k]` of each vehicle, on the variables
+    from lay.extra; returns their columns. Each cone is in the units of its own D0: the column
+    holds t' = D0 t, in the second-order cone (t' + D_lin/D0, t' - D_lin/D0, 2), i.e.
+    t' D_lin / D0 >= 1 (t' and D_lin/D0 are 1 at the current point), so a coefficient c of t
+    is c / D0 on the column (t["d0_b"]). The same program as (t + D_lin, t - D_lin, 2) in half
+    of Clarabel's iterations (docs/SOLVER.md, "A fleet", Speed)."""
     off, out = lay.extra, []
     for i, sl in enumerate(pick):
         m = len(sl)
@@ -241,8 +250,9 @@ def bob_cones(prob: ConicProblem, lay: "FleetLayout", t: dict, pick: list[np.nda
         if not m:
             continue
         qc = lay.q[i] + 2 * sl
-        g = t["gb"][i][sl]
-        c0 = t["c0"][i][sl]
+        s0 = t["d0_b"][i][sl]
+        g = t["gb"][i][sl] / s0[:, None]
+        c0 = t["c0"][i][sl] / s0
         rows = np.concatenate([3 * j, 3 * j, 3 * j, 3 * j + 1, 3 * j + 1, 3 * j + 1])
         cols = np.concatenate([tc, qc, qc + 1, tc, qc, qc + 1])
         vals = np.concatenate([-np.ones(m), -g[:, 0], -g[:, 1], -np.ones(m), g[:, 0],
@@ -268,7 +278,7 @@ def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarra
 
     def fill(prob: ConicProblem, lay: FleetLayout) -> None:
         for i, tc in enumerate(bob_cones(prob, lay, t, pick)):
-            prob.c[tc] = beta_b[pick[i]] * t["v"][i][pick[i]]
+            prob.c[tc] = (beta_b * t["v"][i] / t["d0_b"][i])[pick[i]]
             kq = kappa[i].sum(axis=1)
             cq = -2.0 * (kappa[i] @ pts) - rho * qs[i]
             prob.c[lay.q[i]: lay.q[i] + 2 * n] = cq.ravel()
@@ -281,23 +291,28 @@ def q_step_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarra
 
 
 def q_step_paper_fleet(d: FleetData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
-    """`paper`: trajectory.q_step_paper's step on all paths (R depends on each path only
-    through its D_b, increasingly), the separation as its tangent, then the line search."""
-    dr_dd = paper_d_slope(d, q, pa, pu)
-    if not np.any(dr_dd > 0):
-        return q  # the objective does not depend on the paths (P_u = 0): keep them
-    x, _ = solve_paths(d, q, 0, paper_fill(d, q, dr_dd, rho), solve_once=solve_plain)
-    if x is None:
-        return q
-    return paper_line_search(d, q, paths_of(d, x), pa, pu,
-                             lambda qt: d.feasible(qt, pa, pu))
+    """`paper`: trajectory.q_step_paper on all paths in one program (R depends on each path
+    only through its D_b, increasingly), the separation as its tangent; a trial is taken
+    only if it meets every constraint (the separation included)."""
+    def solve(fill):
+        x, _ = solve_paths(d, q, 0, fill, solve_once=solve_plain)
+        return None if x is None else paths_of(d, x)
+
+    return q_step_paper(d, q, pa, pu, rho, phase, solve=solve,
+                        ok=lambda qt: d.feasible(qt, pa, pu))
 
 
 def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> None:
     """2 d0 . (q_k - q_j) >= |d0|^2 + (d_sep^2 - dz^2) - |d0|^2... per pair and slot (the
-    last slot is the fixed end, separated by the scenario's check)."""
+    last slot is the fixed end, separated by the scenario's check).
+
+    A row is left out where it holds for every position the two vehicles can reach in that
+    slot, with REACH_SPARE_M to spare: each vehicle is within its reach disc
+    (scenario.reach_discs: its start and end within the speed limit, which the program
+    keeps), so the smallest 2 d0 . (q_k - q_j) over the program's points is at least
+    2 (d0 . (c_k - c_j) - |d0| (r_k + r_j)). Such a row cannot bind: the optimum is the same."""
     L, n = LENGTH_SCALE_M, d.n
-    slots = np.arange(n - 1)
+    discs = [reach_discs(u, n, d.sc.slot_s) for u in d.sc.fleet]
     for i in range(d.k):
         for j in range(i):
             dz2 = (d.heights_m[i] - d.heights_m[j]) ** 2
@@ -305,9 +320,16 @@ def _separation_rows(d: FleetData, prob: ConicProblem, lay: FleetLayout, qs) -> 
             if need <= 0.0:
                 continue
             keep = ((d.sc.separation_m + SEP_MARGIN_M) ** 2 - dz2) / L ** 2
-            d0 = (qs[i] - qs[j])[slots]
+            d0 = (qs[i] - qs[j])[: n - 1]
             d0sq = (d0 ** 2).sum(axis=1)
             rhs = np.maximum(need, np.minimum(keep, d0sq)) + d0sq
+            (c_i, r_i), (c_j, r_j) = discs[i], discs[j]
+            lowest = 2.0 * (np.einsum("ij,ij->i", d0, (c_i - c_j)[: n - 1] / L)
+                            - np.sqrt(d0sq) * ((r_i + r_j)[: n - 1] + REACH_SPARE_M) / L)
+            slots = np.flatnonzero(lowest < rhs)
+            if not len(slots):
+                continue
+            d0, rhs = d0[slots], rhs[slots]
             r = np.arange(len(slots))
             rows = np.concatenate([r, r, r, r])
             ci, cj = lay.q[i] + 2 * slots, lay.q[j] + 2 * slots

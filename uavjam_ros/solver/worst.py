@@ -182,7 +182,8 @@ def q_step_worst_fleet(d, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     its tangent: fleet.solve_paths): max tau with, per point w in W, N tau <= its minorant
     (fleet.q_surrogate_all) summed over its active slots, as
     N tau + s_w + sum_n -chi'_n sum_k v_kn t_kn <= sum_n (R_b + -chi' J_b - R_e
-    + sum_k kappa_knw (D0_knw - H_k^2)), t_kn D_lin,kn >= 1 (fleet.bob_cones) and
+    + sum_k kappa_knw (D0_knw - H_k^2)), t_kn D_lin,kn >= 1 (fleet.bob_cones: its columns
+    hold D0_kn t_kn) and
     s_w >= sum_(k, n) kappa_knw |q_kn - w|^2 (sq_dist_cone). The current paths when no solve
     succeeds."""
     st = d.state(q, pa, pu)
@@ -215,7 +216,7 @@ def q_step_worst_fleet(d, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
                     on = a_w[pick[i]]
                     rows.append(np.full(int(on.sum()), r))
                     cols.append(tcols[i][on])
-                    vals.append((t["dchi"] * t["v"][i])[pick[i]][on])
+                    vals.append((t["dchi"] * t["v"][i] / t["d0_b"][i])[pick[i]][on])
             prob.nonneg(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
                         [float(const[act[:, w], w].sum()) for w in work])
             for r, w in enumerate(work):
