@@ -5,7 +5,10 @@
 Makes a git worktree of the base commit in a temporary folder (removed at the end) and runs
 the base code and this tree's code ALTERNATELY, with the same venv, as users run them: each
 command a fresh process (imports included) with PYTHONPATH at one tree, in a neutral working
-folder. Cases (Table I): `plan` with the expected, known (Eve at 150,250) and cvar objectives,
+folder, with both trees byte-compiled beforehand into one cache under the temporary folder
+(as an installed package is; the environment may set PYTHONDONTWRITEBYTECODE, and then every
+run would compile the modules it imports again). Cases (Table I): `plan` with the expected,
+known (Eve at 150,250) and cvar objectives,
 and `evaluate` (of the base's expected plan, with the exact ergodic rates); `--sweep` adds
 the paper sweep (`uavjam sweep paper`, 2 workers; minutes). Prints per-case median times and
 their ratio (base / new; the machine may be shared, so only ratios of the same run count),
@@ -45,12 +48,26 @@ def children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def tree_env(tree: Path, pycache: Path) -> dict[str, str]:
+    """The environment of a run of `tree`: it first on the path, byte code read from (and
+    written to) `pycache`."""
+    env = dict(os.environ, PYTHONPYCACHEPREFIX=str(pycache), PYTHONPATH=os.pathsep.join(
+        [str(tree)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def compile_tree(tree: Path, pycache: Path) -> None:
+    """Byte-compile the tree's package into `pycache` (untimed), as `pip install` does."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(tree / "uavjam_ros")],
+                   env=tree_env(tree, pycache), check=True, stdout=subprocess.DEVNULL)
+
+
 def run(tree: Path, args: list[str], cwd: Path, timeout_s: float) -> tuple[float, float, str]:
     """Wall and CPU time of `python -m uavjam_ros.cli ARGS` with `tree` first on the path
     (CPU: user + system of it and the processes it waited for, less noisy on a shared
-    machine than the wall time)."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(tree)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+    machine than the wall time), byte code from the cache next to `cwd` (`compile_tree`)."""
+    env = tree_env(tree, cwd.parent / "pycache")
     c0, t0 = children_cpu_s(), time.perf_counter()
     # its own session, so a timeout stops the sweep's worker processes too
     r = subprocess.Popen([sys.executable, "-m", "uavjam_ros.cli", *args], cwd=cwd, env=env,
@@ -142,6 +159,8 @@ def bench(base: Path, tmp: Path, cases: list[str], args) -> int:
     trees = {"base": base, "new": ROOT}
     work = tmp / "work"
     work.mkdir()
+    for tree in trees.values():
+        compile_tree(tree, tmp / "pycache")
     times: dict[str, dict[str, list[float]]] = {}
     cpus: dict[str, dict[str, list[float]]] = {}
     bad: list[str] = []

@@ -6,11 +6,45 @@ imports; `test_no_import_cycle` fails there."""
 from __future__ import annotations
 
 import ast
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "uavjam_ros"
+
+#: What `uavjam evaluate PLAN` must not import (issue 17 item 2: it is >= 10x faster than on
+#: 438f540, and Python start-up and imports are a large share of what is left): the solver's
+#: and the other commands' libraries and modules.
+EVALUATE_NEVER_IMPORTS = (
+    "scipy", "yaml", "matplotlib", "cvxpy", "clarabel", "pymavlink", "dask", "rclpy",
+    "uavjam_ros.solver", "uavjam_ros.conic", "uavjam_ros.planning", "uavjam_ros.bound",
+    "uavjam_ros.bag", "uavjam_ros.flown", "uavjam_ros.mavlink", "uavjam_ros.nodes",
+    "uavjam_ros.baselines", "uavjam_ros.sweep", "uavjam_ros.figures", "uavjam_ros.report")
+
+#: Runs the CLI in this process (argv from the command line, its stdout to stderr), then
+#: prints the names of every module loaded.
+_MODULES_AFTER = """
+import contextlib, json, runpy, sys
+sys.argv = ["uavjam", *sys.argv[1:]]
+try:
+    with contextlib.redirect_stdout(sys.stderr):
+        runpy.run_module("uavjam_ros.cli", run_name="__main__")
+except SystemExit as e:
+    code = e.code
+print(json.dumps({"exit": code, "modules": sorted(sys.modules)}))
+"""
+
+
+def modules_loaded_by(*cli_args: str) -> tuple[int, set[str]]:
+    """Exit status and loaded modules of `uavjam CLI_ARGS`, in a fresh interpreter."""
+    r = subprocess.run([sys.executable, "-c", _MODULES_AFTER, *cli_args], cwd=PKG.parent,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    return out["exit"], set(out["modules"])
 
 #: Modules outside nodes/ that still import nodes/: commands/demo.py starts the nodes and
 #: probes their topics (it is the ROS front end of the CLI), the one known exception.
@@ -147,3 +181,31 @@ def test_scenario_trio_imports_at_module_level(mod):
     inner = [n for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
              for n in ast.walk(f) if isinstance(n, ast.ImportFrom) and n.level]
     assert inner == [], f"{mod}: function-level imports at lines {[n.lineno for n in inner]}"
+
+
+def _loaded(modules: set[str], name: str) -> bool:
+    return any(m == name or m.startswith(name + ".") for m in modules)
+
+
+def test_evaluate_imports_only_what_it_needs(tmp_path):
+    """`uavjam evaluate PLAN --json` (exact rates included) loads none of
+    EVALUATE_NEVER_IMPORTS; the module list is read right (what it needs is in it)."""
+    from uavjam_ros import baselines
+    from uavjam_ros.planfile import write_plan
+    from uavjam_ros.scenario import Scenario
+
+    f = tmp_path / "straight.plan.json"
+    write_plan(f, baselines.straight(Scenario()))
+    code, mods = modules_loaded_by("evaluate", str(f), "--json")
+    assert code == 0
+    assert {"numpy", "uavjam_ros.metrics", "uavjam_ros.commands.evaluate"} <= mods
+    heavy = sorted(n for n in EVALUATE_NEVER_IMPORTS if _loaded(mods, n))
+    assert heavy == [], f"uavjam evaluate imports {heavy}"
+
+
+def test_modules_loaded_by_sees_a_heavy_import(tmp_path):
+    """The check above can fail: `uavjam evaluate --bag` loads bag.py (and flown.py) before
+    it finds that the folder holds no recording."""
+    code, mods = modules_loaded_by("evaluate", "--bag", str(tmp_path / "no-such-bag"))
+    assert code == 2
+    assert _loaded(mods, "uavjam_ros.bag") and _loaded(mods, "uavjam_ros.flown")

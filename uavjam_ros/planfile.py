@@ -10,7 +10,6 @@ as before; a `/1` file reads as a one-vehicle plan.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -484,6 +483,8 @@ def plan_id_of(plan: Plan) -> str:
     pid = plan.extra.get(PLAN_ID_KEY) if isinstance(plan.extra, dict) else None
     if isinstance(pid, str) and pid:
         return pid
+    import hashlib  # ids only: `uavjam evaluate` never loads it (test_import_graph)
+
     h = hashlib.sha256()
     for a in (plan.q_xy_m, plan.source_power_w, plan.jam_power_w):
         h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
