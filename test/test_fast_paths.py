@@ -344,3 +344,38 @@ def test_power_minorants_against_direct_formulas():
     np.testing.assert_allclose(surr(x / d.pu_max), ref.sum(axis=0) / n, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(surr(pu / d.pu_max), (st["f"] * act).sum(axis=0) / n,
                                rtol=1e-10, atol=1e-14)
+
+
+_FAULTS_CHILD = """
+import resource, sys
+import numpy as np
+from uavjam_ros import cli
+if sys.argv[1] == "keep":
+    assert cli.keep_freed_memory()
+for _ in range(3):  # warm up: the first allocations fault in any case
+    np.ones(65536)
+f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(200):  # the N x M sums' pattern: chunk-sized temporaries, allocated and freed
+    a = np.ones(65536)
+    b = a * 2.0
+    del a, b
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+"""
+
+
+def test_keep_freed_memory_stops_the_page_faults():
+    """cli.keep_freed_memory (run by every `uavjam` command): a freed 0.5 MB temporary is
+    reused, not faulted in again from the system (each of the 400 arrays below is 128
+    pages; without it they fault every time)."""
+    import subprocess
+    import sys
+
+    def faults(mode):
+        r = subprocess.run([sys.executable, "-c", _FAULTS_CHILD, mode], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        return int(r.stdout.split()[-1])
+
+    default, kept = faults("default"), faults("keep")
+    assert default > 200 * 64  # the default really faults (else this test could not fail)
+    assert kept < default / 20, (kept, default)

@@ -63,8 +63,30 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: glibc's mallopt parameters (malloc.h) and the freed heap memory a process keeps.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, KEEP_FREED_BYTES = -1, -3, 32 << 20
+
+
+def keep_freed_memory() -> bool:
+    """Let the C library keep up to KEEP_FREED_BYTES of freed memory for the next allocation
+    instead of giving it back to the system at once. The N x M sums (metrics._secure_sum)
+    allocate and free chunk-sized temporaries (~0.5 MB) thousands of times; by default each
+    comes back from the system as fresh pages, and their faults were ~0.1 s of system time
+    in a Table I `uavjam evaluate` (issue 17 item 2). No number changes. False where the C
+    library has no mallopt (not glibc)."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, KEEP_FREED_BYTES)
+                    and libc.mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_BYTES))
+    except (OSError, AttributeError):
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    keep_freed_memory()
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
