@@ -35,7 +35,7 @@ from ..geometry import ellipse_slack_m, uav_sq_dist_m2
 from ..objectives import Objective
 from ..planfile import POS_TOL_M, check_fleet_constraints
 from ..scenario import reach_discs
-from .power import _PairSums, budget_split, paper_jam_step, root_decreasing
+from .power import _PairSums, budget_split, paper_jam_step, roots_of
 from .problem import ELLIPSE_WATCH_M, LENGTH_SCALE_M, Phase, ProblemData
 from .trajectory import QLayout, mobility_ok, q_constraints, q_step_paper, solve_plain
 
@@ -169,9 +169,8 @@ def _one_vehicle(d: FleetData, i: int, k_n, ub, wmat, uw, s) -> np.ndarray:
     def hess(x, idx):
         return -k_n[idx] * (ub[idx] / (1.0 + ub[idx] * x)) ** 2 - pairs(x, idx)[1]
 
-    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
-    return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg_k[i],
-                        lam_hi)
+    x_of, g0 = roots_of(grad, hess, hi)
+    return budget_split(x_of, d.n * d.pu_avg_k[i], max(float(g0.max()), 1e-12))
 
 
 # ---- the paths: all K in one conic program ---------------------------------------------------

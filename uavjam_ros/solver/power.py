@@ -47,24 +47,36 @@ def budget_split(x_of_lam: Callable[[float], tuple[np.ndarray, np.ndarray]], bud
     return x
 
 
-def root_decreasing(grad, hess, hi: np.ndarray, lam: float, iters: int = 100
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def roots_of(grad, hess, hi: np.ndarray, iters: int = 100):
+    """x(lam) = root_decreasing(grad, hess, hi, lam, iters, ends) for the many lam that
+    budget_split tries, with the gradients at the two ends of [0, hi] (they do not depend on
+    lam) computed once. Returns (x_of_lam, the gradient at 0 over all slots)."""
+    all_idx = np.arange(len(hi))
+    ends = (grad(hi.copy(), all_idx), grad(np.zeros(len(hi)), all_idx))
+    return (lambda lam: root_decreasing(grad, hess, hi, lam, iters, ends)), ends[1]
+
+
+def root_decreasing(grad, hess, hi: np.ndarray, lam: float, iters: int = 100,
+                    ends: tuple[np.ndarray, np.ndarray] | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Per slot, the x in [0, hi] where the decreasing grad(x, idx) equals lam.
 
     Safeguarded Newton (bisection when a Newton step leaves the bracket), on the slots not
     yet converged only, to a tolerance of 1e-12 of the upper bound. The gradients here are
     convex as well as decreasing, so Newton started at the left end climbs to the root
-    without overshooting.
+    without overshooting. `ends`: grad at hi and at 0 over all slots, if known (roots_of).
     """
     n = len(hi)
     x = np.zeros(n)
     dx = np.zeros(n)
     all_idx = np.arange(n)
-    g_hi = grad(hi.copy(), all_idx) - lam
+    if ends is None:
+        ends = (grad(hi.copy(), all_idx), grad(np.zeros(n), all_idx))
+    g_hi = ends[0] - lam
     # Strict: a slot whose gradient is 0 everywhere (no term depends on it) takes 0, so
     # x(lam) has no jump at lam = 0 and unused budget stays unused.
     x[g_hi > 0] = hi[g_hi > 0]
-    g_lo = grad(np.zeros(n), all_idx) - lam
+    g_lo = ends[1] - lam
     idx = np.flatnonzero((g_lo > 0) & (g_hi <= 0))
     lo_b, hi_b = np.zeros(idx.size), hi[idx].copy()
     xi = lo_b.copy() if hess is not None else 0.5 * (lo_b + hi_b)
@@ -112,9 +124,8 @@ def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         def grad(x, idx):
             return models.paper_rate_dp(h_b[idx], x, y_e)  # concave in P_a
 
-        lam_hi = float(grad(np.zeros(d.n), np.arange(d.n)).max())
-        return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60),
-                             d.n * d.pa_avg, lam_hi)
+        x_of, g0 = roots_of(grad, None, hi, iters=60)
+        return budget_split(x_of, d.n * d.pa_avg, float(g0.max()))
     st = d.state(q, pa, pu)
     wmat = d.weights[None] * d.active(st, pa, pu, phase)
     alpha = d.bob_alpha(pu, st["d_b"])
@@ -162,8 +173,8 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     def hess(x, idx):
         return -k[idx] * (u_b[idx] / (a_b[idx] + u_b[idx] * x)) ** 2 - pairs(x, idx)[1]
 
-    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
-    return budget_split(lambda lam: root_decreasing(grad, hess, hi, lam), d.n * d.pu_avg, lam_hi)
+    x_of, g0 = roots_of(grad, hess, hi)
+    return budget_split(x_of, d.n * d.pu_avg, max(float(g0.max()), 1e-12))
 
 
 def paper_jam_step(d: ProblemData, d_b, jam_other, pa, hi, budget: float) -> np.ndarray:
@@ -178,9 +189,8 @@ def paper_jam_step(d: ProblemData, d_b, jam_other, pa, hi, budget: float) -> np.
         dh = -d.c_ab * u_b[idx] / (x * u_b[idx] + jam_other[idx] + 1.0) ** 2
         return models.paper_rate_dhb(h_b, pa[idx], y_e) * dh
 
-    lam_hi = max(float(grad(np.zeros(d.n), np.arange(d.n)).max()), 1e-12)
-    return budget_split(lambda lam: root_decreasing(grad, None, hi, lam, iters=60), budget,
-                        lam_hi)
+    x_of, g0 = roots_of(grad, None, hi, iters=60)
+    return budget_split(x_of, budget, max(float(g0.max()), 1e-12))
 
 
 class _PairSums:
