@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from uavjam_ros import prior, risk
+from uavjam_ros import models, prior, risk
 from uavjam_ros.metrics import SecrecyEvaluator, evaluate_plan
 from uavjam_ros.planning import make_plan
 from uavjam_ros.scenario import Scenario, ScenarioError, scenario_from_mapping
@@ -344,6 +344,8 @@ def test_cvar_power_step_is_the_ru_optimum_of_its_minorant(alpha):
         x, value, s = cvar.ru_step(d, pa, surr, lambda: pa_step(d, q, pa, pu, Phase.TRUE), cols)
         assert x is not None
         assert value == pytest.approx(ru_lp(s, w, alpha), abs=1e-10)
+        # s is the minorant at the returned x (reused from its column when th = 1)
+        np.testing.assert_array_equal(s, np.where(d.impossible, 0.0, surr(x) / models.LN2))
         s_true = np.maximum(0.0, d.rates(q, x, pu)["f"]).mean(0) / np.log(2)
         assert np.all(s <= s_true + 1e-12)           # a minorant of the clipped secrecy
         assert f0 - 1e-12 <= value <= best + 1e-7     # monotone, and feasible for cvxpy's program

@@ -92,7 +92,8 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
         # their lower bound in Phase.LOWER_BOUND, as in ProblemData.risk_value).
         return np.where(d.impossible, 0.0, surrogate(x) / models.LN2)
 
-    x_b, s_b = x_cur, bits(x_cur)
+    x_b = x_cur
+    s_b = s_cur = bits(x_cur)
     value = value0 = risk.cvar_bits(s_b, w, alpha)
     nu = risk.cvar_weights(s_b, w, alpha)
     moved = False
@@ -114,8 +115,11 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
             nu = w if alpha >= 1.0 else nu_k
             if th <= 0.0 or val < value:
                 break
-            x_b = x_k if th >= 1.0 else (1.0 - th) * np.asarray(x_b) + th * np.asarray(x_k)
-            s_b = bits(x_b)  # >= the segment's bound (concavity): the RU value only rises
+            if th >= 1.0:
+                x_b, s_b = x_k, s_k
+            else:
+                x_b = (1.0 - th) * np.asarray(x_b) + th * np.asarray(x_k)
+                s_b = bits(x_b)  # >= the segment's bound (concavity): the RU value only rises
             gain = risk.cvar_bits(s_b, w, alpha) - value
             value, moved = value + gain, True
             if gain <= RU_REL_GAIN * max(abs(value), 1e-12):
@@ -123,7 +127,7 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
     finally:
         d.weights = d.prior_weights.copy()
     if not moved or value < value0:
-        return None, value0, bits(x_cur)
+        return None, value0, s_cur
     return x_b, value, s_b
 
 
