@@ -358,6 +358,42 @@ def test_cvar_power_step_is_the_ru_optimum_of_its_minorant(alpha):
                           alpha) == pytest.approx(f0, abs=1e-12)
 
 
+def test_power_steps_under_new_weights_match_a_fresh_problem():
+    """The P_a and P_u steps keep their weight-independent terms with the iterate's state
+    (ProblemData.state_terms): a step under other weights after one that filled them gives
+    the same powers as the step on a fresh ProblemData, and the steps' own closed forms
+    (Alice: k / (s + lam) - 1 / alpha, clipped; the P_u gradient's terms written out)."""
+    from uavjam_ros.solver.power import pa_step, pu_step
+    from uavjam_ros.solver.problem import Phase
+
+    sc, d, q, pa, pu = _tiny_iterate(0.5)
+    rng = np.random.default_rng(3)
+    w2 = rng.uniform(0.0, 1.0, d.prior_weights.size)
+    for step in (pa_step, pu_step):
+        d.weights = d.prior_weights.copy()
+        step(d, q, pa, pu, Phase.TRUE)  # fills the state's terms
+        d.weights = w2
+        got = step(d, q, pa, pu, Phase.TRUE)
+        fresh = ProblemData(sc, "cvar", None)
+        fresh.weights = w2
+        np.testing.assert_array_equal(got, step(fresh, q, pa, pu, Phase.TRUE))
+    # the P_u step's KKT conditions from the scenario's formulas: at the returned powers the
+    # minorant's slope is one multiplier on the slots strictly inside (0, peak)
+    st = d.state(q, pa, pu)
+    act = d.active(st, pa, pu, Phase.TRUE)
+    wmat = w2[None] * act
+    u_b, u_w = d.g0 / st["d_b"], d.g0 / st["d_w"]
+    a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
+    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    k = wmat.sum(axis=1)
+    s = k * u_b / (1.0 + u_b * pu) + (wmat * u_w / (a_w + u_w * pu[:, None])).sum(axis=1)
+    x = got
+    slope = k * u_b / (a_b + u_b * x) + (wmat * u_w / (1.0 + u_w * x[:, None])).sum(1) - s
+    inside = (x > 1e-9 * d.pu_max) & (x < d.pu_max * (1 - 1e-9))
+    assert inside.sum() >= 2
+    np.testing.assert_allclose(slope[inside], np.median(slope[inside]), rtol=1e-6, atol=1e-12)
+
+
 def test_cvar_at_alpha_one_is_the_expected_plan():
     from uavjam_ros.solver import solve
 

@@ -128,11 +128,15 @@ def pa_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         return budget_split(x_of, d.n * d.pa_avg, float(g0.max()))
     st = d.state(q, pa, pu)
     wmat = d.weights[None] * d.active(st, pa, pu, phase)
-    alpha = d.bob_alpha(pu, st["d_b"])
-    beta = d.eve_beta(pu, st["d_w"])
+
+    def terms():
+        beta = d.eve_beta(pu, st["d_w"])
+        return d.bob_alpha(pu, st["d_b"]), beta, 1.0 + beta * pa[:, None]
+
+    alpha, beta, den = d.state_terms(st, "pa_step", terms)
     k = wmat.sum(axis=1)
     # Eve's rate ln(1 + beta P) is concave in P: its tangent is an upper bound.
-    s = (wmat * beta / (1.0 + beta * pa[:, None])).sum(axis=1)
+    s = (wmat * beta / den).sum(axis=1)
     live = k > 0
 
     def x_of(lam: float) -> tuple[np.ndarray, np.ndarray]:
@@ -155,13 +159,16 @@ def pu_step(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
         return paper_jam_step(d, d.bob_sq_dist_m2(q), np.zeros(d.n), pa, hi, d.n * d.pu_avg)
     st = d.state(q, pa, pu)
     wmat = d.weights[None] * d.active(st, pa, pu, phase)
-    u_b = d.g0 / st["d_b"]
-    u_w = d.g0 / st["d_w"]
+
+    def terms():
+        u_w = d.g0 / st["d_w"]
+        return d.g0 / st["d_b"], u_w, 1.0 + d.c_aw[None] * pa[:, None] + u_w * pu[:, None]
+
+    u_b, u_w, den_w = d.state_terms(st, "pu_step", terms)  # den_w: a_w + u_w P_u
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
-    a_w = 1.0 + d.c_aw[None] * pa[:, None]
     k = wmat.sum(axis=1)
     # ln(1 + u_b P) and ln(a_w + u_w P) enter with a minus sign: tangents bound them above.
-    s = k * u_b / (1.0 + u_b * pu) + (wmat * u_w / (a_w + u_w * pu[:, None])).sum(axis=1)
+    s = k * u_b / (1.0 + u_b * pu) + (wmat * u_w / den_w).sum(axis=1)
 
     # The kept Eve terms as a list of active (slot, point) pairs: work per Newton step is
     # proportional to the pairs, not to N x M dense temporaries.

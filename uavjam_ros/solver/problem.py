@@ -145,6 +145,15 @@ class ProblemData:
         self._memo = [((q.copy(), pa.copy(), pu.copy()), val)] + self._memo[:2]
         return val
 
+    def state_terms(self, st: dict, name: str, make):
+        """`make()` once per state `st` (a dict from `state`, held in its memo): a block
+        step's terms that do not depend on the step's weights, which the cvar step's columns
+        (the same step under other weights) ask for again."""
+        terms = st.get(name)
+        if terms is None:
+            terms = st[name] = make()
+        return terms
+
     def distances(self, q) -> tuple[np.ndarray, np.ndarray]:
         """d_b (N) and d_w (N x M) of a path; the last path's are kept, since the power steps
         and the multistart's screening change the powers only (read-only arrays)."""
