@@ -38,6 +38,18 @@ from uavjam_ros.planfile import read_plan
 REPO = Path(__file__).resolve().parent.parent
 INSTANCE = int(os.environ.get("UAVJAM_SITL_INSTANCE_BASE", "0")) + 2  # test_sitl_fleet: + 0, 1
 SPEEDUP = 10.0
+#: The demo must have ended by then (it takes ~25 s): below pytest's per-test limit (300 s),
+#: so a hang shows the demo's own output and its nodes' logs.
+DEMO_LIMIT_S = 200.0
+
+
+def _text(b: bytes | str | None) -> str:
+    return b.decode(errors="replace") if isinstance(b, bytes) else (b or "")
+
+
+def _node_logs(out: Path) -> str:
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}"
+                     for p in (out / "logs").glob("*.log"))
 
 
 class Observer(threading.Thread):
@@ -101,14 +113,16 @@ def test_demo_flies_a_fleet_on_two_sitls_on_one_slot_clock(ros_env, ros_domain_i
              "sitl", "--speedup", f"{SPEEDUP:g}", "--sitl-instance", str(INSTANCE),
              "--objective", "known", "--domain-id", str(ros_domain_id), "--out", str(out),
              "--no-export", "--print-period", "2"],
-            cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=400)
+            cwd=REPO, env=ros_env, capture_output=True, text=True, timeout=DEMO_LIMIT_S)
+    except subprocess.TimeoutExpired as e:  # its output and node logs, before pytest's limit
+        pytest.fail(f"the demo still ran after {DEMO_LIMIT_S:g} s:\n{_text(e.stdout)[-3000:]}"
+                    f"\n{_text(e.stderr)[-3000:]}\n{_node_logs(out)}")
     finally:
         for o in observers:
             o.stop.set()
             o.join(5.0)
         (tmp_path / "observed.json").write_text(json.dumps([o.samples for o in observers]))
-    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}"
-                     for p in (out / "logs").glob("*.log"))
+    logs = _node_logs(out)
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:], logs)
     # two SITLs, their own instances and system ids, both stopped by PID
     sitls = re.findall(r"SITL: instance (\d+) on \S+, speed-up 10, pid (\d+), system id (\d+)",

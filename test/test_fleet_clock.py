@@ -61,6 +61,20 @@ def test_one_vehicle_failing_sends_the_other_process_vehicle_to_rtl():
     assert f["uav1"].failed[0] == "uav1"
 
 
+def test_a_vehicle_failing_before_its_flight_was_made_still_tells_the_others():
+    """A bridge whose own vehicle failed before its FleetFlight existed (a link that never
+    came up): `own=True` announces it all the same, and the other process's vehicle RTLs;
+    without it nothing would be said and the other would hold at its start."""
+    f = _joined()
+    del f["uav1"].flights["uav1"]
+    f["uav1"].fail("uav1", "no heartbeat", own=True)
+    assert f["uav0"].failed == ("uav1", "no heartbeat") and f["uav0"].stop.is_set()
+    g = _joined("f2")
+    del g["uav1"].flights["uav1"]
+    g["uav1"].fail("uav1", "no heartbeat")  # the default: not one of this process's flights
+    assert g["uav0"].failed is None and not g["uav0"].stop.is_set()
+
+
 def _core(**values) -> BridgeCore:
     v = {s.name: s.default for s in bridge_specs()}
     v.update(url="tcp:127.0.0.1:5760", fly_mode="offboard", **values)

@@ -67,14 +67,38 @@ def _plan_json_before(tmp_path: Path, objective: str) -> bytes:
 
 
 @pytest.mark.parametrize("objective", [Objective.STRAIGHT.value, Objective.HOVER.value])
-def test_plan_file_bytes_unchanged_by_metrics(tmp_path, objective):
+def test_plan_file_unchanged_by_metrics(tmp_path, objective):
     from uavjam_ros.planning import make_plan
 
     out = make_plan(Scenario().replace(**SMALL), objective,
                     eve_xy_m=(150.0, 250.0) if objective == Objective.HOVER else None)
     out.plan.solve_s = 0.0  # the one wall-clock field
     write_plan(tmp_path / "after.json", out.plan)
-    assert (tmp_path / "after.json").read_bytes() == _plan_json_before(tmp_path, objective)
+    after = json.loads((tmp_path / "after.json").read_bytes())
+    before = json.loads(_plan_json_before(tmp_path, objective))
+    # the plan itself (scenario, slots, every array) to the byte; the figures scored from it
+    # to 1e-12 relative: issue 17's faster evaluation sums in another order (1e-16 moves)
+    figures = ("metrics", "history")
+    assert {k: v for k, v in after.items() if k not in figures} == {
+        k: v for k, v in before.items() if k not in figures}
+    for key in figures:
+        _assert_numbers_close(after[key], before[key], key)
+
+
+def _assert_numbers_close(a, b, where: str) -> None:
+    """The same JSON structure, floats within 1e-12 relative, everything else equal."""
+    if isinstance(b, dict):
+        assert isinstance(a, dict) and a.keys() == b.keys(), where
+        for k in b:
+            _assert_numbers_close(a[k], b[k], f"{where}.{k}")
+    elif isinstance(b, list):
+        assert isinstance(a, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_numbers_close(x, y, f"{where}[{i}]")
+    elif isinstance(b, float) and not isinstance(b, bool):
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-15), where
+    else:
+        assert a == b, where
 
 
 def test_metrics_round_trip_and_types():

@@ -699,9 +699,12 @@ def _fleet_failure(stack: _Stack, why: str, timeout_s: float) -> str:
     deadline = time.monotonic() + timeout_s
     for box in stack.flights.values():
         box["thread"].join(max(0.0, deadline - time.monotonic()))
-    said = [f"{ns}: {box['result'].message}" for ns, box in stack.flights.items()
-            if box.get("result") is not None and box["result"].message not in why]
-    return "; ".join([why] + said)
+    said = {ns: box["result"].message for ns, box in stack.flights.items()
+            if box.get("result") is not None}
+    # every vehicle's word in vehicle order, whichever bridge answered first; `why` first
+    # only when it is not one of them (a refusal, a bridge that never answered)
+    told = any(m and m in why for m in said.values())
+    return "; ".join(([] if told else [why]) + [f"{ns}: {m}" for ns, m in said.items()])
 
 
 def _summary(args: argparse.Namespace, stack: _Stack, plan_msg: Any, last: Any,

@@ -282,13 +282,15 @@ class Fleet:
                 self.say(f"fleet: all {len(self.ids)} vehicles at their starts; slot clock starts")
                 self.go.set()
 
-    def fail(self, vid: str, message: str) -> None:
-        """The first failure sends every other vehicle to RTL (through the shared stop)."""
+    def fail(self, vid: str, message: str, own: bool | None = None) -> None:
+        """The first failure sends every other vehicle to RTL (through the shared stop).
+        A failure of a vehicle flown here (`own`; by default: one with a flight here) is
+        announced to the fleet's other processes."""
         with self._lock:
             if self.failed is not None or self.stop.is_set():
                 return
             self.failed = (vid, message)
-            if vid in self.flights and self.announce is not None:
+            if (vid in self.flights if own is None else own) and self.announce is not None:
                 self.announce("failed", vid, message)
             self.say(f"fleet: {vid} failed ({message}): every vehicle to RTL")
             self.all_rtl()

@@ -527,11 +527,16 @@ class BridgeCore:
         vid = self.values["vehicle_id"]
         with self._fleet_lock:
             self.fleet = None
-        if res is None or res.exit_code == 0:
+        # this bridge's own vehicle: announced even when it failed before its FleetFlight
+        # was made (a link that never came up), so no other vehicle waits at its start
+        if res is None:  # fly() raised (logged by the worker)
+            fleet.fail(vid, "its flight ended in an error", own=True)
+            return res
+        if res.exit_code == 0:
             return res
         other = fleet.failed is not None and fleet.failed[0] != vid
         if not other:
-            fleet.fail(vid, res.message)
+            fleet.fail(vid, res.message, own=True)
             return res
         why = f"fleet: {fleet.failed[0]} failed ({fleet.failed[1]}); {vid} sent to RTL"
         return flight.FlightResult(EXIT_FAILURE, why, res.report, res.out_dir)  # not a cancel
