@@ -110,11 +110,16 @@ def test_fleet_stack_flies_each_vehicle_and_the_monitor_sums_their_states(graph)
     topic = {v: {t: convert.topic_in(v, t) for t in (convert.PLAN_TOPIC, convert.STATE_TOPIC,
                                                     convert.MARKERS_TOPIC)}
              for v in sc.vehicle_ids}
-    # latched: each vehicle's plan and markers reach the probe once discovery matches them
-    # (the planner makes the per-vehicle publishers when the fleet plan is ready: late)
+    # latched (plans, markers) or transient local (states): each vehicle's reach the probe
+    # once discovery matches its publishers, which can be after the monitor had them all
+    # (the planner makes the per-vehicle publishers only when the fleet plan is ready)
+    def flown_slots(v: str) -> set[int]:
+        return {s.slot for s in p.got(topic[v][convert.STATE_TOPIC]) if not s.holding}
+
     p.wait_for(lambda: all(p.got(topic[v][t]) for v in sc.vehicle_ids
-                           for t in (convert.PLAN_TOPIC, convert.MARKERS_TOPIC)),
-               test_nodes_graph.WAIT, "each vehicle's latched plan and markers")
+                           for t in (convert.PLAN_TOPIC, convert.MARKERS_TOPIC))
+               and all(len(flown_slots(v)) == n for v in sc.vehicle_ids),
+               test_nodes_graph.WAIT, "each vehicle's plan, markers and flown states")
     plans = {v: p.got(topic[v][convert.PLAN_TOPIC])[-1] for v in sc.vehicle_ids}
     fleet_id = plans["uav0"].plan_id.rsplit(".", 1)[0]
     assert {v: m.plan_id for v, m in plans.items()} == {v: f"{fleet_id}.{v}" for v in plans}
