@@ -10,7 +10,9 @@ folder, with both trees byte-compiled beforehand into one cache under the tempor
 run would compile the modules it imports again). Cases (Table I): `plan` with the expected,
 known (Eve at 150,250) and cvar objectives,
 and `evaluate` (of the base's expected plan, with the exact ergodic rates); `--sweep` adds
-the paper sweep (`uavjam sweep paper`, 2 workers; minutes). Prints per-case median times and
+the paper sweep (the base's `config/sweeps/paper.yaml` run by both, 2 workers; minutes; the
+base's `worst` rows were wrong, issue 17 item 1, and there only the objective is checked: not
+lower). Prints per-case median times and
 their ratio (base / new; the machine may be shared, so only ratios of the same run count),
 the same for their CPU time (user + system, less noisy on a shared machine), and checks
 that every number the two report agrees: 1e-6 relative (1e-12 absolute near 0),
@@ -113,16 +115,34 @@ def plan_checks(old_file: Path, new_file: Path) -> list[str]:
     return bad
 
 
+# The base's `worst` plans are wrong (issue 17 item 1: its Q step never moved the path), so
+# their numbers may move; they may only not get worse.
+FIXED_METHODS = ("worst",)
+NOT_NUMBERS = ("index", "point_id", "eve_index", "key", "plan_file", "message")
+
+
 def sweep_checks(old_dir: Path, new_dir: Path) -> list[str]:
-    """rows.csv of the two sweeps: every numeric cell agrees (times excluded)."""
+    """rows.csv of the two sweeps: every numeric cell agrees (times excluded), except in the
+    rows of FIXED_METHODS, whose objective may only not be lower."""
     def rows(d):
         with open(d / "rows.csv", newline="") as f:
             return {r["index"]: r for r in csv.DictReader(f)}  # grid order, no wall times
     old, new = rows(old_dir), rows(new_dir)
     bad = [f"sweep: row {k} missing" for k in old if k not in new]
     for k, r in old.items():
+        if k not in new:
+            continue
+        if r["method"] != new[k]["method"] or r["group"] != new[k]["group"]:
+            bad.append(f"sweep row {k}: {r['group']}/{r['method']} vs "
+                       f"{new[k]['group']}/{new[k]['method']}")
+            continue
+        if r["method"] in FIXED_METHODS:
+            o, n = float(r["objective_bps_hz"]), float(new[k]["objective_bps_hz"])
+            if n < o - ABS_TOL - REL_TOL * abs(o):
+                bad.append(f"sweep {k} {r['method']}: objective fell: {o!r} -> {n!r}")
+            continue
         for col, v in r.items():
-            if k not in new:
+            if col in NOT_NUMBERS:
                 continue
             try:
                 x, y = float(v), float(new[k][col])
@@ -130,7 +150,7 @@ def sweep_checks(old_dir: Path, new_dir: Path) -> list[str]:
                 continue
             tol = EXACT_TOL if col.startswith("exact_") else REL_TOL
             if not math.isclose(x, y, rel_tol=tol, abs_tol=ABS_TOL):
-                bad.append(f"sweep {k} {col}: {x!r} vs {y!r}")
+                bad.append(f"sweep {k} {r['group']}/{r['method']} {col}: {x!r} vs {y!r}")
     return bad
 
 
@@ -175,7 +195,9 @@ def bench(base: Path, tmp: Path, cases: list[str], args) -> int:
             for name in (("base", "new") if rep % 2 == 0 else ("new", "base")):
                 if cmd is None:
                     out = work / f"sweep-{name}"
-                    argv = ["sweep", "paper", "--out", str(out), "--workers", "2",
+                    # the base's sweep file for both: the same grid (main's adds groups)
+                    argv = ["sweep", str(base / "config" / "sweeps" / "paper.yaml"), "--out",
+                            str(out), "--workers", "2",
                             "--no-progress", "--recompute"]
                 elif case == "evaluate":
                     out, argv = None, cmd + [str(ref_plan)]

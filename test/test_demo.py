@@ -204,3 +204,46 @@ def test_demo_with_bridge_uploads_to_an_autopilot(ros_env, tmp_path):
         assert _demo_processes(out) == []
     finally:
         peer.close()
+
+
+class _SlowMonitorProbe:
+    """probe.got(SECRECY_TOPIC): one more slot each `every` calls, up to slot `upto`."""
+
+    def __init__(self, upto: int, every: int):
+        self.calls, self.upto, self.every = 0, upto, every
+
+    def got(self, _topic):
+        self.calls += 1
+        top = min(self.upto, self.calls // self.every)
+        return [fake_status(slot=k) for k in range(top + 1)]
+
+
+def _fly_args():
+    return SimpleNamespace(print_period=1e9)
+
+
+def test_after_the_flight_the_demo_waits_for_a_monitor_that_catches_up(monkeypatch, capsys):
+    from uavjam_ros.commands import demo
+    monkeypatch.setattr(demo, "MONITOR_STALL_S", 0.5)
+    # a new slot every ~0.2 s (10 polls of 20 ms): slower than nothing, faster than the stall
+    probe = _SlowMonitorProbe(upto=9, every=10)
+    last = demo._fly(probe, [], 10, 0.5, _fly_args(), 60.0, landed=lambda: True)
+    assert last.slot == 9
+    assert "the monitor is at slot" in capsys.readouterr().out
+
+
+def test_after_the_flight_a_stalled_monitor_ends_the_demo_with_a_reason(monkeypatch):
+    from uavjam_ros.commands import demo
+    monkeypatch.setattr(demo, "MONITOR_STALL_S", 0.3)
+    probe = _SlowMonitorProbe(upto=4, every=1)
+    t0 = time.monotonic()
+    with pytest.raises(demo._Stop, match=r"monitor stopped at slot 5 of 10"):
+        demo._fly(probe, [], 10, 0.5, _fly_args(), 60.0, landed=lambda: True)
+    assert time.monotonic() - t0 < 10.0  # not the 60 s budget
+    # while the flight goes on, a quiet monitor is no reason to stop
+    probe = _SlowMonitorProbe(upto=4, every=1)
+    flying = {"until": time.monotonic() + 1.0}
+    with pytest.raises(demo._Stop, match=r"monitor stopped"):
+        demo._fly(probe, [], 10, 0.5, _fly_args(), 60.0,
+                  landed=lambda: time.monotonic() > flying["until"])
+    assert time.monotonic() - flying["until"] >= 0.3

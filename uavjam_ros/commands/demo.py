@@ -61,6 +61,7 @@ from ..scenario import DEFAULT_SCENARIO_PATH, FIELD_NAMES, load_scenario
 DEFAULT_TIME_SCALE = 20.0  # Table I: 300 s of flight in 15 s
 FLEET_SCENARIO = "fleet_short.yaml"  # --uavs 2 without --scenario
 DEFAULT_SPEEDUP = 10.0     # --autopilot sitl: ArduCopter SITL's --speedup
+MONITOR_STALL_S = 30.0     # after the flight: the longest wait for the monitor's next slot
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -684,8 +685,11 @@ def _fly_plan(args: argparse.Namespace, stack: _Stack, plan_msg: Any,
                                                     args.bridge_timeout, budget, ns)
             checks.append(_flight_failed(stack.probe, pid, box, ns))
         failed = _first_failure(checks)
+    landed = ((lambda: all(box.get("result") is not None for box in stack.flights.values()))
+              if args.autopilot is not None else None)
     try:
-        last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain)
+        last = _fly(stack.probe, stack.started, n, plan_msg.slot_s, args, budget, failed, domain,
+                    landed)
     except _Stop as e:
         if len(stack.flights) < 2:
             raise
@@ -1049,15 +1053,20 @@ def _wait_plan(probe: Any, started: list, timeout_s: float, domain: int | None =
 
 
 def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namespace,
-         wall_budget: float, failed: Any = None, domain: int | None = None) -> Any:
+         wall_budget: float, failed: Any = None, domain: int | None = None,
+         landed: Any = None) -> Any:
     """The monitor's last SecrecyStatus of the flight, printing the table meanwhile;
-    `failed()` (the flight's end as a reason, or None) stops the wait early."""
+    `failed()` (the flight's end as a reason, or None) stops the wait early. Once `landed()`
+    (every flight has its result), the monitor may still be catching up on slots it has
+    received; the wait goes on while it makes progress and ends after MONITOR_STALL_S
+    without a new slot (counted from the flight's end at the earliest)."""
 
     next_print = time.monotonic()
     printed_slot = -1
     wall_budget = max(60.0, wall_budget)
     deadline = time.monotonic() + wall_budget
     next_alone = time.monotonic()
+    seen_slot, seen_at, told, landed_at = -1, time.monotonic(), False, 0.0
     while time.monotonic() < deadline:
         _check_alive(started)
         if time.monotonic() >= next_alone:
@@ -1076,5 +1085,16 @@ def _fly(probe: Any, started: list, n: int, slot_s: float, args: argparse.Namesp
                 next_print = time.monotonic() + args.print_period
             if done:
                 return last
+        slot = sts[-1].slot if sts else -1
+        if slot != seen_slot:
+            seen_slot, seen_at = slot, time.monotonic()
+        if landed is not None and landed():
+            if not told:  # the flight is over; what is left is the monitor's own backlog
+                print(f"(the flight has ended; the monitor is at slot {slot + 1} of {n})",
+                      flush=True)
+                told, landed_at = True, time.monotonic()
+            if time.monotonic() - max(seen_at, landed_at) > MONITOR_STALL_S:
+                raise _Stop(f"the flight ended, but the secrecy monitor stopped at slot "
+                            f"{slot + 1} of {n} ({MONITOR_STALL_S:g} s without a new slot)")
         time.sleep(0.02)
     raise _Stop(f"the flight did not end within {wall_budget:.0f} s")
