@@ -1,6 +1,7 @@
 """End-to-end speed of the CLI against a base commit (issue 17 item 2), in one run.
 
-    .venv/bin/python bench/bench_e2e.py [--base 438f540] [--reps 3] [--cases a,b] [--sweep]
+    .venv/bin/python bench/bench_e2e.py [--base 438f540] [--reps 3] [--cases a,b]
+                                        [--sweep [--sweep-reps 2]]
 
 Makes a git worktree of the base commit in a temporary folder (removed at the end) and runs
 the base code and this tree's code ALTERNATELY, with the same venv, as users run them: each
@@ -119,16 +120,21 @@ def plan_checks(old_file: Path, new_file: Path) -> list[str]:
 # their numbers may move; they may only not get worse.
 FIXED_METHODS = ("worst",)
 NOT_NUMBERS = ("index", "point_id", "eve_index", "key", "plan_file", "message")
+# Issue 17 item 1: no jamming in the slots where Alice is silent, so the mean jamming power
+# may fall (every other number, the objectives included, must still agree).
+MAY_FALL = ("jam_power_mean_w",)
 
 
 def sweep_checks(old_dir: Path, new_dir: Path) -> list[str]:
     """rows.csv of the two sweeps: every numeric cell agrees (times excluded), except in the
-    rows of FIXED_METHODS, whose objective may only not be lower."""
+    rows of FIXED_METHODS, whose objective may only not be lower, and the MAY_FALL columns,
+    which may be lower (printed)."""
     def rows(d):
         with open(d / "rows.csv", newline="") as f:
             return {r["index"]: r for r in csv.DictReader(f)}  # grid order, no wall times
     old, new = rows(old_dir), rows(new_dir)
     bad = [f"sweep: row {k} missing" for k in old if k not in new]
+    fell: list[str] = []
     for k, r in old.items():
         if k not in new:
             continue
@@ -149,8 +155,14 @@ def sweep_checks(old_dir: Path, new_dir: Path) -> list[str]:
             except (TypeError, ValueError):
                 continue
             tol = EXACT_TOL if col.startswith("exact_") else REL_TOL
-            if not math.isclose(x, y, rel_tol=tol, abs_tol=ABS_TOL):
+            if col in MAY_FALL and y < x:
+                fell.append(f"sweep {k} {r['group']}/{r['method']} {col}: {x:.6g} -> {y:.6g}")
+            elif not math.isclose(x, y, rel_tol=tol, abs_tol=ABS_TOL):
                 bad.append(f"sweep {k} {r['group']}/{r['method']} {col}: {x!r} vs {y!r}")
+    if fell:
+        print(f"{len(fell)} sweep cells fell as item 1 allows ({', '.join(MAY_FALL)}):")
+        for line in fell:
+            print("  " + line)
     return bad
 
 
@@ -160,6 +172,7 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=3, help="repetitions per case and tree")
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
     ap.add_argument("--sweep", action="store_true", help="also the paper sweep (minutes)")
+    ap.add_argument("--sweep-reps", type=int, default=1, help="repetitions of the sweep")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per command")
     args = ap.parse_args()
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -188,7 +201,7 @@ def bench(base: Path, tmp: Path, cases: list[str], args) -> int:
     run(base, CASES["plan expected"] + ["--out", str(ref_plan)], work, args.timeout)
     todo = [(c, CASES[c]) for c in cases] + ([("sweep paper", None)] if args.sweep else [])
     for case, cmd in todo:
-        reps = 1 if cmd is None else args.reps
+        reps = args.sweep_reps if cmd is None else args.reps
         times[case], cpus[case] = {"base": [], "new": []}, {"base": [], "new": []}
         outs: dict[str, object] = {}
         for rep in range(reps):
