@@ -6,10 +6,11 @@ first on the path (ed1e42f for the plan file commit; main at e27cfad, which has 
 but not the fleet's solver and metrics, after main's own one-UAV changes):
 
     git archive REV uavjam_ros config | tar -x -C /tmp/ref
-    cd /tmp && PYTHONPATH=/tmp/ref python WORKTREE/test/fleet_reference.py
+    cd /tmp && OPENBLAS_CORETYPE=Haswell PYTHONPATH=/tmp/ref \
+        python WORKTREE/test/fleet_reference.py
 
-test_fleet_plan.py runs the same cases with this checkout and compares the SHA-256 of each
-file.
+test_fleet_plan.py runs the same cases with this checkout, in a fresh interpreter with
+BLAS_ENV, and compares the SHA-256 of each file.
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+#: OpenBLAS's kernels picked by name, not by CPU: they round differently (test_fleet_plan.py)
+BLAS_ENV = {"OPENBLAS_CORETYPE": "Haswell"}
 SHORT = "sitl_short.yaml"
 #: A 60 s flight of 2 s slots (30) on 60 points: worst and cvar in a few seconds.
 SHORT_60S = {"max_iterations": 3, "flight_time_s": 60.0, "slot_s": 2.0, "opt_sample_points": 60}

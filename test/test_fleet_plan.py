@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,24 +20,45 @@ from uavjam_ros.scenario import Scenario, load_scenario, reach_discs, scenario_f
 
 import fleet_reference
 
+REPO = Path(__file__).resolve().parent.parent
+
 #: fleet_reference.py's cases as main wrote them without the fleet's solver and metrics: at
 #: e27cfad (main with the planfile/scenario commit 8cce522, whose bytes equalled ed1e42f's,
-#: before the fleet: checked then with that commit's digests). Regenerate (fleet_reference.py)
-#: only when main changes the one-UAV plans on purpose. hover-table1, known-short and
-#: worst-short were regenerated on w/speed (issue 17 item 2): evaluate_plan's N x M pass
-#: sums in another order, and their expected_bps_hz (and hover's objective) moved in the
-#: last bit (at most 2.2e-16 relative); every plan array and every other byte were compared
-#: equal before.
+#: before the fleet), with numpy's OpenBLAS on its Haswell kernels (fleet_reference.BLAS_ENV).
+#: Regenerate (fleet_reference.py) only when main changes the one-UAV plans on purpose.
+#: hover-table1, known-short, coverage-short and worst-short are main's own (issue 17 item 2):
+#: evaluate_plan's N x M pass sums in another order, and their expected_bps_hz (and hover's
+#: objective) moved in the last bit (at most 2.2e-16 relative); every plan array and every
+#: other byte were compared equal with e27cfad's.
+#: Why the kernel is pinned: OpenBLAS picks its kernels by CPU, and they round differently. The
+#: first digests were made where it picked SkylakeX (AVX-512); on an AMD EPYC it picks Zen,
+#: and there sitl_short's expected plan after 3 iterations lies up to 1.6 m (0.9 %) away from
+#: the SkylakeX one (two Q-step solves end AlmostSolved instead of Solved), so no byte test
+#: could hold on both. Haswell's AVX2 kernels run on every x86-64 machine this suite targets.
 REFERENCE_DIGESTS = {
     "straight-table1": "2576f3c4f0108a2753030a7342b08c97e55f310e62ae89f1eb7ab93d5274bb61",
     "hover-table1": "b643a38c995e64e0f034378d15743c5dbaa4e0872f38c65aaf2594442e5fec82",
-    "expected-short": "c7737a9a5df99e6180ac7e7dc79589b9e3633406df0f75a6a6f26df90e81aca7",
+    "expected-short": "7a9fdb4bd1d448679555e9ba730742c477b0529f7ae6eeecc175d6f285a8ecd6",
     "known-short": "6c56464647df87acc9a2188125b0d6548440a1ebdd72690926a4447df04b85b9",
-    "coverage-short": "fc8fb4b3eea0ff0926002f7e3293debeae21265ba0582eda54b7bbf271ac573c",
+    "coverage-short": "b2748a57ddd4d8dd226a33257354e222a587e3f39ca269591bd2438faf34f07c",
     # e27cfad too (added with the fleet's worst and cvar steps, whose one-UAV plans they pin)
     "worst-short": "1d3854c9b25beeffaec31eef0f65510d4b9f7b78bbca4ba12304d9343f3301e3",
-    "cvar-short": "9866dd23a477d9fce32a87ebace83125a2ca1edb3a17fdb8ee28a352e0c45675",
+    "cvar-short": "c8e2e7f20aa98b094a60774d10e39c54322bd2bacd1f1e4973ef06e3e5abb891",
 }
+
+
+@pytest.fixture(scope="module")
+def reference_digests() -> dict[str, str]:
+    """fleet_reference.py's digests of this checkout, in a fresh interpreter on the pinned
+    BLAS kernels (the variable must be set before numpy loads OpenBLAS)."""
+    env = dict(os.environ, **fleet_reference.BLAS_ENV,
+               PYTHONPATH=os.pathsep.join([str(REPO)] + [
+                   q for q in os.environ.get("PYTHONPATH", "").split(os.pathsep) if q]))
+    r = subprocess.run([sys.executable, str(REPO / "test" / "fleet_reference.py")], env=env,
+                       capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout)
+
 
 TWO = [{"uav_start_m": [-100.0, 60.0], "uav_end_m": [500.0, 60.0]},
        {"id": "east", "uav_start_m": [-100.0, 140.0], "uav_end_m": [500.0, 140.0],
@@ -46,8 +71,14 @@ def fleet(uavs=TWO, **kw) -> Scenario:
 
 # ---- K = 1 unchanged ----------------------------------------------------------------------
 @pytest.mark.parametrize("case", fleet_reference.CASES, ids=[c[0] for c in fleet_reference.CASES])
-def test_one_uav_plan_files_are_the_bytes_before_the_fleet(case):
-    assert fleet_reference.case_digest(case) == REFERENCE_DIGESTS[case[0]]
+def test_one_uav_plan_files_are_the_bytes_before_the_fleet(case, reference_digests):
+    assert reference_digests[case[0]] == REFERENCE_DIGESTS[case[0]]
+
+
+def test_the_straight_plan_needs_no_pinned_kernel():
+    # straight-table1 uses no BLAS call whose rounding matters: the same bytes in-process
+    assert fleet_reference.case_digest(fleet_reference.CASES[0]) == \
+        REFERENCE_DIGESTS["straight-table1"]
 
 
 def test_separation_without_uavs_changes_no_byte():
