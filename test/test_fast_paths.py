@@ -379,3 +379,135 @@ def test_keep_freed_memory_stops_the_page_faults():
     default, kept = faults("default"), faults("keep")
     assert default > 200 * 64  # the default really faults (else this test could not fail)
     assert kept < default / 20, (kept, default)
+
+
+def _cvar_rows_reference(s_rows, w, alpha):
+    """The sorted-atom rule row by row as risk.cvar_rows had it before its equal-weight
+    path: stable argsort, each row's own cumulative weights."""
+    order = np.argsort(s_rows, axis=1, kind="stable")
+    ws = w[order] / w.sum()
+    before = np.cumsum(ws, axis=1) - ws
+    take = np.clip(alpha - before, 0.0, ws)
+    return np.sum(take * np.take_along_axis(s_rows, order, axis=1), axis=1) / alpha
+
+
+def test_cvar_rows_equal_weights_against_the_sorted_atoms():
+    """risk.cvar_rows with equal weights (np.sort, one row of atoms) gives the bits of the
+    general rule (ties, zeros of both signs and infinities included), and both agree with
+    a brute-force CVaR; unequal weights keep the general rule."""
+    from uavjam_ros import risk
+    rng = np.random.default_rng(11)
+    m = 306
+    rows = np.round(rng.normal(size=(33, m)), 1)  # many ties
+    rows[:, :40] = 0.0
+    rows[:5, 40:60] = -0.0
+    rows[7, 3] = np.inf
+    rows[8, 5] = -np.inf
+    for alpha in (0.5, 0.1, 0.97, 1.0):
+        w = np.full(m, 1.0 / m)
+        with np.errstate(invalid="ignore"):  # inf times a weight of 0: nan in both
+            got = risk.cvar_rows(rows, w, alpha)
+            np.testing.assert_array_equal(got, _cvar_rows_reference(rows, w, alpha))
+        k = alpha * m  # the worst floor(k) points and a share of the next
+        j = int(np.floor(k))
+        srt = np.sort(rows[9:], axis=1)
+        brute = (srt[:, :j].sum(axis=1) + (k - j) * (srt[:, j] if j < m else 0.0)) / k
+        np.testing.assert_allclose(got[9:], brute, rtol=1e-12, atol=1e-14)
+        w2 = rng.uniform(0.5, 1.5, m)
+        with np.errstate(invalid="ignore"):
+            np.testing.assert_array_equal(risk.cvar_rows(rows, w2, alpha),
+                                          _cvar_rows_reference(rows, w2, alpha))
+
+
+def test_cvar_minorants_at_live_points_only():
+    """The cvar steps' minorants at the live points only (cvar.live_points): the same bits
+    there as over every point, 0 elsewhere, where the full minorant of a point with no
+    active slot is 0 as well (the unprotectable points' ru_step sets to 0 itself)."""
+    from uavjam_ros.solver import cvar, trajectory
+    sc = Scenario().replace(slot_s=10.0)
+    d = ProblemData(sc, "cvar", None)
+    q = baselines.straight_path(sc)
+    pa, pu = baselines.constant_powers(sc)
+    rng = np.random.default_rng(12)
+    pu = pu * rng.uniform(0, 3, len(pu))
+    st = d.state(q, pa, pu)
+    m = len(d.points)
+    act = rng.uniform(size=st["f"].shape) < 0.6
+    act[:, rng.choice(m, m // 3, replace=False)] = False
+    cols = cvar.live_points(d, act)
+    np.testing.assert_array_equal(cols, np.flatnonzero(~d.impossible & act.any(axis=0)))
+    rest = np.setdiff1d(np.arange(m), cols)
+    idle = np.setdiff1d(rest, np.flatnonzero(d.impossible))
+    assert len(idle) > 10 and len(cols) > 10
+    bob, eve = trajectory.q_terms(d, q, pa, pu, st)
+    eve_c = {k: power.at_points(v, cols) for k, v in eve.items()}
+    pairs = [
+        (power.pa_minorant(d, st, pa, pu, act)[0],
+         power.pa_minorant(d, st, pa, pu, act, cols)[0], pa * rng.uniform(0, 2, d.n)),
+        (power.pu_minorant(d, st, pa, pu, act)[0],
+         power.pu_minorant(d, st, pa, pu, act, cols)[0], rng.uniform(0, 1, d.n)),
+        (lambda x: trajectory.q_surrogate_all(d, x, bob, eve, act),
+         lambda x: trajectory.q_surrogate_all(d, x, bob, eve_c, power.at_points(act, cols),
+                                              cols), q + rng.normal(0, 5.0, q.shape))]
+    for full, part, x in pairs:
+        a, b = full(x), part(x)
+        np.testing.assert_array_equal(a[cols], b[cols])
+        assert np.all(b[rest] == 0.0) and np.all(a[idle] == 0.0)
+        assert np.any(a[cols] != 0.0)
+    one = np.zeros_like(act)
+    one[:, cols[0]] = True
+    assert cvar.live_points(d, one) is None  # one column: a sum over slots of it may differ
+
+
+def test_ru_step_asks_the_oracle_once_per_weights():
+    """A column whose weights repeat the last one's is that column (the oracle is a function
+    of the iterate and the weights): one oracle call fewer, the same step. Here the column
+    lifts every point by 1 bit, so the worst points and the duals stay: the second column
+    would be the first again."""
+    from types import SimpleNamespace
+
+    from uavjam_ros import risk
+    from uavjam_ros.solver import cvar
+    rng = np.random.default_rng(13)
+    m = 50
+    w = np.full(m, 1.0 / m)
+    d = SimpleNamespace(prior_weights=w, weights=w.copy(), sc=SimpleNamespace(alpha=0.5),
+                        impossible=np.zeros(m, bool))
+    s0 = rng.normal(size=m)
+    calls = []
+
+    def oracle(x_k):
+        def call():
+            calls.append(d.weights.copy())
+            return x_k
+        return call
+
+    x, value, s = cvar.ru_step(d, s0, lambda x: x * models.LN2, oracle(s0 + 1.0), columns=2)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(x, s0 + 1.0)
+    assert value == pytest.approx(risk.cvar_bits(s0 + 1.0, w, 0.5), rel=1e-12)
+    # A column that reorders the points changes the duals: the oracle is asked again.
+    calls.clear()
+    flip = s0 + 3.0 * (s0 < np.median(s0))  # the worst half ends up best
+    cvar.ru_step(d, s0, lambda x: x * models.LN2, oracle(flip), columns=2)
+    assert len(calls) == 2 and not np.array_equal(calls[0], calls[1])
+
+
+def test_active_is_computed_once_per_state():
+    """ProblemData.active memoizes per state and phase, read-only (every step and column of
+    one iterate asks for it), and equals a fresh computation."""
+    from uavjam_ros.solver.problem import Phase
+    sc = Scenario().replace(slot_s=10.0)
+    d = ProblemData(sc, "cvar", None)
+    q = baselines.straight_path(sc)
+    pa, pu = baselines.constant_powers(sc)
+    pa = pa.copy()
+    pa[::7] = 0.0  # idle slots take the alpha > beta rule
+    st = d.state(q, pa, pu)
+    for phase in (Phase.TRUE, Phase.LOWER_BOUND):
+        a = d.active(st, pa, pu, phase)
+        assert d.active(st, pa, pu, phase) is a and not a.flags.writeable
+        fresh = d.active(dict(d.rates(q, pa, pu)), pa, pu, phase)
+        np.testing.assert_array_equal(a, fresh)
+    assert not np.array_equal(d.active(st, pa, pu, Phase.TRUE),
+                              d.active(st, pa, pu, Phase.LOWER_BOUND))

@@ -47,6 +47,13 @@ def cvar_rows(s_rows: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarray:
     segment search in the cvar steps evaluates many points of a segment at a time)."""
     s_rows = np.atleast_2d(np.asarray(s_rows, float))
     w = np.asarray(w, float).ravel()
+    if w.size and w.max() == w.min():
+        # equal weights (the uniform prior): every row's sorted weights and their cumulative
+        # sums are the same, so `take` is one row, and the sorted values need no argsort (a
+        # tie has one value whichever point comes first): the same operations, ~10x faster
+        ws = w / w.sum()
+        take = np.clip(alpha - (np.cumsum(ws) - ws), 0.0, ws)
+        return np.sum(take * np.sort(s_rows, axis=1), axis=1) / alpha
     order = np.argsort(s_rows, axis=1, kind="stable")
     ws = w[order] / w.sum()
     before = np.cumsum(ws, axis=1) - ws

@@ -28,7 +28,7 @@ import numpy as np
 
 from .. import models, risk
 from . import fleet
-from .power import pa_minorant, pa_step, pu_minorant, pu_step
+from .power import at_points, pa_minorant, pa_step, pu_minorant, pu_step
 from .problem import Phase, ProblemData
 from .trajectory import q_step, q_surrogate_all, q_terms
 
@@ -99,6 +99,7 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
     moved = False
     if alpha >= 1.0:
         nu = w  # the duals are the prior itself: the steps are `expected`'s, to the bit
+    last: tuple | None = None  # (weights, column) of the last oracle call
     try:
         for _ in range(columns):
             # Unprotectable points' S does not move: no pull. Not renormalized, so that at
@@ -106,8 +107,14 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
             step_w = np.where(d.impossible, 0.0, nu)
             if step_w.sum() <= 0:
                 break  # the worst alpha share is all unprotectable: CVaR is 0 for every plan
-            d.weights = step_w
-            x_k = oracle()
+            if last is not None and np.array_equal(last[0], step_w):
+                # The oracle is a deterministic function of the iterate (fixed here) and the
+                # weights: the same weights give the same column, without its solve.
+                x_k = last[1]
+            else:
+                d.weights = step_w
+                x_k = oracle()
+                last = (step_w, x_k)
             if x_k is None or np.array_equal(x_k, x_b):
                 break  # the weighted step could not improve: no column
             s_k = bits(x_k)
@@ -131,11 +138,26 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
     return x_b, value, s_b
 
 
+def live_points(d: ProblemData, act: np.ndarray) -> np.ndarray | None:
+    """The points whose minorant a step must evaluate (one UAV): protectable ones with an
+    active slot. ru_step sets the unprotectable ones' to 0, and a point with no active slot
+    has the sum of its terms times 0, i.e. 0 (its terms are finite), so the minorants
+    compute these points only (power.pa_minorant's `cols`): about a third less of the N x M
+    work on Table I, every value the same (a zero may lose its sign, which no comparison
+    or later sum sees). None (all points) for a fleet, or when fewer than 2 are left (a
+    sum over slots of one column may run in another order)."""
+    if d.k > 1:
+        return None
+    cols = np.flatnonzero(~d.impossible & act.any(axis=0))
+    return cols if 2 <= len(cols) < act.shape[1] else None
+
+
 def pa_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     """Alice's powers for `cvar`: the RU form over the P_a step's minorant (the current
     powers when no column helps)."""
     st = d.state(q, pa, pu)
-    surr, _ = pa_minorant(d, st, pa, pu, d.active(st, pa, pu, phase))
+    act = d.active(st, pa, pu, phase)
+    surr, _ = pa_minorant(d, st, pa, pu, act, live_points(d, act))
     x = ru_step(d, pa, surr, lambda: pa_step(d, q, pa, pu, phase))[0]
     return pa if x is None else x
 
@@ -145,7 +167,8 @@ def pu_step_cvar(d: ProblemData, q, pa, pu, phase: Phase) -> np.ndarray:
     P_u step's minorant, with the `expected` jamming step (fleet.pu_step_fleet for K > 1,
     fleet.RU_PU_SWEEPS sweeps) as the oracle (the current powers when no column helps)."""
     st = d.state(q, pa, pu)
-    surr, _ = pu_minorant(d, st, pa, pu, d.active(st, pa, pu, phase))
+    act = d.active(st, pa, pu, phase)
+    surr, _ = pu_minorant(d, st, pa, pu, act, live_points(d, act))
     if d.k > 1:
         scale = d.pu_max_k[:, None]
 
@@ -176,9 +199,12 @@ def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarr
         oracle = fleet.q_step_fleet
     else:
         bob, eve = q_terms(d, q, pa, pu, st)
+        cols = live_points(d, act)
+        eve_c = {k: at_points(v, cols) for k, v in eve.items()}
+        act_c = at_points(act, cols)
 
         def surr(qn):
-            return q_surrogate_all(d, qn, bob, eve, act)
+            return q_surrogate_all(d, qn, bob, eve_c, act_c, cols)
 
         oracle = q_step
     out = ru_step(d, q, surr, lambda: oracle(d, q, pa, pu, rho, phase))[0]

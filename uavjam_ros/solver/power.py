@@ -232,40 +232,67 @@ class _PairSums:
         return out
 
 
-def pa_minorant(d: ProblemData, st, pa, pu, act):
+def at_points(a: np.ndarray, cols: np.ndarray | None) -> np.ndarray:
+    """`a`'s columns (last axis) `cols`, C-ordered (a fancy index of the last axis is not,
+    and a sum over slots of a non-C array may take another order); all of `a` for None."""
+    return a if cols is None else np.take(a, cols, axis=-1)
+
+
+def scatter_points(vals: np.ndarray, cols: np.ndarray | None, m: int) -> np.ndarray:
+    """Per-point values at `cols` into all m points, 0 at the others (all for None)."""
+    if cols is None:
+        return vals
+    out = np.zeros(m)
+    out[cols] = vals
+    return out
+
+
+def pa_minorant(d: ProblemData, st, pa, pu, act, cols: np.ndarray | None = None):
     """The P_a step's minorant per Eve point (nats, summed over the active slots, / N) as a
     function of P_a, tight at `pa`: Bob's ln(1 + alpha P) kept, Eve's by its tangent.
-    Returns the function and its terms (alpha, bhat, eve0): Eve's tangent is eve0 + bhat P."""
+    Returns the function and its terms (alpha, bhat, eve0): Eve's tangent is eve0 + bhat P.
+
+    `cols` (one UAV; ascending, at least 2; cvar.live_points): the minorant at these points
+    only, the same operations per point, 0 at the others (the terms are these points')."""
     n = d.n
     alpha = d.bob_alpha(pu, st["d_b"])
-    beta = d.eve_beta(pu, st["d_w"])
+    if cols is None:
+        beta = d.eve_beta(pu, st["d_w"])
+    else:
+        beta = models.eve_gain_per_w(pu[:, None], at_points(st["d_w"], cols),
+                                     d.c_aw[cols][None], d.g0)
+        act = at_points(act, cols)
     bp = beta * pa[:, None]
     bhat = beta / (1.0 + bp)
     eve0 = np.log1p(bp) - bhat * pa[:, None]
+    m = d.c_aw.shape[-1]
 
     def surr_all(p):
         val = np.log1p(alpha * p)[:, None] - eve0
         val -= bhat * p[:, None]
         val *= act
-        return val.sum(axis=0) / n
+        return scatter_points(val.sum(axis=0) / n, cols, m)
 
     return surr_all, (alpha, bhat, eve0)
 
 
-def pu_minorant(d: ProblemData, st, pa, pu, act):
+def pu_minorant(d: ProblemData, st, pa, pu, act, cols: np.ndarray | None = None):
     """The P_u step's minorant per Eve point (nats, / N) as a function of x = P_u / P_u,max,
     (K, N) for K vehicles (one UAV: K = 1), tight at `pu`: ln(a_b + J_b) and ln(1 + J_w)
     kept, the other two logs by tangents, with J the jamming summed over the vehicles
     (MODEL.md section 8; J = u x for one UAV). Returns the function (of x shaped (K, N) or
     like `pu`) and its terms (ub, uw, x0, a_b, zb0, ze0, slope, const): ub and x0 (K, N), uw
-    and slope (K, N, M), the others per slot or per (slot, point)."""
+    and slope (K, N, M), the others per slot or per (slot, point). `cols`: as in
+    pa_minorant (M is then their number)."""
     n, k = d.n, d.k
     scale = d.pu_max_k[:, None]
     ub = d.g0 / np.reshape(st["d_b"], (k, n)) * scale   # per unit of scaled power
-    uw = d.g0 / np.reshape(st["d_w"], (k, n, -1)) * scale[:, :, None]
+    uw = d.g0 / at_points(np.reshape(st["d_w"], (k, n, -1)), cols) * scale[:, :, None]
     x0 = np.reshape(pu, (k, n)) / scale
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
-    a_w = 1.0 + d.c_aw[None] * pa[:, None]
+    a_w = 1.0 + at_points(d.c_aw, cols)[None] * pa[:, None]
+    act = at_points(act, cols)
+    m = d.c_aw.shape[-1]
     jb0 = (ub * x0).sum(axis=0)
     jw0 = (uw * x0[:, :, None]).sum(axis=0)
     zb0 = a_b + jb0
@@ -290,6 +317,6 @@ def pu_minorant(d: ProblemData, st, pa, pu, act):
         val += const
         val += over_k(slope * x[:, :, None])
         val *= act
-        return val.sum(axis=0) / n
+        return scatter_points(val.sum(axis=0) / n, cols, m)
 
     return surr_all, (ub, uw, x0, a_b, zb0, ze0, slope, const)

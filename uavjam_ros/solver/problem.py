@@ -242,14 +242,22 @@ class ProblemData:
         Both are tight where f = 0; at P_a = 0 we pick f for the points where a little
         power favours Bob (dR_b/dP_a > dR_e/dP_a), so idle slots can come back to life.
         """
+        key = ("active", phase)  # once per state: every step and column asks again
+        act = st.get(key)
+        if act is not None:
+            return act
         f = st["f"]
         if phase is Phase.LOWER_BOUND:
-            return self.phase1_active(f)
-        act = f > 0
-        idle = pa <= 0
-        if np.any(idle):
-            ax = self.slot_axis
-            alpha = self.bob_alpha(np.compress(idle, pu, ax), np.compress(idle, st["d_b"], ax))
-            beta = self.eve_beta(np.compress(idle, pu, ax), np.compress(idle, st["d_w"], ax))
-            act[idle] = alpha[:, None] > beta
+            act = self.phase1_active(f)
+        else:
+            act = f > 0
+            idle = pa <= 0
+            if np.any(idle):
+                ax = self.slot_axis
+                alpha = self.bob_alpha(np.compress(idle, pu, ax),
+                                       np.compress(idle, st["d_b"], ax))
+                beta = self.eve_beta(np.compress(idle, pu, ax), np.compress(idle, st["d_w"], ax))
+                act[idle] = alpha[:, None] > beta
+        act.flags.writeable = False  # shared by the callers of this state
+        st[key] = act
         return act

@@ -8,6 +8,7 @@ from .. import geometry, models
 from ..conic import ConicProblem, solve_with_retries
 from ..errors import ConicError
 from ..planfile import POS_TOL_M
+from .power import scatter_points
 from .problem import (ELLIPSE_MARGIN_M, ELLIPSE_WATCH_M, LENGTH_SCALE_M, STEP_MARGIN, Phase,
                       ProblemData)
 
@@ -157,8 +158,11 @@ def q_terms(d: ProblemData, q, pa, pu, st):
     return bob, eve
 
 
-def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
-    """The per-point minorant sum_n (Bob_n + Eve_nw) over active slots at q_new (nats, /N)."""
+def q_surrogate_all(d: ProblemData, q_new, bob, eve, act, cols=None) -> np.ndarray:
+    """The per-point minorant sum_n (Bob_n + Eve_nw) over active slots at q_new (nats, /N).
+
+    `cols` (ascending, at least 2; cvar.live_points): at these points only, with `eve` and
+    `act` already taken at them (power.at_points), 0 at the others."""
     L = LENGTH_SCALE_M
     qs = q_new / L
     z = bob["z_c"] + np.einsum("ij,ij->i", bob["zg"], qs)
@@ -167,7 +171,7 @@ def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
                            + np.einsum("ij,ij->i", bob["lin"], qs) + bob["const"], bob["flat"])
     # |q - w|^2 coordinate by coordinate, then const - kappa |q - w|^2 + Bob's term, in
     # place: the same operations as on an (N, M, 2) block, without it
-    pts = d.points / L
+    pts = (d.points if cols is None else d.points[cols]) / L
     val = np.subtract.outer(qs[:, 0], pts[:, 0])
     val *= val
     dy = np.subtract.outer(qs[:, 1], pts[:, 1])
@@ -177,7 +181,7 @@ def q_surrogate_all(d: ProblemData, q_new, bob, eve, act) -> np.ndarray:
     np.subtract(eve["const"], val, out=val)
     val += bob_val[:, None]
     val *= act
-    return val.sum(axis=0) / d.n
+    return scatter_points(val.sum(axis=0) / d.n, cols, len(d.points))
 
 
 def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
