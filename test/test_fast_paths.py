@@ -511,3 +511,30 @@ def test_active_is_computed_once_per_state():
         np.testing.assert_array_equal(a, fresh)
     assert not np.array_equal(d.active(st, pa, pu, Phase.TRUE),
                               d.active(st, pa, pu, Phase.LOWER_BOUND))
+
+
+def test_eve_denominator_kept_per_jamming():
+    """ProblemData.eve_den keeps P_u gamma0 / D_w + 1 of the last path and jamming (the P_a
+    step changes neither): Eve's rates and her gain per watt take it, with the bits of the
+    formula computed afresh; another jamming or path computes it again."""
+    sc = Scenario().replace(slot_s=10.0)
+    d = ProblemData(sc, "cvar", None)
+    q = baselines.straight_path(sc)
+    pa, pu = baselines.constant_powers(sc)
+    d_b, d_w = d.distances(q)
+    den = d.eve_den(pu, d_w)
+    assert d.eve_den(pu.copy(), d_w) is den and not den.flags.writeable
+    np.testing.assert_array_equal(den, pu[:, None] * d.g0 / d_w + 1.0)
+    st = d.rates(q, pa * 0.5, pu)
+    np.testing.assert_array_equal(st["re"], np.log1p(
+        (pa * 0.5)[:, None] * d.c_aw[None] / (pu[:, None] * d.g0 / d_w + 1.0)))
+    np.testing.assert_array_equal(d.eve_beta(pu, d_w),
+                                  d.c_aw[None] / (pu[:, None] * d.g0 / d_w + 1.0))
+    pu2 = pu * 1.5
+    assert d.eve_den(pu2, d_w) is not den
+    np.testing.assert_array_equal(d.rates(q, pa, pu2)["re"], np.log1p(
+        pa[:, None] * d.c_aw[None] / (pu2[:, None] * d.g0 / d_w + 1.0)))
+    q2 = q + 1.0
+    d_w2 = d.distances(q2)[1]
+    np.testing.assert_array_equal(d.rates(q2, pa, pu2)["re"], np.log1p(
+        pa[:, None] * d.c_aw[None] / (pu2[:, None] * d.g0 / d_w2 + 1.0)))

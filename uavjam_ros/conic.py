@@ -49,6 +49,11 @@ class CscMatrix:
         return cls((len(diag), len(diag)), np.r_[0, np.cumsum(diag != 0)], nz, diag[nz])
 
 
+def _listed(m: CscMatrix) -> CscMatrix:
+    """`m` with its arrays as Python lists (for Clarabel's conversion)."""
+    return CscMatrix(m.shape, m.indptr.tolist(), m.indices.tolist(), m.data.tolist())
+
+
 @dataclass
 class ConicSolution:
     x: np.ndarray
@@ -92,12 +97,13 @@ class ConicProblem:
     def soc(self, count: int, dim: int, rows, cols, vals, b) -> None:
         """`count` second-order cones of dimension `dim` each, rows laid out cone by cone."""
         self._block(rows, cols, vals, b)
-        self._cones.extend(clarabel.SecondOrderConeT(dim) for _ in range(count))
+        # one cone object, listed `count` times: Clarabel copies each entry's value
+        self._cones.extend([clarabel.SecondOrderConeT(dim)] * count)
 
     def exp(self, count: int, rows, cols, vals, b) -> None:
         """`count` exponential cones (3 rows each: s0 <= s1 log(s2/s1))."""
         self._block(rows, cols, vals, b)
-        self._cones.extend(clarabel.ExponentialConeT() for _ in range(count))
+        self._cones.extend([clarabel.ExponentialConeT()] * count)
 
     def solve(self, *, tol: float = 1e-8, max_iter: int = 200, regularization: float = 1e-8
               ) -> ConicSolution:
@@ -112,7 +118,10 @@ class ConicProblem:
         st.tol_feas = tol
         st.static_regularization_constant = regularization
         st.max_threads = 1
-        solver = clarabel.DefaultSolver(p, self.c, a, np.concatenate(self._b), self._cones, st)
+        # Python lists: Clarabel reads its arrays element by element, and a list's elements
+        # convert faster than an array's (~0.3 ms of a Q step's ~1.6 ms set-up); the same values
+        solver = clarabel.DefaultSolver(_listed(p), self.c.tolist(), _listed(a),
+                                        np.concatenate(self._b).tolist(), self._cones, st)
         sol = solver.solve()
         status = str(sol.status).split(".")[-1]
         x = np.array(sol.x, float)

@@ -82,14 +82,22 @@ def bob_gain_per_w(p_u_w, d_b_m2, c_ab, gamma0):
     return BOB_BOUND_FACTOR * c_ab / (p_u_w * gamma0 / d_b_m2 + 1.0)
 
 
-def eve_gain_per_w(p_u_w, d_w_m2, c_aw, gamma0):
-    """SINR_e(w) per watt of P_a: c_aw / (P_u gamma0 / D_w + 1)."""
-    return c_aw / (p_u_w * gamma0 / d_w_m2 + 1.0)
+def eve_jam_den(p_u_w, d_w_m2, gamma0):
+    """P_u gamma0 / D_w + 1: Eve's jamming plus noise over the noise, the denominator of her
+    SINR and of its gain per watt (the solver keeps it while only P_a changes)."""
+    return p_u_w * gamma0 / d_w_m2 + 1.0
 
 
-def eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0):
-    """SINR_e(w): Jensen upper bound of Eve's ergodic rate; c_aw = gamma0 * d_aw**(-psi)."""
-    return p_a_w * c_aw / (p_u_w * gamma0 / d_w_m2 + 1.0)
+def eve_gain_per_w(p_u_w, d_w_m2, c_aw, gamma0, den=None):
+    """SINR_e(w) per watt of P_a: c_aw / (P_u gamma0 / D_w + 1); `den`: eve_jam_den's value
+    if known (the same bits)."""
+    return c_aw / (eve_jam_den(p_u_w, d_w_m2, gamma0) if den is None else den)
+
+
+def eve_sinr(p_a_w, p_u_w, d_w_m2, c_aw, gamma0, den=None):
+    """SINR_e(w): Jensen upper bound of Eve's ergodic rate; c_aw = gamma0 * d_aw**(-psi);
+    `den`: eve_jam_den's value if known (the same bits)."""
+    return p_a_w * c_aw / (eve_jam_den(p_u_w, d_w_m2, gamma0) if den is None else den)
 
 
 # ---- a fleet (MODEL.md section 8): the jamming adds up at every receiver -------------------

@@ -201,7 +201,7 @@ def q_step_cvar(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarr
         bob, eve = q_terms(d, q, pa, pu, st)
         cols = live_points(d, act)
         eve_c = {k: at_points(v, cols) for k, v in eve.items()}
-        act_c = at_points(act, cols)
+        act_c = at_points(act, cols).astype(float)  # 1.0 / 0.0: not cast in every call
 
         def surr(qn):
             return q_surrogate_all(d, qn, bob, eve_c, act_c, cols)

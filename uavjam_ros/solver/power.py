@@ -260,8 +260,9 @@ def pa_minorant(d: ProblemData, st, pa, pu, act, cols: np.ndarray | None = None)
         beta = d.eve_beta(pu, st["d_w"])
     else:
         beta = models.eve_gain_per_w(pu[:, None], at_points(st["d_w"], cols),
-                                     d.c_aw[cols][None], d.g0)
-        act = at_points(act, cols)
+                                     d.c_aw[cols][None], d.g0,
+                                     den=at_points(d.eve_den(pu, st["d_w"]), cols))
+    act = at_points(act, cols).astype(float)  # 1.0 / 0.0, once, not cast in every call
     bp = beta * pa[:, None]
     bhat = beta / (1.0 + bp)
     eve0 = np.log1p(bp) - bhat * pa[:, None]
@@ -291,7 +292,7 @@ def pu_minorant(d: ProblemData, st, pa, pu, act, cols: np.ndarray | None = None)
     x0 = np.reshape(pu, (k, n)) / scale
     a_b = 1.0 + models.BOB_BOUND_FACTOR * d.c_ab * pa
     a_w = 1.0 + at_points(d.c_aw, cols)[None] * pa[:, None]
-    act = at_points(act, cols)
+    act = at_points(act, cols).astype(float)  # 1.0 / 0.0, once, not cast in every call
     m = d.c_aw.shape[-1]
     jb0 = (ub * x0).sum(axis=0)
     jw0 = (uw * x0[:, :, None]).sum(axis=0)

@@ -108,6 +108,7 @@ class ProblemData:
         self.prior_weights = self.weights.copy()
         self._memo: list = []
         self._dist_memo: tuple | None = None
+        self._den_memo: tuple | None = None
         #: Clarabel's stop statuses in the Q steps, counted (retries show as soft stops).
         self.conic_statuses: dict[str, int] = {}
         self.pa_max, self.pa_avg = sc.source_power_peak_w, sc.source_power_avg_w
@@ -171,8 +172,20 @@ class ProblemData:
         d_b, d_w = self.distances(q)
         rb = models.rate_nats(models.bob_sinr(pa, pu, d_b, self.c_ab, self.g0))
         re = models.rate_nats(models.eve_sinr(pa[:, None], pu[:, None], d_w, self.c_aw[None],
-                                              self.g0))
+                                              self.g0, den=self.eve_den(pu, d_w)))
         return {"d_b": d_b, "d_w": d_w, "rb": rb, "re": re, "f": rb[:, None] - re}
+
+    def eve_den(self, pu, d_w) -> np.ndarray:
+        """models.eve_jam_den per (slot, point) for the jamming `pu` and a path's d_w (from
+        `distances`, read-only, so the same object means the same values): the last one is
+        kept, since the P_a step and its candidates change only P_a (read-only)."""
+        memo = self._den_memo
+        if memo is not None and memo[0] is d_w and np.array_equal(memo[1], pu):
+            return memo[2]
+        den = models.eve_jam_den(pu[:, None], d_w, self.g0)
+        den.flags.writeable = False
+        self._den_memo = (d_w, np.array(pu, copy=True), den)
+        return den
 
     def bob_alpha(self, pu, d_b) -> np.ndarray:
         """Bob's SINR per watt of P_a in each slot (models.bob_gain_per_w)."""
@@ -180,7 +193,10 @@ class ProblemData:
 
     def eve_beta(self, pu, d_w) -> np.ndarray:
         """Eve's SINR per watt of P_a per (slot, point) (models.eve_gain_per_w)."""
-        return models.eve_gain_per_w(pu[:, None], d_w, self.c_aw[None], self.g0)
+        # a path's own d_w (read-only, from `distances`) shares the kept denominator; a
+        # subset (the idle slots' in `active`) computes its own
+        den = None if d_w.flags.writeable else self.eve_den(pu, d_w)
+        return models.eve_gain_per_w(pu[:, None], d_w, self.c_aw[None], self.g0, den=den)
 
     def objective_value(self, q, pa, pu, phase: Phase = Phase.TRUE) -> float:
         """The objective in bits/s/Hz: the true one (Phase.TRUE, with the per-slot
