@@ -207,8 +207,11 @@ class _PairSums:
     gradient and the Hessian that root_decreasing asks for at the same point."""
 
     def __init__(self, n: int, wmat: np.ndarray, u_w: np.ndarray) -> None:
-        ps, pw = np.nonzero(wmat)  # row-major: sorted by slot
-        self.n, self.ps, self.u, self.w = n, ps, u_w[ps, pw], wmat[ps, pw]
+        # the pairs row-major (sorted by slot), as np.nonzero lists them, by a mask (faster)
+        live = wmat != 0
+        counts = np.count_nonzero(live, axis=1)
+        ps = np.repeat(np.arange(len(counts)), counts)
+        self.n, self.ps, self.u, self.w = n, ps, u_w[live], wmat[live]
         self.ptr = np.searchsorted(ps, np.arange(n + 1))
         self._last: tuple | None = None
 

@@ -196,6 +196,16 @@ def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
     k = wmat.sum(axis=1)
     use = bob["jam"] & (k > 0)
     slots = np.flatnonzero(use)
+    # minimize -(sum_n k_n (t_n + lin_n q_n) - sum_w W kappa |q_n - w|^2) + rho/2 |q - q0|^2;
+    # the path's costs do not depend on the layout: once, not per solve_q round or retry
+    cq = -(k[:, None] * bob["lin"]) * use[:, None]
+    w_kappa = wmat * eve["kappa"]
+    kk = w_kappa.sum(axis=1)
+    beta = w_kappa @ (d.points / L)
+    cq += -2.0 * beta
+    cq += -rho * qs
+    cq = cq.ravel()
+    p_q = np.repeat(2.0 * kk + rho, 2)
 
     def fill(prob: ConicProblem, lay: QLayout) -> None:
         j = np.arange(len(slots))
@@ -207,15 +217,9 @@ def q_step(d: ProblemData, q, pa, pu, rho: float, phase: Phase) -> np.ndarray:
         b[3 * j + 1] = 1.0
         b[3 * j + 2] = bob["z_c"][slots]
         prob.exp(len(slots), rows, cols, vals, b)
-        # minimize -(sum_n k_n (t_n + lin_n q_n) - sum_w W kappa |q_n - w|^2) + rho/2 |q - q0|^2
         prob.c[t] = -k[slots]
-        cq = -(k[:, None] * bob["lin"]) * use[:, None]
-        kk = (wmat * eve["kappa"]).sum(axis=1)
-        beta = (wmat * eve["kappa"]) @ (d.points / L)
-        cq += -2.0 * beta
-        cq += -rho * qs
-        prob.c[: 2 * n] = cq.ravel()
-        prob.p_diag[: 2 * n] = np.repeat(2.0 * kk + rho, 2)
+        prob.c[: 2 * n] = cq
+        prob.p_diag[: 2 * n] = p_q
 
     x, _ = solve_q(d, q, len(slots), fill)
     if x is None:
