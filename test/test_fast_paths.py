@@ -538,3 +538,36 @@ def test_eve_denominator_kept_per_jamming():
     d_w2 = d.distances(q2)[1]
     np.testing.assert_array_equal(d.rates(q2, pa, pu2)["re"], np.log1p(
         pa[:, None] * d.c_aw[None] / (pu2[:, None] * d.g0 / d_w2 + 1.0)))
+
+
+def _runs_key(runs):
+    """Everything a multistart reports, but the clock (step times)."""
+    return [(r.q.tobytes(), r.pa.tobytes(), r.pu.tobytes(), r.f, r.history, r.stop, r.message,
+             r.nit, r.init, r.tiebreak, r.screened_only, r.moves) for r in runs]
+
+
+@pytest.mark.parametrize("objective", ["cvar", "expected"])
+def test_two_process_multistart_is_the_one_process_one(objective):
+    """ascent.multistart with jobs=2 (the later starts screened in a fork while the first is
+    continued) gives the one-process runs to the bit, the same Clarabel status counts in the
+    same order and the same progress in the same order, whether the first start leads or a
+    later one does (its continuation then dropped)."""
+    from uavjam_ros.solver import ascent, starts
+    sc = Scenario().replace(slot_s=10.0)
+    inits = starts.default_inits(ProblemData(sc, objective, None))
+    assert len(inits) >= 3
+    leads = set()
+    for order in (inits, inits[::-1]):
+        out = {}
+        for jobs in (1, 2):
+            d = ProblemData(sc, objective, None)
+            seen = []
+            runs = ascent.multistart(d, list(order), lambda i: seen.append(
+                (i.start, i.iteration, i.objective_bps_hz, i.rel_change)), None, jobs=jobs)
+            out[jobs] = (_runs_key(runs), list(d.conic_statuses.items()), seen)
+        assert out[1][0] == out[2][0]
+        assert out[1][1] == out[2][1] and out[1][1]
+        assert out[1][2] == out[2][2]
+        leads.add(out[1][0][0][8] == order[0])
+    if objective == "cvar":  # the first start led in one order and not in the other
+        assert leads == {True, False}

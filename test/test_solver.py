@@ -189,8 +189,8 @@ def test_an_infeasible_best_plan_is_not_a_success(monkeypatch):
 
     real = api.multistart
 
-    def jumpy(d, inits, progress, should_stop):
-        runs = real(d, inits, progress, should_stop)
+    def jumpy(d, inits, progress, should_stop, **kw):
+        runs = real(d, inits, progress, should_stop, **kw)
         runs[0].q = runs[0].q.copy()
         runs[0].q[len(runs[0].q) // 2] += 5 * SC.step_m  # one slot jumps too far
         return runs

@@ -39,12 +39,13 @@ class PlanOutcome:
 
 def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
               progress: ProgressFn | None = None, should_stop: Callable[[], bool] | None = None,
-              exact_metrics: bool = True) -> PlanOutcome:
+              exact_metrics: bool = True, jobs: int = 1) -> PlanOutcome:
     """Make the plan for `objective` in `scenario` (Eve's position for known/hover).
 
     Bad input (objective, Eve, init) raises an error in errors.INPUT_ERRORS. A plan that
     fails the constraint check comes back with success False and the reason.
-    `exact_metrics` adds the exact ergodic figures (slower) to the metrics.
+    `exact_metrics` adds the exact ergodic figures (slower) to the metrics; `jobs`: processes
+    the solve may use (solver.solve; the same plan for any number).
     """
     objectives.check(objective, eve_xy_m)
     eve = None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2]
@@ -56,7 +57,7 @@ def make_plan(scenario: Scenario, objective: str, *, eve_xy_m=None, init=None,
         plan = baselines.hover(scenario, eve)
     else:
         res = solver.solve(scenario, objective, eve_xy_m=eve,
-                           init=init, progress=progress, should_stop=should_stop)
+                           init=init, progress=progress, should_stop=should_stop, jobs=jobs)
         plan = res.plan
     if res is None:
         plan.solve_s = time.perf_counter() - t0

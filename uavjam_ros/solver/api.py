@@ -37,13 +37,15 @@ def settings() -> dict[str, Any]:
 
 def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
           init: str | list[str] | None = None, progress: ProgressFn | None = None,
-          should_stop: Callable[[], bool] | None = None) -> SolveResult:
+          should_stop: Callable[[], bool] | None = None, jobs: int = 1) -> SolveResult:
     """Run Algorithm 1 from one or several feasible starts and keep the best plan.
 
     `history` holds the true objective after each iteration of the best start and never
     decreases. A bad objective, Eve or start raises an input error (errors.INPUT_ERRORS)
     before any work; `success` is False when the run was stopped on request or the plan
-    fails the constraint check (`message` says which).
+    fails the constraint check (`message` says which). `jobs` >= 2: one UAV's multistart
+    (objectives other than worst, no `should_stop`) uses a second process, with the same
+    result (ascent.multistart).
     """
     t0 = time.perf_counter()
     eve = None if eve_xy_m is None else np.asarray(eve_xy_m, float)[:2]
@@ -58,7 +60,7 @@ def solve(sc: Scenario, objective: str = "expected", *, eve_xy_m=None,
         inits = [init] if isinstance(init, str) else (list(init) if init else default_inits(d))
         for text in inits:  # a bad start is an input error before any work is done
             parse_start(sc, text)
-        runs = multistart(d, inits, progress, should_stop)
+        runs = multistart(d, inits, progress, should_stop, jobs=jobs)
     best = max(runs, key=lambda r: (r.f, r.tiebreak))
     # No jamming where Alice is silent: worth nothing there, so the objective is unchanged
     # to the bit, and the budget it held is left unspent (docs/SOLVER.md, "Silent slots").

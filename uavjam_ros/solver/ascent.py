@@ -194,27 +194,49 @@ def _backtrack(d: ProblemData, cur: Iterate, cand: Iterate, f: float, phase: Pha
 
 
 def multistart(d: ProblemData, inits: list, progress: ProgressFn | None,
-               should_stop: Callable[[], bool] | None) -> list[Run]:
+               should_stop: Callable[[], bool] | None, jobs: int = 1) -> list[Run]:
     """Screen every start for SCREEN_ITERATIONS, then continue the best to convergence.
     A start that cannot beat the best one screened before it by then stops early
     (`hopeless`): the same start leads as with every start screened in full.
 
     The first start always runs (a stop request then returns it at once), so there is
-    always a plan; the best run comes first."""
+    always a plan; the best run comes first. `jobs` >= 2 (without `should_stop`): the
+    later starts are screened in a second process while this one continues the first start
+    (`_multistart_two`), with the same runs, statuses and progress as one process."""
     if len(inits) == 1:
         name = inits[0] if isinstance(inits[0], str) else inits[0][0]
         return [ascent(d, inits[0], progress, should_stop, f"start 1/1 ({name})")]
-    screened: list[Run] = []
-    for i, ini in enumerate(inits):
+    if jobs >= 2 and should_stop is None:
+        import multiprocessing  # only here: ~15 ms of imports a one-process plan need not pay
+
+        if "fork" in multiprocessing.get_all_start_methods():
+            return _multistart_two(d, inits, progress, multiprocessing.get_context("fork"))
+    screened = _screen(d, inits, [], progress, should_stop)
+    lead = max(screened, key=lambda r: r.f)
+    if lead.converged or lead.stop is StopReason.STOPPED:
+        return screened
+    return _finish(screened, lead, _continue(d, lead, progress, should_stop))
+
+
+def _screen(d: ProblemData, inits: list, screened: list[Run], progress: ProgressFn | None,
+            should_stop: Callable[[], bool] | None, upto: int | None = None) -> list[Run]:
+    """Screen the starts after those in `screened` up to start `upto` (all by default; in
+    order, each against the best before it); returns `screened` with them."""
+    for i in range(len(screened), len(inits) if upto is None else upto):
+        ini = inits[i]
         if i and should_stop is not None and should_stop():
             break
         name = ini if isinstance(ini, str) else ini[0]
         best = max((r.f for r in screened), default=None)
         screened.append(ascent(d, ini, progress, should_stop,
                                f"screen {i + 1}/{len(inits)} ({name})", SCREEN_ITERATIONS, best))
-    lead = max(screened, key=lambda r: r.f)
-    if lead.converged or lead.stop is StopReason.STOPPED:
-        return screened
+    return screened
+
+
+def _continue(d: ProblemData, lead: Run, progress: ProgressFn | None,
+              should_stop: Callable[[], bool] | None) -> Run:
+    """The lead's ascent on to the iteration limit, its history and times joined to its
+    screen's (`lead` itself is not changed)."""
     more = ascent(d, (lead.init, (lead.q, lead.pa, lead.pu)), progress, should_stop,
                   f"best start ({lead.init})", d.sc.max_iterations - lead.nit)
     more.history = lead.history + more.history[1:]
@@ -222,6 +244,89 @@ def multistart(d: ProblemData, inits: list, progress: ProgressFn | None,
     more.nit += lead.nit
     if more.stop is StopReason.MAX_ITERATIONS:
         more.message = f"reached max_iterations = {d.sc.max_iterations}"
+    return more
+
+
+def _finish(screened: list[Run], lead: Run, more: Run) -> list[Run]:
     for r in screened:
         r.screened_only = r is not lead
     return [more] + [r for r in screened if r is not lead]
+
+
+def _add_statuses(into: dict[str, int], more: dict[str, int]) -> None:
+    """Clarabel's status counts of later solves into `into`: a new status comes after the
+    ones seen before, as in one process."""
+    for k, v in more.items():
+        into[k] = into.get(k, 0) + v
+
+
+def _screen_child(d: ProblemData, inits: list, first: Run, conn) -> None:
+    """The second process of _multistart_two: screens the starts after the first (the same
+    data: a fork), and sends back their runs, its solves' statuses and its progress."""
+    try:
+        d.conic_statuses = {}
+        infos: list = []
+        runs = _screen(d, inits, [first], infos.append, None)[1:]
+        conn.send(("ok", runs, d.conic_statuses, infos))
+    except BaseException as e:  # noqa: BLE001 - any failure is the parent's to raise
+        try:
+            conn.send(("error", e, None, None))
+        except Exception:  # an exception that does not pickle
+            conn.send(("error", RuntimeError(f"{type(e).__name__}: {e}"), None, None))
+    finally:
+        conn.close()
+
+
+def _multistart_two(d: ProblemData, inits: list, progress: ProgressFn | None, ctx
+                    ) -> list[Run]:
+    """multistart on two processes, with multistart's result. The first start is screened
+    here; then a fork screens the others (each against the best before it, the first's
+    result included: the same runs) while this process continues the first start, which
+    leads unless a later start beats it (then its continuation is dropped and the lead's
+    is run here, as in one process). Every step is a deterministic function of its inputs,
+    so each run is the one-process run to the bit; the status counts are added in the
+    one-process order, and the progress of the later starts and of the continuation is
+    passed on in that order once the fork is done (so the continuation's lines come late)."""
+    first = _screen(d, inits, [], progress, None, upto=1)[0]
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_screen_child, args=(d, inits, first, send), daemon=True)
+    child.start()
+    send.close()
+    try:
+        before = dict(d.conic_statuses)
+        spec, spec_statuses, spec_infos, spec_error = None, {}, [], None
+        if not (first.converged or first.stop is StopReason.STOPPED):
+            d.conic_statuses = {}
+            try:
+                spec = _continue(d, first, spec_infos.append, None)
+            except Exception as e:  # raised only if the first start leads (as in one process)
+                spec_error = e
+            spec_statuses = d.conic_statuses
+        kind, runs, statuses, infos = recv.recv()
+        child.join()
+    finally:
+        if child.is_alive():
+            child.terminate()
+        recv.close()
+    if kind != "ok":
+        raise runs
+    d.conic_statuses = before
+    _add_statuses(d.conic_statuses, statuses)
+    if progress is not None:
+        for info in infos:
+            progress(info)
+    screened = [first] + runs
+    lead = max(screened, key=lambda r: r.f)
+    if lead.converged or lead.stop is StopReason.STOPPED:
+        return screened
+    if lead is first:
+        if spec_error is not None:
+            raise spec_error
+        _add_statuses(d.conic_statuses, spec_statuses)
+        if progress is not None:
+            for info in spec_infos:
+                progress(info)
+        more = spec
+    else:
+        more = _continue(d, lead, progress, None)
+    return _finish(screened, lead, more)
