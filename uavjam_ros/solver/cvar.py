@@ -81,8 +81,9 @@ def ru_step(d: ProblemData, x_cur, surrogate: Callable[[object], np.ndarray],
             oracle: Callable[[], object], columns: int | None = None):
     """Column generation for one block (module docstring). `surrogate(x)` gives every point's
     minorant in nats / N; `oracle()` is the block's `expected` step for the weights it finds
-    in d.weights (set here to the RU duals). Returns (the new block value or None, the step's
-    RU value CVaR_alpha(s(x)) in bits, s(x) in bits)."""
+    in d.weights (set here to the RU duals), asked once per weights (a repeat is the last
+    column). Returns (the new block value or None, the step's RU value CVaR_alpha(s(x)) in
+    bits, s(x) in bits)."""
     w, alpha = d.prior_weights, d.sc.alpha
     # At alpha = 1 the RU program is the weighted mean: the first column is its optimum.
     columns = (RU_COLUMNS if columns is None else columns) if alpha < 1.0 else 1
