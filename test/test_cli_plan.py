@@ -177,11 +177,10 @@ def test_a_missing_subcommand_module_is_an_error_not_skipped(monkeypatch):
         uavjam.build_parser([])
 
 
-def test_jobs_give_the_same_plan_file(small_scenario, tmp_path, capsys, monkeypatch):
-    """`--jobs 1` and `--jobs 2` write the same plan file but for the clock fields; the default
-    is 2 on two or more cores (os.sched_getaffinity), 1 on one; `--jobs 0` is a usage error."""
+def test_jobs_give_the_same_plan_file(small_scenario, tmp_path, capsys):
+    """`--jobs 1` and `--jobs 2` write the same plan file but for the clock fields; `--jobs 0`
+    is a usage error."""
     from uavjam_ros import cli as uavjam
-    from uavjam_ros.commands import plan as plan_cmd
 
     files = {}
     for jobs in ("1", "2"):
@@ -193,10 +192,6 @@ def test_jobs_give_the_same_plan_file(small_scenario, tmp_path, capsys, monkeypa
         p["solver"].pop("step_times_s")
         files[jobs] = p
     assert files["1"] == files["2"]
-    monkeypatch.setattr(plan_cmd.os, "sched_getaffinity", lambda pid: {0, 1, 2})
-    assert plan_cmd.default_jobs() == 2
-    monkeypatch.setattr(plan_cmd.os, "sched_getaffinity", lambda pid: {0})
-    assert plan_cmd.default_jobs() == 1
     capsys.readouterr()
     rc = uavjam.main(["plan", "--scenario", str(small_scenario), "--jobs", "0",
                       "--out", str(tmp_path / "p0.json"), "--quiet"])

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 
@@ -53,23 +52,13 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="start(s): straight or hover:X,Y (repeatable; default: several)")
     p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--jobs", type=int, default=None, metavar="J",
+    p.add_argument("--jobs", type=int, default=1, metavar="J",
                    help="processes for the solve: 2 screens the later starts beside the "
-                   "first start's continuation, the same plan as 1 (default: 2 if this "
-                   "process may run on 2 or more cores, else 1)")
+                   "first start's continuation, the same plan as 1; faster only with a free "
+                   "core, and the fork costs some CPU (default 1)")
     p.add_argument("--bound", action="store_true", help="also certify an upper bound on the "
                    "objective over all feasible plans (metrics.bound; see uavjam_ros/bound.py)")
     p.set_defaults(func=run)
-
-
-def default_jobs() -> int:
-    """2 where this process may run on two or more cores (os.sched_getaffinity), else 1: a
-    plan has one part that runs beside another (the screen of the later starts)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return 2 if cores >= 2 else 1
 
 
 def with_levels(sc, alpha: float | None, s_min: float | None):
@@ -98,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     if ft is not None and not (math.isfinite(ft) and ft > 0):
         raise UsageError("--flight-time: must be a positive number of seconds, got "
                          f"{args.flight_time}")
-    jobs = default_jobs() if args.jobs is None else args.jobs
+    jobs = args.jobs
     if jobs < 1:
         raise UsageError(f"--jobs: must be at least 1, got {jobs}")
     t0 = time.perf_counter()
