@@ -52,6 +52,10 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="start(s): straight or hover:X,Y (repeatable; default: several)")
     p.add_argument("--out", required=True, help="plan file to write (uavjam.plan/1 JSON)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--jobs", type=int, default=1, metavar="J",
+                   help="processes for the solve: 2 screens the later starts beside the "
+                   "first start's continuation, the same plan as 1; faster only with a free "
+                   "core, and the fork costs some CPU (default 1)")
     p.add_argument("--bound", action="store_true", help="also certify an upper bound on the "
                    "objective over all feasible plans (metrics.bound; see uavjam_ros/bound.py)")
     p.set_defaults(func=run)
@@ -83,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
     if ft is not None and not (math.isfinite(ft) and ft > 0):
         raise UsageError("--flight-time: must be a positive number of seconds, got "
                          f"{args.flight_time}")
+    jobs = args.jobs
+    if jobs < 1:
+        raise UsageError(f"--jobs: must be at least 1, got {jobs}")
     t0 = time.perf_counter()
 
     def progress(info) -> None:
@@ -102,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--speed-margin: {why}") from None
     # after the inputs (a bad one leaves no folder), before the solve (a bad path costs nothing)
     check_output_file(args.out, "--out")
-    out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress)
+    out = make_plan(sc, args.objective, eve_xy_m=eve, init=args.init, progress=progress,
+                    jobs=jobs)
     plan = out.plan
     if args.speed_margin:
         plan.extra["speed_margin"] = float(args.speed_margin)
