@@ -43,7 +43,9 @@ REFERENCE_DIGESTS = {
     "coverage-short": "b2748a57ddd4d8dd226a33257354e222a587e3f39ca269591bd2438faf34f07c",
     # e27cfad too (added with the fleet's worst and cvar steps, whose one-UAV plans they pin)
     "worst-short": "1d3854c9b25beeffaec31eef0f65510d4b9f7b78bbca4ba12304d9343f3301e3",
-    "cvar-short": "c8e2e7f20aa98b094a60774d10e39c54322bd2bacd1f1e4973ef06e3e5abb891",
+    # main's: cvar.ru_step no longer solves a column whose weights repeat the last one's, so
+    # solver.conic_statuses counts 3 solves fewer (66 + 8 -> 64 + 7); every other byte equal
+    "cvar-short": "153a39890ba266fee2fd8485864217ff1f6685033dec4e3f69cc7828e67ee4cb",
 }
 
 
