@@ -393,3 +393,83 @@ def test_worst_and_coverage_need_no_branch_and_bound_and_a_fleet_gets_no_bound()
                                                  "uav_end_m": [500.0, 150.0]}])
     with pytest.raises(bound.BoundError):
         bound.certify(two, "expected")
+
+
+def test_the_flat_concave_maximum_is_above_a_dense_grid_of_p_a_and_reaches_its_lower_value():
+    """_concave_max_flat on boxes with point sets of different sizes (one empty): its upper
+    value is above H on a dense grid of P_a, its lower value is H at the P_a it returns."""
+    from uavjam_ros import models
+
+    rng = np.random.default_rng(11)
+    sizes = [0, 1, 7, 40, 3100]
+    k = len(sizes)
+    seg = np.repeat(np.arange(k), sizes)
+    a = 10 ** rng.uniform(-1, 2, k)
+    b = a[seg] * 10 ** rng.uniform(-2, 0.3, len(seg))
+    pi = rng.uniform(0.1, 1, len(seg)) / 100
+    lam, pmax = 0.05, 4.0
+    up, low, p = bound._concave_max_flat(a, b, pi, seg, k, lam, pmax)
+    grid = np.linspace(0, pmax, 20001)
+
+    def h(i, pp):
+        s = seg == i
+        t = np.log1p(a[i] * pp[:, None]) - np.log1p(b[s][None] * pp[:, None])
+        return (np.maximum(t, 0.0) @ pi[s]) / models.LN2 - lam * pp
+
+    for i in range(k):
+        assert h(i, grid).max() <= up[i]
+        assert h(i, np.array([p[i]]))[0] == pytest.approx(low[i], abs=1e-12)
+        assert up[i] - h(i, grid).max() < 1e-3  # and close: the secant tangent
+
+
+def test_boxes_on_their_own_point_sets_in_one_batch_match_one_at_a_time_and_hold_the_states():
+    """box_bounds(sets=...) (the large point sets' batches, each box on its parent's points)
+    gives each box the bound it gets alone on its set, above 1,000 random states in it."""
+    sc = tiny(3)
+    pts, w = some_points(sc, m=150, seed=9)
+    sp = bound.SlotProblem(sc, pts, w, lam_a=0.1)
+    rng = np.random.default_rng(12)
+    boxes = np.array([random_box(rng, sc, small=k % 2 == 1) for k in range(8)])
+    sets = [np.sort(rng.choice(len(pts), rng.integers(1, 150), replace=False)) for _ in boxes]
+    # the points left out must add 0 in the box: compare against the value on the set only
+    for quadratic in (True, False):
+        ub, cv, _, kept = sp.box_bounds(boxes, sets=sets, quadratic=quadratic)
+        for i, (bx, s) in enumerate(zip(boxes, sets)):
+            one = sp.box_bounds(bx, s, quadratic=quadratic)
+            assert one[0][0] == pytest.approx(ub[i], rel=1e-9, abs=1e-12)
+            assert set(kept[i]) <= set(s)
+            sub = bound.SlotProblem(sc, pts[s], w[s], lam_a=0.1)
+            q, pu = states_in(rng, bx)
+            v = sub.value(q, rng.uniform(0, sc.source_power_peak_w, len(q)), pu)
+            assert max(v.max(), sub.state_value(q, pu)[0].max()) <= ub[i]
+
+
+def test_slot_runs_and_their_least_values_match_brute_force():
+    """_reach_range (the slots whose discs reach a box) and _range_min against loops."""
+    sc = tiny(20)
+    reach = bound.slot_reaches(sc)
+    r0 = np.array([r.r0_m for r in reach])
+    rf = np.array([r.rf_m for r in reach])
+    rng = np.random.default_rng(13)
+    d0, df = rng.uniform(0, 700, 300), rng.uniform(0, 700, 300)
+    lo, hi = bound._reach_range(r0, rf, d0, df)
+    for a, b, x, y in zip(lo, hi, d0, df):
+        ok = [n for n in range(len(reach)) if r0[n] >= x and rf[n] >= y]
+        assert (a > b and not ok) or (ok == list(range(a, b + 1)))
+    v = rng.normal(size=37)
+    lo = rng.integers(0, 37, 200)
+    hi = np.minimum(lo + rng.integers(0, 37, 200), 36)
+    assert np.array_equal(bound._range_min(v, lo, hi),
+                          [v[a:b + 1].min() for a, b in zip(lo, hi)])
+
+
+def test_the_all_slots_refinement_is_above_200_random_feasible_plans(monkeypatch):
+    """The large point sets' search (`_refine_slots`, every box on its own point set), forced
+    on 40 points: above 200 random feasible plans."""
+    monkeypatch.setattr(bound, "_FEW_POINTS", 10)
+    sc = tiny(6)
+    pts, w = some_points(sc)
+    up, _, _ = bound.point_set_bound(sc, pts, w, tol_bps_hz=5e-3, max_boxes=1500)
+    rng = np.random.default_rng(14)
+    vals = [plan_value(sc, pts, w, *random_plan(sc, rng)) for _ in range(200)]
+    assert max(vals) <= up

@@ -44,15 +44,23 @@ METHOD_DUAL = ("Lagrangian dual of the average power budgets, mobility relaxed t
                "reachable set, per-slot branch and bound over (x, y, P_u), P_a by concavity")
 #: Bisection steps of the concave P_a maximization before the tangent bound closes it.
 _PA_STEPS = 8
+#: Tangents added where the envelope of the ones so far is highest (each one more pass).
+_PA_TANGENTS = 0
 _BATCH = 24
-#: New boxes per refinement step whose centre value is computed (for the lower bound) on a
-#: large point set (on a small one every box's centre is: the quadratic-gap bound needs it).
-_LOW_PER_ADD = 2
+#: (box, point) pairs per batch of box bounds (memory: ~30 arrays of this length).
+_PAIRS = 400_000
+#: Boxes up to this side (m) get the quadratic-gap bound on a large point set.
+_QUAD_M = 20.0
+#: New boxes larger than that per refinement step whose centre value (a lower bound that
+#: steers the refinement) is computed.
+_LOW_PER_ADD = 8
+#: Leaves halved per step of `_refine_slots`.
+_SPLIT_BATCH = 48
 #: Up to this many points a batch of boxes over every point beats one box at a time over its
 #: own points (numpy's per-call cost).
 _FEW_POINTS = 2000
 #: Metres of box side worth one halving of P_u when choosing the side to split.
-_SPLIT_M = 400.0
+_SPLIT_M = 100.0
 #: Share of the work cap (in boxes) spent bounding leaves on the edge of a slot's reachable
 #: set over their part inside it (`_Leaves.slot_upper`), after the search; on a small point
 #: set only (on a large one a box costs ~4 ms and the cap is spent on the search).
@@ -90,50 +98,88 @@ def sentence(b: dict) -> str:
             f"{b['upper_bps_hz']:.6f} bps/Hz ({b['objective']})")
 
 
-def _concave_max(a: np.ndarray, b: np.ndarray, pi: np.ndarray, lam: float, pmax: float):
-    """max over 0 <= P <= pmax of H(P) = sum_w pi_w [log2(1+a P) - log2(1+b_w P)]^+ - lam P,
-    row by row (a: (K,), b: (K, M)); returns (upper, lower, P at the lower).
+def _seg_sum(seg: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
+    """Per-box sums of per-pair values (seg: each pair's box)."""
+    return np.bincount(seg, weights=v, minlength=k)
 
-    A term with b_w >= a is 0 for every P; the others are concave and increasing, so H is
-    concave and lies below its tangents at any two points l, r: max H <= the maximum over
-    [0, pmax] of min(T_l, T_r) (at 0, pmax or the tangents' crossing). l and r come from a
-    bisection on a strided subsample of the points (cheap; only the final four sums are over
-    every point, and the bound holds whatever l and r are)."""
-    on = b < a[:, None]
-    piw = np.where(on, pi[None, :], 0.0)
-    bw = np.where(on, b, 0.0)
-    k = len(a)
 
-    def h_dh(p, pw, bb):
-        s_on = pw.sum(axis=1)
-        e = np.einsum("km,km->k", pw, np.log1p(bb * p[:, None]))
-        t = np.einsum("km,km->k", pw, bb / (1.0 + bb * p[:, None]))
-        return ((s_on * np.log1p(a * p) - e) / models.LN2 - lam * p,
-                (s_on * a / (1.0 + a * p) - t) / models.LN2 - lam)
+def _concave_max_flat(a, b, pi, seg, k: int, lam: float, pmax: float):
+    """max over 0 <= P <= pmax of H_k(P) = sum_w pi_w [log2(1+a_k P) - log2(1+b_w P)]^+ - lam P
+    for k boxes from (box, point) pairs: a (k,) per box, b, pi (m,) per pair, seg (m,) each
+    pair's box (sorted); returns (upper, lower, P at the lower), each (k,).
 
-    stride = max(1, b.shape[1] // 1500)
-    pw_s, bw_s = piw[:, ::stride] * stride, bw[:, ::stride]
+    A pair with b >= a is 0 for every P; the others are concave and increasing, so H is
+    concave and lies below its tangents at any points: max H <= the maximum over [0, pmax]
+    of their minimum, which is at 0, pmax or a crossing of two of them. The tangents are at
+    l and r from a bisection on a strided subsample of each box's points (cheap), and at the
+    maximum of those two's minimum (where the subsample's bisection missed the full sum's
+    maximum, that tangent closes the gap); the bound holds wherever they are."""
+    on = b < a[seg]
+    piw, bw = np.where(on, pi, 0.0), np.where(on, b, 0.0)
+    s_on = _seg_sum(seg, piw, k)
+    counts = np.bincount(seg, minlength=k)
+    starts = np.cumsum(counts) - counts
+    stride = np.maximum(1, counts // 1500)
+    sub = np.flatnonzero((np.arange(len(seg)) - starts[seg]) % stride[seg] == 0)
+    seg_s, pw_s, bw_s = seg[sub], piw[sub] * stride[seg[sub]], bw[sub]
+    s_s = _seg_sum(seg_s, pw_s, k)
+
+    def h_dh(p, sg, pw, bb, s):
+        pp = p[sg]
+        e = _seg_sum(sg, pw * np.log1p(bb * pp), k)
+        t = _seg_sum(sg, pw * bb / (1.0 + bb * pp), k)
+        return ((s * np.log1p(a * p) - e) / models.LN2 - lam * p,
+                (s * a / (1.0 + a * p) - t) / models.LN2 - lam)
+
     lo, hi = np.zeros(k), np.full(k, float(pmax))
     for _ in range(_PA_STEPS):
         mid = 0.5 * (lo + hi)
-        up = h_dh(mid, pw_s, bw_s)[1] > 0
+        up = h_dh(mid, seg_s, pw_s, bw_s, s_s)[1] > 0
         lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
-    l_, r_ = lo, np.where(hi - lo < 1e-3, np.minimum(lo + 1e-3, pmax), hi)
-    h_l, d_l = h_dh(l_, piw, bw)
-    h_r, d_r = h_dh(r_, piw, bw)
+    ps = [lo, np.where(hi - lo < 1e-3, np.minimum(lo + 1e-3, pmax), hi)]
+    tans = [h_dh(p, seg, piw, bw, s_on) for p in ps]
+    zero, top = np.zeros(k), np.full(k, float(pmax))
 
     def env(p):
-        return np.minimum(h_l + d_l * (p - l_), h_r + d_r * (p - r_))
+        return np.min([h + d * (p - q) for q, (h, d) in zip(ps, tans)], axis=0)
 
-    den = d_l - d_r
-    ok = np.abs(den) > 1e-300
-    px = np.clip(np.where(ok, (h_r - h_l + d_l * l_ - d_r * r_) / np.where(ok, den, 1.0), 0.0),
-                 0.0, pmax)
-    upper = np.maximum(np.maximum(env(np.zeros(k)), env(np.full(k, float(pmax)))), env(px))
-    lower = np.maximum(h_l, h_r)
+    def crossing(i, j):
+        (h_i, d_i), (h_j, d_j) = tans[i], tans[j]
+        den = d_i - d_j
+        ok = np.abs(den) > 1e-300
+        x = (h_j - h_i + d_i * ps[i] - d_j * ps[j]) / np.where(ok, den, 1.0)
+        return np.clip(np.where(ok, x, 0.0), 0.0, pmax)
+
+    def best():
+        cand = [zero, top] + [crossing(i, j) for i in range(len(ps))
+                              for j in range(i + 1, len(ps))]
+        vals = np.array([env(c) for c in cand])
+        return vals.max(axis=0), np.array(cand)[vals.argmax(axis=0), np.arange(k)]
+
+    # the secant root of the full sum's slope between l and r (near the maximum, where the
+    # tangent is nearly flat), then tangents where the envelope so far is highest
+    (_, d_l), (_, d_r) = tans
+    den = d_r - d_l
+    sec = ps[0] - d_l * (ps[1] - ps[0]) / np.where(den < 0, den, -1.0)
+    ps.append(np.clip(np.where(den < 0, sec, best()[1]), 0.0, pmax))
+    tans.append(h_dh(ps[-1], seg, piw, bw, s_on))
+    for _ in range(_PA_TANGENTS):
+        ps.append(best()[1])
+        tans.append(h_dh(ps[-1], seg, piw, bw, s_on))
+    upper = best()[0]
+    hs = np.array([h for h, _ in tans])
+    j = hs.argmax(axis=0)
+    lower = hs[j, np.arange(k)]
     upper = np.maximum(upper, lower)
     upper = upper + 1e-12 + 1e-9 * np.abs(upper)  # round-off of the sums
-    return upper, lower, np.where(h_l >= h_r, l_, r_)
+    return upper, lower, np.array(ps)[j, np.arange(k)]
+
+
+def _concave_max(a: np.ndarray, b: np.ndarray, pi: np.ndarray, lam: float, pmax: float):
+    """`_concave_max_flat` row by row (a: (K,), b: (K, M), pi: (M,))."""
+    k, m = b.shape
+    return _concave_max_flat(a, b.ravel(), np.tile(pi, k), np.repeat(np.arange(k), m), k,
+                             lam, pmax)
 
 
 def _signed_times(s_lo, s_hi, p_lo, p_hi):
@@ -209,18 +255,24 @@ class SlotProblem:
         up, low, p = _concave_max(a, b, pi, self.lam_a, self.sc.source_power_peak_w)
         return up - self.lam_u * pu_lo, low - self.lam_u * pu_lo, p
 
+    def _max_pa_flat(self, a, b, pid, seg, pu_lo):
+        up, low, p = _concave_max_flat(a, b, self.pi[pid], seg, len(a), self.lam_a,
+                                       self.sc.source_power_peak_w)
+        return up - self.lam_u * pu_lo, low - self.lam_u * pu_lo, p
+
     def box_bounds(self, boxes: np.ndarray, idx: np.ndarray | None = None,
-                   quadratic: bool = True):
+                   quadratic: bool = True, sets: list | None = None):
         """Bounds of the term over boxes [x0, x1, y0, y1, u0, u1] (K x 6: position and P_u;
         every 0 <= P_a <= peak) from the points idx (all when None; the others must add 0 in
-        the boxes). Returns (upper (K,), the value at each box's centre with its best P_a
-        found (K,), the quadratic-gap slack per side (K x 3: x, y, P_u; NaN where the
-        monotone bound is the lower), the points that may add more than 0 (K x m): Eve's
-        lowest gain below Bob's highest).
+        the boxes), or box k from the points sets[k] (its own). Returns (upper (K,), the value
+        at each box's centre with its best P_a found (K,), the quadratic-gap slack per side
+        (K x 3: x, y, P_u; NaN where the monotone bound is the lower), each box's points that
+        may add more than 0 (a list of K index arrays): Eve's lowest gain below Bob's
+        highest).
 
         upper is the least of two bounds:
         - monotone: Bob's gain per watt at its highest over the box, Eve's at its lowest, and
-          P_a by concavity (`_concave_max`); its gap shrinks linearly with the box;
+          P_a by concavity (`_concave_max_flat`); its gap shrinks linearly with the box;
         - quadratic gap: with P_c the best P_a found at the centre c and f(s, P) the term at
           state s and P_a = P, (1) f(s, P_c) <= f(c, P_c) + sum_i max(HI_i r_i, -LO_i r_i)
           (mean value: r_i the half sides, [LO_i, HI_i] an interval of df/ds_i over the box
@@ -235,43 +287,53 @@ class SlotProblem:
           box; less lam_a, lam_u. The slope intervals shrink with the box, and the gap of (2)
           is quadratic in D_hi - D_lo, so this gap shrinks quadratically.
         quadratic=False: the monotone bound only (centre -inf, slack NaN), at a third of the
-        cost (the large point sets: there the work cap ends with boxes where it is lower)."""
-        bx = np.atleast_2d(boxes)
+        cost. The boxes' (box, point) pairs are computed flat, per-box sums by bincount, so a
+        batch of boxes on sets of any sizes costs one pass."""
+        bx = np.atleast_2d(np.asarray(boxes, float))
+        k = len(bx)
+        if sets is None:
+            base = np.arange(len(self.pi)) if idx is None else np.asarray(idx, int)
+            sets = [base] * k
+        counts = np.array([len(s) for s in sets], int)
+        seg = np.repeat(np.arange(k), counts)
+        pid = np.concatenate(sets).astype(int) if k else np.empty(0, int)
         g0, h2, pmax = self.sc.gamma0, self.h2, float(self.sc.source_power_peak_w)
-        pts, c_aw, pi = ((self.pts, self.c_aw, self.pi) if idx is None
-                         else (self.pts[idx], self.c_aw[idx], self.pi[idx]))
-        x0, x1, y0, y1, u0, u1 = (bx[:, k:k + 1] for k in range(6))
+        c_aw, pi = self.c_aw[pid], self.pi[pid]
+        x0, x1, y0, y1, u0, u1 = bx.T
         bob = models.BOB_BOUND_FACTOR * self.ch.c_ab
-        px, py = pts[None, :, 0], pts[None, :, 1]
+        px, py = self.pts[pid, 0], self.pts[pid, 1]
         side_b = ((x0 - self.bob[0], x1 - self.bob[0]), (y0 - self.bob[1], y1 - self.bob[1]))
-        side_e = ((x0 - px, x1 - px), (y0 - py, y1 - py))
+        side_e = ((x0[seg] - px, x1[seg] - px), (y0[seg] - py, y1[seg] - py))
+        ue = (u0[seg], u1[seg])
+        a_top = _gain_range(bob, g0, h2, *side_b, (u0, u1))[3]
+        e_low = _gain_range(c_aw, g0, h2, *side_e, ue)[2]
+        on = e_low < a_top[seg]
+        kept = np.split(pid[on], np.cumsum(np.bincount(seg[on], minlength=k))[:-1])
+        monotone = self._max_pa_flat(a_top, e_low, pid, seg, u0)[0]
         if not quadratic:
-            a_hi = _gain_range(bob, g0, h2, *side_b, (u0, u1))[3]
-            e_lo = _gain_range(c_aw[None], g0, h2, *side_e, (u0, u1))[2]
-            return (self._max_pa(a_hi[:, 0], e_lo, u0[:, 0], pi)[0], np.full(len(bx), -np.inf),
-                    np.full((len(bx), 3), np.nan), e_lo < a_hi)
+            return monotone, np.full(k, -np.inf), np.full((k, 3), np.nan), kept
         cq = np.column_stack([x0 + x1, y0 + y1]) / 2.0
-        centre, p_c = self.state_value(cq, (u0[:, 0] + u1[:, 0]) / 2.0, idx)
-        pc = p_c[:, None]
-        (a_lo, a_hi), d_b = _rate_slopes(bob, g0, h2, *side_b, (u0, u1), pc)
-        (e_lo, e_hi), d_e = _rate_slopes(c_aw[None], g0, h2, *side_e, (u0, u1), pc)
-        on = e_lo < a_hi
-        sure = a_lo >= e_hi
+        centre, p_c = self._state_flat(cq, (u0 + u1) / 2.0, pid, seg)
+        (a_lo, a_hi), d_b = _rate_slopes(bob, g0, h2, *side_b, (u0, u1), p_c)
+        (e_lo, e_hi), d_e = _rate_slopes(c_aw, g0, h2, *side_e, ue, p_c[seg])
+        sure = a_lo[seg] >= e_hi
         half = 0.5 * (bx[:, 1::2] - bx[:, 0::2])
-        slack = np.empty((len(bx), 3))
+        slack = np.empty((k, 3))
         for i, lam in enumerate((0.0, 0.0, self.lam_u, self.lam_a)):
-            lo, hi = d_b[i][0] - d_e[i][1], d_b[i][1] - d_e[i][0]
-            lo = np.where(on, np.where(sure, lo, np.minimum(lo, 0.0)), 0.0) @ pi - lam
-            hi = np.where(on, np.where(sure, hi, np.maximum(hi, 0.0)), 0.0) @ pi - lam
+            lo, hi = d_b[i][0][seg] - d_e[i][1], d_b[i][1][seg] - d_e[i][0]
+            lo = _seg_sum(seg, np.where(on, np.where(sure, lo, np.minimum(lo, 0.0)), 0.0) * pi,
+                          k) - lam
+            hi = _seg_sum(seg, np.where(on, np.where(sure, hi, np.maximum(hi, 0.0)), 0.0) * pi,
+                          k) - lam
             if i < 3:
                 slack[:, i] = np.maximum(hi * half[:, i], -lo * half[:, i])
         u_b, u_e = a_lo / (1.0 + a_lo * pmax), e_hi / (1.0 + e_hi * pmax)
-        kappa = np.where(sure, u_b * u_b - u_e * u_e, 0.0) @ pi / models.LN2
+        kappa = _seg_sum(seg, np.where(sure, u_b[seg] ** 2 - u_e * u_e, 0.0) * pi,
+                         k) / models.LN2
         quad = centre + slack.sum(axis=1) + _concave_rise(lo, hi, kappa, p_c, pmax - p_c)
         quad = quad + 1e-12 + 1e-9 * np.abs(quad)  # round-off of the sums
-        monotone = self._max_pa(a_hi[:, 0], e_lo, u0[:, 0], pi)[0]
         return (np.minimum(monotone, quad), centre,
-                np.where((quad < monotone)[:, None], slack, np.nan), on)
+                np.where((quad < monotone)[:, None], slack, np.nan), kept)
 
     def box_upper(self, boxes: np.ndarray) -> np.ndarray:
         """An upper bound of the term over each box [x0, x1, y0, y1, u0, u1] (K x 6) and all
@@ -282,22 +344,26 @@ class SlotProblem:
         """box_upper of one box from the points idx only (the others are known to add 0 in
         it: a sub-box of a box where they add 0), and the points that may add more than 0
         (Eve's lowest gain below Bob's highest); every point of a sub-box's set is in it."""
-        ub, _, _, on = self.box_bounds(box, idx)
-        return float(ub[0]), idx[on[0]]
+        ub, _, _, kept = self.box_bounds(box, idx)
+        return float(ub[0]), kept[0]
+
+    def _state_flat(self, q, pu, pid, seg):
+        """state_value at K states from (state, point) pairs (pid, seg: each pair's point and
+        state)."""
+        a = models.bob_gain_per_w(pu, self.ch.d_b_m2(q), self.ch.c_ab, self.sc.gamma0)
+        d_w = models.uav_sq_dist_m2(q[seg], self.pts[pid], self.sc.altitude_m)
+        b = models.eve_gain_per_w(pu[seg], d_w, self.c_aw[pid], self.sc.gamma0)
+        _, low, p = self._max_pa_flat(a, b, pid, seg, pu)
+        return low, p
 
     def state_value(self, q_xy: np.ndarray, pu: np.ndarray, idx: np.ndarray | None = None):
         """The term's maximum over P_a at states (q, P_u), from below (a value some P_a
         reaches), and that P_a; from the points idx only (exact when the others add 0)."""
-        q = np.atleast_2d(q_xy)
-        pu = np.atleast_1d(np.asarray(pu, float))
-        g0 = self.sc.gamma0
-        pts, c_aw, pi = ((self.pts, self.c_aw, self.pi) if idx is None
-                         else (self.pts[idx], self.c_aw[idx], self.pi[idx]))
-        a = models.bob_gain_per_w(pu, self.ch.d_b_m2(q), self.ch.c_ab, g0)
-        d_w = models.uav_sq_dist_m2(q[:, None, :], pts[None], self.sc.altitude_m)
-        b = models.eve_gain_per_w(pu[:, None], d_w, c_aw[None], g0)
-        _, low, p = self._max_pa(a, b, pu, pi)
-        return low, p
+        q = np.atleast_2d(np.asarray(q_xy, float))
+        pu = np.broadcast_to(np.atleast_1d(np.asarray(pu, float)), (len(q),))
+        base = np.arange(len(self.pi)) if idx is None else np.asarray(idx, int)
+        k, m = len(q), len(base)
+        return self._state_flat(q, pu, np.tile(base, k), np.repeat(np.arange(k), m))
 
     def value(self, q_xy, pa, pu) -> np.ndarray:
         """The term itself at states (q, P_a, P_u) (for tests)."""
@@ -360,6 +426,7 @@ class _Leaves:
         self.centre = np.empty((0, 2))
         self.side = np.empty(0, int)  # the side to halve (-1: the widest, `split`)
         self.act: list[np.ndarray] = []  # each leaf's packed set of points that may add
+        self.new = np.empty(0, int)  # the leaves the last `_add` made
         self.evaluated = 0
         self._add(bx)
 
@@ -375,37 +442,57 @@ class _Leaves:
         db = np.hypot(self._box_dist(bx, self.bob), h)
         return da + db <= 2.0 * self.sc.ellipse_a_m + POS_TOL_M
 
+    def _sets(self, packed: list) -> list:
+        m = len(self.sp.pi)
+        return [np.flatnonzero(np.unpackbits(p, count=m)) for p in packed]
+
+    def _bound_on_sets(self, bx: np.ndarray, sets: list, quadratic: np.ndarray | None = None):
+        """box_bounds of the boxes, each on its own point set, in batches of about `_PAIRS`
+        (box, point) pairs (memory); the quadratic-gap bound where `quadratic` (all when
+        None), elsewhere the monotone one only (centre -inf)."""
+        k = len(bx)
+        quad = np.ones(k, bool) if quadratic is None else np.asarray(quadratic, bool)
+        ub, cv, slack, kept = np.empty(k), np.empty(k), np.empty((k, 3)), [None] * k
+        for q in (True, False):
+            ids = np.flatnonzero(quad == q)
+            i = 0
+            while i < len(ids):
+                j, tot = i + 1, len(sets[ids[i]])
+                while j < len(ids) and tot + len(sets[ids[j]]) <= _PAIRS:
+                    tot += len(sets[ids[j]])
+                    j += 1
+                part = ids[i:j]
+                ub[part], cv[part], slack[part], kk = self.sp.box_bounds(
+                    bx[part], sets=[sets[t] for t in part], quadratic=q)
+                for t, s in zip(part, kk):
+                    kept[t] = s
+                i = j
+        return ub, cv, slack, kept
+
     def _add(self, bx: np.ndarray, parents: list | None = None) -> None:
         """Bound the boxes bx; `parents`: each box's parent's packed point set (None: every
         point), so a box works only on the points that may add to its term."""
         if not len(bx):
             return
-        sp, m = self.sp, len(self.sp.pi)
+        m = len(self.sp.pi)
         c = np.column_stack([bx[:, :2].mean(axis=1), bx[:, 2:4].mean(axis=1)])
-        ub, cv, slack, act = np.empty(len(bx)), np.empty(len(bx)), np.empty((len(bx), 3)), []
-        pu_mid = 0.5 * (bx[:, 4] + bx[:, 5])
-        if parents is None or m <= _FEW_POINTS:
-            for i in range(0, len(bx), _BATCH):
-                part = slice(i, i + _BATCH)
-                ub[part], cv[part], slack[part], on = sp.box_bounds(bx[part],
-                                                                    quadratic=m <= _FEW_POINTS)
-                if m > _FEW_POINTS:  # the first leaves on a large point set
-                    cv[part] = sp.state_value(c[part], pu_mid[part])[0]
-                act += list(np.packbits(on, axis=1))
-        else:
-            sets = []
-            for i, (b, par) in enumerate(zip(bx, parents)):
-                idx = np.flatnonzero(np.unpackbits(par, count=m))
-                u, v, sl, on = sp.box_bounds(b, idx, quadratic=False)
-                ub[i], cv[i], slack[i] = u[0], v[0], sl[0]
-                sets.append(idx[on[0]])
-                keep = np.zeros(m, bool)
-                keep[sets[-1]] = True
-                act.append(np.packbits(keep))
-            # a lower bound only serves to stop early: the centres of the few best new boxes
-            # carry it (the others keep -inf), which spares a pass over the points per box
-            for i in np.argsort(-ub)[:_LOW_PER_ADD]:
-                cv[i] = sp.state_value(c[i], pu_mid[i], sets[i])[0][0]
+        sets = [np.arange(m)] * len(bx) if parents is None else self._sets(parents)
+        # the quadratic-gap bound costs ~3x the monotone one and is the lower only on small
+        # boxes (measured: rarely above 20 m on Table I's grid); a lower bound only steers the
+        # refinement, so big boxes get a centre value only for the best few
+        small = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) <= _QUAD_M
+        ub, cv, slack, kept = self._bound_on_sets(bx, sets, small | (m <= _FEW_POINTS))
+        big = np.flatnonzero(cv == -np.inf)
+        big = big[np.argsort(-ub[big])[:_LOW_PER_ADD]]
+        if len(big):
+            cv[big] = self.sp._state_flat(
+                c[big], 0.5 * (bx[big, 4] + bx[big, 5]), np.concatenate([sets[i] for i in big]),
+                np.repeat(np.arange(len(big)), [len(sets[i]) for i in big]))[0]
+        act = []
+        for s in kept:
+            keep = np.zeros(m, bool)
+            keep[s] = True
+            act.append(np.packbits(keep))
         # where the quadratic-gap bound is the lower, halve the side of its largest slack
         side = np.where(np.isnan(slack).any(axis=1), -1,
                         np.argmax(np.nan_to_num(slack, nan=-1.0), axis=1))
@@ -416,6 +503,7 @@ class _Leaves:
         self.side = np.concatenate([self.side, side])
         self.act += act
         self.evaluated += len(bx)
+        self.new = np.arange(len(self.ub) - len(bx), len(self.ub))
 
     def meets(self, r: Reach) -> np.ndarray:
         """Leaves that may hold a point of the slot's reachable set."""
@@ -444,12 +532,10 @@ class _Leaves:
                 bx[:, 2 * k + 1] = np.minimum(bx[:, 2 * k + 1], c[k] + w)
         ok = (bx[:, 0] <= bx[:, 1]) & (bx[:, 2] <= bx[:, 3])
         out = np.full(len(bx), -np.inf)
-        m = len(self.sp.pi)
-        for i in np.flatnonzero(ok) if m > _FEW_POINTS else []:
-            idx = np.flatnonzero(np.unpackbits(self.act[leaves[i]], count=m))
-            out[i] = self.sp.box_bounds(bx[i], idx, quadratic=False)[0][0]
-        if m <= _FEW_POINTS and ok.any():
-            out[ok] = self.sp.box_bounds(bx[ok])[0]
+        if ok.any():
+            sel = np.flatnonzero(ok)
+            out[sel] = self._bound_on_sets(bx[sel], self._sets([self.act[leaves[i]]
+                                                                 for i in sel]))[0]
         return np.minimum(out, self.ub[leaves])  # the shrunk box lies inside the leaf
 
     def slot_upper(self, reach: list[Reach], floor: float, clip_budget: int = 0) -> np.ndarray:
@@ -498,6 +584,7 @@ class _Leaves:
         w_pos = np.maximum(bx[:, 1] - bx[:, 0], bx[:, 3] - bx[:, 2]) / _SPLIT_M
         eps = self.pu_ref / 64.0
         w_pu = np.log2((bx[:, 5] + eps) / (bx[:, 4] + eps))
+        self.new = np.empty(0, int)
         kids, par = [], []
         for i, b, wp, wu in zip(idx, bx, w_pos, w_pu):
             b1, b2 = b.copy(), b.copy()
@@ -535,6 +622,85 @@ def _slot_max(leaves: _Leaves, r: Reach, floor: float, tol: float, max_boxes: in
         leaves.split(top)
 
 
+def _reach_range(r0: np.ndarray, rf: np.ndarray, d0: np.ndarray, df: np.ndarray):
+    """The first and last slot whose discs reach distances d0 from q0 and df from qf (r0
+    rises with the slot, rf falls); first > last where none does."""
+    return (np.searchsorted(r0, d0, "left"),
+            len(rf) - 1 - np.searchsorted(rf[::-1], df, "left"))
+
+
+def _range_min(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """min of v[lo..hi] for each pair lo <= hi (a sparse table)."""
+    tab = [v]
+    while 2 ** len(tab) <= len(v):
+        s = 2 ** (len(tab) - 1)
+        tab.append(np.minimum(tab[-1][:-s], tab[-1][s:]))
+    k = np.floor(np.log2(np.maximum(hi - lo + 1, 1))).astype(int)
+    out = np.empty(len(lo))
+    for j in np.unique(k):
+        sel = k == j
+        out[sel] = np.minimum(tab[j][lo[sel]], tab[j][hi[sel] - 2 ** j + 1])
+    return out
+
+
+def _refine_slots(leaves: _Leaves, reach: list[Reach], floor: float, tol: float,
+                  max_boxes: int) -> None:
+    """Refine the leaves for every slot at once: a leaf meets a run of consecutive slots
+    [lo, hi] (the discs' radii are monotone in the slot); L_n, slot n's best value found (box
+    centres inside its set, at least `floor`), and a leaf matters while its bound exceeds
+    the least L over its run: the leaves with the largest such excess are halved first,
+    until none exceeds it by more than tol or the work cap is spent. Only the choice of
+    leaves depends on L; the bound is read off the leaves (`_Leaves.slot_upper`)."""
+    r0 = np.array([r.r0_m for r in reach])
+    rf = np.array([r.rf_m for r in reach])
+    best = np.full(len(reach), floor)
+    sc = leaves.sc
+
+    def paint(ids: np.ndarray) -> None:
+        c = leaves.centre[ids]
+        ell = (uav_dist_m(c, leaves.alice, sc.altitude_m)
+               + uav_dist_m(c, leaves.bob, sc.altitude_m)) <= 2 * sc.ellipse_a_m
+        lo, hi = _reach_range(r0, rf, np.linalg.norm(c - leaves.q0, axis=1),
+                              np.linalg.norm(c - leaves.qf, axis=1))
+        for i, a, b, e in zip(ids, lo, hi, ell):
+            if e and a <= b and leaves.cval[i] > -np.inf:
+                best[a:b + 1] = np.maximum(best[a:b + 1], leaves.cval[i])
+
+    paint(np.arange(len(leaves.ub)))
+    while leaves.evaluated < max_boxes:
+        lo, hi = _reach_range(r0, rf, leaves._box_dist(leaves.box, leaves.q0),
+                              leaves._box_dist(leaves.box, leaves.qf))
+        meets = np.flatnonzero(lo <= hi)
+        excess = leaves.ub[meets] - _range_min(best, lo[meets], hi[meets])
+        open_ = np.flatnonzero(excess > tol)
+        if not len(open_):
+            return
+        top = meets[open_[np.argsort(-excess[open_])[:_SPLIT_BATCH]]]
+        leaves.split(top)
+        paint(leaves.new)
+
+
+def _group_search(leaves: _Leaves, reach: list[Reach], floor: float, tol: float,
+                  max_boxes: int, groups: int) -> None:
+    """Refine the leaves for `groups` runs of consecutive slots, each over the union of its
+    slots' reachable sets: the whole ellipse first on `_FULL_SHARE` of the work cap (its
+    maximum bounds every slot), then each group on an equal share of the rest."""
+    sc, n = leaves.sc, len(reach)
+    cuts = np.unique(np.linspace(0, n, min(n, max(1, groups)) + 1).round().astype(int))
+    far = 4.0 * sc.ellipse_a_m + float(np.linalg.norm(sc.q0_m - sc.qf_m))
+    # the whole ellipse first: its maximum bounds every slot, and refining it where the best
+    # states are spends the work cap where every group gains (a group's own search below only
+    # lowers its leaves further)
+    _slot_max(leaves, Reach(far, far), floor, tol, int(_FULL_SHARE * max_boxes))
+    runs = list(zip(cuts[:-1], cuts[1:]))
+    for k, (i0, i1) in enumerate(runs):
+        key = Reach(min(max(r.r0_m for r in reach[i0:i1]), far),
+                    min(max(r.rf_m for r in reach[i0:i1]), far))
+        # the rest of the work cap in equal shares over the groups still to bound
+        cap = leaves.evaluated + (max_boxes - leaves.evaluated) // (len(runs) - k)
+        _slot_max(leaves, key, floor, tol, cap)
+
+
 def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
                tol_bps_hz: float = 2e-3, cell_m: float = 150.0, max_boxes: int = 4000,
                groups: int = 24) -> tuple[float, int]:
@@ -551,19 +717,10 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
     floor = float(sp.state_value(sc.q0_m, 0.0)[0][0])
     reach = slot_reaches(sc)
     n = len(reach)
-    cuts = np.unique(np.linspace(0, n, min(n, max(1, groups)) + 1).round().astype(int))
-    far = 4.0 * sc.ellipse_a_m + float(np.linalg.norm(sc.q0_m - sc.qf_m))
-    # the whole ellipse first: its maximum bounds every slot, and refining it where the best
-    # states are spends the work cap where every group gains (a group's own search below only
-    # lowers its leaves further)
-    _slot_max(leaves, Reach(far, far), floor, tol_bps_hz, int(_FULL_SHARE * max_boxes))
-    runs = list(zip(cuts[:-1], cuts[1:]))
-    for k, (i0, i1) in enumerate(runs):
-        key = Reach(min(max(r.r0_m for r in reach[i0:i1]), far),
-                    min(max(r.rf_m for r in reach[i0:i1]), far))
-        # the rest of the work cap in equal shares over the groups still to bound
-        cap = leaves.evaluated + (max_boxes - leaves.evaluated) // (len(runs) - k)
-        _slot_max(leaves, key, floor, tol_bps_hz, cap)
+    if len(sp.pi) > _FEW_POINTS:
+        _refine_slots(leaves, reach, floor, tol_bps_hz, max_boxes)
+    else:
+        _group_search(leaves, reach, floor, tol_bps_hz, max_boxes, groups)
     clip = int(_CLIP_SHARE * max_boxes) if len(sp.pi) <= _FEW_POINTS else 0
     total = float(np.sum(leaves.slot_upper(reach, floor, clip)))
     budget = (lam_a * (sc.source_power_avg_w + POW_TOL_W)
