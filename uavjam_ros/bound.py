@@ -98,9 +98,19 @@ def sentence(b: dict) -> str:
             f"{b['upper_bps_hz']:.6f} bps/Hz ({b['objective']})")
 
 
-def _seg_sum(seg: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
-    """Per-box sums of per-pair values (seg: each pair's box)."""
-    return np.bincount(seg, weights=v, minlength=k)
+class _Segs:
+    """Per-box sums of per-pair values, the pairs sorted by box (seg: each pair's box)."""
+
+    def __init__(self, seg: np.ndarray, k: int) -> None:
+        self.counts = np.bincount(seg, minlength=k)
+        self.k, self.nz = k, self.counts > 0
+        self.starts = (np.cumsum(self.counts) - self.counts)[self.nz]
+
+    def sum(self, v: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.k)
+        if len(self.starts):  # reduceat: ~30x bincount with weights
+            out[self.nz] = np.add.reduceat(v, self.starts)
+        return out
 
 
 def _concave_max_flat(a, b, pi, seg, k: int, lam: float, pmax: float):
@@ -116,18 +126,20 @@ def _concave_max_flat(a, b, pi, seg, k: int, lam: float, pmax: float):
     maximum, that tangent closes the gap); the bound holds wherever they are."""
     on = b < a[seg]
     piw, bw = np.where(on, pi, 0.0), np.where(on, b, 0.0)
-    s_on = _seg_sum(seg, piw, k)
-    counts = np.bincount(seg, minlength=k)
-    starts = np.cumsum(counts) - counts
-    stride = np.maximum(1, counts // 1500)
+    full = _Segs(seg, k)
+    s_on = full.sum(piw)
+    stride = np.maximum(1, full.counts // 1500)
+    starts = np.cumsum(full.counts) - full.counts
     sub = np.flatnonzero((np.arange(len(seg)) - starts[seg]) % stride[seg] == 0)
     seg_s, pw_s, bw_s = seg[sub], piw[sub] * stride[seg[sub]], bw[sub]
-    s_s = _seg_sum(seg_s, pw_s, k)
+    part = _Segs(seg_s, k)
+    s_s = part.sum(pw_s)
 
     def h_dh(p, sg, pw, bb, s):
         pp = p[sg]
-        e = _seg_sum(sg, pw * np.log1p(bb * pp), k)
-        t = _seg_sum(sg, pw * bb / (1.0 + bb * pp), k)
+        segs = full if sg is seg else part
+        e = segs.sum(pw * np.log1p(bb * pp))
+        t = segs.sum(pw * bb / (1.0 + bb * pp))
         return ((s * np.log1p(a * p) - e) / models.LN2 - lam * p,
                 (s * a / (1.0 + a * p) - t) / models.LN2 - lam)
 
@@ -193,22 +205,27 @@ def _gain_range(c, gamma0, h2, sx, sy, u):
     a box (dx = x - the node's x in [sx[0], sx[1]], dy likewise, P_u in [u[0], u[1]]):
     (d_lo, d_hi, g_lo, g_hi); g rises with D and falls with P_u."""
     (sxl, sxh), (syl, syh), (u0, u1) = sx, sy, u
-    nx, ny = np.maximum(np.maximum(sxl, -sxh), 0.0), np.maximum(np.maximum(syl, -syh), 0.0)
-    fx, fy = np.maximum(-sxl, sxh), np.maximum(-syl, syh)
-    d_lo, d_hi = nx * nx + ny * ny + h2, fx * fx + fy * fy + h2
+    d_lo, d_hi = [], []
+    for lo, hi in ((sxl, sxh), (syl, syh)):
+        near = np.maximum(lo, -hi)  # the nearest offset (0 when the box holds the node)
+        np.maximum(near, 0.0, out=near)
+        far = np.maximum(-lo, hi)
+        d_lo.append(near * near)
+        d_hi.append(far * far)
+    d_lo, d_hi = d_lo[0] + d_lo[1] + h2, d_hi[0] + d_hi[1] + h2
     return d_lo, d_hi, c * d_lo / (d_lo + gamma0 * u1), c * d_hi / (d_hi + gamma0 * u0)
 
 
-def _rate_slopes(c, gamma0, h2, sx, sy, u, p_a):
+def _rate_slopes(c, gamma0, h2, sx, sy, u, p_a, ranges=None):
     """For R = log2(1 + g P_a), g = c D / (D + gamma0 P_u) (Bob's or Eve's gain per watt),
     D = dx^2 + dy^2 + H^2 over a box (dx = x - the node's x in [sx[0], sx[1]], dy likewise,
     P_u in [u[0], u[1]]) at a fixed P_a: the interval of g over the box, and those of
     dR/dx, dR/dy, dR/dP_u and dR/dP_a. Every factor is monotone in D, P_u and g
     (dR/dg = P_a / (1 + g P_a) / ln2, dg/dD = c gamma0 P_u / (D + gamma0 P_u)^2,
     dg/dP_u = -c gamma0 D / (D + gamma0 P_u)^2, dR/dP_a = g / (1 + g P_a) / ln2), so each
-    interval is a product of end values."""
+    interval is a product of end values. `ranges`: `_gain_range` of the same box, if known."""
     (sxl, sxh), (syl, syh), (u0, u1) = sx, sy, u
-    d_lo, d_hi, g_lo, g_hi = _gain_range(c, gamma0, h2, sx, sy, u)
+    d_lo, d_hi, g_lo, g_hi = ranges or _gain_range(c, gamma0, h2, sx, sy, u)
     ln2 = models.LN2
     dr_dp = (g_lo / (1.0 + g_lo * p_a) / ln2, g_hi / (1.0 + g_hi * p_a) / ln2)
     dr_dg = (p_a / (1.0 + g_hi * p_a) / ln2, p_a / (1.0 + g_lo * p_a) / ln2)
@@ -305,8 +322,9 @@ class SlotProblem:
         side_b = ((x0 - self.bob[0], x1 - self.bob[0]), (y0 - self.bob[1], y1 - self.bob[1]))
         side_e = ((x0[seg] - px, x1[seg] - px), (y0[seg] - py, y1[seg] - py))
         ue = (u0[seg], u1[seg])
-        a_top = _gain_range(bob, g0, h2, *side_b, (u0, u1))[3]
-        e_low = _gain_range(c_aw, g0, h2, *side_e, ue)[2]
+        bob_r, eve_r = _gain_range(bob, g0, h2, *side_b, (u0, u1)), _gain_range(c_aw, g0, h2,
+                                                                                *side_e, ue)
+        a_top, e_low = bob_r[3], eve_r[2]
         on = e_low < a_top[seg]
         kept = np.split(pid[on], np.cumsum(np.bincount(seg[on], minlength=k))[:-1])
         monotone = self._max_pa_flat(a_top, e_low, pid, seg, u0)[0]
@@ -314,22 +332,20 @@ class SlotProblem:
             return monotone, np.full(k, -np.inf), np.full((k, 3), np.nan), kept
         cq = np.column_stack([x0 + x1, y0 + y1]) / 2.0
         centre, p_c = self._state_flat(cq, (u0 + u1) / 2.0, pid, seg)
-        (a_lo, a_hi), d_b = _rate_slopes(bob, g0, h2, *side_b, (u0, u1), p_c)
-        (e_lo, e_hi), d_e = _rate_slopes(c_aw, g0, h2, *side_e, ue, p_c[seg])
+        (a_lo, a_hi), d_b = _rate_slopes(bob, g0, h2, *side_b, (u0, u1), p_c, bob_r)
+        (e_lo, e_hi), d_e = _rate_slopes(c_aw, g0, h2, *side_e, ue, p_c[seg], eve_r)
         sure = a_lo[seg] >= e_hi
+        segs = _Segs(seg, k)
         half = 0.5 * (bx[:, 1::2] - bx[:, 0::2])
         slack = np.empty((k, 3))
         for i, lam in enumerate((0.0, 0.0, self.lam_u, self.lam_a)):
             lo, hi = d_b[i][0][seg] - d_e[i][1], d_b[i][1][seg] - d_e[i][0]
-            lo = _seg_sum(seg, np.where(on, np.where(sure, lo, np.minimum(lo, 0.0)), 0.0) * pi,
-                          k) - lam
-            hi = _seg_sum(seg, np.where(on, np.where(sure, hi, np.maximum(hi, 0.0)), 0.0) * pi,
-                          k) - lam
+            lo = segs.sum(np.where(on, np.where(sure, lo, np.minimum(lo, 0.0)), 0.0) * pi) - lam
+            hi = segs.sum(np.where(on, np.where(sure, hi, np.maximum(hi, 0.0)), 0.0) * pi) - lam
             if i < 3:
                 slack[:, i] = np.maximum(hi * half[:, i], -lo * half[:, i])
         u_b, u_e = a_lo / (1.0 + a_lo * pmax), e_hi / (1.0 + e_hi * pmax)
-        kappa = _seg_sum(seg, np.where(sure, u_b[seg] ** 2 - u_e * u_e, 0.0) * pi,
-                         k) / models.LN2
+        kappa = segs.sum(np.where(sure, u_b[seg] ** 2 - u_e * u_e, 0.0) * pi) / models.LN2
         quad = centre + slack.sum(axis=1) + _concave_rise(lo, hi, kappa, p_c, pmax - p_c)
         quad = quad + 1e-12 + 1e-9 * np.abs(quad)  # round-off of the sums
         return (np.minimum(monotone, quad), centre,
@@ -803,11 +819,15 @@ def _golden_least(f, lo: float, hi: float, steps: int) -> float:
     return min(tried, key=tried.get)
 
 
-#: Work cap of one dual_bound, in box x point evaluations (Table I expected: 19,761 boxes,
-#: about 50 s of one core).
-MAX_WORK = 3.8e8
-#: Golden-section steps of the lam_a search on a large point set (one coarse run each, + 1).
+#: Work cap of one dual_bound, in box x point evaluations (Table I expected: `_MAX_BOXES`).
+MAX_WORK = 4.4e8
+#: Golden-section steps of the lam_a search on a large point set (one coarse run each, + 1),
+#: over _LAM_RANGE x lam0, each run on 1 / _COARSE of the boxes.
 _GOLDEN_STEPS = 2
+_LAM_RANGE = (0.9, 1.6)
+_COARSE = 10
+#: At most this many boxes per run.
+_MAX_BOXES = 22_000
 
 
 def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
@@ -824,7 +844,7 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
     spend more than Pbar_a, so the optimum lies above lam0), the best one then refined.
     `kw` go to dual_bound."""
     m = len(np.atleast_2d(points_xy_m))
-    kw.setdefault("max_boxes", int(min(20_000, max(2000, MAX_WORK / m))))
+    kw.setdefault("max_boxes", int(min(_MAX_BOXES, max(2000, MAX_WORK / m))))
     lam0 = _start_lam_a(sc, points_xy_m, weights) if lam_a is None else lam_a
     if lam_a is not None:
         v, nb = dual_bound(sc, points_xy_m, weights, lam0, **kw)
@@ -844,7 +864,7 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
                 for lam in best * np.array(_EST_AROUND)}
         best = min(runs, key=lambda lam: runs[lam][0])
         return runs[best][0], best, runs[best][1]
-    coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // 8),
+    coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // _COARSE),
                   tol_bps_hz=2 * kw.get("tol_bps_hz", 2e-3))
     tried: dict[float, float] = {}
 
@@ -852,7 +872,7 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
         tried[lam] = dual_bound(sc, points_xy_m, weights, lam, **coarse)[0]
         return tried[lam]
 
-    best = _golden_least(at, base, 2.5 * base, _GOLDEN_STEPS)
+    best = _golden_least(at, _LAM_RANGE[0] * base, _LAM_RANGE[1] * base, _GOLDEN_STEPS)
     v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
     return min(v, min(tried.values())), best, nb
 
