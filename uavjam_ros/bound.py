@@ -47,15 +47,16 @@ _PA_STEPS = 8
 #: Tangents added where the envelope of the ones so far is highest (each one more pass).
 _PA_TANGENTS = 0
 _BATCH = 24
-#: (box, point) pairs per batch of box bounds (memory: ~30 arrays of this length).
-_PAIRS = 400_000
+#: (box, point) pairs per batch of box bounds (measured on Table I: 50k 1.8x faster than 400k,
+#: the temporaries stay in cache; 12-25k slower again).
+_PAIRS = 50_000
 #: Boxes up to this side (m) get the quadratic-gap bound on a large point set.
 _QUAD_M = 20.0
 #: New boxes larger than that per refinement step whose centre value (a lower bound that
 #: steers the refinement) is computed.
 _LOW_PER_ADD = 8
 #: Leaves halved per step of `_refine_slots`.
-_SPLIT_BATCH = 48
+_SPLIT_BATCH = 96
 #: Up to this many points a batch of boxes over every point beats one box at a time over its
 #: own points (numpy's per-call cost).
 _FEW_POINTS = 2000
@@ -65,6 +66,8 @@ _SPLIT_M = 100.0
 #: set over their part inside it (`_Leaves.slot_upper`), after the search; on a small point
 #: set only (on a large one a box costs ~4 ms and the cap is spent on the search).
 _CLIP_SHARE = 0.5
+#: Boxes bounded again over their part inside a slot's set on a large point set.
+_CLIP_LARGE = 0
 #: Share of the work cap spent on the whole ellipse before the slot groups.
 _FULL_SHARE = 0.6
 
@@ -322,9 +325,18 @@ class SlotProblem:
         side_b = ((x0 - self.bob[0], x1 - self.bob[0]), (y0 - self.bob[1], y1 - self.bob[1]))
         side_e = ((x0[seg] - px, x1[seg] - px), (y0[seg] - py, y1[seg] - py))
         ue = (u0[seg], u1[seg])
-        bob_r, eve_r = _gain_range(bob, g0, h2, *side_b, (u0, u1)), _gain_range(c_aw, g0, h2,
-                                                                                *side_e, ue)
-        a_top, e_low = bob_r[3], eve_r[2]
+        bob_r = _gain_range(bob, g0, h2, *side_b, (u0, u1))
+        eve_r = _gain_range(c_aw, g0, h2, *side_e, ue) if quadratic else None
+        a_top = bob_r[3]
+        if quadratic:
+            e_low = eve_r[2]
+        else:  # Eve's lowest gain only: at her nearest point of the box and the highest P_u
+            d_lo = h2
+            for lo, hi in side_e:
+                near = np.maximum(lo, -hi)
+                np.maximum(near, 0.0, out=near)
+                d_lo = d_lo + near * near
+            e_low = c_aw * d_lo / (d_lo + g0 * ue[1])
         on = e_low < a_top[seg]
         kept = np.split(pid[on], np.cumsum(np.bincount(seg[on], minlength=k))[:-1])
         monotone = self._max_pa_flat(a_top, e_low, pid, seg, u0)[0]
@@ -378,8 +390,13 @@ class SlotProblem:
         q = np.atleast_2d(np.asarray(q_xy, float))
         pu = np.broadcast_to(np.atleast_1d(np.asarray(pu, float)), (len(q),))
         base = np.arange(len(self.pi)) if idx is None else np.asarray(idx, int)
-        k, m = len(q), len(base)
-        return self._state_flat(q, pu, np.tile(base, k), np.repeat(np.arange(k), m))
+        low, p = np.empty(len(q)), np.empty(len(q))
+        step = max(1, _PAIRS // max(1, len(base)))  # in batches of about _PAIRS pairs
+        for i in range(0, len(q), step):
+            k = len(q[i:i + step])
+            low[i:i + k], p[i:i + k] = self._state_flat(
+                q[i:i + k], pu[i:i + k], np.tile(base, k), np.repeat(np.arange(k), len(base)))
+        return low, p
 
     def value(self, q_xy, pa, pu) -> np.ndarray:
         """The term itself at states (q, P_a, P_u) (for tests)."""
@@ -737,7 +754,7 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
         _refine_slots(leaves, reach, floor, tol_bps_hz, max_boxes)
     else:
         _group_search(leaves, reach, floor, tol_bps_hz, max_boxes, groups)
-    clip = int(_CLIP_SHARE * max_boxes) if len(sp.pi) <= _FEW_POINTS else 0
+    clip = int(_CLIP_SHARE * max_boxes) if len(sp.pi) <= _FEW_POINTS else _CLIP_LARGE
     total = float(np.sum(leaves.slot_upper(reach, floor, clip)))
     budget = (lam_a * (sc.source_power_avg_w + POW_TOL_W)
               + lam_u * (sc.uav_power_avg_w + POW_TOL_W))
@@ -766,15 +783,15 @@ _EST_STEPS = 10
 _EST_AROUND = (0.5, 1.0, 2.0, 4.0)
 
 
-def dual_estimate(sc, points_xy_m, weights):
+def dual_estimate(sc, points_xy_m, weights, cell_m: float = _EST_CELL_M,
+                  pu_levels: int = _EST_PU_LEVELS):
     """lam_a -> an estimate of bound(lam_a, lam_u = 0) from below: each slot's maximum over
     sampled states (positions on a `_EST_CELL_M` grid inside its reachable set and the
     ellipse, `_EST_PU_LEVELS` jamming levels, P_a by the bisection) instead of the proven one.
     It only chooses lam_a (every lam_a gives a valid bound); a maximum of functions affine in
     lam_a up to the bisection, so nearly convex and a golden section finds its least."""
     lo, hi = _ellipse_box(sc)
-    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], _EST_CELL_M),
-                         np.arange(lo[1], hi[1], _EST_CELL_M))
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], cell_m), np.arange(lo[1], hi[1], cell_m))
     q = np.column_stack([gx.ravel(), gy.ravel()])
     q = q[scenario_ellipse_slack_m(sc, q) >= 0]
     reach = slot_reaches(sc)
@@ -783,7 +800,7 @@ def dual_estimate(sc, points_xy_m, weights):
     meets = ((d0[None] <= np.array([r.r0_m for r in reach])[:, None])
              & (df[None] <= np.array([r.rf_m for r in reach])[:, None]))
     h2 = float(sc.altitude_m) ** 2
-    levels = np.r_[0.0, np.geomspace(h2 / sc.gamma0 / 64.0, sc.uav_power_peak_w, _EST_PU_LEVELS)]
+    levels = np.r_[0.0, np.geomspace(h2 / sc.gamma0 / 64.0, sc.uav_power_peak_w, pu_levels)]
 
     def at(lam_a: float) -> float:
         sp = SlotProblem(sc, points_xy_m, weights, lam_a)
@@ -820,14 +837,17 @@ def _golden_least(f, lo: float, hi: float, steps: int) -> float:
 
 
 #: Work cap of one dual_bound, in box x point evaluations (Table I expected: `_MAX_BOXES`).
-MAX_WORK = 4.4e8
-#: Golden-section steps of the lam_a search on a large point set (one coarse run each, + 1),
-#: over _LAM_RANGE x lam0, each run on 1 / _COARSE of the boxes.
-_GOLDEN_STEPS = 2
-_LAM_RANGE = (0.9, 1.6)
-_COARSE = 10
+MAX_WORK = 8.1e8
+#: The lam_a estimate on a large point set: this many points, positions this far apart, this
+#: many jamming levels (~0.6 s per lam_a on Table I), on the grid lam0 x _LARGE_EST_GRID.
+_LARGE_EST_POINTS = 800
+_LARGE_EST_CELL_M = 25.0
+_LARGE_EST_LEVELS = 10
+_LARGE_EST_GRID = (0.85, 1.0, 1.15, 1.3, 1.6)
 #: At most this many boxes per run.
-_MAX_BOXES = 22_000
+_MAX_BOXES = 42_000
+#: Golden-section steps of the coarse-run lam_a search on a few points (one run each, + 1).
+_GOLDEN_STEPS = 2
 
 
 def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
@@ -838,11 +858,12 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
     log grid from lam0 / 16 (lam0 = H'(Pbar_a) without jamming, at least 1e-3), refined by a
     golden section between the best grid value's neighbours (the estimate follows the dual's
     shape; coarse runs of the branch and bound mostly measure their own resolution, and chose
-    a lam_a 4.5x too small for `known` on Table I).
-    On a large point set lam_a is searched on coarse runs (an eighth of the boxes, twice the
-    gap tolerance) by a golden section of log lam_a over [lam0, 2.5 lam0] (the jamming slots
-    spend more than Pbar_a, so the optimum lies above lam0), the best one then refined.
-    `kw` go to dual_bound."""
+    a lam_a 4.5x too small for `known` on Table I), full runs at 0.5-4x it, and also at the
+    best of a golden section of log lam_a over [lam0, 2.5 lam0] on coarse runs (an eighth of
+    the boxes, twice the gap tolerance), the least of all kept.
+    On a large point set lam_a is the least of `dual_estimate` on a random subsample of the
+    points with coarser states (`_LARGE_EST_*`), on the grid lam0 x `_LARGE_EST_GRID` and a
+    golden section, and the branch and bound is run once there. `kw` go to dual_bound."""
     m = len(np.atleast_2d(points_xy_m))
     kw.setdefault("max_boxes", int(min(_MAX_BOXES, max(2000, MAX_WORK / m))))
     lam0 = _start_lam_a(sc, points_xy_m, weights) if lam_a is None else lam_a
@@ -862,19 +883,39 @@ def point_set_bound(sc, points_xy_m, weights, *, lam_a: float | None = None,
         # lam_a (coarse runs mostly measure their own): full runs at a few multiples of it
         runs = {float(lam): dual_bound(sc, points_xy_m, weights, lam, **kw)
                 for lam in best * np.array(_EST_AROUND)}
+        # and the golden section of coarse runs over [lam0, 2.5 lam0] (the earlier choice):
+        # at some points it was the tighter one (flight time 210 s, Eve 3: 0.0806 against
+        # 0.0998), and every lam_a gives a valid bound, so the least of both is kept
+        coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // 8),
+                      tol_bps_hz=2 * kw.get("tol_bps_hz", 2e-3))
+        tried: dict[float, float] = {}
+
+        def at(lam: float) -> float:
+            tried[lam] = dual_bound(sc, points_xy_m, weights, lam, **coarse)[0]
+            return tried[lam]
+
+        gold = _golden_least(at, base, 2.5 * base, _GOLDEN_STEPS)
+        if gold not in runs:
+            runs[gold] = dual_bound(sc, points_xy_m, weights, gold, **kw)
+        for lam, v in tried.items():  # the coarse runs are valid bounds too
+            runs[lam] = min(runs.get(lam, (np.inf, 0)), (v, coarse["max_boxes"]))
         best = min(runs, key=lambda lam: runs[lam][0])
         return runs[best][0], best, runs[best][1]
-    coarse = dict(kw, max_boxes=max(200, kw["max_boxes"] // _COARSE),
-                  tol_bps_hz=2 * kw.get("tol_bps_hz", 2e-3))
-    tried: dict[float, float] = {}
-
-    def at(lam: float) -> float:
-        tried[lam] = dual_bound(sc, points_xy_m, weights, lam, **coarse)[0]
-        return tried[lam]
-
-    best = _golden_least(at, _LAM_RANGE[0] * base, _LAM_RANGE[1] * base, _GOLDEN_STEPS)
+    # a large point set: the estimate on a random subsample of the points (reweighted to the
+    # same total), coarser states; on Table I its least lam_a (1.09 lam0) is where full runs
+    # are least (measured at 30,000 boxes: 0.2698, 0.2696, 0.2696, 0.2708 at 1.04, 1.09,
+    # 1.13, 1.27 lam0), while coarse runs of the branch and bound had chosen 1.40 lam0
+    sub = np.random.default_rng(0).choice(m, min(m, _LARGE_EST_POINTS), replace=False)
+    w = np.asarray(weights, float).ravel()
+    est = dual_estimate(sc, np.atleast_2d(points_xy_m)[sub], w[sub] * w.sum() / w[sub].sum(),
+                        _LARGE_EST_CELL_M, _LARGE_EST_LEVELS)
+    grid = base * np.array(_LARGE_EST_GRID)
+    vals = [est(lam) for lam in grid]
+    k = int(np.argmin(vals))
+    best = _golden_least(est, grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)], 3)
+    best = best if est(best) <= vals[k] else float(grid[k])
     v, nb = dual_bound(sc, points_xy_m, weights, best, **kw)
-    return min(v, min(tried.values())), best, nb
+    return v, best, nb
 
 
 def _protectable(ev) -> tuple[np.ndarray, np.ndarray, float]:
