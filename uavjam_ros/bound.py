@@ -210,8 +210,7 @@ def _gain_range(c, gamma0, h2, sx, sy, u):
     (sxl, sxh), (syl, syh), (u0, u1) = sx, sy, u
     d_lo, d_hi = [], []
     for lo, hi in ((sxl, sxh), (syl, syh)):
-        near = np.maximum(lo, -hi)  # the nearest offset (0 when the box holds the node)
-        np.maximum(near, 0.0, out=near)
+        near = np.maximum(np.maximum(lo, -hi), 0.0)  # 0 when the box holds the node
         far = np.maximum(-lo, hi)
         d_lo.append(near * near)
         d_hi.append(far * far)
@@ -333,8 +332,7 @@ class SlotProblem:
         else:  # Eve's lowest gain only: at her nearest point of the box and the highest P_u
             d_lo = h2
             for lo, hi in side_e:
-                near = np.maximum(lo, -hi)
-                np.maximum(near, 0.0, out=near)
+                near = np.maximum(np.maximum(lo, -hi), 0.0)
                 d_lo = d_lo + near * near
             e_low = c_aw * d_lo / (d_lo + g0 * ue[1])
         on = e_low < a_top[seg]
