@@ -263,7 +263,7 @@ def test_bound_is_above_the_solvers_plans():
 
 def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
     """Table I in 15 s slots, the expected plan scored on 60 protectable grid points: the bound
-    is above the plan's value there and the plan reaches at least 88 % of it (93.6 % measured:
+    is above the plan's value there and the plan reaches at least 93 % of it (97.3 % measured:
     the bound's tightness, which a loose bound such as 3x the plan would fail)."""
     from uavjam_ros.metrics import SecrecyEvaluator
     from uavjam_ros.planning import make_plan
@@ -276,7 +276,7 @@ def test_bound_is_close_to_the_expected_plan_on_a_table_i_like_scenario():
     v = plan_value(sc, pts, w, p.q_xy_m, p.source_power_w, p.jam_power_w)
     up, _, _ = bound.point_set_bound(sc, pts, w)
     assert 0 < v <= up
-    assert v >= 0.88 * up
+    assert v >= 0.93 * up
 
 
 def test_the_lam_estimate_is_below_the_proven_bound_and_the_golden_section_finds_a_least():
@@ -364,7 +364,7 @@ def test_a_box_on_its_parents_points_is_above_random_states_and_keeps_every_posi
 def test_the_expected_bound_on_a_grid_of_thousands_of_points_is_above_and_close_to_the_plan():
     """The evaluation grid itself (14,000 points: boxes work on their own point sets), Table I
     in 15 s slots: the certificate is above the plan's value on that grid and the plan reaches
-    at least 76 % of it (81.1 % measured with these 3,000 boxes, 12.5 s of CPU)."""
+    at least 80 % of it (83.4 % measured with these 3,000 boxes, 7.1 s of CPU)."""
     from uavjam_ros.planning import make_plan
 
     sc = load_scenario(None, {"slot_s": 15.0})
@@ -373,7 +373,7 @@ def test_the_expected_bound_on_a_grid_of_thousands_of_points_is_above_and_close_
     v = bound.plan_value(p.metrics, "expected")
     assert p.metrics["evaluation_set"]["points"] > bound._FEW_POINTS
     assert 0 < v <= b.upper_bps_hz
-    assert v >= 0.76 * b.upper_bps_hz
+    assert v >= 0.80 * b.upper_bps_hz
 
 
 def test_worst_and_coverage_need_no_branch_and_bound_and_a_fleet_gets_no_bound():

@@ -15,16 +15,19 @@ proven by branch and bound over boxes in (x, y, P_u), each bounded by the least 
   the highest P_u; each clipped term increases with Bob's gain and decreases with Eve's, and
   for fixed gains the sum is concave in P_a, so its maximum over P_a is bounded by tangents
   (gap linear in the box's size);
-- on a small point set (`_FEW_POINTS`) the quadratic-gap bound: the value at the centre with
-  its best P_a, a mean-value term from intervals of the partial derivatives over the box, and
-  the most the concave P_a dependence can rise from there given its slope interval and its
-  curvature (`SlotProblem.box_bounds`; gap quadratic in the box's size).
-The leaves are shared by all slots, and a box keeps only the points that may add to its term
-(its children inherit that set); on a small point set a leaf crossing the edge of a slot's
-reachable set is bounded again over its part inside (`_Leaves.clipped_upper`). lam_a is
-searched (every lam gives a valid bound; the least found is reported). The cvar, coverage
-and worst bounds follow from the expected one and the points no plan can protect
-(`relaxed_bound`).
+- the quadratic-gap bound (on a small point set, `_FEW_POINTS`, every box; on a large one the
+  boxes up to `_QUAD_M`): the value at the centre with its best P_a, a mean-value term from
+  intervals of the partial derivatives over the box, and the most the concave P_a dependence
+  can rise from there given its slope interval and its curvature (`SlotProblem.box_bounds`;
+  gap quadratic in the box's size).
+A batch of boxes is bounded in one pass over its (box, point) pairs, each box on its own
+point set (the points its parent left: a point that adds 0 in a box adds 0 in its sub-boxes).
+The leaves are shared by all slots; on a large point set they are refined for every slot at
+once (`_refine_slots`), on a small one for runs of slots (`_group_search`), where a leaf
+crossing the edge of a slot's reachable set is then bounded again over its part inside
+(`_Leaves.clipped_upper`). lam_a is chosen on a sampled estimate of the dual (every lam
+gives a valid bound; the least found is reported). The cvar, coverage and worst bounds
+follow from the expected one and the points no plan can protect (`relaxed_bound`).
 """
 from __future__ import annotations
 
@@ -737,11 +740,10 @@ def dual_bound(sc, points_xy_m, weights, lam_a: float, lam_u: float = 0.0, *,
                groups: int = 24) -> tuple[float, int]:
     """bound(lam) of the module docstring on a point set, and the boxes it evaluated.
 
-    The leaves are refined for `groups` runs of consecutive slots, each over the union of its
-    slots' reachable sets (far fewer searches than slots); each slot's bound is then read off
-    the leaves meeting its own set (`_Leaves.slot_upper`). `max_boxes` caps the work (the
-    bound stays valid, only looser): the whole ellipse is refined first on `_FULL_SHARE` of it
-    (its maximum bounds every slot), then each group on an equal share of the rest."""
+    On a large point set the leaves are refined for all slots at once (`_refine_slots`), on a
+    small one for `groups` runs of consecutive slots (`_group_search`); each slot's bound is
+    then read off the leaves meeting its own set (`_Leaves.slot_upper`). `max_boxes` caps the
+    work (the bound stays valid, only looser)."""
     sp = SlotProblem(sc, points_xy_m, weights, lam_a, lam_u)
     leaves = _Leaves(sp, cell_m)
     # P_u = 0 is reachable in every slot and there the term does not depend on q
