@@ -222,9 +222,13 @@ def test_bound_is_above_200_random_feasible_plans(n_slots):
     assert max(vals) <= up
 
 
-def test_bound_is_above_the_brute_force_optimum_on_two_slots():
+@pytest.mark.parametrize("all_slots", [False, True])
+def test_bound_is_above_the_brute_force_optimum_on_two_slots(all_slots, monkeypatch):
     """N = 2: q[0] free (within V delta of q0 and of qf, in the ellipse), q[1] = qf. Every
-    plan on a grid of q[0], of Alice's split and of jamming levels, at one Eve."""
+    plan on a grid of q[0], of Alice's split and of jamming levels, at one Eve; also with the
+    large point sets' search (`_refine_slots`) forced on that one point."""
+    if all_slots:
+        monkeypatch.setattr(bound, "_FEW_POINTS", 0)
     sc = tiny(2)
     w = np.ones(1)
     up, _, _ = bound.point_set_bound(sc, EVE, w)
