@@ -333,7 +333,10 @@ def test_planner_stays_responsive_and_reports_progress_while_solving(graph):
     """The real solver (Table I, objective `expected`, tens of seconds) on the worker thread."""
     p = graph.probe
     p.listen_defaults()
-    planner = graph.start("planner", objective="expected", max_iterations=20,
+    # Table I's own solve takes under a second now (issue 17): a 2,000-point sample and a
+    # stopping rule that never fires make it ~130 iterations, ~20 s of CPU
+    planner = graph.start("planner", objective="expected", max_iterations=200, rel_tol=1e-12,
+                          opt_sample_points=2000,
                           plan_store_path=str(graph.dir / "store" / "plan.json"))
     wait_log(planner, "solving expected")
     # services and parameters answer while the solve runs ...

@@ -149,15 +149,23 @@ def test_ros2_interface_show_fly_plan(shell):
     assert "uint8 LINK_LOST=2" in shown and shown.count("---") == 2
 
 
+def _echo_once(shell, topic: str):
+    """`ros2 topic echo --once TOPIC` as the README gives it, again while the CLI's fresh node
+    has not yet discovered the publisher (it says so and exits 1; a solve of ~1 s leaves the
+    planner's latched topics only just created when the test gets there)."""
+    for _ in range(30):
+        r = shell.run(readme(f"ros2 topic echo --once {topic}"), timeout=600)
+        if "does not appear to be published yet" not in r.stdout:
+            return r
+        time.sleep(2)
+    return r
+
+
 def test_ros2_run_planner_topics_params_and_replan(shell):
     planner, log = shell.start(readme("ros2 run uavjam_ros planner"))
     _wait_for(log, r"\[planner\]: solving expected", 300, planner)  # up: "in a second shell" now
     # the default scenario comes from the installed package (a source-tree path would fail here)
-    for _ in range(30):  # discovery of the new publisher can lag its log line
-        r = shell.run(readme("ros2 topic echo --once /uavjam/plan"), timeout=600)
-        if "does not appear to be published yet" not in r.stdout:
-            break
-        time.sleep(2)
+    r = _echo_once(shell, "/uavjam/plan")
     assert r.returncode == 0, r.stderr + "".join(log[-30:])
     echoed = dict(re.findall(r"^(objective|plan_id|slot_s): (.*)$", r.stdout, re.M))
     stored = json.loads((shell.home / ".ros" / "uavjam" / "plan.json").read_text())
@@ -165,8 +173,8 @@ def test_ros2_run_planner_topics_params_and_replan(shell):
     assert echoed["plan_id"] == stored["plan_id"], "the published plan is the one written to disk"
     first = stored["slots"]
     # the path is latched too, and starts at q0 then follows the plan's waypoints
-    r = shell.run(readme("ros2 topic echo --once /uavjam/path"), timeout=120)
-    assert r.returncode == 0, r.stderr
+    r = _echo_once(shell, "/uavjam/path")
+    assert r.returncode == 0, r.stderr + "".join(log[-30:])
     xs = [float(v) for v in re.findall(r"position:\n\s+x: (\S+)\n", r.stdout)]
     assert xs[0] == pytest.approx(-100.0) and xs[1] == pytest.approx(first["x_m"][0])
 
