@@ -312,17 +312,23 @@ def test_q_surrogate_and_terms_against_direct_formulas():
         np.testing.assert_allclose(got, ref / d.n, rtol=1e-11, atol=1e-14)
 
 
+def _straight_state(objective: str, seed: int):
+    """Table I in 10 s slots on the straight path, the jamming scaled at random per slot: the
+    problem data, path, powers, state and the generator (seeded) for the rest of a test."""
+    sc = Scenario().replace(slot_s=10.0)
+    d = ProblemData(sc, objective, None)
+    q = baselines.straight_path(sc)
+    pa, pu = baselines.constant_powers(sc)
+    rng = np.random.default_rng(seed)
+    pu = pu * rng.uniform(0, 3, len(pu))
+    return d, q, pa, pu, d.state(q, pa, pu), rng
+
+
 def test_power_minorants_against_direct_formulas():
     """power.pa_minorant and pu_minorant (in place) against their formulas written out:
     Bob's log kept and Eve's by its tangent (P_a); ln(a_b + u_b P), ln(1 + u_w P) kept and
     the other two logs by tangents (P_u); each tight at the current point."""
-    sc = Scenario().replace(slot_s=10.0)
-    d = ProblemData(sc, "expected", None)
-    q = baselines.straight_path(sc)
-    pa, pu = baselines.constant_powers(sc)
-    rng = np.random.default_rng(8)
-    pu = pu * rng.uniform(0, 3, len(pu))
-    st = d.state(q, pa, pu)
+    d, q, pa, pu, st, rng = _straight_state("expected", 8)
     act = rng.uniform(size=st["f"].shape) < 0.7
     n, g0 = d.n, d.g0
     surr, _ = power.pa_minorant(d, st, pa, pu, act)
@@ -424,13 +430,7 @@ def test_cvar_minorants_at_live_points_only():
     there as over every point, 0 elsewhere, where the full minorant of a point with no
     active slot is 0 as well (the unprotectable points' ru_step sets to 0 itself)."""
     from uavjam_ros.solver import cvar, trajectory
-    sc = Scenario().replace(slot_s=10.0)
-    d = ProblemData(sc, "cvar", None)
-    q = baselines.straight_path(sc)
-    pa, pu = baselines.constant_powers(sc)
-    rng = np.random.default_rng(12)
-    pu = pu * rng.uniform(0, 3, len(pu))
-    st = d.state(q, pa, pu)
+    d, q, pa, pu, st, rng = _straight_state("cvar", 12)
     m = len(d.points)
     act = rng.uniform(size=st["f"].shape) < 0.6
     act[:, rng.choice(m, m // 3, replace=False)] = False
