@@ -142,17 +142,21 @@ def _concave_max_flat(a, b, pi, seg, k: int, lam: float, pmax: float):
     s_s = part.sum(pw_s)
 
     def h_dh(p, sg, pw, bb, s):
-        pp = p[sg]
+        x = bb * p[sg]
         segs = full if sg is seg else part
-        e = segs.sum(pw * np.log1p(bb * pp))
-        t = segs.sum(pw * bb / (1.0 + bb * pp))
+        e = segs.sum(pw * np.log1p(x))
+        t = segs.sum(pw * bb / (1.0 + x))
         return ((s * np.log1p(a * p) - e) / models.LN2 - lam * p,
                 (s * a / (1.0 + a * p) - t) / models.LN2 - lam)
+
+    def slope_s(p):  # h_dh's slope on the subsample, all the bisection needs (no logs)
+        t = part.sum(pw_s * bw_s / (1.0 + bw_s * p[seg_s]))
+        return (s_s * a / (1.0 + a * p) - t) / models.LN2 - lam
 
     lo, hi = np.zeros(k), np.full(k, float(pmax))
     for _ in range(_PA_STEPS):
         mid = 0.5 * (lo + hi)
-        up = h_dh(mid, seg_s, pw_s, bw_s, s_s)[1] > 0
+        up = slope_s(mid) > 0
         lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
     ps = [lo, np.where(hi - lo < 1e-3, np.minimum(lo + 1e-3, pmax), hi)]
     tans = [h_dh(p, seg, piw, bw, s_on) for p in ps]
